@@ -1,0 +1,212 @@
+"""DDPG as the reference HER runs it (Lillicrap et al. 2016; Andrychowicz et al. 2017,
+OpenAI baselines ``her/ddpg.py``; paper section 4.1.1 "we implement Decayed-HER with a DDPG").
+
+- actor ``mu(s, g) = max_u * tanh(MLP([o, g]))``, critic ``Q(MLP([o, g, a / max_u]))``,
+  3 x 256 ReLU layers, Adam 1e-3 for both;
+- inputs: observation and goal clipped to +-200, normalised by running statistics, clipped
+  to +-5;
+- critic target ``y = clip(r + gamma * mask * Q'(s', g, mu'(s', g)), -1/(1-gamma), 0)``;
+- actor loss ``-Q(s, g, mu(s, g)).mean() + action_l2 * mean((mu / max_u)^2)``;
+- both gradients are taken from the same, pre-update networks (as the reference does with
+  one TF session call), then both optimisers step;
+- Polyak averaging ``theta' <- polyak * theta' + (1 - polyak) * theta``, called once per cycle.
+
+``update(batch) -> metrics`` never samples the buffer or steps the env.  The TD target is a
+function of its own (:func:`ddpg_target`) so that corrections and tests can call it.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..normalizer import Normalizer
+
+
+def mlp(inp: int, out: int, hidden: int, layers: int) -> nn.Sequential:
+    mods: list[nn.Module] = []
+    d = inp
+    for _ in range(layers):
+        mods += [nn.Linear(d, hidden), nn.ReLU()]
+        d = hidden
+    mods.append(nn.Linear(d, out))
+    return nn.Sequential(*mods)
+
+
+class Actor(nn.Module):
+    def __init__(self, inp: int, act_dim: int, hidden: int, layers: int, max_u: float):
+        super().__init__()
+        self.net = mlp(inp, act_dim, hidden, layers)
+        self.max_u = max_u
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.max_u * torch.tanh(self.net(x))
+
+
+class Critic(nn.Module):
+    def __init__(self, inp: int, act_dim: int, hidden: int, layers: int, max_u: float):
+        super().__init__()
+        self.net = mlp(inp + act_dim, 1, hidden, layers)
+        self.max_u = max_u
+
+    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([x, a / self.max_u], dim=-1)).squeeze(-1)
+
+
+@dataclass
+class DDPGConfig:
+    """Hyper-parameters of the reference HER's DDPG (baselines ``her/experiment/config.py``)."""
+
+    hidden: int = 256
+    layers: int = 3
+    lr_actor: float = 1e-3
+    lr_critic: float = 1e-3
+    polyak: float = 0.95
+    action_l2: float = 1.0
+    clip_obs: float = 200.0
+    norm_clip: float = 5.0
+    norm_eps: float = 0.01
+    clip_return: bool = True
+
+
+def ddpg_target(
+    reward: torch.Tensor, mask: torch.Tensor, q_next: torch.Tensor, gamma: float, clip_return: float | None
+) -> torch.Tensor:
+    """``clip(r + gamma * mask * Q'(s', g, mu'(s', g)), -clip_return, 0)`` (no clip if None)."""
+    y = reward + gamma * mask * q_next
+    if clip_return is not None:
+        y = y.clamp(-clip_return, 0.0)
+    return y
+
+
+class DDPG:
+    """Goal-conditioned DDPG with input normalisers."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        goal_dim: int,
+        act_dim: int,
+        max_u: float,
+        gamma: float,
+        cfg: DDPGConfig | None = None,
+    ):
+        self.cfg = cfg = cfg or DDPGConfig()
+        self.obs_dim, self.goal_dim, self.act_dim = obs_dim, goal_dim, act_dim
+        self.max_u, self.gamma = max_u, gamma
+        self.clip_return = 1.0 / (1.0 - gamma) if cfg.clip_return else None
+        inp = obs_dim + goal_dim
+        self.actor = Actor(inp, act_dim, cfg.hidden, cfg.layers, max_u)
+        self.critic = Critic(inp, act_dim, cfg.hidden, cfg.layers, max_u)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
+        self.o_norm = Normalizer(obs_dim, cfg.norm_eps, cfg.norm_clip)
+        self.g_norm = Normalizer(goal_dim, cfg.norm_eps, cfg.norm_clip)
+        self._sync_norm()
+
+    # ------------------------------------------------------------------ inputs
+    def _sync_norm(self) -> None:
+        """Mirror the normaliser statistics as float32 tensors for the update."""
+        self._stats = [
+            torch.as_tensor(a, dtype=torch.float32)
+            for a in (self.o_norm.mean, self.o_norm.std, self.g_norm.mean, self.g_norm.std)
+        ]
+
+    def update_normalizers(self, obs: np.ndarray, goals: np.ndarray) -> None:
+        c = self.cfg.clip_obs
+        self.o_norm.update(np.clip(obs, -c, c))
+        self.g_norm.update(np.clip(goals, -c, c))
+        self._sync_norm()
+
+    def preprocess(self, obs, g) -> torch.Tensor:
+        """Clip, normalise and concatenate observation and goal (numpy or tensor inputs)."""
+        o = torch.as_tensor(obs, dtype=torch.float32)
+        g = torch.as_tensor(g, dtype=torch.float32)
+        om, os_, gm, gs = self._stats
+        c, n = self.cfg.clip_obs, self.cfg.norm_clip
+        o = ((o.clamp(-c, c) - om) / os_).clamp(-n, n)
+        g = ((g.clamp(-c, c) - gm) / gs).clamp(-n, n)
+        return torch.cat([o, g], dim=-1)
+
+    # ------------------------------------------------------------------ acting
+    @torch.inference_mode()
+    def act(self, obs: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Deterministic actions mu(s, g) for a batch."""
+        return self.actor(self.preprocess(obs, g)).numpy()
+
+    @torch.inference_mode()
+    def q_value(self, obs: np.ndarray, g: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        return self.critic(self.preprocess(obs, g), torch.as_tensor(actions, dtype=torch.float32)).numpy()
+
+    # ------------------------------------------------------------------ learning
+    def target_q(self, next_x: torch.Tensor) -> torch.Tensor:
+        """Q'(s', g, mu'(s', g)) from the target networks."""
+        return self.critic_target(next_x, self.actor_target(next_x))
+
+    def update(self, batch, weights: np.ndarray | None = None) -> dict[str, float]:
+        """One gradient step of critic and actor on a relabelled batch.
+
+        ``weights`` (optional, [B]) scale each row's critic loss (used by corrections).
+        """
+        x = self.preprocess(batch.obs, batch.g)
+        x2 = self.preprocess(batch.next_obs, batch.g)
+        a = torch.as_tensor(batch.actions, dtype=torch.float32)
+        r = torch.as_tensor(batch.reward, dtype=torch.float32)
+        mask = torch.as_tensor(batch.mask, dtype=torch.float32)
+        with torch.no_grad():
+            y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip_return)
+
+        # actor loss through a frozen critic: gradients reach the actor only
+        self.critic.requires_grad_(False)
+        pi = self.actor(x)
+        actor_loss = -self.critic(x, pi).mean() + self.cfg.action_l2 * (pi / self.max_u).pow(2).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.critic.requires_grad_(True)
+
+        q = self.critic(x, a)
+        err = (q - y).pow(2)
+        critic_loss = err.mean() if weights is None else (err * torch.as_tensor(weights, dtype=torch.float32)).mean()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.actor_opt.step()
+        self.critic_opt.step()
+        return {
+            "critic_loss": float(critic_loss.detach()),
+            "actor_loss": float(actor_loss.detach()),
+            "q_mean": float(q.detach().mean()),
+            "target_mean": float(y.mean()),
+        }
+
+    @torch.no_grad()
+    def update_target(self) -> None:
+        p = self.cfg.polyak
+        for net, tgt in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+            for w, wt in zip(net.parameters(), tgt.parameters()):
+                wt.mul_(p).add_(w, alpha=1.0 - p)
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "o_norm": self.o_norm.state_dict(),
+            "g_norm": self.g_norm.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
+            getattr(self, name).load_state_dict(state[name])
+        self.o_norm.load_state_dict(state["o_norm"])
+        self.g_norm.load_state_dict(state["g_norm"])
+        self._sync_norm()

@@ -1,0 +1,117 @@
+"""Run configuration: one dataclass, whose field docs are the CLI help.
+
+Defaults are the paper's Table 3 (epochs 50, cycles M = 50, N = 40 updates, batch 256,
+|R| = 1e6, T from the env) and the reference HER's DDPG settings (OpenAI baselines
+``her/experiment/config.py``), with 5 virtual workers as in the paper's runs (section
+4.1.1: "each test runs with 5 CPU workers ... 2 rollouts for each worker").
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+
+def doc(text: str, default: Any) -> Any:
+    return field(default=default, metadata={"help": text})
+
+
+@dataclass
+class TrainConfig:
+    env_id: str = doc("Gymnasium id of a goal env (e.g. FetchPush-v4, parking-v0, dher/PointGoal-v0)", "FetchPush-v4")
+    seed: int = doc("random seed (networks, exploration, env resets)", 0)
+    epochs: int = doc("training epochs (paper Table 3: 50)", 50)
+    n_cycles: int = doc("cycles per epoch, the paper's episode number M (50)", 50)
+    n_workers: int = doc(
+        "virtual workers W: each cycle collects W * rollouts_per_worker episodes and each update "
+        "uses a batch of W * batch_size, as W MPI workers with averaged gradients do (paper: 5)",
+        5,
+    )
+    rollouts_per_worker: int = doc("episodes per worker per cycle (paper: 2)", 2)
+    n_batches: int = doc("updates per cycle, N (paper: 40)", 40)
+    batch_size: int = doc("batch size per worker, |B| (paper: 256)", 256)
+    buffer_size: int = doc("replay capacity in transitions, |R| (paper: 1e6)", 1_000_000)
+    replay_strategy: str = doc("hindsight goal strategy: future, final, episode, random, none", "future")
+    replay_k: float = doc("relabel ratio k: a share 1 - 1/(1+k) of each batch is relabelled", 4.0)
+    gamma: float = doc("discount; 0 means 1 - 1/T (0.98 Fetch, 0.99 Hand)", 0.0)
+    max_episode_steps: int = doc("episode length T; 0 means the env's own time limit", 0)
+    hidden: int = doc("hidden units per layer", 256)
+    layers: int = doc("hidden layers", 3)
+    lr_actor: float = doc("actor learning rate (Adam)", 1e-3)
+    lr_critic: float = doc("critic learning rate (Adam)", 1e-3)
+    polyak: float = doc("Polyak factor of the target nets, updated once per cycle", 0.95)
+    action_l2: float = doc("L2 penalty on (mu / max_u) in the actor loss", 1.0)
+    noise_eps: float = doc("std of Gaussian exploration noise, in units of max_u", 0.2)
+    random_eps: float = doc("probability of a uniform random action while exploring", 0.3)
+    clip_obs: float = doc("raw observations and goals are clipped to +-clip_obs", 200.0)
+    norm_clip: float = doc("normalised inputs are clipped to +-norm_clip", 5.0)
+    clip_return: bool = doc("clip critic targets to [-1/(1-gamma), 0]", True)
+    n_test_rollouts: int = doc("deterministic test episodes after each epoch", 10)
+    torch_threads: int = doc("torch intra-op threads; 0 leaves torch's default", 2)
+    run_dir: str = doc("where the run is written; empty means runs/<env>-s<seed>-<time>", "")
+    tensorboard: bool = doc("write TensorBoard event files", True)
+    progress: bool = doc("show a progress bar", True)
+
+    def validate(self) -> None:
+        """Raise ValueError for a configuration that cannot run."""
+        positive = ("epochs", "n_cycles", "n_workers", "rollouts_per_worker", "batch_size", "buffer_size",
+                    "hidden", "layers")
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.n_batches < 0 or self.n_test_rollouts < 0:
+            raise ValueError("n_batches and n_test_rollouts must be >= 0")
+        if not 0.0 <= self.gamma < 1.0:
+            raise ValueError(f"gamma must lie in [0, 1), got {self.gamma}")
+        if not 0.0 <= self.polyak <= 1.0:
+            raise ValueError(f"polyak must lie in [0, 1], got {self.polyak}")
+        if not 0.0 <= self.random_eps <= 1.0:
+            raise ValueError(f"random_eps must lie in [0, 1], got {self.random_eps}")
+        if self.replay_k < 0:
+            raise ValueError(f"replay_k must be >= 0, got {self.replay_k}")
+        strategies = ("future", "final", "episode", "random", "none")
+        if self.replay_strategy not in strategies:
+            raise ValueError(f"replay_strategy must be one of {strategies}, got {self.replay_strategy!r}")
+
+
+#: Named settings; ``paper`` is the dataclass default, ``demo`` learns FetchReach in minutes.
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "demo": {"env_id": "FetchReach-v4", "epochs": 5, "n_cycles": 10, "n_workers": 1},
+    "point": {"env_id": "dher/PointGoal-v0", "epochs": 5, "n_cycles": 10, "n_workers": 1},
+}
+
+
+def _parse_bool(s: str) -> bool:
+    if s.lower() in ("1", "true", "yes", "on"):
+        return True
+    if s.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {s!r}")
+
+
+def add_config_args(parser: argparse.ArgumentParser, cls: type = TrainConfig) -> None:
+    """One ``--flag`` per dataclass field, its help taken from the field."""
+    for f in dataclasses.fields(cls):
+        typ = {"bool": _parse_bool, "int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
+        parser.add_argument(
+            "--" + f.name.replace("_", "-"),
+            dest=f.name,
+            type=typ,
+            default=None,
+            help=f"{f.metadata.get('help', '')} (default: {f.default})",
+        )
+
+
+def config_from_args(args: argparse.Namespace, cls: type = TrainConfig, base: Any = None) -> Any:
+    """Preset (if any), then explicit flags, over the dataclass defaults or ``base``."""
+    cfg = base if base is not None else cls()
+    preset = getattr(args, "preset", None)
+    if preset:
+        cfg = dataclasses.replace(cfg, **PRESETS[preset])
+    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if getattr(args, f.name, None) is not None}
+    cfg = dataclasses.replace(cfg, **overrides)
+    cfg.validate()
+    return cfg

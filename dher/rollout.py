@@ -1,0 +1,81 @@
+"""Collecting episodes (paper Algorithm 1, "Interact"; reference HER ``rollout.py``).
+
+Several envs step in lockstep so that the policy runs once per step on the whole group.
+Exploration of the reference HER: ``a = clip(mu + noise_eps * max_u * N(0, I))``, then with
+probability ``random_eps`` a uniform random action instead.  Each episode is reset with a
+seed drawn from the run's generator, so that a resumed run replays the same env randomness.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .buffer import Episodes
+
+
+@dataclass
+class RolloutStats:
+    success: np.ndarray  # [E] info["is_success"] at the last step
+    returns: np.ndarray  # [E] undiscounted env return
+    steps: int
+
+
+def explore(mu: np.ndarray, max_u: float, noise_eps: float, random_eps: float, rng: np.random.Generator) -> np.ndarray:
+    """Gaussian noise around mu, clipped, and uniform random actions with prob. random_eps."""
+    a = np.clip(mu + noise_eps * max_u * rng.standard_normal(mu.shape), -max_u, max_u)
+    uniform = rng.uniform(-max_u, max_u, size=mu.shape)
+    swap = rng.random(len(mu)) < random_eps
+    a[swap] = uniform[swap]
+    return a
+
+
+def run_episodes(
+    envs: list,
+    horizon: int,
+    policy: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    rng: np.random.Generator,
+    dims: tuple[int, int, int],
+) -> tuple[Episodes, RolloutStats]:
+    """One episode on each env; ``policy(obs[E, O], g[E, G]) -> actions[E, A]``."""
+    e, (od, gd, ad) = len(envs), dims
+    obs = np.zeros((e, horizon + 1, od), np.float32)
+    ag = np.zeros((e, horizon + 1, gd), np.float32)
+    g = np.zeros((e, horizon, gd), np.float32)
+    actions = np.zeros((e, horizon, ad), np.float32)
+    terminated = np.zeros((e, horizon), bool)
+    truncated = np.zeros((e, horizon), bool)
+    lengths = np.full(e, horizon, np.int64)
+    success = np.zeros(e)
+    returns = np.zeros(e)
+    cur_g = np.zeros((e, gd), np.float32)
+    for i, env in enumerate(envs):
+        o, _ = env.reset(seed=int(rng.integers(2**31 - 1)))
+        obs[i, 0], ag[i, 0], cur_g[i] = o["observation"], o["achieved_goal"], o["desired_goal"]
+    alive = np.ones(e, bool)
+    steps = 0
+    for t in range(horizon):
+        idx = np.flatnonzero(alive)
+        if len(idx) == 0:
+            break
+        act = policy(obs[idx, t], cur_g[idx])
+        for j, i in enumerate(idx):
+            o, r, term, trunc, info = envs[i].step(act[j])
+            steps += 1
+            actions[i, t], g[i, t] = act[j], cur_g[i]
+            obs[i, t + 1], ag[i, t + 1] = o["observation"], o["achieved_goal"]
+            cur_g[i] = o["desired_goal"]
+            terminated[i, t], truncated[i, t] = term, trunc
+            returns[i] += r
+            success[i] = float(info.get("is_success", 0.0))
+            if term or trunc:
+                alive[i] = False
+                lengths[i] = t + 1
+                # pad the unused steps with the last state so that padded rows stay finite
+                obs[i, t + 2 :], ag[i, t + 2 :] = obs[i, t + 1], ag[i, t + 1]
+                g[i, t + 1 :] = g[i, t]
+    truncated[np.arange(e), lengths - 1] |= ~terminated[np.arange(e), lengths - 1]
+    eps = Episodes(obs, ag, g, actions, terminated, truncated, lengths)
+    return eps, RolloutStats(success=success, returns=returns, steps=steps)

@@ -1,0 +1,127 @@
+"""Run directory I/O: atomic checkpoints, the CSV / TensorBoard log and the learning curve.
+
+A checkpoint is written to a temporary file in the same directory, flushed to disk, then
+renamed over the old one (``os.replace`` is atomic on POSIX), so a run killed at any moment
+leaves either the previous or the new checkpoint, never a partial one.  The CSV is rewritten
+from the history stored in the checkpoint, so it never holds an epoch the checkpoint lacks.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.metadata as md
+import json
+import os
+import platform
+import sys
+from pathlib import Path
+from typing import Any
+
+import torch
+
+CHECKPOINT = "checkpoint.pt"
+
+
+def atomic_torch_save(obj: Any, path: Path) -> None:
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        torch.save(obj, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def load_checkpoint(run_dir: Path) -> dict:
+    path = Path(run_dir) / CHECKPOINT
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint in {run_dir} (expected {path})")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001
+        raise RuntimeError(f"checkpoint {path} cannot be read: {exc}") from exc
+
+
+def versions() -> dict[str, str]:
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for pkg in ("dher", "torch", "numpy", "gymnasium", "gymnasium-robotics", "mujoco", "highway-env"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def write_json(path: Path, obj: Any) -> None:
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=str))
+    os.replace(tmp, path)
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    if not rows:
+        return
+    tmp = Path(str(path) + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def plot_curve(path: Path, rows: list[dict], title: str) -> None:
+    """Test success rate (and mean Q) per epoch, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [r["epoch"] for r in rows]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    a1.plot(ep, [r["test_success"] for r in rows], marker="o", label="test")
+    a1.plot(ep, [r["train_success"] for r in rows], alpha=0.6, label="train (exploring)")
+    a1.set(xlabel="epoch", ylabel="success rate", ylim=(-0.02, 1.02), title=title)
+    a1.legend()
+    a1.grid(alpha=0.3)
+    a2.plot(ep, [r["q_mean"] for r in rows], color="C2")
+    a2.set(xlabel="epoch", ylabel="mean Q on replay batches")
+    a2.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = Path(str(path) + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+class TensorBoard:
+    """Thin wrapper that purges events past ``start`` on resume; a no-op when disabled."""
+
+    def __init__(self, run_dir: Path, enabled: bool, start: int):
+        self.writer = None
+        if enabled:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=start if start else None)
+
+    def log(self, row: dict, step: int) -> None:
+        if self.writer is None:
+            return
+        for k, v in row.items():
+            if k != "epoch":
+                group = "losses" if "loss" in k else "perf" if k.endswith("_per_s") else "charts"
+                self.writer.add_scalar(f"{group}/{k}", v, step)
+        self.writer.flush()
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()

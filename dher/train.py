@@ -1,0 +1,224 @@
+"""The online training loop (paper Algorithm 1 and Table 3; reference HER ``her/her.py``).
+
+    for epoch in epochs:
+        for cycle in n_cycles:                       # the paper's M episodes
+            collect W * rollouts_per_worker episodes with exploration, store them
+            update the normalisers with relabelled samples of the new episodes
+            N times: sample a relabelled batch of W * batch_size, update the agent
+            Polyak-update the target networks
+        n_test_rollouts deterministic episodes -> test success rate
+        checkpoint (atomic), CSV, TensorBoard, learning-curve PNG
+
+Everything a run needs to continue is in the checkpoint (networks, optimisers, normalisers,
+replay buffer, RNG states, counters, history), so ``Trainer.resume(run_dir)`` continues a
+run killed at any moment from its last finished epoch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .agents import DDPG, DDPGConfig
+from .buffer import EpisodeBuffer
+from .config import TrainConfig
+from .envs import GoalEnvSpec, make_env
+from .her import HindsightSampler
+from .rollout import explore, run_episodes
+from . import runio
+
+
+def default_run_dir(cfg: TrainConfig) -> Path:
+    name = cfg.env_id.replace("/", "-")
+    return Path("runs") / f"{name}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig, run_dir: Path | None = None):
+        cfg.validate()
+        self.cfg = cfg
+        if cfg.torch_threads:
+            torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        n_envs = cfg.n_workers * cfg.rollouts_per_worker
+        first, spec = make_env(cfg.env_id, seed=cfg.seed, max_episode_steps=cfg.max_episode_steps or None)
+        self.envs = [first] + [
+            make_env(cfg.env_id, seed=cfg.seed + i, max_episode_steps=spec.horizon)[0] for i in range(1, n_envs)
+        ]
+        self.spec: GoalEnvSpec = spec
+        self.gamma = cfg.gamma or 1.0 - 1.0 / spec.horizon
+        self.buffer = EpisodeBuffer(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim)
+        strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
+        self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
+        dcfg = DDPGConfig(
+            hidden=cfg.hidden, layers=cfg.layers, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
+            polyak=cfg.polyak, action_l2=cfg.action_l2, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip,
+            clip_return=cfg.clip_return,
+        )
+        self.agent = DDPG(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg)
+        self.epoch = 0
+        self.counters = {"env_steps": 0, "episodes": 0, "updates": 0, "wall_s": 0.0}
+        self.history: list[dict] = []
+        self.run_dir = Path(run_dir) if run_dir else (Path(cfg.run_dir) if cfg.run_dir else default_run_dir(cfg))
+
+    # ------------------------------------------------------------------ pieces
+    @property
+    def dims(self) -> tuple[int, int, int]:
+        return self.spec.obs_dim, self.spec.goal_dim, self.spec.act_dim
+
+    def explore_policy(self, obs: np.ndarray, g: np.ndarray) -> np.ndarray:
+        c = self.cfg
+        return explore(self.agent.act(obs, g), self.spec.max_u, c.noise_eps, c.random_eps, self.rng)
+
+    def collect(self):
+        eps, stats = run_episodes(self.envs, self.spec.horizon, self.explore_policy, self.rng, self.dims)
+        slots = self.buffer.add(eps)
+        # reference HER: normalise with relabelled samples of the new episodes
+        n = int(eps.lengths.sum())
+        norm_batch = self.sampler.sample(self.buffer, n, self.rng, episodes=self.rng.choice(slots, size=n))
+        self.agent.update_normalizers(norm_batch.obs, norm_batch.g)
+        self.counters["env_steps"] += stats.steps
+        self.counters["episodes"] += len(eps)
+        return stats
+
+    def train_cycle(self) -> list[dict]:
+        bs = self.cfg.batch_size * self.cfg.n_workers
+        metrics = []
+        for _ in range(self.cfg.n_batches):
+            batch = self.sampler.sample(self.buffer, bs, self.rng)
+            metrics.append(self.agent.update(batch))
+        self.agent.update_target()
+        self.counters["updates"] += self.cfg.n_batches
+        return metrics
+
+    def evaluate(self, n_episodes: int) -> tuple[float, float]:
+        """Deterministic episodes; returns (success rate, mean return)."""
+        succ, rets = [], []
+        while len(succ) < n_episodes:
+            envs = self.envs[: n_episodes - len(succ)]
+            _, stats = run_episodes(envs, self.spec.horizon, self.agent.act, self.rng, self.dims)
+            succ += stats.success.tolist()
+            rets += stats.returns.tolist()
+        return float(np.mean(succ)), float(np.mean(rets))
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        return {
+            "format": 1,
+            "config": dataclasses.asdict(self.cfg),
+            "epoch": self.epoch,
+            "agent": self.agent.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+            "counters": dict(self.counters),
+            "history": list(self.history),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.epoch = int(state["epoch"])
+        self.agent.load_state_dict(state["agent"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        self.counters = dict(state["counters"])
+        self.history = list(state["history"])
+
+    @classmethod
+    def resume(cls, run_dir: str | Path, **overrides) -> "Trainer":
+        """Rebuild a run from its directory and load its last checkpoint.
+
+        ``overrides`` may change fields that do not alter what was learnt (e.g. ``epochs`` to
+        train longer, ``progress``).
+        """
+        run_dir = Path(run_dir)
+        cfg_path = run_dir / "config.json"
+        if not cfg_path.exists():
+            raise FileNotFoundError(f"{run_dir} is not a dher run directory (no config.json)")
+        cfg = TrainConfig(**json.loads(cfg_path.read_text()))
+        cfg = dataclasses.replace(cfg, **overrides)
+        trainer = cls(cfg, run_dir)
+        ckpt = run_dir / runio.CHECKPOINT
+        if ckpt.exists():
+            trainer.load_state_dict(runio.load_checkpoint(run_dir))
+        return trainer
+
+    def save(self) -> None:
+        runio.atomic_torch_save(self.state_dict(), self.run_dir / runio.CHECKPOINT)
+
+    # ------------------------------------------------------------------ loop
+    def _start_run_dir(self) -> None:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        runio.write_json(self.run_dir / "config.json", dataclasses.asdict(self.cfg))
+        meta = {"versions": runio.versions(), "gamma": self.gamma, "horizon": self.spec.horizon,
+                "obs_dim": self.spec.obs_dim, "goal_dim": self.spec.goal_dim, "act_dim": self.spec.act_dim}
+        runio.write_json(self.run_dir / "run.json", meta)
+
+    def train(self) -> list[dict]:
+        """Train from the current epoch to ``cfg.epochs``; returns the history."""
+        from tqdm import tqdm
+
+        c = self.cfg
+        self._start_run_dir()
+        tb = runio.TensorBoard(self.run_dir, c.tensorboard, self.epoch)
+        bar = tqdm(total=c.epochs * c.n_cycles, initial=self.epoch * c.n_cycles, disable=not c.progress,
+                   desc=f"{c.env_id} s{c.seed}", unit="cycle", dynamic_ncols=True)
+        try:
+            while self.epoch < c.epochs:
+                t0 = time.perf_counter()
+                t_roll = t_upd = 0.0
+                steps0, upd0 = self.counters["env_steps"], self.counters["updates"]
+                train_succ, metrics = [], []
+                for _ in range(c.n_cycles):
+                    ta = time.perf_counter()
+                    train_succ += self.collect().success.tolist()
+                    tb_ = time.perf_counter()
+                    metrics += self.train_cycle()
+                    t_roll += tb_ - ta
+                    t_upd += time.perf_counter() - tb_
+                    bar.update(1)
+                test_succ, test_ret = self.evaluate(c.n_test_rollouts) if c.n_test_rollouts else (float("nan"),) * 2
+                self.epoch += 1
+                dt = time.perf_counter() - t0
+                self.counters["wall_s"] += dt
+                mean = lambda k: float(np.mean([m[k] for m in metrics])) if metrics else float("nan")  # noqa: E731
+                row = {
+                    "epoch": self.epoch,
+                    "env_steps": self.counters["env_steps"],
+                    "episodes": self.counters["episodes"],
+                    "updates": self.counters["updates"],
+                    "test_success": test_succ,
+                    "test_return": test_ret,
+                    "train_success": float(np.mean(train_succ)),
+                    "q_mean": mean("q_mean"),
+                    "target_mean": mean("target_mean"),
+                    "critic_loss": mean("critic_loss"),
+                    "actor_loss": mean("actor_loss"),
+                    "env_steps_per_s": (self.counters["env_steps"] - steps0) / max(t_roll, 1e-9),
+                    "updates_per_s": (self.counters["updates"] - upd0) / max(t_upd, 1e-9),
+                    "epoch_s": dt,
+                    "wall_s": self.counters["wall_s"],
+                }
+                self.history.append(row)
+                self.save()
+                runio.write_csv(self.run_dir / "progress.csv", self.history)
+                runio.plot_curve(self.run_dir / "curve.png", self.history, f"{c.env_id} (seed {c.seed})")
+                tb.log(row, self.epoch)
+                bar.set_postfix(test_success=f"{test_succ:.2f}", q=f"{row['q_mean']:.1f}")
+                if not c.progress:
+                    print(f"epoch {self.epoch}/{c.epochs} test_success={test_succ:.3f} "
+                          f"q_mean={row['q_mean']:.2f} epoch_s={dt:.1f}", flush=True)
+        finally:
+            bar.close()
+            tb.close()
+        return self.history
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()

@@ -1,0 +1,108 @@
+"""Normaliser against numpy; DDPG target clipping, loss pieces and Polyak update by hand."""
+
+import numpy as np
+import pytest
+import torch
+
+from dher.agents import DDPG, DDPGConfig
+from dher.agents.ddpg import ddpg_target
+from dher.her import Batch
+from dher.normalizer import Normalizer
+
+
+def test_normalizer_matches_numpy_over_chunks():
+    rng = np.random.default_rng(0)
+    data = rng.normal(3.0, [0.5, 2.0, 1e-4], size=(1000, 3))
+    n = Normalizer(3, eps=0.01, clip=5.0)
+    for chunk in np.array_split(data, 7):
+        n.update(chunk)
+    np.testing.assert_allclose(n.mean, data.mean(0), rtol=1e-10)
+    # std floored at eps: the third column's true std (1e-4) is below 0.01
+    expected_std = np.maximum(data.std(0), 0.01)
+    np.testing.assert_allclose(n.std, expected_std, rtol=1e-8)
+    x = np.array([[3.0, 3.0, 3.0], [100.0, -100.0, 3.0 + 0.02]])
+    out = n.normalize(x)
+    np.testing.assert_allclose(out[0], (3.0 - data.mean(0)) / expected_std)
+    assert out[1, 0] == 5.0 and out[1, 1] == -5.0  # clipped
+    np.testing.assert_allclose(out[1, 2], (3.02 - data.mean(0)[2]) / 0.01)
+
+
+def test_normalizer_state_roundtrip():
+    n = Normalizer(2)
+    n.update(np.array([[1.0, 2.0], [3.0, 6.0]]))
+    m = Normalizer(2)
+    m.load_state_dict(n.state_dict())
+    np.testing.assert_array_equal(m.mean, [2.0, 4.0])
+    np.testing.assert_allclose(m.std, [1.0, 2.0])
+
+
+def test_target_clipping_by_hand():
+    r = torch.tensor([-1.0, 0.0, -1.0, -1.0])
+    mask = torch.tensor([1.0, 1.0, 0.0, 1.0])
+    q_next = torch.tensor([-100.0, 5.0, -3.0, -10.0])
+    y = ddpg_target(r, mask, q_next, gamma=0.98, clip_return=50.0)
+    # -1 - 98 -> clipped to -50; 0 + 4.9 -> clipped to 0; terminal: -1; -1 - 9.8 = -10.8
+    np.testing.assert_allclose(y.numpy(), [-50.0, 0.0, -1.0, -10.8], rtol=1e-6)
+    y_free = ddpg_target(r, mask, q_next, gamma=0.98, clip_return=None)
+    np.testing.assert_allclose(y_free.numpy(), [-99.0, 4.9, -1.0, -10.8], rtol=1e-6)
+
+
+def toy_batch(b=8, od=3, gd=2, ad=2, reward=-1.0):
+    rng = np.random.default_rng(0)
+    f = lambda *s: rng.normal(size=s).astype(np.float32)  # noqa: E731
+    z = np.zeros(b, np.int64)
+    return Batch(obs=f(b, od), ag=f(b, gd), g=f(b, gd), g_orig=f(b, gd), actions=f(b, ad).clip(-1, 1),
+                 next_obs=f(b, od), next_ag=f(b, gd), reward=np.full(b, reward, np.float32),
+                 mask=np.ones(b, np.float32), episode=z, t=z, goal_index=z - 1, goal_episode=z,
+                 relabelled=np.zeros(b, bool))
+
+
+def test_update_uses_clipped_target():
+    agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9)
+    with torch.no_grad():  # the target critic says +100 everywhere
+        last = agent.critic_target.net[-1]
+        last.weight.zero_()
+        last.bias.fill_(100.0)
+    m = agent.update(toy_batch(reward=-1.0))
+    assert m["target_mean"] == pytest.approx(0.0)  # -1 + 0.9 * 100 clipped to 0
+    with torch.no_grad():
+        agent.critic_target.net[-1].bias.fill_(-1000.0)
+    m = agent.update(toy_batch(reward=-1.0))
+    assert m["target_mean"] == pytest.approx(-10.0)  # clipped to -1/(1-0.9)
+
+
+def test_actor_loss_has_action_penalty_and_critic_untouched_by_it():
+    agent = DDPG(3, 2, 2, max_u=2.0, gamma=0.9, cfg=DDPGConfig(lr_critic=0.0))
+    with torch.no_grad():  # critic constant 0 -> actor loss is the penalty alone
+        for p in agent.critic.parameters():
+            p.zero_()
+    batch = toy_batch()
+    x = agent.preprocess(batch.obs, batch.g)
+    with torch.no_grad():
+        expected = ((agent.actor(x) / 2.0) ** 2).mean().item()
+    critic_before = [p.clone() for p in agent.critic.parameters()]
+    m = agent.update(batch)
+    assert m["actor_loss"] == pytest.approx(expected, rel=1e-5)
+    for p, q in zip(agent.critic.parameters(), critic_before):
+        assert torch.equal(p, q)  # lr 0: only the critic loss could have moved it
+
+
+def test_polyak_update():
+    agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9, cfg=DDPGConfig(polyak=0.95))
+    with torch.no_grad():
+        for p in agent.actor.parameters():
+            p.fill_(1.0)
+        for p in agent.actor_target.parameters():
+            p.fill_(0.0)
+    agent.update_target()
+    for p in agent.actor_target.parameters():
+        torch.testing.assert_close(p, torch.full_like(p, 0.05))
+
+
+def test_preprocess_clips_and_normalises():
+    agent = DDPG(2, 1, 1, max_u=1.0, gamma=0.9, cfg=DDPGConfig(clip_obs=200.0, norm_clip=5.0))
+    agent.update_normalizers(np.array([[0.0, 0.0], [2.0, 4.0]]), np.array([[1.0], [1.0]]))
+    x = agent.preprocess(np.array([[1.0, 1e6]]), np.array([[1.0]])).numpy()
+    # obs mean (1, 2), std (1, 2); 1e6 is clipped to 200 -> (200-2)/2 = 99 -> clipped to 5
+    # goal std floored to 0.01 -> (1 - 1) / 0.01 = 0
+    np.testing.assert_allclose(x, [[0.0, 5.0, 0.0]])
