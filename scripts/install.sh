@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Create .venv (if missing) and install dher with its pinned dependencies.
+# Usage: bash scripts/install.sh [--bench]   (--bench adds Stable-Baselines3 for the peer benchmark)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+fi
+stamp=.venv/.dher-installed
+want=$(cat requirements.txt pyproject.toml | sha1sum | cut -c1-12)
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  .venv/bin/python -m pip install -q --upgrade pip
+  # torch first, alone, so that the CPU build is what satisfies every later requirement
+  .venv/bin/python -m pip install -q torch==2.13.0
+  .venv/bin/python -m pip install -q -r requirements.txt
+  .venv/bin/python -m pip install -q --no-deps -e .
+  echo "$want" > "$stamp"
+fi
+if [ "${1:-}" = "--bench" ]; then
+  .venv/bin/python -m pip install -q -r requirements-bench.txt
+fi

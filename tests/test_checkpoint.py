@@ -1,0 +1,97 @@
+"""Checkpoint and resume: a run killed with SIGKILL continues from its last saved epoch."""
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from dher import runio
+from dher.config import TrainConfig
+from dher.train import Trainer
+
+SMALL = dict(env_id="dher/PointGoal-v0", n_workers=1, n_cycles=3, n_batches=5, batch_size=32, hidden=32,
+             layers=2, n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)
+TIMING = {"env_steps_per_s", "updates_per_s", "epoch_s", "wall_s"}
+
+
+def same_rows(a, b):
+    return {k: v for k, v in a.items() if k not in TIMING} == {k: v for k, v in b.items() if k not in TIMING}
+
+
+def test_resume_reproduces_uninterrupted_run(tmp_path):
+    full = Trainer(TrainConfig(**SMALL, epochs=3), tmp_path / "full")
+    full.train()
+    part = Trainer(TrainConfig(**SMALL, epochs=2), tmp_path / "part")
+    part.train()
+    resumed = Trainer.resume(tmp_path / "part", epochs=3)
+    assert resumed.epoch == 2
+    resumed.train()
+    assert len(resumed.history) == 3
+    for a, b in zip(full.history, resumed.history):
+        assert same_rows(a, b)
+    for k, v in full.buffer.state_dict().items():
+        np.testing.assert_array_equal(v, resumed.buffer.state_dict()[k])
+    for p, q in zip(full.agent.actor.parameters(), resumed.agent.actor.parameters()):
+        assert torch.equal(p, q)
+    rows = runio.read_csv(tmp_path / "part" / "progress.csv")
+    assert [r["epoch"] for r in rows] == [1, 2, 3]
+    assert (tmp_path / "part" / "curve.png").stat().st_size > 0
+
+
+def test_sigkill_then_resume(tmp_path):
+    run = tmp_path / "run"
+    args = [sys.executable, "-m", "dher", "train", "--run-dir", str(run), "--epochs", "1000"]
+    for k, v in SMALL.items():
+        args += ["--" + k.replace("_", "-"), str(v)]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            csv = run / "progress.csv"
+            if csv.exists() and len(csv.read_text().splitlines()) >= 3:  # header + 2 epochs
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the run did not finish two epochs in time")
+        time.sleep(0.3)  # land somewhere inside a later epoch, maybe inside a save
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    saved = runio.load_checkpoint(run)  # readable: the write is atomic
+    epoch = saved["epoch"]
+    assert epoch >= 2
+    trainer = Trainer.resume(run, epochs=epoch + 1)
+    assert trainer.epoch == epoch
+    assert trainer.buffer.size == epoch * SMALL["n_cycles"] * 2
+    for k, v in saved["buffer"].items():
+        np.testing.assert_array_equal(trainer.buffer.state_dict()[k], v)
+    trainer.train()
+    rows = runio.read_csv(run / "progress.csv")
+    assert [r["epoch"] for r in rows] == list(range(1, epoch + 2))
+    assert not list(run.glob("*.tmp"))
+
+
+def test_resume_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not a dher run directory"):
+        Trainer.resume(tmp_path)
+    run = tmp_path / "r"
+    t = Trainer(TrainConfig(**SMALL, epochs=1), run)
+    t.train()
+    (run / runio.CHECKPOINT).write_bytes(b"truncated")
+    with pytest.raises(RuntimeError, match="cannot be read"):
+        Trainer.resume(run)
+
+
+def test_impossible_configs():
+    for bad in (dict(epochs=0), dict(gamma=1.0), dict(replay_strategy="nearest"), dict(random_eps=2.0),
+                dict(batch_size=0), dict(replay_k=-1.0)):
+        with pytest.raises(ValueError):
+            dataclasses.replace(TrainConfig(), **bad).validate()

@@ -1,0 +1,37 @@
+"""The command line: clear errors, a short run, evaluate."""
+
+import json
+import subprocess
+import sys
+
+
+def dher(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "dher", *args], capture_output=True, text=True, timeout=300, **kw)
+
+
+def test_unknown_env_is_a_clear_error(tmp_path):
+    out = dher("train", "--env-id", "FetchPushh-v4", "--run-dir", str(tmp_path / "r"))
+    assert out.returncode == 2
+    assert "unknown env id 'FetchPushh-v4'" in out.stderr and "FetchPush-v4" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_impossible_config_is_a_clear_error(tmp_path):
+    out = dher("train", "--preset", "point", "--gamma", "1.5", "--run-dir", str(tmp_path / "r"))
+    assert out.returncode == 2 and "gamma must lie in [0, 1)" in out.stderr
+    out = dher("train", "--preset", "point", "--epochs", "abc")
+    assert out.returncode == 2 and "invalid int value" in out.stderr
+
+
+def test_train_then_evaluate(tmp_path):
+    run = tmp_path / "r"
+    out = dher("train", "--preset", "point", "--epochs", "1", "--n-cycles", "2", "--hidden", "16",
+               "--run-dir", str(run), "--progress", "false", "--torch-threads", "1")
+    assert out.returncode == 0, out.stderr
+    assert {"config.json", "run.json", "progress.csv", "curve.png", "checkpoint.pt", "tb"} <= {p.name for p in run.iterdir()}
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["epochs"] == 1 and cfg["env_id"] == "dher/PointGoal-v0"
+    ev = dher("evaluate", str(run), "--episodes", "5")
+    assert ev.returncode == 0, ev.stderr
+    res = json.loads(ev.stdout.strip().splitlines()[-1])
+    assert res["episodes"] == 5 and 0.0 <= res["success_rate"] <= 1.0 and res["epoch"] == 1

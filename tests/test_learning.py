@@ -1,0 +1,30 @@
+"""Learning test: HER solves the built-in point env; the same agent without relabelling does worse.
+
+Budget: 20 epochs x 10 cycles x (2 episodes, 40 updates) with 64-unit networks, about 30 s
+each on one core.  Measured when this test was written: HER 0.97 / 1.00 (seeds 0 / 1),
+no relabelling 0.65 (seed 0), over 100 evaluation episodes.
+"""
+
+import contextlib
+import io
+
+from dher.config import PRESETS, TrainConfig
+from dher.train import Trainer
+
+
+def final_success(tmp_path, replay_strategy: str, seed: int = 0) -> float:
+    cfg = TrainConfig(**{**PRESETS["point"], "epochs": 20, "hidden": 64, "replay_strategy": replay_strategy,
+                         "seed": seed, "progress": False, "tensorboard": False, "torch_threads": 1})
+    trainer = Trainer(cfg, tmp_path / replay_strategy)
+    with contextlib.redirect_stdout(io.StringIO()):
+        trainer.train()
+    success, _ = trainer.evaluate(100)
+    trainer.close()
+    return success
+
+
+def test_her_solves_point_env_and_beats_no_relabelling(tmp_path):
+    her = final_success(tmp_path, "future")
+    plain = final_success(tmp_path, "none")
+    assert her >= 0.9, her
+    assert plain <= her - 0.2, (her, plain)
