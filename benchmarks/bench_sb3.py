@@ -24,13 +24,13 @@ import numpy as np
 import torch
 
 
-def bench_dher(env_id: str, cycles: int, warmup: int, seed: int) -> dict:
+def bench_dher(env_id: str, cycles: int, warmup: int, seed: int, precision: str = "fp32") -> dict:
     from dher.config import TrainConfig
     from dher.train import Trainer
 
     cfg = TrainConfig(env_id=env_id, n_workers=1, rollouts_per_worker=2, n_batches=40, batch_size=256,
                       seed=seed, progress=False, tensorboard=False, torch_threads=torch.get_num_threads(),
-                      run_dir="/tmp/dher-bench")
+                      run_dir="/tmp/dher-bench", precision=precision)
     tr = Trainer(cfg)
     for _ in range(warmup):
         tr.collect()
@@ -85,22 +85,28 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2, help="torch threads for both libraries")
+    p.add_argument("--bf16", action="store_true", help="also time dher with --precision bf16")
     p.add_argument("--json", help="also write the numbers to this file")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
-    d = bench_dher(args.env_id, args.cycles, args.warmup, args.seed)
-    s = bench_sb3(args.env_id, args.cycles, args.warmup, args.seed)
-    ratio = {k: d[k] / s[k] for k in ("env_steps_per_s", "updates_per_s")}
+    res = {"dher": bench_dher(args.env_id, args.cycles, args.warmup, args.seed),
+           "sb3": bench_sb3(args.env_id, args.cycles, args.warmup, args.seed)}
+    if args.bf16:
+        res["dher-bf16"] = bench_dher(args.env_id, args.cycles, args.warmup, args.seed, "bf16")
+    s = res["sb3"]
     print(f"{args.env_id}: {args.cycles} timed cycles (2 episodes + 40 updates of batch 256 each), "
           f"torch threads {args.threads}")
-    print(f"{'':8s} {'env steps/s':>12s} {'updates/s':>10s} {'wall s':>8s}")
-    for name, r in (("dher", d), ("sb3", s)):
-        print(f"{name:8s} {r['env_steps_per_s']:12.1f} {r['updates_per_s']:10.1f} {r['wall_s']:8.2f}")
-    print(f"{'ratio':8s} {ratio['env_steps_per_s']:11.2f}x {ratio['updates_per_s']:9.2f}x")
-    print(f"dher phases: collect {d['collect_ms_per_cycle']:.0f} ms/cycle, {d['ms_per_update']:.2f} ms/update")
+    print(f"{'':10s} {'env steps/s':>12s} {'updates/s':>10s} {'wall s':>8s} {'vs sb3':>7s}")
+    for name, r in res.items():
+        r["ratio_vs_sb3"] = r["env_steps_per_s"] / s["env_steps_per_s"]
+        print(f"{name:10s} {r['env_steps_per_s']:12.1f} {r['updates_per_s']:10.1f} {r['wall_s']:8.2f} "
+              f"{r['ratio_vs_sb3']:6.2f}x")
+    for name in [k for k in res if k.startswith("dher")]:
+        r = res[name]
+        print(f"{name} phases: collect {r['collect_ms_per_cycle']:.0f} ms/cycle, {r['ms_per_update']:.2f} ms/update")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"dher": d, "sb3": s, "ratio": ratio, "args": vars(args)}, fh, indent=2)
+            json.dump({**res, "args": vars(args)}, fh, indent=2)
 
 
 if __name__ == "__main__":

@@ -48,6 +48,8 @@ class TrainConfig:
     clip_obs: float = doc("raw observations and goals are clipped to +-clip_obs", 200.0)
     norm_clip: float = doc("normalised inputs are clipped to +-norm_clip", 5.0)
     clip_return: bool = doc("clip critic targets to [-1/(1-gamma), 0]", True)
+    precision: str = doc("network arithmetic: fp32, or bf16 (hidden layers in bfloat16, fp32 master weights "
+                         "and output layer; several times faster on CPUs with AMX)", "fp32")
     n_test_rollouts: int = doc("deterministic test episodes after each epoch", 10)
     torch_threads: int = doc("torch intra-op threads; 0 leaves torch's default", 2)
     run_dir: str = doc("where the run is written; empty means runs/<env>-s<seed>-<time>", "")
@@ -71,6 +73,8 @@ class TrainConfig:
             raise ValueError(f"random_eps must lie in [0, 1], got {self.random_eps}")
         if self.replay_k < 0:
             raise ValueError(f"replay_k must be >= 0, got {self.replay_k}")
+        if self.precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
         strategies = ("future", "final", "episode", "random", "none")
         if self.replay_strategy not in strategies:
             raise ValueError(f"replay_strategy must be one of {strategies}, got {self.replay_strategy!r}")

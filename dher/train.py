@@ -59,7 +59,7 @@ class Trainer:
         dcfg = DDPGConfig(
             hidden=cfg.hidden, layers=cfg.layers, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
             polyak=cfg.polyak, action_l2=cfg.action_l2, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip,
-            clip_return=cfg.clip_return,
+            clip_return=cfg.clip_return, precision=cfg.precision,
         )
         self.agent = DDPG(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg)
         self.epoch = 0

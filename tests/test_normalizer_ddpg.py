@@ -60,13 +60,13 @@ def toy_batch(b=8, od=3, gd=2, ad=2, reward=-1.0):
 def test_update_uses_clipped_target():
     agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9)
     with torch.no_grad():  # the target critic says +100 everywhere
-        last = agent.critic_target.net[-1]
+        last = agent.critic_target.mlp.net[-1]
         last.weight.zero_()
         last.bias.fill_(100.0)
     m = agent.update(toy_batch(reward=-1.0))
     assert m["target_mean"] == pytest.approx(0.0)  # -1 + 0.9 * 100 clipped to 0
     with torch.no_grad():
-        agent.critic_target.net[-1].bias.fill_(-1000.0)
+        agent.critic_target.mlp.net[-1].bias.fill_(-1000.0)
     m = agent.update(toy_batch(reward=-1.0))
     assert m["target_mean"] == pytest.approx(-10.0)  # clipped to -1/(1-0.9)
 

@@ -23,38 +23,60 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from ..normalizer import Normalizer
 
 
-def mlp(inp: int, out: int, hidden: int, layers: int) -> nn.Sequential:
-    mods: list[nn.Module] = []
-    d = inp
-    for _ in range(layers):
-        mods += [nn.Linear(d, hidden), nn.ReLU()]
-        d = hidden
-    mods.append(nn.Linear(d, out))
-    return nn.Sequential(*mods)
+class MLP(nn.Module):
+    """ReLU MLP.  With ``bf16`` the hidden layers run in bfloat16 (weights cast from the fp32
+    master copy at each call, so the optimiser still updates fp32 weights) and the output layer
+    runs in fp32, so Q values keep fp32 resolution.  On CPUs with AMX / AVX512-BF16 this makes
+    a 256-wide layer 2-7x cheaper; elsewhere it may be slower.
+    """
+
+    def __init__(self, inp: int, out: int, hidden: int, layers: int, bf16: bool = False):
+        super().__init__()
+        mods: list[nn.Module] = []
+        d = inp
+        for _ in range(layers):
+            mods += [nn.Linear(d, hidden), nn.ReLU()]
+            d = hidden
+        mods.append(nn.Linear(d, out))
+        self.net = nn.Sequential(*mods)
+        self.bf16 = bf16
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.bf16:
+            return self.net(x)
+        *hidden, last = self.net
+        h = x.to(torch.bfloat16)
+        for m in hidden:
+            if isinstance(m, nn.Linear):
+                h = F.linear(h, m.weight.to(torch.bfloat16), m.bias.to(torch.bfloat16))
+            else:
+                h = m(h)
+        return last(h.float())
 
 
 class Actor(nn.Module):
-    def __init__(self, inp: int, act_dim: int, hidden: int, layers: int, max_u: float):
+    def __init__(self, inp: int, act_dim: int, hidden: int, layers: int, max_u: float, bf16: bool = False):
         super().__init__()
-        self.net = mlp(inp, act_dim, hidden, layers)
+        self.mlp = MLP(inp, act_dim, hidden, layers, bf16)
         self.max_u = max_u
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.max_u * torch.tanh(self.net(x))
+        return self.max_u * torch.tanh(self.mlp(x))
 
 
 class Critic(nn.Module):
-    def __init__(self, inp: int, act_dim: int, hidden: int, layers: int, max_u: float):
+    def __init__(self, inp: int, act_dim: int, hidden: int, layers: int, max_u: float, bf16: bool = False):
         super().__init__()
-        self.net = mlp(inp + act_dim, 1, hidden, layers)
+        self.mlp = MLP(inp + act_dim, 1, hidden, layers, bf16)
         self.max_u = max_u
 
     def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([x, a / self.max_u], dim=-1)).squeeze(-1)
+        return self.mlp(torch.cat([x, a / self.max_u], dim=-1)).squeeze(-1)
 
 
 @dataclass
@@ -71,6 +93,7 @@ class DDPGConfig:
     norm_clip: float = 5.0
     norm_eps: float = 0.01
     clip_return: bool = True
+    precision: str = "fp32"  # or "bf16": hidden layers in bfloat16, see MLP
 
 
 def ddpg_target(
@@ -99,13 +122,16 @@ class DDPG:
         self.obs_dim, self.goal_dim, self.act_dim = obs_dim, goal_dim, act_dim
         self.max_u, self.gamma = max_u, gamma
         self.clip_return = 1.0 / (1.0 - gamma) if cfg.clip_return else None
-        inp = obs_dim + goal_dim
-        self.actor = Actor(inp, act_dim, cfg.hidden, cfg.layers, max_u)
-        self.critic = Critic(inp, act_dim, cfg.hidden, cfg.layers, max_u)
+        if cfg.precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be fp32 or bf16, got {cfg.precision!r}")
+        inp, bf16 = obs_dim + goal_dim, cfg.precision == "bf16"
+        self.actor = Actor(inp, act_dim, cfg.hidden, cfg.layers, max_u, bf16)
+        self.critic = Critic(inp, act_dim, cfg.hidden, cfg.layers, max_u, bf16)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
+        # fused Adam: the same update rule in one kernel per step (about 2x cheaper here)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, fused=True)
         self.o_norm = Normalizer(obs_dim, cfg.norm_eps, cfg.norm_clip)
         self.g_norm = Normalizer(goal_dim, cfg.norm_eps, cfg.norm_clip)
         self._sync_norm()
@@ -205,7 +231,12 @@ class DDPG:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            sd = state[name]
+            # checkpoints written before the networks were wrapped in MLP named them net.*
+            sd = {("mlp." + k if k.startswith("net.") else k): v for k, v in sd.items()}
+            getattr(self, name).load_state_dict(sd)
+        for name in ("actor_opt", "critic_opt"):
             getattr(self, name).load_state_dict(state[name])
         self.o_norm.load_state_dict(state["o_norm"])
         self.g_norm.load_state_dict(state["g_norm"])
