@@ -37,6 +37,14 @@ class TrainConfig:
     replay_k: float = doc("relabel ratio k: a share 1 - 1/(1+k) of each batch is relabelled", 4.0)
     gamma: float = doc("discount; 0 means 1 - 1/T (0.98 Fetch, 0.99 Hand)", 0.0)
     max_episode_steps: int = doc("episode length T; 0 means the env's own time limit", 0)
+    correction: str = doc("hindsight-bias correction: her, archer, filtered, bher, decayed", "her")
+    archer_lambda_real: float = doc("ARCHER: factor on real rows' rewards", 2.0)
+    archer_lambda_hindsight: float = doc("ARCHER: factor on hindsight rows' rewards (numerically greater)", 1.0)
+    filtered_max_rounds: int = doc("Filtered-HER: resampling rounds before a rejected row keeps its own goal", 10)
+    bher_clip: float = doc("BHER: upper clip of the likelihood-ratio weight", 1.0)
+    dh_c: float = doc("Decayed-HER: upper clip c of m(e) (paper: 0.99)", 0.99)
+    dh_sigma: float = doc("Decayed-HER: std of the policy density, in units of max_u", 0.2)
+    dh_segment: str = doc("Decayed-HER: steps of m(e): to_goal (t .. goal step - 1) or step (t only)", "to_goal")
     hidden: int = doc("hidden units per layer", 256)
     layers: int = doc("hidden layers", 3)
     lr_actor: float = doc("actor learning rate (Adam)", 1e-3)
@@ -75,9 +83,20 @@ class TrainConfig:
             raise ValueError(f"replay_k must be >= 0, got {self.replay_k}")
         if self.precision not in ("fp32", "bf16"):
             raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
+        self.correction_config().validate()
         strategies = ("future", "final", "episode", "random", "none")
         if self.replay_strategy not in strategies:
             raise ValueError(f"replay_strategy must be one of {strategies}, got {self.replay_strategy!r}")
+
+
+    def correction_config(self):
+        from .corrections import CorrectionConfig
+
+        return CorrectionConfig(
+            name=self.correction, archer_lambda_real=self.archer_lambda_real,
+            archer_lambda_hindsight=self.archer_lambda_hindsight, filtered_max_rounds=self.filtered_max_rounds,
+            bher_clip=self.bher_clip, dh_c=self.dh_c, dh_sigma=self.dh_sigma, dh_segment=self.dh_segment,
+        )
 
 
 #: Named settings; ``paper`` is the dataclass default, ``demo`` learns FetchReach in minutes.

@@ -62,6 +62,11 @@ class Batch:
     def select(self, rows: np.ndarray) -> "Batch":
         return Batch(**{k: v[rows] for k, v in self.__dict__.items()})
 
+    def replace_rows(self, rows: np.ndarray, other: "Batch") -> None:
+        """Overwrite ``rows`` (in place) with the rows of ``other``, in order."""
+        for k, v in self.__dict__.items():
+            v[rows] = getattr(other, k)
+
 
 def sample_transitions(
     buffer: EpisodeBuffer, batch_size: int, rng: np.random.Generator, episodes: np.ndarray | None = None

@@ -30,7 +30,7 @@ from .config import TrainConfig
 from .envs import GoalEnvSpec, make_env
 from .her import HindsightSampler
 from .rollout import explore, run_episodes
-from . import runio
+from . import corrections, runio
 
 
 def default_run_dir(cfg: TrainConfig) -> Path:
@@ -56,10 +56,14 @@ class Trainer:
         self.buffer = EpisodeBuffer(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim)
         strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
         self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
+        self.ccfg = cfg.correction_config()
+        reward_scale = 1.0
+        if self.ccfg.name == "archer":
+            reward_scale = max(self.ccfg.archer_lambda_real, self.ccfg.archer_lambda_hindsight)
         dcfg = DDPGConfig(
             hidden=cfg.hidden, layers=cfg.layers, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
             polyak=cfg.polyak, action_l2=cfg.action_l2, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip,
-            clip_return=cfg.clip_return, precision=cfg.precision,
+            clip_return=cfg.clip_return, precision=cfg.precision, reward_scale=reward_scale,
         )
         self.agent = DDPG(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg)
         self.epoch = 0
@@ -87,12 +91,48 @@ class Trainer:
         self.counters["episodes"] += len(eps)
         return stats
 
+    def sample_batch(self, batch_size: int):
+        """A relabelled batch; Filtered-HER resamples rows whose goal was already achieved."""
+        batch = self.sampler.sample(self.buffer, batch_size, self.rng)
+        if self.ccfg.name != "filtered":
+            return batch
+        for _ in range(self.ccfg.filtered_max_rounds):
+            rows = np.flatnonzero(corrections.filtered_rejects(batch, self.spec.reward_fn))
+            if len(rows) == 0:
+                return batch
+            batch.replace_rows(rows, self.sampler.sample(self.buffer, len(rows), self.rng))
+        rows = np.flatnonzero(corrections.filtered_rejects(batch, self.spec.reward_fn))
+        if len(rows):  # still rejected: keep the row with its own goal
+            batch.g[rows] = batch.g_orig[rows]
+            batch.relabelled[rows] = False
+            batch.goal_index[rows] = -1
+            batch.goal_episode[rows] = batch.episode[rows]
+            batch.reward[rows] = self.spec.reward_fn(batch.next_ag[rows], batch.g[rows], None)
+        return batch
+
+    def corrected_update(self, batch) -> dict:
+        """Apply the configured correction to a batch and update the agent."""
+        cc, stats = self.ccfg, {}
+        weights = decay = None
+        if cc.name == "archer":
+            batch.reward = corrections.archer_rewards(batch.reward, batch.relabelled, cc.archer_lambda_real,
+                                                      cc.archer_lambda_hindsight)
+        elif cc.name in ("bher", "decayed"):
+            sq = corrections.segment_log_ratio(self.agent.actor, self.buffer, batch, cc.dh_segment,
+                                               self.agent.preprocess)
+            if cc.name == "bher":
+                weights = corrections.bher_weight(sq, batch.relabelled, cc.bher_clip)
+                stats = corrections.weight_stats("bher_w", weights, batch.relabelled, cc.bher_clip)
+            else:
+                decay = corrections.decay_factor(sq, batch.relabelled, cc.dh_sigma * self.spec.max_u, cc.dh_c)
+                stats = corrections.weight_stats("dh_m", decay, batch.relabelled, cc.dh_c)
+        return {**self.agent.update(batch, weights=weights, decay=decay), **stats}
+
     def train_cycle(self) -> list[dict]:
         bs = self.cfg.batch_size * self.cfg.n_workers
         metrics = []
         for _ in range(self.cfg.n_batches):
-            batch = self.sampler.sample(self.buffer, bs, self.rng)
-            metrics.append(self.agent.update(batch))
+            metrics.append(self.corrected_update(self.sample_batch(bs)))
         self.agent.update_target()
         self.counters["updates"] += self.cfg.n_batches
         return metrics
@@ -205,6 +245,8 @@ class Trainer:
                     "epoch_s": dt,
                     "wall_s": self.counters["wall_s"],
                 }
+                extra = sorted({k for m in metrics for k in m} - {"q_mean", "target_mean", "critic_loss", "actor_loss"})
+                row.update({k: float(np.mean([m[k] for m in metrics if k in m])) for k in extra})
                 self.history.append(row)
                 self.save()
                 runio.write_csv(self.run_dir / "progress.csv", self.history)

@@ -25,6 +25,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from ..corrections import decayed_target
 from ..normalizer import Normalizer
 
 
@@ -94,6 +95,7 @@ class DDPGConfig:
     norm_eps: float = 0.01
     clip_return: bool = True
     precision: str = "fp32"  # or "bf16": hidden layers in bfloat16, see MLP
+    reward_scale: float = 1.0  # largest |reward|; the target clip is -reward_scale / (1 - gamma)
 
 
 def ddpg_target(
@@ -121,7 +123,8 @@ class DDPG:
         self.cfg = cfg = cfg or DDPGConfig()
         self.obs_dim, self.goal_dim, self.act_dim = obs_dim, goal_dim, act_dim
         self.max_u, self.gamma = max_u, gamma
-        self.clip_return = 1.0 / (1.0 - gamma) if cfg.clip_return else None
+        self.clip_return = cfg.reward_scale / (1.0 - gamma) if cfg.clip_return else None
+        self.v_min = -cfg.reward_scale / (1.0 - gamma)  # value of never reaching the goal
         if cfg.precision not in ("fp32", "bf16"):
             raise ValueError(f"precision must be fp32 or bf16, got {cfg.precision!r}")
         inp, bf16 = obs_dim + goal_dim, cfg.precision == "bf16"
@@ -175,10 +178,11 @@ class DDPG:
         """Q'(s', g, mu'(s', g)) from the target networks."""
         return self.critic_target(next_x, self.actor_target(next_x))
 
-    def update(self, batch, weights: np.ndarray | None = None) -> dict[str, float]:
+    def update(self, batch, weights: np.ndarray | None = None, decay: np.ndarray | None = None) -> dict[str, float]:
         """One gradient step of critic and actor on a relabelled batch.
 
-        ``weights`` (optional, [B]) scale each row's critic loss (used by corrections).
+        ``weights`` (optional, [B]) scale each row's critic loss (BHER); ``decay`` (optional,
+        [B]) is Decayed-HER's m(e): the target becomes ``m * y + (1 - m) * v_min``.
         """
         x = self.preprocess(batch.obs, batch.g)
         x2 = self.preprocess(batch.next_obs, batch.g)
@@ -187,6 +191,8 @@ class DDPG:
         mask = torch.as_tensor(batch.mask, dtype=torch.float32)
         with torch.no_grad():
             y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip_return)
+            if decay is not None:
+                y = decayed_target(y, torch.as_tensor(decay, dtype=torch.float32), self.v_min)
 
         # actor loss through a frozen critic: gradients reach the actor only
         self.critic.requires_grad_(False)

@@ -1,0 +1,189 @@
+"""Hindsight-bias corrections (paper Table 1): pure functions on relabelled batches.
+
+Each correction changes how a relabelled sample enters the critic update:
+
+- ``her``: nothing (Andrychowicz et al. 2017).
+- ``archer`` (Lanka & Wu 2018): rewards of real rows are scaled by ``lambda_real`` and of
+  hindsight rows by ``lambda_hindsight``.  Decision: with the {-1, 0} rewards of these tasks,
+  "aggressive" hindsight rewards must be numerically greater (less negative) than real ones,
+  so the defaults scale real rewards by 2.0 and hindsight rewards by 1.0 (the two factors of
+  the public runs).  The target clip range widens to ``-max(lambda) / (1 - gamma)``.
+- ``filtered`` (Filtered-HER): a relabelled row whose hindsight goal was already achieved
+  before the action (``reward_fn(ag_t, g_h) == 0``) is rejected and resampled.
+- ``bher`` (Bai et al. 2021): the critic loss of a relabelled row is weighted by the
+  trajectory likelihood ratio ``w = exp(sum_i ||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2)``
+  clipped to ``[0, bher_clip]``.  The public code's extra bias term (``r_bias``) is not
+  implemented: its rule is not specified in the material this project has.
+- ``decayed`` (the paper, section 3.3): ``m(e) = min(exp(sum_i log pi(a_i|s_i,g_h) -
+  log pi(a_i|s_i,g_o)), c)`` and the target ``m * (r + gamma * eta(e'))``, see
+  :func:`decayed_target` for the sign convention.
+
+Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
+
+1. Sign.  The paper's target ``m (r + gamma eta)`` shrinks values toward 0, which with
+   {-1, 0} rewards is the *optimistic* end.  The formula is applied to the shifted reward
+   ``r + 1`` in {0, 1} and value ``eta + 1/(1-gamma)`` >= 0, where 0 is "never reaches the
+   goal".  Shifting back gives ``y_DH = m * y_HER + (1 - m) * (-1/(1-gamma))``: a convex
+   combination of HER's (clipped) target and the pessimistic value, so DH never raises a
+   target above HER's.  Rows that were not relabelled keep m = 1.
+2. Density.  pi(a|s,g) is the exploration Gaussian around the deterministic actor with
+   std ``sigma = dh_sigma * max_u`` (default 0.2, the exploration noise):
+   ``log pi(a_i|s_i,g_h) - log pi(a_i|s_i,g_o) = (||a_i - mu_o||^2 - ||a_i - mu_h||^2) / (2 sigma^2)``.
+   BHER's exponent is the unit-scale case ``2 sigma^2 = 1``.
+3. Segment (``dh_segment``): ``to_goal`` (default) sums over the steps i = t .. j-1 that led
+   from s_t to the state whose achieved goal became g_h (j = the goal's step); ``step`` uses
+   i = t alone.  A goal taken from another episode or from a step <= t (strategies
+   ``random``, ``episode``) uses i = t alone.
+4. eta(e') is the target critic at (s', g_h, mu'(s', g_h)), computed with the current networks
+   when the batch is used, inside the agent's update; m(e) uses the current actor at sample
+   time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .buffer import EpisodeBuffer
+from .her import Batch
+
+CORRECTIONS = ("her", "archer", "filtered", "bher", "decayed")
+SEGMENT_RULES = ("to_goal", "step")
+
+
+@dataclass
+class CorrectionConfig:
+    """Private parameters of each correction (paper Table 1 variants)."""
+
+    name: str = "her"
+    archer_lambda_real: float = 2.0
+    archer_lambda_hindsight: float = 1.0
+    filtered_max_rounds: int = 10
+    bher_clip: float = 1.0
+    dh_c: float = 0.99
+    dh_sigma: float = 0.2
+    dh_segment: str = "to_goal"
+
+    def validate(self) -> None:
+        if self.name not in CORRECTIONS:
+            raise ValueError(f"unknown correction {self.name!r}; choose from {CORRECTIONS}")
+        if self.dh_segment not in SEGMENT_RULES:
+            raise ValueError(f"dh_segment must be one of {SEGMENT_RULES}, got {self.dh_segment!r}")
+        if not 0.0 < self.dh_c <= 1.0:
+            raise ValueError(f"dh_c must lie in (0, 1], got {self.dh_c}")
+        if self.dh_sigma <= 0 or self.bher_clip <= 0:
+            raise ValueError("dh_sigma and bher_clip must be > 0")
+        if self.archer_lambda_real <= 0 or self.archer_lambda_hindsight <= 0:
+            raise ValueError("ARCHER's factors must be > 0")
+
+
+# --------------------------------------------------------------------------- ARCHER
+def archer_rewards(reward: np.ndarray, relabelled: np.ndarray, lambda_real: float, lambda_hindsight: float):
+    """Real rows' reward times lambda_real, hindsight rows' times lambda_hindsight."""
+    return np.where(relabelled, lambda_hindsight * reward, lambda_real * reward).astype(np.float32)
+
+
+# --------------------------------------------------------------------------- Filtered-HER
+def filtered_rejects(batch: Batch, reward_fn) -> np.ndarray:
+    """Relabelled rows whose hindsight goal is already achieved at s_t (before the action)."""
+    already = np.asarray(reward_fn(batch.ag, batch.g, None)) == 0.0
+    return batch.relabelled & already
+
+
+# --------------------------------------------------------------------------- segments
+def segments(batch: Batch, rule: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Flattened (row, episode, step) of every step i of every relabelled row's segment.
+
+    Only valid steps are listed (no padding); rows that were not relabelled have none.
+    """
+    rows = np.flatnonzero(batch.relabelled)
+    t = batch.t[rows]
+    same_ep = batch.goal_episode[rows] == batch.episode[rows]
+    j = batch.goal_index[rows]
+    if rule == "to_goal":
+        length = np.where(same_ep & (j > t), j - t, 1)
+    elif rule == "step":
+        length = np.ones_like(t)
+    else:
+        raise ValueError(f"unknown segment rule {rule!r}")
+    seg_row = np.repeat(rows, length)
+    starts = np.cumsum(length) - length
+    offset = np.arange(length.sum()) - np.repeat(starts, length)
+    step = np.repeat(t, length) + offset
+    return seg_row, batch.episode[seg_row], step
+
+
+def squared_distance_ratio_terms(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_ep, seg_step,
+                                 preprocess) -> np.ndarray:
+    """Per segment step: ``||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2`` (one batched pass)."""
+    obs = buffer.obs[seg_ep, seg_step]
+    act = torch.as_tensor(buffer.actions[seg_ep, seg_step])
+    g_h = batch.g[seg_row]
+    g_o = buffer.g[seg_ep, seg_step]
+    n = len(seg_row)
+    with torch.no_grad():
+        mu = actor(preprocess(np.concatenate([obs, obs]), np.concatenate([g_h, g_o])))
+        d_h = (act - mu[:n]).pow(2).sum(-1)
+        d_o = (act - mu[n:]).pow(2).sum(-1)
+    return (d_o - d_h).numpy().astype(np.float64)
+
+
+def segment_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess) -> np.ndarray:
+    """``sum_i ||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2`` per row (0 if not relabelled)."""
+    seg_row, seg_ep, seg_step = segments(batch, rule)
+    out = np.zeros(len(batch), np.float64)
+    if len(seg_row):
+        terms = squared_distance_ratio_terms(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess)
+        np.add.at(out, seg_row, terms)
+    return out
+
+
+def segment_log_ratio_naive(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess) -> np.ndarray:
+    """Reference implementation, one row at a time; used to test :func:`segment_log_ratio`."""
+    out = np.zeros(len(batch), np.float64)
+    for r in range(len(batch)):
+        if not batch.relabelled[r]:
+            continue
+        e, t, j = batch.episode[r], batch.t[r], batch.goal_index[r]
+        same = batch.goal_episode[r] == e
+        stop = j if (rule == "to_goal" and same and j > t) else t + 1
+        total = 0.0
+        for i in range(t, stop):
+            a = torch.as_tensor(buffer.actions[e, i])
+            with torch.no_grad():
+                mu_h = actor(preprocess(buffer.obs[e, i][None], batch.g[r][None]))[0]
+                mu_o = actor(preprocess(buffer.obs[e, i][None], buffer.g[e, i][None]))[0]
+            total += float((a - mu_o).pow(2).sum() - (a - mu_h).pow(2).sum())
+        out[r] = total
+    return out
+
+
+# --------------------------------------------------------------------------- BHER and DH
+def bher_weight(sq_ratio: np.ndarray, relabelled: np.ndarray, clip: float) -> np.ndarray:
+    """Unit-scale likelihood ratio ``exp(sq_ratio)`` clipped to [0, clip]; 1 for real rows."""
+    w = np.exp(np.minimum(sq_ratio, np.log(clip)))
+    return np.where(relabelled, w, 1.0).astype(np.float32)
+
+
+def decay_factor(sq_ratio: np.ndarray, relabelled: np.ndarray, sigma: float, c: float) -> np.ndarray:
+    """m(e) = min(exp(sq_ratio / (2 sigma^2)), c) for relabelled rows; 1 for real rows."""
+    log_m = np.minimum(sq_ratio / (2.0 * sigma**2), np.log(c))
+    return np.where(relabelled, np.exp(log_m), 1.0).astype(np.float32)
+
+
+def decayed_target(y_her: torch.Tensor, m: torch.Tensor, v_min: float) -> torch.Tensor:
+    """``m * y_HER + (1 - m) * v_min``: the paper's ``m (r + gamma eta)`` on rewards shifted to
+    {0, 1} and values shifted by ``-v_min = 1/(1-gamma)``, shifted back."""
+    return m * y_her + (1.0 - m) * v_min
+
+
+def weight_stats(name: str, w: np.ndarray, relabelled: np.ndarray, c: float) -> dict[str, float]:
+    """Distribution of a correction's per-row factor over the relabelled rows."""
+    x = w[relabelled]
+    if len(x) == 0:
+        return {}
+    stats = {f"{name}_mean": float(x.mean()), f"{name}_below_1e-3": float((x < 1e-3).mean())}
+    stats[f"{name}_at_clip"] = float((x >= c * (1 - 1e-6)).mean())
+    return stats
