@@ -1,0 +1,165 @@
+"""Each correction on hand-made inputs with hand-computed answers."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dher import corrections as C
+from dher.agents import DDPG
+from dher.buffer import EpisodeBuffer, Episodes
+from dher.config import TrainConfig
+from dher.her import Batch, HindsightSampler
+from dher.train import Trainer
+from tests.test_normalizer_ddpg import toy_batch
+
+
+def line_buffer(g_o: float = 2.5) -> EpisodeBuffer:
+    """One 3-step episode on a line: s = ag = 0, 1, 2, 3; a = 1, 1, 1; desired goal g_o."""
+    buf = EpisodeBuffer(capacity=3, horizon=3, obs_dim=1, goal_dim=1, act_dim=1)
+    s = np.arange(4, dtype=np.float32).reshape(1, 4, 1)
+    buf.add(Episodes(obs=s, ag=s.copy(), g=np.full((1, 3, 1), g_o, np.float32), actions=np.ones((1, 3, 1), np.float32),
+                     terminated=np.zeros((1, 3), bool), truncated=np.zeros((1, 3), bool), lengths=np.array([3])))
+    return buf
+
+
+def rows(buf: EpisodeBuffer, t, j, relabelled=None) -> Batch:
+    t, j = np.asarray(t), np.asarray(j)
+    rel = np.ones(len(t), bool) if relabelled is None else np.asarray(relabelled)
+    ep = np.zeros(len(t), np.int64)
+    g = np.where(rel[:, None], buf.ag[ep, np.maximum(j, 0)], buf.g[ep, t])
+    return Batch(obs=buf.obs[ep, t], ag=buf.ag[ep, t], g=g, g_orig=buf.g[ep, t], actions=buf.actions[ep, t],
+                 next_obs=buf.obs[ep, t + 1], next_ag=buf.ag[ep, t + 1], reward=np.full(len(t), -1.0, np.float32),
+                 mask=np.ones(len(t), np.float32), episode=ep, t=t, goal_index=np.where(rel, j, -1),
+                 goal_episode=ep, relabelled=rel)
+
+
+def line_actor(x):  # mu(s, g) = g - s on inputs [s, g]
+    return x[:, 1:2] - x[:, 0:1]
+
+
+def identity_pre(o, g):
+    return torch.cat([torch.as_tensor(o, dtype=torch.float32), torch.as_tensor(g, dtype=torch.float32)], -1)
+
+
+def test_segments_to_goal_and_step():
+    buf = line_buffer()
+    b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
+    r, e, s = C.segments(b, "to_goal")
+    assert r.tolist() == [0, 0, 1, 1] and s.tolist() == [1, 2, 0, 1] and e.tolist() == [0, 0, 0, 0]
+    r, e, s = C.segments(b, "step")
+    assert r.tolist() == [0, 1] and s.tolist() == [1, 0]
+
+
+def test_m_and_decayed_target_on_three_step_example():
+    buf = line_buffer(g_o=2.5)
+    # row 0: t = 1, g_h = ag[3] = 3; steps 1, 2: mu_o = 2.5 - s = (1.5, 0.5), mu_h = 3 - s = (2, 1)
+    #   ||a - mu_o||^2 = 0.25 + 0.25 = 0.5, ||a - mu_h||^2 = 1 + 0 = 1 -> sum = -0.5
+    # row 1: t = 0, g_h = ag[2] = 2; steps 0, 1: mu_o = (2.5, 1.5), mu_h = (2, 1)
+    #   ||a - mu_o||^2 = 2.25 + 0.25 = 2.5, ||a - mu_h||^2 = 1 + 0 = 1 -> sum = 1.5
+    b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
+    sq = C.segment_log_ratio(line_actor, buf, b, "to_goal", identity_pre)
+    np.testing.assert_allclose(sq, [-0.5, 1.5, 0.0])
+    # sigma = 0.5 -> 2 sigma^2 = 0.5: log m = -1 and 3; m = e^-1 and min(e^3, 0.99); real row: 1
+    m = C.decay_factor(sq, b.relabelled, sigma=0.5, c=0.99)
+    np.testing.assert_allclose(m, [math.exp(-1), 0.99, 1.0], rtol=1e-6)
+    # gamma 0.9: v_min = -10; y_HER = -3.7 -> y_DH = e^-1 * -3.7 + (1 - e^-1) * -10 = -7.682363
+    y = C.decayed_target(torch.full((3,), -3.7), torch.as_tensor(m), v_min=-10.0)
+    np.testing.assert_allclose(y.numpy(), [-7.682363, 0.99 * -3.7 + 0.01 * -10.0, -3.7], rtol=1e-5)
+
+
+def test_bher_weight_by_hand():
+    w = C.bher_weight(np.array([-1.0, 0.5, 3.0]), np.array([True, True, False]), clip=1.0)
+    np.testing.assert_allclose(w, [math.exp(-1.0), 1.0, 1.0], rtol=1e-6)
+    w = C.bher_weight(np.array([0.5]), np.array([True]), clip=5.0)
+    np.testing.assert_allclose(w, [math.exp(0.5)], rtol=1e-6)
+
+
+def test_archer_scales():
+    r = C.archer_rewards(np.array([-1.0, 0.0, -1.0, 0.0]), np.array([True, True, False, False]), 2.0, 1.0)
+    np.testing.assert_array_equal(r, [-1.0, 0.0, -2.0, 0.0])
+
+
+def test_archer_widens_clip_range():
+    t = Trainer(TrainConfig(env_id="dher/PointGoal-v0", correction="archer", n_workers=1, progress=False,
+                            tensorboard=False))
+    assert t.agent.clip_return == pytest.approx(2.0 / (1 - t.gamma))
+
+
+def test_filtered_rejects_goals_achieved_before_the_action():
+    buf = line_buffer()
+    # row 0: g_h = ag[1] = 1 and ag_t for t = 1 is 1: already achieved -> reject
+    # row 1: g_h = ag[2] = 2, ag_0 = 0: keep; row 2: not relabelled, keep
+    b = rows(buf, t=[1, 0, 1], j=[1, 2, 2], relabelled=[True, True, False])
+    b.g[2] = b.ag[2]  # a real row whose own goal is achieved is never rejected
+
+    def reward_fn(a, g, info=None):
+        return -(np.abs(a - g).sum(-1) > 0.5).astype(np.float32)
+
+    assert C.filtered_rejects(b, reward_fn).tolist() == [True, False, False]
+
+
+def test_filtered_trainer_falls_back_to_own_goal():
+    """Episodes where nothing moves: every hindsight goal is already achieved, so all rows end up
+    with their own goal after the resampling rounds."""
+    t = Trainer(TrainConfig(env_id="dher/PointGoal-v0", correction="filtered", n_workers=1, progress=False,
+                            tensorboard=False, filtered_max_rounds=3))
+    s = np.zeros((4, 21, 4), np.float32)
+    t.buffer.add(Episodes(obs=s, ag=np.zeros((4, 21, 2), np.float32), g=np.ones((4, 20, 2), np.float32),
+                          actions=np.zeros((4, 20, 2), np.float32), terminated=np.zeros((4, 20), bool),
+                          truncated=np.zeros((4, 20), bool), lengths=np.full(4, 20)))
+    b = t.sample_batch(256)
+    assert not b.relabelled.any() and np.all(b.g == 1.0) and np.all(b.reward == -1.0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(y=st.floats(-50.0, 0.0), m=st.floats(1e-9, 0.99))
+def test_dh_target_never_above_her(y, m):
+    out = C.decayed_target(torch.tensor([y], dtype=torch.float64), torch.tensor([m], dtype=torch.float64), -50.0)
+    assert out.item() <= y + 1e-9
+    assert out.item() >= -50.0 - 1e-9
+
+
+def test_dh_in_agent_update_lowers_target():
+    agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9)
+    with torch.no_grad():  # target critic says -3 everywhere: y_HER = -1 + 0.9 * -3 = -3.7
+        agent.critic_target.mlp.net[-1].weight.zero_()
+        agent.critic_target.mlp.net[-1].bias.fill_(-3.0)
+    b = toy_batch(reward=-1.0)
+    m = agent.update(b, decay=np.full(len(b), math.exp(-1), np.float32))
+    assert m["target_mean"] == pytest.approx(-7.682363, rel=1e-5)
+    m = agent.update(b)
+    assert m["target_mean"] == pytest.approx(-3.7, rel=1e-5)
+
+
+def test_fast_log_ratio_equals_naive():
+    rng = np.random.default_rng(0)
+    t = Trainer(TrainConfig(env_id="dher/PointGoal-v0", n_workers=1, progress=False, tensorboard=False, hidden=32))
+    for _ in range(3):
+        t.collect()
+    for strategy in ("future", "final", "episode", "random"):
+        sampler = HindsightSampler(t.spec.reward_fn, strategy, k=4)
+        b = sampler.sample(t.buffer, 64, rng)
+        for rule in ("to_goal", "step"):
+            fast = C.segment_log_ratio(t.agent.actor, t.buffer, b, rule, t.agent.preprocess)
+            naive = C.segment_log_ratio_naive(t.agent.actor, t.buffer, b, rule, t.agent.preprocess)
+            np.testing.assert_allclose(fast, naive, rtol=1e-4, atol=1e-5)
+            assert np.all(fast[~b.relabelled] == 0)
+
+
+@pytest.mark.parametrize("correction", C.CORRECTIONS)
+def test_every_correction_trains_one_epoch(tmp_path, correction):
+    cfg = TrainConfig(env_id="dher/PointGoal-v0", correction=correction, epochs=1, n_cycles=2, n_workers=1,
+                      n_batches=5, batch_size=64, hidden=32, n_test_rollouts=2, progress=False, tensorboard=False,
+                      torch_threads=1)
+    t = Trainer(cfg, tmp_path / correction)
+    hist = t.train()
+    assert len(hist) == 1 and np.isfinite(hist[0]["critic_loss"])
+    if correction == "decayed":
+        assert 0.0 < hist[0]["dh_m_mean"] <= 0.99
+        assert 0.0 <= hist[0]["dh_m_at_clip"] <= 1.0 and 0.0 <= hist[0]["dh_m_below_1e-3"] <= 1.0
+    if correction == "bher":
+        assert 0.0 < hist[0]["bher_w_mean"] <= 1.0
