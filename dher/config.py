@@ -37,6 +37,7 @@ class TrainConfig:
     replay_k: float = doc("relabel ratio k: a share 1 - 1/(1+k) of each batch is relabelled", 4.0)
     gamma: float = doc("discount; 0 means 1 - 1/T (0.98 Fetch, 0.99 Hand)", 0.0)
     max_episode_steps: int = doc("episode length T; 0 means the env's own time limit", 0)
+    algo: str = doc("off-policy learner: ddpg (the reference HER) or td3", "ddpg")
     correction: str = doc("hindsight-bias correction: her, archer, filtered, bher, decayed", "her")
     archer_lambda_real: float = doc("ARCHER: factor on real rows' rewards", 2.0)
     archer_lambda_hindsight: float = doc("ARCHER: factor on hindsight rows' rewards (numerically greater)", 1.0)
@@ -83,6 +84,8 @@ class TrainConfig:
             raise ValueError(f"replay_k must be >= 0, got {self.replay_k}")
         if self.precision not in ("fp32", "bf16"):
             raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
+        if self.algo not in ("ddpg", "td3"):
+            raise ValueError(f"algo must be ddpg or td3, got {self.algo!r}")
         self.correction_config().validate()
         strategies = ("future", "final", "episode", "random", "none")
         if self.replay_strategy not in strategies:

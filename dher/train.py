@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .agents import DDPG, DDPGConfig
+from .agents import DDPG, TD3, DDPGConfig, TD3Config
 from .buffer import EpisodeBuffer
 from .config import TrainConfig
 from .envs import GoalEnvSpec, make_env
@@ -60,12 +60,13 @@ class Trainer:
         reward_scale = 1.0
         if self.ccfg.name == "archer":
             reward_scale = max(self.ccfg.archer_lambda_real, self.ccfg.archer_lambda_hindsight)
-        dcfg = DDPGConfig(
+        agent_cls, cfg_cls = (TD3, TD3Config) if cfg.algo == "td3" else (DDPG, DDPGConfig)
+        dcfg = cfg_cls(
             hidden=cfg.hidden, layers=cfg.layers, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
             polyak=cfg.polyak, action_l2=cfg.action_l2, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip,
             clip_return=cfg.clip_return, precision=cfg.precision, reward_scale=reward_scale,
         )
-        self.agent = DDPG(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg)
+        self.agent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg)
         self.epoch = 0
         self.counters = {"env_steps": 0, "episodes": 0, "updates": 0, "wall_s": 0.0}
         self.history: list[dict] = []

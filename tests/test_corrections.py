@@ -150,9 +150,10 @@ def test_fast_log_ratio_equals_naive():
             assert np.all(fast[~b.relabelled] == 0)
 
 
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
 @pytest.mark.parametrize("correction", C.CORRECTIONS)
-def test_every_correction_trains_one_epoch(tmp_path, correction):
-    cfg = TrainConfig(env_id="dher/PointGoal-v0", correction=correction, epochs=1, n_cycles=2, n_workers=1,
+def test_every_correction_trains_one_epoch(tmp_path, correction, algo):
+    cfg = TrainConfig(env_id="dher/PointGoal-v0", correction=correction, algo=algo, epochs=1, n_cycles=2, n_workers=1,
                       n_batches=5, batch_size=64, hidden=32, n_test_rollouts=2, progress=False, tensorboard=False,
                       torch_threads=1)
     t = Trainer(cfg, tmp_path / correction)

@@ -1,0 +1,88 @@
+"""Cost of each correction relative to plain HER, side by side in one run.
+
+For every correction, a trainer on FetchPush-v4 (1 worker: 2 episodes and 40 updates of batch
+256 per cycle) first runs ``--warmup`` cycles, then is timed over ``--cycles`` cycles, in a
+round-robin order repeated ``--rounds`` times so that machine noise hits all alike.  Printed:
+ms per cycle (collection + updates) and the ratio to HER's.  It also times Decayed-HER's
+m(e) per batch, batched over valid segment rows (the library's way) against the naive
+row-by-row computation, and checks that both give the same numbers.
+
+    .venv/bin/python benchmarks/bench_corrections.py --cycles 10 --rounds 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from dher import corrections as C
+from dher.config import TrainConfig
+from dher.train import Trainer
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env-id", default="FetchPush-v4")
+    p.add_argument("--cycles", type=int, default=10)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--warmup", type=int, default=5)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--precision", default="fp32")
+    p.add_argument("--corrections", default=",".join(C.CORRECTIONS) + ",decayed-step",
+                   help="comma-separated; decayed-step is Decayed-HER with --dh-segment step")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    names = args.corrections.split(",")
+    trainers = {}
+    for name in names:
+        correction, _, segment = name.partition("-")
+        cfg = TrainConfig(env_id=args.env_id, correction=correction, dh_segment="step" if segment else "to_goal",
+                          n_workers=1, seed=0, progress=False, tensorboard=False, torch_threads=args.threads,
+                          precision=args.precision)
+        trainers[name] = t = Trainer(cfg, "/tmp/dher-bench-corr")
+        for _ in range(args.warmup):
+            t.collect()
+            t.train_cycle()
+    times = {n: [] for n in names}
+    for _ in range(args.rounds):
+        for name, t in trainers.items():
+            a = time.perf_counter()
+            for _ in range(args.cycles):
+                t.collect()
+                t.train_cycle()
+            times[name].append((time.perf_counter() - a) / args.cycles)
+    base = float(np.median(times["her"])) if "her" in times else None
+    print(f"{args.env_id}, 1 worker, 2 episodes + 40 updates of batch 256 per cycle, precision {args.precision}, "
+          f"torch threads {args.threads}; median of {args.rounds} rounds x {args.cycles} cycles")
+    print(f"{'correction':12s} {'ms/cycle':>9s} {'vs her':>7s}")
+    for name in names:
+        med = float(np.median(times[name]))
+        ratio = f"{med / base:6.2f}x" if base else "   -"
+        print(f"{name:12s} {1e3 * med:9.1f} {ratio}")
+
+    # m(e) per batch: library (batched, valid rows only) against naive row by row
+    t = trainers.get("decayed") or next(iter(trainers.values()))
+    rng = np.random.default_rng(0)
+    batch = t.sampler.sample(t.buffer, 256, rng)
+    n_rows = len(C.segments(batch, "to_goal")[0])
+    a = time.perf_counter()
+    for _ in range(10):
+        fast = C.segment_log_ratio(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess)
+    fast_ms = (time.perf_counter() - a) / 10 * 1e3
+    a = time.perf_counter()
+    naive = C.segment_log_ratio_naive(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess)
+    naive_ms = (time.perf_counter() - a) * 1e3
+    a = time.perf_counter()
+    for _ in range(10):
+        t.agent.update(batch)
+    upd_ms = (time.perf_counter() - a) / 10 * 1e3
+    print(f"m(e) on one batch of 256 ({batch.relabelled.sum()} relabelled rows, {n_rows} segment steps): "
+          f"batched {fast_ms:.2f} ms, naive {naive_ms:.1f} ms, one DDPG update {upd_ms:.2f} ms; "
+          f"max |difference| {np.max(np.abs(fast - naive)):.2e}")
+
+
+if __name__ == "__main__":
+    main()

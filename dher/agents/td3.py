@@ -1,0 +1,100 @@
+"""TD3 (Fujimoto et al. 2018) in the reference HER's frame (paper section 3.2 and Figure 2 use TD3).
+
+Changes from :class:`~dher.agents.ddpg.DDPG`:
+
+- clipped double Q: two critics; the target uses ``min(Q1', Q2')``;
+- target policy smoothing: ``a' = clip(mu'(s') + clip(N(0, noise) , -noise_clip, noise_clip))``,
+  noise 0.2 and clip 0.5 in units of max_u;
+- delayed actor: the actor steps once every ``policy_delay`` (2) critic steps.
+
+Kept from the HER frame: normalisers, target clipping to [-1/(1-gamma), 0], the action L2
+penalty and Polyak averaging of all target nets once per cycle (``update_target``), where the
+TD3 paper averages after every actor step; corrections (weights, decay) apply to both critics.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..corrections import decayed_target
+from .ddpg import DDPG, Critic, DDPGConfig, ddpg_target
+
+
+@dataclass
+class TD3Config(DDPGConfig):
+    policy_noise: float = 0.2
+    noise_clip: float = 0.5
+    policy_delay: int = 2
+
+
+class TD3(DDPG):
+    def __init__(self, obs_dim, goal_dim, act_dim, max_u, gamma, cfg: TD3Config | None = None):
+        cfg = cfg or TD3Config()
+        super().__init__(obs_dim, goal_dim, act_dim, max_u, gamma, cfg)
+        self.critic2 = Critic(obs_dim + goal_dim, act_dim, cfg.hidden, cfg.layers, max_u, cfg.precision == "bf16")
+        self.critic2_target = copy.deepcopy(self.critic2).requires_grad_(False)
+        self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *self.critic2.parameters()],
+                                           lr=cfg.lr_critic, fused=True)
+        self.n_updates = 0
+
+    def target_q(self, next_x: torch.Tensor) -> torch.Tensor:
+        c: TD3Config = self.cfg  # type: ignore[assignment]
+        a = self.actor_target(next_x)
+        noise = (torch.randn_like(a) * c.policy_noise * self.max_u).clamp(-c.noise_clip * self.max_u,
+                                                                         c.noise_clip * self.max_u)
+        a = (a + noise).clamp(-self.max_u, self.max_u)
+        return torch.minimum(self.critic_target(next_x, a), self.critic2_target(next_x, a))
+
+    def update(self, batch, weights: np.ndarray | None = None, decay: np.ndarray | None = None) -> dict[str, float]:
+        x = self.preprocess(batch.obs, batch.g)
+        x2 = self.preprocess(batch.next_obs, batch.g)
+        a = torch.as_tensor(batch.actions, dtype=torch.float32)
+        r = torch.as_tensor(batch.reward, dtype=torch.float32)
+        mask = torch.as_tensor(batch.mask, dtype=torch.float32)
+        with torch.no_grad():
+            y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip_return)
+            if decay is not None:
+                y = decayed_target(y, torch.as_tensor(decay, dtype=torch.float32), self.v_min)
+        self.n_updates += 1
+        step_actor = self.n_updates % self.cfg.policy_delay == 0  # type: ignore[attr-defined]
+        actor_loss = torch.zeros(())
+        if step_actor:
+            self.critic.requires_grad_(False)
+            pi = self.actor(x)
+            actor_loss = -self.critic(x, pi).mean() + self.cfg.action_l2 * (pi / self.max_u).pow(2).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.critic.requires_grad_(True)
+        q1, q2 = self.critic(x, a), self.critic2(x, a)
+        err = (q1 - y).pow(2) + (q2 - y).pow(2)
+        if weights is not None:
+            err = err * torch.as_tensor(weights, dtype=torch.float32)
+        critic_loss = err.mean()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        if step_actor:
+            self.actor_opt.step()
+        self.critic_opt.step()
+        return {"critic_loss": float(critic_loss.detach()), "actor_loss": float(actor_loss.detach()),
+                "q_mean": float(q1.detach().mean()), "target_mean": float(y.mean())}
+
+    @torch.no_grad()
+    def update_target(self) -> None:
+        super().update_target()
+        p = self.cfg.polyak
+        for w, wt in zip(self.critic2.parameters(), self.critic2_target.parameters()):
+            wt.mul_(p).add_(w, alpha=1.0 - p)
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "critic2": self.critic2.state_dict(),
+                "critic2_target": self.critic2_target.state_dict(), "n_updates": self.n_updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.critic2.load_state_dict(state["critic2"])
+        self.critic2_target.load_state_dict(state["critic2_target"])
+        self.n_updates = int(state["n_updates"])

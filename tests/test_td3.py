@@ -1,0 +1,54 @@
+"""TD3: clipped double-Q target, target policy smoothing, delayed actor."""
+
+import numpy as np
+import pytest
+import torch
+
+from dher.agents import TD3, TD3Config
+from tests.test_normalizer_ddpg import toy_batch
+
+
+def constant(net, value):
+    with torch.no_grad():
+        net.mlp.net[-1].weight.zero_()
+        net.mlp.net[-1].bias.fill_(value)
+
+
+def test_target_uses_min_of_two_critics():
+    agent = TD3(3, 2, 2, max_u=1.0, gamma=0.9)
+    constant(agent.critic_target, -3.0)
+    constant(agent.critic2_target, -5.0)
+    m = agent.update(toy_batch(reward=-1.0))
+    assert m["target_mean"] == pytest.approx(-1.0 + 0.9 * -5.0)  # min(-3, -5) = -5
+
+
+def test_target_policy_smoothing_is_clipped():
+    agent = TD3(3, 2, 1, max_u=1.0, gamma=0.9, cfg=TD3Config(policy_noise=10.0, noise_clip=0.5))
+    agent.actor_target = lambda x: torch.full((len(x), 1), 0.9)  # noqa: E731
+    agent.critic_target = lambda x, a: a[:, 0]  # noqa: E731
+    agent.critic2_target = lambda x, a: a[:, 0] + 1.0  # noqa: E731
+    q = agent.target_q(torch.zeros(4000, 5)).numpy()
+    # a' = clip(0.9 + clip(noise, -0.5, 0.5), -1, 1) lies in [0.4, 1.0]; min of the critics is a'
+    assert q.min() == pytest.approx(0.4) and q.max() == pytest.approx(1.0)
+    assert np.isclose(q, 0.4).mean() > 0.4  # huge noise: most samples sit on the clip
+
+
+def test_actor_steps_every_second_update():
+    agent = TD3(3, 2, 2, max_u=1.0, gamma=0.9, cfg=TD3Config(policy_delay=2))
+    before = [p.clone() for p in agent.actor.parameters()]
+    agent.update(toy_batch())
+    assert all(torch.equal(p, q) for p, q in zip(agent.actor.parameters(), before))
+    agent.update(toy_batch())
+    assert not all(torch.equal(p, q) for p, q in zip(agent.actor.parameters(), before))
+
+
+def test_td3_state_roundtrip():
+    a = TD3(3, 2, 2, max_u=1.0, gamma=0.9)
+    a.update(toy_batch())
+    b = TD3(3, 2, 2, max_u=1.0, gamma=0.9)
+    b.load_state_dict(a.state_dict())
+    assert b.n_updates == 1
+    for p, q in zip(a.critic2.parameters(), b.critic2.parameters()):
+        assert torch.equal(p, q)
+    x = torch.randn(5, 5)
+    np.testing.assert_array_equal(a.actor(x).detach().numpy(), b.actor(x).detach().numpy())
