@@ -22,7 +22,8 @@ class Episodes:
     """A batch of E episodes padded to horizon T.
 
     Shapes: obs [E, T+1, O], ag [E, T+1, G], g [E, T, G], actions [E, T, A],
-    terminated [E, T], truncated [E, T], lengths [E] (transitions per episode, 1..T).
+    terminated [E, T], truncated [E, T], lengths [E] (transitions per episode, 1..T);
+    optional states [E, T+1, S]: flat simulator states, for the value-bias diagnostic.
     """
 
     obs: np.ndarray
@@ -32,6 +33,7 @@ class Episodes:
     terminated: np.ndarray
     truncated: np.ndarray
     lengths: np.ndarray
+    states: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.lengths)
@@ -47,9 +49,11 @@ class EpisodeBuffer:
         capacity: transitions to keep (default of the paper: 1e6).
         horizon: T, the maximum episode length.
         obs_dim, goal_dim, act_dim: sizes of the arrays.
+        state_dim: size of a flat simulator state to keep per step (0: none).
     """
 
-    def __init__(self, capacity: int, horizon: int, obs_dim: int, goal_dim: int, act_dim: int):
+    def __init__(self, capacity: int, horizon: int, obs_dim: int, goal_dim: int, act_dim: int,
+                 state_dim: int = 0):
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         if capacity < horizon:
@@ -64,6 +68,10 @@ class EpisodeBuffer:
         self.terminated = np.zeros((n, t), bool)
         self.truncated = np.zeros((n, t), bool)
         self.lengths = np.zeros(n, np.int64)
+        self.fields = FIELDS
+        if state_dim:
+            self.states = np.zeros((n, t + 1, state_dim), np.float64)
+            self.fields = (*FIELDS, "states")
         self.ptr = 0  # next slot to write
         self.size = 0  # episodes stored
         self.episodes_added = 0  # total ever added, for logging
@@ -83,7 +91,9 @@ class EpisodeBuffer:
         if lengths.min() < 1 or lengths.max() > self.horizon:
             raise ValueError(f"episode lengths must lie in [1, {self.horizon}]")
         idx = (self.ptr + np.arange(e)) % self.max_episodes
-        for name in FIELDS:
+        if "states" in self.fields and eps.states is None:
+            raise ValueError("this buffer keeps simulator states: the episodes must carry them")
+        for name in self.fields:
             getattr(self, name)[idx] = getattr(eps, name)
         self.lengths[idx] = lengths
         self.ptr = int((self.ptr + e) % self.max_episodes)
@@ -94,12 +104,12 @@ class EpisodeBuffer:
     def episodes(self, idx: np.ndarray | None = None) -> Episodes:
         """Copies of stored episodes (all of them by default)."""
         idx = np.arange(self.size) if idx is None else np.asarray(idx)
-        return Episodes(**{k: getattr(self, k)[idx].copy() for k in FIELDS}, lengths=self.lengths[idx].copy())
+        return Episodes(**{k: getattr(self, k)[idx].copy() for k in self.fields}, lengths=self.lengths[idx].copy())
 
     def state_dict(self) -> dict:
         """The filled part of the buffer, for checkpoints."""
         n = self.size
-        state = {k: getattr(self, k)[:n].copy() for k in FIELDS}
+        state = {k: getattr(self, k)[:n].copy() for k in self.fields}
         state.update(lengths=self.lengths[:n].copy(), ptr=self.ptr, size=n, episodes_added=self.episodes_added)
         return state
 
@@ -107,7 +117,7 @@ class EpisodeBuffer:
         n = int(state["size"])
         if n > self.max_episodes:
             raise ValueError(f"checkpoint holds {n} episodes, buffer capacity is {self.max_episodes}")
-        for k in (*FIELDS, "lengths"):
+        for k in (*self.fields, "lengths"):
             getattr(self, k)[:n] = state[k]
             getattr(self, k)[n:] = 0
         self.ptr, self.size = int(state["ptr"]), n

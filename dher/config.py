@@ -59,6 +59,8 @@ class TrainConfig:
     clip_return: bool = doc("clip critic targets to [-1/(1-gamma), 0]", True)
     precision: str = doc("network arithmetic: fp32, or bf16 (hidden layers in bfloat16, fp32 master weights "
                          "and output layer; several times faster on CPUs with AMX)", "fp32")
+    diagnostic_pairs: int = doc("value-bias diagnostic: (s, a, g) pairs per epoch whose Q is compared with a "
+                                "Monte-Carlo return from the restored simulator state (0: off; paper: 50)", 0)
     n_test_rollouts: int = doc("deterministic test episodes after each epoch", 10)
     torch_threads: int = doc("torch intra-op threads; 0 leaves torch's default", 2)
     run_dir: str = doc("where the run is written; empty means runs/<env>-s<seed>-<time>", "")
@@ -72,7 +74,7 @@ class TrainConfig:
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.n_batches < 0 or self.n_test_rollouts < 0:
+        if self.n_batches < 0 or self.n_test_rollouts < 0 or self.diagnostic_pairs < 0:
             raise ValueError("n_batches and n_test_rollouts must be >= 0")
         if not 0.0 <= self.gamma < 1.0:
             raise ValueError(f"gamma must lie in [0, 1), got {self.gamma}")

@@ -38,8 +38,13 @@ def run_episodes(
     policy: Callable[[np.ndarray, np.ndarray], np.ndarray],
     rng: np.random.Generator,
     dims: tuple[int, int, int],
+    state_ios: list | None = None,
 ) -> tuple[Episodes, RolloutStats]:
-    """One episode on each env; ``policy(obs[E, O], g[E, G]) -> actions[E, A]``."""
+    """One episode on each env; ``policy(obs[E, O], g[E, G]) -> actions[E, A]``.
+
+    With ``state_ios`` (one :class:`~dher.diagnostic.StateIO` per env) the simulator state of
+    every step is recorded too.
+    """
     e, (od, gd, ad) = len(envs), dims
     obs = np.zeros((e, horizon + 1, od), np.float32)
     ag = np.zeros((e, horizon + 1, gd), np.float32)
@@ -51,9 +56,12 @@ def run_episodes(
     success = np.zeros(e)
     returns = np.zeros(e)
     cur_g = np.zeros((e, gd), np.float32)
+    states = None if state_ios is None else np.zeros((e, horizon + 1, state_ios[0].size), np.float64)
     for i, env in enumerate(envs):
         o, _ = env.reset(seed=int(rng.integers(2**31 - 1)))
         obs[i, 0], ag[i, 0], cur_g[i] = o["observation"], o["achieved_goal"], o["desired_goal"]
+        if states is not None:
+            states[i, 0] = state_ios[i].get()
     alive = np.ones(e, bool)
     steps = 0
     for t in range(horizon):
@@ -68,6 +76,8 @@ def run_episodes(
             obs[i, t + 1], ag[i, t + 1] = o["observation"], o["achieved_goal"]
             cur_g[i] = o["desired_goal"]
             terminated[i, t], truncated[i, t] = term, trunc
+            if states is not None:
+                states[i, t + 1] = state_ios[i].get()
             returns[i] += r
             success[i] = float(info.get("is_success", 0.0))
             if term or trunc:
@@ -76,6 +86,8 @@ def run_episodes(
                 # pad the unused steps with the last state so that padded rows stay finite
                 obs[i, t + 2 :], ag[i, t + 2 :] = obs[i, t + 1], ag[i, t + 1]
                 g[i, t + 1 :] = g[i, t]
+                if states is not None:
+                    states[i, t + 2 :] = states[i, t + 1]
     truncated[np.arange(e), lengths - 1] |= ~terminated[np.arange(e), lengths - 1]
-    eps = Episodes(obs, ag, g, actions, terminated, truncated, lengths)
+    eps = Episodes(obs, ag, g, actions, terminated, truncated, lengths, states)
     return eps, RolloutStats(success=success, returns=returns, steps=steps)

@@ -26,6 +26,7 @@ import torch
 
 from .agents import DDPG, TD3, DDPGConfig, TD3Config
 from .buffer import EpisodeBuffer
+from .diagnostic import StateIO, value_bias
 from .config import TrainConfig
 from .envs import GoalEnvSpec, make_env
 from .her import HindsightSampler
@@ -53,7 +54,10 @@ class Trainer:
         ]
         self.spec: GoalEnvSpec = spec
         self.gamma = cfg.gamma or 1.0 - 1.0 / spec.horizon
-        self.buffer = EpisodeBuffer(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim)
+        self.state_ios = [StateIO(env) for env in self.envs] if cfg.diagnostic_pairs else None
+        self.state_io = self.state_ios[0] if self.state_ios else None
+        self.buffer = EpisodeBuffer(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
+                                    state_dim=self.state_io.size if self.state_io else 0)
         strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
         self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
         self.ccfg = cfg.correction_config()
@@ -82,7 +86,8 @@ class Trainer:
         return explore(self.agent.act(obs, g), self.spec.max_u, c.noise_eps, c.random_eps, self.rng)
 
     def collect(self):
-        eps, stats = run_episodes(self.envs, self.spec.horizon, self.explore_policy, self.rng, self.dims)
+        eps, stats = run_episodes(self.envs, self.spec.horizon, self.explore_policy, self.rng, self.dims,
+                                  self.state_ios)
         slots = self.buffer.add(eps)
         # reference HER: normalise with relabelled samples of the new episodes
         n = int(eps.lengths.sum())
@@ -225,6 +230,7 @@ class Trainer:
                     t_upd += time.perf_counter() - tb_
                     bar.update(1)
                 test_succ, test_ret = self.evaluate(c.n_test_rollouts) if c.n_test_rollouts else (float("nan"),) * 2
+                diag = value_bias(self, c.diagnostic_pairs, self.rng) if c.diagnostic_pairs else {}
                 self.epoch += 1
                 dt = time.perf_counter() - t0
                 self.counters["wall_s"] += dt
@@ -248,6 +254,7 @@ class Trainer:
                 }
                 extra = sorted({k for m in metrics for k in m} - {"q_mean", "target_mean", "critic_loss", "actor_loss"})
                 row.update({k: float(np.mean([m[k] for m in metrics if k in m])) for k in extra})
+                row.update(diag)
                 self.history.append(row)
                 self.save()
                 runio.write_csv(self.run_dir / "progress.csv", self.history)

@@ -1,0 +1,70 @@
+"""Value-bias diagnostic: Monte-Carlo returns against closed forms; exact state restore."""
+
+import numpy as np
+import pytest
+
+from dher.config import TrainConfig
+from dher.diagnostic import StateIO, mc_return
+from dher.envs import make_env
+from dher.rollout import run_episodes
+from dher.train import Trainer
+
+
+def still(o, g):
+    return np.zeros((len(o), 2), np.float32)
+
+
+def test_mc_return_closed_form_point_env():
+    env, spec = make_env("dher/PointGoal-v0", seed=0)
+    env.reset(seed=0)
+    io = StateIO(env)
+    gamma, horizon = 0.9, 20
+    state = np.array([0.5, 0.5, 0.0, 0.0, -0.5, -0.5])  # pos, vel, env goal
+    far, here = np.array([-0.5, -0.5]), np.array([0.5, 0.5])
+    # standing still far from the goal: -1 at every step
+    r = mc_return(io, state, np.zeros(2), far, still, spec.reward_fn, gamma, horizon)
+    assert r == pytest.approx(-(1 - gamma**horizon) / (1 - gamma))
+    # standing still on the goal: 0 at every step
+    assert mc_return(io, state, np.zeros(2), here, still, spec.reward_fn, gamma, horizon) == 0.0
+
+    # moving at full speed (0.2 per step) toward a goal 1.0 away along x (threshold 0.15)
+    def toward(o, g):
+        return np.sign(g - o[:, :2]).astype(np.float32) * (np.abs(g - o[:, :2]) > 1e-9)
+
+    goal = np.array([-0.5, 0.5])
+    # after k steps x = 0.5 - 0.2 k, first within 0.15 of -0.5 at k = 5:
+    # steps 1..4 give -1, then 0: return = -(1 + 0.9 + 0.81 + 0.729)
+    r = mc_return(io, state, np.array([-1.0, 0.0]), goal, toward, spec.reward_fn, gamma, horizon)
+    assert r == pytest.approx(-(1 + 0.9 + 0.81 + 0.729))
+
+
+@pytest.mark.parametrize("env_id", ["dher/PointGoal-v0", "FetchPush-v4", "HandManipulateEggRotate-v1", "parking-v0"])
+def test_restored_state_replays_the_stored_transition(env_id):
+    env, spec = make_env(env_id, seed=3)
+    io = StateIO(env)
+    rng = np.random.default_rng(0)
+    horizon = min(spec.horizon, 15)
+    eps, _ = run_episodes([env], horizon, lambda o, g: rng.uniform(-1, 1, (len(o), spec.act_dim)), rng,
+                          (spec.obs_dim, spec.goal_dim, spec.act_dim), [io])
+    for t in range(0, int(eps.lengths[0]) - 1, 4):
+        obs = io.set(eps.states[0, t])
+        np.testing.assert_allclose(obs["observation"], eps.obs[0, t], atol=1e-4)
+        nxt, *_ = io.step(eps.actions[0, t])
+        np.testing.assert_allclose(nxt["achieved_goal"], eps.ag[0, t + 1], atol=1e-3)
+
+
+def test_trainer_logs_diagnostic(tmp_path):
+    cfg = TrainConfig(env_id="dher/PointGoal-v0", epochs=1, n_cycles=2, n_workers=1, n_batches=5, hidden=32,
+                      diagnostic_pairs=6, progress=False, tensorboard=False, torch_threads=1)
+    hist = Trainer(cfg, tmp_path / "r").train()
+    row = hist[-1]
+    assert {"diag_q", "diag_return", "diag_gap"} <= set(row)
+    assert row["diag_gap"] == pytest.approx(row["diag_q"] - row["diag_return"])
+    assert -1 / (1 - 0.95) - 1e-6 <= row["diag_return"] <= 0.0
+
+
+def test_unsupported_env_for_diagnostic():
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="cannot restore"):
+        StateIO(gym.make("CartPole-v1"))
