@@ -192,7 +192,7 @@ def _check_vectorised(env_id: str, reward_fn: RewardFn, goals: np.ndarray, rng) 
     n = len(goals)
     first = rng.permutation(16) % n
     a = goals[first]
-    b = goals[(first + 1) % n]  # neighbouring, mostly distinct goals ...
+    b = goals[(first + n // 2) % n]  # goals from distant steps, mostly far apart ...
     b[-4:] = a[-4:]  # ... and some exact hits, so that both reward values appear
     try:
         batched = np.asarray(reward_fn(a, b, None))
@@ -256,8 +256,10 @@ def make_env(
 
     obs, _ = env.reset(seed=seed)
     goals = [obs["achieved_goal"], obs["desired_goal"]]
+    act_rng = np.random.default_rng(0 if seed is None else seed)
+    low, high = env.action_space.low, env.action_space.high
     for _ in range(8):
-        obs, *_ = env.step(env.action_space.sample())
+        obs, *_ = env.step(act_rng.uniform(low, high).astype(env.action_space.dtype))
         goals.append(obs["achieved_goal"])
     goal_arr = np.array(goals, dtype=np.float64)
     _check_vectorised(env_id, reward_fn, goal_arr, np.random.default_rng(0))

@@ -99,8 +99,9 @@ def test_upstream_pen_reward_is_not_vectorised():
     env, spec = make_env("HandManipulatePenRotate-v1", seed=0)
     o, _ = env.reset(seed=0)
     goals = [o["desired_goal"]]
+    rng = np.random.default_rng(0)
     for _ in range(8):
-        goals.append(env.step(env.action_space.sample())[0]["achieved_goal"])
+        goals.append(env.step(rng.uniform(-1, 1, 20).astype(np.float32))[0]["achieved_goal"])
     goals = np.array(goals, dtype=np.float64)
     with pytest.raises(GoalEnvError, match="not correctly vectorised|differs"):
         _check_vectorised("pen", _env_reward_fn(env.unwrapped), goals, np.random.default_rng(0))
