@@ -39,6 +39,12 @@ class TrainConfig:
     max_episode_steps: int = doc("episode length T; 0 means the env's own time limit", 0)
     algo: str = doc("off-policy learner: ddpg (the reference HER) or td3", "ddpg")
     correction: str = doc("hindsight-bias correction: her, archer, filtered, bher, decayed", "her")
+    selector: str = doc("goal selector: uniform, cher (curriculum by diversity and proximity), mep (episode "
+                        "priority by trajectory density)", "uniform")
+    cher_candidates: int = doc("CHER: candidate transitions per group", 128)
+    cher_keep: int = doc("CHER: transitions kept per group", 64)
+    cher_lambda0: float = doc("CHER: initial weight of the proximity term, grows as (1 + 1e-4)^updates", 1.0)
+    mep_temperature: float = doc("MEP: rank temperature", 1.0)
     archer_lambda_real: float = doc("ARCHER: factor on real rows' rewards", 2.0)
     archer_lambda_hindsight: float = doc("ARCHER: factor on hindsight rows' rewards (numerically greater)", 1.0)
     filtered_max_rounds: int = doc("Filtered-HER: resampling rounds before a rejected row keeps its own goal", 10)
@@ -86,6 +92,10 @@ class TrainConfig:
             raise ValueError(f"replay_k must be >= 0, got {self.replay_k}")
         if self.precision not in ("fp32", "bf16"):
             raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
+        if self.selector not in ("uniform", "cher", "mep"):
+            raise ValueError(f"selector must be uniform, cher or mep, got {self.selector!r}")
+        if not 0 < self.cher_keep <= self.cher_candidates:
+            raise ValueError("CHER needs 0 < cher_keep <= cher_candidates")
         if self.algo not in ("ddpg", "td3"):
             raise ValueError(f"algo must be ddpg or td3, got {self.algo!r}")
         self.correction_config().validate()

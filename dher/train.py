@@ -30,6 +30,7 @@ from .diagnostic import StateIO, value_bias
 from .config import TrainConfig
 from .envs import GoalEnvSpec, make_env
 from .her import HindsightSampler
+from .selectors import CHERSelector, MEPSelector
 from .rollout import explore, run_episodes
 from . import corrections, runio
 
@@ -60,6 +61,11 @@ class Trainer:
                                     state_dim=self.state_io.size if self.state_io else 0)
         strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
         self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
+        self.selector = None
+        if cfg.selector == "cher":
+            self.selector = CHERSelector(cfg.cher_candidates, cfg.cher_keep, cfg.cher_lambda0)
+        elif cfg.selector == "mep":
+            self.selector = MEPSelector(cfg.mep_temperature, seed=cfg.seed)
         self.ccfg = cfg.correction_config()
         reward_scale = 1.0
         if self.ccfg.name == "archer":
@@ -99,7 +105,10 @@ class Trainer:
 
     def sample_batch(self, batch_size: int):
         """A relabelled batch; Filtered-HER resamples rows whose goal was already achieved."""
-        batch = self.sampler.sample(self.buffer, batch_size, self.rng)
+        if self.selector is None:
+            batch = self.sampler.sample(self.buffer, batch_size, self.rng)
+        else:
+            batch = self.selector.sample(self.sampler, self.buffer, batch_size, self.rng)
         if self.ccfg.name != "filtered":
             return batch
         for _ in range(self.ccfg.filtered_max_rounds):
@@ -164,6 +173,7 @@ class Trainer:
             "rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
             "counters": dict(self.counters),
+            "selector": self.selector.state_dict() if self.selector else None,
             "history": list(self.history),
         }
 
@@ -174,6 +184,8 @@ class Trainer:
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
         self.counters = dict(state["counters"])
+        if self.selector is not None:
+            self.selector.load_state_dict(state["selector"])
         self.history = list(state["history"])
 
     @classmethod
@@ -221,6 +233,8 @@ class Trainer:
                 t_roll = t_upd = 0.0
                 steps0, upd0 = self.counters["env_steps"], self.counters["updates"]
                 train_succ, metrics = [], []
+                if isinstance(self.selector, MEPSelector):  # refit the trajectory density once per epoch
+                    self.selector.update(self.buffer, self.rng)
                 for _ in range(c.n_cycles):
                     ta = time.perf_counter()
                     train_succ += self.collect().success.tolist()

@@ -1,0 +1,145 @@
+"""Goal selectors: which replayed goals (CHER) or episodes (MEP) enter a batch (paper Table 1).
+
+Any selector combines with any correction, so the paper's CHER_DH and MEP_DH are
+``--selector cher --correction decayed`` and ``--selector mep --correction decayed``.
+
+- ``uniform``: the HER sampler as it is.
+- ``cher`` (Fang et al. 2019, curriculum-guided HER): candidates are drawn in groups of
+  ``cher_candidates`` (128) relabelled transitions; from each group ``cher_keep`` (64) are kept
+  by greedy maximisation of ``F(A) = sum_v max_{a in A} sim(v, a) - lambda * sum_{a in A} prox(a)``:
+  a facility-location diversity term on the symmetric 1-nearest-neighbour graph of the
+  candidates' goals, with similarity ``exp(-d^2 / mean(d)^2)`` on its edges and 1 on the
+  diagonal, minus ``lambda`` times the proximity ``||g_h - ag_t||``.  ``lambda`` grows as
+  ``lambda_0 * (1 + 1e-4)^updates``.  The greedy steps are vectorised over candidates.
+- ``mep`` (Zhao et al. 2019, maximum-entropy prioritisation): a 3-component Bayesian Gaussian
+  mixture is fitted to whole achieved-goal trajectories (refitted by :meth:`update`, once per
+  epoch, on at most ``mep_fit_max`` episodes); episodes are ranked by ``-log p`` (rarest last,
+  rank 1..N) and drawn with probability proportional to ``rank ** (1 / (temperature + 0.01))``.
+  Deviations, written down here: diagonal covariances (full ones on 150-dim trajectories are
+  costly and ill-conditioned with few episodes); priorities belong to buffer slots, so an
+  episode that overwrote a slot since the last fit carries the old slot's priority until the
+  next refit, and slots filled since then get the mean priority.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .buffer import EpisodeBuffer
+from .her import Batch
+
+SELECTORS = ("uniform", "cher", "mep")
+
+
+# --------------------------------------------------------------------------- CHER
+def one_nn_similarity(goals: np.ndarray) -> np.ndarray:
+    """Similarity on the symmetric 1-NN graph of ``goals``: exp(-d^2 / mean(d)^2) on edges, 1 on the diagonal."""
+    n = len(goals)
+    d = np.linalg.norm(goals[:, None, :] - goals[None, :, :], axis=-1)
+    off = d + np.diag(np.full(n, np.inf))
+    nn = off.argmin(axis=1)
+    adj = np.zeros((n, n), bool)
+    adj[np.arange(n), nn] = True
+    adj |= adj.T
+    edge_d = d[adj]
+    scale = float(np.mean(edge_d) ** 2) if len(edge_d) and np.mean(edge_d) > 0 else 1.0
+    sim = np.where(adj, np.exp(-np.square(d) / scale), 0.0)
+    np.fill_diagonal(sim, 1.0)
+    return sim
+
+
+def cher_select(goals: np.ndarray, proximity: np.ndarray, k: int, lam: float) -> np.ndarray:
+    """Indices of ``k`` goals chosen greedily for diversity minus ``lam`` * proximity."""
+    n = len(goals)
+    k = min(k, n)
+    sim = one_nn_similarity(goals)
+    cover = np.zeros(n)
+    chosen = np.zeros(n, bool)
+    order = []
+    for _ in range(k):
+        gain = np.maximum(cover[:, None], sim).sum(axis=0) - cover.sum() - lam * proximity
+        gain[chosen] = -np.inf
+        j = int(np.argmax(gain))
+        order.append(j)
+        chosen[j] = True
+        cover = np.maximum(cover, sim[:, j])
+    return np.array(order, np.int64)
+
+
+class CHERSelector:
+    def __init__(self, candidates: int = 128, keep: int = 64, lambda0: float = 1.0, growth: float = 1e-4):
+        if not 0 < keep <= candidates:
+            raise ValueError(f"CHER needs 0 < keep <= candidates, got {keep} and {candidates}")
+        self.candidates, self.keep, self.lambda0, self.growth = candidates, keep, lambda0, growth
+        self.steps = 0
+
+    @property
+    def lam(self) -> float:
+        return self.lambda0 * (1.0 + self.growth) ** self.steps
+
+    def sample(self, sampler, buffer: EpisodeBuffer, batch_size: int, rng: np.random.Generator) -> Batch:
+        groups = -(-batch_size // self.keep)
+        cand = sampler.sample(buffer, groups * self.candidates, rng)
+        prox = np.linalg.norm(cand.g - cand.ag, axis=-1)
+        rows = []
+        for i in range(groups):
+            lo = i * self.candidates
+            sel = cher_select(cand.g[lo:lo + self.candidates], prox[lo:lo + self.candidates], self.keep, self.lam)
+            rows.append(lo + sel)
+        self.steps += 1
+        return cand.select(np.concatenate(rows)[:batch_size])
+
+    def state_dict(self) -> dict:
+        return {"steps": self.steps}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.steps = int(state["steps"])
+
+
+# --------------------------------------------------------------------------- MEP
+def rank_probabilities(neg_log_p: np.ndarray, temperature: float) -> np.ndarray:
+    """p_i proportional to rank_i^(1/(temperature + 0.01)), rank 1 = most likely episode."""
+    ranks = np.empty(len(neg_log_p))
+    ranks[np.argsort(neg_log_p, kind="stable")] = np.arange(1, len(neg_log_p) + 1)
+    w = ranks ** (1.0 / (temperature + 0.01))
+    return w / w.sum()
+
+
+class MEPSelector:
+    def __init__(self, temperature: float = 1.0, components: int = 3, fit_max: int = 2000, seed: int = 0):
+        self.temperature, self.components, self.fit_max, self.seed = temperature, components, fit_max, seed
+        self.probs: np.ndarray | None = None
+
+    @staticmethod
+    def trajectories(buffer: EpisodeBuffer, idx: np.ndarray) -> np.ndarray:
+        return buffer.ag[idx].reshape(len(idx), -1).astype(np.float64)
+
+    def update(self, buffer: EpisodeBuffer, rng: np.random.Generator) -> None:
+        """Refit the density on stored achieved-goal trajectories and recompute priorities."""
+        from sklearn.mixture import BayesianGaussianMixture
+
+        n = buffer.size
+        if n < self.components + 1:
+            self.probs = None
+            return
+        fit_idx = rng.choice(n, size=min(n, self.fit_max), replace=False)
+        model = BayesianGaussianMixture(n_components=self.components, covariance_type="diag", max_iter=200,
+                                        random_state=self.seed, reg_covar=1e-6)
+        model.fit(self.trajectories(buffer, fit_idx))
+        neg_log_p = -model.score_samples(self.trajectories(buffer, np.arange(n)))
+        self.probs = rank_probabilities(neg_log_p, self.temperature)
+
+    def sample(self, sampler, buffer: EpisodeBuffer, batch_size: int, rng: np.random.Generator) -> Batch:
+        episodes = None
+        if self.probs is not None:
+            probs = self.probs
+            if len(probs) < buffer.size:  # episodes added since the last fit get the mean priority
+                probs = np.concatenate([probs, np.full(buffer.size - len(probs), 1.0 / len(probs))])
+            episodes = rng.choice(buffer.size, size=batch_size, p=probs[: buffer.size] / probs[: buffer.size].sum())
+        return sampler.sample(buffer, batch_size, rng, episodes=episodes)
+
+    def state_dict(self) -> dict:
+        return {"probs": self.probs}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.probs = state["probs"]

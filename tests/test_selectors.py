@@ -1,0 +1,99 @@
+"""Goal selectors: CHER's greedy choice by hand, MEP's ranking, and every combination trains."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dher import corrections as C
+from dher.buffer import EpisodeBuffer, Episodes
+from dher.config import TrainConfig
+from dher.selectors import MEPSelector, cher_select, one_nn_similarity, rank_probabilities
+from dher.train import Trainer
+
+LINE = np.array([[0.0], [1.0], [2.0], [10.0], [11.0], [12.0]])
+
+
+def test_one_nn_graph_similarity_by_hand():
+    sim = one_nn_similarity(LINE)
+    e = math.exp(-1.0)  # every 1-NN edge has length 1, so mean(d)^2 = 1
+    expected = np.eye(6)
+    for a, b in [(0, 1), (1, 2), (3, 4), (4, 5)]:
+        expected[a, b] = expected[b, a] = e
+    np.testing.assert_allclose(sim, expected)
+
+
+def test_cher_picks_diverse_without_proximity_and_near_with_it():
+    prox = LINE[:, 0] / 10.0
+    # lambda = 0: gains 1 + 2e^-1 for the middle points; after taking 1, point 11 still gains
+    # 1 + 2e^-1 while 0 and 2 gain only 1 - e^-1: the diverse pair {1, 11}
+    assert cher_select(LINE, prox, k=2, lam=0.0).tolist() == [1, 4]
+    # lambda = 2: 1 gains 1.736 - 0.2; then 0 gains 0.632 - 0, 2 gains 0.632 - 0.4, 11 gains 1.736 - 2.2
+    assert cher_select(LINE, prox, k=2, lam=2.0).tolist() == [1, 0]
+
+
+def greedy_loop(goals, prox, k, lam):
+    sim = one_nn_similarity(goals)
+    chosen = []
+    for _ in range(k):
+        best, best_gain = None, -np.inf
+        for j in range(len(goals)):
+            if j in chosen:
+                continue
+            f_with = sim[:, chosen + [j]].max(axis=1).sum() - lam * prox[chosen + [j]].sum()
+            f_without = (sim[:, chosen].max(axis=1).sum() if chosen else 0.0) - lam * prox[chosen].sum()
+            if f_with - f_without > best_gain + 1e-12:
+                best, best_gain = j, f_with - f_without
+        chosen.append(best)
+    return chosen
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_cher_vectorised_greedy_equals_loop(seed):
+    rng = np.random.default_rng(seed)
+    goals = rng.normal(size=(40, 3))
+    prox = rng.uniform(size=40)
+    assert cher_select(goals, prox, 12, 0.7).tolist() == greedy_loop(goals, prox, 12, 0.7)
+
+
+def test_rank_probabilities_by_hand():
+    # ranks of -log p = (3, 1, 2) are (3, 1, 2); temperature 0.99 -> exponent 1
+    np.testing.assert_allclose(rank_probabilities(np.array([3.0, 1.0, 2.0]), 0.99), [3 / 6, 1 / 6, 2 / 6])
+    # temperature 0 -> exponent 100: the rarest episode takes almost everything
+    assert rank_probabilities(np.array([3.0, 1.0, 2.0]), 0.0)[0] > 0.999
+
+
+def test_mep_prefers_the_rare_trajectory():
+    rng = np.random.default_rng(0)
+    n, horizon = 60, 5
+    base = np.linspace(0, 1, horizon + 1)[None, :, None] * np.ones((n, 1, 2))
+    ag = (base + 0.01 * rng.normal(size=base.shape)).astype(np.float32)
+    ag[7] = -ag[7] + 3.0  # one trajectory far from the others
+    buf = EpisodeBuffer(n * horizon, horizon, 2, 2, 2)
+    buf.add(Episodes(obs=ag.copy(), ag=ag, g=np.zeros((n, horizon, 2), np.float32),
+                     actions=np.zeros((n, horizon, 2), np.float32), terminated=np.zeros((n, horizon), bool),
+                     truncated=np.zeros((n, horizon), bool), lengths=np.full(n, horizon)))
+    mep = MEPSelector(temperature=1.0)
+    mep.update(buf, rng)
+    assert int(np.argmax(mep.probs)) == 7
+    assert mep.probs[7] == pytest.approx(n / (n * (n + 1) / 2) ** 1, rel=0.05)  # top rank n, exponent ~1
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+@pytest.mark.parametrize("selector", ["cher", "mep"])
+@pytest.mark.parametrize("correction", C.CORRECTIONS)
+def test_every_selector_correction_algo_trains_one_epoch(tmp_path, selector, correction, algo):
+    cfg = TrainConfig(env_id="dher/PointGoal-v0", selector=selector, correction=correction, algo=algo, epochs=2,
+                      n_cycles=1, n_workers=1, n_batches=3, batch_size=64, hidden=16, layers=2, n_test_rollouts=1,
+                      progress=False, tensorboard=False, torch_threads=1)
+    hist = Trainer(cfg, tmp_path / "r").train()
+    assert len(hist) == 2 and np.isfinite(hist[-1]["critic_loss"])
+
+
+def test_selector_state_survives_resume(tmp_path):
+    cfg = TrainConfig(env_id="dher/PointGoal-v0", selector="mep", epochs=2, n_cycles=2, n_workers=1, n_batches=2,
+                      batch_size=32, hidden=16, n_test_rollouts=1, progress=False, tensorboard=False)
+    t = Trainer(cfg, tmp_path / "r")
+    t.train()
+    r = Trainer.resume(tmp_path / "r")
+    np.testing.assert_array_equal(r.selector.probs, t.selector.probs)
