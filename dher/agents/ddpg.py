@@ -178,22 +178,26 @@ class DDPG:
         """Q'(s', g, mu'(s', g)) from the target networks."""
         return self.critic_target(next_x, self.actor_target(next_x))
 
+    @torch.no_grad()
+    def inputs_and_target(self, batch, decay: np.ndarray | None = None):
+        """Normalised (s, g), actions and the (clipped, possibly decayed) TD target of a batch."""
+        x = self.preprocess(batch.obs, batch.g)
+        x2 = self.preprocess(batch.next_obs, batch.g)
+        a = torch.as_tensor(batch.actions, dtype=torch.float32)
+        r = torch.as_tensor(batch.reward, dtype=torch.float32)
+        mask = torch.as_tensor(batch.mask, dtype=torch.float32)
+        y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip_return)
+        if decay is not None:
+            y = decayed_target(y, torch.as_tensor(decay, dtype=torch.float32), self.v_min)
+        return x, a, y
+
     def update(self, batch, weights: np.ndarray | None = None, decay: np.ndarray | None = None) -> dict[str, float]:
         """One gradient step of critic and actor on a relabelled batch.
 
         ``weights`` (optional, [B]) scale each row's critic loss (BHER); ``decay`` (optional,
         [B]) is Decayed-HER's m(e): the target becomes ``m * y + (1 - m) * v_min``.
         """
-        x = self.preprocess(batch.obs, batch.g)
-        x2 = self.preprocess(batch.next_obs, batch.g)
-        a = torch.as_tensor(batch.actions, dtype=torch.float32)
-        r = torch.as_tensor(batch.reward, dtype=torch.float32)
-        mask = torch.as_tensor(batch.mask, dtype=torch.float32)
-        with torch.no_grad():
-            y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip_return)
-            if decay is not None:
-                y = decayed_target(y, torch.as_tensor(decay, dtype=torch.float32), self.v_min)
-
+        x, a, y = self.inputs_and_target(batch, decay)
         # actor loss through a frozen critic: gradients reach the actor only
         self.critic.requires_grad_(False)
         pi = self.actor(x)

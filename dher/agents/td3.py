@@ -20,8 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..corrections import decayed_target
-from .ddpg import DDPG, Critic, DDPGConfig, ddpg_target
+from .ddpg import DDPG, Critic, DDPGConfig
 
 
 @dataclass
@@ -50,15 +49,7 @@ class TD3(DDPG):
         return torch.minimum(self.critic_target(next_x, a), self.critic2_target(next_x, a))
 
     def update(self, batch, weights: np.ndarray | None = None, decay: np.ndarray | None = None) -> dict[str, float]:
-        x = self.preprocess(batch.obs, batch.g)
-        x2 = self.preprocess(batch.next_obs, batch.g)
-        a = torch.as_tensor(batch.actions, dtype=torch.float32)
-        r = torch.as_tensor(batch.reward, dtype=torch.float32)
-        mask = torch.as_tensor(batch.mask, dtype=torch.float32)
-        with torch.no_grad():
-            y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip_return)
-            if decay is not None:
-                y = decayed_target(y, torch.as_tensor(decay, dtype=torch.float32), self.v_min)
+        x, a, y = self.inputs_and_target(batch, decay)
         self.n_updates += 1
         step_actor = self.n_updates % self.cfg.policy_delay == 0  # type: ignore[attr-defined]
         actor_loss = torch.zeros(())
