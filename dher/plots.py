@@ -1,7 +1,8 @@
 """Figures from run directories: ``python -m dher.plots figure2 RUN_TD3 RUN_TD3_DH --out FILE``
 (paper Figure 2: value estimate against Monte-Carlo return per epoch) and
 ``python -m dher.plots curves RUN... --out FILE`` (test success rate, median and quartiles over
-runs with the same label)."""
+runs with the same label) and ``python -m dher.plots table RUN... --out FILE`` (final success rate,
+mean and standard deviation over seeds, as markdown)."""
 
 from __future__ import annotations
 
@@ -70,13 +71,33 @@ def curves(runs: list[Path], out: Path, key: str = "test_success") -> None:
     plt.close(fig)
 
 
+def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 1) -> str:
+    """Markdown table of the final ``key`` (mean of the last ``last`` epochs) per label."""
+    groups: dict[str, list[float]] = defaultdict(list)
+    epochs: dict[str, list[int]] = defaultdict(list)
+    for run in runs:
+        rows = read_csv(run / "progress.csv")
+        groups[label_of(run)].append(float(np.mean([r[key] for r in rows[-last:]])))
+        epochs[label_of(run)].append(int(rows[-1]["epoch"]))
+    lines = [f"| variant | seeds | epochs | final {key} (mean +- std) | per seed |", "|---|---|---|---|---|"]
+    for label, vals in groups.items():
+        lines.append(f"| {label} | {len(vals)} | {min(epochs[label])} | {np.mean(vals):.3f} +- {np.std(vals):.3f} | "
+                     + ", ".join(f"{v:.2f}" for v in vals) + " |")
+    text = "\n".join(lines) + "\n"
+    out.write_text(text)
+    return text
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m dher.plots", description=__doc__)
-    p.add_argument("kind", choices=["figure2", "curves"])
+    p.add_argument("kind", choices=["figure2", "curves", "table"])
     p.add_argument("runs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args(argv)
-    (figure2 if a.kind == "figure2" else curves)(a.runs, a.out)
+    if a.kind == "table":
+        print(table(a.runs, a.out), end="")
+    else:
+        (figure2 if a.kind == "figure2" else curves)(a.runs, a.out)
     print(f"wrote {a.out}")
 
 

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Decayed-HER against HER, several seeds, two runs at a time (2 cores).
+# Usage: bash scripts/dh_vs_her.sh ENV_ID EPOCHS "SEEDS" [extra dher train flags...]
+#   bash scripts/dh_vs_her.sh FetchPush-v4 50 "0 1 2" --n-workers 1
+# Writes results/dh_vs_her/<env>/{curves.png,table.md,<variant>-s<seed>.csv}.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/install.sh
+env_id=$1 epochs=$2 seeds=$3
+shift 3
+name=${env_id//\//-}
+out=results/dh_vs_her/$name
+mkdir -p "$out"
+jobs=()
+for seed in $seeds; do for corr in her decayed; do jobs+=("$corr $seed"); done; done
+printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
+  corr=$0 seed=$1
+  run=runs/dh_vs_her-'"$name"'-$corr-s$seed
+  .venv/bin/dher train --env-id '"$env_id"' --correction $corr --seed $seed --epochs '"$epochs"' \
+    --torch-threads 1 --run-dir $run --progress false '"$*"' > $run.log 2>&1 || { echo "failed: $run"; exit 1; }
+  cp $run/progress.csv '"$out"'/$corr-s$seed.csv'
+runs=(runs/dh_vs_her-"$name"-*-s*/)
+.venv/bin/python -m dher.plots curves "${runs[@]}" --out "$out/curves.png"
+.venv/bin/python -m dher.plots table "${runs[@]}" --out "$out/table.md"
