@@ -1,0 +1,264 @@
+"""Offline dataset files: the D4RL HDF5 layout and Minari's per-episode layout (paper section
+4.2; Fu et al. 2020, D4RL; Farama's Minari).  Nothing is ever downloaded: files are read from
+and written to local paths only.
+
+D4RL layout (one HDF5 file, flat arrays of N steps, gzip-compressed when written here):
+``observations [N, O]``, ``actions [N, A]``, ``rewards [N]``, ``terminals [N]``, ``timeouts [N]``,
+optional ``next_observations [N, O]``, ``infos/qpos``, ``infos/qvel`` and ``metadata/*``
+attributes or datasets.  Episodes end where ``terminals | timeouts``; a last episode without
+either flag is kept and marked truncated.
+
+Minari layout (a folder): ``main_data.hdf5`` with groups ``episode_{i}`` holding T+1
+``observations``, T ``actions``, ``rewards``, ``terminations``, ``truncations``, plus
+``metadata.json``.
+
+Every malformed file (missing key, mismatched lengths, NaN or inf, a file cut short, a
+non-HDF5 file) raises :class:`DatasetError` naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+D4RL_REQUIRED = ("observations", "actions", "rewards", "terminals", "timeouts")
+MINARI_REQUIRED = ("observations", "actions", "rewards", "terminations", "truncations")
+
+
+class DatasetError(ValueError):
+    """A dataset file cannot be used; the message names the file and the problem."""
+
+
+@dataclass
+class Trajectory:
+    """One episode: T+1 observations, T actions / rewards / flags."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminations: np.ndarray
+    truncations: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def ret(self) -> float:
+        return float(self.rewards.sum())
+
+
+@dataclass
+class Dataset:
+    trajectories: list[Trajectory]
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        return sum(len(t) for t in self.trajectories)
+
+
+def _open(path: Path, mode: str = "r"):
+    import h5py
+
+    try:
+        return h5py.File(path, mode)
+    except FileNotFoundError as exc:
+        raise DatasetError(f"{path}: no such file") from exc
+    except OSError as exc:
+        raise DatasetError(f"{path}: not a readable HDF5 file (truncated or corrupt download?): {exc}") from exc
+
+
+def _read(f, key: str, path: Path) -> np.ndarray:
+    try:
+        return np.asarray(f[key][()])
+    except KeyError as exc:
+        raise DatasetError(f"{path}: missing key {key!r}") from exc
+    except OSError as exc:
+        raise DatasetError(f"{path}: key {key!r} cannot be read (truncated file?): {exc}") from exc
+
+
+def _check_finite(arr: np.ndarray, key: str, path: Path) -> None:
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        bad = int(np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1))[0])
+        raise DatasetError(f"{path}: {key!r} holds NaN or inf (first at row {bad})")
+
+
+# --------------------------------------------------------------------------- D4RL
+def write_d4rl(path: str | Path, data: dict[str, np.ndarray], metadata: dict | None = None) -> None:
+    """Write flat arrays in the D4RL layout (gzip), metadata as attributes of group ``metadata``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with _open(tmp, "w") as f:
+        for key, arr in data.items():
+            f.create_dataset(key, data=np.asarray(arr), compression="gzip")
+        meta = f.create_group("metadata")
+        for key, value in (metadata or {}).items():
+            meta.attrs[key] = value if isinstance(value, (int, float, str)) else json.dumps(value)
+    tmp.replace(path)
+
+
+def read_d4rl(path: str | Path) -> dict[str, np.ndarray]:
+    """Read and validate a D4RL-layout file; returns its arrays and ``metadata`` (a dict)."""
+    path = Path(path)
+    with _open(path) as f:
+        data = {k: _read(f, k, path) for k in D4RL_REQUIRED}
+        for opt in ("next_observations", "infos/qpos", "infos/qvel"):
+            if opt in f:
+                data[opt] = _read(f, opt, path)
+        meta = dict(f["metadata"].attrs) if "metadata" in f else {}
+    n = len(data["observations"])
+    for key, arr in data.items():
+        if len(arr) != n:
+            raise DatasetError(f"{path}: {key!r} has {len(arr)} rows, 'observations' has {n}")
+        _check_finite(arr, key, path)
+    if data["observations"].ndim != 2 or data["actions"].ndim != 2:
+        raise DatasetError(f"{path}: 'observations' and 'actions' must be 2-D arrays")
+    data["terminals"] = data["terminals"].astype(bool)
+    data["timeouts"] = data["timeouts"].astype(bool)
+    data["metadata"] = meta  # type: ignore[assignment]
+    return data
+
+
+def d4rl_to_trajectories(data: dict[str, np.ndarray]) -> list[Trajectory]:
+    """Split flat D4RL arrays into episodes at ``terminals | timeouts``.
+
+    The observation after the last step of an episode is ``next_observations`` when present,
+    else the next row's observation (D4RL's own convention); for the final row without a
+    successor, an episode whose next observation is unknown drops that last step.
+    """
+    obs, act, rew = data["observations"], data["actions"], data["rewards"]
+    term, tout = data["terminals"], data["timeouts"]
+    nxt = data.get("next_observations")
+    ends = np.flatnonzero(term | tout)
+    n = len(obs)
+    if len(ends) == 0 or ends[-1] != n - 1:
+        ends = np.append(ends, n - 1)
+    trajs, start = [], 0
+    for end in ends:
+        stop = end + 1
+        if nxt is not None:
+            o = np.concatenate([obs[start:stop], nxt[end][None]])
+        elif stop < n:
+            o = np.concatenate([obs[start:stop], obs[stop][None]])
+        else:  # last row, no successor observation: drop the unknown transition
+            stop -= 1
+            o = obs[start : stop + 1]
+        if stop > start:
+            truncs = tout[start:stop].copy()
+            if not (term[stop - 1] or tout[stop - 1]):
+                truncs[-1] = True  # cut by the end of the data
+            trajs.append(Trajectory(o.astype(np.float32), act[start:stop].astype(np.float32),
+                                    rew[start:stop].astype(np.float32), term[start:stop].copy(), truncs))
+        start = end + 1
+    return trajs
+
+
+def trajectories_to_d4rl(trajs: list[Trajectory]) -> dict[str, np.ndarray]:
+    """Flatten episodes into the D4RL layout (with ``next_observations``)."""
+    cat = np.concatenate
+    return {
+        "observations": cat([t.observations[:-1] for t in trajs]),
+        "next_observations": cat([t.observations[1:] for t in trajs]),
+        "actions": cat([t.actions for t in trajs]),
+        "rewards": cat([t.rewards for t in trajs]),
+        "terminals": cat([t.terminations for t in trajs]),
+        "timeouts": cat([t.truncations for t in trajs]),
+    }
+
+
+# --------------------------------------------------------------------------- Minari
+def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | None = None) -> None:
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with _open(folder / "main_data.hdf5", "w") as f:
+        for i, t in enumerate(trajs):
+            g = f.create_group(f"episode_{i}")
+            g.attrs["id"] = i
+            g.attrs["total_steps"] = len(t)
+            for key in MINARI_REQUIRED:
+                g.create_dataset(key, data=getattr(t, key), compression="gzip")
+    meta = {"total_episodes": len(trajs), "total_steps": int(sum(len(t) for t in trajs)), **(metadata or {})}
+    (folder / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))
+
+
+def read_minari(folder: str | Path) -> Dataset:
+    """Read a Minari dataset folder from a local path and validate every episode."""
+    folder = Path(folder)
+    meta_path, data_path = folder / "metadata.json", folder / "main_data.hdf5"
+    if not folder.is_dir():
+        raise DatasetError(f"{folder}: not a Minari dataset folder")
+    if not meta_path.exists():
+        raise DatasetError(f"{meta_path}: missing (a Minari dataset needs metadata.json)")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{meta_path}: not valid JSON: {exc}") from exc
+    trajs = []
+    with _open(data_path) as f:
+        names = sorted((k for k in f.keys() if k.startswith("episode_")), key=lambda k: int(k.split("_")[1]))
+        if not names:
+            raise DatasetError(f"{data_path}: no episode_* groups")
+        for name in names:
+            where = Path(f"{data_path}:{name}")
+            arrs = {k: _read(f[name], k, where) for k in MINARI_REQUIRED}
+            t_len = len(arrs["actions"])
+            if len(arrs["observations"]) != t_len + 1:
+                raise DatasetError(f"{where}: {len(arrs['observations'])} observations for {t_len} actions "
+                                   "(expected T+1)")
+            for k in ("rewards", "terminations", "truncations"):
+                if len(arrs[k]) != t_len:
+                    raise DatasetError(f"{where}: {k!r} has {len(arrs[k])} rows, 'actions' has {t_len}")
+            for k, v in arrs.items():
+                _check_finite(v, k, where)
+            trajs.append(Trajectory(arrs["observations"].astype(np.float32), arrs["actions"].astype(np.float32),
+                                    arrs["rewards"].astype(np.float32), arrs["terminations"].astype(bool),
+                                    arrs["truncations"].astype(bool)))
+    if "total_episodes" in meta and meta["total_episodes"] != len(trajs):
+        raise DatasetError(f"{meta_path}: says {meta['total_episodes']} episodes, {data_path} holds {len(trajs)}")
+    return Dataset(trajs, meta)
+
+
+def load(path: str | Path) -> Dataset:
+    """A dataset from a D4RL ``.hdf5`` file or a Minari folder."""
+    path = Path(path)
+    if path.is_dir():
+        return read_minari(path)
+    data = read_d4rl(path)
+    meta = data.pop("metadata")  # type: ignore[arg-type]
+    return Dataset(d4rl_to_trajectories(data), dict(meta))
+
+
+# --------------------------------------------------------------------------- to the replay buffer
+def to_episode_buffer(trajs: list[Trajectory], goal_fn=None, horizon: int | None = None):
+    """An :class:`~dher.buffer.EpisodeBuffer` holding ``trajs``; achieved goals are
+    ``goal_fn(observations)`` (the observations themselves by default, as in the paper's
+    offline goal-conditioned setting), desired goals are zeros until a goal sampler sets them.
+    The external rewards stay in the trajectories: the buffer does not hold them yet."""
+    from ..buffer import EpisodeBuffer, Episodes
+
+    goal_fn = goal_fn or (lambda o: o)
+    horizon = horizon or max(len(t) for t in trajs)
+    od, ad = trajs[0].observations.shape[1], trajs[0].actions.shape[1]
+    gd = np.asarray(goal_fn(trajs[0].observations[:1])).shape[-1]
+    e = len(trajs)
+    obs = np.zeros((e, horizon + 1, od), np.float32)
+    ag = np.zeros((e, horizon + 1, gd), np.float32)
+    act = np.zeros((e, horizon, ad), np.float32)
+    term = np.zeros((e, horizon), bool)
+    trunc = np.zeros((e, horizon), bool)
+    lengths = np.array([len(t) for t in trajs])
+    if lengths.max() > horizon:
+        raise ValueError(f"an episode has {lengths.max()} steps, more than the horizon {horizon}")
+    for i, t in enumerate(trajs):
+        n = len(t)
+        obs[i, : n + 1], act[i, :n] = t.observations, t.actions
+        obs[i, n + 1 :] = t.observations[-1]
+        ag[i] = goal_fn(obs[i])
+        term[i, :n], trunc[i, :n] = t.terminations, t.truncations
+    buf = EpisodeBuffer(e * horizon, horizon, od, gd, ad)
+    buf.add(Episodes(obs, ag, np.zeros((e, horizon, gd), np.float32), act, term, trunc, lengths))
+    return buf

@@ -1,0 +1,144 @@
+"""Dataset files: round trips of both layouts, every malformed-file error, the episode split."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from dher.offline import (DatasetError, Trajectory, d4rl_to_trajectories, load, read_d4rl, read_minari,
+                          to_episode_buffer, trajectories_to_d4rl, write_d4rl, write_minari)
+
+
+def trajs(lengths=(3, 2, 4), od=2, ad=1, last_truncated=True):
+    rng = np.random.default_rng(0)
+    out = []
+    for i, n in enumerate(lengths):
+        term = np.zeros(n, bool)
+        trunc = np.zeros(n, bool)
+        if i % 2 == 0:
+            term[-1] = True
+        else:
+            trunc[-1] = True
+        out.append(Trajectory(rng.normal(size=(n + 1, od)).astype(np.float32),
+                              rng.uniform(-1, 1, (n, ad)).astype(np.float32),
+                              rng.normal(size=n).astype(np.float32), term, trunc))
+    return out
+
+
+def assert_same(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        for k in ("observations", "actions", "rewards", "terminations", "truncations"):
+            np.testing.assert_array_equal(getattr(x, k), getattr(y, k))
+
+
+def test_d4rl_round_trip(tmp_path):
+    t = trajs()
+    write_d4rl(tmp_path / "d.hdf5", trajectories_to_d4rl(t), {"policy": "sac", "steps": 9})
+    data = read_d4rl(tmp_path / "d.hdf5")
+    assert data["metadata"]["policy"] == "sac" and data["metadata"]["steps"] == 9
+    meta = data.pop("metadata")
+    assert meta
+    assert_same(d4rl_to_trajectories(data), t)
+    ds = load(tmp_path / "d.hdf5")
+    assert ds.n_steps == 9 and len(ds.trajectories) == 3
+
+
+def test_minari_round_trip(tmp_path):
+    t = trajs()
+    write_minari(tmp_path / "m", t, {"dataset_id": "test/point-v0"})
+    ds = read_minari(tmp_path / "m")
+    assert ds.metadata["dataset_id"] == "test/point-v0" and ds.metadata["total_steps"] == 9
+    assert_same(ds.trajectories, t)
+    assert_same(load(tmp_path / "m").trajectories, t)
+
+
+def test_split_on_terminals_or_timeouts_without_next_observations():
+    # 7 rows: episode A = rows 0-1 (terminal at 1), B = rows 2-4 (timeout at 4), C = rows 5-6 (no end flag)
+    obs = np.arange(7, dtype=np.float32)[:, None]
+    data = {"observations": obs, "actions": np.zeros((7, 1), np.float32), "rewards": np.arange(7, dtype=np.float32),
+            "terminals": np.array([0, 1, 0, 0, 0, 0, 0], bool), "timeouts": np.array([0, 0, 0, 0, 1, 0, 0], bool)}
+    a, b, c = d4rl_to_trajectories(data)
+    np.testing.assert_array_equal(a.observations[:, 0], [0, 1, 2])  # next obs of the last step: next row
+    assert a.terminations.tolist() == [False, True] and not a.truncations.any()
+    np.testing.assert_array_equal(b.observations[:, 0], [2, 3, 4, 5])
+    assert b.truncations.tolist() == [False, False, True] and not b.terminations.any()
+    # C: its last row has no successor, so that transition is dropped and the episode is truncated
+    np.testing.assert_array_equal(c.observations[:, 0], [5, 6])
+    assert len(c) == 1 and c.truncations.tolist() == [True]
+    assert a.ret == 1.0 and b.ret == 2 + 3 + 4
+
+
+def test_to_episode_buffer(tmp_path):
+    t = trajs()
+    buf = to_episode_buffer(t)
+    assert buf.size == 3 and buf.lengths.tolist() == [3, 2, 4]
+    np.testing.assert_array_equal(buf.ag[1, :3], t[1].observations)
+    assert buf.terminated[0, 2] and buf.truncated[1, 1]
+
+
+def write_raw(path, **arrays):
+    with h5py.File(path, "w") as f:
+        for k, v in arrays.items():
+            f.create_dataset(k, data=v)
+
+
+def good_arrays(n=5):
+    return dict(observations=np.zeros((n, 2), np.float32), actions=np.zeros((n, 1), np.float32),
+                rewards=np.zeros(n, np.float32), terminals=np.zeros(n, bool), timeouts=np.zeros(n, bool))
+
+
+def test_malformed_d4rl_files(tmp_path):
+    p = tmp_path / "x.hdf5"
+    with pytest.raises(DatasetError, match="no such file"):
+        read_d4rl(tmp_path / "absent.hdf5")
+    arrays = good_arrays()
+    del arrays["timeouts"]
+    write_raw(p, **arrays)
+    with pytest.raises(DatasetError, match=r"x\.hdf5: missing key 'timeouts'"):
+        read_d4rl(p)
+    arrays = good_arrays()
+    arrays["rewards"] = np.zeros(4, np.float32)
+    write_raw(p, **arrays)
+    with pytest.raises(DatasetError, match="'rewards' has 4 rows, 'observations' has 5"):
+        read_d4rl(p)
+    arrays = good_arrays()
+    arrays["observations"][3, 1] = np.nan
+    write_raw(p, **arrays)
+    with pytest.raises(DatasetError, match="'observations' holds NaN or inf \\(first at row 3\\)"):
+        read_d4rl(p)
+    write_raw(p, **good_arrays(2000))
+    raw = p.read_bytes()
+    p.write_bytes(raw[: len(raw) // 3])  # a download cut short
+    with pytest.raises(DatasetError, match="truncated"):
+        read_d4rl(p)
+    p.write_text("not hdf5 at all")
+    with pytest.raises(DatasetError, match="not a readable HDF5 file"):
+        read_d4rl(p)
+
+
+def test_malformed_minari_folders(tmp_path):
+    with pytest.raises(DatasetError, match="not a Minari dataset folder"):
+        read_minari(tmp_path / "nothing")
+    write_minari(tmp_path / "m", trajs())
+    (tmp_path / "m" / "metadata.json").unlink()
+    with pytest.raises(DatasetError, match="metadata.json: missing"):
+        read_minari(tmp_path / "m")
+    write_minari(tmp_path / "m", trajs())
+    with h5py.File(tmp_path / "m" / "main_data.hdf5", "a") as f:
+        del f["episode_1/observations"]
+        f["episode_1"].create_dataset("observations", data=np.zeros((2, 2), np.float32))  # T = 2 needs 3
+    with pytest.raises(DatasetError, match="episode_1: 2 observations for 2 actions"):
+        read_minari(tmp_path / "m")
+    write_minari(tmp_path / "m", trajs())
+    with h5py.File(tmp_path / "m" / "main_data.hdf5", "a") as f:
+        del f["episode_2/rewards"]
+    with pytest.raises(DatasetError, match="episode_2: missing key 'rewards'"):
+        read_minari(tmp_path / "m")
+    write_minari(tmp_path / "m", trajs())
+    meta = json.loads((tmp_path / "m" / "metadata.json").read_text())
+    meta["total_episodes"] = 5
+    (tmp_path / "m" / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match="says 5 episodes"):
+        read_minari(tmp_path / "m")
