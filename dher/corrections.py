@@ -12,7 +12,7 @@ Each correction changes how a relabelled sample enters the critic update:
   before the action (``reward_fn(ag_t, g_h) == 0``) is rejected and resampled.
 - ``bher`` (Bai et al. 2021): the critic loss of a relabelled row is weighted by the
   trajectory likelihood ratio ``w = exp(sum_i ||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2)``
-  clipped to ``[0, bher_clip]``.  The public code's extra bias term (``r_bias``) is not
+  clipped to ``[0, bher_clip]``, over the same segment as Decayed-HER (``dh_segment``).  The public code's extra bias term (``r_bias``) is not
   implemented: its rule is not specified in the material this project has.
 - ``decayed`` (the paper, section 3.3): ``m(e) = min(exp(sum_i log pi(a_i|s_i,g_h) -
   log pi(a_i|s_i,g_o)), c)`` and the target ``m * (r + gamma * eta(e'))``, see

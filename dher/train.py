@@ -104,7 +104,8 @@ class Trainer:
         return stats
 
     def sample_batch(self, batch_size: int):
-        """A relabelled batch; Filtered-HER resamples rows whose goal was already achieved."""
+        """A relabelled batch; Filtered-HER resamples rows whose goal was already achieved
+        (the replacement rows come from the plain HER sampler, not from a goal selector)."""
         if self.selector is None:
             batch = self.sampler.sample(self.buffer, batch_size, self.rng)
         else:

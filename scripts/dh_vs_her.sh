@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Decayed-HER against HER, several seeds, two runs at a time (2 cores).
+# Decayed-HER against HER, several seeds, JOBS (default 2) runs at a time.
 # Usage: bash scripts/dh_vs_her.sh ENV_ID EPOCHS "SEEDS" [extra dher train flags...]
 #   bash scripts/dh_vs_her.sh FetchPush-v4 50 "0 1 2" --n-workers 1
 # Writes results/dh_vs_her/<env>/{curves.png,table.md,<variant>-s<seed>.csv}.
@@ -13,7 +13,7 @@ out=results/dh_vs_her/$name
 mkdir -p "$out"
 jobs=()
 for seed in $seeds; do for corr in her decayed; do jobs+=("$corr $seed"); done; done
-printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c '
+printf "%s\n" "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c '
   corr=$0 seed=$1
   run=runs/dh_vs_her-'"$name"'-$corr-s$seed
   .venv/bin/dher train --env-id '"$env_id"' --correction $corr --seed $seed --epochs '"$epochs"' \
