@@ -191,6 +191,17 @@ class DDPG:
             y = decayed_target(y, torch.as_tensor(decay, dtype=torch.float32), self.v_min)
         return x, a, y
 
+    def actor_backward(self, x: torch.Tensor) -> torch.Tensor:
+        """Actor loss ``-Q(s, g, mu) + action_l2 * mean((mu / max_u)^2)`` through a frozen critic;
+        its gradients are left in the actor's parameters only (the optimiser step comes later)."""
+        self.critic.requires_grad_(False)
+        pi = self.actor(x)
+        actor_loss = -self.critic(x, pi).mean() + self.cfg.action_l2 * (pi / self.max_u).pow(2).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.critic.requires_grad_(True)
+        return actor_loss
+
     def update(self, batch, weights: np.ndarray | None = None, decay: np.ndarray | None = None) -> dict[str, float]:
         """One gradient step of critic and actor on a relabelled batch.
 
@@ -198,13 +209,7 @@ class DDPG:
         [B]) is Decayed-HER's m(e): the target becomes ``m * y + (1 - m) * v_min``.
         """
         x, a, y = self.inputs_and_target(batch, decay)
-        # actor loss through a frozen critic: gradients reach the actor only
-        self.critic.requires_grad_(False)
-        pi = self.actor(x)
-        actor_loss = -self.critic(x, pi).mean() + self.cfg.action_l2 * (pi / self.max_u).pow(2).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.critic.requires_grad_(True)
+        actor_loss = self.actor_backward(x)
 
         q = self.critic(x, a)
         err = (q - y).pow(2)

@@ -52,14 +52,7 @@ class TD3(DDPG):
         x, a, y = self.inputs_and_target(batch, decay)
         self.n_updates += 1
         step_actor = self.n_updates % self.cfg.policy_delay == 0  # type: ignore[attr-defined]
-        actor_loss = torch.zeros(())
-        if step_actor:
-            self.critic.requires_grad_(False)
-            pi = self.actor(x)
-            actor_loss = -self.critic(x, pi).mean() + self.cfg.action_l2 * (pi / self.max_u).pow(2).mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.critic.requires_grad_(True)
+        actor_loss = self.actor_backward(x) if step_actor else torch.zeros(())
         q1, q2 = self.critic(x, a), self.critic2(x, a)
         err = (q1 - y).pow(2) + (q2 - y).pow(2)
         if weights is not None:
