@@ -30,7 +30,11 @@ def label_of(run: Path) -> str:
     parts = [cfg.get("algo", "ddpg").upper()]
     if cfg.get("selector", "uniform") != "uniform":
         parts.append(cfg["selector"].upper())
-    parts.append({"her": "HER", "decayed": "DH"}.get(cfg.get("correction", "her"), cfg.get("correction", "")))
+    corr = cfg.get("correction", "her")
+    name = {"her": "HER", "decayed": "DH"}.get(corr, corr.upper())
+    if corr == "decayed" and cfg.get("dh_sigma", 0.2) != 0.2:
+        name += f" (sigma {cfg['dh_sigma']:g})"
+    parts.append(name)
     return " + ".join(parts)
 
 

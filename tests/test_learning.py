@@ -8,6 +8,8 @@ no relabelling 0.65 (seed 0), over 100 evaluation episodes.
 import contextlib
 import io
 
+import pytest
+
 from dher.config import PRESETS, TrainConfig
 from dher.train import Trainer
 
@@ -28,3 +30,14 @@ def test_her_solves_point_env_and_beats_no_relabelling(tmp_path):
     plain = final_success(tmp_path, "none")
     assert her >= 0.9, her
     assert plain <= her - 0.2, (her, plain)
+
+
+@pytest.mark.slow
+def test_her_solves_fetch_reach(tmp_path):
+    """The quickstart demo: HER on FetchReach-v4, 5 epochs x 10 cycles, one worker (about 30 s)."""
+    cfg = TrainConfig(**{**PRESETS["demo"], "progress": False, "tensorboard": False, "torch_threads": 1})
+    trainer = Trainer(cfg, tmp_path / "reach")
+    with contextlib.redirect_stdout(io.StringIO()):
+        trainer.train()
+    success, _ = trainer.evaluate(50)
+    assert success >= 0.9, success
