@@ -104,18 +104,21 @@ class Trainer:
         return stats
 
     def sample_batch(self, batch_size: int):
-        """A relabelled batch; Filtered-HER resamples rows whose goal was already achieved
-        (the replacement rows come from the plain HER sampler, not from a goal selector)."""
+        """A relabelled batch and sampling stats.  Filtered-HER resamples rows whose goal was
+        already achieved (the replacement rows come from the plain HER sampler, not from a goal
+        selector) and reports the share of relabelled rows rejected in the first round."""
         if self.selector is None:
             batch = self.sampler.sample(self.buffer, batch_size, self.rng)
         else:
             batch = self.selector.sample(self.sampler, self.buffer, batch_size, self.rng)
         if self.ccfg.name != "filtered":
-            return batch
+            return batch, {}
+        first = corrections.filtered_rejects(batch, self.spec.reward_fn)
+        stats = {"filtered_rejected": float(first[batch.relabelled].mean()) if batch.relabelled.any() else 0.0}
         for _ in range(self.ccfg.filtered_max_rounds):
             rows = np.flatnonzero(corrections.filtered_rejects(batch, self.spec.reward_fn))
             if len(rows) == 0:
-                return batch
+                return batch, stats
             batch.replace_rows(rows, self.sampler.sample(self.buffer, len(rows), self.rng))
         rows = np.flatnonzero(corrections.filtered_rejects(batch, self.spec.reward_fn))
         if len(rows):  # still rejected: keep the row with its own goal
@@ -124,7 +127,7 @@ class Trainer:
             batch.goal_index[rows] = -1
             batch.goal_episode[rows] = batch.episode[rows]
             batch.reward[rows] = self.spec.reward_fn(batch.next_ag[rows], batch.g[rows], None)
-        return batch
+        return batch, stats
 
     def corrected_update(self, batch) -> dict:
         """Apply the configured correction to a batch and update the agent."""
@@ -148,7 +151,8 @@ class Trainer:
         bs = self.cfg.batch_size * self.cfg.n_workers
         metrics = []
         for _ in range(self.cfg.n_batches):
-            metrics.append(self.corrected_update(self.sample_batch(bs)))
+            batch, stats = self.sample_batch(bs)
+            metrics.append({**self.corrected_update(batch), **stats})
         self.agent.update_target()
         self.counters["updates"] += self.cfg.n_batches
         return metrics

@@ -111,8 +111,9 @@ def test_filtered_trainer_falls_back_to_own_goal():
     t.buffer.add(Episodes(obs=s, ag=np.zeros((4, 21, 2), np.float32), g=np.ones((4, 20, 2), np.float32),
                           actions=np.zeros((4, 20, 2), np.float32), terminated=np.zeros((4, 20), bool),
                           truncated=np.zeros((4, 20), bool), lengths=np.full(4, 20)))
-    b = t.sample_batch(256)
+    b, stats = t.sample_batch(256)
     assert not b.relabelled.any() and np.all(b.g == 1.0) and np.all(b.reward == -1.0)
+    assert stats["filtered_rejected"] == 1.0  # every relabelled row of the first draw was rejected
 
 
 @settings(max_examples=100, deadline=None)
@@ -164,3 +165,5 @@ def test_every_correction_trains_one_epoch(tmp_path, correction, algo):
         assert 0.0 <= hist[0]["dh_m_at_clip"] <= 1.0 and 0.0 <= hist[0]["dh_m_below_1e-3"] <= 1.0
     if correction == "bher":
         assert 0.0 < hist[0]["bher_w_mean"] <= 1.0
+    if correction == "filtered":
+        assert 0.0 <= hist[0]["filtered_rejected"] <= 1.0
