@@ -49,6 +49,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_generate(args: argparse.Namespace) -> int:
+    from .offline.generate import GenerateConfig, generate
+
+    paths = generate(config_from_args(args, GenerateConfig))
+    print(json.dumps({k: str(v) for k, v in paths.items()}))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dher", description="Goal-conditioned RL with hindsight-bias corrections.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -62,6 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
     e.set_defaults(func=cmd_evaluate)
+    from .offline.generate import GenerateConfig
+
+    gen = sub.add_parser("generate", help="generate D4RL-style datasets by the D4RL recipe (not D4RL's files)")
+    add_config_args(gen, GenerateConfig)
+    gen.set_defaults(func=cmd_generate)
     return p
 
 

@@ -151,5 +151,6 @@ def config_from_args(args: argparse.Namespace, cls: type = TrainConfig, base: An
         cfg = dataclasses.replace(cfg, **PRESETS[preset])
     overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if getattr(args, f.name, None) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
-    cfg.validate()
+    if hasattr(cfg, "validate"):
+        cfg.validate()
     return cfg
