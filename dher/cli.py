@@ -70,6 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
     e.set_defaults(func=cmd_evaluate)
+    from . import experiments
+
+    cmp_ = sub.add_parser("compare", help="variants x seeds on one env (local pool or Ray), then table and curves")
+    experiments.add_args(cmp_)
+    cmp_.set_defaults(func=experiments.main)
     from .offline.generate import GenerateConfig
 
     gen = sub.add_parser("generate", help="generate D4RL-style datasets by the D4RL recipe (not D4RL's files)")

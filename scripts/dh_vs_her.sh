@@ -2,13 +2,14 @@
 # Decayed-HER against HER, several seeds, JOBS (default 2) runs at a time.
 # Usage: bash scripts/dh_vs_her.sh ENV_ID EPOCHS "SEEDS" [extra dher train flags...]
 #   bash scripts/dh_vs_her.sh FetchPush-v4 50 "0 1 2" --n-workers 1
-# Writes results/dh_vs_her/<env>/{curves.png,table.md,<variant>-s<seed>.csv}.
+# Writes results/dh_vs_her/<env><TAG>/{curves.png,table.md,<variant>-s<seed>.csv}; TAG (default
+# empty) keeps runs with other flags apart, e.g. TAG=-sigma5 ... --dh-sigma 5.0
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 env_id=$1 epochs=$2 seeds=$3
 shift 3
-name=${env_id//\//-}
+name=${env_id//\//-}${TAG:-}
 out=results/dh_vs_her/$name
 mkdir -p "$out"
 jobs=()

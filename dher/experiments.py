@@ -1,0 +1,136 @@
+"""One command per comparison of the paper: variants x seeds on an env, then a table and curves.
+
+    dher compare --env-id FetchPush-v4 --variants her,archer,filtered,bher,dh --seeds 0 1 2 \\
+        --epochs 50 --out results/table4/FetchPush-v4                 # a row of Table 4, Figure 4a
+    dher compare --env-id FetchSlide-v4 --variants cher,cher_dh,mep,mep_dh --seeds 0 1 2 ...  # Figure 5b
+
+Runs go through a local process pool (``--jobs``, default 2 for this machine's 2 cores) or,
+with ``--ray ADDRESS`` (``auto`` for a running cluster, ``local`` for one on this machine),
+through Ray tasks, one per run, so that the same command scales out to a cluster.  Ray is an
+optional dependency (``pip install ray``).  Every run is an ordinary run directory: an
+interrupted comparison is resumed by running the same command again (finished runs are kept,
+unfinished ones continue from their last checkpoint).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from .config import TrainConfig
+
+#: The paper's variants (Table 1, Figure 5) as config overrides.
+VARIANTS: dict[str, dict] = {
+    "her": {"correction": "her"},
+    "archer": {"correction": "archer"},
+    "filtered": {"correction": "filtered"},
+    "bher": {"correction": "bher"},
+    "dh": {"correction": "decayed"},
+    "cher": {"selector": "cher"},
+    "cher_dh": {"selector": "cher", "correction": "decayed"},
+    "mep": {"selector": "mep"},
+    "mep_dh": {"selector": "mep", "correction": "decayed"},
+    "plain": {"replay_strategy": "none"},
+}
+
+
+def run_one(cfg_dict: dict) -> str:
+    """Train (or resume) one run; returns its directory."""
+    import contextlib
+    import io
+
+    from .runio import CHECKPOINT
+    from .train import Trainer
+
+    run_dir = Path(cfg_dict["run_dir"])
+    if (run_dir / CHECKPOINT).exists():
+        trainer = Trainer.resume(run_dir, epochs=cfg_dict["epochs"], progress=False)
+    else:
+        trainer = Trainer(TrainConfig(**cfg_dict), run_dir)
+    if trainer.epoch < trainer.cfg.epochs:
+        with contextlib.redirect_stdout(io.StringIO()):
+            trainer.train()
+    trainer.close()
+    return str(run_dir)
+
+
+def plan(env_id: str, variants: list[str], seeds: list[int], epochs: int, overrides: dict, runs_root: Path):
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        raise ValueError(f"unknown variants {unknown}; choose from {sorted(VARIANTS)}")
+    cfgs = []
+    for v in variants:
+        for seed in seeds:
+            run_dir = runs_root / f"{env_id.replace('/', '-')}-{v}-s{seed}"
+            cfg = TrainConfig(**{**overrides, **VARIANTS[v], "env_id": env_id, "seed": seed, "epochs": epochs,
+                                 "run_dir": str(run_dir), "progress": False})
+            cfg.validate()
+            cfgs.append(dataclasses.asdict(cfg))
+    return cfgs
+
+
+def execute(cfgs: list[dict], jobs: int = 2, ray_address: str | None = None, log=print) -> list[str]:
+    if ray_address:
+        import ray
+
+        ray.init(address=None if ray_address == "local" else ray_address, ignore_reinit_error=True,
+                 log_to_driver=False)
+        task = ray.remote(num_cpus=1)(run_one)
+        refs = [task.remote(c) for c in cfgs]
+        done = []
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            done += ray.get(ready)
+            log(f"finished {len(done)}/{len(cfgs)}: {done[-1]}")
+        return sorted(done)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        done = []
+        for run in pool.map(run_one, cfgs):
+            done.append(run)
+            log(f"finished {len(done)}/{len(cfgs)}: {run}")
+    return done
+
+
+def _parse_set(items: list[str]) -> dict:
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    out = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        key = key.replace("-", "_")
+        if key not in fields:
+            raise ValueError(f"--set {item}: no config field {key!r}")
+        typ = fields[key].type if isinstance(fields[key].type, str) else fields[key].type.__name__
+        out[key] = {"int": int, "float": float, "str": str, "bool": lambda s: s.lower() in ("1", "true", "yes")}[typ](value)
+    return out
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--env-id", required=True)
+    p.add_argument("--variants", default="her,dh", help=f"comma-separated, from {', '.join(VARIANTS)}")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--epochs", type=int, default=50)
+    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="config overrides for every run")
+    p.add_argument("--jobs", type=int, default=2, help="local runs at a time")
+    p.add_argument("--ray", metavar="ADDRESS", help="run through Ray: 'local', 'auto' or a cluster address")
+    p.add_argument("--runs-root", type=Path, default=Path("runs/compare"))
+    p.add_argument("--out", type=Path, help="folder for table.md and curves.png (default results/compare/<env>)")
+
+
+def main(args: argparse.Namespace) -> int:
+    from .plots import curves, table
+
+    overrides = {"torch_threads": 1, "tensorboard": False, **_parse_set(args.set)}
+    cfgs = plan(args.env_id, args.variants.split(","), args.seeds, args.epochs, overrides, args.runs_root)
+    runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray)]
+    out = args.out or Path("results/compare") / args.env_id.replace("/", "-")
+    out.mkdir(parents=True, exist_ok=True)
+    print(table(runs, out / "table.md"), end="")
+    curves(runs, out / "curves.png")
+    (out / "runs.json").write_text(json.dumps({"command": vars(args), "runs": [str(r) for r in runs]}, indent=2,
+                                              default=str))
+    print(f"wrote {out}/table.md, curves.png, runs.json")
+    return 0

@@ -1,0 +1,46 @@
+"""dher compare: planning, a local two-run comparison, resume of a finished comparison, Ray."""
+
+import json
+
+import pytest
+
+from dher.cli import main
+from dher.experiments import execute, plan
+
+TINY = {"n_workers": 1, "n_cycles": 1, "n_batches": 2, "batch_size": 16, "hidden": 16, "layers": 1,
+        "n_test_rollouts": 1, "torch_threads": 1, "tensorboard": False}
+
+
+def test_plan_variants_and_errors(tmp_path):
+    cfgs = plan("dher/PointGoal-v0", ["her", "cher_dh"], [0, 1], 3, TINY, tmp_path)
+    assert len(cfgs) == 4
+    assert {(c["selector"], c["correction"], c["seed"]) for c in cfgs} == {
+        ("uniform", "her", 0), ("uniform", "her", 1), ("cher", "decayed", 0), ("cher", "decayed", 1)}
+    assert cfgs[0]["run_dir"].endswith("dher-PointGoal-v0-her-s0")
+    with pytest.raises(ValueError, match="unknown variants"):
+        plan("dher/PointGoal-v0", ["dh2"], [0], 1, TINY, tmp_path)
+
+
+def test_compare_command_writes_table_and_reuses_runs(tmp_path, capsys):
+    args = ["compare", "--env-id", "dher/PointGoal-v0", "--variants", "her,dh", "--seeds", "0", "--epochs", "1",
+            "--runs-root", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--set"]
+    args += [f"{k}={v}" for k, v in TINY.items()]
+    assert main(args) == 0
+    text = (tmp_path / "out" / "table.md").read_text()
+    assert "| DDPG + HER | 1 | 1 |" in text and "| DDPG + DH | 1 | 1 |" in text
+    assert (tmp_path / "out" / "curves.png").exists()
+    first = (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "progress.csv").read_text()
+    assert main(args) == 0  # a second call finds the runs finished and trains nothing more
+    assert (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "progress.csv").read_text() == first
+    assert json.loads((tmp_path / "out" / "runs.json").read_text())["runs"]
+
+
+def test_bad_override_is_a_clear_error(tmp_path):
+    assert main(["compare", "--env-id", "dher/PointGoal-v0", "--set", "n_wrkers=1"]) == 2
+
+
+def test_ray_local(tmp_path):
+    pytest.importorskip("ray")
+    cfgs = plan("dher/PointGoal-v0", ["her"], [0, 1], 1, TINY, tmp_path)
+    runs = execute(cfgs, ray_address="local", log=lambda *_: None)
+    assert len(runs) == 2 and all((tmp_path / r.split("/")[-1] / "checkpoint.pt").exists() for r in runs)
