@@ -39,6 +39,7 @@ def test_bad_override_is_a_clear_error(tmp_path):
     assert main(["compare", "--env-id", "dher/PointGoal-v0", "--set", "n_wrkers=1"]) == 2
 
 
+@pytest.mark.slow
 def test_ray_local(tmp_path):
     pytest.importorskip("ray")
     cfgs = plan("dher/PointGoal-v0", ["her"], [0, 1], 1, TINY, tmp_path)
