@@ -29,6 +29,17 @@ from ..corrections import decayed_target
 from ..normalizer import Normalizer
 
 
+def mlp(inp: int, out: int, hidden: int, layers: int) -> nn.Sequential:
+    """``layers`` hidden ReLU layers of width ``hidden``, then a linear output layer."""
+    mods: list[nn.Module] = []
+    d = inp
+    for _ in range(layers):
+        mods += [nn.Linear(d, hidden), nn.ReLU()]
+        d = hidden
+    mods.append(nn.Linear(d, out))
+    return nn.Sequential(*mods)
+
+
 class MLP(nn.Module):
     """ReLU MLP.  With ``bf16`` the hidden layers run in bfloat16 (weights cast from the fp32
     master copy at each call, so the optimiser still updates fp32 weights) and the output layer
@@ -38,13 +49,7 @@ class MLP(nn.Module):
 
     def __init__(self, inp: int, out: int, hidden: int, layers: int, bf16: bool = False):
         super().__init__()
-        mods: list[nn.Module] = []
-        d = inp
-        for _ in range(layers):
-            mods += [nn.Linear(d, hidden), nn.ReLU()]
-            d = hidden
-        mods.append(nn.Linear(d, out))
-        self.net = nn.Sequential(*mods)
+        self.net = mlp(inp, out, hidden, layers)
         self.bf16 = bf16
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -16,17 +16,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from ..agents.ddpg import mlp
+
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
-
-
-def mlp(inp: int, out: int, hidden: int, layers: int) -> nn.Sequential:
-    mods: list[nn.Module] = []
-    d = inp
-    for _ in range(layers):
-        mods += [nn.Linear(d, hidden), nn.ReLU()]
-        d = hidden
-    mods.append(nn.Linear(d, out))
-    return nn.Sequential(*mods)
 
 
 class TanhGaussianActor(nn.Module):
