@@ -130,10 +130,16 @@ def _parse_bool(s: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected true or false, got {s!r}")
 
 
+def field_parser(f: dataclasses.Field):
+    """The string-to-value parser of a config field (bool, int, float or str)."""
+    name = f.type if isinstance(f.type, str) else f.type.__name__
+    return {"bool": _parse_bool, "int": int, "float": float, "str": str}[name]
+
+
 def add_config_args(parser: argparse.ArgumentParser, cls: type = TrainConfig) -> None:
     """One ``--flag`` per dataclass field, its help taken from the field."""
     for f in dataclasses.fields(cls):
-        typ = {"bool": _parse_bool, "int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
+        typ = field_parser(f)
         parser.add_argument(
             "--" + f.name.replace("_", "-"),
             dest=f.name,

@@ -20,7 +20,7 @@ import json
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from .config import TrainConfig
+from .config import TrainConfig, field_parser
 
 #: The paper's variants (Table 1, Figure 5) as config overrides.
 VARIANTS: dict[str, dict] = {
@@ -103,8 +103,10 @@ def _parse_set(items: list[str]) -> dict:
         key = key.replace("-", "_")
         if key not in fields:
             raise ValueError(f"--set {item}: no config field {key!r}")
-        typ = fields[key].type if isinstance(fields[key].type, str) else fields[key].type.__name__
-        out[key] = {"int": int, "float": float, "str": str, "bool": lambda s: s.lower() in ("1", "true", "yes")}[typ](value)
+        try:
+            out[key] = field_parser(fields[key])(value)
+        except (ValueError, argparse.ArgumentTypeError) as exc:
+            raise ValueError(f"--set {item}: {exc}") from exc
     return out
 
 
