@@ -1,4 +1,5 @@
-"""Command line: ``dher train``, ``dher evaluate``.  Flags are generated from the config."""
+"""Command line: ``dher train``, ``evaluate``, ``compare``, ``generate``, ``offline``.  Flags are
+generated from the config dataclasses."""
 
 from __future__ import annotations
 
@@ -50,10 +51,37 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
-    from .offline.generate import GenerateConfig, generate
+    from .offline.generate import GenerateConfig, generate, point_dataset, rebuild
 
-    paths = generate(config_from_args(args, GenerateConfig))
+    cfg = config_from_args(args, GenerateConfig)
+    if cfg.env == "point":
+        path = point_dataset(f"{cfg.out_dir}/point/point-mixed.hdf5", seed=cfg.seed)
+        print(json.dumps({"mixed": str(path)}))
+        return 0
+    if args.rebuild_from:
+        paths = rebuild(cfg.env, args.rebuild_from, cfg.out_dir, cfg.dataset_steps, cfg.seed)
+    else:
+        paths = generate(cfg)
     print(json.dumps({k: str(v) for k, v in paths.items()}))
+    return 0
+
+
+def cmd_offline(args: argparse.Namespace) -> int:
+    from .offline.train import OfflineConfig, OfflineTrainer
+
+    if args.resume:
+        overrides = {k: getattr(args, k) for k in ("steps", "progress") if getattr(args, k) is not None}
+        trainer = OfflineTrainer.resume(args.resume, **overrides)
+        print(f"resuming {trainer.run_dir} at step {trainer.step}/{trainer.cfg.steps}", flush=True)
+    else:
+        trainer = OfflineTrainer(config_from_args(args, OfflineConfig))
+        print(f"run directory: {trainer.run_dir}", flush=True)
+    try:
+        trainer.train()
+    except KeyboardInterrupt:
+        print(f"\ninterrupted (the last checkpoint is at step {trainer.history[-1]['step'] if trainer.history else 0}); "
+              f"resume with: dher offline --resume {trainer.run_dir}", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -79,7 +107,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     gen = sub.add_parser("generate", help="generate D4RL-style datasets by the D4RL recipe (not D4RL's files)")
     add_config_args(gen, GenerateConfig)
+    gen.add_argument("--rebuild-from", metavar="DIR",
+                     help="roll the datasets from a generation's policies.pt and replay_actions.npz (no SAC)")
     gen.set_defaults(func=cmd_generate)
+    from .offline.train import OfflineConfig
+
+    off = sub.add_parser("offline", help="train an offline learner (bc, brac, bcq, bear; offline DH) on a dataset")
+    off.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    add_config_args(off, OfflineConfig)
+    off.set_defaults(func=cmd_offline)
     return p
 
 
@@ -87,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (GoalEnvError, ValueError, FileNotFoundError) as exc:
+    except (GoalEnvError, ValueError, FileNotFoundError, FileExistsError) as exc:
         print(f"dher: error: {exc}", file=sys.stderr)
         return 2
 

@@ -1,4 +1,5 @@
-"""Dataset generation by the D4RL recipe, on a tiny budget: every file, valid, with metadata."""
+"""Dataset generation by the D4RL recipe, on a tiny budget: every file, valid, with metadata;
+the shipped form (policies + recorded actions) rebuilds the same files."""
 
 import json
 
@@ -6,19 +7,25 @@ import numpy as np
 import pytest
 
 from dher.offline import load, read_d4rl
-from dher.offline.generate import GenerateConfig, generate
+from dher.offline.generate import GenerateConfig, generate, point_dataset, rebuild
 
 
-def test_generate_tiny_hopper(tmp_path):
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gen")
     cfg = GenerateConfig(env="hopper", total_steps=400, start_steps=200, eval_every=200, eval_episodes=1,
-                         medium_return=-1e9, dataset_steps=150, seed=0, out_dir=str(tmp_path))
-    paths = generate(cfg, log=lambda *_: None)
+                         medium_return=-1e9, dataset_steps=150, seed=0, out_dir=str(out))
+    return out, generate(cfg, log=lambda *_: None)
+
+
+def test_generate_tiny_hopper(tiny):
+    out, paths = tiny
     assert set(paths) == {"medium", "medium-replay", "expert", "medium-expert", "random"}
     sizes = {name: len(read_d4rl(p)["rewards"]) for name, p in paths.items()}
     assert sizes == {"medium": 150, "expert": 150, "medium-expert": 300, "random": 150, "medium-replay": 200}
     med = read_d4rl(paths["medium"])
     meta = med["metadata"]
-    assert "NOT the D4RL files" in meta["recipe"] and meta["sac_steps"] == 200
+    assert "NOT the D4RL files" in meta["recipe"] and meta["medium_step"] == 200
     assert json.loads(meta["versions"])["mujoco"] == "3.8.0"
     assert med["observations"].shape == (150, 11) and med["infos/qpos"].shape == (150, 6)
     # the next observation of a non-final step is the following observation
@@ -28,8 +35,33 @@ def test_generate_tiny_hopper(tmp_path):
     assert ends[-1]  # the data ends with an episode end
     ds = load(paths["medium-expert"])
     assert ds.n_steps == 300
-    assert (tmp_path / "hopper" / "policies.pt").exists()
-    assert json.loads((tmp_path / "hopper" / "generation.json").read_text())["medium_step"] == 200
+    rand = load(paths["random"])
+    # the reference return counts finished episodes only: the last one is cut by the data's end
+    assert not rand.trajectories[-1].terminations[-1]
+    assert meta["local_random_return"] == pytest.approx(np.mean([t.ret for t in rand.trajectories[:-1]]), rel=1e-5)
+    gen = json.loads((out / "hopper" / "generation.json").read_text())
+    assert gen["medium_step"] == 200 and [s for s, _ in gen["evals"]] == [200, 400]
+
+
+def test_medium_replay_is_the_sac_run_resimulated(tiny):
+    """The first 200 SAC steps are uniform random actions with seed 0: the recorded actions,
+    re-simulated, must give the run's own observations."""
+    out, paths = tiny
+    mr = read_d4rl(paths["medium-replay"])
+    actions = np.load(out / "hopper" / "replay_actions.npz")["actions"]
+    np.testing.assert_array_equal(mr["actions"], actions)
+    ends = mr["terminals"] | mr["timeouts"]
+    i = int(np.flatnonzero(~ends[:-1])[0])
+    np.testing.assert_array_equal(mr["next_observations"][i], mr["observations"][i + 1])
+
+
+def test_rebuild_from_shipped_files_gives_the_same_datasets(tiny, tmp_path):
+    out, paths = tiny
+    again = rebuild("hopper", out / "hopper", tmp_path, dataset_steps=150, seed=0, log=lambda *_: None)
+    for name in paths:
+        a, b = read_d4rl(paths[name]), read_d4rl(again[name])
+        for key in ("observations", "actions", "rewards", "terminals", "timeouts"):
+            np.testing.assert_allclose(a[key], b[key], atol=1e-5, err_msg=f"{name}/{key}")
 
 
 def test_generate_errors(tmp_path):
@@ -39,3 +71,14 @@ def test_generate_errors(tmp_path):
                          medium_return=1e9, dataset_steps=10, out_dir=str(tmp_path))
     with pytest.raises(RuntimeError, match="never reached the medium return"):
         generate(cfg, log=lambda *_: None)
+    with pytest.raises(FileNotFoundError, match="policies.pt"):
+        rebuild("hopper", tmp_path / "nowhere", tmp_path, 10)
+
+
+def test_point_dataset(tmp_path):
+    p = point_dataset(tmp_path / "p.hdf5", episodes=20)
+    ds = load(p)
+    assert len(ds.trajectories) == 20 and all(len(t) == 20 for t in ds.trajectories)
+    assert ds.trajectories[0].observations.shape == (21, 6)  # position, velocity, goal
+    m = ds.metadata
+    assert m["local_random_return"] < m["mean_episode_return"] < m["local_expert_return"]

@@ -5,16 +5,24 @@ scores on them must never be reported as D4RL scores.
 Recipe, on Gymnasium's MuJoCo v5 envs:
 
 1. train a behaviour policy online with SAC (:mod:`dher.offline.sac`), uniform random actions
-   for the first ``start_steps``;
-2. every ``eval_every`` steps measure the deterministic return; the first time it reaches
-   ``medium_return`` (default a third of D4RL's expert reference return, ALGORITHMS.md section 4)
-   snapshot the policy as ``medium`` and keep the replay buffer up to that step as
-   ``medium-replay``;
-3. train on to ``total_steps``: the final policy is ``expert``;
+   for the first ``start_steps``; every ``eval_every`` steps measure the deterministic return
+   and keep a snapshot of the actor;
+2. ``expert`` is the snapshot with the best evaluation (D4RL took the final policy of a 1e6-step
+   run; at this machine's budgets the last evaluation can fall in a dip, so the best is taken);
+3. ``medium`` is the first snapshot whose evaluation reaches ``medium_return`` (default a third
+   of the expert's evaluation, D4RL's "about a third of the expert"); ``medium-replay`` is
+   the replay buffer up to that step;
 4. write ``medium`` and ``expert`` (``dataset_steps`` samples each, actions *sampled* from the
    policy, not its mean), ``medium-expert`` (their concatenation), ``medium-replay`` and
-   ``random`` (uniform actions), each with metadata (policy, steps, returns, seeds, versions),
-   plus the two policies' weights so that datasets can be re-rolled without retraining.
+   ``random`` (uniform actions), each with metadata (policy, steps, returns, seeds, versions,
+   the locally measured random and expert returns for normalised scores).
+
+What a fresh clone needs to rebuild every file in minutes is small and is written beside the
+datasets: ``policies.pt`` (the medium and expert actors) and ``replay_actions.npz`` (the SAC
+run's actions up to the medium step and its seed: MuJoCo is deterministic for the pinned
+build, so re-simulating the actions gives ``medium-replay`` back; :func:`generate` checks this
+on the run itself).  :func:`rebuild` (``dher generate --rebuild-from DIR``) rolls the datasets
+from them.
 
 Sizes are parameters; D4RL used 1e6 samples per dataset and 1e6 SAC steps.
 """
@@ -32,21 +40,21 @@ import torch
 
 from ..config import doc
 from ..runio import versions
-from .datasets import write_d4rl
+from .datasets import read_d4rl, write_d4rl
 from .sac import SAC
-from .scores import D4RL_REF
 
 ENV_IDS = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5", "walker2d": "Walker2d-v5"}
 
 
 @dataclass
 class GenerateConfig:
-    env: str = doc("hopper, halfcheetah or walker2d (Gymnasium MuJoCo v5)", "hopper")
+    env: str = doc("hopper, halfcheetah or walker2d (Gymnasium MuJoCo v5); point: the built-in env's small set",
+                   "hopper")
     total_steps: int = doc("SAC steps to the expert policy (D4RL: 1e6)", 1_000_000)
     start_steps: int = doc("uniform random actions before SAC acts and learns", 10_000)
     eval_every: int = doc("steps between deterministic evaluations", 5_000)
     eval_episodes: int = doc("episodes per evaluation", 5)
-    medium_return: float = doc("return that makes the medium policy; 0 means D4RL's expert reference / 3", 0.0)
+    medium_return: float = doc("return that makes the medium policy; 0 means a third of the expert's", 0.0)
     dataset_steps: int = doc("samples in each of medium, expert and random (D4RL: 1e6)", 1_000_000)
     seed: int = doc("seed of SAC, the envs and the rollouts", 0)
     out_dir: str = doc("datasets are written to OUT_DIR/<env>/", "datasets")
@@ -99,8 +107,67 @@ def evaluate(env, sac: SAC, episodes: int, seed: int) -> float:
     return float(np.mean(rets))
 
 
-def _slice(data: dict, n: int) -> dict:
-    return {k: v[:n] for k, v in data.items()}
+def replay_actions(env, actions: np.ndarray, seed: int) -> dict:
+    """Re-simulate a recorded run from its actions: ``reset(seed)`` once, then the actions, with
+    an unseeded ``reset()`` at every episode end, exactly as :func:`collect` ran it.  MuJoCo is
+    deterministic for a fixed build (mujoco is pinned), so this rebuilds ``medium-replay`` from
+    its actions alone, the compact form that is shipped."""
+    it = iter(np.asarray(actions, np.float32))
+    data, rets = collect(env, lambda o: next(it), len(actions), seed)
+    return data, rets
+
+
+def _policy_fn(actor_state: dict, od: int, ad: int, max_u: float, seed: int):
+    sac = SAC(od, ad, max_u)
+    sac.actor.load_state_dict(actor_state)
+    gen = torch.Generator().manual_seed(seed)
+
+    @torch.no_grad()
+    def act(obs):  # a sampled (not the mean) action, from a seeded generator
+        mu, log_std = sac.actor.net(torch.as_tensor(obs[None], dtype=torch.float32)).chunk(2, -1)
+        std = log_std.clamp(-20.0, 2.0).exp()
+        u = mu + std * torch.randn(mu.shape, generator=gen)
+        return (max_u * torch.tanh(u))[0].numpy()
+
+    return act
+
+
+def write_datasets(env_name: str, policies: dict, replay_act: np.ndarray, replay_seed: int, dataset_steps: int,
+                   seed: int, out: Path, base_meta: dict, log=print) -> dict[str, Path]:
+    """Roll the five datasets from the behaviour policies (``policies.pt`` content) and the
+    recorded actions of the SAC run up to the medium policy.  Shared by :func:`generate` and
+    :func:`rebuild`, so shipped policies give the same files as a fresh generation."""
+    env = gym.make(ENV_IDS[env_name])
+    od, ad, max_u = policies["obs_dim"], policies["act_dim"], policies["max_u"]
+    rng = np.random.default_rng(seed + 2)
+    rolled = {}
+    for k, (name, fn) in enumerate((
+            ("medium", _policy_fn(policies["medium"], od, ad, max_u, seed + 1)),
+            ("expert", _policy_fn(policies["expert"], od, ad, max_u, seed + 1)),
+            ("random", lambda o: rng.uniform(-max_u, max_u, ad).astype(np.float32)))):
+        rolled[name] = collect(env, fn, dataset_steps, seed + 1 + k)
+    rolled["medium-replay"] = replay_actions(env, replay_act, replay_seed)
+    rolled["medium-expert"] = ({k: np.concatenate([rolled["medium"][0][k], rolled["expert"][0][k]])
+                                for k in rolled["medium"][0]}, rolled["medium"][1] + rolled["expert"][1])
+    local = {"local_random_return": float(np.mean(rolled["random"][1])),
+             "local_expert_return": float(np.mean(rolled["expert"][1]))}
+    policy_text = {"medium": f"SAC medium policy (step {policies['medium_step']}), sampled actions",
+                   "expert": f"SAC expert policy (step {policies['expert_step']}), sampled actions",
+                   "random": "uniform random actions",
+                   "medium-replay": f"SAC replay buffer up to the medium policy (step {policies['medium_step']})",
+                   "medium-expert": "medium then expert datasets, concatenated"}
+    paths: dict[str, Path] = {}
+    for name in ("medium", "medium-replay", "medium-expert", "expert", "random"):
+        data, rets = rolled[name]
+        meta = {**base_meta, **local, "dataset": f"{env_name}-{name}", "policy": policy_text[name],
+                "samples": int(len(data["rewards"])), "episodes": len(rets),
+                "mean_episode_return": float(np.mean(rets)) if rets else float("nan"),
+                "medium_step": policies["medium_step"], "expert_step": policies["expert_step"]}
+        paths[name] = out / f"{env_name}-{name}.hdf5"
+        write_d4rl(paths[name], data, meta)
+        log(f"wrote {paths[name]} ({meta['samples']} samples, {meta['episodes']} episodes, "
+            f"mean return {meta['mean_episode_return']:.1f})")
+    return paths
 
 
 def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
@@ -108,7 +175,6 @@ def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
         raise ValueError(f"unknown env {cfg.env!r}; choose from {sorted(ENV_IDS)}")
     out = Path(cfg.out_dir) / cfg.env
     out.mkdir(parents=True, exist_ok=True)
-    medium_return = cfg.medium_return or D4RL_REF[cfg.env][1] / 3
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     env, eval_env = gym.make(ENV_IDS[cfg.env]), gym.make(ENV_IDS[cfg.env])
@@ -117,7 +183,7 @@ def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
     max_u = float(env.action_space.high[0])
     sac = SAC(od, ad, max_u)
     replay = _flat(cfg.total_steps, od, ad, env.unwrapped.model.nq, env.unwrapped.model.nv)
-    state = {"medium_step": None, "medium_eval": None, "medium_policy": None, "evals": []}
+    state = {"step": 0, "snapshots": []}
     t0 = time.time()
 
     def policy(obs):
@@ -133,52 +199,112 @@ def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
                        replay["next_observations"][idx], replay["terminals"][idx])
         if (i + 1) % cfg.eval_every == 0:
             ret = evaluate(eval_env, sac, cfg.eval_episodes, cfg.seed + 10_000)
-            state["evals"].append((i + 1, ret))
+            state["snapshots"].append((i + 1, ret, {k: v.clone() for k, v in sac.actor.state_dict().items()}))
             log(f"{cfg.env}: step {i + 1}/{cfg.total_steps} eval return {ret:.1f} ({time.time() - t0:.0f} s)")
-            if state["medium_step"] is None and ret >= medium_return:
-                state.update(medium_step=i + 1, medium_eval=ret,
-                             medium_policy={k: v.clone() for k, v in sac.actor.state_dict().items()})
 
-    state["step"] = 0
-    _, train_returns = collect(env, policy, cfg.total_steps, cfg.seed, data=replay, on_step=on_step)
-    if state["medium_step"] is None:
-        raise RuntimeError(f"{cfg.env}: the policy never reached the medium return {medium_return:.0f} in "
-                           f"{cfg.total_steps} steps (best eval {max(r for _, r in state['evals']):.0f}); "
-                           "train longer or lower medium_return")
-    expert_policy = {k: v.clone() for k, v in sac.actor.state_dict().items()}
-    torch.save({"medium": state["medium_policy"], "expert": expert_policy, "obs_dim": od, "act_dim": ad,
-                "max_u": max_u}, out / "policies.pt")
-
+    collect(env, policy, cfg.total_steps, cfg.seed, data=replay, on_step=on_step)
+    if not state["snapshots"]:
+        raise ValueError(f"eval_every {cfg.eval_every} > total_steps {cfg.total_steps}: no policy was evaluated")
+    evals = [(s, r) for s, r, _ in state["snapshots"]]
+    e_idx = max(range(len(evals)), key=lambda k: evals[k][1])
+    expert_step, expert_eval = evals[e_idx]
+    threshold = cfg.medium_return or expert_eval / 3.0
+    m_idx = next((k for k, (_, r) in enumerate(evals) if r >= threshold), None)
+    if m_idx is None:
+        raise RuntimeError(f"{cfg.env}: the policy never reached the medium return {threshold:.0f} in "
+                           f"{cfg.total_steps} steps (best eval {expert_eval:.0f}); train longer or lower medium_return")
+    medium_step, medium_eval = evals[m_idx]
+    policies = {"medium": state["snapshots"][m_idx][2], "expert": state["snapshots"][e_idx][2], "obs_dim": od,
+                "act_dim": ad, "max_u": max_u, "medium_step": medium_step, "expert_step": expert_step,
+                "medium_eval_return": medium_eval, "expert_eval_return": expert_eval}
+    torch.save(policies, out / "policies.pt")
+    np.savez_compressed(out / "replay_actions.npz", actions=replay["actions"][:medium_step], seed=cfg.seed)
     base_meta = {"recipe": "D4RL (Fu et al. 2020) regenerated locally; NOT the D4RL files", "env_id": ENV_IDS[cfg.env],
-                 "seed": cfg.seed, "versions": versions(), "config": asdict(cfg), "medium_return_threshold": medium_return}
-    paths: dict[str, Path] = {}
-
-    def write(name: str, data: dict, extra: dict, returns: list[float]) -> None:
-        meta = {**base_meta, **extra, "samples": int(len(data["rewards"])), "episodes": len(returns),
-                "mean_episode_return": float(np.mean(returns)) if returns else float("nan")}
-        paths[name] = out / f"{cfg.env}-{name}.hdf5"
-        write_d4rl(paths[name], data, meta)
-        log(f"wrote {paths[name]} ({meta['samples']} samples, mean return {meta['mean_episode_return']:.1f})")
-
-    mr = _slice(replay, state["medium_step"])
-    mr_rets = train_returns[: int((mr["terminals"] | mr["timeouts"]).sum())]
-    write("medium-replay", mr, {"policy": "SAC replay buffer up to the medium policy",
-                                "sac_steps": state["medium_step"]}, mr_rets)
-    rolled = {}
-    for name, weights, steps_trained in (("medium", state["medium_policy"], state["medium_step"]),
-                                         ("expert", expert_policy, cfg.total_steps)):
-        sac.actor.load_state_dict(weights)
-        data, rets = collect(env, lambda o: sac.act(o[None])[0], cfg.dataset_steps, cfg.seed + 1)
-        rolled[name] = (data, rets)
-        write(name, data, {"policy": f"SAC {name} policy, sampled actions", "sac_steps": steps_trained}, rets)
-    me = {k: np.concatenate([rolled["medium"][0][k], rolled["expert"][0][k]]) for k in rolled["medium"][0]}
-    write("medium-expert", me, {"policy": "medium then expert datasets, concatenated"},
-          rolled["medium"][1] + rolled["expert"][1])
-    data, rets = collect(env, lambda o: rng.uniform(-max_u, max_u, ad).astype(np.float32), cfg.dataset_steps,
-                         cfg.seed + 2)
-    write("random", data, {"policy": "uniform random actions"}, rets)
-    (out / "generation.json").write_text(json.dumps({**base_meta, "evals": state["evals"],
-                                                     "medium_step": state["medium_step"],
-                                                     "medium_eval_return": state["medium_eval"]}, indent=2,
+                 "seed": cfg.seed, "versions": versions(), "config": asdict(cfg), "medium_return_threshold": threshold}
+    paths = write_datasets(cfg.env, policies, replay["actions"][:medium_step], cfg.seed, cfg.dataset_steps, cfg.seed,
+                           out, base_meta, log)
+    rebuilt = read_d4rl(paths["medium-replay"])
+    if not np.allclose(rebuilt["observations"], replay["observations"][:medium_step], atol=1e-4):
+        log("warning: re-simulating the recorded actions does not reproduce the SAC run's observations; "
+            "medium-replay was written from the re-simulation")
+    (out / "generation.json").write_text(json.dumps({**base_meta, "evals": evals, "medium_step": medium_step,
+                                                     "medium_eval_return": medium_eval, "expert_step": expert_step,
+                                                     "expert_eval_return": expert_eval,
+                                                     "train_minutes": (time.time() - t0) / 60}, indent=2,
                                                     default=str))
     return paths
+
+
+def rebuild(env_name: str, source: str | Path, out_dir: str | Path, dataset_steps: int, seed: int = 0,
+            log=print) -> dict[str, Path]:
+    """The five datasets from shipped ``policies.pt`` and ``replay_actions.npz`` (minutes, no SAC)."""
+    if env_name not in ENV_IDS:
+        raise ValueError(f"unknown env {env_name!r}; choose from {sorted(ENV_IDS)}")
+    source = Path(source)
+    for f in ("policies.pt", "replay_actions.npz"):
+        if not (source / f).exists():
+            raise FileNotFoundError(f"{source / f} is missing: rebuild needs a generation's policies.pt and "
+                                    "replay_actions.npz")
+    policies = torch.load(source / "policies.pt", map_location="cpu", weights_only=False)
+    rec = np.load(source / "replay_actions.npz")
+    out = Path(out_dir) / env_name
+    out.mkdir(parents=True, exist_ok=True)
+    gen = json.loads((source / "generation.json").read_text()) if (source / "generation.json").exists() else {}
+    base_meta = {"recipe": "D4RL (Fu et al. 2020) regenerated locally from shipped behaviour policies; "
+                           "NOT the D4RL files", "env_id": ENV_IDS[env_name], "seed": seed, "versions": versions(),
+                 "source": str(source), "generation": gen.get("config", {})}
+    return write_datasets(env_name, policies, rec["actions"], int(rec["seed"]), dataset_steps, seed, out,
+                          base_meta, log)
+
+
+# --------------------------------------------------------------------------- the built-in env
+def rollout_trajectories(env, policy, episodes: int, seed: int) -> list:
+    """``episodes`` episodes of ``policy(obs, rng) -> action`` on a Box-observation env."""
+    from .datasets import Trajectory
+
+    rng = np.random.default_rng(seed)
+    trajs = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + k)
+        o, a, r, te, tr = [obs], [], [], [], []
+        done = False
+        while not done:
+            act = np.asarray(policy(obs, rng), np.float32)
+            obs, rew, term, trunc, _ = env.step(act)
+            o.append(obs), a.append(act), r.append(rew), te.append(term), tr.append(trunc)
+            done = term or trunc
+        trajs.append(Trajectory(np.asarray(o, np.float32), np.asarray(a, np.float32), np.asarray(r, np.float32),
+                                np.asarray(te, bool), np.asarray(tr, bool)))
+    return trajs
+
+
+def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0.3, noise: float = 0.6,
+                  seed: int = 0) -> Path:
+    """A small D4RL-layout dataset of ``dher/PointGoal-v0`` (observation and goal flattened):
+    uniform random actions, and in ``expert_share`` of the episodes a goal-directed policy with
+    Gaussian noise ``noise``.  Metadata carry the locally measured random and expert returns."""
+    from .datasets import trajectories_to_d4rl
+    from .train import make_offline_env
+
+    env = make_offline_env("dher/PointGoal-v0")
+
+    def expert(obs, rng, sd=0.0):
+        return np.clip(5.0 * (obs[4:6] - obs[0:2]) + sd * rng.standard_normal(2), -1.0, 1.0)
+
+    def behaviour(obs, rng):
+        if rng.random() < expert_share:
+            return expert(obs, rng, noise)
+        return rng.uniform(-1.0, 1.0, 2)
+
+    trajs = rollout_trajectories(env, behaviour, episodes, seed)
+    rand = rollout_trajectories(env, lambda o, rng: rng.uniform(-1.0, 1.0, 2), 100, seed + 10_000)
+    best = rollout_trajectories(env, expert, 100, seed + 20_000)
+    meta = {"recipe": "built-in point env: random and noisy goal-directed actions", "env_id": "dher/PointGoal-v0",
+            "episodes": episodes, "expert_share": expert_share, "noise": noise, "seed": seed,
+            "mean_episode_return": float(np.mean([t.ret for t in trajs])),
+            "local_random_return": float(np.mean([t.ret for t in rand])),
+            "local_expert_return": float(np.mean([t.ret for t in best])), "versions": versions()}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_d4rl(path, trajectories_to_d4rl(trajs), meta)
+    return path

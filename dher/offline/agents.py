@@ -1,0 +1,371 @@
+"""Offline learners: behaviour cloning, BRAC (value penalty and policy regularised), offline
+Decayed-HER on top of BRAC, BCQ and BEAR.
+
+Every agent takes batches of tensors ``x`` (the network input: the normalised observation,
+followed by the goal when learning goal-conditioned), ``obs`` (the normalised observation
+alone, the input of the cloned behaviour policy), ``act``, ``rew``, ``next_x``, ``next_obs`` and
+``done`` (a real terminal: ``1 - done`` masks the bootstrap; time-limit ends bootstrap).
+``update(batch, step) -> metrics`` does one gradient step; ``act(x)`` is the evaluation action.
+
+BRAC (Wu et al. 2019, "Behavior Regularized Offline Reinforcement Learning"), with the
+settings of ALGORITHMS.md section 4: a tanh-Gaussian behaviour policy cloned first by maximum
+likelihood; ``D = KL(pi(.|x) || pi_b(.|obs))`` estimated from 4 actions drawn from pi; alpha 0.1;
+two critics and their minimum;
+
+- ``brac-v``: ``y = r + gamma (1 - d) [min_j Q'_j(x', a') - alpha D(x')]``, ``a' ~ pi(x')``;
+- ``brac-p``: the same target without ``- alpha D``;
+- policy loss ``alpha D(x) - min_j Q_j(x, a)``, ``a ~ pi(x)``, the Q term only after
+  ``warm_start`` steps.  No entropy term.
+
+Offline Decayed-HER (paper section 3.5): for a hindsight sample (goal relabelled to a state
+reached later in the same trajectory) the reward becomes
+``r~ = m r - (1 - m)(gamma eta(e') + alpha)`` with ``eta(e') = min_j Q'_j(x', a')`` the target
+value of the next step under the hindsight goal.  Put into the TD target
+``y = r~ + gamma (1 - d) eta`` this is ``y = m (r + gamma (1 - d) eta) - (1 - m) alpha``
+(:func:`offline_dh_target`; the ``(1 - d)`` on the paper's ``eta`` term is ours, so that a
+terminal carries no value).  The penalty ``(1 - m) alpha`` replaces the behaviour divergence on
+hindsight samples ("gets rid of the estimation of mu"); samples under their original goal keep
+BRAC's target.  m is computed by the caller from the current policy's density
+(:func:`dher.offline.goals.segment_m`).
+
+BCQ (Fujimoto et al. 2019, "Off-Policy Deep RL without Exploration"): a conditional VAE of
+the data's actions, a perturbation ``xi(x, a)`` of at most ``phi * max_u``, twin critics with
+the soft clipped double-Q target ``lambda min + (1 - lambda) max`` (lambda 0.75) maximised over
+10 decoded and perturbed actions; the actor maximises ``Q_1``; acting picks the best of 10.
+
+BEAR (Kumar et al. 2019, "Stabilizing Off-Policy Q-Learning via Bootstrapping Error
+Reduction"): a tanh-Gaussian actor constrained by the sampled MMD (Laplacian kernel) to the
+VAE's actions, a Lagrange multiplier keeping MMD below ``epsilon``; the target is the soft
+clipped double-Q value maximised over 10 actions drawn from the actor.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from .nets import VAE, QEnsemble, TanhGaussianPolicy, soft_update
+
+ALGOS = ("bc", "brac", "bcq", "bear")
+
+
+def offline_dh_target(rew: torch.Tensor, done: torch.Tensor, eta: torch.Tensor, m: torch.Tensor,
+                      gamma: float, alpha: float) -> torch.Tensor:
+    """``m (r + gamma (1 - d) eta) - (1 - m) alpha``: the TD target of a hindsight sample with
+    the paper's decayed reward ``r~ = m r - (1 - m)(gamma eta + alpha)`` (section 3.5)."""
+    return m * (rew + gamma * (1.0 - done) * eta) - (1.0 - m) * alpha
+
+
+def soft_clipped_q(q: torch.Tensor, lam: float) -> torch.Tensor:
+    """``lambda min_j Q_j + (1 - lambda) max_j Q_j`` over the ensemble axis 0 (BCQ, BEAR)."""
+    return lam * q.min(0).values + (1.0 - lam) * q.max(0).values
+
+
+def mmd_laplacian(a: torch.Tensor, b: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Sampled MMD between action sets ``a [B, n, A]`` and ``b [B, m, A]`` with the kernel
+    ``exp(-||x - y||_1 / (2 sigma))``, per state: ``sqrt(E k(a,a') + E k(b,b') - 2 E k(a,b))``."""
+
+    def k(x, y):
+        return torch.exp(-(x.unsqueeze(2) - y.unsqueeze(1)).abs().sum(-1) / (2.0 * sigma)).mean((1, 2))
+
+    return (k(a, a) + k(b, b) - 2.0 * k(a, b)).clamp_min(0.0).add(1e-6).sqrt()
+
+
+@dataclass
+class OfflineAgentConfig:
+    gamma: float = 0.99
+    tau: float = 0.005
+    q_hidden: int = 300
+    pi_hidden: int = 200
+    lr_q: float = 1e-3
+    lr_pi: float = 3e-4
+    lr_bc: float = 5e-4
+    n_q: int = 2
+    # BRAC and offline DH
+    brac_variant: str = "v"
+    alpha: float = 0.1
+    kl_samples: int = 4
+    warm_start: int = 20_000
+    # BCQ
+    bcq_phi: float = 0.05
+    lam: float = 0.75
+    n_action_samples: int = 10
+    vae_hidden: int = 750
+    # BEAR
+    mmd_sigma: float = 20.0
+    mmd_samples: int = 5
+    mmd_epsilon: float = 0.05
+
+
+def _t(x) -> torch.Tensor:
+    return torch.as_tensor(x, dtype=torch.float32)
+
+
+class _Base:
+    """State-dict plumbing: every ``nn.Module`` / optimiser attribute named in ``_parts``."""
+
+    _parts: tuple[str, ...] = ()
+
+    def state_dict(self) -> dict:
+        return {k: getattr(self, k).state_dict() for k in self._parts}
+
+    def load_state_dict(self, state: dict) -> None:
+        for k in self._parts:
+            getattr(self, k).load_state_dict(state[k])
+
+
+class BehaviourClone(_Base):
+    """Maximum-likelihood tanh-Gaussian ``pi_b(a | obs)``: BRAC's cloned behaviour policy, and
+    the ``bc`` baseline when trained on ``x``."""
+
+    _parts = ("policy", "opt")
+
+    def __init__(self, inp: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig, key: str = "obs"):
+        self.policy = TanhGaussianPolicy(inp, act_dim, max_u, cfg.pi_hidden)
+        self.opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr_bc)
+        self.key = key
+
+    def update(self, batch: dict, step: int = 0) -> dict[str, float]:
+        loss = -self.policy.log_prob(batch[self.key], batch["act"]).mean()
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        return {"bc_nll": float(loss.detach())}
+
+    @torch.no_grad()
+    def act(self, x: torch.Tensor) -> torch.Tensor:
+        return self.policy.mean_action(x)
+
+
+class BRAC(_Base):
+    """BRAC-v / BRAC-p, and offline Decayed-HER when batches carry ``hindsight`` and ``m``."""
+
+    _parts = ("policy", "q", "q_t", "pi_opt", "q_opt")
+
+    def __init__(self, x_dim: int, obs_dim: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig,
+                 behaviour: BehaviourClone):
+        if cfg.brac_variant not in ("v", "p"):
+            raise ValueError(f"brac_variant must be 'v' or 'p', got {cfg.brac_variant!r}")
+        self.cfg = cfg
+        self.policy = TanhGaussianPolicy(x_dim, act_dim, max_u, cfg.pi_hidden)
+        self.q = QEnsemble(x_dim, act_dim, max_u, cfg.n_q, cfg.q_hidden)
+        self.q_t = copy.deepcopy(self.q).requires_grad_(False)
+        self.pi_opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr_pi)
+        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_q)
+        self.behaviour_clone = behaviour
+        self.behaviour = behaviour.policy
+
+    def state_dict(self) -> dict:
+        return super().state_dict() | {"behaviour_clone": self.behaviour_clone.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.behaviour_clone.load_state_dict(state["behaviour_clone"])
+
+    def divergence(self, x: torch.Tensor, obs: torch.Tensor):
+        """Sampled ``KL(pi(.|x) || pi_b(.|obs))`` per state, and pi's samples ``[k, B, A]``."""
+        d = self.policy.dist(x)
+        a = d.rsample((self.cfg.kl_samples,))
+        logp = d.log_prob(a)
+        logb = self.behaviour.log_prob(obs.expand(self.cfg.kl_samples, *obs.shape), a)
+        return (logp - logb).mean(0), a
+
+    def target(self, batch: dict) -> tuple[torch.Tensor, dict]:
+        cfg = self.cfg
+        with torch.no_grad():
+            kl_next, a2 = self.divergence(batch["next_x"], batch["next_obs"])
+            eta = self.q_t(batch["next_x"], a2[0]).min(0).values
+            v = eta - cfg.alpha * kl_next if cfg.brac_variant == "v" else eta
+            y = batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * v
+            info = {"kl_next": float(kl_next.mean())}
+            if "m" in batch:
+                y_dh = offline_dh_target(batch["rew"], batch["done"], eta, batch["m"], cfg.gamma, cfg.alpha)
+                y = torch.where(batch["hindsight"] > 0, y_dh, y)
+        return y, info
+
+    def update(self, batch: dict, step: int) -> dict[str, float]:
+        y, info = self.target(batch)
+        q = self.q(batch["x"], batch["act"])
+        q_loss = (q - y).pow(2).mean(1).sum()
+        self.q_opt.zero_grad(set_to_none=True)
+        q_loss.backward()
+        self.q_opt.step()
+
+        kl, a = self.divergence(batch["x"], batch["obs"])
+        pi_loss = self.cfg.alpha * kl.mean()
+        if step >= self.cfg.warm_start:
+            self.q.requires_grad_(False)
+            pi_loss = pi_loss - self.q(batch["x"], a[0]).min(0).values.mean()
+            self.q.requires_grad_(True)
+        self.pi_opt.zero_grad(set_to_none=True)
+        pi_loss.backward()
+        self.pi_opt.step()
+        soft_update(self.q, self.q_t, self.cfg.tau)
+        return {"q_loss": float(q_loss.detach()), "pi_loss": float(pi_loss.detach()), "kl": float(kl.mean().detach()),
+                "q_mean": float(q.mean().detach()), **info}
+
+    @torch.no_grad()
+    def act(self, x: torch.Tensor) -> torch.Tensor:
+        return self.policy.mean_action(x)
+
+
+class BCQ(_Base):
+    _parts = ("vae", "actor", "actor_t", "q", "q_t", "vae_opt", "actor_opt", "q_opt")
+
+    def __init__(self, x_dim: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig):
+        self.cfg, self.max_u = cfg, float(max_u)
+        self.vae = VAE(x_dim, act_dim, max_u, cfg.vae_hidden)
+        self.actor = _Perturbation(x_dim, act_dim, max_u, cfg.bcq_phi, cfg.q_hidden)
+        self.actor_t = copy.deepcopy(self.actor).requires_grad_(False)
+        self.q = QEnsemble(x_dim, act_dim, max_u, 2, cfg.q_hidden)
+        self.q_t = copy.deepcopy(self.q).requires_grad_(False)
+        self.vae_opt = torch.optim.Adam(self.vae.parameters(), lr=cfg.lr_q)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_q)
+        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_q)
+
+    def _candidates(self, x: torch.Tensor, actor: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
+        xr = x.repeat_interleave(self.cfg.n_action_samples, 0)
+        return xr, actor(xr, self.vae.decode(xr))
+
+    def update(self, batch: dict, step: int = 0) -> dict[str, float]:
+        cfg = self.cfg
+        vae_loss = self.vae.loss(batch["x"], batch["act"])
+        self.vae_opt.zero_grad(set_to_none=True)
+        vae_loss.backward()
+        self.vae_opt.step()
+
+        with torch.no_grad():
+            xr, a2 = self._candidates(batch["next_x"], self.actor_t)
+            v = soft_clipped_q(self.q_t(xr, a2), cfg.lam).view(-1, cfg.n_action_samples).max(1).values
+            y = batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * v
+        q = self.q(batch["x"], batch["act"])
+        q_loss = (q - y).pow(2).mean(1).sum()
+        self.q_opt.zero_grad(set_to_none=True)
+        q_loss.backward()
+        self.q_opt.step()
+
+        with torch.no_grad():
+            sampled = self.vae.decode(batch["x"])
+        self.q.requires_grad_(False)
+        actor_loss = -self.q(batch["x"], self.actor(batch["x"], sampled))[0].mean()
+        self.q.requires_grad_(True)
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+        soft_update(self.q, self.q_t, cfg.tau)
+        soft_update(self.actor, self.actor_t, cfg.tau)
+        return {"q_loss": float(q_loss.detach()), "vae_loss": float(vae_loss.detach()),
+                "actor_loss": float(actor_loss.detach()), "q_mean": float(q.mean().detach())}
+
+    @torch.no_grad()
+    def act(self, x: torch.Tensor) -> torch.Tensor:
+        xr, a = self._candidates(x, self.actor)
+        best = self.q(xr, a)[0].view(-1, self.cfg.n_action_samples).argmax(1)
+        return a.view(-1, self.cfg.n_action_samples, a.shape[-1])[torch.arange(len(x)), best]
+
+
+class _Perturbation(nn.Module):
+    """BCQ's ``clip(a + phi * max_u * tanh(f(x, a)), -max_u, max_u)``."""
+
+    def __init__(self, x_dim: int, act_dim: int, max_u: float, phi: float, hidden: int):
+        super().__init__()
+        from ..agents.ddpg import mlp
+
+        self.net = mlp(x_dim + act_dim, act_dim, hidden, 2)
+        self.max_u, self.phi = float(max_u), phi
+
+    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        xi = self.phi * self.max_u * torch.tanh(self.net(torch.cat([x, a / self.max_u], -1)))
+        return (a + xi).clamp(-self.max_u, self.max_u)
+
+
+class BEAR(_Base):
+    _parts = ("vae", "policy", "q", "q_t", "vae_opt", "pi_opt", "q_opt", "lag_opt")
+
+    def __init__(self, x_dim: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig):
+        self.cfg = cfg
+        self.vae = VAE(x_dim, act_dim, max_u, cfg.vae_hidden)
+        self.policy = TanhGaussianPolicy(x_dim, act_dim, max_u, cfg.pi_hidden)
+        self.q = QEnsemble(x_dim, act_dim, max_u, cfg.n_q, cfg.q_hidden)
+        self.q_t = copy.deepcopy(self.q).requires_grad_(False)
+        self.log_lag = nn.Parameter(torch.zeros(()))
+        self.vae_opt = torch.optim.Adam(self.vae.parameters(), lr=cfg.lr_q)
+        self.pi_opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr_pi)
+        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_q)
+        self.lag_opt = torch.optim.Adam([self.log_lag], lr=1e-3)
+
+    def state_dict(self) -> dict:
+        return super().state_dict() | {"log_lag": self.log_lag.detach().clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        with torch.no_grad():
+            self.log_lag.copy_(state["log_lag"])
+
+    def update(self, batch: dict, step: int) -> dict[str, float]:
+        cfg = self.cfg
+        x = batch["x"]
+        vae_loss = self.vae.loss(x, batch["act"])
+        self.vae_opt.zero_grad(set_to_none=True)
+        vae_loss.backward()
+        self.vae_opt.step()
+
+        with torch.no_grad():
+            xr = batch["next_x"].repeat_interleave(cfg.n_action_samples, 0)
+            a2 = self.policy.dist(xr).sample()
+            v = soft_clipped_q(self.q_t(xr, a2), cfg.lam).view(-1, cfg.n_action_samples).max(1).values
+            y = batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * v
+        q = self.q(x, batch["act"])
+        q_loss = (q - y).pow(2).mean(1).sum()
+        self.q_opt.zero_grad(set_to_none=True)
+        q_loss.backward()
+        self.q_opt.step()
+
+        with torch.no_grad():
+            data_a = self.vae.decode(x.unsqueeze(1).expand(-1, cfg.mmd_samples, -1))
+        d = self.policy.dist(x.unsqueeze(1).expand(-1, cfg.mmd_samples, -1))
+        pi_a = d.rsample()
+        mmd = mmd_laplacian(data_a, pi_a, cfg.mmd_sigma)
+        lag = self.log_lag.exp().clamp(0.0, 1e6).detach()
+        pi_loss = (lag * mmd).mean()
+        if step >= cfg.warm_start:
+            self.q.requires_grad_(False)
+            pi_loss = pi_loss - self.q(x, pi_a[:, 0]).min(0).values.mean()
+            self.q.requires_grad_(True)
+        self.pi_opt.zero_grad(set_to_none=True)
+        pi_loss.backward()
+        self.pi_opt.step()
+        lag_loss = -(self.log_lag.exp() * (mmd.detach().mean() - cfg.mmd_epsilon))
+        self.lag_opt.zero_grad(set_to_none=True)
+        lag_loss.backward()
+        self.lag_opt.step()
+        with torch.no_grad():
+            self.log_lag.clamp_(-5.0, 10.0)
+        soft_update(self.q, self.q_t, cfg.tau)
+        return {"q_loss": float(q_loss.detach()), "vae_loss": float(vae_loss.detach()),
+                "pi_loss": float(pi_loss.detach()), "mmd": float(mmd.mean().detach()), "lagrange": float(lag),
+                "q_mean": float(q.mean().detach())}
+
+    @torch.no_grad()
+    def act(self, x: torch.Tensor) -> torch.Tensor:
+        """The best of 10 actor samples by ``Q_1`` (as BEAR evaluates)."""
+        n = self.cfg.n_action_samples
+        xr = x.repeat_interleave(n, 0)
+        a = self.policy.dist(xr).sample()
+        best = self.q(xr, a)[0].view(-1, n).argmax(1)
+        return a.view(-1, n, a.shape[-1])[torch.arange(len(x)), best]
+
+
+def make_agent(algo: str, x_dim: int, obs_dim: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig):
+    if algo == "bc":
+        return BehaviourClone(x_dim, act_dim, max_u, cfg, key="x")
+    if algo == "brac":
+        return BRAC(x_dim, obs_dim, act_dim, max_u, cfg, BehaviourClone(obs_dim, act_dim, max_u, cfg))
+    if algo == "bcq":
+        return BCQ(x_dim, act_dim, max_u, cfg)
+    if algo == "bear":
+        return BEAR(x_dim, act_dim, max_u, cfg)
+    raise ValueError(f"unknown offline algo {algo!r}; choose from {', '.join(ALGOS)}")

@@ -1,0 +1,90 @@
+"""Networks shared by the offline learners: a tanh-squashed Gaussian policy that exposes a
+``torch.distributions`` object (so that sampled divergences and log-likelihood ratios are
+computed by one code path), a Q ensemble and the conditional VAE of BCQ and BEAR.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.distributions import AffineTransform, Independent, Normal, TanhTransform, TransformedDistribution
+
+from ..agents.ddpg import mlp
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+#: Dataset actions on the bound (|a| = max_u) have no finite tanh-Gaussian density; they are
+#: pulled inside by this fraction of max_u before a log-density is taken.
+ACTION_EPS = 1e-4
+
+
+class TanhGaussianPolicy(nn.Module):
+    """``pi(a | x) = max_u * tanh(N(mu(x), sigma(x)^2))`` with a diagonal Gaussian."""
+
+    def __init__(self, inp: int, act_dim: int, max_u: float, hidden: int = 200, layers: int = 2):
+        super().__init__()
+        self.net = mlp(inp, 2 * act_dim, hidden, layers)
+        self.max_u = float(max_u)
+
+    def dist(self, x: torch.Tensor) -> TransformedDistribution:
+        mu, log_std = self.net(x).chunk(2, dim=-1)
+        std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+        return TransformedDistribution(Independent(Normal(mu, std), 1),
+                                       [TanhTransform(cache_size=1), AffineTransform(0.0, self.max_u, cache_size=1)])
+
+    def mean_action(self, x: torch.Tensor) -> torch.Tensor:
+        mu, _ = self.net(x).chunk(2, dim=-1)
+        return self.max_u * torch.tanh(mu)
+
+    def log_prob(self, x: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Log-density of given (dataset) actions, clamped inside the open action box."""
+        lim = self.max_u * (1.0 - ACTION_EPS)
+        return self.dist(x).log_prob(act.clamp(-lim, lim))
+
+
+class QEnsemble(nn.Module):
+    """``n`` independent critics ``Q_j(x, a)``; ``forward`` returns shape ``[n, batch]``."""
+
+    def __init__(self, inp: int, act_dim: int, max_u: float, n: int = 2, hidden: int = 300, layers: int = 2):
+        super().__init__()
+        self.nets = nn.ModuleList(mlp(inp + act_dim, 1, hidden, layers) for _ in range(n))
+        self.max_u = float(max_u)
+
+    def forward(self, x: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        h = torch.cat([x, act / self.max_u], -1)
+        return torch.stack([net(h).squeeze(-1) for net in self.nets])
+
+
+class VAE(nn.Module):
+    """Conditional VAE of actions given the state (BCQ, Fujimoto et al. 2019, section 4):
+    encoder ``q(z | x, a)``, decoder ``a = max_u tanh(D(x, z))``, latent ``z`` clipped to
+    [-0.5, 0.5] when sampled from the prior."""
+
+    def __init__(self, inp: int, act_dim: int, max_u: float, hidden: int = 750, latent: int | None = None):
+        super().__init__()
+        self.latent = latent or 2 * act_dim
+        self.enc = mlp(inp + act_dim, 2 * self.latent, hidden, 2)
+        self.dec = mlp(inp + self.latent, act_dim, hidden, 2)
+        self.max_u = float(max_u)
+
+    def forward(self, x: torch.Tensor, act: torch.Tensor):
+        mu, log_std = self.enc(torch.cat([x, act / self.max_u], -1)).chunk(2, -1)
+        std = log_std.clamp(-4.0, 15.0).exp()
+        z = mu + std * torch.randn_like(std)
+        return self.decode(x, z), mu, std
+
+    def decode(self, x: torch.Tensor, z: torch.Tensor | None = None) -> torch.Tensor:
+        if z is None:
+            z = torch.randn(*x.shape[:-1], self.latent).clamp(-0.5, 0.5)
+        return self.max_u * torch.tanh(self.dec(torch.cat([x, z], -1)))
+
+    def loss(self, x: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Reconstruction + 0.5 * KL(q(z|x,a) || N(0, I)), the BCQ weighting."""
+        recon, mu, std = self(x, act)
+        kl = -0.5 * (1 + (std.pow(2)).log() - mu.pow(2) - std.pow(2)).sum(-1).mean()
+        return ((recon - act) / self.max_u).pow(2).sum(-1).mean() + 0.5 * kl
+
+
+def soft_update(net: nn.Module, target: nn.Module, tau: float) -> None:
+    with torch.no_grad():
+        for w, wt in zip(net.parameters(), target.parameters()):
+            wt.mul_(1 - tau).add_(w, alpha=tau)

@@ -1,0 +1,129 @@
+"""A static replay buffer over a dataset's trajectories, plain or goal-conditioned (paper
+sections 3.5 and 4.2.1: "we adopt a goal-conditioned policy and random sample states with high
+accumulated rewards as goals").
+
+Observations are normalised by the dataset's per-dimension mean and standard deviation (the
+same statistics at evaluation).  Goal-conditioned sampling, for a step ``t`` of trajectory ``i``:
+
+- the *original* goal ``g_o`` is a state drawn uniformly from the ``goal_top_frac`` trajectories
+  of highest return (normalised, the goal space being the normalised state);
+- with probability ``relabel_p`` the sample is a *hindsight* sample: its goal is ``g_h``, the
+  state ``L`` steps later in the same trajectory, ``L`` uniform in ``1..min(window, T_i - t)``
+  (the future strategy restricted to a window, so that the segment whose likelihood ratio
+  gives m stays short); otherwise its goal is ``g_o``;
+- the reward is the dataset's external reward plus ``goal_reward_weight`` times the sparse
+  goal signal ``0`` if the next state is within ``goal_tol`` of the goal, ``-1`` otherwise;
+  the distance is the root-mean-square over dimensions of the normalised states.
+
+:func:`segment_m` gives offline Decayed-HER's
+``m(e) = min(exp(sum_{j=t}^{t+L-1} log pi(a_j | s_j, g_h) - log pi(a_j | s_j, g_o)), c)`` with the
+current policy's density (a tanh-Gaussian, so no exploration-scale parameter is needed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .datasets import Trajectory
+
+
+def goal_distance(states: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Root-mean-square difference over the last axis (normalised state units)."""
+    return np.sqrt(np.mean((np.asarray(states) - np.asarray(goals)) ** 2, axis=-1))
+
+
+class OfflineReplay:
+    def __init__(self, trajs: list[Trajectory], goal_conditioned: bool = False, relabel_p: float = 0.8,
+                 window: int = 10, goal_top_frac: float = 0.1, goal_tol: float = 0.5,
+                 goal_reward_weight: float = 1.0):
+        if not trajs:
+            raise ValueError("the dataset has no trajectories")
+        if not 0.0 <= relabel_p <= 1.0:
+            raise ValueError(f"relabel_p must be in [0, 1], got {relabel_p}")
+        if window < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
+        if not 0.0 < goal_top_frac <= 1.0:
+            raise ValueError(f"goal_top_frac must be in (0, 1], got {goal_top_frac}")
+        self.goal_conditioned, self.relabel_p, self.window = goal_conditioned, relabel_p, window
+        self.goal_tol, self.goal_reward_weight = goal_tol, goal_reward_weight
+        lengths = np.array([len(t) for t in trajs])
+        all_obs = np.concatenate([t.observations for t in trajs]).astype(np.float32)
+        self.mean = all_obs.mean(0)
+        self.std = all_obs.std(0) + 1e-3
+        self.all_obs = self.normalize(all_obs)  # T_i + 1 states per trajectory, back to back
+        self.obs_start = np.concatenate([[0], np.cumsum(lengths + 1)[:-1]])
+        self.traj_id = np.repeat(np.arange(len(trajs)), lengths)
+        self.pos = np.concatenate([np.arange(n) for n in lengths])
+        self.lengths = lengths
+        self.obs_index = self.obs_start[self.traj_id] + self.pos  # row of s_t in all_obs
+        self.act = np.concatenate([t.actions for t in trajs]).astype(np.float32)
+        self.rew = np.concatenate([t.rewards for t in trajs]).astype(np.float32)
+        self.done = np.concatenate([t.terminations for t in trajs]).astype(np.float32)
+        returns = np.array([t.ret for t in trajs])
+        n_top = max(1, int(np.ceil(goal_top_frac * len(trajs))))
+        self.goal_trajs = np.argsort(-returns, kind="stable")[:n_top]
+        self.goal_pool = np.concatenate([self.all_obs[self.obs_start[i]: self.obs_start[i] + lengths[i] + 1]
+                                         for i in self.goal_trajs])
+        self.obs_dim = all_obs.shape[1]
+        self.goal_dim = self.obs_dim if goal_conditioned else 0
+
+    def __len__(self) -> int:
+        return len(self.act)
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        return ((np.asarray(obs, np.float32) - self.mean) / self.std).astype(np.float32)
+
+    def goal_reward(self, next_states: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        return (goal_distance(next_states, goals) < self.goal_tol).astype(np.float32) - 1.0
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        idx = rng.integers(len(self), size=batch_size)
+        oi = self.obs_index[idx]
+        obs, next_obs = self.all_obs[oi], self.all_obs[oi + 1]
+        out = {"obs": obs, "next_obs": next_obs, "act": self.act[idx], "rew": self.rew[idx], "done": self.done[idx]}
+        if not self.goal_conditioned:
+            return out | {"x": obs, "next_x": next_obs}
+        g_o = self.goal_pool[rng.integers(len(self.goal_pool), size=batch_size)]
+        hind = rng.random(batch_size) < self.relabel_p
+        max_l = np.minimum(self.window, self.lengths[self.traj_id[idx]] - self.pos[idx])
+        seg_len = np.where(hind, 1 + (rng.random(batch_size) * max_l).astype(np.int64), 0)
+        g_h = self.all_obs[oi + np.maximum(seg_len, 1)]
+        g = np.where(hind[:, None], g_h, g_o)
+        rew = out["rew"] + self.goal_reward_weight * self.goal_reward(next_obs, g)
+        steps = np.arange(self.window)
+        seg_mask = steps[None, :] < seg_len[:, None]
+        seg_idx = np.where(seg_mask, idx[:, None] + steps[None, :], idx[:, None])
+        return out | {"x": np.concatenate([obs, g], 1), "next_x": np.concatenate([next_obs, g], 1), "rew": rew,
+                      "goal": g, "g_o": g_o, "g_h": g_h, "hindsight": hind.astype(np.float32),
+                      "seg_idx": seg_idx, "seg_mask": seg_mask}
+
+    def segment_obs(self, seg_idx: np.ndarray) -> np.ndarray:
+        return self.all_obs[self.obs_index[seg_idx]]
+
+
+@torch.no_grad()
+def segment_log_ratio(log_prob, seg_obs: torch.Tensor, seg_act: torch.Tensor, seg_mask: torch.Tensor,
+                      g_h: torch.Tensor, g_o: torch.Tensor) -> torch.Tensor:
+    """``sum_j mask_j [log pi(a_j | s_j, g_h) - log pi(a_j | s_j, g_o)]`` per row, evaluated on the
+    valid (unpadded) entries only, in one batched call per goal.  ``log_prob(x, a)`` is the
+    policy's log-density; shapes ``seg_obs [B, W, O]``, ``seg_act [B, W, A]``, ``g [B, G]``."""
+    b, w = seg_mask.shape
+    rows, cols = seg_mask.nonzero(as_tuple=True)
+    out = torch.zeros(b)
+    if len(rows) == 0:
+        return out
+    s, a = seg_obs[rows, cols], seg_act[rows, cols]
+    diff = log_prob(torch.cat([s, g_h[rows]], -1), a) - log_prob(torch.cat([s, g_o[rows]], -1), a)
+    return out.index_add_(0, rows, diff)
+
+
+def segment_m(log_prob, replay: OfflineReplay, batch: dict[str, np.ndarray], clip: float = 0.99) -> np.ndarray:
+    """Offline DH's ``m(e) = min(exp(log-ratio), clip)`` for hindsight rows; 1 elsewhere."""
+    mask = torch.as_tensor(batch["seg_mask"] & (batch["hindsight"][:, None] > 0))
+    seg_obs = torch.as_tensor(replay.segment_obs(batch["seg_idx"]))
+    seg_act = torch.as_tensor(replay.act[batch["seg_idx"]])
+    lr = segment_log_ratio(log_prob, seg_obs, seg_act, mask, torch.as_tensor(batch["g_h"]),
+                           torch.as_tensor(batch["g_o"]))
+    m = torch.exp(lr.clamp(max=np.log(clip))).numpy()
+    return np.where(batch["hindsight"] > 0, m, 1.0).astype(np.float32)

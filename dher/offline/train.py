@@ -1,0 +1,304 @@
+"""Offline training: one dataset file, one learner, a run directory like the online side.
+
+    dher offline --dataset datasets/hopper/hopper-medium.hdf5 --algo brac --steps 500000
+    dher offline --dataset ... --algo brac --goal-conditioned true --correction decayed   # offline DH
+    dher offline --resume RUN_DIR
+
+The run directory holds ``config.json``, ``run.json`` (versions, dataset metadata, reference
+returns), ``progress.csv`` (one row per evaluation: mean return, D4RL-normalised score against
+D4RL's reference returns and against locally measured ones, goal success for goal-conditioned
+runs, training metrics), ``curve.png``, an atomically written ``checkpoint.pt`` after every
+evaluation (``--resume`` continues from it) and ``final.json``: the *final* policy evaluated on
+``final_episodes`` seeded episodes (the paper: 100 rollouts), not the best evaluation.
+
+Evaluation episodes are seeded (``eval_seed + k`` for episode k), so every evaluation of every
+learner meets the same initial states and, goal-conditioned, the same goals.  Goal-conditioned
+evaluation draws each episode's goal from the same high-return pool as training; an episode is
+a success when some state comes within ``goal_tol`` of its goal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from .. import runio
+from ..config import doc
+from .agents import ALGOS, OfflineAgentConfig, make_agent
+from .datasets import load
+from .replay import OfflineReplay, goal_distance, segment_m
+from .scores import D4RL_REF, normalized_score
+
+
+@dataclass
+class OfflineConfig:
+    dataset: str = doc("a D4RL-layout .hdf5 file or a Minari folder", "")
+    env_id: str = doc("env to evaluate in; default: the dataset metadata's env_id", "")
+    algo: str = doc("bc, brac, bcq or bear", "brac")
+    brac_variant: str = doc("BRAC's penalty: v (in the target value) or p (in the policy loss only)", "v")
+    goal_conditioned: bool = doc("learn a goal-conditioned policy, goals = states of high-return trajectories", False)
+    correction: str = doc("goal-conditioned only: her (plain hindsight) or decayed (offline Decayed-HER)", "her")
+    relabel_p: float = doc("share of hindsight samples (goal = a later state of the same trajectory)", 0.8)
+    window: int = doc("hindsight goals lie 1..window steps ahead; also the longest m(e) segment", 10)
+    goal_top_frac: float = doc("goals are drawn from this top fraction of trajectories by return", 0.1)
+    goal_tol: float = doc("success tolerance: RMS distance of normalised states", 0.5)
+    goal_reward_weight: float = doc("weight of the sparse goal signal added to the external reward", 1.0)
+    dh_clip: float = doc("c, the upper clip of m(e)", 0.99)
+    alpha: float = doc("BRAC's divergence weight, and offline DH's penalty alpha", 0.1)
+    steps: int = doc("gradient steps of the main learner (BRAC: 5e5, the paper: 1e6)", 500_000)
+    bc_steps: int = doc("steps of behaviour cloning before BRAC (BRAC: 3e5)", 300_000)
+    warm_start: int = doc("BRAC / BEAR: steps before the Q term enters the policy loss", 20_000)
+    batch_size: int = doc("minibatch size", 256)
+    gamma: float = doc("discount", 0.99)
+    eval_every: int = doc("steps between evaluations (BRAC: 5000)", 5_000)
+    eval_episodes: int = doc("episodes per evaluation during training", 10)
+    final_episodes: int = doc("episodes of the final evaluation (the paper: 100)", 100)
+    eval_seed: int = doc("seed of evaluation episode k is eval_seed + k", 100_000)
+    max_episode_steps: int = doc("evaluation time limit; 0 keeps the env's (1000 for MuJoCo locomotion)", 0)
+    seed: int = doc("seed of networks and sampling", 0)
+    torch_threads: int = doc("torch intra-op threads; 0 leaves torch's default", 0)
+    run_dir: str = doc("run directory; default runs/offline/<dataset>-<algo>-s<seed>", "")
+    progress: bool = doc("show a progress bar", True)
+
+    def validate(self) -> None:
+        if not self.dataset:
+            raise ValueError("--dataset is required")
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r}; choose from {', '.join(ALGOS)}")
+        if self.correction not in ("her", "decayed"):
+            raise ValueError(f"correction must be her or decayed, got {self.correction!r}")
+        if self.correction == "decayed" and not (self.goal_conditioned and self.algo == "brac"):
+            raise ValueError("offline Decayed-HER (--correction decayed) needs --algo brac --goal-conditioned true")
+        if not 0.0 < self.dh_clip <= 1.0:
+            raise ValueError(f"dh_clip must be in (0, 1], got {self.dh_clip}")
+        for name in ("steps", "batch_size", "eval_every", "eval_episodes", "final_episodes", "window"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.bc_steps < 0 or self.warm_start < 0:
+            raise ValueError("bc_steps and warm_start must be >= 0")
+
+
+class _FlattenGoal(gym.ObservationWrapper):
+    """A goal env seen as a plain env: observation = [observation, desired_goal]."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        sp = env.observation_space
+        lo = np.concatenate([sp["observation"].low, sp["desired_goal"].low])
+        hi = np.concatenate([sp["observation"].high, sp["desired_goal"].high])
+        self.observation_space = gym.spaces.Box(lo, hi, dtype=np.float32)
+
+    def observation(self, obs):
+        return np.concatenate([obs["observation"], obs["desired_goal"]]).astype(np.float32)
+
+
+def make_offline_env(env_id: str, max_episode_steps: int = 0):
+    """The evaluation env: a Gymnasium env with Box observations (a goal env is flattened)."""
+    from .. import envs as _envs  # noqa: F401  registers dher/PointGoal-v0
+
+    try:
+        env = gym.make(env_id, max_episode_steps=max_episode_steps or None)
+    except gym.error.Error as exc:
+        raise ValueError(f"cannot make env {env_id!r}: {exc}") from exc
+    if isinstance(env.observation_space, gym.spaces.Dict):
+        env = _FlattenGoal(env)
+    return env
+
+
+def _family(env_id: str) -> str | None:
+    low = env_id.lower()
+    return next((k for k in D4RL_REF if low.startswith(k)), None)
+
+
+class OfflineTrainer:
+    def __init__(self, cfg: OfflineConfig, run_dir: Path | None = None, _resuming: bool = False):
+        cfg.validate()
+        self.cfg = cfg
+        if cfg.torch_threads:
+            torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        ds = load(cfg.dataset)
+        self.meta = ds.metadata
+        self.env_id = cfg.env_id or str(self.meta.get("env_id", ""))
+        if not self.env_id:
+            raise ValueError(f"{cfg.dataset}: no env_id in the metadata; pass --env-id")
+        self.env = make_offline_env(self.env_id, cfg.max_episode_steps)
+        od = ds.trajectories[0].observations.shape[1]
+        if self.env.observation_space.shape[0] != od:
+            raise ValueError(f"{cfg.dataset}: observations have {od} dims but {self.env_id} gives "
+                             f"{self.env.observation_space.shape[0]}")
+        self.replay = OfflineReplay(ds.trajectories, cfg.goal_conditioned, cfg.relabel_p, cfg.window,
+                                    cfg.goal_top_frac, cfg.goal_tol, cfg.goal_reward_weight)
+        self.behaviour_returns = [t.ret for t in ds.trajectories]
+        ad = self.env.action_space.shape[0]
+        self.max_u = float(self.env.action_space.high[0])
+        acfg = OfflineAgentConfig(gamma=cfg.gamma, alpha=cfg.alpha, brac_variant=cfg.brac_variant,
+                                  warm_start=cfg.warm_start)
+        self.agent = make_agent(cfg.algo, od + self.replay.goal_dim, od, ad, self.max_u, acfg)
+        self.bc_step = 0 if cfg.algo == "brac" else cfg.bc_steps
+        self.step = 0
+        self.history: list[dict] = []
+        self.run_dir = Path(cfg.run_dir or f"runs/offline/{Path(cfg.dataset).stem}-{cfg.algo}"
+                            f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if cfg.correction == 'decayed' else ''}"
+                            f"-s{cfg.seed}")
+        if not _resuming:
+            if (self.run_dir / runio.CHECKPOINT).exists():
+                raise FileExistsError(f"{self.run_dir} already holds a run; resume it with "
+                                      f"'dher offline --resume {self.run_dir}' or pick another --run-dir")
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            runio.write_json(self.run_dir / "config.json", dataclasses.asdict(cfg))
+            runio.write_json(self.run_dir / "run.json", {"versions": runio.versions(), "env_id": self.env_id,
+                                                         "dataset_metadata": self.meta,
+                                                         "references": self.references()})
+
+    # ------------------------------------------------------------------ scores
+    def references(self) -> dict:
+        """D4RL's reference returns (when the env is a D4RL task) and the locally measured ones
+        from the dataset metadata (``local_random_return`` / ``local_expert_return``)."""
+        fam = _family(self.env_id)
+        out = {"d4rl": list(D4RL_REF[fam]) if fam else None}
+        lr, le = self.meta.get("local_random_return"), self.meta.get("local_expert_return")
+        out["local"] = [float(lr), float(le)] if lr is not None and le is not None else None
+        return out
+
+    def scores(self, returns) -> dict:
+        ref = self.references()
+        out = {}
+        if ref["d4rl"]:
+            out["score_d4rl_ref"] = float(np.mean(normalized_score(returns, random_return=ref["d4rl"][0],
+                                                                   expert_return=ref["d4rl"][1])))
+        if ref["local"]:
+            out["score_local_ref"] = float(np.mean(normalized_score(returns, random_return=ref["local"][0],
+                                                                    expert_return=ref["local"][1])))
+        return out
+
+    # ------------------------------------------------------------------ learning
+    def _tensors(self, batch: dict) -> dict:
+        keys = ("x", "obs", "act", "rew", "next_x", "next_obs", "done", "hindsight", "m")
+        return {k: torch.as_tensor(batch[k]) for k in keys if k in batch}
+
+    def update(self) -> dict:
+        cfg = self.cfg
+        batch = self.replay.sample(cfg.batch_size, self.rng)
+        if self.bc_step < cfg.bc_steps:
+            self.bc_step += 1
+            return self.agent.behaviour_clone.update(self._tensors(batch))
+        info = {}
+        if cfg.goal_conditioned and cfg.correction == "decayed":
+            batch["m"] = segment_m(self.agent.policy.log_prob, self.replay, batch, cfg.dh_clip)
+            h = batch["hindsight"] > 0
+            mh = batch["m"][h]
+            info = {"m_mean": float(mh.mean()) if len(mh) else math.nan,
+                    "m_at_clip": float((mh >= cfg.dh_clip - 1e-6).mean()) if len(mh) else math.nan,
+                    "m_below_1e-3": float((mh < 1e-3).mean()) if len(mh) else math.nan}
+        self.step += 1
+        return {**self.agent.update(self._tensors(batch), self.step), **info}
+
+    @torch.no_grad()
+    def evaluate(self, episodes: int) -> dict:
+        returns, successes = [], []
+        for k in range(episodes):
+            obs, _ = self.env.reset(seed=self.cfg.eval_seed + k)
+            goal = None
+            if self.cfg.goal_conditioned:
+                g_rng = np.random.default_rng(self.cfg.eval_seed + k)
+                goal = self.replay.goal_pool[g_rng.integers(len(self.replay.goal_pool))]
+            done, ret, reached, info = False, 0.0, False, {}
+            while not done:
+                s = self.replay.normalize(obs)
+                x = s if goal is None else np.concatenate([s, goal])
+                a = self.agent.act(torch.as_tensor(x[None]))[0].numpy()
+                obs, r, term, trunc, info = self.env.step(a)
+                ret += float(r)
+                if goal is not None:
+                    reached |= bool(goal_distance(self.replay.normalize(obs), goal) < self.cfg.goal_tol)
+                done = term or trunc
+            returns.append(ret)
+            successes.append(reached if goal is not None else bool(info.get("is_success", False)))
+        return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
+                "success": float(np.mean(successes)), **self.scores(returns)}
+
+    # ------------------------------------------------------------------ run directory
+    def state_dict(self) -> dict:
+        return {"config": dataclasses.asdict(self.cfg), "agent": self.agent.state_dict(), "step": self.step,
+                "bc_step": self.bc_step, "history": self.history, "rng": self.rng.bit_generator.state,
+                "torch_rng": torch.get_rng_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.agent.load_state_dict(state["agent"])
+        self.step, self.bc_step, self.history = state["step"], state["bc_step"], state["history"]
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+
+    def save(self) -> None:
+        runio.atomic_torch_save(self.state_dict(), self.run_dir / runio.CHECKPOINT)
+
+    @classmethod
+    def resume(cls, run_dir: str | Path, **overrides) -> "OfflineTrainer":
+        run_dir = Path(run_dir)
+        state = runio.load_checkpoint(run_dir)
+        cfg = OfflineConfig(**{**state["config"], **overrides})
+        trainer = cls(cfg, run_dir, _resuming=True)
+        trainer.run_dir = run_dir
+        trainer.load_state_dict(state)
+        return trainer
+
+    def train(self, log=print) -> list[dict]:
+        from tqdm import tqdm
+
+        cfg = self.cfg
+        total = cfg.bc_steps + cfg.steps if cfg.algo == "brac" else cfg.steps
+        done_now = (self.bc_step if cfg.algo == "brac" else 0) + self.step
+        bar = tqdm(total=total, initial=done_now, disable=not cfg.progress, desc=self.run_dir.name, unit="step")
+        t0, metrics = time.time(), {}
+        while cfg.algo == "brac" and self.bc_step < cfg.bc_steps:
+            metrics = self.update()
+            bar.update()
+            if self.bc_step % cfg.eval_every == 0 or self.bc_step == cfg.bc_steps:
+                self.save()  # behaviour cloning is not evaluated, but is never lost
+        while self.step < cfg.steps:
+            metrics = self.update()
+            bar.update()
+            if self.step % cfg.eval_every == 0 or self.step == cfg.steps:
+                row = {"step": self.step, **self.evaluate(cfg.eval_episodes),
+                       **{k: float(v) for k, v in metrics.items()}, "wall_s": time.time() - t0}
+                self.history.append(row)
+                self.save()
+                runio.write_csv(self.run_dir / "progress.csv", self.history)
+                self._plot()
+                bar.set_postfix(ret=f"{row['return_mean']:.1f}", refresh=False)
+        bar.close()
+        if self.history and not (self.run_dir / "final.json").exists():
+            final = {"step": self.step, "episodes": cfg.final_episodes, **self.evaluate(cfg.final_episodes),
+                     "behaviour_return_mean": float(np.mean(self.behaviour_returns)),
+                     "references": self.references()}
+            runio.write_json(self.run_dir / "final.json", final)
+            log(json.dumps(final))
+        return self.history
+
+    def _plot(self) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        rows = self.history
+        key = "score_d4rl_ref" if "score_d4rl_ref" in rows[0] else "return_mean"
+        fig, ax = plt.subplots(figsize=(5, 3.4))
+        ax.plot([r["step"] for r in rows], [r[key] for r in rows], marker="o")
+        ax.set(xlabel="gradient step", ylabel=key, title=f"{Path(self.cfg.dataset).stem}: {self.cfg.algo}")
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(self.run_dir / "curve.png", dpi=100)
+        plt.close(fig)
+
+

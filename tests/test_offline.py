@@ -1,0 +1,213 @@
+"""Offline learners: hand-computed formulas (offline DH's target and m(e), BRAC's two targets,
+MMD, soft clipped double Q, the tanh-Gaussian density), the goal-conditioned sampler's
+invariants, errors, resume, and a learning test on the built-in env's small dataset."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from dher.offline.agents import (BRAC, BehaviourClone, OfflineAgentConfig, mmd_laplacian, offline_dh_target,
+                                 soft_clipped_q)
+from dher.offline.datasets import Trajectory, trajectories_to_d4rl, write_d4rl
+from dher.offline.generate import point_dataset
+from dher.offline.nets import TanhGaussianPolicy
+from dher.offline.replay import OfflineReplay, goal_distance, segment_log_ratio, segment_m
+from dher.offline.train import OfflineConfig, OfflineTrainer
+
+
+def test_offline_dh_target_by_hand():
+    # r = 1, eta = 10, gamma = 0.9, alpha = 0.1, m = 0.5:
+    # paper's r~ = m r - (1 - m)(gamma eta + alpha) = 0.5 - 0.5 * 9.1 = -4.05; y = r~ + gamma eta = 4.95
+    t = lambda *v: torch.tensor(v)  # noqa: E731
+    y = offline_dh_target(t(1.0, 1.0, 1.0), t(0.0, 0.0, 1.0), t(10.0, 10.0, 10.0), t(0.5, 1.0, 0.5), 0.9, 0.1)
+    np.testing.assert_allclose(y.numpy(), [4.95, 10.0, 0.5 - 0.05], rtol=1e-6)
+    # m = 1 is the plain target; m -> 0 leaves only the penalty -alpha
+    assert float(offline_dh_target(t(1.0), t(0.0), t(10.0), t(0.0), 0.9, 0.1)) == pytest.approx(-0.1)
+
+
+def test_segment_log_ratio_by_hand():
+    # log pi(a | s, g) = -(a - g)^2; rows: (g_h, g_o) = (1, 0) and (0, 1); actions 0.5, 1.0 (third masked)
+    def log_prob(x, a):
+        return -((a[:, 0] - x[:, 1]) ** 2)
+
+    seg_obs = torch.zeros(2, 3, 1)
+    seg_act = torch.tensor([[0.5, 1.0, 7.0], [0.5, 1.0, 7.0]]).unsqueeze(-1)
+    mask = torch.tensor([[True, True, False], [True, True, False]])
+    lr = segment_log_ratio(log_prob, seg_obs, seg_act, mask, torch.tensor([[1.0], [0.0]]), torch.tensor([[0.0], [1.0]]))
+    # row 0: (-(0.25) + 0.25) + (-(0) + 1) = 1; row 1: the negative
+    np.testing.assert_allclose(lr.numpy(), [1.0, -1.0], atol=1e-6)
+
+
+def _line_trajs(n=3, t=5):
+    trajs = []
+    for i in range(n):
+        obs = np.stack([np.arange(t + 1, dtype=np.float32) + 10 * i, np.zeros(t + 1, np.float32)], 1)
+        trajs.append(Trajectory(obs, np.full((t, 1), 0.1 * i, np.float32), np.full(t, float(i), np.float32),
+                                np.zeros(t, bool), np.r_[np.zeros(t - 1, bool), True]))
+    return trajs
+
+
+def test_goal_sampler_invariants():
+    rep = OfflineReplay(_line_trajs(), goal_conditioned=True, relabel_p=0.5, window=3, goal_top_frac=0.33,
+                        goal_tol=1e-3, goal_reward_weight=2.0)
+    b = rep.sample(4000, np.random.default_rng(0))
+    h = b["hindsight"] > 0
+    assert 0.45 < h.mean() < 0.55
+    # original goals come from the best trajectory (return 2 * 5): its states, normalised
+    pool = rep.normalize(_line_trajs()[2].observations)
+    assert all(np.isclose(pool, g).all(1).any() for g in b["g_o"][:50])
+    np.testing.assert_array_equal(b["goal"][~h], b["g_o"][~h])
+    np.testing.assert_array_equal(b["goal"][h], b["g_h"][h])
+    # a hindsight goal is the state L = 1..window steps later in the same trajectory, L = mask length
+    seg_len = b["seg_mask"].sum(1)
+    assert seg_len[h].min() == 1 and seg_len[h].max() == 3 and (seg_len[~h] == 0).all()
+    s_t = b["obs"][h]
+    np.testing.assert_allclose((b["g_h"][h] - s_t)[:, 0] * rep.std[0], seg_len[h], rtol=1e-4)
+    # segments never leave their trajectory and index consecutive steps from t
+    idx = b["seg_idx"][h]
+    assert (rep.traj_id[idx] == rep.traj_id[idx[:, :1]]).all()
+    # reward = external (the trajectory index) + 2 * goal signal; reached exactly when L = 1
+    ext = rep.rew[idx[:, 0]]
+    np.testing.assert_allclose(b["rew"][h], ext + 2.0 * np.where(seg_len[h] == 1, 0.0, -1.0))
+
+
+def test_segment_m_uses_the_policy_and_clips():
+    rep = OfflineReplay(_line_trajs(), goal_conditioned=True, relabel_p=1.0, window=2)
+    b = rep.sample(64, np.random.default_rng(1))
+    m = segment_m(lambda x, a: torch.zeros(len(x)), rep, b, clip=0.99)  # equal densities: ratio 1, clipped
+    np.testing.assert_allclose(m, 0.99)
+    m = segment_m(lambda x, a: -10.0 * x[:, -2], rep, b, clip=0.99)  # depends on the goal's first dim
+    expect = np.minimum(np.exp(-10.0 * (b["g_h"][:, 0] - b["g_o"][:, 0]) * b["seg_mask"].sum(1)), 0.99)
+    np.testing.assert_allclose(m, expect, rtol=1e-4)
+
+
+def test_brac_targets_v_p_and_dh_rows():
+    torch.manual_seed(0)
+    cfg = OfflineAgentConfig(gamma=0.9, alpha=0.5, q_hidden=16, pi_hidden=16)
+    beh = BehaviourClone(2, 1, 1.0, cfg)
+    agent = BRAC(3, 2, 1, 1.0, cfg, beh)
+    n = 5
+    batch = {"x": torch.randn(n, 3), "obs": torch.randn(n, 2), "act": torch.rand(n, 1) - 0.5, "rew": torch.ones(n),
+             "next_x": torch.randn(n, 3), "next_obs": torch.randn(n, 2), "done": torch.tensor([0, 0, 1, 0, 0.0])}
+    torch.manual_seed(1)
+    y_p, _ = BRAC.target(_with(agent, "p"), batch)
+    torch.manual_seed(1)
+    with torch.no_grad():
+        kl, a2 = agent.divergence(batch["next_x"], batch["next_obs"])
+        eta = agent.q_t(batch["next_x"], a2[0]).min(0).values
+    torch.manual_seed(1)
+    y_v, _ = agent.target(batch)
+    np.testing.assert_allclose(y_p.numpy(), (1 + 0.9 * (1 - batch["done"]) * eta).numpy(), rtol=1e-5)
+    np.testing.assert_allclose((y_p - y_v).numpy(), (0.9 * 0.5 * (1 - batch["done"]) * kl).numpy(), rtol=1e-4,
+                               atol=1e-5)
+    # hindsight rows take the decayed target, the others keep BRAC-v's
+    m = torch.tensor([0.3, 1.0, 0.5, 0.0, 0.2])
+    hind = torch.tensor([1.0, 1.0, 1.0, 0.0, 0.0])
+    torch.manual_seed(1)
+    y_dh, _ = agent.target({**batch, "m": m, "hindsight": hind})
+    expect = torch.where(hind > 0, offline_dh_target(batch["rew"], batch["done"], eta, m, 0.9, 0.5), y_v)
+    np.testing.assert_allclose(y_dh.numpy(), expect.numpy(), rtol=1e-5, atol=1e-5)
+
+
+def _with(agent, variant):
+    import copy
+
+    clone = copy.copy(agent)
+    clone.cfg = OfflineAgentConfig(**{**agent.cfg.__dict__, "brac_variant": variant})
+    return clone
+
+
+def test_mmd_and_soft_clipped_q_by_hand():
+    a, b = torch.zeros(1, 1, 1), torch.ones(1, 1, 1)
+    # k(a,a) = k(b,b) = 1, k(a,b) = exp(-1 / (2 * 0.5)) = e^-1
+    assert float(mmd_laplacian(a, b, 0.5)) == pytest.approx(math.sqrt(2 - 2 * math.exp(-1) + 1e-6), rel=1e-5)
+    assert float(mmd_laplacian(a, a, 0.5)) == pytest.approx(1e-3, rel=1e-3)
+    q = torch.tensor([[1.0, 4.0], [3.0, 2.0]])
+    np.testing.assert_allclose(soft_clipped_q(q, 0.75).numpy(), [1.5, 2.5])
+
+
+def test_tanh_gaussian_log_prob_matches_change_of_variables():
+    torch.manual_seed(0)
+    pi = TanhGaussianPolicy(3, 2, 2.0, hidden=8)
+    x, a = torch.randn(4, 3), torch.tensor([[0.5, -1.0], [1.9, 0.0], [-0.2, 0.3], [0.0, 1.5]])
+    mu, log_std = pi.net(x).chunk(2, -1)
+    u = torch.atanh(a / 2.0)
+    expect = (torch.distributions.Normal(mu, log_std.clamp(-5, 2).exp()).log_prob(u)
+              - torch.log(2.0 * (1 - (a / 2.0) ** 2))).sum(-1)
+    np.testing.assert_allclose(pi.log_prob(x, a).detach().numpy(), expect.detach().numpy(), rtol=1e-4, atol=1e-4)
+    assert torch.isfinite(pi.log_prob(x, torch.full((4, 2), 2.0))).all()  # actions on the bound
+
+
+@pytest.fixture(scope="module")
+def point_data(tmp_path_factory):
+    return point_dataset(tmp_path_factory.mktemp("point") / "point.hdf5", episodes=200, seed=0)
+
+
+def _cfg(data, tmp_path, **kw):
+    base = dict(dataset=str(data), algo="brac", steps=1000, bc_steps=300, warm_start=200, eval_every=500,
+                eval_episodes=20, final_episodes=50, torch_threads=1, progress=False, run_dir=str(tmp_path / "run"))
+    return OfflineConfig(**{**base, **kw})
+
+
+def test_brac_beats_the_behaviour_on_the_point_dataset(point_data, tmp_path):
+    """Behaviour: 70 % uniform random actions, 30 % noisy goal-directed; BRAC must do better."""
+    tr = OfflineTrainer(_cfg(point_data, tmp_path))
+    tr.train(log=lambda *_: None)
+    final = json.loads((tmp_path / "run" / "final.json").read_text())
+    behaviour = final["behaviour_return_mean"]
+    assert behaviour < -14.0
+    assert final["return_mean"] > behaviour + 6.0, final
+    assert final["success"] > 0.6
+    lo, hi = final["references"]["local"]
+    assert final["score_local_ref"] == pytest.approx(100 * (final["return_mean"] - lo) / (hi - lo))
+
+
+@pytest.mark.parametrize("algo", ["bcq", "bear", "bc"])
+def test_other_learners_train_and_resume(point_data, tmp_path, algo):
+    cfg = _cfg(point_data, tmp_path, algo=algo, steps=40, warm_start=10, eval_every=20, eval_episodes=2,
+               final_episodes=2)
+    straight = OfflineTrainer(cfg)
+    straight.train(log=lambda *_: None)
+    cut = OfflineTrainer(_cfg(point_data, tmp_path, algo=algo, steps=20, warm_start=10, eval_every=20,
+                              eval_episodes=2, final_episodes=2, run_dir=str(tmp_path / "cut")))
+    cut.train(log=lambda *_: None)
+    resumed = OfflineTrainer.resume(tmp_path / "cut", steps=40)
+    (tmp_path / "cut" / "final.json").unlink()
+    resumed.train(log=lambda *_: None)
+    assert [r["step"] for r in resumed.history] == [20, 40]
+    # same seeds, same sampling: resuming gives the same run as running straight through
+    for a, b in zip(straight.history, resumed.history):
+        assert a["return_mean"] == pytest.approx(b["return_mean"], abs=1e-6)
+
+
+def test_offline_dh_runs_goal_conditioned_and_logs_m(point_data, tmp_path):
+    tr = OfflineTrainer(_cfg(point_data, tmp_path, goal_conditioned=True, correction="decayed", steps=20,
+                             bc_steps=5, warm_start=5, eval_every=10, eval_episodes=2, final_episodes=2))
+    tr.train(log=lambda *_: None)
+    row = tr.history[-1]
+    assert 0.0 <= row["m_mean"] <= 0.99 and 0.0 <= row["m_below_1e-3"] <= 1.0
+    assert 0.0 <= row["success"] <= 1.0
+
+
+def test_offline_config_errors(point_data, tmp_path):
+    with pytest.raises(ValueError, match="needs --algo brac --goal-conditioned"):
+        OfflineTrainer(_cfg(point_data, tmp_path, correction="decayed"))
+    with pytest.raises(ValueError, match="unknown algo"):
+        OfflineTrainer(_cfg(point_data, tmp_path, algo="cql"))
+    with pytest.raises(ValueError, match="observations have 6 dims"):
+        OfflineTrainer(_cfg(point_data, tmp_path, env_id="Hopper-v5"))
+    bare = tmp_path / "bare.hdf5"
+    write_d4rl(bare, trajectories_to_d4rl(_line_trajs()), {})
+    with pytest.raises(ValueError, match="no env_id in the metadata"):
+        OfflineTrainer(_cfg(bare, tmp_path))
+    OfflineTrainer(_cfg(point_data, tmp_path, steps=1, eval_every=1, eval_episodes=1, final_episodes=1)).train(
+        log=lambda *_: None)
+    with pytest.raises(FileExistsError, match="already holds a run"):
+        OfflineTrainer(_cfg(point_data, tmp_path))
+
+
+def test_goal_distance_is_rms():
+    assert goal_distance(np.array([3.0, 4.0]), np.zeros(2)) == pytest.approx(np.sqrt(12.5))
