@@ -116,6 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
     off.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
     add_config_args(off, OfflineConfig)
     off.set_defaults(func=cmd_offline)
+    from .offline import experiments as off_exp
+
+    oc = sub.add_parser("offline-compare", help="offline methods x datasets x seeds, then Table 7 and Figure 6")
+    off_exp.add_args(oc)
+    oc.set_defaults(func=off_exp.main)
     return p
 
 

@@ -72,13 +72,16 @@ def plan(env_id: str, variants: list[str], seeds: list[int], epochs: int, overri
     return cfgs
 
 
-def execute(cfgs: list[dict], jobs: int = 2, ray_address: str | None = None, log=print) -> list[str]:
+def execute(cfgs: list[dict], jobs: int = 2, ray_address: str | None = None, log=print, fn=None) -> list[str]:
+    """Run ``fn(cfg) -> run_dir`` (default :func:`run_one`) on every config, ``jobs`` local
+    processes at a time or one Ray task each; returns the run directories."""
+    fn = fn or run_one
     if ray_address:
         import ray
 
         ray.init(address=None if ray_address == "local" else ray_address, ignore_reinit_error=True,
                  log_to_driver=False)
-        task = ray.remote(num_cpus=1)(run_one)
+        task = ray.remote(num_cpus=1)(fn)
         refs = [task.remote(c) for c in cfgs]
         done = []
         pending = list(refs)
@@ -89,7 +92,7 @@ def execute(cfgs: list[dict], jobs: int = 2, ray_address: str | None = None, log
         return sorted(done)
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         done = []
-        for run in pool.map(run_one, cfgs):
+        for run in pool.map(fn, cfgs):
             done.append(run)
             log(f"finished {len(done)}/{len(cfgs)}: {run}")
     return done

@@ -3,6 +3,7 @@ MMD, soft clipped double Q, the tanh-Gaussian density), the goal-conditioned sam
 invariants, errors, resume, and a learning test on the built-in env's small dataset."""
 
 import json
+from pathlib import Path
 import math
 
 import numpy as np
@@ -211,3 +212,36 @@ def test_offline_config_errors(point_data, tmp_path):
 
 def test_goal_distance_is_rms():
     assert goal_distance(np.array([3.0, 4.0]), np.zeros(2)) == pytest.approx(np.sqrt(12.5))
+
+
+def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
+    import shutil
+
+    from dher.experiments import execute
+    from dher.offline.experiments import plan, run_one
+    from dher.offline.report import datasets_table, figure6, table7
+
+    root = tmp_path / "datasets" / "point"
+    root.mkdir(parents=True)
+    shutil.copy(point_data, root / "point-medium.hdf5")
+    with pytest.raises(FileNotFoundError, match="point-medium-replay.hdf5 is missing"):
+        plan(tmp_path / "datasets", ["point"], ["medium-replay"], ["brac"], [0], {}, tmp_path / "runs")
+    with pytest.raises(ValueError, match="unknown methods"):
+        plan(tmp_path / "datasets", ["point"], ["medium"], ["cql"], [0], {}, tmp_path / "runs")
+    small = {"steps": 10, "bc_steps": 5, "warm_start": 5, "eval_every": 5, "eval_episodes": 2, "final_episodes": 3,
+             "torch_threads": 1}
+    cfgs = plan(tmp_path / "datasets", ["point"], ["medium"], ["gc", "dh"], [0, 1], small, tmp_path / "runs")
+    runs = execute(cfgs, jobs=1, fn=run_one, log=lambda *_: None)
+    assert len(runs) == 4
+    text = table7(runs)
+    finals = [json.loads((Path(r) / "final.json").read_text()) for r in runs if r.endswith(("-dh-s0", "-dh-s1"))]
+    mean = np.mean([f["score_local_ref"] for f in finals])
+    std = np.std([f["score_local_ref"] for f in finals])
+    assert f"{mean:.1f} +- {std:.1f} (2)" in text and "NOT the D4RL files" in text
+    figure6(runs, "point", tmp_path / "fig6.png")
+    assert (tmp_path / "fig6.png").stat().st_size > 1000
+    assert "point-medium | 4000 | 200 |" in datasets_table(tmp_path / "datasets")
+    # running the same plan again keeps the finished runs
+    before = (Path(runs[0]) / "final.json").stat().st_mtime
+    execute(cfgs[:1], jobs=1, fn=run_one, log=lambda *_: None)
+    assert (Path(runs[0]) / "final.json").stat().st_mtime == before

@@ -28,8 +28,9 @@ class TanhGaussianPolicy(nn.Module):
     def dist(self, x: torch.Tensor) -> TransformedDistribution:
         mu, log_std = self.net(x).chunk(2, dim=-1)
         std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
-        return TransformedDistribution(Independent(Normal(mu, std), 1),
-                                       [TanhTransform(cache_size=1), AffineTransform(0.0, self.max_u, cache_size=1)])
+        base = Independent(Normal(mu, std, validate_args=False), 1, validate_args=False)
+        return TransformedDistribution(base, [TanhTransform(cache_size=1), AffineTransform(0.0, self.max_u, cache_size=1)],
+                                       validate_args=False)
 
     def mean_action(self, x: torch.Tensor) -> torch.Tensor:
         mu, _ = self.net(x).chunk(2, dim=-1)

@@ -53,6 +53,7 @@ class OfflineConfig:
     goal_reward_weight: float = doc("weight of the sparse goal signal added to the external reward", 1.0)
     dh_clip: float = doc("c, the upper clip of m(e)", 0.99)
     alpha: float = doc("BRAC's divergence weight, and offline DH's penalty alpha", 0.1)
+    vae_hidden: int = doc("BCQ / BEAR: width of the action VAE's two hidden layers (BCQ: 750)", 750)
     steps: int = doc("gradient steps of the main learner (BRAC: 5e5, the paper: 1e6)", 500_000)
     bc_steps: int = doc("steps of behaviour cloning before BRAC (BRAC: 3e5)", 300_000)
     warm_start: int = doc("BRAC / BEAR: steps before the Q term enters the policy loss", 20_000)
@@ -142,7 +143,7 @@ class OfflineTrainer:
         ad = self.env.action_space.shape[0]
         self.max_u = float(self.env.action_space.high[0])
         acfg = OfflineAgentConfig(gamma=cfg.gamma, alpha=cfg.alpha, brac_variant=cfg.brac_variant,
-                                  warm_start=cfg.warm_start)
+                                  warm_start=cfg.warm_start, vae_hidden=cfg.vae_hidden)
         self.agent = make_agent(cfg.algo, od + self.replay.goal_dim, od, ad, self.max_u, acfg)
         self.bc_step = 0 if cfg.algo == "brac" else cfg.bc_steps
         self.step = 0

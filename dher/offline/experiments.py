@@ -1,0 +1,118 @@
+"""One command for the paper's offline evidence: methods x datasets x seeds, then Table 7
+(final normalised scores, mean +- std over seeds) and Figure 6 (goal-conditioned learning with
+and without DH, score per evaluation).
+
+    dher offline-compare --datasets-dir datasets --envs hopper halfcheetah walker2d \\
+        --methods bcq,bear,brac,dh --seeds 0 1 2 --set steps=500000       # Table 7
+    dher offline-compare --datasets-dir datasets --envs hopper --methods gc,dh --seeds 0 1 2  # Figure 6
+
+Runs go through the same local pool or Ray tasks (``--ray``) as ``dher compare``; every run is
+an ordinary ``dher offline`` run directory, so running the command again resumes an
+interrupted comparison (finished runs are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+from ..config import field_parser
+
+#: The methods of Table 7 and Figure 6 as OfflineConfig overrides.
+METHODS: dict[str, dict] = {
+    "bc": {"algo": "bc"},
+    "bcq": {"algo": "bcq"},
+    "bear": {"algo": "bear"},
+    "brac": {"algo": "brac", "brac_variant": "v"},
+    "brac_p": {"algo": "brac", "brac_variant": "p"},
+    "gc": {"algo": "brac", "goal_conditioned": True, "correction": "her"},
+    "dh": {"algo": "brac", "goal_conditioned": True, "correction": "decayed"},
+}
+LABELS = {"bc": "BC", "bcq": "BCQ", "bear": "BEAR", "brac": "BRAC-v", "brac_p": "BRAC-p",
+          "gc": "goal-conditioned BRAC (no DH)", "dh": "offline Decayed-HER"}
+SUBSETS = ("medium", "medium-replay", "medium-expert")
+
+
+def run_one(cfg_dict: dict) -> str:
+    from ..runio import CHECKPOINT
+    from .train import OfflineConfig, OfflineTrainer
+
+    run_dir = Path(cfg_dict["run_dir"])
+    if (run_dir / CHECKPOINT).exists():
+        trainer = OfflineTrainer.resume(run_dir, steps=cfg_dict["steps"], progress=False)
+    else:
+        trainer = OfflineTrainer(OfflineConfig(**cfg_dict))
+    if trainer.step < trainer.cfg.steps or not (run_dir / "final.json").exists():
+        trainer.train(log=lambda *_: None)
+    return str(run_dir)
+
+
+def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[str], seeds: list[int],
+         overrides: dict, runs_root: Path) -> list[dict]:
+    from .train import OfflineConfig
+
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"unknown methods {unknown}; choose from {sorted(METHODS)}")
+    cfgs = []
+    for env in envs:
+        for sub in subsets:
+            path = datasets_dir / env / f"{env}-{sub}.hdf5"
+            if not path.exists():
+                raise FileNotFoundError(f"{path} is missing: generate it with scripts/generate_datasets.sh")
+            for m in methods:
+                for seed in seeds:
+                    cfg = OfflineConfig(**{**overrides, **METHODS[m], "dataset": str(path), "seed": seed,
+                                           "progress": False, "run_dir": str(runs_root / f"{env}-{sub}-{m}-s{seed}")})
+                    cfg.validate()
+                    cfgs.append(dataclasses.asdict(cfg))
+    return cfgs
+
+
+def _parse_set(items: list[str]) -> dict:
+    from .train import OfflineConfig
+
+    fields = {f.name: f for f in dataclasses.fields(OfflineConfig)}
+    out = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        key = key.replace("-", "_")
+        if key not in fields:
+            raise ValueError(f"--set {item}: no offline config field {key!r}")
+        out[key] = field_parser(fields[key])(value)
+    return out
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--datasets-dir", type=Path, default=Path("datasets"))
+    p.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah", "walker2d"])
+    p.add_argument("--subsets", default=",".join(SUBSETS), help="comma-separated dataset subsets")
+    p.add_argument("--methods", default="bcq,bear,brac,dh", help=f"comma-separated, from {', '.join(METHODS)}")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="offline config overrides for every run")
+    p.add_argument("--jobs", type=int, default=2, help="local runs at a time")
+    p.add_argument("--ray", metavar="ADDRESS", help="run through Ray: 'local', 'auto' or a cluster address")
+    p.add_argument("--runs-root", type=Path, default=Path("runs/offline-compare"))
+    p.add_argument("--out", type=Path, default=Path("results/offline"), help="folder for table7.md and figure6.png")
+
+
+def main(args: argparse.Namespace) -> int:
+    from ..experiments import execute
+    from .report import figure6, table7
+
+    overrides = {"torch_threads": 1, **_parse_set(args.set)}
+    methods = args.methods.split(",")
+    cfgs = plan(args.datasets_dir, args.envs, args.subsets.split(","), methods, args.seeds, overrides,
+                args.runs_root)
+    runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray, fn=run_one)]
+    args.out.mkdir(parents=True, exist_ok=True)
+    print(table7(runs, args.out / "table7.md"), end="")
+    if "gc" in methods and "dh" in methods:
+        for env in args.envs:
+            figure6(runs, env, args.out / f"figure6_{env}.png")
+    (args.out / "runs.json").write_text(json.dumps({"command": vars(args), "runs": [str(r) for r in runs]},
+                                                   indent=2, default=str))
+    print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,173 @@
+"""Tables and figures of the offline side: the generated datasets (the paper's Table 5),
+final normalised scores (Table 7) and goal-conditioned learning with and without DH (Figure 6).
+
+    python -m dher.offline.report datasets datasets --out results/datasets/table5.md
+    python -m dher.offline.report table7 runs/offline-compare/* --out results/offline/table7.md
+    python -m dher.offline.report figure6 runs/offline-compare/* --env hopper --out results/offline/figure6.png
+
+All scores here are on locally generated data, never D4RL's files: the tables say so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from .datasets import load
+from .scores import D4RL_REF, normalized_score, summarize
+
+#: The paper's Table 7 (on D4RL's files), shown beside ours for reference only.
+PAPER_TABLE7 = {
+    "halfcheetah-medium": (47.0, 41.7, 46.3, 48.1), "halfcheetah-medium-replay": (40.4, 38.6, 47.7, 45.2),
+    "halfcheetah-medium-expert": (89.1, 53.4, 41.9, 86.7), "walker2d-medium": (72.6, 59.1, 81.1, 82.7),
+    "walker2d-medium-replay": (52.1, 19.2, 0.9, 36.4), "walker2d-medium-expert": (109.5, 40.1, 81.6, 108.4),
+    "hopper-medium": (56.7, 52.1, 31.1, 71.2), "hopper-medium-replay": (53.3, 33.7, 0.6, 63.5),
+    "hopper-medium-expert": (81.8, 96.3, 0.8, 68.2),
+}
+NOT_D4RL = ("Data: generated locally by the D4RL recipe at this machine's budget (`scripts/generate_datasets.sh`), "
+            "NOT the D4RL files; scores on it are not D4RL scores.")
+
+
+def datasets_table(root: str | Path, out: str | Path | None = None) -> str:
+    """Samples, episodes and returns of every ``<env>/<env>-<subset>.hdf5`` under ``root``."""
+    rows = []
+    for path in sorted(Path(root).glob("*/*.hdf5")):
+        ds = load(path)
+        m = ds.metadata
+        env = path.parent.name
+        rets = np.array([t.ret for t in ds.trajectories])
+        lo, hi = m.get("local_random_return"), m.get("local_expert_return")
+        local = f"{float(normalized_score(rets.mean(), random_return=lo, expert_return=hi)):.1f}" if lo is not None \
+            else "-"
+        d4rl = f"{float(normalized_score(rets.mean(), env)):.1f}" if env in D4RL_REF else "-"
+        rows.append(f"| {path.stem} | {ds.n_steps} | {len(ds.trajectories)} | {rets.mean():.1f} +- {rets.std():.1f} | "
+                    f"{local} | {d4rl} | {m.get('policy', '')} |")
+    text = (f"{NOT_D4RL}\n\n| dataset | samples | episodes | episode return | score (local refs) | "
+            f"score (D4RL refs) | behaviour |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(text)
+    return text
+
+
+def _parse(run: Path) -> tuple[str, str, str, int]:
+    stem, _, seed = run.name.rpartition("-s")
+    env, rest = stem.split("-", 1)
+    sub, _, method = rest.rpartition("-")
+    return env, sub, method, int(seed)
+
+
+def collect_finals(runs) -> dict:
+    """``{(env-subset, method): [final.json, ...]}`` of finished runs."""
+    out = defaultdict(list)
+    for r in map(Path, runs):
+        f = r / "final.json"
+        if f.exists():
+            env, sub, method, _ = _parse(r)
+            out[(f"{env}-{sub}", method)].append(json.loads(f.read_text()))
+    return out
+
+
+def table7(runs, out: str | Path | None = None) -> str:
+    from .experiments import LABELS
+
+    finals = collect_finals(runs)
+    tasks = sorted({t for t, _ in finals})
+    methods = [m for m in LABELS if any(k[1] == m for k in finals)]
+
+    def cell(t, m, key):
+        fs = finals.get((t, m), [])
+        if not fs or key not in fs[0]:
+            return "-"
+        mean, std = summarize([f[key] for f in fs])
+        return f"{mean:.1f} +- {std:.1f} ({len(fs)})"
+
+    parts = [NOT_D4RL, "Final (not best) normalised score, mean +- std over seeds (number of seeds); "
+             f"final evaluation of {finals[next(iter(finals))][0]['episodes'] if finals else '?'} seeded episodes."]
+    for key, title in (("score_local_ref", "normalised with the locally measured random / expert returns"),
+                       ("score_d4rl_ref", "normalised with D4RL's reference returns (for scale only)")):
+        head = "| task | " + " | ".join(LABELS[m] for m in methods) + " |\n" + "|---" * (len(methods) + 1) + "|\n"
+        body = "\n".join(f"| {t} | " + " | ".join(cell(t, m, key) for m in methods) + " |" for t in tasks)
+        parts.append(f"### {title}\n\n{head}{body}")
+    paper = "\n".join(f"| {t} | " + " | ".join(f"{v:.1f}" for v in PAPER_TABLE7[t]) + " |" for t in tasks
+                      if t in PAPER_TABLE7)
+    parts.append("### the paper's Table 7 (D4RL's files, 1e6 steps), for reference\n\n| task | BCQ | BEAR | BRAC | "
+                 f"offline Decayed-HER |\n|---|---|---|---|---|\n{paper}")
+    text = "\n\n".join(parts) + "\n"
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(text)
+    return text
+
+
+def figure6(runs, env: str, out: str | Path) -> None:
+    """Score per evaluation, goal-conditioned BRAC with (``dh``) and without (``gc``) DH, one panel
+    per subset, mean and min-max band over seeds."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = defaultdict(list)
+    for r in map(Path, runs):
+        e, sub, method, _ = _parse(r)
+        if e == env and method in ("gc", "dh") and (r / "progress.csv").exists():
+            with open(r / "progress.csv") as fh:
+                rows = list(csv.DictReader(fh))
+            key = "score_local_ref" if "score_local_ref" in rows[0] else "return_mean"
+            curves[(sub, method)].append(([int(float(x["step"])) for x in rows], [float(x[key]) for x in rows]))
+    subs = [s for s in ("medium", "medium-replay", "medium-expert") if any(k[0] == s for k in curves)]
+    if not subs:
+        return
+    fig, axes = plt.subplots(1, len(subs), figsize=(4.2 * len(subs), 3.4), squeeze=False)
+    for ax, sub in zip(axes[0], subs):
+        for method, label in (("gc", "without DH"), ("dh", "with DH")):
+            cs = curves.get((sub, method))
+            if not cs:
+                continue
+            n = min(len(c[0]) for c in cs)
+            y = np.array([c[1][:n] for c in cs])
+            x = cs[0][0][:n]
+            ax.plot(x, y.mean(0), marker="o", label=f"{label} ({len(cs)} seeds)")
+            ax.fill_between(x, y.min(0), y.max(0), alpha=0.2)
+        ax.set(title=f"{env}-{sub}", xlabel="gradient step", ylabel="normalised score (local refs)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle("goal-conditioned offline BRAC with and without decayed hindsight (local data, not D4RL)", fontsize=9)
+    fig.tight_layout()
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m dher.offline.report")
+    sub = p.add_subparsers(dest="what", required=True)
+    d = sub.add_parser("datasets")
+    d.add_argument("root")
+    d.add_argument("--out")
+    t = sub.add_parser("table7")
+    t.add_argument("runs", nargs="+")
+    t.add_argument("--out")
+    f = sub.add_parser("figure6")
+    f.add_argument("runs", nargs="+")
+    f.add_argument("--env", default="hopper")
+    f.add_argument("--out", required=True)
+    a = p.parse_args(argv)
+    if a.what == "datasets":
+        print(datasets_table(a.root, a.out), end="")
+    elif a.what == "table7":
+        print(table7(a.runs, a.out), end="")
+    else:
+        figure6(a.runs, a.env, a.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
