@@ -84,15 +84,32 @@ def table7(runs, out: str | Path | None = None) -> str:
         if not fs or key not in fs[0]:
             return "-"
         mean, std = summarize([f[key] for f in fs])
-        return f"{mean:.1f} +- {std:.1f} ({len(fs)})"
+        digits = 2 if key == "success" else 1
+        return f"{mean:.{digits}f} +- {std:.{digits}f} ({len(fs)})"
 
-    parts = [NOT_D4RL, "Final (not best) normalised score, mean +- std over seeds (number of seeds); "
+    parts = [NOT_D4RL, "Final (not best) normalised score, mean +- std over seeds (number of seeds); 'dataset' is "
+             "the mean episode return of the data itself; "
              f"final evaluation of {finals[next(iter(finals))][0]['episodes'] if finals else '?'} seeded episodes."]
-    for key, title in (("score_local_ref", "normalised with the locally measured random / expert returns"),
-                       ("score_d4rl_ref", "normalised with D4RL's reference returns (for scale only)")):
-        head = "| task | " + " | ".join(LABELS[m] for m in methods) + " |\n" + "|---" * (len(methods) + 1) + "|\n"
-        body = "\n".join(f"| {t} | " + " | ".join(cell(t, m, key) for m in methods) + " |" for t in tasks)
+    def data_score(t, ref):
+        f = next(fs[0] for (tt, _), fs in finals.items() if tt == t)
+        r = f["references"][ref]
+        return f"{float(normalized_score(f['behaviour_return_mean'], random_return=r[0], expert_return=r[1])):.1f}" \
+            if r else "-"
+
+    for key, ref, title in (("score_local_ref", "local", "normalised with the locally measured random / expert returns"),
+                            ("score_d4rl_ref", "d4rl", "normalised with D4RL's reference returns (for scale only)")):
+        head = "| task | dataset | " + " | ".join(LABELS[m] for m in methods) + " |\n" + "|---" * (len(methods) + 2) \
+            + "|\n"
+        body = "\n".join(f"| {t} | {data_score(t, ref)} | " + " | ".join(cell(t, m, key) for m in methods) + " |"
+                         for t in tasks)
         parts.append(f"### {title}\n\n{head}{body}")
+    gm = [m for m in ("gc", "dh") if m in methods]
+    if gm:
+        head = "| task | " + " | ".join(LABELS[m] for m in gm) + " |\n" + "|---" * (len(gm) + 1) + "|\n"
+        body = "\n".join(f"| {t} | " + " | ".join(cell(t, m, "success") for m in gm) + " |"
+                         for t in tasks)
+        parts.append("### goal success rate of the goal-conditioned runs (in [0, 1]: some state of the episode came "
+                     f"within goal_tol of the episode's goal)\n\n{head}{body}")
     paper = "\n".join(f"| {t} | " + " | ".join(f"{v:.1f}" for v in PAPER_TABLE7[t]) + " |" for t in tasks
                       if t in PAPER_TABLE7)
     parts.append("### the paper's Table 7 (D4RL's files, 1e6 steps), for reference\n\n| task | BCQ | BEAR | BRAC | "

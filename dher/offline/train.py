@@ -224,7 +224,8 @@ class OfflineTrainer:
                     reached |= bool(goal_distance(self.replay.normalize(obs), goal) < self.cfg.goal_tol)
                 done = term or trunc
             returns.append(ret)
-            successes.append(reached if goal is not None else bool(info.get("is_success", False)))
+            # goal-conditioned: the goal was reached; otherwise the env's own flag, if it has one
+            successes.append(float(reached) if goal is not None else float(info.get("is_success", math.nan)))
         return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
                 "success": float(np.mean(successes)), **self.scores(returns)}
 
