@@ -98,8 +98,9 @@ def execute(cfgs: list[dict], jobs: int = 2, ray_address: str | None = None, log
     return done
 
 
-def _parse_set(items: list[str]) -> dict:
-    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+def parse_set(items: list[str], cls: type = TrainConfig) -> dict:
+    """``FIELD=VALUE`` overrides of the dataclass ``cls``, each parsed by its field's type."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
     out = {}
     for item in items:
         key, _, value = item.partition("=")
@@ -128,7 +129,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from .plots import curves, table
 
-    overrides = {"torch_threads": 1, "tensorboard": False, **_parse_set(args.set)}
+    overrides = {"torch_threads": 1, "tensorboard": False, **parse_set(args.set)}
     cfgs = plan(args.env_id, args.variants.split(","), args.seeds, args.epochs, overrides, args.runs_root)
     runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray)]
     out = args.out or Path("results/compare") / args.env_id.replace("/", "-")

@@ -245,3 +245,21 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     before = (Path(runs[0]) / "final.json").stat().st_mtime
     execute(cfgs[:1], jobs=1, fn=run_one, log=lambda *_: None)
     assert (Path(runs[0]) / "final.json").stat().st_mtime == before
+
+
+def test_offline_cli_runs_resumes_and_reports_errors(point_data, tmp_path, capsys):
+    from dher.cli import main
+    from dher.experiments import parse_set
+
+    run = tmp_path / "cli-run"
+    args = ["offline", "--dataset", str(point_data), "--algo", "bc", "--steps", "10", "--eval-every", "5",
+            "--eval-episodes", "1", "--final-episodes", "1", "--progress", "false", "--run-dir", str(run)]
+    assert main(args) == 0
+    assert json.loads((run / "final.json").read_text())["step"] == 10
+    (run / "final.json").unlink()
+    assert main(["offline", "--resume", str(run), "--steps", "15"]) == 0
+    assert json.loads((run / "final.json").read_text())["step"] == 15
+    assert main(["offline", "--dataset", str(tmp_path / "missing.hdf5"), "--run-dir", str(tmp_path / "x")]) == 2
+    assert "missing.hdf5: no such file" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="no config field 'bogus'"):
+        parse_set(["bogus=1"], OfflineConfig)

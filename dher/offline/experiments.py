@@ -18,7 +18,6 @@ import dataclasses
 import json
 from pathlib import Path
 
-from ..config import field_parser
 
 #: The methods of Table 7 and Figure 6 as OfflineConfig overrides.
 METHODS: dict[str, dict] = {
@@ -71,20 +70,6 @@ def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[
     return cfgs
 
 
-def _parse_set(items: list[str]) -> dict:
-    from .train import OfflineConfig
-
-    fields = {f.name: f for f in dataclasses.fields(OfflineConfig)}
-    out = {}
-    for item in items:
-        key, _, value = item.partition("=")
-        key = key.replace("-", "_")
-        if key not in fields:
-            raise ValueError(f"--set {item}: no offline config field {key!r}")
-        out[key] = field_parser(fields[key])(value)
-    return out
-
-
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--datasets-dir", type=Path, default=Path("datasets"))
     p.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah", "walker2d"])
@@ -99,10 +84,11 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from ..experiments import execute
+    from ..experiments import execute, parse_set
     from .report import figure6, table7
+    from .train import OfflineConfig
 
-    overrides = {"torch_threads": 1, **_parse_set(args.set)}
+    overrides = {"torch_threads": 1, **parse_set(args.set, OfflineConfig)}
     methods = args.methods.split(",")
     cfgs = plan(args.datasets_dir, args.envs, args.subsets.split(","), methods, args.seeds, overrides,
                 args.runs_root)
