@@ -256,6 +256,7 @@ def test_offline_cli_runs_resumes_and_reports_errors(point_data, tmp_path, capsy
             "--eval-episodes", "1", "--final-episodes", "1", "--progress", "false", "--run-dir", str(run)]
     assert main(args) == 0
     assert json.loads((run / "final.json").read_text())["step"] == 10
+    assert list((run / "tb").glob("events.out.tfevents.*"))
     (run / "final.json").unlink()
     assert main(["offline", "--resume", str(run), "--steps", "15"]) == 0
     assert json.loads((run / "final.json").read_text())["step"] == 15

@@ -7,7 +7,7 @@
 The run directory holds ``config.json``, ``run.json`` (versions, dataset metadata, reference
 returns), ``progress.csv`` (one row per evaluation: mean return, D4RL-normalised score against
 D4RL's reference returns and against locally measured ones, goal success for goal-conditioned
-runs, training metrics), ``curve.png``, an atomically written ``checkpoint.pt`` after every
+runs, training metrics), ``curve.png``, TensorBoard events under ``tb/``, an atomically written ``checkpoint.pt`` after every
 evaluation (``--resume`` continues from it) and ``final.json``: the *final* policy evaluated on
 ``final_episodes`` seeded episodes (the paper: 100 rollouts), not the best evaluation.
 
@@ -68,6 +68,7 @@ class OfflineConfig:
     torch_threads: int = doc("torch intra-op threads; 0 leaves torch's default", 0)
     run_dir: str = doc("run directory; default runs/offline/<dataset>-<algo>-s<seed>", "")
     progress: bool = doc("show a progress bar", True)
+    tensorboard: bool = doc("write TensorBoard event files (run_dir/tb)", True)
 
     def validate(self) -> None:
         if not self.dataset:
@@ -261,6 +262,7 @@ class OfflineTrainer:
         total = cfg.bc_steps + cfg.steps if cfg.algo == "brac" else cfg.steps
         done_now = (self.bc_step if cfg.algo == "brac" else 0) + self.step
         bar = tqdm(total=total, initial=done_now, disable=not cfg.progress, desc=self.run_dir.name, unit="step")
+        tb = runio.TensorBoard(self.run_dir, cfg.tensorboard, self.step)
         t0, metrics = time.time(), {}
         while cfg.algo == "brac" and self.bc_step < cfg.bc_steps:
             metrics = self.update()
@@ -276,9 +278,11 @@ class OfflineTrainer:
                 self.history.append(row)
                 self.save()
                 runio.write_csv(self.run_dir / "progress.csv", self.history)
+                tb.log(row, self.step)
                 self._plot()
                 bar.set_postfix(ret=f"{row['return_mean']:.1f}", refresh=False)
         bar.close()
+        tb.close()
         if self.history and not (self.run_dir / "final.json").exists():
             final = {"step": self.step, "episodes": cfg.final_episodes, **self.evaluate(cfg.final_episodes),
                      "behaviour_return_mean": float(np.mean(self.behaviour_returns)),
