@@ -47,6 +47,16 @@ def load_checkpoint(run_dir: Path) -> dict:
         raise RuntimeError(f"checkpoint {path} cannot be read: {exc}") from exc
 
 
+def seed_run(seed: int, torch_threads: int = 0):
+    """Set torch's thread count (0 keeps its default) and seed; returns the run's numpy RNG."""
+    import numpy as np
+
+    if torch_threads:
+        torch.set_num_threads(torch_threads)
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
 def versions() -> dict[str, str]:
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
     for pkg in ("dher", "torch", "numpy", "gymnasium", "gymnasium-robotics", "mujoco", "highway-env"):

@@ -44,10 +44,7 @@ class Trainer:
     def __init__(self, cfg: TrainConfig, run_dir: Path | None = None):
         cfg.validate()
         self.cfg = cfg
-        if cfg.torch_threads:
-            torch.set_num_threads(cfg.torch_threads)
-        torch.manual_seed(cfg.seed)
-        self.rng = np.random.default_rng(cfg.seed)
+        self.rng = runio.seed_run(cfg.seed, cfg.torch_threads)
         n_envs = cfg.n_workers * cfg.rollouts_per_worker
         first, spec = make_env(cfg.env_id, seed=cfg.seed, max_episode_steps=cfg.max_episode_steps or None)
         self.envs = [first] + [

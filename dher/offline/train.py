@@ -124,10 +124,7 @@ class OfflineTrainer:
     def __init__(self, cfg: OfflineConfig, run_dir: Path | None = None, _resuming: bool = False):
         cfg.validate()
         self.cfg = cfg
-        if cfg.torch_threads:
-            torch.set_num_threads(cfg.torch_threads)
-        torch.manual_seed(cfg.seed)
-        self.rng = np.random.default_rng(cfg.seed)
+        self.rng = runio.seed_run(cfg.seed, cfg.torch_threads)
         ds = load(cfg.dataset)
         self.meta = ds.metadata
         self.env_id = cfg.env_id or str(self.meta.get("env_id", ""))
