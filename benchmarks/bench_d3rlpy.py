@@ -42,7 +42,7 @@ print(json.dumps({"ms": (time.perf_counter() - t0) / steps * 1000}))
 
 
 def dher_ms(path: str, algo: str, steps: int) -> float:
-    from dher.offline.agents import OfflineAgentConfig, make_agent
+    from dher.offline.agents import OfflineAgentConfig, make_agent, to_tensors
     from dher.offline.datasets import load
     from dher.offline.replay import OfflineReplay
 
@@ -52,11 +52,8 @@ def dher_ms(path: str, algo: str, steps: int) -> float:
     cfg = OfflineAgentConfig(q_hidden=256, pi_hidden=256, vae_hidden=256, warm_start=0)
     agent = make_agent(algo, od, od, ad, 1.0, cfg)
     rng = np.random.default_rng(0)
-    keys = ("x", "obs", "act", "rew", "next_x", "next_obs", "done")
-
     def step(i):
-        b = rep.sample(256, rng)
-        agent.update({k: torch.as_tensor(b[k]) for k in keys}, i)
+        agent.update(to_tensors(rep.sample(256, rng)), i)
 
     for i in range(10):
         step(i)

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import torch
 
-from dher.offline.agents import OfflineAgentConfig, make_agent
+from dher.offline.agents import OfflineAgentConfig, make_agent, to_tensors
 from dher.offline.datasets import Trajectory
 from dher.offline.replay import OfflineReplay, segment_m
 
@@ -48,9 +48,7 @@ def main() -> None:
             b = rep.sample(256, rng)
             if dh:
                 b["m"] = segment_m(agent.policy.log_prob, rep, b)
-            t = {k: torch.as_tensor(v) for k, v in b.items() if k in ("x", "obs", "act", "rew", "next_x", "next_obs",
-                                                                        "done", "hindsight", "m")}
-            agent.update(t, i)
+            agent.update(to_tensors(b), i)
 
         for i in range(5):
             step(i)

@@ -47,9 +47,17 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from ..agents.ddpg import mlp
 from .nets import VAE, QEnsemble, TanhGaussianPolicy, soft_update
 
 ALGOS = ("bc", "brac", "bcq", "bear")
+#: The batch fields the learners read (``hindsight`` and ``m`` only for offline DH).
+BATCH_KEYS = ("x", "obs", "act", "rew", "next_x", "next_obs", "done", "hindsight", "m")
+
+
+def to_tensors(batch: dict) -> dict[str, torch.Tensor]:
+    """The learner-facing fields of a sampled numpy batch, as tensors."""
+    return {k: torch.as_tensor(batch[k]) for k in BATCH_KEYS if k in batch}
 
 
 def offline_dh_target(rew: torch.Tensor, done: torch.Tensor, eta: torch.Tensor, m: torch.Tensor,
@@ -272,8 +280,6 @@ class _Perturbation(nn.Module):
 
     def __init__(self, x_dim: int, act_dim: int, max_u: float, phi: float, hidden: int):
         super().__init__()
-        from ..agents.ddpg import mlp
-
         self.net = mlp(x_dim + act_dim, act_dim, hidden, 2)
         self.max_u, self.phi = float(max_u), phi
 

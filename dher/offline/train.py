@@ -32,7 +32,7 @@ import torch
 
 from .. import runio
 from ..config import doc
-from .agents import ALGOS, OfflineAgentConfig, make_agent
+from .agents import ALGOS, OfflineAgentConfig, make_agent, to_tensors
 from .datasets import load
 from .replay import OfflineReplay, goal_distance, segment_m
 from .scores import D4RL_REF, normalized_score
@@ -181,16 +181,12 @@ class OfflineTrainer:
         return out
 
     # ------------------------------------------------------------------ learning
-    def _tensors(self, batch: dict) -> dict:
-        keys = ("x", "obs", "act", "rew", "next_x", "next_obs", "done", "hindsight", "m")
-        return {k: torch.as_tensor(batch[k]) for k in keys if k in batch}
-
     def update(self) -> dict:
         cfg = self.cfg
         batch = self.replay.sample(cfg.batch_size, self.rng)
         if self.bc_step < cfg.bc_steps:
             self.bc_step += 1
-            return self.agent.behaviour_clone.update(self._tensors(batch))
+            return self.agent.behaviour_clone.update(to_tensors(batch))
         info = {}
         if cfg.goal_conditioned and cfg.correction == "decayed":
             batch["m"] = segment_m(self.agent.policy.log_prob, self.replay, batch, cfg.dh_clip)
@@ -200,7 +196,7 @@ class OfflineTrainer:
                     "m_at_clip": float((mh >= cfg.dh_clip - 1e-6).mean()) if len(mh) else math.nan,
                     "m_below_1e-3": float((mh < 1e-3).mean()) if len(mh) else math.nan}
         self.step += 1
-        return {**self.agent.update(self._tensors(batch), self.step), **info}
+        return {**self.agent.update(to_tensors(batch), self.step), **info}
 
     @torch.no_grad()
     def evaluate(self, episodes: int) -> dict:
