@@ -1,8 +1,10 @@
 """Figures from run directories: ``python -m dher.plots figure2 RUN_TD3 RUN_TD3_DH --out FILE``
 (paper Figure 2: value estimate against Monte-Carlo return per epoch) and
 ``python -m dher.plots curves RUN... --out FILE`` (test success rate, median and quartiles over
-runs with the same label) and ``python -m dher.plots table RUN... --out FILE`` (final success rate,
-mean and standard deviation over seeds, as markdown)."""
+runs with the same label), ``python -m dher.plots table RUN... --out FILE`` (final success rate,
+mean and standard deviation over seeds, as markdown) and ``python -m dher.plots table4 DIR... --out
+FILE`` (paper Table 4 over several tasks: each variant's final mean success rate and its ratio to
+the best variant on that task; DIR is a ``dher compare`` output folder or a run directory)."""
 
 from __future__ import annotations
 
@@ -92,14 +94,85 @@ def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 1)
     return text
 
 
+#: The paper's Table 4 (final mean success rate over 6 seeds), keyed by task family.
+PAPER_TABLE4 = {
+    "FetchPush": {"HER": 0.996, "ARCHER": 0.994, "FILTERED": 0.997, "BHER": 0.995, "DH": 0.996},
+    "FetchSlide": {"HER": 0.549, "ARCHER": 0.632, "FILTERED": 0.554, "BHER": 0.613, "DH": 0.628},
+    "FetchPickAndPlace": {"HER": 0.811, "ARCHER": 0.932, "FILTERED": 0.897, "BHER": 0.864, "DH": 0.918},
+    "HandManipulateBlock": {"HER": 0.454, "ARCHER": 0.189, "FILTERED": 0.444, "BHER": 0.51, "DH": 0.56},
+    "HandManipulateEgg": {"HER": 0.136, "ARCHER": 0.011, "FILTERED": 0.119, "BHER": 0.113, "DH": 0.174},
+    "HandManipulatePen": {"HER": 0.173, "ARCHER": 0.146, "FILTERED": 0.171, "BHER": 0.186, "DH": 0.232},
+}
+
+
+def expand_runs(paths: list[Path]) -> list[Path]:
+    """Run directories from run directories or ``dher compare`` folders (their ``runs.json``)."""
+    out = []
+    for p in paths:
+        if (p / "runs.json").exists() and not (p / "progress.csv").exists():
+            out.extend(Path(r) for r in json.loads((p / "runs.json").read_text())["runs"])
+        else:
+            out.append(p)
+    return out
+
+
+def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
+    """Paper Table 4: per task (env id) and variant, the final ``key`` averaged over seeds and its
+    ratio to the best variant's on that task; then each variant's average success rate and average
+    ratio over the tasks it has, and the paper's numbers for the same tasks."""
+    finals: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    variants: list[str] = []
+    for run in runs:
+        env = json.loads((run / "config.json").read_text())["env_id"]
+        label = label_of(run)
+        if label not in variants:
+            variants.append(label)
+        finals[env][label].append(float(read_csv(run / "progress.csv")[-1][key]))
+    means = {env: {v: float(np.mean(vals)) for v, vals in by.items()} for env, by in finals.items()}
+    lines = ["| task | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
+    ratios: dict[str, list[float]] = defaultdict(list)
+    for env, by in means.items():
+        best = max(by.values())
+        cells = []
+        for v in variants:
+            if v not in by:
+                cells.append("-")
+                continue
+            ratio = by[v] / best if best > 0 else float("nan")
+            ratios[v].append(ratio)
+            cells.append(f"{by[v]:.3f} / {100 * ratio:.1f}% ({len(finals[env][v])} seeds)")
+        lines.append(f"| {env} | " + " | ".join(cells) + " |")
+    n_tasks = len(means)
+
+    def note(n: int) -> str:
+        return "" if n == n_tasks else f" ({n} of {n_tasks} tasks)"
+
+    succ = {v: [means[e][v] for e in means if v in means[e]] for v in variants}
+    lines.append("| average success rate | " + " | ".join(f"{np.mean(succ[v]):.3f}{note(len(succ[v]))}"
+                                                      for v in variants) + " |")
+    lines.append("| average relative ratio | " + " | ".join(f"{100 * np.mean(ratios[v]):.1f}%{note(len(ratios[v]))}"
+                                                        for v in variants) + " |")
+    paper = [(env, fam) for env in means for fam in PAPER_TABLE4 if env.startswith(fam)]
+    if paper:
+        names = ["HER", "ARCHER", "FILTERED", "BHER", "DH"]
+        lines += ["", "The paper's Table 4 for the same tasks (DDPG, 6 seeds, 50 epochs, 5 workers):", "",
+                  "| task | HER | ARCHER_1 | Filtered-HER | BHER | Decayed-HER |", "|---|---|---|---|---|---|"]
+        lines += [f"| {env} | " + " | ".join(f"{PAPER_TABLE4[fam][n]:.3f}" for n in names) + " |"
+                  for env, fam in paper]
+    text = "\n".join(lines) + "\n"
+    out.write_text(text)
+    return text
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m dher.plots", description=__doc__)
-    p.add_argument("kind", choices=["figure2", "curves", "table"])
+    p.add_argument("kind", choices=["figure2", "curves", "table", "table4"])
     p.add_argument("runs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args(argv)
-    if a.kind == "table":
-        print(table(a.runs, a.out), end="")
+    a.runs = expand_runs(a.runs)
+    if a.kind in ("table", "table4"):
+        print((table if a.kind == "table" else table4)(a.runs, a.out), end="")
     else:
         (figure2 if a.kind == "figure2" else curves)(a.runs, a.out)
     print(f"wrote {a.out}")

@@ -2,7 +2,7 @@
 
 import json
 
-from dher.plots import curves, figure2, table
+from dher.plots import curves, expand_runs, figure2, table, table4
 from dher.runio import write_csv
 
 
@@ -34,3 +34,35 @@ def test_figures_are_written(tmp_path):
     figure2([a, b], tmp_path / "f2.png")
     curves([a, b], tmp_path / "c.png")
     assert (tmp_path / "f2.png").stat().st_size > 1000 and (tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_table4_ratios_and_averages(tmp_path):
+    def run(name, env, corr, succ):
+        p = fake_run(tmp_path / name, corr, [0.0, succ])
+        cfg = json.loads((p / "config.json").read_text())
+        (p / "config.json").write_text(json.dumps({**cfg, "env_id": env}))
+        return p
+
+    runs = [run("a", "FetchPush-v4", "her", 0.4), run("b", "FetchPush-v4", "her", 0.6),
+            run("c", "FetchPush-v4", "decayed", 0.8), run("d", "HandManipulateEggRotate-v1", "her", 0.2),
+            run("e", "HandManipulateEggRotate-v1", "decayed", 0.1)]
+    (tmp_path / "cmp").mkdir()
+    (tmp_path / "cmp" / "runs.json").write_text(json.dumps({"runs": [str(r) for r in runs[2:]]}))
+    text = table4(expand_runs(runs[:2] + [tmp_path / "cmp"]), tmp_path / "t4.md")
+    # Push: HER mean 0.5, DH 0.8 (best) -> 62.5 %, 100 %; Egg: HER 0.2 (best), DH 0.1 -> 100 %, 50 %
+    assert "| FetchPush-v4 | 0.500 / 62.5% (2 seeds) | 0.800 / 100.0% (1 seeds) |" in text
+    assert "| HandManipulateEggRotate-v1 | 0.200 / 100.0% (1 seeds) | 0.100 / 50.0% (1 seeds) |" in text
+    assert "| average success rate | 0.350 | 0.450 |" in text
+    assert "| average relative ratio | 81.2% | 75.0% |" in text
+    assert "| HandManipulateEggRotate-v1 | 0.136 | 0.011 | 0.119 | 0.113 | 0.174 |" in text
+
+
+def test_table4_marks_incomplete_variants(tmp_path):
+    a = fake_run(tmp_path / "a", "her", [0.5])
+    b = fake_run(tmp_path / "b", "her", [0.5])
+    c = fake_run(tmp_path / "c", "decayed", [0.25])
+    for p, env in ((a, "FetchPush-v4"), (b, "FetchSlide-v4"), (c, "FetchSlide-v4")):
+        (p / "config.json").write_text(json.dumps({**json.loads((p / "config.json").read_text()), "env_id": env}))
+    text = table4([a, b, c], tmp_path / "t4.md")
+    assert "| FetchPush-v4 | 0.500 / 100.0% (1 seeds) | - |" in text
+    assert "0.250 (1 of 2 tasks)" in text and "50.0% (1 of 2 tasks)" in text
