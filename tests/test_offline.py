@@ -83,6 +83,13 @@ def test_segment_m_uses_the_policy_and_clips():
     m = segment_m(lambda x, a: -10.0 * x[:, -2], rep, b, clip=0.99)  # depends on the goal's first dim
     expect = np.minimum(np.exp(-10.0 * (b["g_h"][:, 0] - b["g_o"][:, 0]) * b["seg_mask"].sum(1)), 0.99)
     np.testing.assert_allclose(m, expect, rtol=1e-4)
+    # a strongly goal-dependent density: the log-ratio is about -1e4 per unit of goal gap, so m
+    # underflows to exactly 0 unless floored
+    steep = lambda x, a: -1e4 * x[:, -2]  # noqa: E731
+    lr = -1e4 * (b["g_h"][:, 0] - b["g_o"][:, 0]).astype(np.float64) * b["seg_mask"].sum(1)
+    assert (lr < -200).any() and segment_m(steep, rep, b, clip=0.99).min() == 0.0
+    m = segment_m(steep, rep, b, clip=0.99, floor=1e-3)
+    np.testing.assert_allclose(m, np.clip(np.exp(lr), 1e-3, 0.99), rtol=1e-4)
 
 
 def test_brac_targets_v_p_and_dh_rows():
@@ -111,13 +118,35 @@ def test_brac_targets_v_p_and_dh_rows():
     y_dh, _ = agent.target({**batch, "m": m, "hindsight": hind})
     expect = torch.where(hind > 0, offline_dh_target(batch["rew"], batch["done"], eta, m, 0.9, 0.5), y_v)
     np.testing.assert_allclose(y_dh.numpy(), expect.numpy(), rtol=1e-5, atol=1e-5)
+    # dh_value_penalty: the decay acts on BRAC-v's value eta - alpha KL, so m = 1 rows equal BRAC-v's target
+    torch.manual_seed(1)
+    y_pen, _ = _with(agent, "v", dh_value_penalty=True).target({**batch, "m": m, "hindsight": hind})
+    expect = torch.where(hind > 0, offline_dh_target(batch["rew"], batch["done"], eta - 0.5 * kl, m, 0.9, 0.5), y_v)
+    np.testing.assert_allclose(y_pen.numpy(), expect.numpy(), rtol=1e-5, atol=1e-5)
+    assert float(y_pen[1]) == pytest.approx(float(y_v[1]), rel=1e-5)
 
 
-def _with(agent, variant):
+def test_brac_update_leaves_the_cloned_behaviour_alone():
+    torch.manual_seed(0)
+    cfg = OfflineAgentConfig(q_hidden=16, pi_hidden=16, warm_start=0)
+    beh = BehaviourClone(2, 1, 1.0, cfg)
+    agent = BRAC(2, 2, 1, 1.0, cfg, beh)
+    before = [p.detach().clone() for p in beh.policy.parameters()]
+    n = 8
+    batch = {"x": torch.randn(n, 2), "obs": torch.randn(n, 2), "act": torch.rand(n, 1) - 0.5, "rew": torch.ones(n),
+             "next_x": torch.randn(n, 2), "next_obs": torch.randn(n, 2), "done": torch.zeros(n)}
+    for step in range(3):
+        agent.update(batch, step)
+    assert all(p.grad is None for p in beh.policy.parameters())
+    assert all(torch.equal(a, b) for a, b in zip(before, beh.policy.parameters()))
+    assert all(p.requires_grad for p in beh.policy.parameters())  # cloning can still train it
+
+
+def _with(agent, variant, **changes):
     import copy
 
     clone = copy.copy(agent)
-    clone.cfg = OfflineAgentConfig(**{**agent.cfg.__dict__, "brac_variant": variant})
+    clone.cfg = OfflineAgentConfig(**{**agent.cfg.__dict__, "brac_variant": variant, **changes})
     return clone
 
 
@@ -198,6 +227,8 @@ def test_offline_config_errors(point_data, tmp_path):
         OfflineTrainer(_cfg(point_data, tmp_path, correction="decayed"))
     with pytest.raises(ValueError, match="unknown algo"):
         OfflineTrainer(_cfg(point_data, tmp_path, algo="cql"))
+    with pytest.raises(ValueError, match="dh_min must be in"):
+        OfflineTrainer(_cfg(point_data, tmp_path, dh_min=0.99))
     with pytest.raises(ValueError, match="observations have 6 dims"):
         OfflineTrainer(_cfg(point_data, tmp_path, env_id="Hopper-v5"))
     bare = tmp_path / "bare.hdf5"

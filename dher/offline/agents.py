@@ -25,8 +25,10 @@ value of the next step under the hindsight goal.  Put into the TD target
 (:func:`offline_dh_target`; the ``(1 - d)`` on the paper's ``eta`` term is ours, so that a
 terminal carries no value).  The penalty ``(1 - m) alpha`` replaces the behaviour divergence on
 hindsight samples ("gets rid of the estimation of mu"); samples under their original goal keep
-BRAC's target.  m is computed by the caller from the current policy's density
-(:func:`dher.offline.goals.segment_m`).
+BRAC's target.  With ``dh_value_penalty`` the decayed target is built on BRAC-v's penalised
+value ``v = eta - alpha D(x')`` instead of ``eta`` (not in the paper): then m = 1 gives exactly
+BRAC-v's target, so the comparison with goal-conditioned BRAC isolates the decay.  m is computed
+by the caller from the current policy's density (:func:`dher.offline.replay.segment_m`).
 
 BCQ (Fujimoto et al. 2019, "Off-Policy Deep RL without Exploration"): a conditional VAE of
 the data's actions, a perturbation ``xi(x, a)`` of at most ``phi * max_u``, twin critics with
@@ -97,6 +99,7 @@ class OfflineAgentConfig:
     alpha: float = 0.1
     kl_samples: int = 4
     warm_start: int = 20_000
+    dh_value_penalty: bool = False
     # BCQ
     bcq_phi: float = 0.05
     lam: float = 0.75
@@ -190,7 +193,8 @@ class BRAC(_Base):
             y = batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * v
             info = {"kl_next": float(kl_next.mean())}
             if "m" in batch:
-                y_dh = offline_dh_target(batch["rew"], batch["done"], eta, batch["m"], cfg.gamma, cfg.alpha)
+                base = v if cfg.dh_value_penalty else eta
+                y_dh = offline_dh_target(batch["rew"], batch["done"], base, batch["m"], cfg.gamma, cfg.alpha)
                 y = torch.where(batch["hindsight"] > 0, y_dh, y)
         return y, info
 
@@ -202,6 +206,8 @@ class BRAC(_Base):
         q_loss.backward()
         self.q_opt.step()
 
+        # the cloned behaviour is fixed here: its parameters take no gradient from the policy loss
+        self.behaviour.requires_grad_(False)
         kl, a = self.divergence(batch["x"], batch["obs"])
         pi_loss = self.cfg.alpha * kl.mean()
         if step >= self.cfg.warm_start:
@@ -211,6 +217,7 @@ class BRAC(_Base):
         self.pi_opt.zero_grad(set_to_none=True)
         pi_loss.backward()
         self.pi_opt.step()
+        self.behaviour.requires_grad_(True)
         soft_update(self.q, self.q_t, self.cfg.tau)
         return {"q_loss": float(q_loss.detach()), "pi_loss": float(pi_loss.detach()), "kl": float(kl.mean().detach()),
                 "q_mean": float(q.mean().detach()), **info}

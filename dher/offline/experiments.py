@@ -28,9 +28,15 @@ METHODS: dict[str, dict] = {
     "brac_p": {"algo": "brac", "brac_variant": "p"},
     "gc": {"algo": "brac", "goal_conditioned": True, "correction": "her"},
     "dh": {"algo": "brac", "goal_conditioned": True, "correction": "decayed"},
+    # not in the paper: the decay on BRAC-v's penalised value (m = 1 is exactly "gc"), and a floor on m
+    "dh_v": {"algo": "brac", "goal_conditioned": True, "correction": "decayed", "dh_value_penalty": True},
+    "dh_floor": {"algo": "brac", "goal_conditioned": True, "correction": "decayed", "dh_min": 1e-3},
 }
 LABELS = {"bc": "BC", "bcq": "BCQ", "bear": "BEAR", "brac": "BRAC-v", "brac_p": "BRAC-p",
-          "gc": "goal-conditioned BRAC (no DH)", "dh": "offline Decayed-HER"}
+          "gc": "goal-conditioned BRAC (no DH)", "dh": "offline Decayed-HER",
+          "dh_v": "offline DH on BRAC-v's value", "dh_floor": "offline DH, m >= 1e-3"}
+#: The goal-conditioned methods (goal success is reported for them; Figure 6 draws their curves).
+GOAL_METHODS = ("gc", "dh", "dh_v", "dh_floor")
 SUBSETS = ("medium", "medium-replay", "medium-expert")
 
 
@@ -95,7 +101,7 @@ def main(args: argparse.Namespace) -> int:
     runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray, fn=run_one)]
     args.out.mkdir(parents=True, exist_ok=True)
     print(table7(runs, args.out / "table7.md"), end="")
-    if "gc" in methods and "dh" in methods:
+    if "gc" in methods and any(m in methods for m in GOAL_METHODS[1:]):
         for env in args.envs:
             figure6(runs, env, args.out / f"figure6_{env}.png")
     (args.out / "runs.json").write_text(json.dumps({"command": vars(args), "runs": [str(r) for r in runs]},

@@ -118,12 +118,15 @@ def segment_log_ratio(log_prob, seg_obs: torch.Tensor, seg_act: torch.Tensor, se
     return out.index_add_(0, rows, diff)
 
 
-def segment_m(log_prob, replay: OfflineReplay, batch: dict[str, np.ndarray], clip: float = 0.99) -> np.ndarray:
-    """Offline DH's ``m(e) = min(exp(log-ratio), clip)`` for hindsight rows; 1 elsewhere."""
+def segment_m(log_prob, replay: OfflineReplay, batch: dict[str, np.ndarray], clip: float = 0.99,
+              floor: float = 0.0) -> np.ndarray:
+    """Offline DH's ``m(e) = clamp(exp(log-ratio), floor, clip)`` for hindsight rows; 1 elsewhere.
+    ``floor = 0`` is the paper's ``(0, c]`` (in float32 ``exp`` of a log-ratio below about -104
+    is exactly 0)."""
     mask = torch.as_tensor(batch["seg_mask"] & (batch["hindsight"][:, None] > 0))
     seg_obs = torch.as_tensor(replay.segment_obs(batch["seg_idx"]))
     seg_act = torch.as_tensor(replay.act[batch["seg_idx"]])
     lr = segment_log_ratio(log_prob, seg_obs, seg_act, mask, torch.as_tensor(batch["g_h"]),
                            torch.as_tensor(batch["g_o"]))
-    m = torch.exp(lr.clamp(max=np.log(clip))).numpy()
+    m = torch.exp(lr.clamp(min=float(np.log(floor)) if floor > 0 else None, max=float(np.log(clip)))).numpy()
     return np.where(batch["hindsight"] > 0, m, 1.0).astype(np.float32)

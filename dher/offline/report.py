@@ -73,7 +73,7 @@ def collect_finals(runs) -> dict:
 
 
 def table7(runs, out: str | Path | None = None) -> str:
-    from .experiments import LABELS
+    from .experiments import GOAL_METHODS, LABELS
 
     finals = collect_finals(runs)
     tasks = sorted({t for t, _ in finals})
@@ -103,7 +103,7 @@ def table7(runs, out: str | Path | None = None) -> str:
         body = "\n".join(f"| {t} | {data_score(t, ref)} | " + " | ".join(cell(t, m, key) for m in methods) + " |"
                          for t in tasks)
         parts.append(f"### {title}\n\n{head}{body}")
-    gm = [m for m in ("gc", "dh") if m in methods]
+    gm = [m for m in GOAL_METHODS if m in methods]
     if gm:
         head = "| task | " + " | ".join(LABELS[m] for m in gm) + " |\n" + "|---" * (len(gm) + 1) + "|\n"
         body = "\n".join(f"| {t} | " + " | ".join(cell(t, m, "success") for m in gm) + " |"
@@ -131,10 +131,12 @@ def figure6(runs, env: str, out: str | Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .experiments import GOAL_METHODS
+
     curves = defaultdict(list)
     for r in map(Path, runs):
         e, sub, method, _ = _parse(r)
-        if e == env and method in ("gc", "dh") and (r / "progress.csv").exists():
+        if e == env and method in GOAL_METHODS and (r / "progress.csv").exists():
             with open(r / "progress.csv") as fh:
                 rows = list(csv.DictReader(fh))
             key = "score_local_ref" if "score_local_ref" in rows[0] else "return_mean"
@@ -144,7 +146,8 @@ def figure6(runs, env: str, out: str | Path) -> None:
         return
     fig, axes = plt.subplots(1, len(subs), figsize=(4.2 * len(subs), 3.4), squeeze=False)
     for ax, sub in zip(axes[0], subs):
-        for method, label in (("gc", "without DH"), ("dh", "with DH")):
+        for method, label in (("gc", "without DH"), ("dh", "with DH"), ("dh_v", "with DH on BRAC-v's value"),
+                              ("dh_floor", "with DH, m >= 1e-3")):
             cs = curves.get((sub, method))
             if not cs:
                 continue

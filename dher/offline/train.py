@@ -52,6 +52,9 @@ class OfflineConfig:
     goal_tol: float = doc("success tolerance: RMS distance of normalised states", 0.5)
     goal_reward_weight: float = doc("weight of the sparse goal signal added to the external reward", 1.0)
     dh_clip: float = doc("c, the upper clip of m(e)", 0.99)
+    dh_min: float = doc("lower clip of m(e); 0 keeps the paper's (0, c], where m can underflow to 0", 0.0)
+    dh_value_penalty: bool = doc("offline DH: decay BRAC-v's penalised value eta - alpha D(x') instead of eta, "
+                                 "so that m = 1 is BRAC-v's target (the paper drops the penalty)", False)
     alpha: float = doc("BRAC's divergence weight, and offline DH's penalty alpha", 0.1)
     vae_hidden: int = doc("BCQ / BEAR: width of the action VAE's two hidden layers (BCQ: 750)", 750)
     steps: int = doc("gradient steps of the main learner (BRAC: 5e5, the paper: 1e6)", 500_000)
@@ -81,6 +84,8 @@ class OfflineConfig:
             raise ValueError("offline Decayed-HER (--correction decayed) needs --algo brac --goal-conditioned true")
         if not 0.0 < self.dh_clip <= 1.0:
             raise ValueError(f"dh_clip must be in (0, 1], got {self.dh_clip}")
+        if not 0.0 <= self.dh_min < self.dh_clip:
+            raise ValueError(f"dh_min must be in [0, dh_clip), got {self.dh_min}")
         for name in ("steps", "batch_size", "eval_every", "eval_episodes", "final_episodes", "window"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -141,7 +146,8 @@ class OfflineTrainer:
         ad = self.env.action_space.shape[0]
         self.max_u = float(self.env.action_space.high[0])
         acfg = OfflineAgentConfig(gamma=cfg.gamma, alpha=cfg.alpha, brac_variant=cfg.brac_variant,
-                                  warm_start=cfg.warm_start, vae_hidden=cfg.vae_hidden)
+                                  warm_start=cfg.warm_start, vae_hidden=cfg.vae_hidden,
+                                  dh_value_penalty=cfg.dh_value_penalty)
         self.agent = make_agent(cfg.algo, od + self.replay.goal_dim, od, ad, self.max_u, acfg)
         self.bc_step = 0 if cfg.algo == "brac" else cfg.bc_steps
         self.step = 0
@@ -189,7 +195,7 @@ class OfflineTrainer:
             return self.agent.behaviour_clone.update(to_tensors(batch))
         info = {}
         if cfg.goal_conditioned and cfg.correction == "decayed":
-            batch["m"] = segment_m(self.agent.policy.log_prob, self.replay, batch, cfg.dh_clip)
+            batch["m"] = segment_m(self.agent.policy.log_prob, self.replay, batch, cfg.dh_clip, cfg.dh_min)
             h = batch["hindsight"] > 0
             mh = batch["m"][h]
             info = {"m_mean": float(mh.mean()) if len(mh) else math.nan,
