@@ -77,16 +77,18 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     if not rows:
         return
     tmp = Path(str(path) + ".tmp")
+    fields = list(dict.fromkeys(k for row in rows for k in row))  # rows may differ (e.g. a resumed older run)
     with open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w = csv.DictWriter(fh, fieldnames=fields, restval="")
         w.writeheader()
         w.writerows(rows)
     os.replace(tmp, path)
 
 
 def read_csv(path: Path) -> list[dict]:
+    """Rows of floats; an empty cell (a column a row did not have) reads as NaN."""
     with open(path, newline="") as fh:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+        return [{k: float(v) if v != "" else float("nan") for k, v in row.items()} for row in csv.DictReader(fh)]
 
 
 def plot_curve(path: Path, rows: list[dict], title: str) -> None:

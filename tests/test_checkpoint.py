@@ -1,6 +1,7 @@
 """Checkpoint and resume: a run killed with SIGKILL continues from its last saved epoch."""
 
 import dataclasses
+import math
 import os
 import signal
 import subprocess
@@ -95,3 +96,12 @@ def test_impossible_configs():
                 dict(batch_size=0), dict(replay_k=-1.0)):
         with pytest.raises(ValueError):
             dataclasses.replace(TrainConfig(), **bad).validate()
+
+
+def test_csv_rows_with_different_columns(tmp_path):
+    from dher.runio import read_csv, write_csv
+
+    write_csv(tmp_path / "p.csv", [{"step": 1, "a": 0.5}, {"step": 2, "a": 1.5, "b": 3.0}])
+    rows = read_csv(tmp_path / "p.csv")
+    assert rows[1] == {"step": 2.0, "a": 1.5, "b": 3.0}
+    assert rows[0]["a"] == 0.5 and math.isnan(rows[0]["b"])

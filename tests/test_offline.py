@@ -115,9 +115,16 @@ def test_brac_targets_v_p_and_dh_rows():
     m = torch.tensor([0.3, 1.0, 0.5, 0.0, 0.2])
     hind = torch.tensor([1.0, 1.0, 1.0, 0.0, 0.0])
     torch.manual_seed(1)
-    y_dh, _ = agent.target({**batch, "m": m, "hindsight": hind})
+    y_dh, info = agent.target({**batch, "m": m, "hindsight": hind})
     expect = torch.where(hind > 0, offline_dh_target(batch["rew"], batch["done"], eta, m, 0.9, 0.5), y_v)
     np.testing.assert_allclose(y_dh.numpy(), expect.numpy(), rtol=1e-5, atol=1e-5)
+    # the decay raises a hindsight target exactly where m < 1 and the undecayed target is below -alpha
+    y_her = batch["rew"] + 0.9 * (1 - batch["done"]) * eta
+    h = hind > 0
+    assert info["dh_raised"] == pytest.approx(float(((y_her < -0.5) & (m < 1))[h].float().mean()))
+    low = {**batch, "rew": torch.full((n,), -30.0), "m": m, "hindsight": hind}
+    torch.manual_seed(1)
+    assert agent.target(low)[1]["dh_raised"] == pytest.approx(2 / 3)  # rows 0 and 2 (m < 1), not row 1 (m = 1)
     # dh_value_penalty: the decay acts on BRAC-v's value eta - alpha KL, so m = 1 rows equal BRAC-v's target
     torch.manual_seed(1)
     y_pen, _ = _with(agent, "v", dh_value_penalty=True).target({**batch, "m": m, "hindsight": hind})

@@ -195,7 +195,11 @@ class BRAC(_Base):
             if "m" in batch:
                 base = v if cfg.dh_value_penalty else eta
                 y_dh = offline_dh_target(batch["rew"], batch["done"], base, batch["m"], cfg.gamma, cfg.alpha)
-                y = torch.where(batch["hindsight"] > 0, y_dh, y)
+                hind = batch["hindsight"] > 0
+                # the decay pulls a target toward -alpha: upward wherever the undecayed one is below it
+                raised = y_dh > batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * base
+                info["dh_raised"] = float(raised[hind].float().mean()) if bool(hind.any()) else float("nan")
+                y = torch.where(hind, y_dh, y)
         return y, info
 
     def update(self, batch: dict, step: int) -> dict[str, float]:
