@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Generate the 9 locomotion datasets of the paper's Table 5 (plus expert and random) by the
 # D4RL recipe, at this machine's budget, then write their table.  NOT the D4RL files.
-#   bash scripts/generate_datasets.sh                 # SAC from scratch: about 15 min per env on a core
+#   bash scripts/generate_datasets.sh                 # SAC from scratch: about 15 min per env on a core (walker2d 35)
 #   REBUILD=1 bash scripts/generate_datasets.sh       # from the shipped policies and actions: minutes
-# Env vars: ENVS (default "hopper halfcheetah walker2d"), SAC_STEPS (60000), DATASET_STEPS (50000),
+# Env vars: ENVS (default "hopper halfcheetah walker2d"), SAC_STEPS (60000 for hopper and halfcheetah,
+# 150000 for walker2d, whose 60k-step "expert" scored below its "medium"), DATASET_STEPS (50000),
 # OUT (datasets), SHIPPED (results/datasets: policies.pt, replay_actions.npz, generation.json).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -14,7 +15,8 @@ for env in ${ENVS:-hopper halfcheetah walker2d}; do
     OMP_NUM_THREADS=1 .venv/bin/dher generate --env "$env" --rebuild-from "$shipped/$env" \
       --dataset-steps "${DATASET_STEPS:-50000}" --out-dir "$out"
   else
-    OMP_NUM_THREADS=1 .venv/bin/dher generate --env "$env" --total-steps "${SAC_STEPS:-60000}" --start-steps 5000 \
+    default_steps=60000; [ "$env" = walker2d ] && default_steps=150000
+    OMP_NUM_THREADS=1 .venv/bin/dher generate --env "$env" --total-steps "${SAC_STEPS:-$default_steps}" --start-steps 5000 \
       --eval-every 5000 --eval-episodes 3 --dataset-steps "${DATASET_STEPS:-50000}" --out-dir "$out"
     mkdir -p "$shipped/$env"
     cp "$out/$env/policies.pt" "$out/$env/replay_actions.npz" "$out/$env/generation.json" "$shipped/$env/"
