@@ -52,6 +52,10 @@ class TrainConfig:
     dh_c: float = doc("Decayed-HER: upper clip c of m(e) (paper: 0.99)", 0.99)
     dh_sigma: float = doc("Decayed-HER: std of the policy density, in units of max_u", 0.2)
     dh_segment: str = doc("Decayed-HER: steps of m(e): to_goal (t .. goal step - 1) or step (t only)", "to_goal")
+    dh_density: str = doc("Decayed-HER: pi(a|s,g) of m(e): gaussian (around mu, std dh_sigma) or mixture (the "
+                          "exploration policy itself: uniform with prob. random_eps, else the Gaussian)", "gaussian")
+    dh_reduce: str = doc("Decayed-HER: sum (the paper's product of step ratios) or mean (their geometric mean) "
+                         "of the per-step log-ratios", "sum")
     hidden: int = doc("hidden units per layer", 256)
     layers: int = doc("hidden layers", 3)
     lr_actor: float = doc("actor learning rate (Adam)", 1e-3)
@@ -111,6 +115,7 @@ class TrainConfig:
             name=self.correction, archer_lambda_real=self.archer_lambda_real,
             archer_lambda_hindsight=self.archer_lambda_hindsight, filtered_max_rounds=self.filtered_max_rounds,
             bher_clip=self.bher_clip, dh_c=self.dh_c, dh_sigma=self.dh_sigma, dh_segment=self.dh_segment,
+            dh_density=self.dh_density, dh_reduce=self.dh_reduce,
         )
 
 

@@ -29,7 +29,12 @@ Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
 2. Density.  pi(a|s,g) is the exploration Gaussian around the deterministic actor with
    std ``sigma = dh_sigma * max_u`` (default 0.2, the exploration noise):
    ``log pi(a_i|s_i,g_h) - log pi(a_i|s_i,g_o) = (||a_i - mu_o||^2 - ||a_i - mu_h||^2) / (2 sigma^2)``.
-   BHER's exponent is the unit-scale case ``2 sigma^2 = 1``.
+   BHER's exponent is the unit-scale case ``2 sigma^2 = 1``.  With ``dh_density = mixture`` the
+   density is the one that actually produced the stored actions: with probability
+   ``random_eps`` a uniform action on ``[-max_u, max_u]^A``, else the Gaussian, so
+   ``log pi(a) = logaddexp(log(1 - eps) + log N(a; mu, sigma^2 I), log eps - A log(2 max_u))``;
+   the uniform part is a density floor, which bounds each step's log-ratio (a random action
+   says nothing about the goal).  Not the default: the default reproduces the earlier runs.
 3. Segment (``dh_segment``): ``to_goal`` (default) sums over the steps i = t .. j-1 that led
    from s_t to the state whose achieved goal became g_h (j = the goal's step); ``step`` uses
    i = t alone.  A goal taken from another episode or from a step <= t (strategies
@@ -37,6 +42,8 @@ Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
 4. eta(e') is the target critic at (s', g_h, mu'(s', g_h)), computed with the current networks
    when the batch is used, inside the agent's update; m(e) uses the current actor at sample
    time.
+5. Reduction (``dh_reduce``): ``sum`` (the paper's product of per-step ratios) or ``mean`` (their
+   geometric mean: the per-step mean log-ratio, so that m does not shrink with segment length).
 """
 
 from __future__ import annotations
@@ -51,6 +58,8 @@ from .her import Batch
 
 CORRECTIONS = ("her", "archer", "filtered", "bher", "decayed")
 SEGMENT_RULES = ("to_goal", "step")
+DENSITIES = ("gaussian", "mixture")
+REDUCTIONS = ("sum", "mean")
 
 
 @dataclass
@@ -65,12 +74,18 @@ class CorrectionConfig:
     dh_c: float = 0.99
     dh_sigma: float = 0.2
     dh_segment: str = "to_goal"
+    dh_density: str = "gaussian"
+    dh_reduce: str = "sum"
 
     def validate(self) -> None:
         if self.name not in CORRECTIONS:
             raise ValueError(f"unknown correction {self.name!r}; choose from {CORRECTIONS}")
         if self.dh_segment not in SEGMENT_RULES:
             raise ValueError(f"dh_segment must be one of {SEGMENT_RULES}, got {self.dh_segment!r}")
+        if self.dh_density not in DENSITIES:
+            raise ValueError(f"dh_density must be one of {DENSITIES}, got {self.dh_density!r}")
+        if self.dh_reduce not in REDUCTIONS:
+            raise ValueError(f"dh_reduce must be one of {REDUCTIONS}, got {self.dh_reduce!r}")
         if not 0.0 < self.dh_c <= 1.0:
             raise ValueError(f"dh_c must lie in (0, 1], got {self.dh_c}")
         if self.dh_sigma <= 0 or self.bher_clip <= 0:
@@ -115,9 +130,10 @@ def segments(batch: Batch, rule: str) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return seg_row, batch.episode[seg_row], step
 
 
-def squared_distance_ratio_terms(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_ep, seg_step,
-                                 preprocess) -> np.ndarray:
-    """Per segment step: ``||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2`` (one batched pass)."""
+def segment_distances(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_ep, seg_step,
+                      preprocess) -> tuple[np.ndarray, np.ndarray]:
+    """Per segment step, float32: ``||a_i - mu(s_i, g_o)||^2`` and ``||a_i - mu(s_i, g_h)||^2``,
+    from one batched actor pass over both goals."""
     obs = buffer.obs[seg_ep, seg_step]
     act = torch.as_tensor(buffer.actions[seg_ep, seg_step])
     g_h = batch.g[seg_row]
@@ -127,7 +143,14 @@ def squared_distance_ratio_terms(actor, buffer: EpisodeBuffer, batch: Batch, seg
         mu = actor(preprocess(np.concatenate([obs, obs]), np.concatenate([g_h, g_o])))
         d_h = (act - mu[:n]).pow(2).sum(-1)
         d_o = (act - mu[n:]).pow(2).sum(-1)
-    return (d_o - d_h).numpy().astype(np.float64)
+    return d_o.numpy(), d_h.numpy()
+
+
+def squared_distance_ratio_terms(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_ep, seg_step,
+                                 preprocess) -> np.ndarray:
+    """Per segment step: ``||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2``."""
+    d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess)
+    return (d_o - d_h).astype(np.float64)
 
 
 def segment_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess) -> np.ndarray:
@@ -137,6 +160,37 @@ def segment_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, pre
     if len(seg_row):
         terms = squared_distance_ratio_terms(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess)
         np.add.at(out, seg_row, terms)
+    return out
+
+
+def mixture_log_density(sq_dist: np.ndarray, sigma: float, random_eps: float, max_u: float, act_dim: int):
+    """``log[(1 - eps) N(a; mu, sigma^2 I) + eps U(a; [-max_u, max_u]^A)]`` from ``||a - mu||^2``."""
+    log_gauss = -sq_dist / (2.0 * sigma**2) - 0.5 * act_dim * np.log(2.0 * np.pi * sigma**2)
+    if random_eps <= 0.0:
+        return log_gauss
+    return np.logaddexp(np.log1p(-random_eps) + log_gauss, np.log(random_eps) - act_dim * np.log(2.0 * max_u))
+
+
+def dh_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, cfg: CorrectionConfig, preprocess, sigma: float,
+                 random_eps: float, max_u: float) -> np.ndarray:
+    """Decayed-HER's per-row ``log pi(segment | g_h) - log pi(segment | g_o)`` under the configured
+    density (``dh_density``), segment (``dh_segment``) and reduction (``dh_reduce``); 0 for real rows."""
+    seg_row, seg_ep, seg_step = segments(batch, cfg.dh_segment)
+    out = np.zeros(len(batch), np.float64)
+    if not len(seg_row):
+        return out
+    d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess)
+    if cfg.dh_density == "gaussian":
+        np.add.at(out, seg_row, (d_o - d_h).astype(np.float64))
+        out /= 2.0 * sigma**2
+    else:
+        act_dim = buffer.actions.shape[-1]
+        d_o, d_h = d_o.astype(np.float64), d_h.astype(np.float64)
+        terms = (mixture_log_density(d_h, sigma, random_eps, max_u, act_dim)
+                 - mixture_log_density(d_o, sigma, random_eps, max_u, act_dim))
+        np.add.at(out, seg_row, terms)
+    if cfg.dh_reduce == "mean":
+        out /= np.maximum(np.bincount(seg_row, minlength=len(batch)), 1)
     return out
 
 
@@ -169,7 +223,12 @@ def bher_weight(sq_ratio: np.ndarray, relabelled: np.ndarray, clip: float) -> np
 
 def decay_factor(sq_ratio: np.ndarray, relabelled: np.ndarray, sigma: float, c: float) -> np.ndarray:
     """m(e) = min(exp(sq_ratio / (2 sigma^2)), c) for relabelled rows; 1 for real rows."""
-    log_m = np.minimum(sq_ratio / (2.0 * sigma**2), np.log(c))
+    return decay_from_log_ratio(sq_ratio / (2.0 * sigma**2), relabelled, c)
+
+
+def decay_from_log_ratio(log_ratio: np.ndarray, relabelled: np.ndarray, c: float) -> np.ndarray:
+    """m(e) = min(exp(log_ratio), c) for relabelled rows; 1 for real rows."""
+    log_m = np.minimum(log_ratio, np.log(c))
     return np.where(relabelled, np.exp(log_m), 1.0).astype(np.float32)
 
 

@@ -34,8 +34,12 @@ def label_of(run: Path) -> str:
         parts.append(cfg["selector"].upper())
     corr = cfg.get("correction", "her")
     name = {"her": "HER", "decayed": "DH"}.get(corr, corr.upper())
-    if corr == "decayed" and cfg.get("dh_sigma", 0.2) != 0.2:
-        name += f" (sigma {cfg['dh_sigma']:g})"
+    if corr == "decayed":
+        opts = [f"sigma {cfg['dh_sigma']:g}"] if cfg.get("dh_sigma", 0.2) != 0.2 else []
+        opts += [cfg[k] for k, default in (("dh_density", "gaussian"), ("dh_reduce", "sum"), ("dh_segment", "to_goal"))
+                 if cfg.get(k, default) != default]
+        if opts:
+            name += f" ({', '.join(opts)})"
     parts.append(name)
     return " + ".join(parts)
 

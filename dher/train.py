@@ -134,13 +134,15 @@ class Trainer:
             batch.reward = corrections.archer_rewards(batch.reward, batch.relabelled, cc.archer_lambda_real,
                                                       cc.archer_lambda_hindsight)
         elif cc.name in ("bher", "decayed"):
-            sq = corrections.segment_log_ratio(self.agent.actor, self.buffer, batch, cc.dh_segment,
-                                               self.agent.preprocess)
             if cc.name == "bher":
+                sq = corrections.segment_log_ratio(self.agent.actor, self.buffer, batch, cc.dh_segment,
+                                                   self.agent.preprocess)
                 weights = corrections.bher_weight(sq, batch.relabelled, cc.bher_clip)
                 stats = corrections.weight_stats("bher_w", weights, batch.relabelled, cc.bher_clip)
             else:
-                decay = corrections.decay_factor(sq, batch.relabelled, cc.dh_sigma * self.spec.max_u, cc.dh_c)
+                lr = corrections.dh_log_ratio(self.agent.actor, self.buffer, batch, cc, self.agent.preprocess,
+                                              cc.dh_sigma * self.spec.max_u, self.cfg.random_eps, self.spec.max_u)
+                decay = corrections.decay_from_log_ratio(lr, batch.relabelled, cc.dh_c)
                 stats = corrections.weight_stats("dh_m", decay, batch.relabelled, cc.dh_c)
         return {**self.agent.update(batch, weights=weights, decay=decay), **stats}
 

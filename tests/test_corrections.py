@@ -71,6 +71,47 @@ def test_m_and_decayed_target_on_three_step_example():
     np.testing.assert_allclose(y.numpy(), [-7.682363, 0.99 * -3.7 + 0.01 * -10.0, -3.7], rtol=1e-5)
 
 
+def test_mixture_density_bounds_a_random_action():
+    # point env: max_u 1, sigma 0.2, random_eps 0.3, A = 2, so
+    # pi(a) = 0.7 * exp(-d / 0.08) / (2 pi 0.04) + 0.3 / 4 = 2.7852 exp(-d / 0.08) + 0.075, d = ||a - mu||^2.
+    # Steps 1, 2 were Gaussian draws near mu_o (d_o = 0.005, 0.02; d_h = 0.25, 0.25); step 3 was a
+    # uniform draw far from both (d_o = 2.25, d_h = 1.30).
+    d_o, d_h = np.array([0.005, 0.02, 2.25]), np.array([0.25, 0.25, 1.30])
+    lp = lambda d: C.mixture_log_density(d, 0.2, 0.3, 1.0, 2)  # noqa: E731
+    # step 1: ln(0.19739 / 2.69139) = -2.6127; step 2: ln(0.19739 / 2.24411) = -2.4310; step 3: ~0
+    np.testing.assert_allclose(lp(d_h) - lp(d_o), [-2.6127, -2.4310, 0.0], atol=1e-4)
+    # the Gaussian alone gives step 3 a log-ratio of (2.25 - 1.30) / 0.08 = +11.875, which flips m to c
+    np.testing.assert_allclose((d_o - d_h) / 0.08, [-3.0625, -2.875, 11.875])
+    # per-step mean under the mixture: m = exp(-1.6812) = 0.1861
+    m = C.decay_from_log_ratio(np.array([(lp(d_h) - lp(d_o)).mean()]), np.array([True]), 0.99)
+    assert float(m[0]) == pytest.approx(0.1861, abs=1e-4)
+    # no random actions: the mixture is the Gaussian
+    np.testing.assert_allclose(C.mixture_log_density(d_o, 0.2, 0.0, 1.0, 2),
+                               -d_o / 0.08 - np.log(2 * np.pi * 0.04))
+
+
+def test_dh_log_ratio_density_and_reduction_on_three_step_example():
+    buf = line_buffer(g_o=2.5)
+    b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
+    # row 0 (steps 1, 2): d_o = (0.25, 0.25), d_h = (1, 0); row 1 (steps 0, 1): d_o = (2.25, 0.25), d_h = (1, 0)
+    def lr(density, reduce, eps=0.3):
+        cfg = C.CorrectionConfig(name="decayed", dh_density=density, dh_reduce=reduce)
+        return C.dh_log_ratio(line_actor, buf, b, cfg, identity_pre, sigma=0.5, random_eps=eps, max_u=4.0)
+
+    np.testing.assert_allclose(lr("gaussian", "sum"), [-1.0, 3.0, 0.0])  # (0.25 - 1 + 0.25 - 0) / 0.5, ...
+    np.testing.assert_allclose(lr("gaussian", "mean"), [-0.5, 1.5, 0.0])
+    # mixture, sigma 0.5, eps 0.3, max_u 4, A = 1: pi(d) = 0.7 * 0.797885 exp(-2 d) + 0.3 / 8
+    #   row 0: ln(0.113087 / 0.376259) + ln(0.596020 / 0.376259) = -1.202117 + 0.459995
+    #   row 1: ln(0.113087 / 0.043426) + 0.459995 = 0.950707 + 0.459995
+    np.testing.assert_allclose(lr("mixture", "sum"), [-0.742122, 1.410703, 0.0], rtol=1e-5)
+    np.testing.assert_allclose(lr("mixture", "mean"), [-0.371061, 0.705351, 0.0], rtol=1e-5)
+    np.testing.assert_allclose(lr("mixture", "sum", eps=0.0), [-1.0, 3.0, 0.0], rtol=1e-6)
+    with pytest.raises(ValueError, match="dh_density"):
+        C.CorrectionConfig(name="decayed", dh_density="laplace").validate()
+    with pytest.raises(ValueError, match="dh_reduce"):
+        C.CorrectionConfig(name="decayed", dh_reduce="max").validate()
+
+
 def test_bher_weight_by_hand():
     w = C.bher_weight(np.array([-1.0, 0.5, 3.0]), np.array([True, True, False]), clip=1.0)
     np.testing.assert_allclose(w, [math.exp(-1.0), 1.0, 1.0], rtol=1e-6)
@@ -149,6 +190,11 @@ def test_fast_log_ratio_equals_naive():
             naive = C.segment_log_ratio_naive(t.agent.actor, t.buffer, b, rule, t.agent.preprocess)
             np.testing.assert_allclose(fast, naive, rtol=1e-4, atol=1e-5)
             assert np.all(fast[~b.relabelled] == 0)
+            # the trainer's default path (Gaussian, summed) computes exactly the old m(e)
+            cc = C.CorrectionConfig(name="decayed", dh_segment=rule)
+            lr = C.dh_log_ratio(t.agent.actor, t.buffer, b, cc, t.agent.preprocess, 0.2, 0.3, 1.0)
+            np.testing.assert_array_equal(C.decay_from_log_ratio(lr, b.relabelled, 0.99),
+                                          C.decay_factor(fast, b.relabelled, 0.2, 0.99))
 
 
 @pytest.mark.parametrize("algo", ["ddpg", "td3"])
@@ -167,3 +213,16 @@ def test_every_correction_trains_one_epoch(tmp_path, correction, algo):
         assert 0.0 < hist[0]["bher_w_mean"] <= 1.0
     if correction == "filtered":
         assert 0.0 <= hist[0]["filtered_rejected"] <= 1.0
+
+
+def test_dh_with_the_mixture_density_and_mean_trains(tmp_path):
+    cfg = TrainConfig(env_id="dher/PointGoal-v0", correction="decayed", dh_density="mixture", dh_reduce="mean",
+                      epochs=1, n_cycles=2, n_workers=1, n_batches=5, batch_size=64, hidden=32, n_test_rollouts=2,
+                      progress=False, tensorboard=False, torch_threads=1)
+    t = Trainer(cfg, tmp_path / "run")
+    t.train()
+    row = t.history[-1]
+    # the uniform floor bounds each step's log-ratio by log(pi_max / floor): m cannot underflow
+    lo = C.mixture_log_density(np.array([1e9]), 0.2, 0.3, 1.0, 2) - C.mixture_log_density(np.array([0.0]), 0.2, 0.3, 1.0, 2)
+    assert 0.0 < row["dh_m_mean"] <= 0.99 and row["dh_m_below_1e-3"] == 0.0
+    assert float(np.exp(lo[0])) > 1e-3
