@@ -71,6 +71,9 @@ class TrainConfig:
                          "and output layer; several times faster on CPUs with AMX)", "fp32")
     diagnostic_pairs: int = doc("value-bias diagnostic: (s, a, g) pairs per epoch whose Q is compared with a "
                                 "Monte-Carlo return from the restored simulator state (0: off; paper: 50)", 0)
+    diagnostic_horizon: int = doc("value-bias diagnostic: steps of each Monte-Carlo rollout; 0: the episode length "
+                                  "T, which misses the gamma^T tail of the infinite-horizon value Q learns (it "
+                                  "bootstraps through time limits); -1: until gamma^H < 1e-3", 0)
     n_test_rollouts: int = doc("deterministic test episodes after each epoch", 10)
     torch_threads: int = doc("torch intra-op threads; 0 leaves torch's default", 2)
     run_dir: str = doc("where the run is written; empty means runs/<env>-s<seed>-<time>", "")
@@ -84,6 +87,8 @@ class TrainConfig:
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.diagnostic_horizon < -1:
+            raise ValueError(f"diagnostic_horizon must be -1, 0 or a number of steps, got {self.diagnostic_horizon}")
         if self.n_batches < 0 or self.n_test_rollouts < 0 or self.diagnostic_pairs < 0:
             raise ValueError("n_batches and n_test_rollouts must be >= 0")
         if not 0.0 <= self.gamma < 1.0:

@@ -4,7 +4,9 @@ Every epoch, (s, a, g) pairs are drawn from the replay buffer with the training 
 hindsight goals appear as often as in the updates).  For each pair the simulator is put back
 into the exact state it had at s (MuJoCo state of the Gymnasium-Robotics envs, the ego vehicle
 and time of highway-env's parking, the point env's state), the stored action a is executed,
-then the current deterministic policy with goal g, for ``horizon`` steps.  The discounted
+then the current deterministic policy with goal g, for ``horizon`` steps (:func:`rollout_horizon`:
+the episode length T by default, or long enough for ``gamma^H < 1e-3``, the horizon of the
+infinite-horizon value that a critic bootstrapping through time limits learns).  The discounted
 return of the rewards ``reward_fn(ag', g)`` is the Monte-Carlo value, compared with
 ``Q(s, g, a)``.  A rollout stops early only if the env reports ``terminated``.
 
@@ -108,15 +110,26 @@ def mc_return(
     return ret
 
 
+def rollout_horizon(setting: int, episode_length: int, gamma: float, tol: float = 1e-3) -> int:
+    """Steps of a diagnostic rollout: ``setting`` steps; 0: ``episode_length``; -1: the least H
+    with ``gamma^H < tol`` (at least ``episode_length``)."""
+    if setting > 0:
+        return setting
+    if setting == 0 or gamma <= 0.0:
+        return episode_length
+    return max(episode_length, int(np.ceil(np.log(tol) / np.log(gamma))))
+
+
 def value_bias(trainer, n_pairs: int, rng: np.random.Generator) -> dict[str, float]:
     """Mean Q, mean Monte-Carlo return and their gap over ``n_pairs`` replayed (s, a, g)."""
     buf, io = trainer.buffer, trainer.state_io
     batch = trainer.sampler.sample(buf, n_pairs, rng)
     q = trainer.agent.q_value(batch.obs, batch.g, batch.actions)
     states = buf.states[batch.episode, batch.t]
+    horizon = rollout_horizon(trainer.cfg.diagnostic_horizon, trainer.spec.horizon, trainer.gamma)
     rets = np.array([
         mc_return(io, states[i], batch.actions[i], batch.g[i], trainer.agent.act, trainer.spec.reward_fn,
-                  trainer.gamma, trainer.spec.horizon)
+                  trainer.gamma, horizon)
         for i in range(n_pairs)
     ])
     rel = batch.relabelled

@@ -61,6 +61,9 @@ def test_trainer_logs_diagnostic(tmp_path):
     assert {"diag_q", "diag_return", "diag_gap"} <= set(row)
     assert row["diag_gap"] == pytest.approx(row["diag_q"] - row["diag_return"])
     assert -1 / (1 - 0.95) - 1e-6 <= row["diag_return"] <= 0.0
+    # the long horizon (-1) runs too, and its returns stay in range
+    long = Trainer(TrainConfig(**{**cfg.__dict__, "diagnostic_horizon": -1}), tmp_path / "long").train()[-1]
+    assert -1 / (1 - 0.95) - 1e-6 <= long["diag_return"] <= 0.0
 
 
 def test_unsupported_env_for_diagnostic():
@@ -68,3 +71,17 @@ def test_unsupported_env_for_diagnostic():
 
     with pytest.raises(ValueError, match="cannot restore"):
         StateIO(gym.make("CartPole-v1"))
+
+
+def test_rollout_horizon():
+    from dher.diagnostic import rollout_horizon
+
+    assert rollout_horizon(0, 50, 0.98) == 50
+    assert rollout_horizon(30, 50, 0.98) == 30
+    # 0.98^H < 1e-3 first at H = ceil(ln 1e-3 / ln 0.98) = ceil(341.9) = 342; 0.99 -> 688
+    assert rollout_horizon(-1, 50, 0.98) == 342 and 0.98**342 < 1e-3 < 0.98**341
+    assert rollout_horizon(-1, 100, 0.99) == 688
+    assert rollout_horizon(-1, 1000, 0.9) == 1000  # never shorter than an episode
+    # what the default misses: a pair that never reaches its goal is worth -1/(1-gamma) = -50 to a
+    # critic that bootstraps through time limits, but its T = 50 step return is -(1 - 0.98^50)/0.02
+    assert -(1 - 0.98**50) / 0.02 == pytest.approx(-31.79, abs=0.01)
