@@ -20,6 +20,6 @@ printf "%s\n" "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c '
   .venv/bin/dher train --env-id '"$env_id"' --correction $corr --seed $seed --epochs '"$epochs"' \
     --torch-threads 1 --run-dir $run --progress false '"$*"' > $run.log 2>&1 || { echo "failed: $run"; exit 1; }
   cp $run/progress.csv '"$out"'/$corr-s$seed.csv'
-runs=(runs/dh_vs_her-"$name"-*-s*/)
+runs=(runs/dh_vs_her-"$name"-{her,decayed}-s*/)  # not the runs of a longer TAG
 .venv/bin/python -m dher.plots curves "${runs[@]}" --out "$out/curves.png"
 .venv/bin/python -m dher.plots table "${runs[@]}" --out "$out/table.md"
