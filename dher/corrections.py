@@ -25,7 +25,8 @@ Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
    ``r + 1`` in {0, 1} and value ``eta + 1/(1-gamma)`` >= 0, where 0 is "never reaches the
    goal".  Shifting back gives ``y_DH = m * y_HER + (1 - m) * (-1/(1-gamma))``: a convex
    combination of HER's (clipped) target and the pessimistic value, so DH never raises a
-   target above HER's.  Rows that were not relabelled keep m = 1.
+   target above HER's; without ``clip_return`` a target can fall below -1/(1-gamma), and the
+   agent keeps ``min(y_HER, y_DH)`` there.  Rows that were not relabelled keep m = 1.
 2. Density.  pi(a|s,g) is the exploration Gaussian around the deterministic actor with
    std ``sigma = dh_sigma * max_u`` (default 0.2, the exploration noise):
    ``log pi(a_i|s_i,g_h) - log pi(a_i|s_i,g_o) = (||a_i - mu_o||^2 - ||a_i - mu_h||^2) / (2 sigma^2)``.

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from dher import corrections as C
 from dher.agents import DDPG
+from dher.agents.ddpg import DDPGConfig
 from dher.buffer import EpisodeBuffer, Episodes
 from dher.config import TrainConfig
 from dher.her import Batch, HindsightSampler
@@ -175,6 +176,18 @@ def test_dh_in_agent_update_lowers_target():
     assert m["target_mean"] == pytest.approx(-7.682363, rel=1e-5)
     m = agent.update(b)
     assert m["target_mean"] == pytest.approx(-3.7, rel=1e-5)
+
+
+def test_dh_never_raises_an_unclipped_target():
+    agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9, cfg=DDPGConfig(clip_return=False))
+    with torch.no_grad():  # target critic -30: y_HER = -1 + 0.9 * -30 = -28, below v_min = -10
+        agent.critic_target.mlp.net[-1].weight.zero_()
+        agent.critic_target.mlp.net[-1].bias.fill_(-30.0)
+    b = toy_batch(reward=-1.0)
+    assert agent.update(b)["target_mean"] == pytest.approx(-28.0, rel=1e-5)
+    # the convex combination 0.5 * -28 + 0.5 * -10 = -19 would lie above HER's -28: DH keeps -28
+    m = agent.update(b, decay=np.full(len(b), 0.5, np.float32))
+    assert m["target_mean"] == pytest.approx(-28.0, rel=1e-5)
 
 
 def test_fast_log_ratio_equals_naive():

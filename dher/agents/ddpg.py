@@ -193,7 +193,9 @@ class DDPG:
         mask = torch.as_tensor(batch.mask, dtype=torch.float32)
         y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip_return)
         if decay is not None:
-            y = decayed_target(y, torch.as_tensor(decay, dtype=torch.float32), self.v_min)
+            # never above HER's target, also without the clip (where y can fall below v_min and the
+            # convex combination would lift it); a no-op when clip_return is on
+            y = torch.minimum(y, decayed_target(y, torch.as_tensor(decay, dtype=torch.float32), self.v_min))
         return x, a, y
 
     def actor_backward(self, x: torch.Tensor) -> torch.Tensor:
