@@ -17,6 +17,7 @@ from dher.offline.generate import point_dataset
 from dher.offline.nets import TanhGaussianPolicy
 from dher.offline.replay import OfflineReplay, goal_distance, segment_log_ratio, segment_m
 from dher.offline.train import OfflineConfig, OfflineTrainer
+from dher.runio import read_csv
 
 
 def test_offline_dh_target_by_hand():
@@ -276,6 +277,11 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     mean = np.mean([f["score_local_ref"] for f in finals])
     std = np.std([f["score_local_ref"] for f in finals])
     assert f"{mean:.1f} +- {std:.1f} (2)" in text and "NOT the D4RL files" in text
+    # the DH runs' last m statistics, averaged over the two seeds
+    last = [read_csv(Path(r) / "progress.csv")[-1] for r in runs if r.endswith(("-dh-s0", "-dh-s1"))]
+    m_mean = np.mean([x["m_mean"] for x in last])
+    raised = np.mean([x["dh_raised"] for x in last])
+    assert f"| point-medium | offline Decayed-HER | {m_mean:.3f} |" in text and f"| {raised:.2f} |" in text
     figure6(runs, "point", tmp_path / "fig6.png")
     assert (tmp_path / "fig6.png").stat().st_size > 1000
     assert "point-medium | 4000 | 200 |" in datasets_table(tmp_path / "datasets")

@@ -72,6 +72,26 @@ def collect_finals(runs) -> dict:
     return out
 
 
+def decay_stats(runs) -> dict:
+    """``{(task, method): (mean m, share below 1e-3, share of targets raised or '-')}`` from the last
+    progress row of every finished offline DH run, averaged over seeds."""
+    from ..runio import read_csv
+
+    rows = defaultdict(list)
+    for r in map(Path, runs):
+        if (r / "final.json").exists() and (r / "progress.csv").exists():
+            last = read_csv(r / "progress.csv")[-1]
+            if "m_mean" in last:
+                env, sub, method, _ = _parse(r)
+                rows[(f"{env}-{sub}", method)].append(last)
+    out = {}
+    for k, rs in rows.items():
+        raised = [x["dh_raised"] for x in rs if "dh_raised" in x and np.isfinite(x["dh_raised"])]
+        out[k] = (float(np.mean([x["m_mean"] for x in rs])), float(np.mean([x["m_below_1e-3"] for x in rs])),
+                  f"{np.mean(raised):.2f}" if raised else "-")
+    return out
+
+
 def table7(runs, out: str | Path | None = None) -> str:
     from .experiments import GOAL_METHODS, LABELS
 
@@ -110,6 +130,13 @@ def table7(runs, out: str | Path | None = None) -> str:
                          for t in tasks)
         parts.append("### goal success rate of the goal-conditioned runs (in [0, 1]: some state of the episode came "
                      f"within goal_tol of the episode's goal)\n\n{head}{body}")
+    m_rows = decay_stats(runs)
+    if m_rows:
+        parts.append("### offline DH's m(e) at the last evaluation (mean over seeds of: mean m over hindsight rows, "
+                     "share of rows below 1e-3, share of hindsight targets the decay raised)\n\n"
+                     "| task | method | mean m | m < 1e-3 | targets raised |\n|---|---|---|---|---|\n"
+                     + "\n".join(f"| {t} | {LABELS[m]} | {v[0]:.3f} | {v[1]:.2f} | {v[2]} |"
+                                  for (t, m), v in sorted(m_rows.items())))
     paper = "\n".join(f"| {t} | " + " | ".join(f"{v:.1f}" for v in PAPER_TABLE7[t]) + " |" for t in tasks
                       if t in PAPER_TABLE7)
     parts.append("### the paper's Table 7 (D4RL's files, 1e6 steps), for reference\n\n| task | BCQ | BEAR | BRAC | "
