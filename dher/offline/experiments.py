@@ -35,8 +35,9 @@ METHODS: dict[str, dict] = {
 LABELS = {"bc": "BC", "bcq": "BCQ", "bear": "BEAR", "brac": "BRAC-v", "brac_p": "BRAC-p",
           "gc": "goal-conditioned BRAC (no DH)", "dh": "offline Decayed-HER",
           "dh_v": "offline DH on BRAC-v's value", "dh_floor": "offline DH, m >= 1e-3"}
-#: The goal-conditioned methods (goal success is reported for them; Figure 6 draws their curves).
-GOAL_METHODS = ("gc", "dh", "dh_v", "dh_floor")
+#: The goal-conditioned methods (goal success is reported for them) and their curve labels in Figure 6.
+GOAL_METHODS = {"gc": "without DH", "dh": "with DH", "dh_v": "with DH on BRAC-v's value",
+                "dh_floor": "with DH, m >= 1e-3"}
 SUBSETS = ("medium", "medium-replay", "medium-expert")
 
 
@@ -101,7 +102,7 @@ def main(args: argparse.Namespace) -> int:
     runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray, fn=run_one)]
     args.out.mkdir(parents=True, exist_ok=True)
     print(table7(runs, args.out / "table7.md"), end="")
-    if "gc" in methods and any(m in methods for m in GOAL_METHODS[1:]):
+    if "gc" in methods and any(m in methods for m in GOAL_METHODS if m != "gc"):
         for env in args.envs:
             figure6(runs, env, args.out / f"figure6_{env}.png")
     (args.out / "runs.json").write_text(json.dumps({"command": vars(args), "runs": [str(r) for r in runs]},

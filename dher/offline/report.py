@@ -173,8 +173,7 @@ def figure6(runs, env: str, out: str | Path) -> None:
         return
     fig, axes = plt.subplots(1, len(subs), figsize=(4.2 * len(subs), 3.4), squeeze=False)
     for ax, sub in zip(axes[0], subs):
-        for method, label in (("gc", "without DH"), ("dh", "with DH"), ("dh_v", "with DH on BRAC-v's value"),
-                              ("dh_floor", "with DH, m >= 1e-3")):
+        for method, label in GOAL_METHODS.items():
             cs = curves.get((sub, method))
             if not cs:
                 continue
