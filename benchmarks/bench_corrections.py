@@ -31,15 +31,17 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--precision", default="fp32")
-    p.add_argument("--corrections", default=",".join(C.CORRECTIONS) + ",decayed-step",
-                   help="comma-separated; decayed-step is Decayed-HER with --dh-segment step")
+    p.add_argument("--corrections", default=",".join(C.CORRECTIONS) + ",decayed-bf16,decayed-step",
+                   help="comma-separated; decayed-step is Decayed-HER with --dh-segment step, decayed-bf16 with "
+                        "--dh-precision bf16")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     names = args.corrections.split(",")
     trainers = {}
     for name in names:
-        correction, _, segment = name.partition("-")
-        cfg = TrainConfig(env_id=args.env_id, correction=correction, dh_segment="step" if segment else "to_goal",
+        correction, _, option = name.partition("-")
+        cfg = TrainConfig(env_id=args.env_id, correction=correction, dh_segment="step" if option == "step" else "to_goal",
+                          dh_precision="bf16" if option == "bf16" else "fp32",
                           n_workers=1, seed=0, progress=False, tensorboard=False, torch_threads=args.threads,
                           precision=args.precision)
         trainers[name] = t = Trainer(cfg, "/tmp/dher-bench-corr")
@@ -73,6 +75,10 @@ def main() -> None:
         fast = C.segment_log_ratio(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess)
     fast_ms = (time.perf_counter() - a) / 10 * 1e3
     a = time.perf_counter()
+    for _ in range(10):
+        half = C.segment_log_ratio(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess, "bf16")
+    half_ms = (time.perf_counter() - a) / 10 * 1e3
+    a = time.perf_counter()
     naive = C.segment_log_ratio_naive(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess)
     naive_ms = (time.perf_counter() - a) * 1e3
     a = time.perf_counter()
@@ -82,6 +88,15 @@ def main() -> None:
     print(f"m(e) on one batch of 256 ({batch.relabelled.sum()} relabelled rows, {n_rows} segment steps): "
           f"batched {fast_ms:.2f} ms, naive {naive_ms:.1f} ms, one DDPG update {upd_ms:.2f} ms; "
           f"max |difference| {np.max(np.abs(fast - naive)):.2e}")
+    sigma = t.ccfg.dh_sigma * t.spec.max_u
+    m32 = C.decay_factor(fast, batch.relabelled, sigma, t.ccfg.dh_c)[batch.relabelled]
+    m16 = C.decay_factor(half, batch.relabelled, sigma, t.ccfg.dh_c)[batch.relabelled]
+    live = m32 > 1e-3
+    dlog = np.abs(np.log(np.maximum(m16[live], 1e-30)) - np.log(m32[live])) if live.any() else np.zeros(1)
+    print(f"m(e) with --dh-precision bf16: {half_ms:.2f} ms ({fast_ms / half_ms:.1f}x faster); "
+          f"|m_bf16 - m_fp32| max {np.max(np.abs(m16 - m32)):.2e}, mean {np.mean(np.abs(m16 - m32)):.2e}; "
+          f"on the {live.sum()} rows with m > 1e-3, |log m difference| median {np.median(dlog):.2e}, "
+          f"max {np.max(dlog):.2e}")
 
 
 if __name__ == "__main__":

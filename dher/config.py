@@ -56,6 +56,8 @@ class TrainConfig:
                           "exploration policy itself: uniform with prob. random_eps, else the Gaussian)", "gaussian")
     dh_reduce: str = doc("Decayed-HER: sum (the paper's product of step ratios) or mean (their geometric mean) "
                          "of the per-step log-ratios", "sum")
+    dh_precision: str = doc("Decayed-HER and BHER: arithmetic of the actor pass over the segments: fp32 (exact) "
+                            "or bf16 (m(e) about 2x faster on CPUs with AMX; mu off by up to about 1e-2)", "fp32")
     hidden: int = doc("hidden units per layer", 256)
     layers: int = doc("hidden layers", 3)
     lr_actor: float = doc("actor learning rate (Adam)", 1e-3)
@@ -120,7 +122,7 @@ class TrainConfig:
             name=self.correction, archer_lambda_real=self.archer_lambda_real,
             archer_lambda_hindsight=self.archer_lambda_hindsight, filtered_max_rounds=self.filtered_max_rounds,
             bher_clip=self.bher_clip, dh_c=self.dh_c, dh_sigma=self.dh_sigma, dh_segment=self.dh_segment,
-            dh_density=self.dh_density, dh_reduce=self.dh_reduce,
+            dh_density=self.dh_density, dh_reduce=self.dh_reduce, dh_precision=self.dh_precision,
         )
 
 

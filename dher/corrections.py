@@ -45,6 +45,11 @@ Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
    time.
 5. Reduction (``dh_reduce``): ``sum`` (the paper's product of per-step ratios) or ``mean`` (their
    geometric mean: the per-step mean log-ratio, so that m does not shrink with segment length).
+6. Arithmetic (``dh_precision``): the actor pass over all segment steps is the whole cost of
+   m(e).  ``fp32`` (default) is exact; ``bf16`` runs that pass under bfloat16 autocast (the
+   distances are still formed in fp32): the actor's matmuls run about 3x and the whole m(e)
+   about 2x faster where the CPU has AMX, at the price of mu being off by up to about 1e-2; ``benchmarks/bench_corrections.py`` measures both the cost
+   and the resulting difference in m.
 """
 
 from __future__ import annotations
@@ -61,6 +66,7 @@ CORRECTIONS = ("her", "archer", "filtered", "bher", "decayed")
 SEGMENT_RULES = ("to_goal", "step")
 DENSITIES = ("gaussian", "mixture")
 REDUCTIONS = ("sum", "mean")
+PRECISIONS = ("fp32", "bf16")
 
 
 @dataclass
@@ -77,6 +83,7 @@ class CorrectionConfig:
     dh_segment: str = "to_goal"
     dh_density: str = "gaussian"
     dh_reduce: str = "sum"
+    dh_precision: str = "fp32"
 
     def validate(self) -> None:
         if self.name not in CORRECTIONS:
@@ -87,6 +94,8 @@ class CorrectionConfig:
             raise ValueError(f"dh_density must be one of {DENSITIES}, got {self.dh_density!r}")
         if self.dh_reduce not in REDUCTIONS:
             raise ValueError(f"dh_reduce must be one of {REDUCTIONS}, got {self.dh_reduce!r}")
+        if self.dh_precision not in PRECISIONS:
+            raise ValueError(f"dh_precision must be one of {PRECISIONS}, got {self.dh_precision!r}")
         if not 0.0 < self.dh_c <= 1.0:
             raise ValueError(f"dh_c must lie in (0, 1], got {self.dh_c}")
         if self.dh_sigma <= 0 or self.bher_clip <= 0:
@@ -132,34 +141,37 @@ def segments(batch: Batch, rule: str) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def segment_distances(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_ep, seg_step,
-                      preprocess) -> tuple[np.ndarray, np.ndarray]:
+                      preprocess, precision: str = "fp32") -> tuple[np.ndarray, np.ndarray]:
     """Per segment step, float32: ``||a_i - mu(s_i, g_o)||^2`` and ``||a_i - mu(s_i, g_h)||^2``,
-    from one batched actor pass over both goals."""
+    from one batched actor pass over both goals (under bfloat16 autocast if ``precision='bf16'``)."""
     obs = buffer.obs[seg_ep, seg_step]
     act = torch.as_tensor(buffer.actions[seg_ep, seg_step])
     g_h = batch.g[seg_row]
     g_o = buffer.g[seg_ep, seg_step]
     n = len(seg_row)
-    with torch.no_grad():
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
         mu = actor(preprocess(np.concatenate([obs, obs]), np.concatenate([g_h, g_o])))
+    with torch.no_grad():
+        mu = mu.float()
         d_h = (act - mu[:n]).pow(2).sum(-1)
         d_o = (act - mu[n:]).pow(2).sum(-1)
     return d_o.numpy(), d_h.numpy()
 
 
 def squared_distance_ratio_terms(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_ep, seg_step,
-                                 preprocess) -> np.ndarray:
+                                 preprocess, precision: str = "fp32") -> np.ndarray:
     """Per segment step: ``||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2``."""
-    d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess)
+    d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess, precision)
     return (d_o - d_h).astype(np.float64)
 
 
-def segment_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess) -> np.ndarray:
+def segment_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess,
+                      precision: str = "fp32") -> np.ndarray:
     """``sum_i ||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2`` per row (0 if not relabelled)."""
     seg_row, seg_ep, seg_step = segments(batch, rule)
     out = np.zeros(len(batch), np.float64)
     if len(seg_row):
-        terms = squared_distance_ratio_terms(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess)
+        terms = squared_distance_ratio_terms(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess, precision)
         np.add.at(out, seg_row, terms)
     return out
 
@@ -180,7 +192,7 @@ def dh_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, cfg: CorrectionConf
     out = np.zeros(len(batch), np.float64)
     if not len(seg_row):
         return out
-    d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess)
+    d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess, cfg.dh_precision)
     if cfg.dh_density == "gaussian":
         np.add.at(out, seg_row, (d_o - d_h).astype(np.float64))
         out /= 2.0 * sigma**2

@@ -136,7 +136,7 @@ class Trainer:
         elif cc.name in ("bher", "decayed"):
             if cc.name == "bher":
                 sq = corrections.segment_log_ratio(self.agent.actor, self.buffer, batch, cc.dh_segment,
-                                                   self.agent.preprocess)
+                                                   self.agent.preprocess, cc.dh_precision)
                 weights = corrections.bher_weight(sq, batch.relabelled, cc.bher_clip)
                 stats = corrections.weight_stats("bher_w", weights, batch.relabelled, cc.bher_clip)
             else:

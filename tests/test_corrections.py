@@ -239,3 +239,24 @@ def test_dh_with_the_mixture_density_and_mean_trains(tmp_path):
     lo = C.mixture_log_density(np.array([1e9]), 0.2, 0.3, 1.0, 2) - C.mixture_log_density(np.array([0.0]), 0.2, 0.3, 1.0, 2)
     assert 0.0 < row["dh_m_mean"] <= 0.99 and row["dh_m_below_1e-3"] == 0.0
     assert float(np.exp(lo[0])) > 1e-3
+
+
+def test_bf16_segment_pass_is_close_to_fp32_and_selectable():
+    rng = np.random.default_rng(1)
+    t = Trainer(TrainConfig(env_id="dher/PointGoal-v0", n_workers=1, progress=False, tensorboard=False, hidden=32))
+    for _ in range(3):
+        t.collect()
+    b = HindsightSampler(t.spec.reward_fn, "future", k=4).sample(t.buffer, 64, rng)
+    seg = C.segments(b, "to_goal")
+    d32 = C.segment_distances(t.agent.actor, t.buffer, b, *seg, t.agent.preprocess)
+    d16 = C.segment_distances(t.agent.actor, t.buffer, b, *seg, t.agent.preprocess, precision="bf16")
+    for x32, x16 in zip(d32, d16):
+        assert x16.dtype == np.float32
+        assert not np.array_equal(x32, x16)  # the pass really ran in bfloat16
+        # |a - mu|^2 with mu off by at most ~1e-2 (bf16 has an 8-bit mantissa, |mu| <= max_u = 1)
+        np.testing.assert_allclose(x16, x32, atol=0.05 * (1 + np.sqrt(x32.max())))
+    cc = C.CorrectionConfig(name="decayed", dh_precision="bf16")
+    lr = C.dh_log_ratio(t.agent.actor, t.buffer, b, cc, t.agent.preprocess, 0.2, 0.3, 1.0)
+    assert np.all(lr[~b.relabelled] == 0) and np.all(np.isfinite(lr))
+    with pytest.raises(ValueError, match="dh_precision"):
+        TrainConfig(env_id="dher/PointGoal-v0", dh_precision="fp16").validate()
