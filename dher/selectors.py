@@ -11,6 +11,10 @@ Any selector combines with any correction, so the paper's CHER_DH and MEP_DH are
   candidates' goals, with similarity ``exp(-d^2 / mean(d)^2)`` on its edges and 1 on the
   diagonal, minus ``lambda`` times the proximity ``||g_h - ag_t||``.  ``lambda`` grows as
   ``lambda_0 * (1 + 1e-4)^updates``.  The greedy steps are vectorised over candidates.
+  Deviations from the authors' public code, written down here: there the neighbour graph is
+  directed (an edge from each goal to its nearest neighbour only) and each greedy step takes the
+  best of a few randomly drawn candidates; here the graph is symmetric and every greedy step is
+  exact over all remaining candidates.  Both change which goals are kept, not the objective.
 - ``mep`` (Zhao et al. 2019, maximum-entropy prioritisation): a 3-component Bayesian Gaussian
   mixture is fitted to whole achieved-goal trajectories (refitted by :meth:`update`, once per
   epoch, on at most ``mep_fit_max`` episodes); episodes are ranked by ``-log p`` (rarest last,

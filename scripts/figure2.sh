@@ -1,16 +1,27 @@
 #!/usr/bin/env bash
-# Paper Figure 2 at a budget this machine runs: TD3 and TD3 + DH on parking-v0, value estimate
-# (critic) against the Monte-Carlo return of 50 replayed (s, a, g) pairs per epoch.
-# Usage: bash scripts/figure2.sh [EPOCHS] [extra dher train flags...]
+# Paper Figure 2 at a budget this machine runs: TD3 and TD3 + DH on parking-v0, the critic's
+# value of PAIRS replayed (s, a, g) pairs against their Monte-Carlo return under the current
+# policy, every epoch.  HORIZON -1 (default) rolls each return out until gamma^H < 1e-3, the
+# infinite-horizon value the critic learns (about 690 steps at gamma 0.99); 0 stops at the
+# episode length T, which misses a gamma^T tail.
+# Usage: [PAIRS=20] [HORIZON=-1] [CORRECTIONS="her decayed"] [RUNS=runs/figure2-h-1] [OUT=results/figure2]
+#        bash scripts/figure2.sh [EPOCHS] [extra dher train flags...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 epochs=${1:-20}; shift || true
-out=results/figure2
-mkdir -p "$out"
-for corr in her decayed; do
+pairs=${PAIRS:-20}
+horizon=${HORIZON:--1}
+runs=${RUNS:-runs/figure2-h$horizon}
+out=${OUT:-results/figure2}
+mkdir -p "$out" "$runs"
+dirs=()
+for corr in ${CORRECTIONS:-her decayed}; do
+  run="$runs/td3-$corr"
   .venv/bin/dher train --env-id parking-v0 --algo td3 --correction "$corr" --epochs "$epochs" --n-cycles 10 \
-    --n-workers 1 --diagnostic-pairs 50 --seed 0 --run-dir "runs/figure2-td3-$corr" --progress false "$@"
-  cp "runs/figure2-td3-$corr/progress.csv" "$out/td3-$corr.csv"
+    --n-workers 1 --diagnostic-pairs "$pairs" --diagnostic-horizon "$horizon" --seed 0 --run-dir "$run" \
+    --progress false "$@"
+  cp "$run/progress.csv" "$out/td3-$corr.csv"
+  dirs+=("$run")
 done
-.venv/bin/python -m dher.plots figure2 runs/figure2-td3-her runs/figure2-td3-decayed --out "$out/figure2.png"
+.venv/bin/python -m dher.plots figure2 "${dirs[@]}" --out "$out/figure2.png"
