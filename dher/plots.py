@@ -81,18 +81,24 @@ def curves(runs: list[Path], out: Path, key: str = "test_success") -> None:
     plt.close(fig)
 
 
-def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 1) -> str:
-    """Markdown table of the final ``key`` (mean of the last ``last`` epochs) per label."""
-    groups: dict[str, list[float]] = defaultdict(list)
+def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 5) -> str:
+    """Markdown table per label: the final ``key`` (mean +- std over seeds, and per seed) and the
+    mean over seeds of each run's mean over its last ``last`` epochs (less noisy than one epoch's
+    10 test episodes)."""
+    finals: dict[str, list[float]] = defaultdict(list)
+    tails: dict[str, list[float]] = defaultdict(list)
     epochs: dict[str, list[int]] = defaultdict(list)
     for run in runs:
         rows = read_csv(run / "progress.csv")
-        groups[label_of(run)].append(float(np.mean([r[key] for r in rows[-last:]])))
+        finals[label_of(run)].append(float(rows[-1][key]))
+        tails[label_of(run)].append(float(np.mean([r[key] for r in rows[-last:]])))
         epochs[label_of(run)].append(int(rows[-1]["epoch"]))
-    lines = [f"| variant | seeds | epochs | final {key} (mean +- std) | per seed |", "|---|---|---|---|---|"]
-    for label, vals in groups.items():
+    lines = [f"| variant | seeds | epochs | final {key} (mean +- std) | per seed | last {last} epochs (mean +- std) |",
+             "|---|---|---|---|---|---|"]
+    for label, vals in finals.items():
+        t = tails[label]
         lines.append(f"| {label} | {len(vals)} | {min(epochs[label])} | {np.mean(vals):.3f} +- {np.std(vals):.3f} | "
-                     + ", ".join(f"{v:.2f}" for v in vals) + " |")
+                     + ", ".join(f"{v:.2f}" for v in vals) + f" | {np.mean(t):.3f} +- {np.std(t):.3f} |")
     text = "\n".join(lines) + "\n"
     out.write_text(text)
     return text

@@ -22,10 +22,10 @@ def fake_run(path, correction, successes, diag=False):
 def test_table_mean_and_std(tmp_path):
     runs = [fake_run(tmp_path / "a", "her", [0.1, 0.5]), fake_run(tmp_path / "b", "her", [0.2, 0.7]),
             fake_run(tmp_path / "c", "decayed", [0.3, 0.9])]
-    text = table(runs, tmp_path / "t.md")
-    # HER finals 0.5 and 0.7: mean 0.6, population std 0.1
-    assert "| DDPG + HER | 2 | 2 | 0.600 +- 0.100 | 0.50, 0.70 |" in text
-    assert "| DDPG + DH | 1 | 2 | 0.900 +- 0.000 | 0.90 |" in text
+    text = table(runs, tmp_path / "t.md", last=2)
+    # HER finals 0.5 and 0.7: mean 0.6, population std 0.1; two-epoch means 0.3 and 0.45
+    assert "| DDPG + HER | 2 | 2 | 0.600 +- 0.100 | 0.50, 0.70 | 0.375 +- 0.075 |" in text
+    assert "| DDPG + DH | 1 | 2 | 0.900 +- 0.000 | 0.90 | 0.600 +- 0.000 |" in text
 
 
 def test_figures_are_written(tmp_path):
