@@ -179,12 +179,15 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("kind", choices=["figure2", "curves", "table", "table4"])
     p.add_argument("runs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--key", default="test_success", help="progress.csv column of curves / table (e.g. q_mean)")
     a = p.parse_args(argv)
     a.runs = expand_runs(a.runs)
     if a.kind in ("table", "table4"):
-        print((table if a.kind == "table" else table4)(a.runs, a.out), end="")
+        print((table if a.kind == "table" else table4)(a.runs, a.out, key=a.key), end="")
+    elif a.kind == "figure2":
+        figure2(a.runs, a.out)
     else:
-        (figure2 if a.kind == "figure2" else curves)(a.runs, a.out)
+        curves(a.runs, a.out, key=a.key)
     print(f"wrote {a.out}")
 
 

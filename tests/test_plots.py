@@ -66,3 +66,14 @@ def test_table4_marks_incomplete_variants(tmp_path):
     text = table4([a, b, c], tmp_path / "t4.md")
     assert "| FetchPush-v4 | 0.500 / 100.0% (1 seeds) | - |" in text
     assert "0.250 (1 of 2 tasks)" in text and "50.0% (1 of 2 tasks)" in text
+
+
+def test_cli_draws_curves_of_any_column(tmp_path):
+    from dher.plots import main
+
+    a = fake_run(tmp_path / "a", "her", [0.1, 0.5, 0.6], diag=True)
+    main(["curves", str(a), "--key", "diag_q", "--out", str(tmp_path / "q.png")])
+    main(["table", str(a), "--key", "diag_return", "--out", str(tmp_path / "t.md")])
+    assert (tmp_path / "q.png").stat().st_size > 1000
+    # diag_return of the last epoch: -2.0 * 2; the last (at most 5) epochs' mean: -2.0
+    assert "| DDPG + HER | 1 | 3 | -4.000 +- 0.000 | -4.00 | -2.000 +- 0.000 |" in (tmp_path / "t.md").read_text()
