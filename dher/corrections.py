@@ -48,8 +48,8 @@ Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
 6. Arithmetic (``dh_precision``): the actor pass over all segment steps is the whole cost of
    m(e).  ``fp32`` (default) is exact; ``bf16`` runs that pass under bfloat16 autocast (the
    distances are still formed in fp32): the actor's matmuls run about 3x and the whole m(e)
-   about 2x faster where the CPU has AMX, at the price of mu being off by up to about 1e-2; ``benchmarks/bench_corrections.py`` measures both the cost
-   and the resulting difference in m.
+   about 2x faster where the CPU has AMX, at the price of mu being off by up to about 1e-2;
+   ``benchmarks/bench_corrections.py`` measures both the cost and the resulting difference in m.
 """
 
 from __future__ import annotations
@@ -149,9 +149,9 @@ def segment_distances(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_e
     g_h = batch.g[seg_row]
     g_o = buffer.g[seg_ep, seg_step]
     n = len(seg_row)
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
-        mu = actor(preprocess(np.concatenate([obs, obs]), np.concatenate([g_h, g_o])))
     with torch.no_grad():
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+            mu = actor(preprocess(np.concatenate([obs, obs]), np.concatenate([g_h, g_o])))
         mu = mu.float()
         d_h = (act - mu[:n]).pow(2).sum(-1)
         d_o = (act - mu[n:]).pow(2).sum(-1)
