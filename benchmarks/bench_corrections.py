@@ -5,7 +5,9 @@ For every correction, a trainer on FetchPush-v4 (1 worker: 2 episodes and 40 upd
 round-robin order repeated ``--rounds`` times so that machine noise hits all alike.  Printed:
 ms per cycle (collection + updates) and the ratio to HER's.  It also times Decayed-HER's
 m(e) per batch, batched over valid segment rows (the library's way) against the naive
-row-by-row computation, and checks that both give the same numbers.
+row-by-row computation, and checks that both give the same numbers.  Last, it times the
+actor alone on m(e)'s rows in fp32 and prints the cycle ratio that pass alone sets as a floor
+for exact Decayed-HER.
 
     .venv/bin/python benchmarks/bench_corrections.py --cycles 10 --rounds 3
 """
@@ -97,6 +99,27 @@ def main() -> None:
           f"|m_bf16 - m_fp32| max {np.max(np.abs(m16 - m32)):.2e}, mean {np.mean(np.abs(m16 - m32)):.2e}; "
           f"on the {live.sum()} rows with m > 1e-3, |log m difference| median {np.median(dlog):.2e}, "
           f"max {np.max(dlog):.2e}")
+
+    # the floor of exact (fp32) Decayed-HER: whatever else is saved, m(e) needs the actor on
+    # 2 x (segment steps) rows; time that pass alone on the same shape, and compare it with the
+    # HER cycle measured above (40 such passes per cycle)
+    if base is not None:
+        actor = t.agent.actor
+        x = torch.randn(2 * n_rows, actor.mlp.net[0].in_features)
+        with torch.no_grad():
+            for _ in range(3):
+                actor(x)
+            a = time.perf_counter()
+            for _ in range(20):
+                actor(x)
+            pass_s = (time.perf_counter() - a) / 20
+        flops = 2 * 2 * n_rows * sum(m.in_features * m.out_features for m in actor.mlp.net
+                                     if isinstance(m, torch.nn.Linear))
+        n_b = t.cfg.n_batches
+        print(f"fp32 floor: the actor alone on {2 * n_rows} rows takes {1e3 * pass_s:.2f} ms "
+              f"({flops / pass_s / 1e9:.0f} GFLOP/s), so exact DH costs at least "
+              f"{(base + n_b * pass_s) / base:.2f}x HER here, and {(base + n_b * pass_s / 2) / base:.2f}x "
+              f"even if the g_o half were free")
 
 
 if __name__ == "__main__":

@@ -46,10 +46,12 @@ Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
 5. Reduction (``dh_reduce``): ``sum`` (the paper's product of per-step ratios) or ``mean`` (their
    geometric mean: the per-step mean log-ratio, so that m does not shrink with segment length).
 6. Arithmetic (``dh_precision``): the actor pass over all segment steps is the whole cost of
-   m(e).  ``fp32`` (default) is exact; ``bf16`` runs that pass under bfloat16 autocast (the
-   distances are still formed in fp32): the actor's matmuls run about 3x and the whole m(e)
-   about 2x faster where the CPU has AMX, at the price of mu being off by up to about 1e-2;
-   ``benchmarks/bench_corrections.py`` measures both the cost and the resulting difference in m.
+   m(e).  ``fp32`` (default) is exact; ``bf16`` runs that pass with the hidden layers in
+   bfloat16 (output layer and distances in fp32), at the price of mu being off by up to about
+   1e-2.  oneDNN builds its bf16 kernels per row count, and the count changes with every
+   batch, so the bf16 pass zero-pads its rows to a multiple of ``BF16_ROWS``; without that
+   the kernel set-up cost more than the pass.  ``benchmarks/bench_corrections.py`` measures
+   both precisions, the difference in m, and the floor of the fp32 pass.
 """
 
 from __future__ import annotations
@@ -67,6 +69,7 @@ SEGMENT_RULES = ("to_goal", "step")
 DENSITIES = ("gaussian", "mixture")
 REDUCTIONS = ("sum", "mean")
 PRECISIONS = ("fp32", "bf16")
+BF16_ROWS = 512  # row quantum of the bf16 segment pass (see segment_distances)
 
 
 @dataclass
@@ -150,9 +153,19 @@ def segment_distances(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_e
     g_o = buffer.g[seg_ep, seg_step]
     n = len(seg_row)
     with torch.no_grad():
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
-            mu = actor(preprocess(np.concatenate([obs, obs]), np.concatenate([g_h, g_o])))
-        mu = mu.float()
+        x = torch.cat([preprocess(obs, g_h), preprocess(obs, g_o)])
+        if precision == "bf16":
+            # oneDNN's bf16 kernels are built per row count: a new count every batch costs
+            # more than the pass itself, so the rows are zero-padded to a multiple of BF16_ROWS
+            pad = (-len(x)) % BF16_ROWS
+            if pad:
+                x = torch.cat([x, x.new_zeros(pad, x.shape[1])])
+        if precision == "bf16" and isinstance(getattr(actor, "mlp", None), torch.nn.Module):
+            mu = actor(x, bf16=True)  # the library's actor: hidden layers in bf16, output layer in fp32
+        else:
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+                mu = actor(x)
+        mu = mu[: 2 * n].float()
         d_h = (act - mu[:n]).pow(2).sum(-1)
         d_o = (act - mu[n:]).pow(2).sum(-1)
     return d_o.numpy(), d_h.numpy()

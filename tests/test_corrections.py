@@ -260,3 +260,22 @@ def test_bf16_segment_pass_is_close_to_fp32_and_selectable():
     assert np.all(lr[~b.relabelled] == 0) and np.all(np.isfinite(lr))
     with pytest.raises(ValueError, match="dh_precision"):
         TrainConfig(env_id="dher/PointGoal-v0", dh_precision="fp16").validate()
+
+
+def test_bf16_segment_pass_padding_does_not_change_the_rows():
+    """The bf16 pass pads its rows to a multiple of BF16_ROWS; the real rows must come out as
+    an unpadded pass, half by half, computes them."""
+    rng = np.random.default_rng(2)
+    t = Trainer(TrainConfig(env_id="dher/PointGoal-v0", n_workers=1, progress=False, tensorboard=False, hidden=32))
+    for _ in range(3):
+        t.collect()
+    b = HindsightSampler(t.spec.reward_fn, "future", k=4).sample(t.buffer, 64, rng)
+    seg_row, seg_ep, seg_step = seg = C.segments(b, "to_goal")
+    assert (2 * len(seg_row)) % C.BF16_ROWS != 0  # padding really happens
+    d_o, d_h = C.segment_distances(t.agent.actor, t.buffer, b, *seg, t.agent.preprocess, precision="bf16")
+    obs, act = t.buffer.obs[seg_ep, seg_step], torch.as_tensor(t.buffer.actions[seg_ep, seg_step])
+    with torch.no_grad():
+        mu_h = t.agent.actor(t.agent.preprocess(obs, b.g[seg_row]), bf16=True)
+        mu_o = t.agent.actor(t.agent.preprocess(obs, t.buffer.g[seg_ep, seg_step]), bf16=True)
+    np.testing.assert_allclose(d_o, (act - mu_o).pow(2).sum(-1).numpy(), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(d_h, (act - mu_h).pow(2).sum(-1).numpy(), rtol=1e-6, atol=1e-6)
