@@ -1,5 +1,6 @@
 """Figures from run directories: ``python -m dher.plots figure2 RUN_TD3 RUN_TD3_DH --out FILE``
-(paper Figure 2: value estimate against Monte-Carlo return per epoch) and
+(paper Figure 2: value estimate against Monte-Carlo return per epoch, seeds of one label
+averaged in one panel; ``figure2-table`` writes the final values and gaps as markdown) and
 ``python -m dher.plots curves RUN... --out FILE`` (test success rate, median and quartiles over
 runs with the same label), ``python -m dher.plots table RUN... --out FILE`` (final success rate,
 mean and standard deviation over seeds, as markdown) and ``python -m dher.plots table4 DIR... --out
@@ -44,21 +45,58 @@ def label_of(run: Path) -> str:
     return " + ".join(parts)
 
 
+def _diag_groups(runs: list[Path]) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per label: epochs, and Q and Monte-Carlo return as (seeds, epochs) arrays, cut to the
+    shortest run of the label."""
+    raw: dict[str, list[list[dict]]] = defaultdict(list)
+    for run in runs:
+        raw[label_of(run)].append(read_csv(run / "progress.csv"))
+    groups = {}
+    for label, seeds in raw.items():
+        n = min(len(rows) for rows in seeds)
+        groups[label] = (np.array([r["epoch"] for r in seeds[0][:n]]),
+                         np.array([[r["diag_q"] for r in rows[:n]] for rows in seeds], float),
+                         np.array([[r["diag_return"] for r in rows[:n]] for rows in seeds], float))
+    return groups
+
+
 def figure2(runs: list[Path], out: Path) -> None:
+    """Paper Figure 2: one panel per label, the critic's value of the replayed pairs and their
+    Monte-Carlo return per epoch; with several seeds, the mean over seeds and its min-max band."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 3.6), sharey=True, squeeze=False)
-    for ax, run in zip(axes[0], runs):
-        rows = read_csv(run / "progress.csv")
-        ep = [r["epoch"] for r in rows]
-        ax.plot(ep, [r["diag_q"] for r in rows], label="value estimate Q(s, g, a)")
-        ax.plot(ep, [r["diag_return"] for r in rows], label="Monte-Carlo return")
-        ax.set(title=label_of(run), xlabel="epoch")
+    groups = _diag_groups(runs)
+    fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 3.6), sharey=True, squeeze=False)
+    for ax, (label, (ep, q, ret)) in zip(axes[0], groups.items()):
+        for arr, name in ((q, "value estimate Q(s, g, a)"), (ret, "Monte-Carlo return")):
+            line, = ax.plot(ep, arr.mean(0), label=name)
+            if len(arr) > 1:
+                ax.fill_between(ep, arr.min(0), arr.max(0), color=line.get_color(), alpha=0.2)
+        seeds = f" ({len(q)} seeds)" if len(q) > 1 else ""
+        ax.set(title=label + seeds, xlabel="epoch")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("discounted value")
     axes[0][0].legend()
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def figure2_table(runs: list[Path], out: Path) -> str:
+    """Markdown: per label, the last epoch's Q, return and overestimation gap Q - return (mean
+    +- std over seeds), and the gap averaged over all epochs."""
+    lines = ["| run | seeds | epochs | final Q | final return | final gap Q - return | gap over all epochs |",
+             "|---|---|---|---|---|---|---|"]
+    for label, (ep, q, ret) in _diag_groups(runs).items():
+        gap = q - ret
+
+        def ms(x):
+            return f"{np.mean(x):.2f} +- {np.std(x):.2f}"
+
+        lines.append(f"| {label} | {len(q)} | {int(ep[-1])} | {ms(q[:, -1])} | {ms(ret[:, -1])} | {ms(gap[:, -1])} | "
+                     f"{ms(gap.mean(1))} |")
+    text = "\n".join(lines) + "\n"
+    out.write_text(text)
+    return text
 
 
 def curves(runs: list[Path], out: Path, key: str = "test_success") -> None:
@@ -176,7 +214,7 @@ def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m dher.plots", description=__doc__)
-    p.add_argument("kind", choices=["figure2", "curves", "table", "table4"])
+    p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4"])
     p.add_argument("runs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--key", default="test_success", help="progress.csv column of curves / table (e.g. q_mean)")
@@ -186,6 +224,8 @@ def main(argv: list[str] | None = None) -> None:
         print((table if a.kind == "table" else table4)(a.runs, a.out, key=a.key), end="")
     elif a.kind == "figure2":
         figure2(a.runs, a.out)
+    elif a.kind == "figure2-table":
+        print(figure2_table(a.runs, a.out), end="")
     else:
         curves(a.runs, a.out, key=a.key)
     print(f"wrote {a.out}")

@@ -2,7 +2,7 @@
 
 import json
 
-from dher.plots import curves, expand_runs, figure2, table, table4
+from dher.plots import curves, expand_runs, figure2, figure2_table, table, table4
 from dher.runio import write_csv
 
 
@@ -77,3 +77,21 @@ def test_cli_draws_curves_of_any_column(tmp_path):
     assert (tmp_path / "q.png").stat().st_size > 1000
     # diag_return of the last epoch: -2.0 * 2; the last (at most 5) epochs' mean: -2.0
     assert "| DDPG + HER | 1 | 3 | -4.000 +- 0.000 | -4.00 | -2.000 +- 0.000 |" in (tmp_path / "t.md").read_text()
+
+
+def test_figure2_groups_seeds_and_tabulates_the_gap(tmp_path):
+    def run(name, corr, q, ret):
+        p = fake_run(tmp_path / name, corr, [0.0] * len(q))
+        write_csv(p / "progress.csv", [{"epoch": i + 1, "test_success": 0.0, "diag_q": a, "diag_return": b}
+                                       for i, (a, b) in enumerate(zip(q, ret))])
+        return p
+
+    runs = [run("h0", "her", [-1.0, -2.0], [-3.0, -6.0]), run("h1", "her", [-1.0, -4.0], [-3.0, -6.0]),
+            run("d0", "decayed", [-5.0, -5.0], [-4.0, -4.0])]
+    figure2(runs, tmp_path / "f2.png")
+    assert (tmp_path / "f2.png").stat().st_size > 1000
+    text = figure2_table(runs, tmp_path / "f2.md")
+    # HER: final Q -2, -4 (mean -3, std 1); return -6; gaps 4, 2 (mean 3, std 1); per-seed gap means
+    # (2 + 4) / 2 = 3 and (2 + 2) / 2 = 2 -> 2.5 +- 0.5.  DH: gap -1 at both epochs.
+    assert "| DDPG + HER | 2 | 2 | -3.00 +- 1.00 | -6.00 +- 0.00 | 3.00 +- 1.00 | 2.50 +- 0.50 |" in text
+    assert "| DDPG + DH | 1 | 2 | -5.00 +- 0.00 | -4.00 +- 0.00 | -1.00 +- 0.00 | -1.00 +- 0.00 |" in text
