@@ -90,15 +90,18 @@ def main() -> None:
     print(f"m(e) on one batch of 256 ({batch.relabelled.sum()} relabelled rows, {n_rows} segment steps): "
           f"batched {fast_ms:.2f} ms, naive {naive_ms:.1f} ms, one DDPG update {upd_ms:.2f} ms; "
           f"max |difference| {np.max(np.abs(fast - naive)):.2e}")
+    # how far bf16 moves m: the timed batch and 9 more
     sigma = t.ccfg.dh_sigma * t.spec.max_u
-    m32 = C.decay_factor(fast, batch.relabelled, sigma, t.ccfg.dh_c)[batch.relabelled]
-    m16 = C.decay_factor(half, batch.relabelled, sigma, t.ccfg.dh_c)[batch.relabelled]
-    live = m32 > 1e-3
-    dlog = np.abs(np.log(np.maximum(m16[live], 1e-30)) - np.log(m32[live])) if live.any() else np.zeros(1)
-    print(f"m(e) with --dh-precision bf16: {half_ms:.2f} ms ({fast_ms / half_ms:.1f}x faster); "
-          f"|m_bf16 - m_fp32| max {np.max(np.abs(m16 - m32)):.2e}, mean {np.mean(np.abs(m16 - m32)):.2e}; "
-          f"on the {live.sum()} rows with m > 1e-3, |log m difference| median {np.median(dlog):.2e}, "
-          f"max {np.max(dlog):.2e}")
+    m32, m16 = [], []
+    for b in [batch] + [t.sampler.sample(t.buffer, 256, rng) for _ in range(9)]:
+        for out, prec in ((m32, "fp32"), (m16, "bf16")):
+            sq = C.segment_log_ratio(t.agent.actor, t.buffer, b, "to_goal", t.agent.preprocess, prec)
+            out.append(C.decay_factor(sq, b.relabelled, sigma, t.ccfg.dh_c)[b.relabelled])
+    m32, m16 = np.concatenate(m32), np.concatenate(m16)
+    diff = np.abs(m16 - m32)
+    print(f"m(e) with --dh-precision bf16: {half_ms:.2f} ms ({fast_ms / half_ms:.1f}x faster); over 10 batches "
+          f"({len(m32)} relabelled rows) |m_bf16 - m_fp32| mean {diff.mean():.2e}, max {diff.max():.2e}, "
+          f"above 0.1 on {np.mean(diff > 0.1):.2%} of rows")
 
     # the floor of exact (fp32) Decayed-HER: whatever else is saved, m(e) needs the actor on
     # 2 x (segment steps) rows; time that pass alone on the same shape, and compare it with the

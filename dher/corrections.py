@@ -46,11 +46,12 @@ Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
 5. Reduction (``dh_reduce``): ``sum`` (the paper's product of per-step ratios) or ``mean`` (their
    geometric mean: the per-step mean log-ratio, so that m does not shrink with segment length).
 6. Arithmetic (``dh_precision``): the actor pass over all segment steps is the whole cost of
-   m(e).  ``fp32`` (default) is exact; ``bf16`` runs that pass with the hidden layers in
-   bfloat16 (output layer and distances in fp32), at the price of mu being off by up to about
-   1e-2.  oneDNN builds its bf16 kernels per row count, and the count changes with every
-   batch, so the bf16 pass zero-pads its rows to a multiple of ``BF16_ROWS``; without that
-   the kernel set-up cost more than the pass.  ``benchmarks/bench_corrections.py`` measures
+   m(e).  ``fp32`` (default) is exact; ``bf16`` runs that pass under bfloat16 autocast (the
+   distances are still formed in fp32), at the price of mu being off by up to about 1e-2, which
+   the segment sum and 1/(2 sigma^2) amplify: m moves by about 1e-3 on average and by up to a
+   few tenths on single rows.  oneDNN builds its bf16 kernels per row count, and the count
+   changes with every batch, so the bf16 pass zero-pads its rows to a multiple of
+   ``BF16_ROWS``; without that the kernel set-up cost more than the pass.  ``benchmarks/bench_corrections.py`` measures
    both precisions, the difference in m, and the floor of the fp32 pass.
 """
 
@@ -154,18 +155,15 @@ def segment_distances(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_e
     n = len(seg_row)
     with torch.no_grad():
         x = torch.cat([preprocess(obs, g_h), preprocess(obs, g_o)])
-        if precision == "bf16":
+        if precision != "bf16":
+            mu = actor(x)
+        else:
             # oneDNN's bf16 kernels are built per row count: a new count every batch costs
             # more than the pass itself, so the rows are zero-padded to a multiple of BF16_ROWS
-            pad = (-len(x)) % BF16_ROWS
-            if pad:
-                x = torch.cat([x, x.new_zeros(pad, x.shape[1])])
-        if precision == "bf16" and isinstance(getattr(actor, "mlp", None), torch.nn.Module):
-            mu = actor(x, bf16=True)  # the library's actor: hidden layers in bf16, output layer in fp32
-        else:
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+            x = torch.cat([x, x.new_zeros((-len(x)) % BF16_ROWS, x.shape[1])])
+            with torch.autocast("cpu", dtype=torch.bfloat16):
                 mu = actor(x)
-        mu = mu[: 2 * n].float()
+            mu = mu[: 2 * n].float()
         d_h = (act - mu[:n]).pow(2).sum(-1)
         d_o = (act - mu[n:]).pow(2).sum(-1)
     return d_o.numpy(), d_h.numpy()

@@ -86,12 +86,12 @@ def figure2_table(runs: list[Path], out: Path) -> str:
     +- std over seeds), and the gap averaged over all epochs."""
     lines = ["| run | seeds | epochs | final Q | final return | final gap Q - return | gap over all epochs |",
              "|---|---|---|---|---|---|---|"]
+
+    def ms(x):
+        return f"{np.mean(x):.2f} +- {np.std(x):.2f}"
+
     for label, (ep, q, ret) in _diag_groups(runs).items():
         gap = q - ret
-
-        def ms(x):
-            return f"{np.mean(x):.2f} +- {np.std(x):.2f}"
-
         lines.append(f"| {label} | {len(q)} | {int(ep[-1])} | {ms(q[:, -1])} | {ms(ret[:, -1])} | {ms(gap[:, -1])} | "
                      f"{ms(gap.mean(1))} |")
     text = "\n".join(lines) + "\n"

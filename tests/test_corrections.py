@@ -274,8 +274,8 @@ def test_bf16_segment_pass_padding_does_not_change_the_rows():
     assert (2 * len(seg_row)) % C.BF16_ROWS != 0  # padding really happens
     d_o, d_h = C.segment_distances(t.agent.actor, t.buffer, b, *seg, t.agent.preprocess, precision="bf16")
     obs, act = t.buffer.obs[seg_ep, seg_step], torch.as_tensor(t.buffer.actions[seg_ep, seg_step])
-    with torch.no_grad():
-        mu_h = t.agent.actor(t.agent.preprocess(obs, b.g[seg_row]), bf16=True)
-        mu_o = t.agent.actor(t.agent.preprocess(obs, t.buffer.g[seg_ep, seg_step]), bf16=True)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        mu_h = t.agent.actor(t.agent.preprocess(obs, b.g[seg_row])).float()
+        mu_o = t.agent.actor(t.agent.preprocess(obs, t.buffer.g[seg_ep, seg_step])).float()
     np.testing.assert_allclose(d_o, (act - mu_o).pow(2).sum(-1).numpy(), rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(d_h, (act - mu_h).pow(2).sum(-1).numpy(), rtol=1e-6, atol=1e-6)

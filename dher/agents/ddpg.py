@@ -52,9 +52,8 @@ class MLP(nn.Module):
         self.net = mlp(inp, out, hidden, layers)
         self.bf16 = bf16
 
-    def forward(self, x: torch.Tensor, bf16: bool | None = None) -> torch.Tensor:
-        """``bf16`` overrides the module's setting for this call (None: use it)."""
-        if not (self.bf16 if bf16 is None else bf16):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.bf16:
             return self.net(x)
         *hidden, last = self.net
         h = x.to(torch.bfloat16)
@@ -72,8 +71,8 @@ class Actor(nn.Module):
         self.mlp = MLP(inp, act_dim, hidden, layers, bf16)
         self.max_u = max_u
 
-    def forward(self, x: torch.Tensor, bf16: bool | None = None) -> torch.Tensor:
-        return self.max_u * torch.tanh(self.mlp(x, bf16))
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.max_u * torch.tanh(self.mlp(x))
 
 
 class Critic(nn.Module):
