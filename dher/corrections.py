@@ -51,8 +51,9 @@ Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
    the segment sum and 1/(2 sigma^2) amplify: m moves by about 1e-3 on average and by up to a
    few tenths on single rows.  oneDNN builds its bf16 kernels per row count, and the count
    changes with every batch, so the bf16 pass zero-pads its rows to a multiple of
-   ``BF16_ROWS``; without that the kernel set-up cost more than the pass.  ``benchmarks/bench_corrections.py`` measures
-   both precisions, the difference in m, and the floor of the fp32 pass.
+   ``BF16_ROWS``; without that the kernel set-up cost more than the pass.
+   ``benchmarks/bench_corrections.py`` measures both precisions, the difference in m, and the
+   floor of the fp32 pass.
 """
 
 from __future__ import annotations
