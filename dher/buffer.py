@@ -52,6 +52,15 @@ class EpisodeBuffer:
         state_dim: size of a flat simulator state to keep per step (0: none).
     """
 
+    @staticmethod
+    def estimate_bytes(capacity: int, horizon: int, obs_dim: int, goal_dim: int, act_dim: int,
+                       state_dim: int = 0) -> int:
+        """Bytes the arrays of such a buffer take when full (float32 obs/goals/actions, float64 states)."""
+        t = horizon
+        per_episode = (4 * ((t + 1) * (obs_dim + goal_dim) + t * (goal_dim + act_dim)) + 2 * t + 8
+                       + 8 * (t + 1) * state_dim)
+        return (capacity // max(horizon, 1)) * per_episode
+
     def __init__(self, capacity: int, horizon: int, obs_dim: int, goal_dim: int, act_dim: int,
                  state_dim: int = 0):
         if horizon < 1:

@@ -7,19 +7,48 @@ import argparse
 import json
 import sys
 
-from .config import PRESETS, TrainConfig, add_config_args, config_from_args
+from .config import PRESETS, TrainConfig, add_config_args, config_from_args, flag
 from .envs import GoalEnvError
+from .guards import EXIT_DIVERGED, DivergedError
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (``dher: error: ...``) instead of usage plus message."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"dher: error: {message} (see '{self.prog} --help')\n")
+
+
+def _explicit(args: argparse.Namespace, cls: type) -> list[str]:
+    import dataclasses
+
+    return [f.name for f in dataclasses.fields(cls) if getattr(args, f.name, None) is not None]
+
+
+def _refuse_on_resume(args: argparse.Namespace, cls: type, allowed: tuple[str, ...], what: str) -> dict:
+    """Flags given with ``--resume``: the allowed ones as overrides; any other is an error (a
+    resumed run keeps its config, so such a flag would be silently ignored)."""
+    given = _explicit(args, cls)
+    bad = [k for k in given if k not in allowed]
+    if getattr(args, "preset", None):
+        bad.insert(0, "preset")
+    if bad:
+        raise ValueError(f"--resume continues {what} with its own config; {', '.join(map(flag, bad))} cannot be "
+                         f"changed (allowed with --resume: {', '.join(map(flag, allowed))})")
+    return {k: getattr(args, k) for k in given}
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .train import Trainer
+    from .train import RESUMABLE, Trainer
 
     if args.resume:
-        overrides = {k: getattr(args, k) for k in ("epochs", "progress", "tensorboard") if getattr(args, k) is not None}
+        if args.overwrite:
+            raise ValueError("--resume and --overwrite exclude each other")
+        overrides = _refuse_on_resume(args, TrainConfig, RESUMABLE, "the run")
         trainer = Trainer.resume(args.resume, **overrides)
         print(f"resuming {trainer.run_dir} at epoch {trainer.epoch}/{trainer.cfg.epochs}", flush=True)
     else:
-        trainer = Trainer(config_from_args(args))
+        trainer = Trainer(config_from_args(args), overwrite=args.overwrite)
         print(f"run directory: {trainer.run_dir}", flush=True)
     try:
         history = trainer.train()
@@ -36,17 +65,26 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from . import guards
+    from .runio import dumps
     from .train import Trainer
 
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be an integer >= 1, got {args.episodes}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
     trainer = Trainer.resume(args.run_dir, progress=False, tensorboard=False)
-    if trainer.epoch == 0:
-        print(f"{args.run_dir} has no finished epoch to evaluate", file=sys.stderr)
-        return 1
-    trainer.rng = __import__("numpy").random.default_rng(args.seed)
-    succ, ret = trainer.evaluate(args.episodes)
-    trainer.close()
-    print(json.dumps({"run_dir": str(args.run_dir), "epoch": trainer.epoch, "episodes": args.episodes,
-                      "success_rate": succ, "mean_return": ret}))
+    try:
+        if trainer.epoch == 0:
+            raise ValueError(f"{args.run_dir} has no finished epoch to evaluate")
+        trainer.rng = __import__("numpy").random.default_rng(args.seed)
+        succ, ret = trainer.evaluate(args.episodes)
+    finally:
+        trainer.close()
+    div = guards.diverged(args.run_dir)
+    print(dumps({"run_dir": str(args.run_dir), "epoch": trainer.epoch, "episodes": args.episodes,
+                 "success_rate": succ, "mean_return": ret, "nonfinite_episodes": trainer.last_nonfinite,
+                 "diverged": bool(div)}))
     return 0
 
 
@@ -69,12 +107,16 @@ def cmd_generate(args: argparse.Namespace) -> int:
 def cmd_offline(args: argparse.Namespace) -> int:
     from .offline.train import OfflineConfig, OfflineTrainer
 
+    from .offline.train import RESUMABLE
+
     if args.resume:
-        overrides = {k: getattr(args, k) for k in ("steps", "progress") if getattr(args, k) is not None}
+        if args.overwrite:
+            raise ValueError("--resume and --overwrite exclude each other")
+        overrides = _refuse_on_resume(args, OfflineConfig, RESUMABLE, "the run")
         trainer = OfflineTrainer.resume(args.resume, **overrides)
         print(f"resuming {trainer.run_dir} at step {trainer.step}/{trainer.cfg.steps}", flush=True)
     else:
-        trainer = OfflineTrainer(config_from_args(args, OfflineConfig))
+        trainer = OfflineTrainer(config_from_args(args, OfflineConfig), overwrite=args.overwrite)
         print(f"run directory: {trainer.run_dir}", flush=True)
     try:
         trainer.train()
@@ -86,11 +128,12 @@ def cmd_offline(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="dher", description="Goal-conditioned RL with hindsight-bias corrections.")
+    p = Parser(prog="dher", description="Goal-conditioned RL with hindsight-bias corrections.")
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train an agent (flags override the preset and the paper defaults)")
     t.add_argument("--preset", choices=sorted(PRESETS), help="named settings: paper (default values), demo, point")
     t.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    t.add_argument("--overwrite", action="store_true", help="replace the run already in --run-dir (default: refuse)")
     add_config_args(t, TrainConfig)
     t.set_defaults(func=cmd_train)
     e = sub.add_parser("evaluate", help="success rate of a trained run's last checkpoint")
@@ -114,6 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     off = sub.add_parser("offline", help="train an offline learner (bc, brac, bcq, bear; offline DH) on a dataset")
     off.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    off.add_argument("--overwrite", action="store_true", help="replace the run already in --run-dir (default: refuse)")
     add_config_args(off, OfflineConfig)
     off.set_defaults(func=cmd_offline)
     from .offline import experiments as off_exp
@@ -128,9 +172,20 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except DivergedError as exc:
+        print(f"dher: {exc}", file=sys.stderr)
+        return EXIT_DIVERGED
     except (GoalEnvError, ValueError, FileNotFoundError, FileExistsError) as exc:
-        print(f"dher: error: {exc}", file=sys.stderr)
+        print(f"dher: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a read-only folder, a full disk, a path through a file
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"dher: error: {where}{exc.strerror or _one_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 if __name__ == "__main__":

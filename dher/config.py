@@ -18,6 +18,34 @@ def doc(text: str, default: Any) -> Any:
     return field(default=default, metadata={"help": text})
 
 
+def flag(name: str) -> str:
+    """The command-line flag of a config field: ``lr_actor`` -> ``--lr-actor``."""
+    return "--" + name.replace("_", "-")
+
+
+def require(cfg: Any, name: str, ok: bool, allowed: str) -> None:
+    """Raise ``ValueError('--name must be <allowed>, got <value>')`` unless ``ok``."""
+    if not ok:
+        raise ValueError(f"{flag(name)} must be {allowed}, got {getattr(cfg, name)!r}")
+
+
+def choice(cfg: Any, name: str, options: tuple[str, ...]) -> None:
+    value = getattr(cfg, name)
+    if value not in options:
+        raise ValueError(f"{flag(name)} must be one of {', '.join(options)}, got {value!r}")
+
+
+def check_finite_fields(cfg: Any) -> None:
+    """Every float field of a config dataclass must be a finite number (NaN and inf are refused:
+    they would run to NaN losses and, on some envs, to a perfect-looking success rate)."""
+    import math
+
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"{flag(f.name)} must be a finite number, got {v}")
+
+
 @dataclass
 class TrainConfig:
     env_id: str = doc("Gymnasium id of a goal env (e.g. FetchPush-v4, parking-v0, dher/PointGoal-v0)", "FetchPush-v4")
@@ -77,43 +105,41 @@ class TrainConfig:
                                   "T, which misses the gamma^T tail of the infinite-horizon value Q learns (it "
                                   "bootstraps through time limits); -1: until gamma^H < 1e-3", 0)
     n_test_rollouts: int = doc("deterministic test episodes after each epoch", 10)
+    q_limit: float = doc("divergence guard: a mean critic estimate or target beyond this magnitude stops the run "
+                         "as diverged (non-finite numbers always do)", 1e6)
     torch_threads: int = doc("torch intra-op threads; 0 leaves torch's default", 2)
     run_dir: str = doc("where the run is written; empty means runs/<env>-s<seed>-<time>", "")
     tensorboard: bool = doc("write TensorBoard event files", True)
     progress: bool = doc("show a progress bar", True)
 
     def validate(self) -> None:
-        """Raise ValueError for a configuration that cannot run."""
-        positive = ("epochs", "n_cycles", "n_workers", "rollouts_per_worker", "batch_size", "buffer_size",
-                    "hidden", "layers")
-        for name in positive:
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.diagnostic_horizon < -1:
-            raise ValueError(f"diagnostic_horizon must be -1, 0 or a number of steps, got {self.diagnostic_horizon}")
-        if self.n_batches < 0 or self.n_test_rollouts < 0 or self.diagnostic_pairs < 0:
-            raise ValueError("n_batches and n_test_rollouts must be >= 0")
-        if not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"gamma must lie in [0, 1), got {self.gamma}")
-        if not 0.0 <= self.polyak <= 1.0:
-            raise ValueError(f"polyak must lie in [0, 1], got {self.polyak}")
-        if not 0.0 <= self.random_eps <= 1.0:
-            raise ValueError(f"random_eps must lie in [0, 1], got {self.random_eps}")
-        if self.replay_k < 0:
-            raise ValueError(f"replay_k must be >= 0, got {self.replay_k}")
-        if self.precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
-        if self.selector not in ("uniform", "cher", "mep"):
-            raise ValueError(f"selector must be uniform, cher or mep, got {self.selector!r}")
+        """Raise ValueError, naming the flag and what it allows, for a configuration that cannot run."""
+        check_finite_fields(self)
+        for name in ("epochs", "n_cycles", "n_workers", "rollouts_per_worker", "batch_size", "buffer_size",
+                     "hidden", "layers", "n_test_rollouts"):
+            require(self, name, getattr(self, name) >= 1, "an integer >= 1")
+        for name in ("n_batches", "diagnostic_pairs", "seed", "torch_threads", "max_episode_steps",
+                     "filtered_max_rounds"):
+            require(self, name, getattr(self, name) >= 0, "an integer >= 0")
+        require(self, "seed", self.seed < 2**32, "below 2**32")
+        require(self, "diagnostic_horizon", self.diagnostic_horizon >= -1, "-1, 0 or a number of steps")
+        require(self, "gamma", 0.0 <= self.gamma < 1.0, "in [0, 1) (0 means 1 - 1/T)")
+        require(self, "polyak", 0.0 <= self.polyak <= 1.0, "in [0, 1]")
+        require(self, "random_eps", 0.0 <= self.random_eps <= 1.0, "in [0, 1]")
+        require(self, "replay_k", self.replay_k >= 0, ">= 0")
+        for name in ("lr_actor", "lr_critic", "clip_obs", "norm_clip", "q_limit"):
+            require(self, name, getattr(self, name) > 0, "> 0")
+        for name in ("noise_eps", "action_l2", "mep_temperature"):
+            require(self, name, getattr(self, name) >= 0, ">= 0")
+        require(self, "cher_lambda0", self.cher_lambda0 >= 0, ">= 0")
+        choice(self, "precision", ("fp32", "bf16"))
+        choice(self, "selector", ("uniform", "cher", "mep"))
+        choice(self, "algo", ("ddpg", "td3"))
+        choice(self, "replay_strategy", ("future", "final", "episode", "random", "none"))
         if not 0 < self.cher_keep <= self.cher_candidates:
-            raise ValueError("CHER needs 0 < cher_keep <= cher_candidates")
-        if self.algo not in ("ddpg", "td3"):
-            raise ValueError(f"algo must be ddpg or td3, got {self.algo!r}")
+            raise ValueError(f"--cher-keep must lie in 1..--cher-candidates ({self.cher_candidates}), "
+                             f"got {self.cher_keep}")
         self.correction_config().validate()
-        strategies = ("future", "final", "episode", "random", "none")
-        if self.replay_strategy not in strategies:
-            raise ValueError(f"replay_strategy must be one of {strategies}, got {self.replay_strategy!r}")
-
 
     def correction_config(self):
         from .corrections import CorrectionConfig

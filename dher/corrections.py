@@ -91,22 +91,20 @@ class CorrectionConfig:
     dh_precision: str = "fp32"
 
     def validate(self) -> None:
+        from .config import check_finite_fields, choice, require
+
+        check_finite_fields(self)
         if self.name not in CORRECTIONS:
-            raise ValueError(f"unknown correction {self.name!r}; choose from {CORRECTIONS}")
-        if self.dh_segment not in SEGMENT_RULES:
-            raise ValueError(f"dh_segment must be one of {SEGMENT_RULES}, got {self.dh_segment!r}")
-        if self.dh_density not in DENSITIES:
-            raise ValueError(f"dh_density must be one of {DENSITIES}, got {self.dh_density!r}")
-        if self.dh_reduce not in REDUCTIONS:
-            raise ValueError(f"dh_reduce must be one of {REDUCTIONS}, got {self.dh_reduce!r}")
-        if self.dh_precision not in PRECISIONS:
-            raise ValueError(f"dh_precision must be one of {PRECISIONS}, got {self.dh_precision!r}")
-        if not 0.0 < self.dh_c <= 1.0:
-            raise ValueError(f"dh_c must lie in (0, 1], got {self.dh_c}")
-        if self.dh_sigma <= 0 or self.bher_clip <= 0:
-            raise ValueError("dh_sigma and bher_clip must be > 0")
-        if self.archer_lambda_real <= 0 or self.archer_lambda_hindsight <= 0:
-            raise ValueError("ARCHER's factors must be > 0")
+            raise ValueError(f"--correction must be one of {', '.join(CORRECTIONS)}, got {self.name!r}")
+        choice(self, "dh_segment", SEGMENT_RULES)
+        choice(self, "dh_density", DENSITIES)
+        choice(self, "dh_reduce", REDUCTIONS)
+        choice(self, "dh_precision", PRECISIONS)
+        require(self, "dh_c", 0.0 < self.dh_c <= 1.0, "in (0, 1]")
+        require(self, "dh_sigma", self.dh_sigma > 0, "> 0")
+        require(self, "bher_clip", self.bher_clip > 0, "> 0")
+        require(self, "archer_lambda_real", self.archer_lambda_real > 0, "> 0")
+        require(self, "archer_lambda_hindsight", self.archer_lambda_hindsight > 0, "> 0")
 
 
 # --------------------------------------------------------------------------- ARCHER

@@ -97,7 +97,8 @@ class PointGoalEnv(gym.Env):
 
     def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
         d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
-        return -(d > self.distance_threshold).astype(np.float32)
+        # written as "not within", so that a NaN position is a failure, never a success
+        return -(~(d <= self.distance_threshold)).astype(np.float32)
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -178,7 +179,12 @@ def _register_optional_suites(env_id: str) -> None:
     if env_id in gym.registry:
         return
     if env_id.startswith(("Fetch", "Hand")):
-        import gymnasium_robotics
+        import contextlib
+        import io
+
+        # its import prints a notice about the Adroit envs to stderr, which dher does not use
+        with contextlib.redirect_stderr(io.StringIO()):
+            import gymnasium_robotics
 
         gym.register_envs(gymnasium_robotics)
     elif env_id.startswith(("parking", "highway", "intersection", "racetrack")):

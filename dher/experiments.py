@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -42,18 +41,25 @@ def run_one(cfg_dict: dict) -> str:
     import contextlib
     import io
 
+    from . import guards
     from .runio import CHECKPOINT
     from .train import Trainer
 
     run_dir = Path(cfg_dict["run_dir"])
+    if guards.diverged(run_dir):  # deterministic: resuming would diverge at the same place again
+        return str(run_dir)
     if (run_dir / CHECKPOINT).exists():
         trainer = Trainer.resume(run_dir, epochs=cfg_dict["epochs"], progress=False)
-    else:
-        trainer = Trainer(TrainConfig(**cfg_dict), run_dir)
-    if trainer.epoch < trainer.cfg.epochs:
-        with contextlib.redirect_stdout(io.StringIO()):
-            trainer.train()
-    trainer.close()
+    else:  # a fresh run, or one killed before its first checkpoint (nothing learnt to keep)
+        trainer = Trainer(TrainConfig(**cfg_dict), run_dir, overwrite=True)
+    try:
+        if trainer.epoch < trainer.cfg.epochs:
+            with contextlib.redirect_stdout(io.StringIO()):
+                trainer.train()
+    except guards.DivergedError:
+        pass  # diverged.json marks the run; the tables print it as diverged
+    finally:
+        trainer.close()
     return str(run_dir)
 
 
@@ -76,8 +82,14 @@ def execute(cfgs: list[dict], jobs: int = 2, ray_address: str | None = None, log
     """Run ``fn(cfg) -> run_dir`` (default :func:`run_one`) on every config, ``jobs`` local
     processes at a time or one Ray task each; returns the run directories."""
     fn = fn or run_one
+    if jobs < 1:
+        raise ValueError(f"--jobs must be an integer >= 1, got {jobs}")
     if ray_address:
-        import ray
+        try:
+            import ray
+        except ImportError as exc:
+            raise ValueError("--ray needs Ray, which is not installed: pip install 'ray==2.61.0' "
+                             "(or pip install 'dher[cluster]')") from exc
 
         ray.init(address=None if ray_address == "local" else ray_address, ignore_reinit_error=True,
                  log_to_driver=False)
@@ -123,20 +135,21 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=2, help="local runs at a time")
     p.add_argument("--ray", metavar="ADDRESS", help="run through Ray: 'local', 'auto' or a cluster address")
     p.add_argument("--runs-root", type=Path, default=Path("runs/compare"))
-    p.add_argument("--out", type=Path, help="folder for table.md and curves.png (default results/compare/<env>)")
+    p.add_argument("--out", type=Path, help="folder for table.md and curves.png (default <runs-root>/<env>-report; "
+                   "committed results are only written where --out says)")
 
 
 def main(args: argparse.Namespace) -> int:
     from .plots import curves, table
+    from .runio import dumps
 
     overrides = {"torch_threads": 1, "tensorboard": False, **parse_set(args.set)}
     cfgs = plan(args.env_id, args.variants.split(","), args.seeds, args.epochs, overrides, args.runs_root)
     runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray)]
-    out = args.out or Path("results/compare") / args.env_id.replace("/", "-")
+    out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"
     out.mkdir(parents=True, exist_ok=True)
     print(table(runs, out / "table.md"), end="")
     curves(runs, out / "curves.png")
-    (out / "runs.json").write_text(json.dumps({"command": vars(args), "runs": [str(r) for r in runs]}, indent=2,
-                                              default=str))
+    (out / "runs.json").write_text(dumps({"command": vars(args), "runs": [str(r) for r in runs]}, indent=2))
     print(f"wrote {out}/table.md, curves.png, runs.json")
     return 0

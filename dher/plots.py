@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .guards import diverged
 from .runio import read_csv
 
 
@@ -99,17 +100,35 @@ def figure2_table(runs: list[Path], out: Path) -> str:
     return text
 
 
+def _rows(run: Path) -> list[dict]:
+    p = run / "progress.csv"
+    return read_csv(p) if p.exists() else []
+
+
 def curves(runs: list[Path], out: Path, key: str = "test_success") -> None:
+    """Median and quartiles over the seeds of each label.  Diverged runs are left out of the
+    curves (their last epochs are not scores) and counted in the legend."""
     plt = _plt()
     groups: dict[str, list[list[float]]] = defaultdict(list)
+    n_div: dict[str, int] = defaultdict(int)
     for run in runs:
-        groups[label_of(run)].append([r[key] for r in read_csv(run / "progress.csv")])
+        if diverged(run):
+            n_div[label_of(run)] += 1
+            groups.setdefault(label_of(run), [])
+            continue
+        rows = _rows(run)
+        if rows:
+            groups[label_of(run)].append([r[key] for r in rows])
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, series in groups.items():
+        note = f", {n_div[label]} diverged" if n_div[label] else ""
+        if not series:
+            ax.plot([], [], label=f"{label} (all {n_div[label]} diverged)")
+            continue
         n = min(len(s) for s in series)
         arr = np.array([s[:n] for s in series])
         x = np.arange(1, n + 1)
-        ax.plot(x, np.median(arr, 0), label=f"{label} ({len(series)} seeds)")
+        ax.plot(x, np.median(arr, 0), label=f"{label} ({len(series)} seeds{note})")
         ax.fill_between(x, np.percentile(arr, 25, 0), np.percentile(arr, 75, 0), alpha=0.2)
     ax.set(xlabel="epoch", ylabel=key.replace("_", " "), ylim=(-0.02, 1.02) if "success" in key else None)
     ax.grid(alpha=0.3)
@@ -122,21 +141,40 @@ def curves(runs: list[Path], out: Path, key: str = "test_success") -> None:
 def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 5) -> str:
     """Markdown table per label: the final ``key`` (mean +- std over seeds, and per seed) and the
     mean over seeds of each run's mean over its last ``last`` epochs (less noisy than one epoch's
-    10 test episodes)."""
+    10 test episodes).  A diverged run is listed as ``diverged@<where>`` among the seeds and left
+    out of the means, which say over how many seeds they are."""
     finals: dict[str, list[float]] = defaultdict(list)
     tails: dict[str, list[float]] = defaultdict(list)
     epochs: dict[str, list[int]] = defaultdict(list)
+    cells: dict[str, list[str]] = defaultdict(list)
     for run in runs:
-        rows = read_csv(run / "progress.csv")
-        finals[label_of(run)].append(float(rows[-1][key]))
-        tails[label_of(run)].append(float(np.mean([r[key] for r in rows[-last:]])))
-        epochs[label_of(run)].append(int(rows[-1]["epoch"]))
+        label = label_of(run)
+        div = diverged(run)
+        if div:
+            cells[label].append(f"diverged ({div.get('where', '?').split(' of ')[0]})")
+            continue
+        rows = _rows(run)
+        if not rows:
+            cells[label].append("no epoch")
+            continue
+        finals[label].append(float(rows[-1][key]))
+        tails[label].append(float(np.mean([r[key] for r in rows[-last:]])))
+        epochs[label].append(int(rows[-1]["epoch"]))
+        cells[label].append(f"{finals[label][-1]:.2f}")
     lines = [f"| variant | seeds | epochs | final {key} (mean +- std) | per seed | last {last} epochs (mean +- std) |",
              "|---|---|---|---|---|---|"]
-    for label, vals in finals.items():
-        t = tails[label]
-        lines.append(f"| {label} | {len(vals)} | {min(epochs[label])} | {np.mean(vals):.3f} +- {np.std(vals):.3f} | "
-                     + ", ".join(f"{v:.2f}" for v in vals) + f" | {np.mean(t):.3f} +- {np.std(t):.3f} |")
+    for label, per_seed in cells.items():
+        vals, t = finals[label], tails[label]
+        n_bad = len(per_seed) - len(vals)
+        seeds = f"{len(per_seed)}" + (f" ({n_bad} diverged or empty)" if n_bad else "")
+        if vals:
+            mean = f"{np.mean(vals):.3f} +- {np.std(vals):.3f}" + (f" over {len(vals)}" if n_bad else "")
+            tail = f"{np.mean(t):.3f} +- {np.std(t):.3f}"
+            ep = str(min(epochs[label]))
+        else:
+            mean = tail = "diverged"
+            ep = "-"
+        lines.append(f"| {label} | {seeds} | {ep} | {mean} | " + ", ".join(per_seed) + f" | {tail} |")
     text = "\n".join(lines) + "\n"
     out.write_text(text)
     return text
@@ -170,25 +208,33 @@ def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
     ratio over the tasks it has, and the paper's numbers for the same tasks."""
     finals: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     variants: list[str] = []
+    n_div: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     for run in runs:
         env = json.loads((run / "config.json").read_text())["env_id"]
         label = label_of(run)
         if label not in variants:
             variants.append(label)
-        finals[env][label].append(float(read_csv(run / "progress.csv")[-1][key]))
-    means = {env: {v: float(np.mean(vals)) for v, vals in by.items()} for env, by in finals.items()}
+        rows = [] if diverged(run) else _rows(run)
+        if not rows:
+            n_div[env][label] += 1
+            finals[env].setdefault(label, [])
+            continue
+        finals[env][label].append(float(rows[-1][key]))
+    means = {env: {v: float(np.mean(vals)) for v, vals in by.items() if vals} for env, by in finals.items()}
     lines = ["| task | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
     ratios: dict[str, list[float]] = defaultdict(list)
     for env, by in means.items():
-        best = max(by.values())
+        best = max(by.values()) if by else float("nan")
         cells = []
         for v in variants:
+            bad = n_div[env][v]
             if v not in by:
-                cells.append("-")
+                cells.append(f"diverged ({bad} seeds)" if bad else "-")
                 continue
             ratio = by[v] / best if best > 0 else float("nan")
             ratios[v].append(ratio)
-            cells.append(f"{by[v]:.3f} / {100 * ratio:.1f}% ({len(finals[env][v])} seeds)")
+            cells.append(f"{by[v]:.3f} / {100 * ratio:.1f}% ({len(finals[env][v])} seeds"
+                         + (f", {bad} diverged" if bad else "") + ")")
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
     n_tasks = len(means)
 

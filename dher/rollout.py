@@ -18,9 +18,10 @@ from .buffer import Episodes
 
 @dataclass
 class RolloutStats:
-    success: np.ndarray  # [E] info["is_success"] at the last step
+    success: np.ndarray  # [E] info["is_success"] at the last step (0 for a non-finite episode)
     returns: np.ndarray  # [E] undiscounted env return
     steps: int
+    nonfinite: np.ndarray | None = None  # [E] bool: a non-finite action, observation or reward ended it
 
 
 def explore(mu: np.ndarray, max_u: float, noise_eps: float, random_eps: float, rng: np.random.Generator) -> np.ndarray:
@@ -43,7 +44,10 @@ def run_episodes(
     """One episode on each env; ``policy(obs[E, O], g[E, G]) -> actions[E, A]``.
 
     With ``state_ios`` (one :class:`~dher.diagnostic.StateIO` per env) the simulator state of
-    every step is recorded too.
+    every step is recorded too.  An episode whose policy gives a non-finite action, or whose env
+    returns a non-finite observation, goal or reward, ends there, counts as a failure whatever the
+    env says, and is flagged in ``RolloutStats.nonfinite`` (its stored rows stay finite: the
+    action is zeroed and the last finite observation repeated).
     """
     e, (od, gd, ad) = len(envs), dims
     obs = np.zeros((e, horizon + 1, od), np.float32)
@@ -63,6 +67,7 @@ def run_episodes(
         if states is not None:
             states[i, 0] = state_ios[i].get()
     alive = np.ones(e, bool)
+    nonfinite = np.zeros(e, bool)
     steps = 0
     for t in range(horizon):
         idx = np.flatnonzero(alive)
@@ -70,7 +75,15 @@ def run_episodes(
             break
         act = policy(obs[idx, t], cur_g[idx])
         for j, i in enumerate(idx):
+            if not np.isfinite(act[j]).all():
+                _end_nonfinite(i, t, obs, ag, g, actions, states, cur_g, lengths, alive, nonfinite, success)
+                continue
             o, r, term, trunc, info = envs[i].step(act[j])
+            if not (np.isfinite(o["observation"]).all() and np.isfinite(o["achieved_goal"]).all()
+                    and np.isfinite(o["desired_goal"]).all() and np.isfinite(r)):
+                steps += 1
+                _end_nonfinite(i, t, obs, ag, g, actions, states, cur_g, lengths, alive, nonfinite, success)
+                continue
             steps += 1
             actions[i, t], g[i, t] = act[j], cur_g[i]
             obs[i, t + 1], ag[i, t + 1] = o["observation"], o["achieved_goal"]
@@ -90,4 +103,17 @@ def run_episodes(
                     states[i, t + 2 :] = states[i, t + 1]
     truncated[np.arange(e), lengths - 1] |= ~terminated[np.arange(e), lengths - 1]
     eps = Episodes(obs, ag, g, actions, terminated, truncated, lengths, states)
-    return eps, RolloutStats(success=success, returns=returns, steps=steps)
+    return eps, RolloutStats(success=success, returns=returns, steps=steps, nonfinite=nonfinite)
+
+
+def _end_nonfinite(i, t, obs, ag, g, actions, states, cur_g, lengths, alive, nonfinite, success) -> None:
+    """End episode i at step t with finite padding: a zero action, the last finite observation."""
+    actions[i, t] = 0.0
+    g[i, t:] = cur_g[i]
+    obs[i, t + 1 :], ag[i, t + 1 :] = obs[i, t], ag[i, t]
+    if states is not None:
+        states[i, t + 1 :] = states[i, t]
+    lengths[i] = t + 1
+    alive[i] = False
+    nonfinite[i] = True
+    success[i] = 0.0

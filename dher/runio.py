@@ -8,9 +8,11 @@ from the history stored in the checkpoint, so it never holds an epoch the checkp
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib.metadata as md
 import json
+import math
 import os
 import platform
 import sys
@@ -22,14 +24,29 @@ import torch
 CHECKPOINT = "checkpoint.pt"
 
 
+class RunDirError(ValueError):
+    """A run directory or one of its files cannot be used; the message names the file."""
+
+
 def atomic_torch_save(obj: Any, path: Path) -> None:
+    """Write ``obj`` to ``path`` atomically.  On any failure (a full disk, a read-only folder) the
+    temporary file is removed, the previous file is left as it was, and :class:`RunDirError`
+    says which file could not be written and why."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        torch.save(obj, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            torch.save(obj, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if isinstance(exc, OSError):
+            kept = "; the previous checkpoint is kept" if path.exists() else ""
+            raise RunDirError(f"cannot write {path}: {exc.strerror or exc}{kept}") from exc
+        raise
     dir_fd = os.open(path.parent, os.O_RDONLY)
     try:
         os.fsync(dir_fd)
@@ -41,10 +58,16 @@ def load_checkpoint(run_dir: Path) -> dict:
     path = Path(run_dir) / CHECKPOINT
     if not path.exists():
         raise FileNotFoundError(f"no checkpoint in {run_dir} (expected {path})")
+    if path.stat().st_size == 0:
+        raise RunDirError(f"checkpoint {path} is empty (0 bytes): it cannot be resumed or evaluated")
     try:
-        return torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001
-        raise RuntimeError(f"checkpoint {path} cannot be read: {exc}") from exc
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a damaged file
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RunDirError(f"checkpoint {path} cannot be read (truncated or not a checkpoint: {first})") from exc
+    if not isinstance(state, dict):
+        raise RunDirError(f"checkpoint {path} does not hold a dher checkpoint")
+    return state
 
 
 def seed_run(seed: int, torch_threads: int = 0):
@@ -67,9 +90,27 @@ def versions() -> dict[str, str]:
     return out
 
 
+def strict(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by None, so that it is strict JSON (``null``)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict(v) for v in obj]
+    if hasattr(obj, "item") and getattr(obj, "ndim", None) == 0:  # numpy scalars
+        return strict(obj.item())
+    return obj
+
+
+def dumps(obj: Any, **kw: Any) -> str:
+    """Strict JSON: NaN and infinities are written as ``null``, never as ``NaN``."""
+    return json.dumps(strict(obj), allow_nan=False, default=str, **kw)
+
+
 def write_json(path: Path, obj: Any) -> None:
     tmp = Path(str(path) + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=str))
+    tmp.write_text(dumps(obj, indent=2))
     os.replace(tmp, path)
 
 
@@ -116,14 +157,17 @@ def plot_curve(path: Path, rows: list[dict], title: str) -> None:
 
 
 class TensorBoard:
-    """Thin wrapper that purges events past ``start`` on resume; a no-op when disabled."""
+    """Thin wrapper that, on resume, purges the events logged after the checkpoint; a no-op when
+    disabled.  ``start`` is the last step already logged and checkpointed: events with a step above
+    it (written by the killed process after its last checkpoint) are purged, ``start`` itself is kept
+    (TensorBoard's ``purge_step`` removes every event whose step is >= purge_step)."""
 
     def __init__(self, run_dir: Path, enabled: bool, start: int):
         self.writer = None
         if enabled:
             from torch.utils.tensorboard import SummaryWriter
 
-            self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=start if start else None)
+            self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=start + 1 if start else None)
 
     def log(self, row: dict, step: int) -> None:
         if self.writer is None:

@@ -27,12 +27,78 @@ import torch
 from .agents import DDPG, TD3, DDPGConfig, TD3Config
 from .buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
-from .config import TrainConfig
+from .config import TrainConfig, flag
 from .envs import GoalEnvSpec, make_env
 from .her import HindsightSampler
 from .selectors import CHERSelector, MEPSelector
 from .rollout import explore, run_episodes
-from . import corrections, runio
+from . import corrections, guards, runio
+from .guards import DivergedError
+
+#: Files a run directory holds; ``overwrite`` removes exactly these.
+RUN_FILES = ("config.json", "run.json", "progress.csv", "curve.png", runio.CHECKPOINT, guards.MARKER, "tb")
+#: Config fields a resumed run may change: they do not alter what is learnt.
+RESUMABLE = ("epochs", "progress", "tensorboard")
+
+
+def physical_memory() -> int:
+    """Bytes of physical memory of this machine (0 if unknown)."""
+    import os
+
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 0
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} PiB"
+
+
+def prepare_run_dir(run_dir: Path, overwrite: bool, files=RUN_FILES, resume_hint: str = "dher train --resume") -> None:
+    """Refuse a run directory that already holds a run, unless ``overwrite`` (which removes the
+    run's files and nothing else); refuse a path that cannot be a directory."""
+    import shutil
+
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise runio.RunDirError(f"run directory {run_dir} is a file")
+    for parent in run_dir.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise runio.RunDirError(f"run directory {run_dir}: {parent} is a file, not a folder")
+            break
+    held = [f for f in files if (run_dir / f).exists()]
+    if held and not overwrite:
+        raise FileExistsError(f"{run_dir} already holds a run ({', '.join(held)}); continue it with "
+                              f"'{resume_hint} {run_dir}', pass --overwrite to replace it, or pick another --run-dir")
+    for f in held:
+        p = run_dir / f
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+
+
+def config_from_json(path: Path) -> TrainConfig:
+    """The config of a run directory; a damaged or foreign ``config.json`` is a clear error."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except ValueError as exc:
+        raise runio.RunDirError(f"{path} is not valid JSON ({exc})") from exc
+    if not isinstance(data, dict):
+        raise runio.RunDirError(f"{path} does not hold a config object")
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise runio.RunDirError(f"{path} has unknown keys {unknown} (written by another version of dher?)")
+    try:
+        cfg = TrainConfig(**data)
+        cfg.validate()
+    except (TypeError, ValueError) as exc:
+        raise runio.RunDirError(f"{path}: {exc}") from exc
+    return cfg
 
 
 def default_run_dir(cfg: TrainConfig) -> Path:
@@ -41,9 +107,16 @@ def default_run_dir(cfg: TrainConfig) -> Path:
 
 
 class Trainer:
-    def __init__(self, cfg: TrainConfig, run_dir: Path | None = None):
+    """One online run.  A new run refuses a ``run_dir`` that already holds one unless
+    ``overwrite``; :meth:`resume` continues one."""
+
+    def __init__(self, cfg: TrainConfig, run_dir: Path | None = None, overwrite: bool = False,
+                 _resuming: bool = False):
         cfg.validate()
         self.cfg = cfg
+        self.run_dir = Path(run_dir) if run_dir else (Path(cfg.run_dir) if cfg.run_dir else default_run_dir(cfg))
+        if not _resuming:
+            prepare_run_dir(self.run_dir, overwrite)
         self.rng = runio.seed_run(cfg.seed, cfg.torch_threads)
         n_envs = cfg.n_workers * cfg.rollouts_per_worker
         first, spec = make_env(cfg.env_id, seed=cfg.seed, max_episode_steps=cfg.max_episode_steps or None)
@@ -54,6 +127,13 @@ class Trainer:
         self.gamma = cfg.gamma or 1.0 - 1.0 / spec.horizon
         self.state_ios = [StateIO(env) for env in self.envs] if cfg.diagnostic_pairs else None
         self.state_io = self.state_ios[0] if self.state_ios else None
+        need = EpisodeBuffer.estimate_bytes(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
+                                            self.state_io.size if self.state_io else 0)
+        have = physical_memory()
+        if have and need > have:
+            self.close()
+            raise ValueError(f"--buffer-size {cfg.buffer_size} needs {_size(need)} of memory for {cfg.env_id} "
+                             f"(T={spec.horizon}); this machine has {_size(have)}")
         self.buffer = EpisodeBuffer(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                     state_dim=self.state_io.size if self.state_io else 0)
         strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
@@ -77,7 +157,9 @@ class Trainer:
         self.epoch = 0
         self.counters = {"env_steps": 0, "episodes": 0, "updates": 0, "wall_s": 0.0}
         self.history: list[dict] = []
-        self.run_dir = Path(run_dir) if run_dir else (Path(cfg.run_dir) if cfg.run_dir else default_run_dir(cfg))
+        self._where = "start"  # where the run is, for divergence messages
+        self._saved_epoch = 0  # epoch of the checkpoint on disk
+        self.last_nonfinite = 0  # test episodes of the last evaluation that met a non-finite number
 
     # ------------------------------------------------------------------ pieces
     @property
@@ -91,6 +173,9 @@ class Trainer:
     def collect(self):
         eps, stats = run_episodes(self.envs, self.spec.horizon, self.explore_policy, self.rng, self.dims,
                                   self.state_ios)
+        if stats.nonfinite.any():
+            raise DivergedError(f"{int(stats.nonfinite.sum())} of {len(eps)} exploring episodes met a non-finite "
+                                "action, observation or reward", self._where)
         slots = self.buffer.add(eps)
         # reference HER: normalise with relabelled samples of the new episodes
         n = int(eps.lengths.sum())
@@ -144,26 +229,40 @@ class Trainer:
                                               cc.dh_sigma * self.spec.max_u, self.cfg.random_eps, self.spec.max_u)
                 decay = corrections.decay_from_log_ratio(lr, batch.relabelled, cc.dh_c)
                 stats = corrections.weight_stats("dh_m", decay, batch.relabelled, cc.dh_c)
-        return {**self.agent.update(batch, weights=weights, decay=decay), **stats}
+        try:
+            metrics = {**self.agent.update(batch, weights=weights, decay=decay), **stats}
+        except RuntimeError as exc:
+            guards.diverged_on_error(self._where, self.agent, exc)
+            raise
+        guards.check_metrics(self._where, metrics, self.cfg.q_limit)
+        return metrics
 
     def train_cycle(self) -> list[dict]:
         bs = self.cfg.batch_size * self.cfg.n_workers
         metrics = []
-        for _ in range(self.cfg.n_batches):
+        where = self._where
+        for i in range(self.cfg.n_batches):
+            self._where = f"{where}, update {i + 1}"
             batch, stats = self.sample_batch(bs)
             metrics.append({**self.corrected_update(batch), **stats})
+        self._where = where
         self.agent.update_target()
         self.counters["updates"] += self.cfg.n_batches
         return metrics
 
     def evaluate(self, n_episodes: int) -> tuple[float, float]:
-        """Deterministic episodes; returns (success rate, mean return)."""
-        succ, rets = [], []
+        """Deterministic episodes; returns (success rate, mean return).  An episode that met a
+        non-finite action or observation counts as a failure; their number is ``self.last_nonfinite``."""
+        if n_episodes < 1:
+            raise ValueError(f"the number of evaluation episodes must be >= 1, got {n_episodes}")
+        succ, rets, bad = [], [], 0
         while len(succ) < n_episodes:
             envs = self.envs[: n_episodes - len(succ)]
             _, stats = run_episodes(envs, self.spec.horizon, self.agent.act, self.rng, self.dims)
             succ += stats.success.tolist()
             rets += stats.returns.tolist()
+            bad += int(stats.nonfinite.sum())
+        self.last_nonfinite = bad
         return float(np.mean(succ)), float(np.mean(rets))
 
     # ------------------------------------------------------------------ state
@@ -182,7 +281,7 @@ class Trainer:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.epoch = int(state["epoch"])
+        self.epoch = self._saved_epoch = int(state["epoch"])
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
@@ -196,38 +295,70 @@ class Trainer:
     def resume(cls, run_dir: str | Path, **overrides) -> "Trainer":
         """Rebuild a run from its directory and load its last checkpoint.
 
-        ``overrides`` may change fields that do not alter what was learnt (e.g. ``epochs`` to
-        train longer, ``progress``).
+        ``overrides`` may change only :data:`RESUMABLE` fields, which do not alter what was learnt
+        (``epochs`` to train longer, never below the epochs done; ``progress``; ``tensorboard``).
         """
         run_dir = Path(run_dir)
         cfg_path = run_dir / "config.json"
         if not cfg_path.exists():
             raise FileNotFoundError(f"{run_dir} is not a dher run directory (no config.json)")
-        cfg = TrainConfig(**json.loads(cfg_path.read_text()))
+        bad = sorted(set(overrides) - set(RESUMABLE))
+        if bad:
+            raise ValueError(f"a resumed run keeps its config; {', '.join(map(flag, bad))} cannot change on resume "
+                             f"(allowed: {', '.join(map(flag, RESUMABLE))})")
+        cfg = config_from_json(cfg_path)
         cfg = dataclasses.replace(cfg, **overrides)
-        trainer = cls(cfg, run_dir)
         ckpt = run_dir / runio.CHECKPOINT
-        if ckpt.exists():
-            trainer.load_state_dict(runio.load_checkpoint(run_dir))
+        state = runio.load_checkpoint(run_dir) if ckpt.exists() else None
+        done = int(state["epoch"]) if state else 0
+        if cfg.epochs < done:
+            raise ValueError(f"--epochs {cfg.epochs} is below the {done} epochs {run_dir} has done")
+        trainer = cls(cfg, run_dir, _resuming=True)
+        if state is not None:
+            try:
+                trainer.load_state_dict(state)
+            except (RuntimeError, KeyError, ValueError, TypeError) as exc:
+                trainer.close()
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                raise runio.RunDirError(f"{ckpt} does not match {cfg_path}: {first}") from exc
         return trainer
 
     def save(self) -> None:
         runio.atomic_torch_save(self.state_dict(), self.run_dir / runio.CHECKPOINT)
+        self._saved_epoch = self.epoch
 
     # ------------------------------------------------------------------ loop
     def _start_run_dir(self) -> None:
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise runio.RunDirError(f"cannot create run directory {self.run_dir}: {exc.strerror or exc}") from exc
         runio.write_json(self.run_dir / "config.json", dataclasses.asdict(self.cfg))
         meta = {"versions": runio.versions(), "gamma": self.gamma, "horizon": self.spec.horizon,
                 "obs_dim": self.spec.obs_dim, "goal_dim": self.spec.goal_dim, "act_dim": self.spec.act_dim}
         runio.write_json(self.run_dir / "run.json", meta)
 
     def train(self) -> list[dict]:
-        """Train from the current epoch to ``cfg.epochs``; returns the history."""
+        """Train from the current epoch to ``cfg.epochs``; returns the history.
+
+        Raises :class:`~dher.guards.DivergedError` (after writing ``diverged.json``) when a number
+        stops being finite; the checkpoint of the last finished epoch is left as it was."""
+        self._start_run_dir()
+        try:
+            return self._train()
+        except DivergedError as err:
+            good = self._saved_epoch
+            guards.mark(self.run_dir, err, last_good_epoch=good,
+                        checkpoint=str(self.run_dir / runio.CHECKPOINT) if good else None)
+            kept = (f"the last good checkpoint (epoch {good}) is kept" if good
+                    else "no epoch had finished, so there is no checkpoint")
+            raise DivergedError(err.what, f"{err.where} of {self.run_dir}", f"{err.detail + '; ' if err.detail else ''}"
+                                f"{kept}") from None
+
+    def _train(self) -> list[dict]:
         from tqdm import tqdm
 
         c = self.cfg
-        self._start_run_dir()
         tb = runio.TensorBoard(self.run_dir, c.tensorboard, self.epoch)
         bar = tqdm(total=c.epochs * c.n_cycles, initial=self.epoch * c.n_cycles, disable=not c.progress,
                    desc=f"{c.env_id} s{c.seed}", unit="cycle", dynamic_ncols=True)
@@ -239,7 +370,8 @@ class Trainer:
                 train_succ, metrics = [], []
                 if isinstance(self.selector, MEPSelector):  # refit the trajectory density once per epoch
                     self.selector.update(self.buffer, self.rng)
-                for _ in range(c.n_cycles):
+                for cycle in range(c.n_cycles):
+                    self._where = f"epoch {self.epoch + 1}, cycle {cycle + 1}"
                     ta = time.perf_counter()
                     train_succ += self.collect().success.tolist()
                     tb_ = time.perf_counter()
@@ -247,7 +379,11 @@ class Trainer:
                     t_roll += tb_ - ta
                     t_upd += time.perf_counter() - tb_
                     bar.update(1)
-                test_succ, test_ret = self.evaluate(c.n_test_rollouts) if c.n_test_rollouts else (float("nan"),) * 2
+                self._where = f"epoch {self.epoch + 1}, test episodes"
+                test_succ, test_ret = self.evaluate(c.n_test_rollouts)
+                if self.last_nonfinite:
+                    raise DivergedError(f"{self.last_nonfinite} of {c.n_test_rollouts} test episodes met a non-finite "
+                                        "action or observation", self._where)
                 diag = value_bias(self, c.diagnostic_pairs, self.rng) if c.diagnostic_pairs else {}
                 self.epoch += 1
                 dt = time.perf_counter() - t0
@@ -273,8 +409,11 @@ class Trainer:
                 extra = sorted({k for m in metrics for k in m} - {"q_mean", "target_mean", "critic_loss", "actor_loss"})
                 row.update({k: float(np.mean([m[k] for m in metrics if k in m])) for k in extra})
                 row.update(diag)
+                guards.check_finite(f"epoch {self.epoch}, end", **{k: v for k, v in row.items()
+                                                                     if k.startswith(("q_", "target", "critic", "actor"))})
                 self.history.append(row)
                 self.save()
+                guards.clear(self.run_dir)
                 runio.write_csv(self.run_dir / "progress.csv", self.history)
                 runio.plot_curve(self.run_dir / "curve.png", self.history, f"{c.env_id} (seed {c.seed})")
                 tb.log(row, self.epoch)

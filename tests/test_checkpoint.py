@@ -87,7 +87,7 @@ def test_resume_errors(tmp_path):
     t = Trainer(TrainConfig(**SMALL, epochs=1), run)
     t.train()
     (run / runio.CHECKPOINT).write_bytes(b"truncated")
-    with pytest.raises(RuntimeError, match="cannot be read"):
+    with pytest.raises(runio.RunDirError, match="cannot be read"):
         Trainer.resume(run)
 
 

@@ -18,7 +18,7 @@ def test_unknown_env_is_a_clear_error(tmp_path):
 
 def test_impossible_config_is_a_clear_error(tmp_path):
     out = dher("train", "--preset", "point", "--gamma", "1.5", "--run-dir", str(tmp_path / "r"))
-    assert out.returncode == 2 and "gamma must lie in [0, 1)" in out.stderr
+    assert out.returncode == 2 and "--gamma must be in [0, 1)" in out.stderr
     out = dher("train", "--preset", "point", "--epochs", "abc")
     assert out.returncode == 2 and "invalid int value" in out.stderr
 

@@ -107,9 +107,9 @@ def test_dh_log_ratio_density_and_reduction_on_three_step_example():
     np.testing.assert_allclose(lr("mixture", "sum"), [-0.742122, 1.410703, 0.0], rtol=1e-5)
     np.testing.assert_allclose(lr("mixture", "mean"), [-0.371061, 0.705351, 0.0], rtol=1e-5)
     np.testing.assert_allclose(lr("mixture", "sum", eps=0.0), [-1.0, 3.0, 0.0], rtol=1e-6)
-    with pytest.raises(ValueError, match="dh_density"):
+    with pytest.raises(ValueError, match="--dh-density"):
         C.CorrectionConfig(name="decayed", dh_density="laplace").validate()
-    with pytest.raises(ValueError, match="dh_reduce"):
+    with pytest.raises(ValueError, match="--dh-reduce"):
         C.CorrectionConfig(name="decayed", dh_reduce="max").validate()
 
 
@@ -258,7 +258,7 @@ def test_bf16_segment_pass_is_close_to_fp32_and_selectable():
     cc = C.CorrectionConfig(name="decayed", dh_precision="bf16")
     lr = C.dh_log_ratio(t.agent.actor, t.buffer, b, cc, t.agent.preprocess, 0.2, 0.3, 1.0)
     assert np.all(lr[~b.relabelled] == 0) and np.all(np.isfinite(lr))
-    with pytest.raises(ValueError, match="dh_precision"):
+    with pytest.raises(ValueError, match="--dh-precision"):
         TrainConfig(env_id="dher/PointGoal-v0", dh_precision="fp16").validate()
 
 

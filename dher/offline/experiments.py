@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 
 
@@ -42,16 +41,22 @@ SUBSETS = ("medium", "medium-replay", "medium-expert")
 
 
 def run_one(cfg_dict: dict) -> str:
+    from .. import guards
     from ..runio import CHECKPOINT
     from .train import OfflineConfig, OfflineTrainer
 
     run_dir = Path(cfg_dict["run_dir"])
+    if guards.diverged(run_dir):  # deterministic: resuming would diverge at the same place again
+        return str(run_dir)
     if (run_dir / CHECKPOINT).exists():
         trainer = OfflineTrainer.resume(run_dir, steps=cfg_dict["steps"], progress=False)
-    else:
-        trainer = OfflineTrainer(OfflineConfig(**cfg_dict))
+    else:  # a fresh run, or one killed before its first checkpoint
+        trainer = OfflineTrainer(OfflineConfig(**cfg_dict), overwrite=True)
     if trainer.step < trainer.cfg.steps or not (run_dir / "final.json").exists():
-        trainer.train(log=lambda *_: None)
+        try:
+            trainer.train(log=lambda *_: None)
+        except guards.DivergedError:
+            pass  # diverged.json marks the run; Table 7 prints it as diverged
     return str(run_dir)
 
 
@@ -87,11 +92,13 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=2, help="local runs at a time")
     p.add_argument("--ray", metavar="ADDRESS", help="run through Ray: 'local', 'auto' or a cluster address")
     p.add_argument("--runs-root", type=Path, default=Path("runs/offline-compare"))
-    p.add_argument("--out", type=Path, default=Path("results/offline"), help="folder for table7.md and figure6.png")
+    p.add_argument("--out", type=Path, help="folder for table7.md and figure6.png (default <runs-root>/report; "
+                   "committed results are only written where --out says)")
 
 
 def main(args: argparse.Namespace) -> int:
     from ..experiments import execute, parse_set
+    from ..runio import dumps
     from .report import figure6, table7
     from .train import OfflineConfig
 
@@ -100,12 +107,12 @@ def main(args: argparse.Namespace) -> int:
     cfgs = plan(args.datasets_dir, args.envs, args.subsets.split(","), methods, args.seeds, overrides,
                 args.runs_root)
     runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray, fn=run_one)]
+    args.out = args.out or args.runs_root / "report"
     args.out.mkdir(parents=True, exist_ok=True)
     print(table7(runs, args.out / "table7.md"), end="")
     if "gc" in methods and any(m in methods for m in GOAL_METHODS if m != "gc"):
         for env in args.envs:
             figure6(runs, env, args.out / f"figure6_{env}.png")
-    (args.out / "runs.json").write_text(json.dumps({"command": vars(args), "runs": [str(r) for r in runs]},
-                                                   indent=2, default=str))
+    (args.out / "runs.json").write_text(dumps({"command": vars(args), "runs": [str(r) for r in runs]}, indent=2))
     print(f"wrote {args.out}")
     return 0

@@ -59,6 +59,19 @@ class GenerateConfig:
     seed: int = doc("seed of SAC, the envs and the rollouts", 0)
     out_dir: str = doc("datasets are written to OUT_DIR/<env>/", "datasets")
 
+    def validate(self) -> None:
+        from ..config import check_finite_fields, require
+
+        check_finite_fields(self)
+        if self.env not in (*ENV_IDS, "point"):
+            raise ValueError(f"--env must be one of {', '.join((*ENV_IDS, 'point'))}, got {self.env!r}")
+        for name in ("total_steps", "eval_every", "eval_episodes", "dataset_steps"):
+            require(self, name, getattr(self, name) >= 1, "an integer >= 1")
+        for name in ("start_steps", "seed"):
+            require(self, name, getattr(self, name) >= 0, "an integer >= 0")
+        require(self, "start_steps", self.start_steps <= self.total_steps, f"at most --total-steps ({self.total_steps})")
+        require(self, "medium_return", self.medium_return >= 0, ">= 0 (0: a third of the expert's return)")
+
 
 def _flat(steps: int, obs_dim: int, act_dim: int, nq: int, nv: int) -> dict[str, np.ndarray]:
     return {"observations": np.zeros((steps, obs_dim), np.float32), "next_observations": np.zeros((steps, obs_dim),

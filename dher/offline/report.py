@@ -72,6 +72,18 @@ def collect_finals(runs) -> dict:
     return out
 
 
+def collect_diverged(runs) -> dict:
+    """``{(env-subset, method): number of diverged runs}``: these have no final score."""
+    from ..guards import diverged
+
+    out: dict = defaultdict(int)
+    for r in map(Path, runs):
+        if diverged(r):
+            env, sub, method, _ = _parse(r)
+            out[(f"{env}-{sub}", method)] += 1
+    return out
+
+
 def decay_stats(runs) -> dict:
     """``{(task, method): (mean m, share below 1e-3, share of targets raised or '-')}`` from the last
     progress row of every finished offline DH run, averaged over seeds."""
@@ -96,22 +108,26 @@ def table7(runs, out: str | Path | None = None) -> str:
     from .experiments import GOAL_METHODS, LABELS
 
     finals = collect_finals(runs)
-    tasks = sorted({t for t, _ in finals})
-    methods = [m for m in LABELS if any(k[1] == m for k in finals)]
+    div = collect_diverged(runs)
+    tasks = sorted({t for t, _ in finals} | {t for t, _ in div})
+    methods = [m for m in LABELS if any(k[1] == m for k in finals) or any(k[1] == m for k in div)]
 
     def cell(t, m, key):
         fs = finals.get((t, m), [])
+        bad = div.get((t, m), 0)
         if not fs or key not in fs[0]:
-            return "-"
+            return f"diverged ({bad})" if bad else "-"
         mean, std = summarize([f[key] for f in fs])
         digits = 2 if key == "success" else 1
-        return f"{mean:.{digits}f} +- {std:.{digits}f} ({len(fs)})"
+        return f"{mean:.{digits}f} +- {std:.{digits}f} ({len(fs)}" + (f", {bad} diverged" if bad else "") + ")"
 
     parts = [NOT_D4RL, "Final (not best) normalised score, mean +- std over seeds (number of seeds); 'dataset' is "
              "the mean episode return of the data itself; "
              f"final evaluation of {finals[next(iter(finals))][0]['episodes'] if finals else '?'} seeded episodes."]
     def data_score(t, ref):
-        f = next(fs[0] for (tt, _), fs in finals.items() if tt == t)
+        f = next((fs[0] for (tt, _), fs in finals.items() if tt == t), None)
+        if f is None:
+            return "-"
         r = f["references"][ref]
         return f"{float(normalized_score(f['behaviour_return_mean'], random_return=r[0], expert_return=r[1])):.1f}" \
             if r else "-"

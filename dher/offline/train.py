@@ -20,7 +20,6 @@ a success when some state comes within ``goal_tol`` of its goal.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -30,8 +29,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .. import runio
-from ..config import doc
+from .. import guards, runio
+from ..config import check_finite_fields, doc, require
+from ..guards import DivergedError
 from .agents import ALGOS, OfflineAgentConfig, make_agent, to_tensors
 from .datasets import load
 from .replay import OfflineReplay, goal_distance, segment_m
@@ -76,6 +76,18 @@ class OfflineConfig:
     def validate(self) -> None:
         if not self.dataset:
             raise ValueError("--dataset is required")
+        check_finite_fields(self)
+        require(self, "gamma", 0.0 <= self.gamma < 1.0, "in [0, 1)")
+        require(self, "alpha", 0.0 <= self.alpha <= MAX_ALPHA, f"in [0, {MAX_ALPHA:g}]")
+        require(self, "relabel_p", 0.0 <= self.relabel_p <= 1.0, "in [0, 1]")
+        require(self, "goal_top_frac", 0.0 < self.goal_top_frac <= 1.0, "in (0, 1]")
+        require(self, "goal_tol", self.goal_tol > 0, "> 0")
+        require(self, "goal_reward_weight", self.goal_reward_weight >= 0, ">= 0")
+        for name in ("seed", "torch_threads", "max_episode_steps", "eval_seed"):
+            require(self, name, getattr(self, name) >= 0, "an integer >= 0")
+        require(self, "vae_hidden", self.vae_hidden >= 1, "an integer >= 1")
+        if self.brac_variant not in ("v", "p"):
+            raise ValueError(f"--brac-variant must be v or p, got {self.brac_variant!r}")
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algo {self.algo!r}; choose from {', '.join(ALGOS)}")
         if self.correction not in ("her", "decayed"):
@@ -93,6 +105,20 @@ class OfflineConfig:
             raise ValueError("bc_steps and warm_start must be >= 0")
 
 
+#: BRAC's divergence weight: Wu et al. (2019) search alpha in [0.1, 1000]; beyond, the penalty
+#: swamps every reward and the learner only clones.
+MAX_ALPHA = 1000.0
+#: Config fields a resumed run may change (they do not alter what is learnt).
+RESUMABLE = ("steps", "progress", "tensorboard")
+#: Files an offline run directory holds; ``overwrite`` removes exactly these.
+RUN_FILES = ("config.json", "run.json", "progress.csv", "curve.png", runio.CHECKPOINT, "final.json", guards.MARKER,
+             "tb")
+
+
+#: Divergence guard of the offline learners: a mean Q beyond this magnitude stops the run.
+Q_LIMIT = 1e7
+
+
 class _FlattenGoal(gym.ObservationWrapper):
     """A goal env seen as a plain env: observation = [observation, desired_goal]."""
 
@@ -101,7 +127,7 @@ class _FlattenGoal(gym.ObservationWrapper):
         sp = env.observation_space
         lo = np.concatenate([sp["observation"].low, sp["desired_goal"].low])
         hi = np.concatenate([sp["observation"].high, sp["desired_goal"].high])
-        self.observation_space = gym.spaces.Box(lo, hi, dtype=np.float32)
+        self.observation_space = gym.spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
 
     def observation(self, obs):
         return np.concatenate([obs["observation"], obs["desired_goal"]]).astype(np.float32)
@@ -126,9 +152,17 @@ def _family(env_id: str) -> str | None:
 
 
 class OfflineTrainer:
-    def __init__(self, cfg: OfflineConfig, run_dir: Path | None = None, _resuming: bool = False):
+    def __init__(self, cfg: OfflineConfig, run_dir: Path | None = None, _resuming: bool = False,
+                 overwrite: bool = False):
+        from ..train import prepare_run_dir
+
         cfg.validate()
         self.cfg = cfg
+        self.run_dir = Path(run_dir or cfg.run_dir or f"runs/offline/{Path(cfg.dataset).stem}-{cfg.algo}"
+                            f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if cfg.correction == 'decayed' else ''}"
+                            f"-s{cfg.seed}")
+        if not _resuming:
+            prepare_run_dir(self.run_dir, overwrite, RUN_FILES, "dher offline --resume")
         self.rng = runio.seed_run(cfg.seed, cfg.torch_threads)
         ds = load(cfg.dataset)
         self.meta = ds.metadata
@@ -140,6 +174,10 @@ class OfflineTrainer:
         if self.env.observation_space.shape[0] != od:
             raise ValueError(f"{cfg.dataset}: observations have {od} dims but {self.env_id} gives "
                              f"{self.env.observation_space.shape[0]}")
+        ad_data = ds.trajectories[0].actions.shape[1]
+        if self.env.action_space.shape[0] != ad_data:
+            raise ValueError(f"{cfg.dataset}: actions have {ad_data} dims but {self.env_id} takes "
+                             f"{self.env.action_space.shape[0]}")
         self.replay = OfflineReplay(ds.trajectories, cfg.goal_conditioned, cfg.relabel_p, cfg.window,
                                     cfg.goal_top_frac, cfg.goal_tol, cfg.goal_reward_weight)
         self.behaviour_returns = [t.ret for t in ds.trajectories]
@@ -152,14 +190,12 @@ class OfflineTrainer:
         self.bc_step = 0 if cfg.algo == "brac" else cfg.bc_steps
         self.step = 0
         self.history: list[dict] = []
-        self.run_dir = Path(cfg.run_dir or f"runs/offline/{Path(cfg.dataset).stem}-{cfg.algo}"
-                            f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if cfg.correction == 'decayed' else ''}"
-                            f"-s{cfg.seed}")
+        self._saved_step = 0
         if not _resuming:
-            if (self.run_dir / runio.CHECKPOINT).exists():
-                raise FileExistsError(f"{self.run_dir} already holds a run; resume it with "
-                                      f"'dher offline --resume {self.run_dir}' or pick another --run-dir")
-            self.run_dir.mkdir(parents=True, exist_ok=True)
+            try:
+                self.run_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise runio.RunDirError(f"cannot create run directory {self.run_dir}: {exc.strerror or exc}") from exc
             runio.write_json(self.run_dir / "config.json", dataclasses.asdict(cfg))
             runio.write_json(self.run_dir / "run.json", {"versions": runio.versions(), "env_id": self.env_id,
                                                          "dataset_metadata": self.meta,
@@ -192,7 +228,13 @@ class OfflineTrainer:
         batch = self.replay.sample(cfg.batch_size, self.rng)
         if self.bc_step < cfg.bc_steps:
             self.bc_step += 1
-            return self.agent.behaviour_clone.update(to_tensors(batch))
+            try:
+                metrics = self.agent.behaviour_clone.update(to_tensors(batch))
+            except RuntimeError as exc:
+                guards.diverged_on_error(f"behaviour-cloning step {self.bc_step}", self.agent.behaviour_clone, exc)
+                raise
+            guards.check_metrics(f"behaviour-cloning step {self.bc_step}", metrics)
+            return metrics
         info = {}
         if cfg.goal_conditioned and cfg.correction == "decayed":
             batch["m"] = segment_m(self.agent.policy.log_prob, self.replay, batch, cfg.dh_clip, cfg.dh_min)
@@ -202,7 +244,13 @@ class OfflineTrainer:
                     "m_at_clip": float((mh >= cfg.dh_clip - 1e-6).mean()) if len(mh) else math.nan,
                     "m_below_1e-3": float((mh < 1e-3).mean()) if len(mh) else math.nan}
         self.step += 1
-        return {**self.agent.update(to_tensors(batch), self.step), **info}
+        try:
+            metrics = self.agent.update(to_tensors(batch), self.step)
+        except RuntimeError as exc:
+            guards.diverged_on_error(f"step {self.step}", self.agent, exc)
+            raise
+        guards.check_metrics(f"step {self.step}", metrics, Q_LIMIT)
+        return {**metrics, **info}
 
     @torch.no_grad()
     def evaluate(self, episodes: int) -> dict:
@@ -218,7 +266,9 @@ class OfflineTrainer:
                 s = self.replay.normalize(obs)
                 x = s if goal is None else np.concatenate([s, goal])
                 a = self.agent.act(torch.as_tensor(x[None]))[0].numpy()
+                guards.check_finite(f"step {self.step}, evaluation episode {k}", action=a)
                 obs, r, term, trunc, info = self.env.step(a)
+                guards.check_finite(f"step {self.step}, evaluation episode {k}", observation=obs, reward=r)
                 ret += float(r)
                 if goal is not None:
                     reached |= bool(goal_distance(self.replay.normalize(obs), goal) < self.cfg.goal_tol)
@@ -243,18 +293,49 @@ class OfflineTrainer:
 
     def save(self) -> None:
         runio.atomic_torch_save(self.state_dict(), self.run_dir / runio.CHECKPOINT)
+        self._saved_step = self.step
 
     @classmethod
     def resume(cls, run_dir: str | Path, **overrides) -> "OfflineTrainer":
+        """Continue a run from its checkpoint; only :data:`RESUMABLE` fields may change, and
+        ``steps`` never below the steps done."""
         run_dir = Path(run_dir)
+        bad = sorted(set(overrides) - set(RESUMABLE))
+        if bad:
+            raise ValueError(f"a resumed run keeps its config; {', '.join(bad)} cannot change on resume")
         state = runio.load_checkpoint(run_dir)
-        cfg = OfflineConfig(**{**state["config"], **overrides})
+        known = {f.name for f in dataclasses.fields(OfflineConfig)}
+        saved = state.get("config", {})
+        if not isinstance(saved, dict) or set(saved) - known:
+            raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT}: its config has unknown keys "
+                                    f"{sorted(set(saved) - known) if isinstance(saved, dict) else saved!r}")
+        cfg = OfflineConfig(**{**saved, **overrides})
+        if cfg.steps < int(state["step"]):
+            raise ValueError(f"--steps {cfg.steps} is below the {state['step']} steps {run_dir} has done")
         trainer = cls(cfg, run_dir, _resuming=True)
         trainer.run_dir = run_dir
-        trainer.load_state_dict(state)
+        try:
+            trainer.load_state_dict(state)
+        except (RuntimeError, KeyError, ValueError, TypeError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT} does not match its config: {first}") from exc
+        trainer._saved_step = trainer.step
         return trainer
 
     def train(self, log=print) -> list[dict]:
+        """Train to ``cfg.steps`` and write ``final.json``.  Raises
+        :class:`~dher.guards.DivergedError` (after writing ``diverged.json``, and no
+        ``final.json``) when a number stops being finite; the last checkpoint is kept."""
+        try:
+            return self._train(log)
+        except DivergedError as err:
+            good = self._saved_step
+            guards.mark(self.run_dir, err, last_good_step=good)
+            kept = f"the last good checkpoint (step {good}) is kept" if good else "no evaluation had been checkpointed"
+            raise DivergedError(err.what, f"{err.where} of {self.run_dir}",
+                                f"{err.detail + '; ' if err.detail else ''}{kept}") from None
+
+    def _train(self, log=print) -> list[dict]:
         from tqdm import tqdm
 
         cfg = self.cfg
@@ -276,6 +357,7 @@ class OfflineTrainer:
                        **{k: float(v) for k, v in metrics.items()}, "wall_s": time.time() - t0}
                 self.history.append(row)
                 self.save()
+                guards.clear(self.run_dir)
                 runio.write_csv(self.run_dir / "progress.csv", self.history)
                 tb.log(row, self.step)
                 self._plot()
@@ -286,8 +368,9 @@ class OfflineTrainer:
             final = {"step": self.step, "episodes": cfg.final_episodes, **self.evaluate(cfg.final_episodes),
                      "behaviour_return_mean": float(np.mean(self.behaviour_returns)),
                      "references": self.references()}
+            guards.check_finite("final evaluation", return_mean=final["return_mean"])
             runio.write_json(self.run_dir / "final.json", final)
-            log(json.dumps(final))
+            log(runio.dumps(final))
         return self.history
 
     def _plot(self) -> None:
