@@ -59,7 +59,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         trainer.close()
     if history:
         last = history[-1]
-        print(f"final test success rate {last['test_success']:.3f} after {last['epoch']} epochs "
+        succ = last["test_success"]
+        succ = f"{succ:.3f}" if succ == succ else "missing (the env reports no success; see --success-key)"
+        print(f"final test success rate {succ} after {last['epoch']} epochs "
               f"({last['env_steps']} env steps, {last['wall_s'] / 60:.1f} min); results in {trainer.run_dir}")
     return 0
 

@@ -48,7 +48,14 @@ def check_finite_fields(cfg: Any) -> None:
 
 @dataclass
 class TrainConfig:
-    env_id: str = doc("Gymnasium id of a goal env (e.g. FetchPush-v4, parking-v0, dher/PointGoal-v0)", "FetchPush-v4")
+    env_id: str = doc("Gymnasium id of a goal env (e.g. FetchPush-v4, PointMaze_UMaze-v3, parking-v0, "
+                      "dher/PointGoal-v0, or MODULE:ID for an env that MODULE registers)", "FetchPush-v4")
+    env_module: str = doc("a module to import first, which registers your own goal env (e.g. mypkg.envs)", "")
+    success_key: str = doc("info key of the success flag; auto: is_success, else success, else success is "
+                           "logged as missing (never as 0)", "auto")
+    reward_range: str = doc("per-step reward range MISS,HIT of compute_reward (e.g. -1,0), which sets the target "
+                            "clip [MISS, HIT] / (1 - gamma) and DH's never-reaching value; auto: measured from "
+                            "compute_reward on reached and unreached goals", "auto")
     seed: int = doc("random seed (networks, exploration, env resets)", 0)
     epochs: int = doc("training epochs (paper Table 3: 50)", 50)
     n_cycles: int = doc("cycles per epoch, the paper's episode number M (50)", 50)
@@ -96,7 +103,8 @@ class TrainConfig:
     random_eps: float = doc("probability of a uniform random action while exploring", 0.3)
     clip_obs: float = doc("raw observations and goals are clipped to +-clip_obs", 200.0)
     norm_clip: float = doc("normalised inputs are clipped to +-norm_clip", 5.0)
-    clip_return: bool = doc("clip critic targets to [-1/(1-gamma), 0]", True)
+    clip_return: bool = doc("clip critic targets to the value range [MISS, HIT] / (1 - gamma) of --reward-range "
+                            "([-1/(1-gamma), 0] for the {-1, 0} rewards of Fetch and Hand)", True)
     precision: str = doc("network arithmetic: fp32, or bf16 (hidden layers in bfloat16, fp32 master weights "
                          "and output layer; several times faster on CPUs with AMX)", "fp32")
     diagnostic_pairs: int = doc("value-bias diagnostic: (s, a, g) pairs per epoch whose Q is compared with a "
@@ -107,7 +115,8 @@ class TrainConfig:
     n_test_rollouts: int = doc("deterministic test episodes after each epoch", 10)
     q_limit: float = doc("divergence guard: a mean critic estimate or target beyond this magnitude stops the run "
                          "as diverged (non-finite numbers always do)", 1e6)
-    torch_threads: int = doc("torch intra-op threads; 0 leaves torch's default", 2)
+    torch_threads: int = doc("torch intra-op threads; 0: auto, the cores divided by the runs sharing them and "
+                             "never more than other processes leave idle (the number used is in run.json)", 0)
     run_dir: str = doc("where the run is written; empty means runs/<env>-s<seed>-<time>", "")
     tensorboard: bool = doc("write TensorBoard event files", True)
     progress: bool = doc("show a progress bar", True)
@@ -140,6 +149,9 @@ class TrainConfig:
             raise ValueError(f"--cher-keep must lie in 1..--cher-candidates ({self.cher_candidates}), "
                              f"got {self.cher_keep}")
         self.correction_config().validate()
+        from .envs import parse_reward_range
+
+        parse_reward_range(self.reward_range)
 
     def correction_config(self):
         from .corrections import CorrectionConfig

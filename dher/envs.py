@@ -32,6 +32,8 @@ RewardFn = Callable[[np.ndarray, np.ndarray, Any], np.ndarray]
 DEFAULT_HORIZON = {"parking-v0": 100}
 
 POINT_ENV_ID = "dher/PointGoal-v0"
+#: The same task with a {0, 1} reward and success in ``info['success']``, as the mazes report it.
+POINT_POSITIVE_ENV_ID = "dher/PointGoalPositive-v0"
 
 
 class GoalEnvError(ValueError):
@@ -49,6 +51,13 @@ class GoalEnvSpec:
         horizon: T, the maximum number of steps of an episode.
         reward_fn: vectorised ``reward_fn(achieved_goal[B, G], desired_goal[B, G], info)``
             returning ``float32[B]``.
+        success_key: the ``info`` key of the success flag (``is_success``, ``success`` or a
+            configured one), or None for an env that reports none (success is then missing,
+            never 0).
+        reward_range: ``(miss, hit)``: the per-step reward when the goal is not reached and
+            when it is, measured from ``compute_reward`` (a sparse reward takes exactly these two
+            values); for a dense reward ``miss`` is -inf unless given (see :func:`reward_range`).
+        sparse: whether ``compute_reward`` took exactly two values on the measured goal pairs.
     """
 
     env_id: str
@@ -58,6 +67,9 @@ class GoalEnvSpec:
     max_u: float
     horizon: int
     reward_fn: RewardFn
+    success_key: str | None = "is_success"
+    reward_range: tuple[float, float] = (-1.0, 0.0)
+    sparse: bool = True
 
 
 # --------------------------------------------------------------------------- point env
@@ -68,13 +80,19 @@ class PointGoalEnv(gym.Env):
     [-1, 1]) is a velocity command, the point moves by ``step_size * action``.  Success when
     the position is within ``distance_threshold`` of the goal.  Episodes end only by the time
     limit (20 steps), as in the Fetch tasks.
+
+    With ``positive=True`` the reward is 1 at the goal and 0 elsewhere, and success is reported
+    as ``info['success']`` (the convention of gymnasium-robotics' mazes), to test that dher reads
+    such envs right.
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, step_size: float = 0.2, distance_threshold: float = 0.15):
+    def __init__(self, step_size: float = 0.2, distance_threshold: float = 0.15, positive: bool = False):
         self.step_size = step_size
         self.distance_threshold = distance_threshold
+        self.positive = positive
+        self._success_key = "success" if positive else "is_success"
         box = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float64)
         self.observation_space = gym.spaces.Dict(
             {
@@ -97,15 +115,16 @@ class PointGoalEnv(gym.Env):
 
     def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
         d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
-        # written as "not within", so that a NaN position is a failure, never a success
-        return -(~(d <= self.distance_threshold)).astype(np.float32)
+        # written as "within", so that a NaN position is a failure, never a success
+        hit = (d <= self.distance_threshold).astype(np.float32)
+        return hit if self.positive else hit - 1.0
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         self._pos = self.np_random.uniform(-1.0, 1.0, size=2)
         self._vel = np.zeros(2)
         self._goal = self.np_random.uniform(-1.0, 1.0, size=2)
-        return self._obs(), {"is_success": 0.0}
+        return self._obs(), {self._success_key: 0.0}
 
     def get_state(self) -> np.ndarray:
         """The full simulator state (position, velocity, goal), for restoring rollouts."""
@@ -121,11 +140,14 @@ class PointGoalEnv(gym.Env):
         self._pos = new
         obs = self._obs()
         reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"]))
-        return obs, reward, False, False, {"is_success": float(reward == 0.0)}
+        hit = reward == (1.0 if self.positive else 0.0)
+        return obs, reward, False, False, {self._success_key: float(hit)}
 
 
 if POINT_ENV_ID not in gym.registry:
     gym.register(POINT_ENV_ID, entry_point=PointGoalEnv, max_episode_steps=20)
+if POINT_POSITIVE_ENV_ID not in gym.registry:
+    gym.register(POINT_POSITIVE_ENV_ID, entry_point=PointGoalEnv, max_episode_steps=20, kwargs={"positive": True})
 
 
 # --------------------------------------------------------------------------- reward fixes
@@ -174,23 +196,109 @@ def _env_reward_fn(unwrapped: Any) -> RewardFn:
 
 
 # --------------------------------------------------------------------------- make_env
+#: Packages that register goal envs, with the id prefixes of their envs.  An id that is not
+#: registered yet makes dher import the package its prefix names (or, for an unknown prefix,
+#: every installed one); an id of a package that is not installed is an error naming it.
+SUITES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("gymnasium_robotics", "gymnasium-robotics",
+     ("Fetch", "Hand", "PointMaze", "AntMaze", "Adroit", "FrankaKitchen")),
+    ("highway_env", "highway-env",
+     ("parking", "highway", "intersection", "racetrack", "merge", "roundabout", "exit", "u-turn", "two-way",
+      "lane-keeping")),
+    ("panda_gym", "panda-gym", ("Panda",)),
+)
+
+#: Reward ranges (miss, hit) of dense-reward envs whose lower end cannot be measured.
+#: parking-v0: ``-||(ag - g) * w||_{1/2}`` with w = (1, 0.3, 0, 0, 0.02, 0.02) on observations
+#: scaled to the lot; 20,000 random goal pairs of random episodes gave [-0.84, -0.10], so -1 is
+#: the bound dher has always clipped at (a reward below it is an error, see ``reward_range``).
+DEFAULT_REWARD_RANGE = {"parking-v0": (-1.0, 0.0)}
+
+#: Success keys read from ``info`` when ``success_key`` is ``auto``, in this order.
+SUCCESS_KEYS = ("is_success", "success")
+
+
+def _import_quietly(module: str):
+    import contextlib
+    import importlib
+    import io
+
+    # gymnasium-robotics prints a notice about its Adroit envs to stderr on import
+    with contextlib.redirect_stderr(io.StringIO()):
+        return importlib.import_module(module)
+
+
+def import_env_module(module: str) -> None:
+    """Import a user's module that registers goal envs (``--env-module pkg.envs``)."""
+    try:
+        _import_quietly(module)
+    except ImportError as exc:
+        raise GoalEnvError(f"cannot import env module {module!r}: {exc}") from exc
+
+
 def _register_optional_suites(env_id: str) -> None:
-    """Import the packages that register the paper's envs, only when needed."""
+    """Import the package that registers ``env_id`` (only when it is not registered yet)."""
     if env_id in gym.registry:
         return
-    if env_id.startswith(("Fetch", "Hand")):
-        import contextlib
-        import io
+    wanted = [s for s in SUITES if env_id.startswith(s[2])]
+    for module, package, _ in wanted or SUITES:
+        try:
+            mod = _import_quietly(module)
+        except ImportError as exc:
+            if wanted:
+                raise GoalEnvError(f"{env_id} is provided by the package {package}, which is not installed "
+                                   f"(pip install {package})") from exc
+            continue
+        if hasattr(gym, "register_envs"):
+            gym.register_envs(mod)
+        if env_id in gym.registry:
+            return
 
-        # its import prints a notice about the Adroit envs to stderr, which dher does not use
-        with contextlib.redirect_stderr(io.StringIO()):
-            import gymnasium_robotics
 
-        gym.register_envs(gymnasium_robotics)
-    elif env_id.startswith(("parking", "highway", "intersection", "racetrack")):
-        import highway_env
+def split_env_id(env_id: str) -> tuple[str | None, str]:
+    """``'pkg.module:Env-v0'`` -> ``('pkg.module', 'Env-v0')``; a plain id has no module."""
+    if ":" in env_id:
+        module, _, name = env_id.partition(":")
+        return module, name
+    return None, env_id
 
-        gym.register_envs(highway_env)
+
+def reward_range(env_id: str, reward_fn: RewardFn, goals: np.ndarray) -> tuple[tuple[float, float], bool]:
+    """Measure ``(miss, hit)`` from ``compute_reward`` on the env's own goals.
+
+    ``hit`` is the reward of every goal paired with itself (it must be one value); the other
+    pairs give the rewards of unreached goals.  Two distinct values in all: a sparse reward,
+    ``(miss, hit)`` exactly ({-1, 0} for Fetch and Hand, {0, 1} for the mazes).  More: a dense
+    reward, whose lower end is unknown: :data:`DEFAULT_REWARD_RANGE`, else ``(-inf, hit)``.
+    """
+    hits = np.asarray(reward_fn(goals, goals.copy(), None), np.float64)
+    if not np.allclose(hits, hits[0]):
+        raise GoalEnvError(f"{env_id}: compute_reward of a goal with itself is not one value "
+                           f"({np.unique(hits)[:5].tolist()}): pass --reward-range MISS,HIT")
+    hit = float(hits[0]) + 0.0  # + 0.0 turns -0.0 into 0.0
+    n = len(goals)
+    i, j = np.triu_indices(n, 1)
+    far = np.asarray(reward_fn(goals[i], goals[j], None), np.float64)
+    values = np.unique(np.round(np.concatenate([far, [hit]]), 9))
+    if len(values) == 2:
+        miss = float(values[values != hit][0])
+        return (min(miss, hit) + 0.0, max(miss, hit) + 0.0), True
+    if env_id in DEFAULT_REWARD_RANGE:
+        return DEFAULT_REWARD_RANGE[env_id], False
+    return (-np.inf, hit), len(values) <= 2
+
+
+def parse_reward_range(text: str) -> tuple[float, float] | None:
+    """``'auto'`` -> None; ``'LO,HI'`` -> (LO, HI) with LO < HI finite."""
+    if text == "auto":
+        return None
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError as exc:
+        raise ValueError(f"--reward-range must be auto or LO,HI (e.g. -1,0), got {text!r}") from exc
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise ValueError(f"--reward-range needs finite LO < HI, got {text!r}")
+    return lo, hi
 
 
 def _check_vectorised(env_id: str, reward_fn: RewardFn, goals: np.ndarray, rng) -> None:
@@ -222,24 +330,38 @@ def _check_vectorised(env_id: str, reward_fn: RewardFn, goals: np.ndarray, rng) 
 
 
 def make_env(
-    env_id: str, seed: int | None = None, max_episode_steps: int | None = None
+    env_id: str, seed: int | None = None, max_episode_steps: int | None = None, env_module: str = "",
+    success_key: str = "auto",
 ) -> tuple[gym.Env, GoalEnvSpec]:
     """Build a goal env and describe it.
 
-    Raises :class:`GoalEnvError` for an unknown id (with close matches), an env without the
-    three goal keys, a non-box action space, or a reward function that is not vectorised.
+    Any registered Gymnasium goal env works: the paper's, every other gymnasium-robotics and
+    highway-env one, and a user's own, registered by ``env_module`` (imported first) or named
+    ``'module:Id'``.  Raises :class:`GoalEnvError` for an unknown id (with close matches), an id
+    of a package that is not installed, an env without the three goal keys, a non-box action
+    space, a reward function that is not vectorised, or a ``success_key`` the env does not report.
     """
+    if env_module:
+        import_env_module(env_module)
+    module, name = split_env_id(env_id)
+    if module:
+        import_env_module(module)
+    env_id = name
     _register_optional_suites(env_id)
     if env_id not in gym.registry:
         close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6)
         hint = f" Did you mean {', '.join(close)}?" if close else ""
-        raise GoalEnvError(f"unknown env id {env_id!r}.{hint}")
+        raise GoalEnvError(f"unknown env id {env_id!r}.{hint} (a goal env of your own: --env-module MODULE "
+                           "that registers it, or MODULE:ID)")
     horizon = max_episode_steps or gym.spec(env_id).max_episode_steps
     horizon = horizon or DEFAULT_HORIZON.get(env_id)
     if horizon is None:
         raise GoalEnvError(f"{env_id} has no time limit: pass max_episode_steps")
     kwargs = {} if gym.spec(env_id).max_episode_steps == horizon else {"max_episode_steps": horizon}
-    env = gym.make(env_id, **kwargs)
+    try:
+        env = gym.make(env_id, **kwargs)
+    except gym.error.Error as exc:
+        raise GoalEnvError(f"cannot make {env_id}: {exc}") from exc
     space = env.observation_space
     keys = {"observation", "achieved_goal", "desired_goal"}
     if not isinstance(space, gym.spaces.Dict) or not keys <= set(space.spaces):
@@ -260,15 +382,25 @@ def make_env(
     else:
         reward_fn = _env_reward_fn(unwrapped)
 
-    obs, _ = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed)
     goals = [obs["achieved_goal"], obs["desired_goal"]]
     act_rng = np.random.default_rng(0 if seed is None else seed)
     low, high = env.action_space.low, env.action_space.high
+    infos = [info]
     for _ in range(8):
-        obs, *_ = env.step(act_rng.uniform(low, high).astype(env.action_space.dtype))
+        obs, _, term, trunc, info = env.step(act_rng.uniform(low, high).astype(env.action_space.dtype))
         goals.append(obs["achieved_goal"])
+        infos.append(info)
+        if term or trunc:
+            obs, _ = env.reset(seed=None if seed is None else seed + 1)
+            goals.append(obs["desired_goal"])
+    for k in range(3):  # more desired goals, so that unreached pairs are many
+        obs, _ = env.reset(seed=None if seed is None else seed + 100 + k)
+        goals.append(obs["desired_goal"])
     goal_arr = np.array(goals, dtype=np.float64)
     _check_vectorised(env_id, reward_fn, goal_arr, np.random.default_rng(0))
+    rrange, sparse = reward_range(env_id, reward_fn, goal_arr)
+    key = _success_key(env_id, success_key, infos)
     env.reset(seed=seed)
     high = env.action_space.high
     if not np.allclose(high, -env.action_space.low) or not np.allclose(high, high.flat[0]):
@@ -282,5 +414,20 @@ def make_env(
         max_u=float(high.flat[0]),
         horizon=int(horizon),
         reward_fn=reward_fn,
+        success_key=key,
+        reward_range=rrange,
+        sparse=sparse,
     )
     return env, spec
+
+
+def _success_key(env_id: str, success_key: str, infos: list[dict]) -> str | None:
+    """The info key of the success flag: the configured one (which the env must report), or
+    with ``auto`` the first of :data:`SUCCESS_KEYS` the env reports, or None."""
+    seen = set().union(*(set(i) for i in infos))
+    if success_key != "auto":
+        if success_key not in seen:
+            raise GoalEnvError(f"{env_id}: --success-key {success_key!r} is not in the env's info "
+                               f"(it reports: {', '.join(sorted(seen)) or 'nothing'})")
+        return success_key
+    return next((k for k in SUCCESS_KEYS if k in seen), None)

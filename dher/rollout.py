@@ -18,7 +18,7 @@ from .buffer import Episodes
 
 @dataclass
 class RolloutStats:
-    success: np.ndarray  # [E] info["is_success"] at the last step (0 for a non-finite episode)
+    success: np.ndarray  # [E] info[success_key] at the last step (NaN if none; 0 for a non-finite episode)
     returns: np.ndarray  # [E] undiscounted env return
     steps: int
     nonfinite: np.ndarray | None = None  # [E] bool: a non-finite action, observation or reward ended it
@@ -40,11 +40,13 @@ def run_episodes(
     rng: np.random.Generator,
     dims: tuple[int, int, int],
     state_ios: list | None = None,
+    success_key: str | None = "is_success",
 ) -> tuple[Episodes, RolloutStats]:
     """One episode on each env; ``policy(obs[E, O], g[E, G]) -> actions[E, A]``.
 
     With ``state_ios`` (one :class:`~dher.diagnostic.StateIO` per env) the simulator state of
-    every step is recorded too.  An episode whose policy gives a non-finite action, or whose env
+    every step is recorded too.  Success is ``info[success_key]`` at the last step; with
+    ``success_key=None`` (an env that reports no success) it is NaN, never 0.  An episode whose policy gives a non-finite action, or whose env
     returns a non-finite observation, goal or reward, ends there, counts as a failure whatever the
     env says, and is flagged in ``RolloutStats.nonfinite`` (its stored rows stay finite: the
     action is zeroed and the last finite observation repeated).
@@ -92,7 +94,7 @@ def run_episodes(
             if states is not None:
                 states[i, t + 1] = state_ios[i].get()
             returns[i] += r
-            success[i] = float(info.get("is_success", 0.0))
+            success[i] = float(info.get(success_key, np.nan)) if success_key else np.nan
             if term or trunc:
                 alive[i] = False
                 lengths[i] = t + 1

@@ -70,8 +70,45 @@ def load_checkpoint(run_dir: Path) -> dict:
     return state
 
 
+#: Environment variable with the number of dher runs a comparison runs at once on this machine
+#: (set by ``dher compare`` and ``dher offline-compare`` for their worker processes).
+JOBS_ENV = "DHER_PARALLEL_JOBS"
+
+
+def usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def auto_threads() -> tuple[int, str]:
+    """Torch threads that do not oversubscribe the cores: the usable cores divided by the runs
+    that share them (``DHER_PARALLEL_JOBS``), and for a lone run the cores that other processes
+    leave idle (by the 1-minute load average), at least 1.  Returns (threads, reason)."""
+    cores = usable_cores()
+    jobs = int(os.environ.get(JOBS_ENV, "0") or 0)
+    if jobs >= 1:
+        n = max(1, cores // jobs)
+        return n, f"auto: {cores} usable cores / {jobs} parallel runs"
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        load = 0.0
+    n = max(1, min(cores, cores - int(load + 0.5)))
+    return n, f"auto: {cores} usable cores, load average {load:.2f} from other processes"
+
+
+def resolve_threads(requested: int) -> tuple[int, str]:
+    """``requested`` threads, or with 0 :func:`auto_threads`."""
+    if requested:
+        return requested, "set by torch_threads"
+    return auto_threads()
+
+
 def seed_run(seed: int, torch_threads: int = 0):
-    """Set torch's thread count (0 keeps its default) and seed; returns the run's numpy RNG."""
+    """Set torch's thread count (exactly ``torch_threads``; 0 is resolved by the caller, see
+    :func:`resolve_threads`, and leaves torch as it is here) and seed; returns the numpy RNG."""
     import numpy as np
 
     if torch_threads:

@@ -28,7 +28,7 @@ from .agents import DDPG, TD3, DDPGConfig, TD3Config
 from .buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
 from .config import TrainConfig, flag
-from .envs import GoalEnvSpec, make_env
+from .envs import GoalEnvSpec, make_env, parse_reward_range
 from .her import HindsightSampler
 from .selectors import CHERSelector, MEPSelector
 from .rollout import explore, run_episodes
@@ -101,6 +101,20 @@ def config_from_json(path: Path) -> TrainConfig:
     return cfg
 
 
+def _threads(run_dir: Path, requested: int, resuming: bool) -> tuple[int, str]:
+    """Torch threads of a run: a resumed run keeps the number it started with (so that it
+    continues bit for bit), a new one resolves ``torch_threads`` (0: auto)."""
+    meta = Path(run_dir) / "run.json"
+    if resuming and meta.exists():
+        try:
+            old = json.loads(meta.read_text())
+            if old.get("torch_threads"):
+                return int(old["torch_threads"]), "kept from the run's start (resume)"
+        except (OSError, ValueError):
+            pass
+    return runio.resolve_threads(requested)
+
+
 def default_run_dir(cfg: TrainConfig) -> Path:
     name = cfg.env_id.replace("/", "-")
     return Path("runs") / f"{name}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -117,13 +131,20 @@ class Trainer:
         self.run_dir = Path(run_dir) if run_dir else (Path(cfg.run_dir) if cfg.run_dir else default_run_dir(cfg))
         if not _resuming:
             prepare_run_dir(self.run_dir, overwrite)
-        self.rng = runio.seed_run(cfg.seed, cfg.torch_threads)
+        self.threads, self.threads_why = _threads(self.run_dir, cfg.torch_threads, _resuming)
+        self.rng = runio.seed_run(cfg.seed, self.threads)
         n_envs = cfg.n_workers * cfg.rollouts_per_worker
-        first, spec = make_env(cfg.env_id, seed=cfg.seed, max_episode_steps=cfg.max_episode_steps or None)
+        env_kw = dict(env_module=cfg.env_module, success_key=cfg.success_key)
+        first, spec = make_env(cfg.env_id, seed=cfg.seed, max_episode_steps=cfg.max_episode_steps or None, **env_kw)
         self.envs = [first] + [
-            make_env(cfg.env_id, seed=cfg.seed + i, max_episode_steps=spec.horizon)[0] for i in range(1, n_envs)
+            make_env(cfg.env_id, seed=cfg.seed + i, max_episode_steps=spec.horizon, **env_kw)[0]
+            for i in range(1, n_envs)
         ]
+        given = parse_reward_range(cfg.reward_range)
+        if given is not None:
+            spec = dataclasses.replace(spec, reward_range=given)
         self.spec: GoalEnvSpec = spec
+        self.reward_low, self.reward_high = spec.reward_range
         self.gamma = cfg.gamma or 1.0 - 1.0 / spec.horizon
         self.state_ios = [StateIO(env) for env in self.envs] if cfg.diagnostic_pairs else None
         self.state_io = self.state_ios[0] if self.state_ios else None
@@ -144,14 +165,19 @@ class Trainer:
         elif cfg.selector == "mep":
             self.selector = MEPSelector(cfg.mep_temperature, seed=cfg.seed)
         self.ccfg = cfg.correction_config()
-        reward_scale = 1.0
-        if self.ccfg.name == "archer":
-            reward_scale = max(self.ccfg.archer_lambda_real, self.ccfg.archer_lambda_hindsight)
+        if self.ccfg.name == "decayed" and not np.isfinite(self.reward_low):
+            self.close()
+            raise ValueError(f"{cfg.env_id} has a dense reward whose never-reaching value Decayed-HER decays toward "
+                             "cannot be measured: pass --reward-range MISS,HIT")
+        low, high = self.reward_low, self.reward_high
+        if self.ccfg.name == "archer":  # the rewards are scaled by ARCHER's factors, so is their range
+            lams = (self.ccfg.archer_lambda_real, self.ccfg.archer_lambda_hindsight)
+            low, high = min(lam * low for lam in lams), max(lam * high for lam in lams)
         agent_cls, cfg_cls = (TD3, TD3Config) if cfg.algo == "td3" else (DDPG, DDPGConfig)
         dcfg = cfg_cls(
             hidden=cfg.hidden, layers=cfg.layers, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
             polyak=cfg.polyak, action_l2=cfg.action_l2, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip,
-            clip_return=cfg.clip_return, precision=cfg.precision, reward_scale=reward_scale,
+            clip_return=cfg.clip_return, precision=cfg.precision, reward_low=low, reward_high=high,
         )
         self.agent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg)
         self.epoch = 0
@@ -172,7 +198,7 @@ class Trainer:
 
     def collect(self):
         eps, stats = run_episodes(self.envs, self.spec.horizon, self.explore_policy, self.rng, self.dims,
-                                  self.state_ios)
+                                  self.state_ios, self.spec.success_key)
         if stats.nonfinite.any():
             raise DivergedError(f"{int(stats.nonfinite.sum())} of {len(eps)} exploring episodes met a non-finite "
                                 "action, observation or reward", self._where)
@@ -193,6 +219,7 @@ class Trainer:
             batch = self.sampler.sample(self.buffer, batch_size, self.rng)
         else:
             batch = self.selector.sample(self.sampler, self.buffer, batch_size, self.rng)
+        self.check_rewards(batch.reward)
         if self.ccfg.name != "filtered":
             return batch, {}
         first = corrections.filtered_rejects(batch, self.spec.reward_fn)
@@ -210,6 +237,16 @@ class Trainer:
             batch.goal_episode[rows] = batch.episode[rows]
             batch.reward[rows] = self.spec.reward_fn(batch.next_ag[rows], batch.g[rows], None)
         return batch, stats
+
+    def check_rewards(self, reward: np.ndarray) -> None:
+        """A relabelled reward outside the reward range in use is an error, never a silent clip."""
+        lo, hi = self.reward_low, self.reward_high
+        bad = (reward < lo - 1e-6) | (reward > hi + 1e-6)
+        if bad.any():
+            v = float(reward[np.flatnonzero(bad)[0]])
+            raise ValueError(f"{self.cfg.env_id}: compute_reward gave {v:.6g}, outside the reward range "
+                             f"[{lo:g}, {hi:g}] in use ({'given' if self.cfg.reward_range != 'auto' else 'measured'}"
+                             "); pass --reward-range MISS,HIT that holds every reward")
 
     def corrected_update(self, batch) -> dict:
         """Apply the configured correction to a batch and update the agent."""
@@ -258,7 +295,8 @@ class Trainer:
         succ, rets, bad = [], [], 0
         while len(succ) < n_episodes:
             envs = self.envs[: n_episodes - len(succ)]
-            _, stats = run_episodes(envs, self.spec.horizon, self.agent.act, self.rng, self.dims)
+            _, stats = run_episodes(envs, self.spec.horizon, self.agent.act, self.rng, self.dims,
+                                    success_key=self.spec.success_key)
             succ += stats.success.tolist()
             rets += stats.returns.tolist()
             bad += int(stats.nonfinite.sum())
@@ -334,8 +372,12 @@ class Trainer:
         except OSError as exc:
             raise runio.RunDirError(f"cannot create run directory {self.run_dir}: {exc.strerror or exc}") from exc
         runio.write_json(self.run_dir / "config.json", dataclasses.asdict(self.cfg))
-        meta = {"versions": runio.versions(), "gamma": self.gamma, "horizon": self.spec.horizon,
-                "obs_dim": self.spec.obs_dim, "goal_dim": self.spec.goal_dim, "act_dim": self.spec.act_dim}
+        sp = self.spec
+        meta = {"versions": runio.versions(), "gamma": self.gamma, "horizon": sp.horizon,
+                "obs_dim": sp.obs_dim, "goal_dim": sp.goal_dim, "act_dim": sp.act_dim,
+                "success_key": sp.success_key, "reward_range": list(sp.reward_range), "sparse_reward": sp.sparse,
+                "target_clip": list(self.agent.clip) if self.agent.clip else None,
+                "torch_threads": self.threads, "torch_threads_why": self.threads_why}
         runio.write_json(self.run_dir / "run.json", meta)
 
     def train(self) -> list[dict]:

@@ -128,7 +128,7 @@ def test_archer_scales():
 def test_archer_widens_clip_range():
     t = Trainer(TrainConfig(env_id="dher/PointGoal-v0", correction="archer", n_workers=1, progress=False,
                             tensorboard=False))
-    assert t.agent.clip_return == pytest.approx(2.0 / (1 - t.gamma))
+    assert t.agent.clip == pytest.approx((-2.0 / (1 - t.gamma), 0.0))
 
 
 def test_filtered_rejects_goals_achieved_before_the_action():

@@ -40,10 +40,10 @@ def test_target_clipping_by_hand():
     r = torch.tensor([-1.0, 0.0, -1.0, -1.0])
     mask = torch.tensor([1.0, 1.0, 0.0, 1.0])
     q_next = torch.tensor([-100.0, 5.0, -3.0, -10.0])
-    y = ddpg_target(r, mask, q_next, gamma=0.98, clip_return=50.0)
+    y = ddpg_target(r, mask, q_next, gamma=0.98, clip=(-50.0, 0.0))
     # -1 - 98 -> clipped to -50; 0 + 4.9 -> clipped to 0; terminal: -1; -1 - 9.8 = -10.8
     np.testing.assert_allclose(y.numpy(), [-50.0, 0.0, -1.0, -10.8], rtol=1e-6)
-    y_free = ddpg_target(r, mask, q_next, gamma=0.98, clip_return=None)
+    y_free = ddpg_target(r, mask, q_next, gamma=0.98, clip=None)
     np.testing.assert_allclose(y_free.numpy(), [-99.0, 4.9, -1.0, -10.8], rtol=1e-6)
 
 

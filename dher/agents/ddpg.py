@@ -5,7 +5,9 @@ OpenAI baselines ``her/ddpg.py``; paper section 4.1.1 "we implement Decayed-HER 
   3 x 256 ReLU layers, Adam 1e-3 for both;
 - inputs: observation and goal clipped to +-200, normalised by running statistics, clipped
   to +-5;
-- critic target ``y = clip(r + gamma * mask * Q'(s', g, mu'(s', g)), -1/(1-gamma), 0)``;
+- critic target ``y = clip(r + gamma * mask * Q'(s', g, mu'(s', g)), -1/(1-gamma), 0)`` for the
+  {-1, 0} rewards of Fetch and Hand; in general the clip is the value range
+  ``[reward_low, reward_high] / (1 - gamma)`` of the env's per-step rewards (``{0, 1}``: ``[0, 1/(1-gamma)]``);
 - actor loss ``-Q(s, g, mu(s, g)).mean() + action_l2 * mean((mu / max_u)^2)``;
 - both gradients are taken from the same, pre-update networks (as the reference does with
   one TF session call), then both optimisers step;
@@ -100,16 +102,18 @@ class DDPGConfig:
     norm_eps: float = 0.01
     clip_return: bool = True
     precision: str = "fp32"  # or "bf16": hidden layers in bfloat16, see MLP
-    reward_scale: float = 1.0  # largest |reward|; the target clip is -reward_scale / (1 - gamma)
+    reward_low: float = -1.0  # per-step reward of not reaching the goal (may be -inf: no lower clip)
+    reward_high: float = 0.0  # per-step reward of reaching it; targets are clipped to [low, high] / (1 - gamma)
 
 
 def ddpg_target(
-    reward: torch.Tensor, mask: torch.Tensor, q_next: torch.Tensor, gamma: float, clip_return: float | None
+    reward: torch.Tensor, mask: torch.Tensor, q_next: torch.Tensor, gamma: float,
+    clip: tuple[float, float] | None,
 ) -> torch.Tensor:
-    """``clip(r + gamma * mask * Q'(s', g, mu'(s', g)), -clip_return, 0)`` (no clip if None)."""
+    """``clip(r + gamma * mask * Q'(s', g, mu'(s', g)), *clip)`` (no clip if None)."""
     y = reward + gamma * mask * q_next
-    if clip_return is not None:
-        y = y.clamp(-clip_return, 0.0)
+    if clip is not None:
+        y = y.clamp(clip[0], clip[1])
     return y
 
 
@@ -128,8 +132,11 @@ class DDPG:
         self.cfg = cfg = cfg or DDPGConfig()
         self.obs_dim, self.goal_dim, self.act_dim = obs_dim, goal_dim, act_dim
         self.max_u, self.gamma = max_u, gamma
-        self.clip_return = cfg.reward_scale / (1.0 - gamma) if cfg.clip_return else None
-        self.v_min = -cfg.reward_scale / (1.0 - gamma)  # value of never reaching the goal
+        if not cfg.reward_low < cfg.reward_high:
+            raise ValueError(f"reward range needs low < high, got [{cfg.reward_low}, {cfg.reward_high}]")
+        self.v_min = cfg.reward_low / (1.0 - gamma)  # value of never reaching the goal
+        self.v_max = cfg.reward_high / (1.0 - gamma)  # value of reaching it at every step
+        self.clip = (self.v_min, self.v_max) if cfg.clip_return else None
         if cfg.precision not in ("fp32", "bf16"):
             raise ValueError(f"precision must be fp32 or bf16, got {cfg.precision!r}")
         inp, bf16 = obs_dim + goal_dim, cfg.precision == "bf16"
@@ -191,7 +198,7 @@ class DDPG:
         a = torch.as_tensor(batch.actions, dtype=torch.float32)
         r = torch.as_tensor(batch.reward, dtype=torch.float32)
         mask = torch.as_tensor(batch.mask, dtype=torch.float32)
-        y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip_return)
+        y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip)
         if decay is not None:
             # never above HER's target, also without the clip (where y can fall below v_min and the
             # convex combination would lift it); a no-op when clip_return is on

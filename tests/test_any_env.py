@@ -1,0 +1,183 @@
+"""Any Gymnasium goal env: ids outside the paper's suites, a user's own module, {0, 1} rewards,
+success under another info key or none at all, the measured reward range and its clip, threads."""
+
+import json
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+from dher import runio
+from dher.cli import main
+from dher.envs import GoalEnvError, make_env, parse_reward_range, reward_range
+from dher.runio import read_csv
+
+TINY = ["--n-workers", "1", "--n-cycles", "2", "--n-batches", "3", "--batch-size", "16", "--hidden", "16",
+        "--layers", "1", "--n-test-rollouts", "2", "--progress", "false", "--tensorboard", "false",
+        "--torch-threads", "1"]
+
+
+@pytest.fixture
+def user_module(tmp_path, monkeypatch):
+    """A module of the user's that registers two goal envs: one without a success flag, one
+    with a dense reward."""
+    (tmp_path / "my_goal_envs.py").write_text(textwrap.dedent('''
+        import gymnasium as gym
+        import numpy as np
+        from dher.envs import PointGoalEnv
+
+        class Silent(PointGoalEnv):
+            """Reports no success at all."""
+            def reset(self, **kw):
+                obs, _ = super().reset(**kw)
+                return obs, {}
+            def step(self, action):
+                obs, r, term, trunc, _ = super().step(action)
+                return obs, r, term, trunc, {}
+
+        class Dense(PointGoalEnv):
+            def compute_reward(self, achieved_goal, desired_goal, info=None):
+                d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
+                return -d.astype(np.float32)
+
+        for name, cls in (("Silent", Silent), ("Dense", Dense)):
+            if f"mine/{name}-v0" not in gym.registry:
+                gym.register(f"mine/{name}-v0", entry_point=cls, max_episode_steps=20)
+    '''))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return "my_goal_envs"
+
+
+def test_maze_env_is_a_goal_env_with_its_own_success_key_and_reward():
+    env, spec = make_env("PointMaze_UMaze-v3", seed=0)
+    env.close()
+    assert spec.success_key == "success"
+    assert spec.reward_range == (0.0, 1.0) and spec.sparse
+    assert (spec.obs_dim, spec.goal_dim, spec.act_dim) == (4, 2, 2)
+
+
+def test_maze_trains_through_the_cli_and_its_success_is_read(tmp_path):
+    run = tmp_path / "maze"
+    assert main(["train", "--env-id", "PointMaze_UMaze-v3", "--max-episode-steps", "30", "--epochs", "1",
+                 *TINY, "--run-dir", str(run)]) == 0
+    row = read_csv(run / "progress.csv")[-1]
+    assert math.isfinite(row["test_success"]) and math.isfinite(row["train_success"])
+    meta = json.loads((run / "run.json").read_text())
+    gamma = meta["gamma"]
+    assert meta["success_key"] == "success" and meta["reward_range"] == [0.0, 1.0]
+    assert meta["target_clip"] == pytest.approx([0.0, 1.0 / (1.0 - gamma)])
+
+
+def test_positive_rewards_are_clipped_to_their_own_range():
+    from dher.config import TrainConfig
+    from dher.train import Trainer
+
+    t = Trainer(TrainConfig(env_id="dher/PointGoalPositive-v0", n_workers=1, progress=False, tensorboard=False),
+                "/tmp/unused-run-dir-positive")
+    assert t.agent.clip == pytest.approx((0.0, 20.0))  # T = 20: gamma 0.95, 1 / (1 - gamma) = 20
+    assert t.agent.v_min == 0.0 and t.spec.success_key == "success"
+    t.close()
+
+
+def test_a_zero_one_reward_env_learns(tmp_path):
+    """HER on the {0, 1} point env (success in info['success']), the budget of the {-1, 0}
+    learning test (about 40 s): measured 0.97 and 0.98 (seeds 0, 1) over 100 episodes, final mean Q 6.6."""
+    import contextlib
+    import io
+
+    from dher.config import PRESETS, TrainConfig
+    from dher.train import Trainer
+
+    cfg = TrainConfig(**{**PRESETS["point"], "env_id": "dher/PointGoalPositive-v0", "epochs": 20, "hidden": 64,
+                         "progress": False, "tensorboard": False, "torch_threads": 1})
+    t = Trainer(cfg, tmp_path / "pos")
+    with contextlib.redirect_stdout(io.StringIO()):
+        t.train()
+    success, _ = t.evaluate(100)
+    t.close()
+    assert success >= 0.9, success
+    assert t.history[-1]["q_mean"] > 0  # values of a {0, 1} reward are positive, not clipped to 0
+
+
+def test_user_module_env_without_success_logs_it_as_missing(tmp_path, user_module, capsys):
+    run = tmp_path / "silent"
+    assert main(["train", "--env-module", user_module, "--env-id", "mine/Silent-v0", "--epochs", "1", *TINY,
+                 "--run-dir", str(run)]) == 0
+    assert "final test success rate missing" in capsys.readouterr().out
+    row = read_csv(run / "progress.csv")[-1]
+    assert math.isnan(row["test_success"]) and math.isnan(row["train_success"])  # missing, never 0
+    assert main(["evaluate", str(run), "--episodes", "2"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["success_rate"] is None  # strict JSON: null, not NaN
+
+
+def test_module_colon_id_and_a_configured_success_key(tmp_path, user_module):
+    env, spec = make_env(f"{user_module}:mine/Silent-v0", seed=0)
+    env.close()
+    assert spec.env_id == "mine/Silent-v0" and spec.success_key is None
+    _, spec = make_env("dher/PointGoal-v0", seed=0, success_key="is_success")
+    assert spec.success_key == "is_success"
+    with pytest.raises(GoalEnvError, match="--success-key 'reached' is not in the env's info"):
+        make_env("dher/PointGoal-v0", seed=0, success_key="reached")
+    with pytest.raises(GoalEnvError, match="cannot import env module 'no_such_module_xyz'"):
+        make_env("no_such_module_xyz:Foo-v0")
+
+
+def test_an_id_of_a_missing_package_names_the_package():
+    try:
+        import panda_gym  # noqa: F401
+        pytest.skip("panda-gym is installed here")
+    except ImportError:
+        pass
+    with pytest.raises(GoalEnvError, match="provided by the package panda-gym, which is not installed"):
+        make_env("PandaReach-v3")
+
+
+def test_reward_range_by_hand():
+    goals = np.array([[0.0], [1.0], [3.0]])
+
+    def sparse(a, b, info=None):  # {0, 1}: hit within 0.5
+        return (np.abs(a - b)[..., 0] <= 0.5).astype(np.float32)
+
+    def dense(a, b, info=None):
+        return -np.abs(a - b)[..., 0]
+
+    assert reward_range("s", sparse, goals) == ((0.0, 1.0), True)
+    assert reward_range("s", lambda a, b, i=None: sparse(a, b) - 1.0, goals) == ((-1.0, 0.0), True)
+    (lo, hi), is_sparse = reward_range("d", dense, goals)  # pairs give -1, -3, -2: dense
+    assert lo == -np.inf and hi == 0.0 and not is_sparse
+    assert parse_reward_range("auto") is None and parse_reward_range("-1,0") == (-1.0, 0.0)
+    for bad in ("0,0", "1,0", "a,b", "-inf,0"):
+        with pytest.raises(ValueError, match="--reward-range"):
+            parse_reward_range(bad)
+
+
+def test_reward_outside_the_range_is_an_error_not_a_clip(tmp_path, capsys):
+    code = main(["train", "--preset", "point", "--reward-range=-0.5,0", "--epochs", "1", *TINY,
+                 "--run-dir", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert code == 2 and "outside the reward range [-0.5, 0] in use (given)" in err
+
+
+def test_dense_reward_needs_a_range_for_decayed_her(tmp_path, user_module, capsys):
+    args = ["train", "--env-module", user_module, "--env-id", "mine/Dense-v0", "--correction", "decayed",
+            "--epochs", "1", *TINY]
+    assert main([*args, "--run-dir", str(tmp_path / "a")]) == 2
+    assert "pass --reward-range" in capsys.readouterr().err
+    assert main([*args, "--reward-range=-3,0", "--run-dir", str(tmp_path / "b")]) == 0
+    assert json.loads((tmp_path / "b" / "run.json").read_text())["reward_range"] == [-3.0, 0.0]
+
+
+def test_auto_threads_never_oversubscribe(monkeypatch, tmp_path):
+    monkeypatch.setattr(runio, "usable_cores", lambda: 2)
+    monkeypatch.setenv(runio.JOBS_ENV, "2")
+    assert runio.auto_threads()[0] == 1
+    monkeypatch.setenv(runio.JOBS_ENV, "1")
+    assert runio.auto_threads()[0] == 2
+    monkeypatch.delenv(runio.JOBS_ENV)
+    monkeypatch.setattr(runio.os, "getloadavg", lambda: (1.2, 0.0, 0.0))
+    assert runio.auto_threads()[0] == 1  # one core busy elsewhere
+    monkeypatch.setattr(runio.os, "getloadavg", lambda: (5.0, 0.0, 0.0))
+    assert runio.auto_threads()[0] == 1
+    assert runio.resolve_threads(3) == (3, "set by torch_threads")
