@@ -18,7 +18,7 @@ Each correction changes how a relabelled sample enters the critic update:
   log pi(a_i|s_i,g_o)), c)`` and the target ``m * (r + gamma * eta(e'))``, see
   :func:`decayed_target` for the sign convention.
 
-Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
+Decisions for Decayed-HER (the points where the paper is ambiguous, see docs/decisions.md), each tested:
 
 1. Sign.  The paper's target ``m (r + gamma eta)`` shrinks values toward 0, which with
    {-1, 0} rewards is the *optimistic* end.  The formula is applied to the shifted reward
@@ -27,6 +27,9 @@ Decisions for Decayed-HER (ALGORITHMS.md section 3), each tested:
    combination of HER's (clipped) target and the pessimistic value, so DH never raises a
    target above HER's; without ``clip_return`` a target can fall below -1/(1-gamma), and the
    agent keeps ``min(y_HER, y_DH)`` there.  Rows that were not relabelled keep m = 1.
+   For an env with another reward range the pessimistic value is that range's never-reaching
+   value ``MISS / (1 - gamma)`` (``--reward-range``, measured from ``compute_reward``): 0 for the
+   {0, 1} rewards of the mazes, where the paper's formula then applies unshifted.
 2. Density.  pi(a|s,g) is the exploration Gaussian around the deterministic actor with
    std ``sigma = dh_sigma * max_u`` (default 0.2, the exploration noise):
    ``log pi(a_i|s_i,g_h) - log pi(a_i|s_i,g_o) = (||a_i - mu_o||^2 - ||a_i - mu_h||^2) / (2 sigma^2)``.

@@ -145,9 +145,10 @@ class PointGoalEnv(gym.Env):
 
 
 if POINT_ENV_ID not in gym.registry:
-    gym.register(POINT_ENV_ID, entry_point=PointGoalEnv, max_episode_steps=20)
+    gym.register(POINT_ENV_ID, entry_point="dher.envs:PointGoalEnv", max_episode_steps=20)
 if POINT_POSITIVE_ENV_ID not in gym.registry:
-    gym.register(POINT_POSITIVE_ENV_ID, entry_point=PointGoalEnv, max_episode_steps=20, kwargs={"positive": True})
+    gym.register(POINT_POSITIVE_ENV_ID, entry_point="dher.envs:PointGoalEnv", max_episode_steps=20,
+                 kwargs={"positive": True})
 
 
 # --------------------------------------------------------------------------- reward fixes

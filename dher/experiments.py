@@ -94,7 +94,8 @@ def execute(cfgs: list[dict], jobs: int = 2, ray_address: str | None = None, log
         ray.init(address=None if ray_address == "local" else ray_address, ignore_reinit_error=True,
                  log_to_driver=False)
         task = ray.remote(num_cpus=1)(fn)
-        refs = [task.remote(c) for c in cfgs]
+        # one CPU per task: a run that left its threads to dher gets one
+        refs = [task.remote({**c, "torch_threads": c.get("torch_threads") or 1}) for c in cfgs]
         done = []
         pending = list(refs)
         while pending:
@@ -102,6 +103,11 @@ def execute(cfgs: list[dict], jobs: int = 2, ray_address: str | None = None, log
             done += ray.get(ready)
             log(f"finished {len(done)}/{len(cfgs)}: {done[-1]}")
         return sorted(done)
+    import os
+
+    from .runio import JOBS_ENV
+
+    os.environ[JOBS_ENV] = str(jobs)  # the workers' auto threads: usable cores // jobs
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         done = []
         for run in pool.map(fn, cfgs):
@@ -143,7 +149,7 @@ def main(args: argparse.Namespace) -> int:
     from .plots import curves, table
     from .runio import dumps
 
-    overrides = {"torch_threads": 1, "tensorboard": False, **parse_set(args.set)}
+    overrides = {"tensorboard": False, **parse_set(args.set)}
     cfgs = plan(args.env_id, args.variants.split(","), args.seeds, args.epochs, overrides, args.runs_root)
     runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray)]
     out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"

@@ -122,23 +122,23 @@ def test_malformed_minari_folders(tmp_path):
     with pytest.raises(DatasetError, match="not a Minari dataset folder"):
         read_minari(tmp_path / "nothing")
     write_minari(tmp_path / "m", trajs())
-    (tmp_path / "m" / "metadata.json").unlink()
+    (tmp_path / "m" / "data" / "metadata.json").unlink()
     with pytest.raises(DatasetError, match="metadata.json: missing"):
         read_minari(tmp_path / "m")
     write_minari(tmp_path / "m", trajs())
-    with h5py.File(tmp_path / "m" / "main_data.hdf5", "a") as f:
+    with h5py.File(tmp_path / "m" / "data" / "main_data.hdf5", "a") as f:
         del f["episode_1/observations"]
         f["episode_1"].create_dataset("observations", data=np.zeros((2, 2), np.float32))  # T = 2 needs 3
     with pytest.raises(DatasetError, match="episode_1: 2 observations for 2 actions"):
         read_minari(tmp_path / "m")
     write_minari(tmp_path / "m", trajs())
-    with h5py.File(tmp_path / "m" / "main_data.hdf5", "a") as f:
+    with h5py.File(tmp_path / "m" / "data" / "main_data.hdf5", "a") as f:
         del f["episode_2/rewards"]
     with pytest.raises(DatasetError, match="episode_2: missing key 'rewards'"):
         read_minari(tmp_path / "m")
     write_minari(tmp_path / "m", trajs())
-    meta = json.loads((tmp_path / "m" / "metadata.json").read_text())
+    meta = json.loads((tmp_path / "m" / "data" / "metadata.json").read_text())
     meta["total_episodes"] = 5
-    (tmp_path / "m" / "metadata.json").write_text(json.dumps(meta))
+    (tmp_path / "m" / "data" / "metadata.json").write_text(json.dumps(meta))
     with pytest.raises(DatasetError, match="says 5 episodes"):
         read_minari(tmp_path / "m")

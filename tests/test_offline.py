@@ -237,12 +237,14 @@ def test_offline_config_errors(point_data, tmp_path):
         OfflineTrainer(_cfg(point_data, tmp_path, algo="cql"))
     with pytest.raises(ValueError, match="dh_min must be in"):
         OfflineTrainer(_cfg(point_data, tmp_path, dh_min=0.99))
-    with pytest.raises(ValueError, match="observations have 6 dims"):
+    with pytest.raises(ValueError, match="--env-id Hopper-v5 does not match the dataset's env dher/PointGoal-v0"):
         OfflineTrainer(_cfg(point_data, tmp_path, env_id="Hopper-v5"))
     bare = tmp_path / "bare.hdf5"
     write_d4rl(bare, trajectories_to_d4rl(_line_trajs()), {})
     with pytest.raises(ValueError, match="no env_id in the metadata"):
         OfflineTrainer(_cfg(bare, tmp_path))
+    with pytest.raises(ValueError, match="observations have 2 dims but Hopper-v5 gives 11"):
+        OfflineTrainer(_cfg(bare, tmp_path, env_id="Hopper-v5"))
     OfflineTrainer(_cfg(point_data, tmp_path, steps=1, eval_every=1, eval_episodes=1, final_episodes=1)).train(
         log=lambda *_: None)
     with pytest.raises(FileExistsError, match="already holds a run"):

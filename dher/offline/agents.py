@@ -8,7 +8,7 @@ alone, the input of the cloned behaviour policy), ``act``, ``rew``, ``next_x``, 
 ``update(batch, step) -> metrics`` does one gradient step; ``act(x)`` is the evaluation action.
 
 BRAC (Wu et al. 2019, "Behavior Regularized Offline Reinforcement Learning"), with the
-settings of ALGORITHMS.md section 4: a tanh-Gaussian behaviour policy cloned first by maximum
+settings of that paper: a tanh-Gaussian behaviour policy cloned first by maximum
 likelihood; ``D = KL(pi(.|x) || pi_b(.|obs))`` estimated from 4 actions drawn from pi; alpha 0.1;
 two critics and their minimum;
 

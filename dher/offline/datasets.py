@@ -8,9 +8,17 @@ optional ``next_observations [N, O]``, ``infos/qpos``, ``infos/qvel`` and ``meta
 attributes or datasets.  Episodes end where ``terminals | timeouts``; a last episode without
 either flag is kept and marked truncated.
 
-Minari layout (a folder): ``main_data.hdf5`` with groups ``episode_{i}`` holding T+1
-``observations``, T ``actions``, ``rewards``, ``terminations``, ``truncations``, plus
-``metadata.json``.
+Minari layout (a folder, as Minari 0.5 stores it): ``<dataset>/data/main_data.hdf5`` with groups
+``episode_{i}`` holding T+1 ``observations`` (an array, or for a goal env a group with
+``observation``, ``achieved_goal`` and ``desired_goal``, read as [observation, desired_goal]),
+T ``actions``, ``rewards``, ``terminations``, ``truncations`` and an ``infos`` group, plus
+``<dataset>/data/metadata.json`` (``env_spec`` and ``eval_env_spec`` as Gymnasium EnvSpec JSON,
+the spaces, ``ref_min_score`` / ``ref_max_score``, ...).  A folder is read with or without the
+``data/`` level, and a dataset id (``namespace/name-v0``) is looked up under
+``MINARI_DATASETS_PATH`` (default ``~/.minari/datasets``), as ``minari.load_dataset`` does.
+dher reads these files itself (h5py only); the tests check both directions against the
+``minari`` package: its ``DataCollector``'s folders load here and dher's open in
+``minari.load_dataset``.
 
 Every malformed file (missing key, mismatched lengths, NaN or inf, a file cut short, a
 non-HDF5 file) raises :class:`DatasetError` naming the file and the problem.
@@ -171,32 +179,124 @@ def trajectories_to_d4rl(trajs: list[Trajectory]) -> dict[str, np.ndarray]:
 
 
 # --------------------------------------------------------------------------- Minari
-def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | None = None) -> None:
+MINARI_VERSION = "0.5.4"  # the format written here, checked against this minari release
+
+
+def minari_root() -> Path:
+    """Where Minari keeps datasets: ``MINARI_DATASETS_PATH`` or ``~/.minari/datasets``."""
+    import os
+
+    return Path(os.environ.get("MINARI_DATASETS_PATH") or Path.home() / ".minari" / "datasets")
+
+
+def _space_json(space) -> str:
+    """A Gymnasium Box as Minari serialises it (``{"type": "Box", "dtype", "shape", "low", "high"}``)."""
+    import gymnasium as gym
+
+    if isinstance(space, gym.spaces.Dict):
+        return json.dumps({"type": "Dict", "subspaces": {k: json.loads(_space_json(v)) for k, v in space.spaces.items()}})
+    if not isinstance(space, gym.spaces.Box):
+        raise DatasetError(f"cannot describe the space {space} for Minari (only Box and Dict are written)")
+    return json.dumps({"type": "Box", "dtype": str(space.dtype), "shape": list(space.shape),
+                       "low": space.low.tolist(), "high": space.high.tolist()})
+
+
+def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | None = None,
+                 env_id: str | None = None) -> None:
+    """Write ``folder/data/{main_data.hdf5, metadata.json}`` in Minari's layout.
+
+    With ``env_id`` (or ``metadata['env_id']``) the env's spec and spaces are written as Minari
+    does, so that ``minari.load_dataset`` opens the folder and recovers the env.
+    """
+    import gymnasium as gym
+
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    with _open(folder / "main_data.hdf5", "w") as f:
+    data_dir = folder / "data"
+    data_dir.mkdir(parents=True, exist_ok=True)
+    with _open(data_dir / "main_data.hdf5", "w") as f:
         for i, t in enumerate(trajs):
             g = f.create_group(f"episode_{i}")
             g.attrs["id"] = i
             g.attrs["total_steps"] = len(t)
             for key in MINARI_REQUIRED:
                 g.create_dataset(key, data=getattr(t, key), compression="gzip")
-    meta = {"total_episodes": len(trajs), "total_steps": int(sum(len(t) for t in trajs)), **(metadata or {})}
-    (folder / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))
+            g.create_group("infos")
+    meta = {"total_episodes": len(trajs), "total_steps": int(sum(len(t) for t in trajs)), "data_format": "hdf5",
+            "minari_version": MINARI_VERSION, "num_episodes_average_score": 100, **(metadata or {})}
+    env_id = env_id or meta.get("env_id")
+    if env_id and "env_spec" not in meta:
+        from ..envs import POINT_ENV_ID  # noqa: F401  registers dher's own envs
+
+        try:
+            env = gym.make(env_id)
+        except gym.error.Error as exc:
+            raise DatasetError(f"{folder}: cannot make {env_id!r} to describe it: {exc}") from exc
+        meta["env_spec"] = env.spec.to_json()
+        space = env.observation_space
+        if isinstance(space, gym.spaces.Dict):  # dher's files hold goal envs flattened: [observation, desired_goal]
+            lo = np.concatenate([space["observation"].low, space["desired_goal"].low]).astype(np.float32)
+            hi = np.concatenate([space["observation"].high, space["desired_goal"].high]).astype(np.float32)
+            space = gym.spaces.Box(lo, hi, dtype=np.float32)
+        meta["observation_space"] = _space_json(space)
+        meta["action_space"] = _space_json(env.action_space)
+        env.close()
+    else:
+        od, ad = trajs[0].observations.shape[1], trajs[0].actions.shape[1]
+        meta.setdefault("observation_space", _space_json(gym.spaces.Box(-np.inf, np.inf, (od,), np.float32)))
+        meta.setdefault("action_space", _space_json(gym.spaces.Box(-1.0, 1.0, (ad,), np.float32)))
+    meta.setdefault("dataset_id", folder.name)
+    meta.setdefault("algorithm_name", "dher")
+    meta["dataset_size"] = round((data_dir / "main_data.hdf5").stat().st_size / 1e6, 1)
+    (data_dir / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))
+
+
+def _minari_data_dir(folder: Path) -> Path:
+    """The folder that holds ``metadata.json`` and ``main_data.hdf5``: ``folder/data`` or ``folder``."""
+    return folder / "data" if (folder / "data" / "metadata.json").exists() or (folder / "data").is_dir() else folder
+
+
+def env_spec_of(meta: dict, key: str = "env_spec") -> dict | None:
+    """The EnvSpec of a Minari metadata entry as a dict (``id``, ``kwargs``, ``max_episode_steps``)."""
+    spec = meta.get(key)
+    if spec is None:
+        return None
+    if isinstance(spec, str):
+        try:
+            spec = json.loads(spec)
+        except json.JSONDecodeError as exc:
+            raise DatasetError(f"metadata {key!r} is not EnvSpec JSON: {exc}") from exc
+    return spec if isinstance(spec, dict) and spec.get("id") else None
+
+
+def _read_obs(group, where: Path) -> np.ndarray:
+    import h5py
+
+    if "observations" in group and isinstance(group["observations"], h5py.Group):
+        sub = group["observations"]
+        if "observation" in sub and "desired_goal" in sub:  # a goal env, flattened as dher evaluates it
+            return np.concatenate([_read(sub, "observation", where), _read(sub, "desired_goal", where)], axis=1)
+        raise DatasetError(f"{where}: 'observations' is a group without observation / desired_goal "
+                           f"(keys {sorted(sub)}); only Box and goal-dict observations are supported")
+    return _read(group, "observations", where)
 
 
 def read_minari(folder: str | Path) -> Dataset:
     """Read a Minari dataset folder from a local path and validate every episode."""
     folder = Path(folder)
-    meta_path, data_path = folder / "metadata.json", folder / "main_data.hdf5"
     if not folder.is_dir():
         raise DatasetError(f"{folder}: not a Minari dataset folder")
+    data_dir = _minari_data_dir(folder)
+    meta_path, data_path = data_dir / "metadata.json", data_dir / "main_data.hdf5"
     if not meta_path.exists():
         raise DatasetError(f"{meta_path}: missing (a Minari dataset needs metadata.json)")
     try:
         meta = json.loads(meta_path.read_text())
     except json.JSONDecodeError as exc:
         raise DatasetError(f"{meta_path}: not valid JSON: {exc}") from exc
+    for key in ("eval_env_spec", "env_spec"):
+        spec = env_spec_of(meta, key)
+        if spec and "env_id" not in meta:
+            meta["env_id"] = spec["id"]
     trajs = []
     with _open(data_path) as f:
         names = sorted((k for k in f.keys() if k.startswith("episode_")), key=lambda k: int(k.split("_")[1]))
@@ -204,7 +304,10 @@ def read_minari(folder: str | Path) -> Dataset:
             raise DatasetError(f"{data_path}: no episode_* groups")
         for name in names:
             where = Path(f"{data_path}:{name}")
-            arrs = {k: _read(f[name], k, where) for k in MINARI_REQUIRED}
+            arrs = {"observations": _read_obs(f[name], where),
+                    **{k: _read(f[name], k, where) for k in MINARI_REQUIRED if k != "observations"}}
+            if arrs["actions"].ndim == 1:
+                arrs["actions"] = arrs["actions"][:, None]
             t_len = len(arrs["actions"])
             if len(arrs["observations"]) != t_len + 1:
                 raise DatasetError(f"{where}: {len(arrs['observations'])} observations for {t_len} actions "
@@ -222,11 +325,33 @@ def read_minari(folder: str | Path) -> Dataset:
     return Dataset(trajs, meta)
 
 
+def dataset_name(path: str | Path) -> str:
+    """A short name for run directories: the Minari ``dataset_id`` (``/`` as ``-``) or the file stem."""
+    p = Path(path)
+    if p.is_dir():
+        try:
+            meta = json.loads((_minari_data_dir(p) / "metadata.json").read_text())
+            if meta.get("dataset_id"):
+                return str(meta["dataset_id"]).replace("/", "-")
+        except (OSError, ValueError):
+            pass
+        return p.name
+    if not p.exists() and not p.suffix:
+        return str(path).strip("/").replace("/", "-")
+    return p.stem
+
+
 def load(path: str | Path) -> Dataset:
-    """A dataset from a D4RL ``.hdf5`` file or a Minari folder."""
+    """A dataset from a D4RL ``.hdf5`` file, a Minari folder, or a Minari dataset id under
+    ``MINARI_DATASETS_PATH``."""
     path = Path(path)
     if path.is_dir():
         return read_minari(path)
+    if not path.exists() and not path.suffix and (minari_root() / path).is_dir():
+        return read_minari(minari_root() / path)
+    if not path.exists() and not path.suffix:
+        raise DatasetError(f"{path}: no such file or folder, and no Minari dataset {str(path)!r} under "
+                           f"{minari_root()} (MINARI_DATASETS_PATH)")
     data = read_d4rl(path)
     meta = data.pop("metadata")  # type: ignore[arg-type]
     return Dataset(d4rl_to_trajectories(data), dict(meta))

@@ -102,7 +102,7 @@ def main(args: argparse.Namespace) -> int:
     from .report import figure6, table7
     from .train import OfflineConfig
 
-    overrides = {"torch_threads": 1, "tensorboard": False, **parse_set(args.set, OfflineConfig)}
+    overrides = {"tensorboard": False, **parse_set(args.set, OfflineConfig)}
     methods = args.methods.split(",")
     cfgs = plan(args.datasets_dir, args.envs, args.subsets.split(","), methods, args.seeds, overrides,
                 args.runs_root)

@@ -1,7 +1,7 @@
 """D4RL-normalised scores (Fu et al. 2020): ``100 * (return - random) / (expert - random)``.
 
 The D4RL reference returns are those of D4RL's ``infos.py`` for the v2 locomotion datasets
-(ALGORITHMS.md section 4).  Scores on locally generated data must be labelled as such, never
+(Fu et al. 2020, D4RL).  Scores on locally generated data must be labelled as such, never
 as D4RL scores: :func:`normalized_score` also takes locally measured random / expert returns.
 """
 

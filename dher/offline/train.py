@@ -33,15 +33,17 @@ from .. import guards, runio
 from ..config import check_finite_fields, doc, require
 from ..guards import DivergedError
 from .agents import ALGOS, OfflineAgentConfig, make_agent, to_tensors
-from .datasets import load
+from .datasets import dataset_name, env_spec_of, load
 from .replay import OfflineReplay, goal_distance, segment_m
 from .scores import D4RL_REF, normalized_score
 
 
 @dataclass
 class OfflineConfig:
-    dataset: str = doc("a D4RL-layout .hdf5 file or a Minari folder", "")
-    env_id: str = doc("env to evaluate in; default: the dataset metadata's env_id", "")
+    dataset: str = doc("a D4RL-layout .hdf5 file, a Minari folder, or a Minari dataset id under "
+                       "MINARI_DATASETS_PATH", "")
+    env_id: str = doc("env to evaluate in; default: the dataset's (Minari env_spec / eval_env_spec, or the "
+                      "metadata's env_id); a different id is an error", "")
     algo: str = doc("bc, brac, bcq or bear", "brac")
     brac_variant: str = doc("BRAC's penalty: v (in the target value) or p (in the policy loss only)", "v")
     goal_conditioned: bool = doc("learn a goal-conditioned policy, goals = states of high-return trajectories", False)
@@ -68,7 +70,8 @@ class OfflineConfig:
     eval_seed: int = doc("seed of evaluation episode k is eval_seed + k", 100_000)
     max_episode_steps: int = doc("evaluation time limit; 0 keeps the env's (1000 for MuJoCo locomotion)", 0)
     seed: int = doc("seed of networks and sampling", 0)
-    torch_threads: int = doc("torch intra-op threads; 0 leaves torch's default", 0)
+    torch_threads: int = doc("torch intra-op threads; 0: auto, the cores divided by the runs sharing them (the "
+                             "number used is in run.json)", 0)
     run_dir: str = doc("run directory; default runs/offline/<dataset>-<algo>-s<seed>", "")
     progress: bool = doc("show a progress bar", True)
     tensorboard: bool = doc("write TensorBoard event files (run_dir/tb)", True)
@@ -133,12 +136,14 @@ class _FlattenGoal(gym.ObservationWrapper):
         return np.concatenate([obs["observation"], obs["desired_goal"]]).astype(np.float32)
 
 
-def make_offline_env(env_id: str, max_episode_steps: int = 0):
-    """The evaluation env: a Gymnasium env with Box observations (a goal env is flattened)."""
-    from .. import envs as _envs  # noqa: F401  registers dher/PointGoal-v0
+def make_offline_env(env_id: str, max_episode_steps: int = 0, kwargs: dict | None = None):
+    """The evaluation env: a Gymnasium env with Box observations (a goal env is flattened).
+    ``kwargs`` are the env's own (from a Minari ``env_spec``)."""
+    from .. import envs as _envs  # registers dher's own envs
 
+    _envs._register_optional_suites(env_id)
     try:
-        env = gym.make(env_id, max_episode_steps=max_episode_steps or None)
+        env = gym.make(env_id, max_episode_steps=max_episode_steps or None, **(kwargs or {}))
     except gym.error.Error as exc:
         raise ValueError(f"cannot make env {env_id!r}: {exc}") from exc
     if isinstance(env.observation_space, gym.spaces.Dict):
@@ -158,18 +163,28 @@ class OfflineTrainer:
 
         cfg.validate()
         self.cfg = cfg
-        self.run_dir = Path(run_dir or cfg.run_dir or f"runs/offline/{Path(cfg.dataset).stem}-{cfg.algo}"
+        self.run_dir = Path(run_dir or cfg.run_dir or f"runs/offline/{dataset_name(cfg.dataset)}-{cfg.algo}"
                             f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if cfg.correction == 'decayed' else ''}"
                             f"-s{cfg.seed}")
         if not _resuming:
             prepare_run_dir(self.run_dir, overwrite, RUN_FILES, "dher offline --resume")
-        self.rng = runio.seed_run(cfg.seed, cfg.torch_threads)
+        from ..train import _threads
+
+        self.threads, self.threads_why = _threads(self.run_dir, cfg.torch_threads, _resuming)
+        self.rng = runio.seed_run(cfg.seed, self.threads)
         ds = load(cfg.dataset)
         self.meta = ds.metadata
-        self.env_id = cfg.env_id or str(self.meta.get("env_id", ""))
+        spec = env_spec_of(self.meta, "eval_env_spec") or env_spec_of(self.meta)
+        own = spec["id"] if spec else str(self.meta.get("env_id", ""))
+        if cfg.env_id and own and cfg.env_id != own:
+            raise ValueError(f"--env-id {cfg.env_id} does not match the dataset's env {own} ({cfg.dataset}); "
+                             "leave --env-id out to use the dataset's")
+        self.env_id = cfg.env_id or own
         if not self.env_id:
             raise ValueError(f"{cfg.dataset}: no env_id in the metadata; pass --env-id")
-        self.env = make_offline_env(self.env_id, cfg.max_episode_steps)
+        kwargs = (spec or {}).get("kwargs") or {}
+        steps = cfg.max_episode_steps or (spec or {}).get("max_episode_steps") or 0
+        self.env = make_offline_env(self.env_id, steps, kwargs)
         od = ds.trajectories[0].observations.shape[1]
         if self.env.observation_space.shape[0] != od:
             raise ValueError(f"{cfg.dataset}: observations have {od} dims but {self.env_id} gives "
@@ -199,16 +214,21 @@ class OfflineTrainer:
             runio.write_json(self.run_dir / "config.json", dataclasses.asdict(cfg))
             runio.write_json(self.run_dir / "run.json", {"versions": runio.versions(), "env_id": self.env_id,
                                                          "dataset_metadata": self.meta,
-                                                         "references": self.references()})
+                                                         "references": self.references(),
+                                                         "torch_threads": self.threads,
+                                                         "torch_threads_why": self.threads_why})
 
     # ------------------------------------------------------------------ scores
     def references(self) -> dict:
-        """D4RL's reference returns (when the env is a D4RL task) and the locally measured ones
-        from the dataset metadata (``local_random_return`` / ``local_expert_return``)."""
+        """D4RL's reference returns (when the env is a D4RL task), the locally measured ones
+        from the dataset metadata (``local_random_return`` / ``local_expert_return``) and the
+        dataset's own (Minari's ``ref_min_score`` / ``ref_max_score``)."""
         fam = _family(self.env_id)
         out = {"d4rl": list(D4RL_REF[fam]) if fam else None}
         lr, le = self.meta.get("local_random_return"), self.meta.get("local_expert_return")
         out["local"] = [float(lr), float(le)] if lr is not None and le is not None else None
+        rmin, rmax = self.meta.get("ref_min_score"), self.meta.get("ref_max_score")
+        out["dataset"] = [float(rmin), float(rmax)] if rmin is not None and rmax is not None else None
         return out
 
     def scores(self, returns) -> dict:
@@ -220,6 +240,9 @@ class OfflineTrainer:
         if ref["local"]:
             out["score_local_ref"] = float(np.mean(normalized_score(returns, random_return=ref["local"][0],
                                                                     expert_return=ref["local"][1])))
+        if ref.get("dataset"):
+            out["score_dataset_ref"] = float(np.mean(normalized_score(returns, random_return=ref["dataset"][0],
+                                                                      expert_return=ref["dataset"][1])))
         return out
 
     # ------------------------------------------------------------------ learning
@@ -383,7 +406,7 @@ class OfflineTrainer:
         key = "score_d4rl_ref" if "score_d4rl_ref" in rows[0] else "return_mean"
         fig, ax = plt.subplots(figsize=(5, 3.4))
         ax.plot([r["step"] for r in rows], [r[key] for r in rows], marker="o")
-        ax.set(xlabel="gradient step", ylabel=key, title=f"{Path(self.cfg.dataset).stem}: {self.cfg.algo}")
+        ax.set(xlabel="gradient step", ylabel=key, title=f"{dataset_name(self.cfg.dataset)}: {self.cfg.algo}")
         ax.grid(alpha=0.3)
         fig.tight_layout()
         fig.savefig(self.run_dir / "curve.png", dpi=100)
