@@ -38,18 +38,25 @@ def _refuse_on_resume(args: argparse.Namespace, cls: type, allowed: tuple[str, .
     return {k: getattr(args, k) for k in given}
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    from .train import RESUMABLE, Trainer
-
+def _start(args: argparse.Namespace, trainer_cls, cfg_cls, resumable: tuple[str, ...]):
+    """A trainer for ``args``: resumed from ``--resume`` (with only the resumable flags) or new."""
     if args.resume:
         if args.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
-        overrides = _refuse_on_resume(args, TrainConfig, RESUMABLE, "the run")
-        trainer = Trainer.resume(args.resume, **overrides)
-        print(f"resuming {trainer.run_dir} at epoch {trainer.epoch}/{trainer.cfg.epochs}", flush=True)
+        trainer = trainer_cls.resume(args.resume, **_refuse_on_resume(args, cfg_cls, resumable, "the run"))
+        at = (f"epoch {trainer.epoch}/{trainer.cfg.epochs}" if hasattr(trainer, "epoch")
+              else f"step {trainer.step}/{trainer.cfg.steps}")
+        print(f"resuming {trainer.run_dir} at {at}", flush=True)
     else:
-        trainer = Trainer(config_from_args(args), overwrite=args.overwrite)
+        trainer = trainer_cls(config_from_args(args, cfg_cls), overwrite=args.overwrite)
         print(f"run directory: {trainer.run_dir}", flush=True)
+    return trainer
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .train import RESUMABLE, Trainer
+
+    trainer = _start(args, Trainer, TrainConfig, RESUMABLE)
     try:
         history = trainer.train()
     except KeyboardInterrupt:
@@ -107,19 +114,9 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_offline(args: argparse.Namespace) -> int:
-    from .offline.train import OfflineConfig, OfflineTrainer
+    from .offline.train import RESUMABLE, OfflineConfig, OfflineTrainer
 
-    from .offline.train import RESUMABLE
-
-    if args.resume:
-        if args.overwrite:
-            raise ValueError("--resume and --overwrite exclude each other")
-        overrides = _refuse_on_resume(args, OfflineConfig, RESUMABLE, "the run")
-        trainer = OfflineTrainer.resume(args.resume, **overrides)
-        print(f"resuming {trainer.run_dir} at step {trainer.step}/{trainer.cfg.steps}", flush=True)
-    else:
-        trainer = OfflineTrainer(config_from_args(args, OfflineConfig), overwrite=args.overwrite)
-        print(f"run directory: {trainer.run_dir}", flush=True)
+    trainer = _start(args, OfflineTrainer, OfflineConfig, RESUMABLE)
     try:
         trainer.train()
     except KeyboardInterrupt:
