@@ -1,0 +1,94 @@
+"""Regression: short runs of every learner, correction and selector, online and offline, give
+the numbers recorded before the refactor of issue 11 (one interface for corrections and
+learners), recorded at commit b000345.  Each run's fingerprint: the sum of the actor's (offline:
+every network's) weights, the critic's, and the last logged Q, loss and success or return.
+
+On a CPU of the kind they were recorded on (torch's capability 'AVX512') the numbers must be
+equal to the last bit; elsewhere matrix kernels may round differently, so a relative 1e-6 is
+allowed there.
+"""
+
+import contextlib
+import io
+import json
+import tempfile
+
+import pytest
+import torch
+
+RECORDED_CPU = 'AVX512'
+RECORDED = {
+    'ddpg-her': [-6.963331853825366, 4.619090489853988, -0.30960026383399963, 0.31070614606142044, 0.0],
+    'ddpg-archer': [-6.96669674347504, 4.822267438648851, -0.30933402106165886, 0.801675334572792, 0.0],
+    'ddpg-filtered': [-6.901698155706981, 5.400552140199579, -0.33627979705731076, 0.4673583929737409, 0.0],
+    'ddpg-bher': [-6.984904276294401, 4.612751683758688, -0.30880069484313327, 0.30276329442858696, 0.0],
+    'ddpg-dh': [-6.898078094207449, 4.843118255230365, -0.3150097467005253, 35.2671537399292, 0.0],
+    'ddpg-dh-mixture-mean': [-6.931235724448925, 4.965890729421517, -0.3244423208137353, 3.1151813566684723, 0.0],
+    'td3-dh': [-6.338549576990772, 4.880534011957934, -0.32143619656562805, 75.74902264277141, 0.0],
+    'ddpg-cher-dh': [-7.101683740358567, 5.150931043201126, -0.34472645819187164, 56.94232686360677, 0.0],
+    'ddpg-mep': [-7.099714593990939, 4.4583989038656, -0.3332821950316429, 0.35687650243441266, 0.0],
+    'fetchreach-her': [-1.6829102651390713, 0.005184878449654207, -0.08391099656000733, 0.3622984830290079, 0.0],
+    'off-bc': [35.2411233971543, -20.0, 0.0],
+    'off-brac': [-442.1432141397806, -20.0, -0.9388258457183838],
+    'off-gc-dh': [-347.881757139942, -20.0, -1.3447600603103638],
+    'off-bcq': [-445.9103313691073, -20.0, -1.0737791061401367],
+    'off-bear': [-425.96774772972935, -20.0, -0.9847806692123413],
+}
+
+def online(**kw):
+    from dher.config import TrainConfig
+    from dher.train import Trainer
+    base = dict(env_id="dher/PointGoal-v0", n_workers=1, n_cycles=3, n_batches=4, batch_size=32, hidden=32, layers=2,
+                n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1, epochs=2)
+    base.update(kw)
+    with tempfile.TemporaryDirectory() as d:
+        t = Trainer(TrainConfig(**base), d + "/r")
+        with contextlib.redirect_stdout(io.StringIO()):
+            t.train()
+        t.close()
+        w = float(sum(p.double().sum() for p in t.agent.actor.parameters()))
+        c = float(sum(p.double().sum() for p in t.agent.critic.parameters()))
+        last = t.history[-1]
+        return [w, c, last["q_mean"], last["critic_loss"], last["test_success"]]
+
+def offline(**kw):
+    from dher.offline.generate import point_dataset
+    from dher.offline.train import OfflineConfig, OfflineTrainer
+    with tempfile.TemporaryDirectory() as d:
+        data = point_dataset(d + "/p.hdf5", episodes=30, seed=0)
+        base = dict(dataset=str(data), steps=20, bc_steps=10, warm_start=5, eval_every=10, eval_episodes=1,
+                    final_episodes=2, vae_hidden=32, torch_threads=1, progress=False, tensorboard=False, run_dir=d + "/r")
+        base.update(kw)
+        t = OfflineTrainer(OfflineConfig(**base))
+        t.train(log=lambda *_: None)
+        fin = json.loads(open(d + "/r/final.json").read())
+        w = float(sum(p.double().sum() for m in vars(t.agent).values() if isinstance(m, torch.nn.Module) for p in m.parameters()))
+        return [w, fin["return_mean"], t.history[-1].get("q_mean", 0.0)]
+
+
+CASES = {
+    "ddpg-her": lambda: online(),
+    "ddpg-archer": lambda: online(correction="archer"),
+    "ddpg-filtered": lambda: online(correction="filtered"),
+    "ddpg-bher": lambda: online(correction="bher"),
+    "ddpg-dh": lambda: online(correction="decayed"),
+    "ddpg-dh-mixture-mean": lambda: online(correction="decayed", dh_density="mixture", dh_reduce="mean"),
+    "td3-dh": lambda: online(algo="td3", correction="decayed"),
+    "ddpg-cher-dh": lambda: online(selector="cher", correction="decayed", cher_candidates=32, cher_keep=16),
+    "ddpg-mep": lambda: online(selector="mep"),
+    "fetchreach-her": lambda: online(env_id="FetchReach-v4", epochs=1, n_cycles=2, max_episode_steps=10),
+    "off-bc": lambda: offline(algo="bc"),
+    "off-brac": lambda: offline(algo="brac"),
+    "off-gc-dh": lambda: offline(algo="brac", goal_conditioned=True, correction="decayed"),
+    "off-bcq": lambda: offline(algo="bcq"),
+    "off-bear": lambda: offline(algo="bear"),
+}
+
+
+@pytest.mark.parametrize("name", list(RECORDED))
+def test_results_are_unchanged(name):
+    got = CASES[name]()
+    if torch.backends.cpu.get_cpu_capability() == RECORDED_CPU:
+        assert got == RECORDED[name]
+    else:
+        assert got == pytest.approx(RECORDED[name], rel=1e-6, abs=1e-9)
