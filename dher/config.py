@@ -143,7 +143,9 @@ class TrainConfig:
         require(self, "cher_lambda0", self.cher_lambda0 >= 0, ">= 0")
         choice(self, "precision", ("fp32", "bf16"))
         choice(self, "selector", ("uniform", "cher", "mep"))
-        choice(self, "algo", ("ddpg", "td3"))
+        from .agents import REGISTRY as AGENTS
+
+        choice(self, "algo", tuple(AGENTS))
         choice(self, "replay_strategy", ("future", "final", "episode", "random", "none"))
         if not 0 < self.cher_keep <= self.cher_candidates:
             raise ValueError(f"--cher-keep must lie in 1..--cher-candidates ({self.cher_candidates}), "

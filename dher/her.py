@@ -38,7 +38,8 @@ class Batch:
     g_orig [B, G], actions [B, A], next_obs [B, O], next_ag [B, G], reward [B] (float32),
     mask [B] (1 = bootstrap), episode [B] and t [B] (where the row came from),
     goal_index [B] (index into the achieved goals of ``goal_episode``; -1 when not relabelled),
-    goal_episode [B], relabelled [B] (bool).
+    goal_episode [B], relabelled [B] (bool).  Set by a correction before the update (None: not
+    used): weight [B] scales each row's critic loss (BHER), decay [B] is Decayed-HER's m(e).
     """
 
     obs: np.ndarray
@@ -55,17 +56,20 @@ class Batch:
     goal_index: np.ndarray
     goal_episode: np.ndarray
     relabelled: np.ndarray
+    weight: np.ndarray | None = None
+    decay: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.reward)
 
     def select(self, rows: np.ndarray) -> "Batch":
-        return Batch(**{k: v[rows] for k, v in self.__dict__.items()})
+        return Batch(**{k: v[rows] for k, v in self.__dict__.items() if v is not None})
 
     def replace_rows(self, rows: np.ndarray, other: "Batch") -> None:
         """Overwrite ``rows`` (in place) with the rows of ``other``, in order."""
         for k, v in self.__dict__.items():
-            v[rows] = getattr(other, k)
+            if v is not None:
+                v[rows] = getattr(other, k)
 
 
 def sample_transitions(

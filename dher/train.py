@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .agents import DDPG, TD3, DDPGConfig, TD3Config
+from .agents import REGISTRY as AGENTS
 from .buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
 from .config import TrainConfig, flag
@@ -165,15 +165,13 @@ class Trainer:
         elif cfg.selector == "mep":
             self.selector = MEPSelector(cfg.mep_temperature, seed=cfg.seed)
         self.ccfg = cfg.correction_config()
-        if self.ccfg.name == "decayed" and not np.isfinite(self.reward_low):
+        self.correction = corrections.make(self.ccfg)
+        if self.correction.needs_finite_miss and not np.isfinite(self.reward_low):
             self.close()
-            raise ValueError(f"{cfg.env_id} has a dense reward whose never-reaching value Decayed-HER decays toward "
-                             "cannot be measured: pass --reward-range MISS,HIT")
-        low, high = self.reward_low, self.reward_high
-        if self.ccfg.name == "archer":  # the rewards are scaled by ARCHER's factors, so is their range
-            lams = (self.ccfg.archer_lambda_real, self.ccfg.archer_lambda_hindsight)
-            low, high = min(lam * low for lam in lams), max(lam * high for lam in lams)
-        agent_cls, cfg_cls = (TD3, TD3Config) if cfg.algo == "td3" else (DDPG, DDPGConfig)
+            raise ValueError(f"{cfg.env_id} has a dense reward whose never-reaching value {cfg.correction} decays "
+                             "toward cannot be measured: pass --reward-range MISS,HIT")
+        low, high = self.correction.reward_range(self.reward_low, self.reward_high)
+        agent_cls, cfg_cls = AGENTS[cfg.algo]
         dcfg = cfg_cls(
             hidden=cfg.hidden, layers=cfg.layers, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
             polyak=cfg.polyak, action_l2=cfg.action_l2, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip,
@@ -212,31 +210,22 @@ class Trainer:
         return stats
 
     def sample_batch(self, batch_size: int):
-        """A relabelled batch and sampling stats.  Filtered-HER resamples rows whose goal was
-        already achieved (the replacement rows come from the plain HER sampler, not from a goal
-        selector) and reports the share of relabelled rows rejected in the first round."""
+        """A relabelled batch (through the goal selector, if any, then the correction's
+        resampling) and the correction's sampling stats."""
         if self.selector is None:
             batch = self.sampler.sample(self.buffer, batch_size, self.rng)
         else:
             batch = self.selector.sample(self.sampler, self.buffer, batch_size, self.rng)
         self.check_rewards(batch.reward)
-        if self.ccfg.name != "filtered":
-            return batch, {}
-        first = corrections.filtered_rejects(batch, self.spec.reward_fn)
-        stats = {"filtered_rejected": float(first[batch.relabelled].mean()) if batch.relabelled.any() else 0.0}
-        for _ in range(self.ccfg.filtered_max_rounds):
-            rows = np.flatnonzero(corrections.filtered_rejects(batch, self.spec.reward_fn))
-            if len(rows) == 0:
-                return batch, stats
-            batch.replace_rows(rows, self.sampler.sample(self.buffer, len(rows), self.rng))
-        rows = np.flatnonzero(corrections.filtered_rejects(batch, self.spec.reward_fn))
-        if len(rows):  # still rejected: keep the row with its own goal
-            batch.g[rows] = batch.g_orig[rows]
-            batch.relabelled[rows] = False
-            batch.goal_index[rows] = -1
-            batch.goal_episode[rows] = batch.episode[rows]
-            batch.reward[rows] = self.spec.reward_fn(batch.next_ag[rows], batch.g[rows], None)
-        return batch, stats
+        return batch, self.correction.resample(batch, self.context)
+
+    @property
+    def context(self) -> corrections.Context:
+        """What a correction may use: the agent, the buffer and the env's facts."""
+        return corrections.Context(agent=self.agent, buffer=self.buffer, max_u=self.spec.max_u,
+                                   random_eps=self.cfg.random_eps, reward_fn=self.spec.reward_fn,
+                                   reward_hit=self.reward_high,
+                                   resample=lambda n: self.sampler.sample(self.buffer, n, self.rng))
 
     def check_rewards(self, reward: np.ndarray) -> None:
         """A relabelled reward outside the reward range in use is an error, never a silent clip."""
@@ -250,24 +239,9 @@ class Trainer:
 
     def corrected_update(self, batch) -> dict:
         """Apply the configured correction to a batch and update the agent."""
-        cc, stats = self.ccfg, {}
-        weights = decay = None
-        if cc.name == "archer":
-            batch.reward = corrections.archer_rewards(batch.reward, batch.relabelled, cc.archer_lambda_real,
-                                                      cc.archer_lambda_hindsight)
-        elif cc.name in ("bher", "decayed"):
-            if cc.name == "bher":
-                sq = corrections.segment_log_ratio(self.agent.actor, self.buffer, batch, cc.dh_segment,
-                                                   self.agent.preprocess, cc.dh_precision)
-                weights = corrections.bher_weight(sq, batch.relabelled, cc.bher_clip)
-                stats = corrections.weight_stats("bher_w", weights, batch.relabelled, cc.bher_clip)
-            else:
-                lr = corrections.dh_log_ratio(self.agent.actor, self.buffer, batch, cc, self.agent.preprocess,
-                                              cc.dh_sigma * self.spec.max_u, self.cfg.random_eps, self.spec.max_u)
-                decay = corrections.decay_from_log_ratio(lr, batch.relabelled, cc.dh_c)
-                stats = corrections.weight_stats("dh_m", decay, batch.relabelled, cc.dh_c)
+        stats = self.correction.apply(batch, self.context)
         try:
-            metrics = {**self.agent.update(batch, weights=weights, decay=decay), **stats}
+            metrics = {**self.agent.update(batch), **stats}
         except RuntimeError as exc:
             guards.diverged_on_error(self._where, self.agent, exc)
             raise

@@ -172,8 +172,10 @@ def test_dh_in_agent_update_lowers_target():
         agent.critic_target.mlp.net[-1].weight.zero_()
         agent.critic_target.mlp.net[-1].bias.fill_(-3.0)
     b = toy_batch(reward=-1.0)
-    m = agent.update(b, decay=np.full(len(b), math.exp(-1), np.float32))
+    b.decay = np.full(len(b), math.exp(-1), np.float32)
+    m = agent.update(b)
     assert m["target_mean"] == pytest.approx(-7.682363, rel=1e-5)
+    b.decay = None  # a batch without decay: HER's target
     m = agent.update(b)
     assert m["target_mean"] == pytest.approx(-3.7, rel=1e-5)
 
@@ -186,7 +188,8 @@ def test_dh_never_raises_an_unclipped_target():
     b = toy_batch(reward=-1.0)
     assert agent.update(b)["target_mean"] == pytest.approx(-28.0, rel=1e-5)
     # the convex combination 0.5 * -28 + 0.5 * -10 = -19 would lie above HER's -28: DH keeps -28
-    m = agent.update(b, decay=np.full(len(b), 0.5, np.float32))
+    b.decay = np.full(len(b), 0.5, np.float32)
+    m = agent.update(b)
     assert m["target_mean"] == pytest.approx(-28.0, rel=1e-5)
 
 

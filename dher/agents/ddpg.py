@@ -191,8 +191,10 @@ class DDPG:
         return self.critic_target(next_x, self.actor_target(next_x))
 
     @torch.no_grad()
-    def inputs_and_target(self, batch, decay: np.ndarray | None = None):
-        """Normalised (s, g), actions and the (clipped, possibly decayed) TD target of a batch."""
+    def inputs_and_target(self, batch):
+        """Normalised (s, g), actions and the (clipped, possibly decayed) TD target of a batch
+        (decayed where ``batch.decay`` is set)."""
+        decay = getattr(batch, "decay", None)
         x = self.preprocess(batch.obs, batch.g)
         x2 = self.preprocess(batch.next_obs, batch.g)
         a = torch.as_tensor(batch.actions, dtype=torch.float32)
@@ -216,13 +218,14 @@ class DDPG:
         self.critic.requires_grad_(True)
         return actor_loss
 
-    def update(self, batch, weights: np.ndarray | None = None, decay: np.ndarray | None = None) -> dict[str, float]:
+    def update(self, batch) -> dict[str, float]:
         """One gradient step of critic and actor on a relabelled batch.
 
-        ``weights`` (optional, [B]) scale each row's critic loss (BHER); ``decay`` (optional,
-        [B]) is Decayed-HER's m(e): the target becomes ``m * y + (1 - m) * v_min``.
+        ``batch.weight`` (optional, [B]) scales each row's critic loss (BHER); ``batch.decay``
+        (optional, [B]) is Decayed-HER's m(e): the target becomes ``m * y + (1 - m) * v_min``.
         """
-        x, a, y = self.inputs_and_target(batch, decay)
+        weights = getattr(batch, "weight", None)
+        x, a, y = self.inputs_and_target(batch)
         actor_loss = self.actor_backward(x)
 
         q = self.critic(x, a)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from .ddpg import DDPG, Critic, DDPGConfig
@@ -48,8 +47,9 @@ class TD3(DDPG):
         a = (a + noise).clamp(-self.max_u, self.max_u)
         return torch.minimum(self.critic_target(next_x, a), self.critic2_target(next_x, a))
 
-    def update(self, batch, weights: np.ndarray | None = None, decay: np.ndarray | None = None) -> dict[str, float]:
-        x, a, y = self.inputs_and_target(batch, decay)
+    def update(self, batch) -> dict[str, float]:
+        weights = getattr(batch, "weight", None)
+        x, a, y = self.inputs_and_target(batch)
         self.n_updates += 1
         step_actor = self.n_updates % self.cfg.policy_delay == 0  # type: ignore[attr-defined]
         actor_loss = self.actor_backward(x) if step_actor else torch.zeros(())

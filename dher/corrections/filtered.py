@@ -1,0 +1,40 @@
+"""Filtered-HER: a relabelled row whose goal was already achieved before the action is rejected
+and resampled (the replacement rows come from the plain HER sampler, not from a goal selector)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..her import Batch
+from .base import Context, Correction
+
+
+def filtered_rejects(batch: Batch, reward_fn, hit: float = 0.0) -> np.ndarray:
+    """Relabelled rows whose hindsight goal is already achieved at s_t (before the action):
+    ``reward_fn(ag_t, g_h)`` is the reward of a reached goal, ``hit``."""
+    already = np.asarray(reward_fn(batch.ag, batch.g, None)) == hit
+    return batch.relabelled & already
+
+
+class Filtered(Correction):
+    def resample(self, batch: Batch, ctx: Context) -> dict[str, float]:
+        """Resample rejected rows up to ``filtered_max_rounds`` times; a row still rejected keeps
+        its own goal.  Logs the share of relabelled rows rejected in the first round."""
+        def rejects():
+            return filtered_rejects(batch, ctx.reward_fn, ctx.reward_hit)
+
+        first = rejects()
+        stats = {"filtered_rejected": float(first[batch.relabelled].mean()) if batch.relabelled.any() else 0.0}
+        for _ in range(self.cfg.filtered_max_rounds):
+            rows = np.flatnonzero(rejects())
+            if len(rows) == 0:
+                return stats
+            batch.replace_rows(rows, ctx.resample(len(rows)))
+        rows = np.flatnonzero(rejects())
+        if len(rows):  # still rejected: keep the row with its own goal
+            batch.g[rows] = batch.g_orig[rows]
+            batch.relabelled[rows] = False
+            batch.goal_index[rows] = -1
+            batch.goal_episode[rows] = batch.episode[rows]
+            batch.reward[rows] = ctx.reward_fn(batch.next_ag[rows], batch.g[rows], None)
+        return stats

@@ -1,0 +1,9 @@
+"""HER (Andrychowicz et al. 2017): relabelled rows enter the update as they are."""
+
+from __future__ import annotations
+
+from .base import Correction
+
+
+class HER(Correction):
+    """No correction."""

@@ -1,0 +1,90 @@
+"""The actor pass over the steps of each relabelled row's segment, shared by BHER and
+Decayed-HER (decisions 3 and 6 of the package docstring)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..buffer import EpisodeBuffer
+from ..her import Batch
+
+BF16_ROWS = 512  # row quantum of the bf16 segment pass (see segment_distances)
+
+
+def segments(batch: Batch, rule: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Flattened (row, episode, step) of every step i of every relabelled row's segment.
+
+    Only valid steps are listed (no padding); rows that were not relabelled have none.
+    """
+    rows = np.flatnonzero(batch.relabelled)
+    t = batch.t[rows]
+    same_ep = batch.goal_episode[rows] == batch.episode[rows]
+    j = batch.goal_index[rows]
+    if rule == "to_goal":
+        length = np.where(same_ep & (j > t), j - t, 1)
+    elif rule == "step":
+        length = np.ones_like(t)
+    else:
+        raise ValueError(f"unknown segment rule {rule!r}")
+    seg_row = np.repeat(rows, length)
+    starts = np.cumsum(length) - length
+    offset = np.arange(length.sum()) - np.repeat(starts, length)
+    step = np.repeat(t, length) + offset
+    return seg_row, batch.episode[seg_row], step
+
+
+def segment_distances(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_ep, seg_step,
+                      preprocess, precision: str = "fp32") -> tuple[np.ndarray, np.ndarray]:
+    """Per segment step, float32: ``||a_i - mu(s_i, g_o)||^2`` and ``||a_i - mu(s_i, g_h)||^2``,
+    from one batched actor pass over both goals (under bfloat16 autocast if ``precision='bf16'``)."""
+    obs = buffer.obs[seg_ep, seg_step]
+    act = torch.as_tensor(buffer.actions[seg_ep, seg_step])
+    g_h = batch.g[seg_row]
+    g_o = buffer.g[seg_ep, seg_step]
+    n = len(seg_row)
+    with torch.no_grad():
+        x = torch.cat([preprocess(obs, g_h), preprocess(obs, g_o)])
+        if precision != "bf16":
+            mu = actor(x)
+        else:
+            # oneDNN's bf16 kernels are built per row count: a new count every batch costs
+            # more than the pass itself, so the rows are zero-padded to a multiple of BF16_ROWS
+            x = torch.cat([x, x.new_zeros((-len(x)) % BF16_ROWS, x.shape[1])])
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                mu = actor(x)
+            mu = mu[: 2 * n].float()
+        d_h = (act - mu[:n]).pow(2).sum(-1)
+        d_o = (act - mu[n:]).pow(2).sum(-1)
+    return d_o.numpy(), d_h.numpy()
+
+
+def segment_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess,
+                      precision: str = "fp32") -> np.ndarray:
+    """``sum_i ||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2`` per row (0 if not relabelled)."""
+    seg_row, seg_ep, seg_step = segments(batch, rule)
+    out = np.zeros(len(batch), np.float64)
+    if len(seg_row):
+        d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess, precision)
+        np.add.at(out, seg_row, (d_o - d_h).astype(np.float64))
+    return out
+
+
+def segment_log_ratio_naive(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess) -> np.ndarray:
+    """Reference implementation, one row at a time; used to test :func:`segment_log_ratio`."""
+    out = np.zeros(len(batch), np.float64)
+    for r in range(len(batch)):
+        if not batch.relabelled[r]:
+            continue
+        e, t, j = batch.episode[r], batch.t[r], batch.goal_index[r]
+        same = batch.goal_episode[r] == e
+        stop = j if (rule == "to_goal" and same and j > t) else t + 1
+        total = 0.0
+        for i in range(t, stop):
+            a = torch.as_tensor(buffer.actions[e, i])
+            with torch.no_grad():
+                mu_h = actor(preprocess(buffer.obs[e, i][None], batch.g[r][None]))[0]
+                mu_o = actor(preprocess(buffer.obs[e, i][None], buffer.g[e, i][None]))[0]
+            total += float((a - mu_o).pow(2).sum() - (a - mu_h).pow(2).sum())
+        out[r] = total
+    return out
