@@ -18,14 +18,7 @@ from dher.train import Trainer
 
 SMALL = dict(env_id="dher/PointGoal-v0", n_workers=1, n_cycles=3, n_batches=5, batch_size=32, hidden=32,
              layers=2, n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)
-TIMING = {"env_steps_per_s", "updates_per_s", "epoch_s", "wall_s"}
-
-
-def same_rows(a, b):
-    return {k: v for k, v in a.items() if k not in TIMING} == {k: v for k, v in b.items() if k not in TIMING}
-
-
-def test_resume_reproduces_uninterrupted_run(tmp_path):
+def test_resume_reproduces_uninterrupted_run(tmp_path, same_rows):
     full = Trainer(TrainConfig(**SMALL, epochs=3), tmp_path / "full")
     full.train()
     part = Trainer(TrainConfig(**SMALL, epochs=2), tmp_path / "part")

@@ -15,7 +15,6 @@ from dher.buffer import EpisodeBuffer, Episodes
 from dher.config import TrainConfig
 from dher.her import Batch, HindsightSampler
 from dher.train import Trainer
-from tests.test_normalizer_ddpg import toy_batch
 
 
 def line_buffer(g_o: float = 2.5) -> EpisodeBuffer:
@@ -166,7 +165,7 @@ def test_dh_target_never_above_her(y, m):
     assert out.item() >= -50.0 - 1e-9
 
 
-def test_dh_in_agent_update_lowers_target():
+def test_dh_in_agent_update_lowers_target(toy_batch):
     agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9)
     with torch.no_grad():  # target critic says -3 everywhere: y_HER = -1 + 0.9 * -3 = -3.7
         agent.critic_target.mlp.net[-1].weight.zero_()
@@ -180,7 +179,7 @@ def test_dh_in_agent_update_lowers_target():
     assert m["target_mean"] == pytest.approx(-3.7, rel=1e-5)
 
 
-def test_dh_never_raises_an_unclipped_target():
+def test_dh_never_raises_an_unclipped_target(toy_batch):
     agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9, cfg=DDPGConfig(clip_return=False))
     with torch.no_grad():  # target critic -30: y_HER = -1 + 0.9 * -30 = -28, below v_min = -10
         agent.critic_target.mlp.net[-1].weight.zero_()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dher.offline import (DatasetError, Trajectory, d4rl_to_trajectories, load, read_d4rl, read_minari,
-                          to_episode_buffer, trajectories_to_d4rl, write_d4rl, write_minari)
+                          trajectories_to_d4rl, write_d4rl, write_minari)
 
 
 def trajs(lengths=(3, 2, 4), od=2, ad=1, last_truncated=True):
@@ -68,14 +68,6 @@ def test_split_on_terminals_or_timeouts_without_next_observations():
     np.testing.assert_array_equal(c.observations[:, 0], [5, 6])
     assert len(c) == 1 and c.truncations.tolist() == [True]
     assert a.ret == 1.0 and b.ret == 2 + 3 + 4
-
-
-def test_to_episode_buffer(tmp_path):
-    t = trajs()
-    buf = to_episode_buffer(t)
-    assert buf.size == 3 and buf.lengths.tolist() == [3, 2, 4]
-    np.testing.assert_array_equal(buf.ag[1, :3], t[1].observations)
-    assert buf.terminated[0, 2] and buf.truncated[1, 1]
 
 
 def write_raw(path, **arrays):

@@ -6,7 +6,6 @@ import torch
 
 from dher.agents import DDPG, DDPGConfig
 from dher.agents.ddpg import ddpg_target
-from dher.her import Batch
 from dher.normalizer import Normalizer
 
 
@@ -47,17 +46,7 @@ def test_target_clipping_by_hand():
     np.testing.assert_allclose(y_free.numpy(), [-99.0, 4.9, -1.0, -10.8], rtol=1e-6)
 
 
-def toy_batch(b=8, od=3, gd=2, ad=2, reward=-1.0):
-    rng = np.random.default_rng(0)
-    f = lambda *s: rng.normal(size=s).astype(np.float32)  # noqa: E731
-    z = np.zeros(b, np.int64)
-    return Batch(obs=f(b, od), ag=f(b, gd), g=f(b, gd), g_orig=f(b, gd), actions=f(b, ad).clip(-1, 1),
-                 next_obs=f(b, od), next_ag=f(b, gd), reward=np.full(b, reward, np.float32),
-                 mask=np.ones(b, np.float32), episode=z, t=z, goal_index=z - 1, goal_episode=z,
-                 relabelled=np.zeros(b, bool))
-
-
-def test_update_uses_clipped_target():
+def test_update_uses_clipped_target(toy_batch):
     agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9)
     with torch.no_grad():  # the target critic says +100 everywhere
         last = agent.critic_target.mlp.net[-1]
@@ -71,7 +60,7 @@ def test_update_uses_clipped_target():
     assert m["target_mean"] == pytest.approx(-10.0)  # clipped to -1/(1-0.9)
 
 
-def test_actor_loss_has_action_penalty_and_critic_untouched_by_it():
+def test_actor_loss_has_action_penalty_and_critic_untouched_by_it(toy_batch):
     agent = DDPG(3, 2, 2, max_u=2.0, gamma=0.9, cfg=DDPGConfig(lr_critic=0.0))
     with torch.no_grad():  # critic constant 0 -> actor loss is the penalty alone
         for p in agent.critic.parameters():

@@ -366,15 +366,13 @@ def test_buffer_memory_estimate():
 
 # --------------------------------------------------------------------------- kill -9 loop
 @pytest.mark.slow
-def test_ten_random_kills_resume_exactly(tmp_path):
+def test_ten_random_kills_resume_exactly(tmp_path, same_rows):
     """Ten kill -9 at random moments (inside epochs and inside checkpoint writes), each followed
     by a resume, end in a run equal to the uninterrupted one."""
     import signal
     import subprocess
     import sys
     import time
-
-    from tests.test_checkpoint import same_rows
 
     epochs = 40  # about 0.5 s each with its checkpoint and curve: ten kills land before the end
     small = dict(TINY, n_cycles=4, n_batches=6)

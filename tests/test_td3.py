@@ -5,7 +5,6 @@ import pytest
 import torch
 
 from dher.agents import TD3, TD3Config
-from tests.test_normalizer_ddpg import toy_batch
 
 
 def constant(net, value):
@@ -14,7 +13,7 @@ def constant(net, value):
         net.mlp.net[-1].bias.fill_(value)
 
 
-def test_target_uses_min_of_two_critics():
+def test_target_uses_min_of_two_critics(toy_batch):
     agent = TD3(3, 2, 2, max_u=1.0, gamma=0.9)
     constant(agent.critic_target, -3.0)
     constant(agent.critic2_target, -5.0)
@@ -33,7 +32,7 @@ def test_target_policy_smoothing_is_clipped():
     assert np.isclose(q, 0.4).mean() > 0.4  # huge noise: most samples sit on the clip
 
 
-def test_actor_steps_every_second_update():
+def test_actor_steps_every_second_update(toy_batch):
     agent = TD3(3, 2, 2, max_u=1.0, gamma=0.9, cfg=TD3Config(policy_delay=2))
     before = [p.clone() for p in agent.actor.parameters()]
     agent.update(toy_batch())
@@ -42,7 +41,7 @@ def test_actor_steps_every_second_update():
     assert not all(torch.equal(p, q) for p, q in zip(agent.actor.parameters(), before))
 
 
-def test_td3_state_roundtrip():
+def test_td3_state_roundtrip(toy_batch):
     a = TD3(3, 2, 2, max_u=1.0, gamma=0.9)
     a.update(toy_batch())
     b = TD3(3, 2, 2, max_u=1.0, gamma=0.9)

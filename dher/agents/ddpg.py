@@ -25,46 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from torch import nn
-from torch.nn import functional as F
 
 from ..corrections import decayed_target
+from ..nets import MLP, polyak_update
 from ..normalizer import Normalizer
-
-
-def mlp(inp: int, out: int, hidden: int, layers: int) -> nn.Sequential:
-    """``layers`` hidden ReLU layers of width ``hidden``, then a linear output layer."""
-    mods: list[nn.Module] = []
-    d = inp
-    for _ in range(layers):
-        mods += [nn.Linear(d, hidden), nn.ReLU()]
-        d = hidden
-    mods.append(nn.Linear(d, out))
-    return nn.Sequential(*mods)
-
-
-class MLP(nn.Module):
-    """ReLU MLP.  With ``bf16`` the hidden layers run in bfloat16 (weights cast from the fp32
-    master copy at each call, so the optimiser still updates fp32 weights) and the output layer
-    runs in fp32, so Q values keep fp32 resolution.  On CPUs with AMX / AVX512-BF16 this makes
-    a 256-wide layer 2-7x cheaper; elsewhere it may be slower.
-    """
-
-    def __init__(self, inp: int, out: int, hidden: int, layers: int, bf16: bool = False):
-        super().__init__()
-        self.net = mlp(inp, out, hidden, layers)
-        self.bf16 = bf16
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not self.bf16:
-            return self.net(x)
-        *hidden, last = self.net
-        h = x.to(torch.bfloat16)
-        for m in hidden:
-            if isinstance(m, nn.Linear):
-                h = F.linear(h, m.weight.to(torch.bfloat16), m.bias.to(torch.bfloat16))
-            else:
-                h = m(h)
-        return last(h.float())
 
 
 class Actor(nn.Module):
@@ -242,12 +206,13 @@ class DDPG:
             "target_mean": float(y.mean()),
         }
 
-    @torch.no_grad()
+    def target_pairs(self) -> list[tuple[nn.Module, nn.Module]]:
+        """(network, its target) pairs that :meth:`update_target` averages."""
+        return [(self.actor, self.actor_target), (self.critic, self.critic_target)]
+
     def update_target(self) -> None:
         p = self.cfg.polyak
-        for net, tgt in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
-            for w, wt in zip(net.parameters(), tgt.parameters()):
-                wt.mul_(p).add_(w, alpha=1.0 - p)
+        polyak_update(self.target_pairs(), p, 1.0 - p)
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:

@@ -66,12 +66,8 @@ class TD3(DDPG):
         return {"critic_loss": float(critic_loss.detach()), "actor_loss": float(actor_loss.detach()),
                 "q_mean": float(q1.detach().mean()), "target_mean": float(y.mean())}
 
-    @torch.no_grad()
-    def update_target(self) -> None:
-        super().update_target()
-        p = self.cfg.polyak
-        for w, wt in zip(self.critic2.parameters(), self.critic2_target.parameters()):
-            wt.mul_(p).add_(w, alpha=1.0 - p)
+    def target_pairs(self):
+        return [*super().target_pairs(), (self.critic2, self.critic2_target)]
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "critic2": self.critic2.state_dict(),

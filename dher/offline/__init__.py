@@ -1,7 +1,7 @@
 """Offline goal-conditioned RL (paper sections 3.5 and 4.2): dataset files so far."""
 
 from .datasets import (Dataset, DatasetError, Trajectory, d4rl_to_trajectories, load, read_d4rl, read_minari,
-                       to_episode_buffer, trajectories_to_d4rl, write_d4rl, write_minari)
+                       trajectories_to_d4rl, write_d4rl, write_minari)
 
 __all__ = ["Dataset", "DatasetError", "Trajectory", "d4rl_to_trajectories", "load", "read_d4rl", "read_minari",
-           "to_episode_buffer", "trajectories_to_d4rl", "write_d4rl", "write_minari"]
+           "trajectories_to_d4rl", "write_d4rl", "write_minari"]

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from ..agents.ddpg import mlp
+from ..nets import mlp
 from .nets import VAE, QEnsemble, TanhGaussianPolicy, soft_update
 
 ALGOS = ("bc", "brac", "bcq", "bear")

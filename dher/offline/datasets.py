@@ -355,35 +355,3 @@ def load(path: str | Path) -> Dataset:
     data = read_d4rl(path)
     meta = data.pop("metadata")  # type: ignore[arg-type]
     return Dataset(d4rl_to_trajectories(data), dict(meta))
-
-
-# --------------------------------------------------------------------------- to the replay buffer
-def to_episode_buffer(trajs: list[Trajectory], goal_fn=None, horizon: int | None = None):
-    """An :class:`~dher.buffer.EpisodeBuffer` holding ``trajs``; achieved goals are
-    ``goal_fn(observations)`` (the observations themselves by default, as in the paper's
-    offline goal-conditioned setting), desired goals are zeros until a goal sampler sets them.
-    The external rewards stay in the trajectories: the buffer does not hold them yet."""
-    from ..buffer import EpisodeBuffer, Episodes
-
-    goal_fn = goal_fn or (lambda o: o)
-    horizon = horizon or max(len(t) for t in trajs)
-    od, ad = trajs[0].observations.shape[1], trajs[0].actions.shape[1]
-    gd = np.asarray(goal_fn(trajs[0].observations[:1])).shape[-1]
-    e = len(trajs)
-    obs = np.zeros((e, horizon + 1, od), np.float32)
-    ag = np.zeros((e, horizon + 1, gd), np.float32)
-    act = np.zeros((e, horizon, ad), np.float32)
-    term = np.zeros((e, horizon), bool)
-    trunc = np.zeros((e, horizon), bool)
-    lengths = np.array([len(t) for t in trajs])
-    if lengths.max() > horizon:
-        raise ValueError(f"an episode has {lengths.max()} steps, more than the horizon {horizon}")
-    for i, t in enumerate(trajs):
-        n = len(t)
-        obs[i, : n + 1], act[i, :n] = t.observations, t.actions
-        obs[i, n + 1 :] = t.observations[-1]
-        ag[i] = goal_fn(obs[i])
-        term[i, :n], trunc[i, :n] = t.terminations, t.truncations
-    buf = EpisodeBuffer(e * horizon, horizon, od, gd, ad)
-    buf.add(Episodes(obs, ag, np.zeros((e, horizon, gd), np.float32), act, term, trunc, lengths))
-    return buf

@@ -9,7 +9,7 @@ import torch
 from torch import nn
 from torch.distributions import AffineTransform, Independent, Normal, TanhTransform, TransformedDistribution
 
-from ..agents.ddpg import mlp
+from ..nets import mlp, polyak_update
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 #: Dataset actions on the bound (|a| = max_u) have no finite tanh-Gaussian density; they are
@@ -86,6 +86,5 @@ class VAE(nn.Module):
 
 
 def soft_update(net: nn.Module, target: nn.Module, tau: float) -> None:
-    with torch.no_grad():
-        for w, wt in zip(net.parameters(), target.parameters()):
-            wt.mul_(1 - tau).add_(w, alpha=tau)
+    """``theta' <- (1 - tau) theta' + tau theta``."""
+    polyak_update([(net, target)], 1 - tau, tau)

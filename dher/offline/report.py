@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .datasets import load
+from .datasets import dataset_name, load
+from .methods import GOAL_METHODS, LABELS, METHODS
 from .scores import D4RL_REF, normalized_score, summarize
 
 #: The paper's Table 7 (on D4RL's files), shown beside ours for reference only.
@@ -54,7 +55,28 @@ def datasets_table(root: str | Path, out: str | Path | None = None) -> str:
     return text
 
 
+def _method_of(cfg: dict) -> str | None:
+    """The name of the METHODS entry a run's config matches (the most specific one)."""
+    best, n_best = None, -1
+    for name, over in METHODS.items():
+        if all(cfg.get(k) == v for k, v in over.items()):
+            if len(over) > n_best:
+                best, n_best = name, len(over)
+    return best
+
+
 def _parse(run: Path) -> tuple[str, str, str, int]:
+    """(env, subset, method, seed) of an offline run: from its ``config.json`` (the dataset's
+    name and the method whose overrides it matches), else from its directory name
+    ``<env>-<subset>-<method>-s<seed>``."""
+    cfg_path = run / "config.json"
+    if cfg_path.exists():
+        cfg = json.loads(cfg_path.read_text())
+        method = _method_of(cfg)
+        task = dataset_name(cfg["dataset"]) if cfg.get("dataset") else ""
+        if method and "-" in task:
+            env, sub = task.split("-", 1)
+            return env, sub, method, int(cfg.get("seed", 0))
     stem, _, seed = run.name.rpartition("-s")
     env, rest = stem.split("-", 1)
     sub, _, method = rest.rpartition("-")
@@ -105,7 +127,6 @@ def decay_stats(runs) -> dict:
 
 
 def table7(runs, out: str | Path | None = None) -> str:
-    from .experiments import GOAL_METHODS, LABELS
 
     finals = collect_finals(runs)
     div = collect_diverged(runs)
@@ -174,7 +195,6 @@ def figure6(runs, env: str, out: str | Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .experiments import GOAL_METHODS
 
     curves = defaultdict(list)
     for r in map(Path, runs):

@@ -16,7 +16,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..agents.ddpg import mlp
+from ..nets import mlp, polyak_update
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
@@ -104,10 +104,7 @@ class SAC:
         alpha_loss.backward()
         self.alpha_opt.step()
 
-        with torch.no_grad():
-            for net, tgt in ((self.q1, self.q1_t), (self.q2, self.q2_t)):
-                for w, wt in zip(net.parameters(), tgt.parameters()):
-                    wt.mul_(1 - self.cfg.tau).add_(w, alpha=self.cfg.tau)
+        polyak_update([(self.q1, self.q1_t), (self.q2, self.q2_t)], 1 - self.cfg.tau, self.cfg.tau)
         return {"q_loss": float(q_loss.detach()), "actor_loss": float(actor_loss.detach()),
                 "alpha": float(alpha), "entropy": float(-logp.detach().mean())}
 
