@@ -83,12 +83,25 @@ class TrainConfig:
     archer_lambda_real: float = doc("ARCHER: factor on real rows' rewards", 2.0)
     archer_lambda_hindsight: float = doc("ARCHER: factor on hindsight rows' rewards (numerically greater)", 1.0)
     filtered_max_rounds: int = doc("Filtered-HER: resampling rounds before a rejected row keeps its own goal", 10)
-    bher_clip: float = doc("BHER: upper clip of the likelihood-ratio weight", 1.0)
+    bher_mode: str = doc("BHER (its public code): projection (real rows' rewards divided by the relabelled rows' "
+                         "mean weight, the public default) or multiply (every reward times its weight, --ismuti)",
+                         "projection")
+    bher_r_bias: float = doc("BHER: r_bias, the scale of the summed squared-distance difference (public: 0.002)",
+                             0.002)
+    bher_clip_low: float = doc("BHER: lower clip of the weight exp(r_b) (public: 0)", 0.0)
+    bher_clip_high: float = doc("BHER: upper clip of the weight exp(r_b) (public: 10; 5 for the Egg tasks)", 10.0)
     dh_c: float = doc("Decayed-HER: upper clip c of m(e) (paper: 0.99)", 0.99)
     dh_sigma: float = doc("Decayed-HER: std of the policy density, in units of max_u", 0.2)
-    dh_segment: str = doc("Decayed-HER: steps of m(e): to_goal (t .. goal step - 1) or step (t only)", "to_goal")
-    dh_density: str = doc("Decayed-HER: pi(a|s,g) of m(e): gaussian (around mu, std dh_sigma) or mixture (the "
-                          "exploration policy itself: uniform with prob. random_eps, else the Gaussian)", "gaussian")
+    dh_segment: str = doc("Decayed-HER: steps of m(e): to_goal (t .. goal step - 1), step (t only) or episode "
+                          "(every step of the row's episode, as BHER sums)", "to_goal")
+    dh_density: str = doc("Decayed-HER: pi(a|s,g) of m(e): gaussian (around mu, std dh_sigma), mixture (the "
+                          "exploration policy itself: uniform with prob. random_eps, else the Gaussian) or scaled "
+                          "(BHER's scale: log-ratio = dh_temperature * the squared-distance difference)", "gaussian")
+    dh_temperature: float = doc("Decayed-HER with --dh-density scaled: the factor on the summed squared-distance "
+                                "difference (BHER's r_bias: 0.002)", 0.002)
+    dh_frame: str = doc("Decayed-HER: shifted (the target decays toward the never-reaching value, so it never rises "
+                        "above HER's) or literal (the printed m (r + gamma eta) on the env's own rewards, which "
+                        "raises targets when rewards are {-1, 0})", "shifted")
     dh_reduce: str = doc("Decayed-HER: sum (the paper's product of step ratios) or mean (their geometric mean) "
                          "of the per-step log-ratios", "sum")
     dh_precision: str = doc("Decayed-HER and BHER: arithmetic of the actor pass over the segments: fp32 (exact) "
@@ -161,8 +174,10 @@ class TrainConfig:
         return CorrectionConfig(
             name=self.correction, archer_lambda_real=self.archer_lambda_real,
             archer_lambda_hindsight=self.archer_lambda_hindsight, filtered_max_rounds=self.filtered_max_rounds,
-            bher_clip=self.bher_clip, dh_c=self.dh_c, dh_sigma=self.dh_sigma, dh_segment=self.dh_segment,
-            dh_density=self.dh_density, dh_reduce=self.dh_reduce, dh_precision=self.dh_precision,
+            bher_mode=self.bher_mode, bher_r_bias=self.bher_r_bias, bher_clip_low=self.bher_clip_low,
+            bher_clip_high=self.bher_clip_high, dh_c=self.dh_c, dh_sigma=self.dh_sigma, dh_segment=self.dh_segment,
+            dh_density=self.dh_density, dh_temperature=self.dh_temperature, dh_frame=self.dh_frame,
+            dh_reduce=self.dh_reduce, dh_precision=self.dh_precision,
         )
 
 

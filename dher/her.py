@@ -39,7 +39,8 @@ class Batch:
     mask [B] (1 = bootstrap), episode [B] and t [B] (where the row came from),
     goal_index [B] (index into the achieved goals of ``goal_episode``; -1 when not relabelled),
     goal_episode [B], relabelled [B] (bool).  Set by a correction before the update (None: not
-    used): weight [B] scales each row's critic loss (BHER), decay [B] is Decayed-HER's m(e).
+    used): weight [B] scales each row's critic loss (BHER), decay [B] is Decayed-HER's m(e) and
+    decay_toward the value its decay pulls toward (None: the never-reaching value).
     """
 
     obs: np.ndarray
@@ -58,17 +59,18 @@ class Batch:
     relabelled: np.ndarray
     weight: np.ndarray | None = None
     decay: np.ndarray | None = None
+    decay_toward: float | None = None
 
     def __len__(self) -> int:
         return len(self.reward)
 
     def select(self, rows: np.ndarray) -> "Batch":
-        return Batch(**{k: v[rows] for k, v in self.__dict__.items() if v is not None})
+        return Batch(**{k: v[rows] if isinstance(v, np.ndarray) else v for k, v in self.__dict__.items()})
 
     def replace_rows(self, rows: np.ndarray, other: "Batch") -> None:
         """Overwrite ``rows`` (in place) with the rows of ``other``, in order."""
         for k, v in self.__dict__.items():
-            if v is not None:
+            if isinstance(v, np.ndarray):
                 v[rows] = getattr(other, k)
 
 

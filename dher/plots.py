@@ -36,10 +36,14 @@ def label_of(run: Path) -> str:
         parts.append(cfg["selector"].upper())
     corr = cfg.get("correction", "her")
     name = {"her": "HER", "decayed": "DH"}.get(corr, corr.upper())
+    if corr == "bher" and cfg.get("bher_mode", "projection") != "projection":
+        name += f" ({cfg['bher_mode']})"
     if corr == "decayed":
         opts = [f"sigma {cfg['dh_sigma']:g}"] if cfg.get("dh_sigma", 0.2) != 0.2 else []
-        opts += [cfg[k] for k, default in (("dh_density", "gaussian"), ("dh_reduce", "sum"), ("dh_segment", "to_goal"))
-                 if cfg.get(k, default) != default]
+        opts += [cfg[k] for k, default in (("dh_frame", "shifted"), ("dh_density", "gaussian"), ("dh_reduce", "sum"),
+                                           ("dh_segment", "to_goal")) if cfg.get(k, default) != default]
+        if cfg.get("dh_density") == "scaled":
+            opts.append(f"temperature {cfg.get('dh_temperature', 0.002):g}")
         if opts:
             name += f" ({', '.join(opts)})"
     parts.append(name)

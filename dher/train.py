@@ -37,6 +37,9 @@ from .guards import DivergedError
 
 #: Files a run directory holds; ``overwrite`` removes exactly these.
 RUN_FILES = ("config.json", "run.json", "progress.csv", "curve.png", runio.CHECKPOINT, guards.MARKER, "tb")
+#: Config fields of earlier versions that no longer exist; a config.json holding one still loads.
+#: bher_clip: the loss-weight clip of the former BHER variant (replaced by the published rule).
+RETIRED = ("bher_clip",)
 #: Config fields a resumed run may change: they do not alter what is learnt.
 RESUMABLE = ("epochs", "progress", "tensorboard")
 
@@ -90,6 +93,8 @@ def config_from_json(path: Path) -> TrainConfig:
     if not isinstance(data, dict):
         raise runio.RunDirError(f"{path} does not hold a config object")
     known = {f.name for f in dataclasses.fields(TrainConfig)}
+    for key in RETIRED:
+        data.pop(key, None)
     unknown = sorted(set(data) - known)
     if unknown:
         raise runio.RunDirError(f"{path} has unknown keys {unknown} (written by another version of dher?)")

@@ -52,6 +52,10 @@ def test_segments_to_goal_and_step():
     assert r.tolist() == [0, 0, 1, 1] and s.tolist() == [1, 2, 0, 1] and e.tolist() == [0, 0, 0, 0]
     r, e, s = C.segments(b, "step")
     assert r.tolist() == [0, 1] and s.tolist() == [1, 0]
+    r, e, s = C.segments(b, "episode", buf.lengths[b.episode])  # every stored step of the episode: 0, 1, 2
+    assert r.tolist() == [0, 0, 0, 1, 1, 1] and s.tolist() == [0, 1, 2, 0, 1, 2]
+    with pytest.raises(ValueError, match="lengths"):
+        C.segments(b, "episode")
 
 
 def test_m_and_decayed_target_on_three_step_example():
@@ -112,11 +116,56 @@ def test_dh_log_ratio_density_and_reduction_on_three_step_example():
         C.CorrectionConfig(name="decayed", dh_reduce="max").validate()
 
 
+def test_scaled_density_is_bhers_scale():
+    # the three-step example's squared-distance sums: -0.5, 1.5, 0 (real row); temperature 0.4
+    buf = line_buffer(g_o=2.5)
+    b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
+    cfg = C.CorrectionConfig(name="decayed", dh_density="scaled", dh_temperature=0.4)
+    lr = C.dh_log_ratio(line_actor, buf, b, cfg, identity_pre, sigma=1.0, random_eps=0.3, max_u=1.0)
+    np.testing.assert_allclose(lr, [-0.2, 0.6, 0.0], rtol=1e-6)
+
+
 def test_bher_weight_by_hand():
-    w = C.bher_weight(np.array([-1.0, 0.5, 3.0]), np.array([True, True, False]), clip=1.0)
-    np.testing.assert_allclose(w, [math.exp(-1.0), 1.0, 1.0], rtol=1e-6)
-    w = C.bher_weight(np.array([0.5]), np.array([True]), clip=5.0)
-    np.testing.assert_allclose(w, [math.exp(0.5)], rtol=1e-6)
+    # w = clip(exp(r_bias * sq), low, high); real rows 1
+    w = C.bher_weight(np.array([-500.0, 250.0, 3.0]), np.array([True, True, False]), r_bias=0.002, low=0.0, high=10.0)
+    np.testing.assert_allclose(w, [math.exp(-1.0), math.exp(0.5), 1.0], rtol=1e-12)
+    w = C.bher_weight(np.array([5000.0, -1e9]), np.array([True, True]), r_bias=0.002, low=0.5, high=5.0)
+    np.testing.assert_allclose(w, [5.0, 0.5])  # exp(10) clipped to 5, exp(-2e6) raised to 0.5
+
+
+def test_bher_modes_by_hand():
+    reward = np.array([-1.0, 0.0, -1.0, 0.0], np.float32)
+    rel = np.array([False, False, True, True])
+    w = np.array([1.0, 1.0, 0.5, 2.0])
+    # projection: real rows / mean(0.5, 2.0) = / 1.25 -> -0.8, 0; relabelled rows unchanged
+    np.testing.assert_allclose(C.bher_rewards(reward, w, rel, "projection"), [-0.8, 0.0, -1.0, 0.0], rtol=1e-6)
+    # multiply: every reward times its weight
+    np.testing.assert_allclose(C.bher_rewards(reward, w, rel, "multiply"), [-1.0, 0.0, -0.5, 0.0])
+    # a batch without relabelled rows: unchanged
+    np.testing.assert_array_equal(C.bher_rewards(reward, w, np.zeros(4, bool), "projection"), reward)
+    with pytest.raises(ValueError, match="bher_mode"):
+        C.bher_rewards(reward, w, rel, "weights")
+    with pytest.raises(ValueError, match="--bher-mode must be one of projection, multiply"):
+        C.CorrectionConfig(name="bher", bher_mode="weights").validate()
+
+
+def test_bher_apply_on_the_line_episode():
+    """The whole episode (steps 0, 1, 2, s = 0, 1, 2, a = 1) under g_o = 2.5 and the row's goal,
+    with mu(s, g) = g - s: row 0 (g_h = 3): ||a - mu_o||^2 = 2.25 + 0.25 + 0.25 = 2.75,
+    ||a - mu_h||^2 = 4 + 1 + 0 = 5 -> sq = -2.25; row 1 (g_h = 2): 2.75 - (1 + 0 + 1) = 0.75."""
+    from types import SimpleNamespace
+
+    buf = line_buffer(g_o=2.5)
+    b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
+    sq = C.segment_log_ratio(line_actor, buf, b, "episode", identity_pre)
+    np.testing.assert_allclose(sq, [-2.25, 0.75, 0.0])
+    np.testing.assert_allclose(C.segment_log_ratio_naive(line_actor, buf, b, "episode", identity_pre), sq)
+    cfg = C.CorrectionConfig(name="bher", bher_r_bias=0.4)  # w = exp(-0.9), exp(0.3); mean 0.9726
+    ctx = SimpleNamespace(agent=SimpleNamespace(actor=line_actor, preprocess=identity_pre), buffer=buf)
+    stats = C.make(cfg).apply(b, ctx)
+    w = np.array([math.exp(-0.9), math.exp(0.3)])
+    np.testing.assert_allclose(b.reward, [-1.0, -1.0, -1.0 / w.mean()], rtol=1e-6)
+    assert stats["bher_projection"] == pytest.approx(w.mean()) and b.weight is None
 
 
 def test_archer_scales():
@@ -225,7 +274,7 @@ def test_every_correction_trains_one_epoch(tmp_path, correction, algo):
         assert 0.0 < hist[0]["dh_m_mean"] <= 0.99
         assert 0.0 <= hist[0]["dh_m_at_clip"] <= 1.0 and 0.0 <= hist[0]["dh_m_below_1e-3"] <= 1.0
     if correction == "bher":
-        assert 0.0 < hist[0]["bher_w_mean"] <= 1.0
+        assert 0.0 <= hist[0]["bher_w_mean"] <= 10.0 and hist[0]["bher_projection"] > 0.0  # public clip [0, 10]
     if correction == "filtered":
         assert 0.0 <= hist[0]["filtered_rejected"] <= 1.0
 

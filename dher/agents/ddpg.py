@@ -166,9 +166,14 @@ class DDPG:
         mask = torch.as_tensor(batch.mask, dtype=torch.float32)
         y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip)
         if decay is not None:
-            # never above HER's target, also without the clip (where y can fall below v_min and the
-            # convex combination would lift it); a no-op when clip_return is on
-            y = torch.minimum(y, decayed_target(y, torch.as_tensor(decay, dtype=torch.float32), self.v_min))
+            m = torch.as_tensor(decay, dtype=torch.float32)
+            toward = getattr(batch, "decay_toward", None)
+            if toward is None:
+                # toward the never-reaching value, never above HER's target, also without the clip
+                # (where y can fall below v_min and the convex combination would lift it)
+                y = torch.minimum(y, decayed_target(y, m, self.v_min))
+            else:  # the literal frame: toward another value (0), which may raise a target
+                y = decayed_target(y, m, toward)
         return x, a, y
 
     def actor_backward(self, x: torch.Tensor) -> torch.Tensor:

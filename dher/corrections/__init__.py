@@ -18,10 +18,11 @@ Each correction changes how a relabelled sample enters the critic update:
 - ``filtered`` (Filtered-HER): a relabelled row whose hindsight goal was already achieved
   before the action (``reward_fn(ag_t, g_h)`` equals the env's reward for a reached goal) is
   rejected and resampled.
-- ``bher`` (Bai et al. 2021): the critic loss of a relabelled row is weighted by the
-  trajectory likelihood ratio ``w = exp(sum_i ||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2)``
-  clipped to ``[0, bher_clip]``, over the same segment as Decayed-HER (``dh_segment``).  The public code's extra bias term (``r_bias``) is not
-  implemented: its rule is not specified in the material this project has.
+- ``bher`` (Bai et al. 2021) as its public code runs it: a per-row weight
+  ``w = clip(exp(r_bias * sum_i ||mu_o - u_i||^2 - ||mu_h - u_i||^2), low, high)`` over every
+  step of the row's episode changes the *rewards*: by default the real rows' rewards are divided
+  by the relabelled rows' mean w ("batch projection"), or every reward is multiplied by its w
+  (``bher_mode = multiply``); see :mod:`dher.corrections.bher` for the source.
 - ``decayed`` (the paper, section 3.3): ``m(e) = min(exp(sum_i log pi(a_i|s_i,g_h) -
   log pi(a_i|s_i,g_o)), c)`` and the target ``m * (r + gamma * eta(e'))``, see
   :func:`decayed_target` for the sign convention.
@@ -41,7 +42,7 @@ Decisions for Decayed-HER (the points where the paper is ambiguous, see docs/dec
 2. Density.  pi(a|s,g) is the exploration Gaussian around the deterministic actor with
    std ``sigma = dh_sigma * max_u`` (default 0.2, the exploration noise):
    ``log pi(a_i|s_i,g_h) - log pi(a_i|s_i,g_o) = (||a_i - mu_o||^2 - ||a_i - mu_h||^2) / (2 sigma^2)``.
-   BHER's exponent is the unit-scale case ``2 sigma^2 = 1``.  With ``dh_density = mixture`` the
+   BHER's exponent is the case ``1 / (2 sigma^2) = r_bias`` (0.002: sigma = 15.8 max_u).  With ``dh_density = mixture`` the
    density is the one that actually produced the stored actions: with probability
    ``random_eps`` a uniform action on ``[-max_u, max_u]^A``, else the Gaussian, so
    ``log pi(a) = logaddexp(log(1 - eps) + log N(a; mu, sigma^2 I), log eps - A log(2 max_u))``;
@@ -70,9 +71,9 @@ Decisions for Decayed-HER (the points where the paper is ambiguous, see docs/dec
 from __future__ import annotations
 
 from .archer import ARCHER, archer_rewards
-from .base import (DENSITIES, PRECISIONS, REDUCTIONS, SEGMENT_RULES, Context, Correction, CorrectionConfig,
+from .base import (DENSITIES, FRAMES, PRECISIONS, REDUCTIONS, SEGMENT_RULES, Context, Correction, CorrectionConfig,
                    weight_stats)
-from .bher import BHER, bher_weight
+from .bher import BHER, BHER_MODES, bher_rewards, bher_weight
 from .decayed import DecayedHER, decay_factor, decay_from_log_ratio, decayed_target, dh_log_ratio, mixture_log_density
 from .filtered import Filtered, filtered_rejects
 from .her import HER
@@ -95,7 +96,7 @@ def make(cfg: CorrectionConfig) -> Correction:
     return REGISTRY[cfg.name](cfg)
 
 
-__all__ = ["ARCHER", "BF16_ROWS", "BHER", "CORRECTIONS", "DENSITIES", "HER", "PRECISIONS", "REDUCTIONS", "REGISTRY",
+__all__ = ["ARCHER", "BF16_ROWS", "BHER", "BHER_MODES", "bher_rewards", "CORRECTIONS", "DENSITIES", "FRAMES", "HER", "PRECISIONS", "REDUCTIONS", "REGISTRY",
            "SEGMENT_RULES", "Context", "Correction", "CorrectionConfig", "DecayedHER", "Filtered", "archer_rewards",
            "bher_weight", "decay_factor", "decay_from_log_ratio", "decayed_target", "dh_log_ratio", "filtered_rejects",
            "make", "mixture_log_density", "segment_distances", "segment_log_ratio", "segment_log_ratio_naive",

@@ -10,8 +10,9 @@ import numpy as np
 from ..buffer import EpisodeBuffer
 from ..her import Batch
 
-SEGMENT_RULES = ("to_goal", "step")
-DENSITIES = ("gaussian", "mixture")
+SEGMENT_RULES = ("to_goal", "step", "episode")
+DENSITIES = ("gaussian", "mixture", "scaled")
+FRAMES = ("shifted", "literal")
 REDUCTIONS = ("sum", "mean")
 PRECISIONS = ("fp32", "bf16")
 
@@ -24,9 +25,14 @@ class CorrectionConfig:
     archer_lambda_real: float = 2.0
     archer_lambda_hindsight: float = 1.0
     filtered_max_rounds: int = 10
-    bher_clip: float = 1.0
+    bher_mode: str = "projection"
+    bher_r_bias: float = 0.002
+    bher_clip_low: float = 0.0
+    bher_clip_high: float = 10.0
     dh_c: float = 0.99
     dh_sigma: float = 0.2
+    dh_temperature: float = 0.002
+    dh_frame: str = "shifted"
     dh_segment: str = "to_goal"
     dh_density: str = "gaussian"
     dh_reduce: str = "sum"
@@ -42,11 +48,18 @@ class CorrectionConfig:
             raise ValueError(f"--correction must be one of {', '.join(REGISTRY)}, got {self.name!r}")
         choice(self, "dh_segment", SEGMENT_RULES)
         choice(self, "dh_density", DENSITIES)
+        choice(self, "dh_frame", FRAMES)
+        require(self, "dh_temperature", self.dh_temperature > 0, "> 0")
         choice(self, "dh_reduce", REDUCTIONS)
         choice(self, "dh_precision", PRECISIONS)
         require(self, "dh_c", 0.0 < self.dh_c <= 1.0, "in (0, 1]")
         require(self, "dh_sigma", self.dh_sigma > 0, "> 0")
-        require(self, "bher_clip", self.bher_clip > 0, "> 0")
+        from .bher import BHER_MODES
+
+        choice(self, "bher_mode", BHER_MODES)
+        require(self, "bher_r_bias", self.bher_r_bias >= 0, ">= 0")
+        require(self, "bher_clip_low", self.bher_clip_low >= 0, ">= 0")
+        require(self, "bher_clip_high", self.bher_clip_high > self.bher_clip_low, "> --bher-clip-low")
         require(self, "archer_lambda_real", self.archer_lambda_real > 0, "> 0")
         require(self, "archer_lambda_hindsight", self.archer_lambda_hindsight > 0, "> 0")
 

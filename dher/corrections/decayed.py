@@ -24,7 +24,7 @@ def dh_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, cfg: CorrectionConf
                  random_eps: float, max_u: float) -> np.ndarray:
     """Decayed-HER's per-row ``log pi(segment | g_h) - log pi(segment | g_o)`` under the configured
     density (``dh_density``), segment (``dh_segment``) and reduction (``dh_reduce``); 0 for real rows."""
-    seg_row, seg_ep, seg_step = segments(batch, cfg.dh_segment)
+    seg_row, seg_ep, seg_step = segments(batch, cfg.dh_segment, buffer.lengths[batch.episode])
     out = np.zeros(len(batch), np.float64)
     if not len(seg_row):
         return out
@@ -32,6 +32,9 @@ def dh_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, cfg: CorrectionConf
     if cfg.dh_density == "gaussian":
         np.add.at(out, seg_row, (d_o - d_h).astype(np.float64))
         out /= 2.0 * sigma**2
+    elif cfg.dh_density == "scaled":  # BHER's scale: a temperature instead of 1 / (2 sigma^2)
+        np.add.at(out, seg_row, (d_o - d_h).astype(np.float64))
+        out *= cfg.dh_temperature
     else:
         act_dim = buffer.actions.shape[-1]
         d_o, d_h = d_o.astype(np.float64), d_h.astype(np.float64)
@@ -56,17 +59,24 @@ def decay_from_log_ratio(log_ratio: np.ndarray, relabelled: np.ndarray, c: float
 
 def decayed_target(y_her: torch.Tensor, m: torch.Tensor, v_min: float) -> torch.Tensor:
     """``m * y_HER + (1 - m) * v_min``: the paper's ``m (r + gamma eta)`` on rewards shifted to
-    {0, 1} and values shifted by ``-v_min = 1/(1-gamma)``, shifted back."""
+    {0, 1} and values shifted by ``-v_min = 1/(1-gamma)``, shifted back (the ``shifted`` frame).
+    With ``v_min = 0`` it is the printed formula on the env's own rewards (the ``literal`` frame)."""
     return m * y_her + (1.0 - m) * v_min
 
 
 
 class DecayedHER(Correction):
-    needs_finite_miss = True
+    """Sets ``batch.decay`` (m per row) and, for the ``literal`` frame, ``batch.decay_toward = 0``:
+    the agent's target becomes ``m y + (1 - m) toward``, toward the never-reaching value by default."""
+
+    def __init__(self, cfg: CorrectionConfig):
+        super().__init__(cfg)
+        self.needs_finite_miss = cfg.dh_frame == "shifted"
 
     def apply(self, batch: Batch, ctx: Context) -> dict[str, float]:
         c = self.cfg
         lr = dh_log_ratio(ctx.agent.actor, ctx.buffer, batch, c, ctx.agent.preprocess, c.dh_sigma * ctx.max_u,
                           ctx.random_eps, ctx.max_u)
         batch.decay = decay_from_log_ratio(lr, batch.relabelled, c.dh_c)
+        batch.decay_toward = 0.0 if c.dh_frame == "literal" else None
         return weight_stats("dh_m", batch.decay, batch.relabelled, c.dh_c)

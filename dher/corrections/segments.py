@@ -12,25 +12,34 @@ from ..her import Batch
 BF16_ROWS = 512  # row quantum of the bf16 segment pass (see segment_distances)
 
 
-def segments(batch: Batch, rule: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def segments(batch: Batch, rule: str, ep_lengths: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Flattened (row, episode, step) of every step i of every relabelled row's segment.
 
-    Only valid steps are listed (no padding); rows that were not relabelled have none.
+    ``to_goal``: t .. j-1 (j the goal's step; t alone when the goal is not later in the same
+    episode); ``step``: t alone; ``episode``: every stored step 0 .. L-1 of the row's episode,
+    as BHER sums (``ep_lengths[B]``: L of each row's episode).  Only valid steps are listed (no
+    padding); rows that were not relabelled have none.
     """
     rows = np.flatnonzero(batch.relabelled)
     t = batch.t[rows]
     same_ep = batch.goal_episode[rows] == batch.episode[rows]
     j = batch.goal_index[rows]
+    start = t
     if rule == "to_goal":
         length = np.where(same_ep & (j > t), j - t, 1)
     elif rule == "step":
         length = np.ones_like(t)
+    elif rule == "episode":
+        if ep_lengths is None:
+            raise ValueError("the episode segment needs the episodes' lengths")
+        length = np.asarray(ep_lengths)[rows].astype(t.dtype)
+        start = np.zeros_like(t)
     else:
         raise ValueError(f"unknown segment rule {rule!r}")
     seg_row = np.repeat(rows, length)
     starts = np.cumsum(length) - length
     offset = np.arange(length.sum()) - np.repeat(starts, length)
-    step = np.repeat(t, length) + offset
+    step = np.repeat(start, length) + offset
     return seg_row, batch.episode[seg_row], step
 
 
@@ -62,7 +71,7 @@ def segment_distances(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_e
 def segment_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess,
                       precision: str = "fp32") -> np.ndarray:
     """``sum_i ||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2`` per row (0 if not relabelled)."""
-    seg_row, seg_ep, seg_step = segments(batch, rule)
+    seg_row, seg_ep, seg_step = segments(batch, rule, buffer.lengths[batch.episode])
     out = np.zeros(len(batch), np.float64)
     if len(seg_row):
         d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess, precision)
@@ -79,8 +88,11 @@ def segment_log_ratio_naive(actor, buffer: EpisodeBuffer, batch: Batch, rule: st
         e, t, j = batch.episode[r], batch.t[r], batch.goal_index[r]
         same = batch.goal_episode[r] == e
         stop = j if (rule == "to_goal" and same and j > t) else t + 1
+        start = t
+        if rule == "episode":
+            start, stop = 0, buffer.lengths[e]
         total = 0.0
-        for i in range(t, stop):
+        for i in range(start, stop):
             a = torch.as_tensor(buffer.actions[e, i])
             with torch.no_grad():
                 mu_h = actor(preprocess(buffer.obs[e, i][None], batch.g[r][None]))[0]

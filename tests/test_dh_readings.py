@@ -1,0 +1,117 @@
+"""Readings of Decayed-HER the paper allows, against value iteration on a deterministic chain with
+a constant m, through the library's own target functions (``ddpg_target``, ``decayed_target``).
+
+The chain: the goal is k steps away and every step moves one closer; a step taken away from the
+goal costs -1, a step at the goal 0 (the goal is absorbing); gamma 0.98, m = c = 0.99.  Fixed points for
+k = 5, computed by hand in the issue that asked for the readings and here by iteration:
+
+- HER: -(1 - gamma^5) / (1 - gamma) = -4.80;
+- literal frame, compounding bootstrap (``m (r + gamma eta)`` on the env's rewards): -4.66;
+- shifted frame, compounding (dher's default): -21.4, the decay erases hindsight values;
+- shifted frame, bootstrapping once from an undecayed HER critic (the proof's E_f[Q(e')]): -5.26.
+
+The ``once`` bootstrap is computed here from the same functions; the learner does not offer it yet.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from dher import corrections as C
+from dher.agents import DDPG
+from dher.agents.ddpg import ddpg_target
+
+GAMMA, M, K = 0.98, 0.99, 5
+V_MIN = -1.0 / (1.0 - GAMMA)
+CLIP = (V_MIN, 0.0)
+
+
+def chain_values(step, sweeps: int = 3000) -> np.ndarray:
+    """Value iteration ``Q[k] = step(r_k, Q[k-1])`` with ``Q[-1] = Q[0]`` (the goal is absorbing)."""
+    q = np.zeros(K + 1)
+    r = np.array([0.0] + [-1.0] * K)  # the reward of the step taken at distance k
+    for _ in range(sweeps):
+        nxt = np.r_[q[0], q[:-1]]
+        q = step(torch.as_tensor(r), torch.as_tensor(nxt)).numpy()
+    return q
+
+
+def her(r, q_next):
+    return ddpg_target(r, torch.ones_like(r), q_next, GAMMA, CLIP)
+
+
+def literal(r, q_next):
+    return C.decayed_target(her(r, q_next), torch.full_like(r, M), 0.0)
+
+
+def shifted(r, q_next):
+    return C.decayed_target(her(r, q_next), torch.full_like(r, M), V_MIN)
+
+
+def test_her_fixed_point():
+    q = chain_values(her)
+    assert q[K] == pytest.approx(-(1 - GAMMA**K) / (1 - GAMMA), abs=1e-9)
+    assert q[K] == pytest.approx(-4.80, abs=5e-3)
+
+
+def test_literal_compound_fixed_point():
+    assert chain_values(literal)[K] == pytest.approx(-4.66, abs=5e-3)
+
+
+def test_shifted_compound_fixed_point():
+    q = chain_values(shifted)
+    assert q[K] == pytest.approx(-21.4, abs=5e-2)
+    # at the goal itself the shifted decay already costs: m / (1 - m gamma) - 1 / (1 - gamma)
+    assert q[0] == pytest.approx(M / (1 - M * GAMMA) - 1 / (1 - GAMMA), abs=1e-6)
+
+
+def test_shifted_once_fixed_point():
+    q_her = chain_values(her)
+    r = torch.as_tensor(np.array([0.0] + [-1.0] * K))
+    nxt = torch.as_tensor(np.r_[q_her[0], q_her[:-1]])
+    once = shifted(r, nxt).numpy()  # one decayed step on top of HER's undecayed values
+    assert once[K] == pytest.approx(-5.26, abs=5e-3)
+
+
+def test_literal_frame_raises_and_shifted_lowers_in_the_agent(toy_batch):
+    agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9)
+    with torch.no_grad():  # target critic -3 everywhere: y_HER = -1 + 0.9 * -3 = -3.7
+        agent.critic_target.mlp.net[-1].weight.zero_()
+        agent.critic_target.mlp.net[-1].bias.fill_(-3.0)
+    b = toy_batch(reward=-1.0)
+    b.decay = np.full(len(b), 0.5, np.float32)
+    b.decay_toward = 0.0  # literal: 0.5 * -3.7 = -1.85, above HER's target
+    assert agent.update(b)["target_mean"] == pytest.approx(-1.85, rel=1e-5)
+    b.decay_toward = None  # shifted: 0.5 * -3.7 + 0.5 * -10 = -6.85
+    assert agent.update(b)["target_mean"] == pytest.approx(-6.85, rel=1e-5)
+
+
+def test_readings_are_validated():
+    with pytest.raises(ValueError, match="--dh-frame must be one of shifted, literal"):
+        C.CorrectionConfig(name="decayed", dh_frame="proof").validate()
+    with pytest.raises(ValueError, match="--dh-density must be one of gaussian, mixture, scaled"):
+        C.CorrectionConfig(name="decayed", dh_density="laplace").validate()
+    with pytest.raises(ValueError, match="--dh-temperature must be > 0"):
+        C.CorrectionConfig(name="decayed", dh_temperature=0.0).validate()
+    with pytest.raises(ValueError, match="--dh-segment must be one of to_goal, step, episode"):
+        C.CorrectionConfig(name="decayed", dh_segment="window").validate()
+    assert math.isfinite(V_MIN)
+
+
+@pytest.mark.parametrize("reading", [dict(dh_frame="literal"), dict(dh_density="scaled", dh_segment="episode"),
+                                     dict(dh_frame="literal", dh_density="scaled", dh_temperature=0.5)])
+def test_each_reading_trains(tmp_path, reading):
+    from dher.config import TrainConfig
+    from dher.train import Trainer
+
+    cfg = TrainConfig(env_id="dher/PointGoal-v0", correction="decayed", epochs=1, n_cycles=2, n_workers=1,
+                      n_batches=4, batch_size=32, hidden=16, n_test_rollouts=2, progress=False, tensorboard=False,
+                      torch_threads=1, **reading)
+    t = Trainer(cfg, tmp_path / "r")
+    hist = t.train()
+    t.close()
+    assert np.isfinite(hist[-1]["critic_loss"]) and 0.0 < hist[-1]["dh_m_mean"] <= 0.99
+    if reading.get("dh_frame") == "literal":  # targets can rise above HER's, never above 0
+        assert hist[-1]["target_mean"] <= 0.0
