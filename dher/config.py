@@ -99,6 +99,10 @@ class TrainConfig:
                           "(BHER's scale: log-ratio = dh_temperature * the squared-distance difference)", "gaussian")
     dh_temperature: float = doc("Decayed-HER with --dh-density scaled: the factor on the summed squared-distance "
                                 "difference (BHER's r_bias: 0.002)", 0.002)
+    dh_bootstrap: str = doc("Decayed-HER: compound (the decayed critic bootstraps from itself, so the decay "
+                            "compounds) or once (a decayed head learns m-decayed targets that bootstrap from an "
+                            "undecayed HER critic, the proof's E_f[Q(e')]; the actor maximises the head; DDPG only)",
+                            "compound")
     dh_frame: str = doc("Decayed-HER: shifted (the target decays toward the never-reaching value, so it never rises "
                         "above HER's) or literal (the printed m (r + gamma eta) on the env's own rewards, which "
                         "raises targets when rewards are {-1, 0})", "shifted")
@@ -164,6 +168,10 @@ class TrainConfig:
             raise ValueError(f"--cher-keep must lie in 1..--cher-candidates ({self.cher_candidates}), "
                              f"got {self.cher_keep}")
         self.correction_config().validate()
+        if self.dh_bootstrap != "compound" and self.correction != "decayed":
+            raise ValueError(f"--dh-bootstrap {self.dh_bootstrap} applies to --correction decayed only")
+        if self.dh_bootstrap == "once" and self.algo != "ddpg":
+            raise ValueError(f"--dh-bootstrap once needs a learner with a decayed head: --algo ddpg, not {self.algo}")
         from .envs import parse_reward_range
 
         parse_reward_range(self.reward_range)
@@ -177,6 +185,7 @@ class TrainConfig:
             bher_mode=self.bher_mode, bher_r_bias=self.bher_r_bias, bher_clip_low=self.bher_clip_low,
             bher_clip_high=self.bher_clip_high, dh_c=self.dh_c, dh_sigma=self.dh_sigma, dh_segment=self.dh_segment,
             dh_density=self.dh_density, dh_temperature=self.dh_temperature, dh_frame=self.dh_frame,
+            dh_bootstrap=self.dh_bootstrap,
             dh_reduce=self.dh_reduce, dh_precision=self.dh_precision,
         )
 

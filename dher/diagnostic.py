@@ -3,7 +3,7 @@
 Every epoch, (s, a, g) pairs are drawn from the replay buffer with the training sampler (so
 hindsight goals appear as often as in the updates).  For each pair the simulator is put back
 into the exact state it had at s (MuJoCo state of the Gymnasium-Robotics envs, the ego vehicle
-and time of highway-env's parking, the point env's state), the stored action a is executed,
+and time of highway-env's parking, the point envs' state), the stored action a is executed,
 then the current deterministic policy with goal g, for ``horizon`` steps (:func:`rollout_horizon`:
 the episode length T by default, or long enough for ``gamma^H < 1e-3``, the horizon of the
 infinite-horizon value that a critic bootstrapping through time limits learns).  The discounted
@@ -11,6 +11,8 @@ return of the rewards ``reward_fn(ag', g)`` is the Monte-Carlo value, compared w
 ``Q(s, g, a)``.  A rollout stops early only if the env reports ``terminated``.
 
 Simulator states are flat float64 vectors so that the replay buffer can keep one per step.
+An env that knows its optimal values (``exact_q``, ``policy_stats``: ``dher/RiskyLine-v0``) also
+gets the gap of Q to the exact optimal Q of each pair and statistics of its greedy policy.
 """
 
 from __future__ import annotations
@@ -134,6 +136,16 @@ def value_bias(trainer, n_pairs: int, rng: np.random.Generator) -> dict[str, flo
     ])
     rel = batch.relabelled
     out = {"diag_q": float(q.mean()), "diag_return": float(rets.mean()), "diag_gap": float((q - rets).mean())}
+    u = io.env.unwrapped
+    if hasattr(u, "exact_q"):  # an env that knows its optimal values (dher/RiskyLine-v0)
+        exact = np.array([u.exact_q(states[i], batch.actions[i], batch.g[i], trainer.gamma) for i in range(n_pairs)])
+        ok = np.isfinite(exact)
+        if ok.any():
+            out["diag_exact"] = float(exact[ok].mean())
+            out["diag_gap_exact"] = float((q[ok] - exact[ok]).mean())
+            if (ok & rel).any():
+                out["diag_gap_exact_hindsight"] = float((q[ok & rel] - exact[ok & rel]).mean())
+        out.update(u.policy_stats(trainer.agent.act, trainer.agent.q_value, trainer.gamma))
     if rel.any():
         out["diag_gap_hindsight"] = float((q[rel] - rets[rel]).mean())
     if (~rel).any():

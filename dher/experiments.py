@@ -35,6 +35,7 @@ VARIANTS: dict[str, dict] = {
     "dh_step": {"correction": "decayed", "dh_segment": "step"},
     "dh_mixture": {"correction": "decayed", "dh_density": "mixture"},
     "dh_scaled": {"correction": "decayed", "dh_density": "scaled"},
+    "dh_once": {"correction": "decayed", "dh_bootstrap": "once"},
     "cher": {"selector": "cher"},
     "cher_dh": {"selector": "cher", "correction": "decayed"},
     "mep": {"selector": "mep"},

@@ -177,6 +177,14 @@ class Trainer:
                              "toward cannot be measured: pass --reward-range MISS,HIT")
         low, high = self.correction.reward_range(self.reward_low, self.reward_high)
         agent_cls, cfg_cls = AGENTS[cfg.algo]
+        if self.ccfg.name == "decayed" and self.ccfg.dh_bootstrap == "once":
+            if cfg.algo != "ddpg":
+                self.close()
+                raise ValueError(f"--dh-bootstrap once needs a learner with a decayed head: --algo ddpg, not "
+                                 f"{cfg.algo}")
+            from .agents.once import DDPGOnce
+
+            agent_cls = DDPGOnce
         dcfg = cfg_cls(
             hidden=cfg.hidden, layers=cfg.layers, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
             polyak=cfg.polyak, action_l2=cfg.action_l2, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip,

@@ -10,7 +10,8 @@ k = 5, computed by hand in the issue that asked for the readings and here by ite
 - shifted frame, compounding (dher's default): -21.4, the decay erases hindsight values;
 - shifted frame, bootstrapping once from an undecayed HER critic (the proof's E_f[Q(e')]): -5.26.
 
-The ``once`` bootstrap is computed here from the same functions; the learner does not offer it yet.
+The ``once`` fixed point is computed here from the same functions; the learner that runs it
+(``--dh-bootstrap once``, :mod:`dher.agents.once`) is tested below.
 """
 
 import math
@@ -115,3 +116,47 @@ def test_each_reading_trains(tmp_path, reading):
     assert np.isfinite(hist[-1]["critic_loss"]) and 0.0 < hist[-1]["dh_m_mean"] <= 0.99
     if reading.get("dh_frame") == "literal":  # targets can rise above HER's, never above 0
         assert hist[-1]["target_mean"] <= 0.0
+
+
+def test_once_bootstrap_learner(toy_batch):
+    """The HER critic learns HER's target, the decayed head m y + (1 - m) v_min of the same y,
+    and the actor climbs the head."""
+    from dher.agents.once import DDPGOnce
+
+    agent = DDPGOnce(3, 2, 2, max_u=1.0, gamma=0.9)
+    with torch.no_grad():  # target critic -3 everywhere: y_HER = -1 + 0.9 * -3 = -3.7
+        agent.critic_target.mlp.net[-1].weight.zero_()
+        agent.critic_target.mlp.net[-1].bias.fill_(-3.0)
+    b = toy_batch(reward=-1.0)
+    b.decay = np.full(len(b), 0.5, np.float32)
+    m = agent.update(b)
+    assert m["target_her_mean"] == pytest.approx(-3.7, rel=1e-6)
+    assert m["target_mean"] == pytest.approx(0.5 * -3.7 + 0.5 * -10.0, rel=1e-6)
+    assert b.decay is not None  # the batch is left as it was
+    x = agent.preprocess(b.obs, b.g)
+    before = agent.critic_dh(x, agent.actor(x)).mean().item()
+    for _ in range(20):
+        agent.update(b)
+    assert agent.critic_dh(x, agent.actor(x)).mean().item() != before
+    state = agent.state_dict()
+    other = DDPGOnce(3, 2, 2, max_u=1.0, gamma=0.9)
+    other.load_state_dict(state)
+    assert torch.equal(next(other.critic_dh.parameters()), next(agent.critic_dh.parameters()))
+
+
+def test_once_bootstrap_trains_and_is_refused_where_it_cannot_apply(tmp_path):
+    from dher.config import TrainConfig
+    from dher.train import Trainer
+
+    base = dict(env_id="dher/PointGoal-v0", epochs=1, n_cycles=2, n_workers=1, n_batches=4, batch_size=32, hidden=16,
+                n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)
+    t = Trainer(TrainConfig(**base, correction="decayed", dh_bootstrap="once"), tmp_path / "r")
+    row = t.train()[-1]
+    t.close()
+    assert np.isfinite(row["q_her_mean"]) and row["target_mean"] <= row["target_her_mean"] + 1e-6
+    with pytest.raises(ValueError, match="needs a learner with a decayed head: --algo ddpg, not td3"):
+        TrainConfig(**base, correction="decayed", dh_bootstrap="once", algo="td3").validate()
+    with pytest.raises(ValueError, match="applies to --correction decayed only"):
+        TrainConfig(**base, correction="her", dh_bootstrap="once").validate()
+    with pytest.raises(ValueError, match="--dh-bootstrap must be one of compound, once"):
+        TrainConfig(**base, correction="decayed", dh_bootstrap="twice").validate()

@@ -166,15 +166,18 @@ class DDPG:
         mask = torch.as_tensor(batch.mask, dtype=torch.float32)
         y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip)
         if decay is not None:
-            m = torch.as_tensor(decay, dtype=torch.float32)
-            toward = getattr(batch, "decay_toward", None)
-            if toward is None:
-                # toward the never-reaching value, never above HER's target, also without the clip
-                # (where y can fall below v_min and the convex combination would lift it)
-                y = torch.minimum(y, decayed_target(y, m, self.v_min))
-            else:  # the literal frame: toward another value (0), which may raise a target
-                y = decayed_target(y, m, toward)
+            y = self.decayed(y, decay, getattr(batch, "decay_toward", None))
         return x, a, y
+
+    def decayed(self, y: torch.Tensor, decay: np.ndarray, toward: float | None) -> torch.Tensor:
+        """Decayed-HER's target from HER's: ``m y + (1 - m) toward``.  Toward the never-reaching
+        value (``toward`` None) it never rises above HER's target, also without the clip (where y
+        can fall below v_min and the convex combination would lift it); toward another value (the
+        literal frame's 0) it may."""
+        m = torch.as_tensor(decay, dtype=torch.float32)
+        if toward is None:
+            return torch.minimum(y, decayed_target(y, m, self.v_min))
+        return decayed_target(y, m, toward)
 
     def actor_backward(self, x: torch.Tensor) -> torch.Tensor:
         """Actor loss ``-Q(s, g, mu) + action_l2 * mean((mu / max_u)^2)`` through a frozen critic;

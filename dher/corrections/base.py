@@ -13,6 +13,7 @@ from ..her import Batch
 SEGMENT_RULES = ("to_goal", "step", "episode")
 DENSITIES = ("gaussian", "mixture", "scaled")
 FRAMES = ("shifted", "literal")
+BOOTSTRAPS = ("compound", "once")
 REDUCTIONS = ("sum", "mean")
 PRECISIONS = ("fp32", "bf16")
 
@@ -33,6 +34,7 @@ class CorrectionConfig:
     dh_sigma: float = 0.2
     dh_temperature: float = 0.002
     dh_frame: str = "shifted"
+    dh_bootstrap: str = "compound"
     dh_segment: str = "to_goal"
     dh_density: str = "gaussian"
     dh_reduce: str = "sum"
@@ -49,6 +51,7 @@ class CorrectionConfig:
         choice(self, "dh_segment", SEGMENT_RULES)
         choice(self, "dh_density", DENSITIES)
         choice(self, "dh_frame", FRAMES)
+        choice(self, "dh_bootstrap", BOOTSTRAPS)
         require(self, "dh_temperature", self.dh_temperature > 0, "> 0")
         choice(self, "dh_reduce", REDUCTIONS)
         choice(self, "dh_precision", PRECISIONS)

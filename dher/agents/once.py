@@ -1,0 +1,71 @@
+"""DDPG with a decayed head: Decayed-HER's ``once`` bootstrap (``--dh-bootstrap once``).
+
+The proof of the paper's Theorem 1 ends with ``E_h[m(e) (r + gamma E_f[Q(e')])]``: the decayed
+value bootstraps from the *undecayed* value of the next experience, where dher's default reading
+(``compound``) bootstraps the decayed critic from itself, so the decay compounds over every step
+(on a 5-step chain with m = 0.99 and gamma 0.98: -21.4 against HER's -4.80; once: -5.26).
+
+Here the HER critic Q learns HER's target ``y = clip(r + gamma Q'(s', g, mu'(s', g)))`` and a
+second critic, the decayed head eta, learns ``m y + (1 - m) v_miss`` (the same decay rule as the
+compounding reading, applied once).  Decision: the actor maximises eta, the surrogate the paper
+proposes to learn (section 3.3), so that the decay acts on the policy; ``q_value`` (the
+diagnostic's Q) is eta too, and ``q_her_mean`` logs the HER critic.  Rows without a decay train
+both critics on the same target.  The head has no target network: its targets come from Q'.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .ddpg import DDPG, Critic, DDPGConfig
+
+
+class DDPGOnce(DDPG):
+    def __init__(self, obs_dim, goal_dim, act_dim, max_u, gamma, cfg: DDPGConfig | None = None):
+        super().__init__(obs_dim, goal_dim, act_dim, max_u, gamma, cfg)
+        c = self.cfg
+        self.critic_dh = Critic(obs_dim + goal_dim, act_dim, c.hidden, c.layers, max_u, c.precision == "bf16")
+        self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *self.critic_dh.parameters()],
+                                           lr=c.lr_critic, fused=True)
+
+    def actor_backward(self, x: torch.Tensor) -> torch.Tensor:
+        """The actor loss of DDPG through the decayed head eta."""
+        self.critic_dh.requires_grad_(False)
+        pi = self.actor(x)
+        actor_loss = -self.critic_dh(x, pi).mean() + self.cfg.action_l2 * (pi / self.max_u).pow(2).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.critic_dh.requires_grad_(True)
+        return actor_loss
+
+    @torch.inference_mode()
+    def q_value(self, obs, g, actions):
+        return self.critic_dh(self.preprocess(obs, g), torch.as_tensor(actions, dtype=torch.float32)).numpy()
+
+    def update(self, batch) -> dict[str, float]:
+        decay, batch.decay = batch.decay, None
+        try:
+            x, a, y = self.inputs_and_target(batch)  # HER's target, undecayed
+        finally:
+            batch.decay = decay
+        with torch.no_grad():
+            y_dh = y if decay is None else self.decayed(y, decay, getattr(batch, "decay_toward", None))
+        actor_loss = self.actor_backward(x)
+        q, q_dh = self.critic(x, a), self.critic_dh(x, a)
+        err = (q - y).pow(2) + (q_dh - y_dh).pow(2)
+        weights = getattr(batch, "weight", None)
+        critic_loss = err.mean() if weights is None else (err * torch.as_tensor(weights, dtype=torch.float32)).mean()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.actor_opt.step()
+        self.critic_opt.step()
+        return {"critic_loss": float(critic_loss.detach()), "actor_loss": float(actor_loss.detach()),
+                "q_mean": float(q_dh.detach().mean()), "q_her_mean": float(q.detach().mean()),
+                "target_mean": float(y_dh.mean()), "target_her_mean": float(y.mean())}
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "critic_dh": self.critic_dh.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.critic_dh.load_state_dict(state["critic_dh"])
