@@ -123,6 +123,8 @@ def cmd_offline(args: argparse.Namespace) -> int:
         print(f"\ninterrupted (the last checkpoint is at step {trainer.history[-1]['step'] if trainer.history else 0}); "
               f"resume with: dher offline --resume {trainer.run_dir}", file=sys.stderr)
         return 130
+    finally:
+        trainer.close()
     return 0
 
 

@@ -44,31 +44,42 @@ VARIANTS: dict[str, dict] = {
 }
 
 
-def run_one(cfg_dict: dict) -> str:
-    """Train (or resume) one run; returns its directory."""
+def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -> str:
+    """Train (or resume) one run of a comparison, online or offline; returns its directory.
+
+    A run with a checkpoint is resumed with its budget field (``epochs`` / ``steps``) from
+    ``cfg_dict``; one without (new, or killed before its first checkpoint: nothing learnt to keep)
+    starts afresh; a diverged run is left as it is (resuming would diverge at the same place
+    again) and its ``diverged.json`` makes the tables print it as diverged."""
     import contextlib
     import io
 
     from . import guards
     from .runio import CHECKPOINT
-    from .train import Trainer
 
     run_dir = Path(cfg_dict["run_dir"])
-    if guards.diverged(run_dir):  # deterministic: resuming would diverge at the same place again
+    if guards.diverged(run_dir):
         return str(run_dir)
     if (run_dir / CHECKPOINT).exists():
-        trainer = Trainer.resume(run_dir, epochs=cfg_dict["epochs"], progress=False)
-    else:  # a fresh run, or one killed before its first checkpoint (nothing learnt to keep)
-        trainer = Trainer(TrainConfig(**cfg_dict), run_dir, overwrite=True)
+        trainer = trainer_cls.resume(run_dir, **{budget: cfg_dict[budget]}, progress=False)
+    else:
+        trainer = trainer_cls(cfg_cls(**cfg_dict), run_dir, overwrite=True)
     try:
-        if trainer.epoch < trainer.cfg.epochs:
+        if not finished(trainer):
             with contextlib.redirect_stdout(io.StringIO()):
                 trainer.train()
     except guards.DivergedError:
-        pass  # diverged.json marks the run; the tables print it as diverged
+        pass
     finally:
         trainer.close()
     return str(run_dir)
+
+
+def run_one(cfg_dict: dict) -> str:
+    """Train (or resume) one online run; returns its directory."""
+    from .train import Trainer
+
+    return run_or_resume(cfg_dict, Trainer, TrainConfig, "epochs", lambda t: t.epoch >= t.cfg.epochs)
 
 
 def plan(env_id: str, variants: list[str], seeds: list[int], epochs: int, overrides: dict, runs_root: Path):
@@ -140,17 +151,22 @@ def parse_set(items: list[str], cls: type = TrainConfig) -> dict:
     return out
 
 
-def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--env-id", required=True)
-    p.add_argument("--variants", default="her,dh", help=f"comma-separated, from {', '.join(VARIANTS)}")
+def add_pool_args(p: argparse.ArgumentParser, runs_root: str, outputs: str, default_out: str) -> None:
+    """The flags every comparison shares: seeds, overrides, the pool or Ray, where runs and tables go."""
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--epochs", type=int, default=50)
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="config overrides for every run")
     p.add_argument("--jobs", type=int, default=2, help="local runs at a time")
     p.add_argument("--ray", metavar="ADDRESS", help="run through Ray: 'local', 'auto' or a cluster address")
-    p.add_argument("--runs-root", type=Path, default=Path("runs/compare"))
-    p.add_argument("--out", type=Path, help="folder for table.md and curves.png (default <runs-root>/<env>-report; "
-                   "committed results are only written where --out says)")
+    p.add_argument("--runs-root", type=Path, default=Path(runs_root))
+    p.add_argument("--out", type=Path, help=f"folder for {outputs} (default {default_out}; committed results are "
+                   "only written where --out says)")
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--env-id", required=True)
+    p.add_argument("--variants", default="her,dh", help=f"comma-separated, from {', '.join(VARIANTS)}")
+    p.add_argument("--epochs", type=int, default=50)
+    add_pool_args(p, "runs/compare", "table.md and curves.png", "<runs-root>/<env>-report")
 
 
 def main(args: argparse.Namespace) -> int:

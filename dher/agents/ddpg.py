@@ -147,7 +147,7 @@ class DDPG:
 
     @torch.inference_mode()
     def q_value(self, obs: np.ndarray, g: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        return self.critic(self.preprocess(obs, g), torch.as_tensor(actions, dtype=torch.float32)).numpy()
+        return self.policy_critic(self.preprocess(obs, g), torch.as_tensor(actions, dtype=torch.float32)).numpy()
 
     # ------------------------------------------------------------------ learning
     def target_q(self, next_x: torch.Tensor) -> torch.Tensor:
@@ -179,15 +179,21 @@ class DDPG:
             return torch.minimum(y, decayed_target(y, m, self.v_min))
         return decayed_target(y, m, toward)
 
+    @property
+    def policy_critic(self) -> nn.Module:
+        """The critic the actor maximises (and :meth:`q_value` reads)."""
+        return self.critic
+
     def actor_backward(self, x: torch.Tensor) -> torch.Tensor:
         """Actor loss ``-Q(s, g, mu) + action_l2 * mean((mu / max_u)^2)`` through a frozen critic;
         its gradients are left in the actor's parameters only (the optimiser step comes later)."""
-        self.critic.requires_grad_(False)
+        critic = self.policy_critic
+        critic.requires_grad_(False)
         pi = self.actor(x)
-        actor_loss = -self.critic(x, pi).mean() + self.cfg.action_l2 * (pi / self.max_u).pow(2).mean()
+        actor_loss = -critic(x, pi).mean() + self.cfg.action_l2 * (pi / self.max_u).pow(2).mean()
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
-        self.critic.requires_grad_(True)
+        critic.requires_grad_(True)
         return actor_loss
 
     def update(self, batch) -> dict[str, float]:

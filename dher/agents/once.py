@@ -28,19 +28,10 @@ class DDPGOnce(DDPG):
         self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *self.critic_dh.parameters()],
                                            lr=c.lr_critic, fused=True)
 
-    def actor_backward(self, x: torch.Tensor) -> torch.Tensor:
-        """The actor loss of DDPG through the decayed head eta."""
-        self.critic_dh.requires_grad_(False)
-        pi = self.actor(x)
-        actor_loss = -self.critic_dh(x, pi).mean() + self.cfg.action_l2 * (pi / self.max_u).pow(2).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.critic_dh.requires_grad_(True)
-        return actor_loss
-
-    @torch.inference_mode()
-    def q_value(self, obs, g, actions):
-        return self.critic_dh(self.preprocess(obs, g), torch.as_tensor(actions, dtype=torch.float32)).numpy()
+    @property
+    def policy_critic(self):
+        """The decayed head: the actor maximises it and ``q_value`` reads it."""
+        return self.critic_dh
 
     def update(self, batch) -> dict[str, float]:
         decay, batch.decay = batch.decay, None

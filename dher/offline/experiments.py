@@ -22,23 +22,12 @@ from .methods import GOAL_METHODS, LABELS, METHODS, SUBSETS  # noqa: F401  (LABE
 
 
 def run_one(cfg_dict: dict) -> str:
-    from .. import guards
-    from ..runio import CHECKPOINT
+    """Train (or resume) one offline run, through the online side's :func:`run_or_resume`."""
+    from ..experiments import run_or_resume
     from .train import OfflineConfig, OfflineTrainer
 
-    run_dir = Path(cfg_dict["run_dir"])
-    if guards.diverged(run_dir):  # deterministic: resuming would diverge at the same place again
-        return str(run_dir)
-    if (run_dir / CHECKPOINT).exists():
-        trainer = OfflineTrainer.resume(run_dir, steps=cfg_dict["steps"], progress=False)
-    else:  # a fresh run, or one killed before its first checkpoint
-        trainer = OfflineTrainer(OfflineConfig(**cfg_dict), overwrite=True)
-    if trainer.step < trainer.cfg.steps or not (run_dir / "final.json").exists():
-        try:
-            trainer.train(log=lambda *_: None)
-        except guards.DivergedError:
-            pass  # diverged.json marks the run; Table 7 prints it as diverged
-    return str(run_dir)
+    return run_or_resume(cfg_dict, OfflineTrainer, OfflineConfig, "steps",
+                         lambda t: t.step >= t.cfg.steps and (t.run_dir / "final.json").exists())
 
 
 def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[str], seeds: list[int],
@@ -68,13 +57,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah", "walker2d"])
     p.add_argument("--subsets", default=",".join(SUBSETS), help="comma-separated dataset subsets")
     p.add_argument("--methods", default="bcq,bear,brac,dh", help=f"comma-separated, from {', '.join(METHODS)}")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="offline config overrides for every run")
-    p.add_argument("--jobs", type=int, default=2, help="local runs at a time")
-    p.add_argument("--ray", metavar="ADDRESS", help="run through Ray: 'local', 'auto' or a cluster address")
-    p.add_argument("--runs-root", type=Path, default=Path("runs/offline-compare"))
-    p.add_argument("--out", type=Path, help="folder for table7.md and figure6.png (default <runs-root>/report; "
-                   "committed results are only written where --out says)")
+    from ..experiments import add_pool_args
+
+    add_pool_args(p, "runs/offline-compare", "table7.md and figure6.png", "<runs-root>/report")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -345,6 +345,9 @@ class OfflineTrainer:
         trainer._saved_step = trainer.step
         return trainer
 
+    def close(self) -> None:
+        self.env.close()
+
     def train(self, log=print) -> list[dict]:
         """Train to ``cfg.steps`` and write ``final.json``.  Raises
         :class:`~dher.guards.DivergedError` (after writing ``diverged.json``, and no
