@@ -103,6 +103,9 @@ class TrainConfig:
                             "compounds) or once (a decayed head learns m-decayed targets that bootstrap from an "
                             "undecayed HER critic, the proof's E_f[Q(e')]; the actor maximises the head; DDPG only)",
                             "compound")
+    dh_timing: str = doc("Decayed-HER: sample (m and the decayed target computed when a batch is used) or store "
+                         "(Algorithm 1: r~ computed when the episode is stored, eta at the stored next action, "
+                         "then replayed as a plain reward)", "sample")
     dh_frame: str = doc("Decayed-HER: shifted (the target decays toward the never-reaching value, so it never rises "
                         "above HER's) or literal (the printed m (r + gamma eta) on the env's own rewards, which "
                         "raises targets when rewards are {-1, 0})", "shifted")
@@ -185,16 +188,21 @@ class TrainConfig:
             bher_mode=self.bher_mode, bher_r_bias=self.bher_r_bias, bher_clip_low=self.bher_clip_low,
             bher_clip_high=self.bher_clip_high, dh_c=self.dh_c, dh_sigma=self.dh_sigma, dh_segment=self.dh_segment,
             dh_density=self.dh_density, dh_temperature=self.dh_temperature, dh_frame=self.dh_frame,
-            dh_bootstrap=self.dh_bootstrap,
+            dh_bootstrap=self.dh_bootstrap, dh_timing=self.dh_timing,
             dh_reduce=self.dh_reduce, dh_precision=self.dh_precision,
         )
 
 
-#: Named settings; ``paper`` is the dataclass default, ``demo`` learns FetchReach in minutes.
+#: Named settings; ``paper`` is the dataclass default, ``demo`` learns FetchReach in minutes,
+#: ``dh-text`` is Decayed-HER exactly as the paper's text prints it (Algorithm 1: r~ computed when
+#: the episode is stored, the printed formula on the env's own rewards, the decay compounding,
+#: the exploration Gaussian as the density, m clipped at c = 0.99), over the paper defaults.
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "demo": {"env_id": "FetchReach-v4", "epochs": 5, "n_cycles": 10, "n_workers": 1},
     "point": {"env_id": "dher/PointGoal-v0", "epochs": 5, "n_cycles": 10, "n_workers": 1},
+    "dh-text": {"correction": "decayed", "dh_timing": "store", "dh_frame": "literal", "dh_bootstrap": "compound",
+                "dh_density": "gaussian", "dh_segment": "to_goal", "dh_reduce": "sum", "dh_c": 0.99},
 }
 
 

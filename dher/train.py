@@ -214,6 +214,7 @@ class Trainer:
             raise DivergedError(f"{int(stats.nonfinite.sum())} of {len(eps)} exploring episodes met a non-finite "
                                 "action, observation or reward", self._where)
         slots = self.buffer.add(eps)
+        self.correction.on_store(slots, self.context)
         # reference HER: normalise with relabelled samples of the new episodes
         n = int(eps.lengths.sum())
         norm_batch = self.sampler.sample(self.buffer, n, self.rng, episodes=self.rng.choice(slots, size=n))
@@ -238,7 +239,9 @@ class Trainer:
         return corrections.Context(agent=self.agent, buffer=self.buffer, max_u=self.spec.max_u,
                                    random_eps=self.cfg.random_eps, reward_fn=self.spec.reward_fn,
                                    reward_hit=self.reward_high,
-                                   resample=lambda n: self.sampler.sample(self.buffer, n, self.rng))
+                                   resample=lambda n: self.sampler.sample(self.buffer, n, self.rng),
+                                   gamma=self.gamma, v_miss=self.agent.v_min, replay_k=self.cfg.replay_k,
+                                   rng=self.rng)
 
     def check_rewards(self, reward: np.ndarray) -> None:
         """A relabelled reward outside the reward range in use is an error, never a silent clip."""
@@ -302,6 +305,7 @@ class Trainer:
             "torch_rng": torch.get_rng_state(),
             "counters": dict(self.counters),
             "selector": self.selector.state_dict() if self.selector else None,
+            "correction": self.correction.state_dict(),
             "history": list(self.history),
         }
 
@@ -314,6 +318,7 @@ class Trainer:
         self.counters = dict(state["counters"])
         if self.selector is not None:
             self.selector.load_state_dict(state["selector"])
+        self.correction.load_state_dict(state.get("correction") or {})
         self.history = list(state["history"])
 
     @classmethod

@@ -160,3 +160,40 @@ def test_once_bootstrap_trains_and_is_refused_where_it_cannot_apply(tmp_path):
         TrainConfig(**base, correction="her", dh_bootstrap="once").validate()
     with pytest.raises(ValueError, match="--dh-bootstrap must be one of compound, once"):
         TrainConfig(**base, correction="decayed", dh_bootstrap="twice").validate()
+
+
+def test_stored_reward_by_hand():
+    from dher.corrections.decayed import stored_reward
+
+    r, m, eta = np.array([-1.0, 0.0]), np.array([0.5, 0.99]), np.array([-3.0, -2.0])
+    # literal: m r - gamma (1 - m) eta = 0.5 * -1 - 0.9 * 0.5 * -3 = 0.85; 0 - 0.9 * 0.01 * -2 = 0.018
+    np.testing.assert_allclose(stored_reward(r, m, eta, 0.9, "literal", -10.0), [0.85, 0.018])
+    # shifted: r~ + gamma eta equals the sample-time target m (r + gamma eta) + (1 - m) v_miss
+    got = stored_reward(r, m, eta, 0.9, "shifted", -10.0) + 0.9 * eta
+    np.testing.assert_allclose(got, m * (r + 0.9 * eta) + (1 - m) * -10.0)
+    np.testing.assert_allclose(stored_reward(r, m, eta, 0.9, "literal", -10.0) + 0.9 * eta, m * (r + 0.9 * eta))
+
+
+def test_store_timing_trains_resumes_exactly_and_the_text_preset(tmp_path):
+    from dher.config import PRESETS, TrainConfig
+    from dher.train import Trainer
+
+    base = dict(env_id="dher/PointGoal-v0", n_cycles=2, n_workers=1, n_batches=4, batch_size=32, hidden=16,
+                n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)
+    cfg = TrainConfig(**{**base, **PRESETS["dh-text"]}, epochs=2)
+    assert cfg.dh_timing == "store" and cfg.dh_frame == "literal"
+    full = Trainer(cfg, tmp_path / "full")
+    hist = full.train()
+    full.close()
+    assert np.isfinite(hist[-1]["critic_loss"]) and 0.0 < hist[-1]["dh_m_mean"] <= 0.99
+    assert full.correction.reward.shape == (full.buffer.max_episodes, 20, 4)
+    part = Trainer(TrainConfig(**{**base, **PRESETS["dh-text"]}, epochs=1), tmp_path / "part")
+    part.train()
+    part.close()
+    resumed = Trainer.resume(tmp_path / "part", epochs=2)
+    resumed.train()
+    resumed.close()
+    for p, q in zip(full.agent.actor.parameters(), resumed.agent.actor.parameters()):
+        assert torch.equal(p, q)
+    with pytest.raises(ValueError, match="has no --dh-bootstrap once"):
+        TrainConfig(**base, correction="decayed", dh_timing="store", dh_bootstrap="once").validate()

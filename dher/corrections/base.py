@@ -14,6 +14,7 @@ SEGMENT_RULES = ("to_goal", "step", "episode")
 DENSITIES = ("gaussian", "mixture", "scaled")
 FRAMES = ("shifted", "literal")
 BOOTSTRAPS = ("compound", "once")
+TIMINGS = ("sample", "store")
 REDUCTIONS = ("sum", "mean")
 PRECISIONS = ("fp32", "bf16")
 
@@ -35,6 +36,7 @@ class CorrectionConfig:
     dh_temperature: float = 0.002
     dh_frame: str = "shifted"
     dh_bootstrap: str = "compound"
+    dh_timing: str = "sample"
     dh_segment: str = "to_goal"
     dh_density: str = "gaussian"
     dh_reduce: str = "sum"
@@ -52,6 +54,9 @@ class CorrectionConfig:
         choice(self, "dh_density", DENSITIES)
         choice(self, "dh_frame", FRAMES)
         choice(self, "dh_bootstrap", BOOTSTRAPS)
+        choice(self, "dh_timing", TIMINGS)
+        if self.dh_timing == "store" and self.dh_bootstrap != "compound":
+            raise ValueError("--dh-timing store stores plain rewards: it has no --dh-bootstrap once")
         require(self, "dh_temperature", self.dh_temperature > 0, "> 0")
         choice(self, "dh_reduce", REDUCTIONS)
         choice(self, "dh_precision", PRECISIONS)
@@ -75,7 +80,9 @@ class Context:
     agent: the learner (``actor`` and ``preprocess`` are read); buffer: the replay buffer;
     max_u: the action bound; random_eps: the exploration's share of uniform actions;
     reward_fn: the env's vectorised reward; reward_hit: its reward for a reached goal;
-    resample: ``resample(n) -> Batch`` of n fresh rows from the plain HER sampler.
+    resample: ``resample(n) -> Batch`` of n fresh rows from the plain HER sampler;
+    gamma: the discount; v_miss: the never-reaching value; replay_k: HER's relabel ratio;
+    rng: the run's generator.
     """
 
     agent: Any
@@ -85,6 +92,10 @@ class Context:
     reward_fn: Callable
     reward_hit: float
     resample: Callable[[int], Batch]
+    gamma: float = 0.98
+    v_miss: float = -50.0
+    replay_k: float = 4.0
+    rng: Any = None
 
 
 class Correction:
@@ -99,6 +110,16 @@ class Correction:
     def reward_range(self, low: float, high: float) -> tuple[float, float]:
         """The per-step reward range after the correction (the target clip follows it)."""
         return low, high
+
+    def on_store(self, slots: np.ndarray, ctx: Context) -> None:
+        """Called when new episodes were written to the buffer slots ``slots``."""
+
+    def state_dict(self) -> dict:
+        """What a checkpoint must keep of the correction (most keep nothing)."""
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
 
     def resample(self, batch: Batch, ctx: Context) -> dict[str, float]:
         """Replace rows of ``batch`` in place (before ``apply``); returns stats to log."""

@@ -65,16 +65,108 @@ def decayed_target(y_her: torch.Tensor, m: torch.Tensor, v_min: float) -> torch.
 
 
 
+def stored_reward(r: np.ndarray, m: np.ndarray, eta: np.ndarray, gamma: float, frame: str,
+                  v_miss: float) -> np.ndarray:
+    """Algorithm 1, line 16: ``r~ = m r - gamma (1 - m) eta(s', g_h, a')``, stored as a plain reward.
+
+    ``literal``: on the env's own rewards.  ``shifted``: the same on rewards and values shifted so
+    that the never-reaching value is 0 (``r - r_miss``, ``eta - v_miss``, ``r_miss = v_miss (1 -
+    gamma)``), shifted back, so that ``r~ + gamma eta`` is ``m (r + gamma eta) + (1 - m) v_miss``,
+    the sample-time target of the same frame.
+    """
+    if frame == "literal":
+        return m * r - gamma * (1.0 - m) * eta
+    r_miss = v_miss * (1.0 - gamma)
+    return m * (r - r_miss) - gamma * (1.0 - m) * (eta - v_miss) + r_miss
+
+
 class DecayedHER(Correction):
     """Sets ``batch.decay`` (m per row) and, for the ``literal`` frame, ``batch.decay_toward = 0``:
-    the agent's target becomes ``m y + (1 - m) toward``, toward the never-reaching value by default."""
+    the agent's target becomes ``m y + (1 - m) toward``, toward the never-reaching value by default.
+
+    With ``dh_timing = store`` (Algorithm 1, lines 10-17) r~ is computed when an episode is
+    stored instead: for every step t and each of ceil(replay_k) goals drawn by the future
+    strategy, with m(e) from the actor of that moment and eta the target critic at the stored next
+    action a_{t+1} (at mu'(s_T, g_h) for the last step, which the paper's loop does not store; the
+    deviation keeps all T transitions, as everywhere in dher).  A replayed hindsight row then takes
+    one of its step's stored goals and r~ as a plain reward, with no decay at update time.
+    """
 
     def __init__(self, cfg: CorrectionConfig):
         super().__init__(cfg)
         self.needs_finite_miss = cfg.dh_frame == "shifted"
+        self.goal_index: np.ndarray | None = None  # [episodes, T, K] stored goals (store timing)
+        self.reward: np.ndarray | None = None  # [episodes, T, K] stored r~
+        self.m: np.ndarray | None = None  # [episodes, T, K] m of the stored goals
 
+    # ------------------------------------------------------------------ store timing
+    def on_store(self, slots: np.ndarray, ctx: Context) -> None:
+        if self.cfg.dh_timing != "store":
+            return
+        buf = ctx.buffer
+        k = max(1, int(np.ceil(ctx.replay_k)))
+        if self.goal_index is None:
+            shape = (buf.max_episodes, buf.horizon, k)
+            self.goal_index = np.zeros(shape, np.int64)
+            self.reward = np.zeros(shape, np.float32)
+            self.m = np.ones(shape, np.float32)
+        slots = np.asarray(slots)
+        lengths = buf.lengths[slots]
+        ep = np.repeat(slots, lengths * k)
+        t = np.concatenate([np.repeat(np.arange(n), k) for n in lengths]).astype(np.int64)
+        n = len(t)
+        j = t + 1 + (ctx.rng.random(n) * (buf.lengths[ep] - t)).astype(np.int64)  # the future strategy
+        g = buf.ag[ep, j]
+        batch = Batch(obs=buf.obs[ep, t], ag=buf.ag[ep, t], g=g, g_orig=buf.g[ep, t], actions=buf.actions[ep, t],
+                      next_obs=buf.obs[ep, t + 1], next_ag=buf.ag[ep, t + 1],
+                      reward=np.asarray(ctx.reward_fn(buf.ag[ep, t + 1], g, None), np.float32),
+                      mask=1.0 - buf.terminated[ep, t].astype(np.float32), episode=ep, t=t, goal_index=j,
+                      goal_episode=ep, relabelled=np.ones(n, bool))
+        c = self.cfg
+        lr = dh_log_ratio(ctx.agent.actor, buf, batch, c, ctx.agent.preprocess, c.dh_sigma * ctx.max_u,
+                          ctx.random_eps, ctx.max_u)
+        m = decay_from_log_ratio(lr, batch.relabelled, c.dh_c)
+        last = t + 1 >= buf.lengths[ep]
+        with torch.no_grad():
+            x2 = ctx.agent.preprocess(batch.next_obs, g)
+            a2 = torch.as_tensor(buf.actions[ep, np.minimum(t + 1, buf.horizon - 1)])
+            a2[torch.as_tensor(last)] = ctx.agent.actor_target(x2[torch.as_tensor(last)])
+            eta = ctx.agent.critic_target(x2, a2).numpy().astype(np.float64)
+        r_t = stored_reward(batch.reward.astype(np.float64), m.astype(np.float64), eta * batch.mask, ctx.gamma,
+                            c.dh_frame, ctx.v_miss)
+        kk = np.tile(np.arange(k), len(t) // k)
+        self.goal_index[ep, t, kk] = j
+        self.reward[ep, t, kk] = r_t
+        self.m[ep, t, kk] = m
+
+    def state_dict(self) -> dict:
+        if self.goal_index is None:
+            return {}
+        return {"goal_index": self.goal_index, "reward": self.reward, "m": self.m}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state:
+            self.goal_index, self.reward, self.m = state["goal_index"], state["reward"], state["m"]
+
+    def resample(self, batch: Batch, ctx: Context) -> dict[str, float]:
+        """Store timing: relabelled rows take one of their step's stored goals and r~."""
+        if self.cfg.dh_timing != "store" or self.goal_index is None:
+            return {}
+        rows = np.flatnonzero(batch.relabelled & (batch.goal_episode == batch.episode))
+        pick = ctx.rng.integers(self.goal_index.shape[2], size=len(rows))
+        ep, t = batch.episode[rows], batch.t[rows]
+        batch.goal_index[rows] = self.goal_index[ep, t, pick]
+        batch.g[rows] = ctx.buffer.ag[ep, batch.goal_index[rows]]
+        batch.reward[rows] = self.reward[ep, t, pick]
+        m = self.m[ep, t, pick]
+        return {"dh_m_mean": float(m.mean()), "dh_m_below_1e-3": float((m < 1e-3).mean()),
+                "dh_m_at_clip": float((m >= self.cfg.dh_c * (1 - 1e-6)).mean())} if len(rows) else {}
+
+    # ------------------------------------------------------------------ sample timing
     def apply(self, batch: Batch, ctx: Context) -> dict[str, float]:
         c = self.cfg
+        if c.dh_timing == "store":
+            return {}
         lr = dh_log_ratio(ctx.agent.actor, ctx.buffer, batch, c, ctx.agent.preprocess, c.dh_sigma * ctx.max_u,
                           ctx.random_eps, ctx.max_u)
         batch.decay = decay_from_log_ratio(lr, batch.relabelled, c.dh_c)
