@@ -36,6 +36,8 @@ VARIANTS: dict[str, dict] = {
     "dh_mixture": {"correction": "decayed", "dh_density": "mixture"},
     "dh_scaled": {"correction": "decayed", "dh_density": "scaled"},
     "dh_once": {"correction": "decayed", "dh_bootstrap": "once"},
+    "dh_store": {"correction": "decayed", "dh_timing": "store"},
+    "dh_text": {"correction": "decayed", "dh_timing": "store", "dh_frame": "literal"},  # = --preset dh-text
     "cher": {"selector": "cher"},
     "cher_dh": {"selector": "cher", "correction": "decayed"},
     "mep": {"selector": "mep"},
