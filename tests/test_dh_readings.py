@@ -76,13 +76,20 @@ def test_shifted_once_fixed_point():
     assert once[K] == pytest.approx(-5.26, abs=5e-3)
 
 
-def test_literal_frame_raises_and_shifted_lowers_in_the_agent(toy_batch):
-    agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9)
-    with torch.no_grad():  # target critic -3 everywhere: y_HER = -1 + 0.9 * -3 = -3.7
+def half_decayed_batch(agent, toy_batch):
+    """The target critic says -3 everywhere (gamma 0.9: y_HER = -1 + 0.9 * -3 = -3.7); a batch of
+    reward -1 with m = 0.5 on every row."""
+    with torch.no_grad():
         agent.critic_target.mlp.net[-1].weight.zero_()
         agent.critic_target.mlp.net[-1].bias.fill_(-3.0)
     b = toy_batch(reward=-1.0)
     b.decay = np.full(len(b), 0.5, np.float32)
+    return b
+
+
+def test_literal_frame_raises_and_shifted_lowers_in_the_agent(toy_batch):
+    agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9)
+    b = half_decayed_batch(agent, toy_batch)
     b.decay_toward = 0.0  # literal: 0.5 * -3.7 = -1.85, above HER's target
     assert agent.update(b)["target_mean"] == pytest.approx(-1.85, rel=1e-5)
     b.decay_toward = None  # shifted: 0.5 * -3.7 + 0.5 * -10 = -6.85
@@ -124,11 +131,7 @@ def test_once_bootstrap_learner(toy_batch):
     from dher.agents.once import DDPGOnce
 
     agent = DDPGOnce(3, 2, 2, max_u=1.0, gamma=0.9)
-    with torch.no_grad():  # target critic -3 everywhere: y_HER = -1 + 0.9 * -3 = -3.7
-        agent.critic_target.mlp.net[-1].weight.zero_()
-        agent.critic_target.mlp.net[-1].bias.fill_(-3.0)
-    b = toy_batch(reward=-1.0)
-    b.decay = np.full(len(b), 0.5, np.float32)
+    b = half_decayed_batch(agent, toy_batch)
     m = agent.update(b)
     assert m["target_her_mean"] == pytest.approx(-3.7, rel=1e-6)
     assert m["target_mean"] == pytest.approx(0.5 * -3.7 + 0.5 * -10.0, rel=1e-6)
