@@ -99,6 +99,7 @@ class OfflineAgentConfig:
     alpha: float = 0.1
     kl_samples: int = 4
     warm_start: int = 20_000
+    bc_steps: int = 300_000  # BRAC: steps of cloning the behaviour policy first
     dh_value_penalty: bool = False
     # BCQ
     bcq_phi: float = 0.05
@@ -116,9 +117,15 @@ def _t(x) -> torch.Tensor:
 
 
 class _Base:
-    """State-dict plumbing: every ``nn.Module`` / optimiser attribute named in ``_parts``."""
+    """State-dict plumbing: every ``nn.Module`` / optimiser attribute named in ``_parts``; and the
+    pretraining hook: ``pretrain_steps`` updates of ``pretrain_update(batch)`` run before the
+    learner's own (0 for every learner but BRAC, which first clones the behaviour policy)."""
 
     _parts: tuple[str, ...] = ()
+    pretrain_steps: int = 0
+
+    def pretrain_update(self, batch: dict) -> dict[str, float]:
+        raise NotImplementedError(f"{type(self).__name__} has no pretraining")
 
     def state_dict(self) -> dict:
         return {k: getattr(self, k).state_dict() for k in self._parts}
@@ -168,6 +175,15 @@ class BRAC(_Base):
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_q)
         self.behaviour_clone = behaviour
         self.behaviour = behaviour.policy
+        self.pretrain_steps = cfg.bc_steps
+
+    def pretrain_update(self, batch: dict) -> dict[str, float]:
+        """One step of cloning the behaviour policy (BRAC's first phase)."""
+        return self.behaviour_clone.update(batch)
+
+    def log_prob(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """The policy's density, which offline Decayed-HER's m(e) reads."""
+        return self.policy.log_prob(x, a)
 
     def state_dict(self) -> dict:
         return super().state_dict() | {"behaviour_clone": self.behaviour_clone.state_dict()}

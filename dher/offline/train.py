@@ -200,9 +200,9 @@ class OfflineTrainer:
         self.max_u = float(self.env.action_space.high[0])
         acfg = OfflineAgentConfig(gamma=cfg.gamma, alpha=cfg.alpha, brac_variant=cfg.brac_variant,
                                   warm_start=cfg.warm_start, vae_hidden=cfg.vae_hidden,
-                                  dh_value_penalty=cfg.dh_value_penalty)
+                                  dh_value_penalty=cfg.dh_value_penalty, bc_steps=cfg.bc_steps)
         self.agent = make_agent(cfg.algo, od + self.replay.goal_dim, od, ad, self.max_u, acfg)
-        self.bc_step = 0 if cfg.algo == "brac" else cfg.bc_steps
+        self.bc_step = 0  # pretraining steps done (the agent's pretrain_steps: BRAC's cloning)
         self.step = 0
         self.history: list[dict] = []
         self._saved_step = 0
@@ -249,18 +249,18 @@ class OfflineTrainer:
     def update(self) -> dict:
         cfg = self.cfg
         batch = self.replay.sample(cfg.batch_size, self.rng)
-        if self.bc_step < cfg.bc_steps:
+        if self.bc_step < self.agent.pretrain_steps:
             self.bc_step += 1
             try:
-                metrics = self.agent.behaviour_clone.update(to_tensors(batch))
+                metrics = self.agent.pretrain_update(to_tensors(batch))
             except RuntimeError as exc:
-                guards.diverged_on_error(f"behaviour-cloning step {self.bc_step}", self.agent.behaviour_clone, exc)
+                guards.diverged_on_error(f"behaviour-cloning step {self.bc_step}", self.agent, exc)
                 raise
             guards.check_metrics(f"behaviour-cloning step {self.bc_step}", metrics)
             return metrics
         info = {}
         if cfg.goal_conditioned and cfg.correction == "decayed":
-            batch["m"] = segment_m(self.agent.policy.log_prob, self.replay, batch, cfg.dh_clip, cfg.dh_min)
+            batch["m"] = segment_m(self.agent.log_prob, self.replay, batch, cfg.dh_clip, cfg.dh_min)
             h = batch["hindsight"] > 0
             mh = batch["m"][h]
             info = {"m_mean": float(mh.mean()) if len(mh) else math.nan,
@@ -365,15 +365,16 @@ class OfflineTrainer:
         from tqdm import tqdm
 
         cfg = self.cfg
-        total = cfg.bc_steps + cfg.steps if cfg.algo == "brac" else cfg.steps
-        done_now = (self.bc_step if cfg.algo == "brac" else 0) + self.step
+        pre = self.agent.pretrain_steps
+        total = pre + cfg.steps
+        done_now = min(self.bc_step, pre) + self.step
         bar = tqdm(total=total, initial=done_now, disable=not cfg.progress, desc=self.run_dir.name, unit="step")
         tb = runio.TensorBoard(self.run_dir, cfg.tensorboard, self.step)
         t0, metrics = time.time(), {}
-        while cfg.algo == "brac" and self.bc_step < cfg.bc_steps:
+        while self.bc_step < pre:
             metrics = self.update()
             bar.update()
-            if self.bc_step % cfg.eval_every == 0 or self.bc_step == cfg.bc_steps:
+            if self.bc_step % cfg.eval_every == 0 or self.bc_step == pre:
                 self.save()  # behaviour cloning is not evaluated, but is never lost
         while self.step < cfg.steps:
             metrics = self.update()
