@@ -145,6 +145,42 @@ def dumps(obj: Any, **kw: Any) -> str:
     return json.dumps(strict(obj), allow_nan=False, default=str, **kw)
 
 
+def prepare_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resume_hint: str) -> None:
+    """Refuse a run directory that already holds a run, unless ``overwrite`` (which removes the
+    run's files and nothing else); refuse a path that cannot be a directory."""
+    import shutil
+
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunDirError(f"run directory {run_dir} is a file")
+    for parent in run_dir.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise RunDirError(f"run directory {run_dir}: {parent} is a file, not a folder")
+            break
+    held = [f for f in files if (run_dir / f).exists()]
+    if held and not overwrite:
+        raise FileExistsError(f"{run_dir} already holds a run ({', '.join(held)}); continue it with "
+                              f"'{resume_hint} {run_dir}', pass --overwrite to replace it, or pick another --run-dir")
+    for f in held:
+        p = run_dir / f
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+
+
+def run_threads(run_dir: Path, requested: int, resuming: bool) -> tuple[int, str]:
+    """Torch threads of a run: a resumed run keeps the number it started with (so that it
+    continues bit for bit), a new one resolves ``torch_threads`` (0: auto)."""
+    meta = Path(run_dir) / "run.json"
+    if resuming and meta.exists():
+        try:
+            old = json.loads(meta.read_text())
+            if old.get("torch_threads"):
+                return int(old["torch_threads"]), "kept from the run's start (resume)"
+        except (OSError, ValueError):
+            pass
+    return resolve_threads(requested)
+
+
 def write_json(path: Path, obj: Any) -> None:
     tmp = Path(str(path) + ".tmp")
     tmp.write_text(dumps(obj, indent=2))

@@ -62,28 +62,6 @@ def _size(n: float) -> str:
     return f"{n:.1f} PiB"
 
 
-def prepare_run_dir(run_dir: Path, overwrite: bool, files=RUN_FILES, resume_hint: str = "dher train --resume") -> None:
-    """Refuse a run directory that already holds a run, unless ``overwrite`` (which removes the
-    run's files and nothing else); refuse a path that cannot be a directory."""
-    import shutil
-
-    run_dir = Path(run_dir)
-    if run_dir.exists() and not run_dir.is_dir():
-        raise runio.RunDirError(f"run directory {run_dir} is a file")
-    for parent in run_dir.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise runio.RunDirError(f"run directory {run_dir}: {parent} is a file, not a folder")
-            break
-    held = [f for f in files if (run_dir / f).exists()]
-    if held and not overwrite:
-        raise FileExistsError(f"{run_dir} already holds a run ({', '.join(held)}); continue it with "
-                              f"'{resume_hint} {run_dir}', pass --overwrite to replace it, or pick another --run-dir")
-    for f in held:
-        p = run_dir / f
-        shutil.rmtree(p) if p.is_dir() else p.unlink()
-
-
 def config_from_json(path: Path) -> TrainConfig:
     """The config of a run directory; a damaged or foreign ``config.json`` is a clear error."""
     try:
@@ -106,20 +84,6 @@ def config_from_json(path: Path) -> TrainConfig:
     return cfg
 
 
-def _threads(run_dir: Path, requested: int, resuming: bool) -> tuple[int, str]:
-    """Torch threads of a run: a resumed run keeps the number it started with (so that it
-    continues bit for bit), a new one resolves ``torch_threads`` (0: auto)."""
-    meta = Path(run_dir) / "run.json"
-    if resuming and meta.exists():
-        try:
-            old = json.loads(meta.read_text())
-            if old.get("torch_threads"):
-                return int(old["torch_threads"]), "kept from the run's start (resume)"
-        except (OSError, ValueError):
-            pass
-    return runio.resolve_threads(requested)
-
-
 def default_run_dir(cfg: TrainConfig) -> Path:
     name = cfg.env_id.replace("/", "-")
     return Path("runs") / f"{name}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -135,8 +99,8 @@ class Trainer:
         self.cfg = cfg
         self.run_dir = Path(run_dir) if run_dir else (Path(cfg.run_dir) if cfg.run_dir else default_run_dir(cfg))
         if not _resuming:
-            prepare_run_dir(self.run_dir, overwrite)
-        self.threads, self.threads_why = _threads(self.run_dir, cfg.torch_threads, _resuming)
+            runio.prepare_run_dir(self.run_dir, overwrite, RUN_FILES, "dher train --resume")
+        self.threads, self.threads_why = runio.run_threads(self.run_dir, cfg.torch_threads, _resuming)
         self.rng = runio.seed_run(cfg.seed, self.threads)
         n_envs = cfg.n_workers * cfg.rollouts_per_worker
         env_kw = dict(env_module=cfg.env_module, success_key=cfg.success_key)

@@ -159,18 +159,14 @@ def _family(env_id: str) -> str | None:
 class OfflineTrainer:
     def __init__(self, cfg: OfflineConfig, run_dir: Path | None = None, _resuming: bool = False,
                  overwrite: bool = False):
-        from ..train import prepare_run_dir
-
         cfg.validate()
         self.cfg = cfg
         self.run_dir = Path(run_dir or cfg.run_dir or f"runs/offline/{dataset_name(cfg.dataset)}-{cfg.algo}"
                             f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if cfg.correction == 'decayed' else ''}"
                             f"-s{cfg.seed}")
         if not _resuming:
-            prepare_run_dir(self.run_dir, overwrite, RUN_FILES, "dher offline --resume")
-        from ..train import _threads
-
-        self.threads, self.threads_why = _threads(self.run_dir, cfg.torch_threads, _resuming)
+            runio.prepare_run_dir(self.run_dir, overwrite, RUN_FILES, "dher offline --resume")
+        self.threads, self.threads_why = runio.run_threads(self.run_dir, cfg.torch_threads, _resuming)
         self.rng = runio.seed_run(cfg.seed, self.threads)
         ds = load(cfg.dataset)
         self.meta = ds.metadata
