@@ -86,7 +86,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     try:
         if trainer.epoch == 0:
             raise ValueError(f"{args.run_dir} has no finished epoch to evaluate")
-        trainer.rng = __import__("numpy").random.default_rng(args.seed)
+        trainer.rng.bit_generator.state = __import__("numpy").random.default_rng(args.seed).bit_generator.state
         succ, ret = trainer.evaluate(args.episodes)
     finally:
         trainer.close()

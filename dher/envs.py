@@ -252,8 +252,7 @@ def _register_optional_suites(env_id: str) -> None:
                 raise GoalEnvError(f"{env_id} is provided by the package {package}, which is not installed "
                                    f"(pip install {package})") from exc
             continue
-        if hasattr(gym, "register_envs"):
-            gym.register_envs(mod)
+        gym.register_envs(mod)
         if env_id in gym.registry:
             return
 
@@ -288,7 +287,7 @@ def reward_range(env_id: str, reward_fn: RewardFn, goals: np.ndarray) -> tuple[t
         return (min(miss, hit) + 0.0, max(miss, hit) + 0.0), True
     if env_id in DEFAULT_REWARD_RANGE:
         return DEFAULT_REWARD_RANGE[env_id], False
-    return (-np.inf, hit), len(values) <= 2
+    return (-np.inf, hit), False
 
 
 def parse_reward_range(text: str) -> tuple[float, float] | None:

@@ -155,6 +155,12 @@ class Trainer:
             clip_return=cfg.clip_return, precision=cfg.precision, reward_low=low, reward_high=high,
         )
         self.agent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg)
+        # what a correction may use; every part is loaded in place on resume, so one serves the run
+        self.context = corrections.Context(
+            agent=self.agent, buffer=self.buffer, max_u=spec.max_u, random_eps=cfg.random_eps,
+            reward_fn=spec.reward_fn, reward_hit=self.reward_high,
+            resample=lambda n: self.sampler.sample(self.buffer, n, self.rng), gamma=self.gamma,
+            v_miss=self.agent.v_min, replay_k=cfg.replay_k, rng=self.rng)
         self.epoch = 0
         self.counters = {"env_steps": 0, "episodes": 0, "updates": 0, "wall_s": 0.0}
         self.history: list[dict] = []
@@ -196,16 +202,6 @@ class Trainer:
             batch = self.selector.sample(self.sampler, self.buffer, batch_size, self.rng)
         self.check_rewards(batch.reward)
         return batch, self.correction.resample(batch, self.context)
-
-    @property
-    def context(self) -> corrections.Context:
-        """What a correction may use: the agent, the buffer and the env's facts."""
-        return corrections.Context(agent=self.agent, buffer=self.buffer, max_u=self.spec.max_u,
-                                   random_eps=self.cfg.random_eps, reward_fn=self.spec.reward_fn,
-                                   reward_hit=self.reward_high,
-                                   resample=lambda n: self.sampler.sample(self.buffer, n, self.rng),
-                                   gamma=self.gamma, v_miss=self.agent.v_min, replay_k=self.cfg.replay_k,
-                                   rng=self.rng)
 
     def check_rewards(self, reward: np.ndarray) -> None:
         """A relabelled reward outside the reward range in use is an error, never a silent clip."""
@@ -345,13 +341,7 @@ class Trainer:
         try:
             return self._train()
         except DivergedError as err:
-            good = self._saved_epoch
-            guards.mark(self.run_dir, err, last_good_epoch=good,
-                        checkpoint=str(self.run_dir / runio.CHECKPOINT) if good else None)
-            kept = (f"the last good checkpoint (epoch {good}) is kept" if good
-                    else "no epoch had finished, so there is no checkpoint")
-            raise DivergedError(err.what, f"{err.where} of {self.run_dir}", f"{err.detail + '; ' if err.detail else ''}"
-                                f"{kept}") from None
+            raise guards.stopped(err, self.run_dir, "epoch", self._saved_epoch) from None
 
     def _train(self) -> list[dict]:
         from tqdm import tqdm
@@ -407,8 +397,6 @@ class Trainer:
                 extra = sorted({k for m in metrics for k in m} - {"q_mean", "target_mean", "critic_loss", "actor_loss"})
                 row.update({k: float(np.mean([m[k] for m in metrics if k in m])) for k in extra})
                 row.update(diag)
-                guards.check_finite(f"epoch {self.epoch}, end", **{k: v for k, v in row.items()
-                                                                     if k.startswith(("q_", "target", "critic", "actor"))})
                 self.history.append(row)
                 self.save()
                 guards.clear(self.run_dir)

@@ -232,6 +232,14 @@ def test_exploding_learning_rate_exits_as_diverged(tmp_path, capsys):
     assert guards.diverged(run) and not (run / runio.CHECKPOINT).exists()
 
 
+def test_a_run_without_updates_is_not_diverged(tmp_path):
+    """n_batches = 0 logs no losses (NaN means): that is not a divergence."""
+    t = Trainer(TrainConfig(**{**TINY, "n_batches": 0}, epochs=1), tmp_path / "r")
+    hist = t.train()
+    t.close()
+    assert len(hist) == 1 and not guards.diverged(tmp_path / "r")
+
+
 def test_q_limit_catches_a_finite_explosion():
     with pytest.raises(guards.DivergedError, match=r"\|q_mean\| = 2e\+06 exceeds q_limit 1e\+06"):
         guards.check_metrics("here", {"critic_loss": 1.0, "q_mean": -2e6, "target_mean": -1.0}, 1e6)

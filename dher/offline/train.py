@@ -351,11 +351,7 @@ class OfflineTrainer:
         try:
             return self._train(log)
         except DivergedError as err:
-            good = self._saved_step
-            guards.mark(self.run_dir, err, last_good_step=good)
-            kept = f"the last good checkpoint (step {good}) is kept" if good else "no evaluation had been checkpointed"
-            raise DivergedError(err.what, f"{err.where} of {self.run_dir}",
-                                f"{err.detail + '; ' if err.detail else ''}{kept}") from None
+            raise guards.stopped(err, self.run_dir, "step", self._saved_step) from None
 
     def _train(self, log=print) -> list[dict]:
         from tqdm import tqdm
@@ -391,7 +387,6 @@ class OfflineTrainer:
             final = {"step": self.step, "episodes": cfg.final_episodes, **self.evaluate(cfg.final_episodes),
                      "behaviour_return_mean": float(np.mean(self.behaviour_returns)),
                      "references": self.references()}
-            guards.check_finite("final evaluation", return_mean=final["return_mean"])
             runio.write_json(self.run_dir / "final.json", final)
             log(runio.dumps(final))
         return self.history
