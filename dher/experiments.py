@@ -89,8 +89,8 @@ def plan(env_id: str, variants: list[str], seeds: list[int], epochs: int, overri
     if unknown:
         raise ValueError(f"unknown variants {unknown}; choose from {sorted(VARIANTS)}")
     cfgs = []
-    for v in variants:
-        for seed in seeds:
+    for seed in seeds:  # seed-major: an interrupted comparison has every variant's first seeds
+        for v in variants:
             run_dir = runs_root / f"{env_id.replace('/', '-')}-{v}-s{seed}"
             cfg = TrainConfig(**{**overrides, **VARIANTS[v], "env_id": env_id, "seed": seed, "epochs": epochs,
                                  "run_dir": str(run_dir), "progress": False})
@@ -137,6 +137,33 @@ def execute(cfgs: list[dict], jobs: int = 2, ray_address: str | None = None, log
     return done
 
 
+def status(cfgs: list[dict], budget: str = "epochs") -> str:
+    """A markdown manifest of planned runs: for each, done / at epoch k of n / diverged / not started."""
+    import csv
+
+    from . import guards
+
+    lines = ["| run | seed | state |", "|---|---|---|"]
+    for c in cfgs:
+        run = Path(c["run_dir"])
+        progress = run / "progress.csv"
+        done = 0
+        if progress.exists():
+            with progress.open() as f:
+                done = sum(1 for _ in csv.DictReader(f))
+        div = guards.diverged(run)
+        if div:
+            state = f"diverged ({div.get('where', '?')})"
+        elif done >= c[budget]:
+            state = f"done ({done} {budget})"
+        elif done or run.exists():
+            state = f"at {done} of {c[budget]} {budget}"
+        else:
+            state = "not started"
+        lines.append(f"| {run.name} | {c['seed']} | {state} |")
+    return "\n".join(lines) + "\n"
+
+
 def parse_set(items: list[str], cls: type = TrainConfig) -> dict:
     """``FIELD=VALUE`` overrides of the dataclass ``cls``, each parsed by its field's type."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -168,6 +195,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env-id", required=True)
     p.add_argument("--variants", default="her,dh", help=f"comma-separated, from {', '.join(VARIANTS)}")
     p.add_argument("--epochs", type=int, default=50)
+    p.add_argument("--status", action="store_true",
+                   help="print the planned runs and how far each is (a manifest), train nothing")
     add_pool_args(p, "runs/compare", "table.md and curves.png", "<runs-root>/<env>-report")
 
 
@@ -177,6 +206,9 @@ def main(args: argparse.Namespace) -> int:
 
     overrides = {"tensorboard": False, **parse_set(args.set)}
     cfgs = plan(args.env_id, args.variants.split(","), args.seeds, args.epochs, overrides, args.runs_root)
+    if args.status:
+        print(status(cfgs), end="")
+        return 0
     runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray)]
     out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"
     out.mkdir(parents=True, exist_ok=True)

@@ -45,3 +45,23 @@ def test_ray_local(tmp_path):
     cfgs = plan("dher/PointGoal-v0", ["her"], [0, 1], 1, TINY, tmp_path)
     runs = execute(cfgs, ray_address="local", log=lambda *_: None)
     assert len(runs) == 2 and all((tmp_path / r.split("/")[-1] / "checkpoint.pt").exists() for r in runs)
+
+
+def test_status_is_a_manifest_of_planned_runs(tmp_path, capsys):
+    def compare(seeds, *extra):
+        return main(["compare", "--env-id", "dher/PointGoal-v0", "--variants", "her,dh", "--seeds", *seeds,
+                     "--epochs", "1", "--runs-root", str(tmp_path / "runs"), "--out", str(tmp_path / "out"),
+                     *extra, "--set", *[f"{k}={v}" for k, v in TINY.items()]])
+
+    def states():
+        assert compare(["0", "1"], "--status") == 0
+        rows = [line.strip("| ").split(" | ") for line in capsys.readouterr().out.splitlines()[2:]]
+        return [(run, state) for run, _, state in rows]
+
+    # seed-major: both variants of seed 0 come first; --status trains nothing
+    assert states() == [("dher-PointGoal-v0-her-s0", "not started"), ("dher-PointGoal-v0-dh-s0", "not started"),
+                        ("dher-PointGoal-v0-her-s1", "not started"), ("dher-PointGoal-v0-dh-s1", "not started")]
+    assert not (tmp_path / "runs").exists()
+    assert compare(["0"]) == 0
+    capsys.readouterr()
+    assert [s for _, s in states()] == ["done (1 epochs)", "done (1 epochs)", "not started", "not started"]
