@@ -26,8 +26,24 @@ from typing import Callable
 import numpy as np
 
 from .buffer import EpisodeBuffer
+from .fields import check_finite_fields, choice, doc, require
 
 STRATEGIES = ("future", "final", "episode", "random")
+
+
+@dataclass
+class ReplayConfig:
+    """The replay section of a run: capacity and hindsight relabelling (paper Table 3)."""
+
+    buffer_size: int = doc("replay capacity in transitions, |R| (paper: 1e6)", 1_000_000)
+    replay_strategy: str = doc("hindsight goal strategy: future, final, episode, random, none", "future")
+    replay_k: float = doc("relabel ratio k: a share 1 - 1/(1+k) of each batch is relabelled", 4.0)
+
+    def validate(self) -> None:
+        check_finite_fields(self, ReplayConfig)
+        require(self, "buffer_size", self.buffer_size >= 1, "an integer >= 1")
+        choice(self, "replay_strategy", (*STRATEGIES, "none"))
+        require(self, "replay_k", self.replay_k >= 0, ">= 0")
 
 
 @dataclass

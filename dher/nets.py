@@ -9,6 +9,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+#: Network arithmetic choices (MLP's ``bf16``: hidden layers in bfloat16, fp32 master weights).
+PRECISIONS = ("fp32", "bf16")
+
 
 def mlp(inp: int, out: int, hidden: int, layers: int) -> nn.Sequential:
     """``layers`` hidden ReLU layers of width ``hidden``, then a linear output layer."""

@@ -99,8 +99,8 @@ def auto_threads() -> tuple[int, str]:
     return n, f"auto: {cores} usable cores, load average {load:.2f} from other processes"
 
 
-def resolve_threads(requested: int) -> tuple[int, str]:
-    """``requested`` threads, or with 0 :func:`auto_threads`."""
+def resolve_threads(requested: int | None) -> tuple[int, str]:
+    """``requested`` threads, or with None (auto) :func:`auto_threads`."""
     if requested:
         return requested, "set by torch_threads"
     return auto_threads()
@@ -167,9 +167,9 @@ def prepare_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resu
         shutil.rmtree(p) if p.is_dir() else p.unlink()
 
 
-def run_threads(run_dir: Path, requested: int, resuming: bool) -> tuple[int, str]:
+def run_threads(run_dir: Path, requested: int | None, resuming: bool) -> tuple[int, str]:
     """Torch threads of a run: a resumed run keeps the number it started with (so that it
-    continues bit for bit), a new one resolves ``torch_threads`` (0: auto)."""
+    continues bit for bit), a new one resolves ``torch_threads`` (None: auto)."""
     meta = Path(run_dir) / "run.json"
     if resuming and meta.exists():
         try:

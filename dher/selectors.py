@@ -27,12 +27,36 @@ Any selector combines with any correction, so the paper's CHER_DH and MEP_DH are
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .buffer import EpisodeBuffer
+from .fields import check_finite_fields, choice, doc, require
 from .her import Batch
 
 SELECTORS = ("uniform", "cher", "mep")
+
+
+@dataclass
+class SelectorConfig:
+    """The goal-selector section of a run."""
+
+    selector: str = doc("goal selector: uniform, cher (curriculum by diversity and proximity), mep (episode "
+                        "priority by trajectory density)", "uniform")
+    cher_candidates: int = doc("CHER: candidate transitions per group", 128)
+    cher_keep: int = doc("CHER: transitions kept per group", 64)
+    cher_lambda0: float = doc("CHER: initial weight of the proximity term, grows as (1 + 1e-4)^updates", 1.0)
+    mep_temperature: float = doc("MEP: rank temperature", 1.0)
+
+    def validate(self) -> None:
+        check_finite_fields(self, SelectorConfig)
+        choice(self, "selector", SELECTORS)
+        if not 0 < self.cher_keep <= self.cher_candidates:
+            raise ValueError(f"--cher-keep must lie in 1..--cher-candidates ({self.cher_candidates}), "
+                             f"got {self.cher_keep}")
+        require(self, "cher_lambda0", self.cher_lambda0 >= 0, ">= 0")
+        require(self, "mep_temperature", self.mep_temperature >= 0, ">= 0")
 
 
 # --------------------------------------------------------------------------- CHER

@@ -27,7 +27,7 @@ import torch
 from .agents import REGISTRY as AGENTS
 from .buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
-from .config import TrainConfig, flag
+from .config import TrainConfig, flag, pick
 from .envs import GoalEnvSpec, make_env, parse_reward_range
 from .her import HindsightSampler
 from .selectors import CHERSelector, MEPSelector
@@ -40,6 +40,8 @@ RUN_FILES = ("config.json", "run.json", "progress.csv", "curve.png", runio.CHECK
 #: Config fields of earlier versions that no longer exist; a config.json holding one still loads.
 #: bher_clip: the loss-weight clip of the former BHER variant (replaced by the published rule).
 RETIRED = ("bher_clip",)
+#: What earlier versions wrote for "automatic" before these fields took ``None`` (auto).
+AUTO_BEFORE = {"gamma": 0.0, "max_episode_steps": 0, "torch_threads": 0, "run_dir": "", "env_module": ""}
 #: Config fields a resumed run may change: they do not alter what is learnt.
 RESUMABLE = ("epochs", "progress", "tensorboard")
 
@@ -73,6 +75,11 @@ def config_from_json(path: Path) -> TrainConfig:
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     for key in RETIRED:
         data.pop(key, None)
+    for key, auto in AUTO_BEFORE.items():
+        if key in data and data[key] == auto:
+            data[key] = None
+    if "correction" not in data and "name" in data:  # never written; a guard for hand-made configs
+        data["correction"] = data.pop("name")
     unknown = sorted(set(data) - known)
     if unknown:
         raise runio.RunDirError(f"{path} has unknown keys {unknown} (written by another version of dher?)")
@@ -104,7 +111,7 @@ class Trainer:
         self.rng = runio.seed_run(cfg.seed, self.threads)
         n_envs = cfg.n_workers * cfg.rollouts_per_worker
         env_kw = dict(env_module=cfg.env_module, success_key=cfg.success_key)
-        first, spec = make_env(cfg.env_id, seed=cfg.seed, max_episode_steps=cfg.max_episode_steps or None, **env_kw)
+        first, spec = make_env(cfg.env_id, seed=cfg.seed, max_episode_steps=cfg.max_episode_steps, **env_kw)
         self.envs = [first] + [
             make_env(cfg.env_id, seed=cfg.seed + i, max_episode_steps=spec.horizon, **env_kw)[0]
             for i in range(1, n_envs)
@@ -114,7 +121,7 @@ class Trainer:
             spec = dataclasses.replace(spec, reward_range=given)
         self.spec: GoalEnvSpec = spec
         self.reward_low, self.reward_high = spec.reward_range
-        self.gamma = cfg.gamma or 1.0 - 1.0 / spec.horizon
+        self.gamma = cfg.gamma if cfg.gamma is not None else 1.0 - 1.0 / spec.horizon
         self.state_ios = [StateIO(env) for env in self.envs] if cfg.diagnostic_pairs else None
         self.state_io = self.state_ios[0] if self.state_ios else None
         need = EpisodeBuffer.estimate_bytes(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
@@ -141,7 +148,7 @@ class Trainer:
                              "toward cannot be measured: pass --reward-range MISS,HIT")
         low, high = self.correction.reward_range(self.reward_low, self.reward_high)
         agent_cls, cfg_cls = AGENTS[cfg.algo]
-        if self.ccfg.name == "decayed" and self.ccfg.dh_bootstrap == "once":
+        if self.ccfg.correction == "decayed" and self.ccfg.dh_bootstrap == "once":
             if cfg.algo != "ddpg":
                 self.close()
                 raise ValueError(f"--dh-bootstrap once needs a learner with a decayed head: --algo ddpg, not "
@@ -149,12 +156,9 @@ class Trainer:
             from .agents.once import DDPGOnce
 
             agent_cls = DDPGOnce
-        dcfg = cfg_cls(
-            hidden=cfg.hidden, layers=cfg.layers, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
-            polyak=cfg.polyak, action_l2=cfg.action_l2, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip,
-            clip_return=cfg.clip_return, precision=cfg.precision, reward_low=low, reward_high=high,
-        )
-        self.agent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg)
+        dcfg = pick(cfg, cfg_cls)  # the learner's section of the run config
+        self.agent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg,
+                               reward_range=(low, high))
         # what a correction may use; every part is loaded in place on resume, so one serves the run
         self.context = corrections.Context(
             agent=self.agent, buffer=self.buffer, max_u=spec.max_u, random_eps=cfg.random_eps,

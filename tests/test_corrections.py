@@ -99,7 +99,7 @@ def test_dh_log_ratio_density_and_reduction_on_three_step_example():
     b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
     # row 0 (steps 1, 2): d_o = (0.25, 0.25), d_h = (1, 0); row 1 (steps 0, 1): d_o = (2.25, 0.25), d_h = (1, 0)
     def lr(density, reduce, eps=0.3):
-        cfg = C.CorrectionConfig(name="decayed", dh_density=density, dh_reduce=reduce)
+        cfg = C.CorrectionConfig(correction="decayed", dh_density=density, dh_reduce=reduce)
         return C.dh_log_ratio(line_actor, buf, b, cfg, identity_pre, sigma=0.5, random_eps=eps, max_u=4.0)
 
     np.testing.assert_allclose(lr("gaussian", "sum"), [-1.0, 3.0, 0.0])  # (0.25 - 1 + 0.25 - 0) / 0.5, ...
@@ -111,16 +111,16 @@ def test_dh_log_ratio_density_and_reduction_on_three_step_example():
     np.testing.assert_allclose(lr("mixture", "mean"), [-0.371061, 0.705351, 0.0], rtol=1e-5)
     np.testing.assert_allclose(lr("mixture", "sum", eps=0.0), [-1.0, 3.0, 0.0], rtol=1e-6)
     with pytest.raises(ValueError, match="--dh-density"):
-        C.CorrectionConfig(name="decayed", dh_density="laplace").validate()
+        C.CorrectionConfig(correction="decayed", dh_density="laplace").validate()
     with pytest.raises(ValueError, match="--dh-reduce"):
-        C.CorrectionConfig(name="decayed", dh_reduce="max").validate()
+        C.CorrectionConfig(correction="decayed", dh_reduce="max").validate()
 
 
 def test_scaled_density_is_bhers_scale():
     # the three-step example's squared-distance sums: -0.5, 1.5, 0 (real row); temperature 0.4
     buf = line_buffer(g_o=2.5)
     b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
-    cfg = C.CorrectionConfig(name="decayed", dh_density="scaled", dh_temperature=0.4)
+    cfg = C.CorrectionConfig(correction="decayed", dh_density="scaled", dh_temperature=0.4)
     lr = C.dh_log_ratio(line_actor, buf, b, cfg, identity_pre, sigma=1.0, random_eps=0.3, max_u=1.0)
     np.testing.assert_allclose(lr, [-0.2, 0.6, 0.0], rtol=1e-6)
 
@@ -146,7 +146,7 @@ def test_bher_modes_by_hand():
     with pytest.raises(ValueError, match="bher_mode"):
         C.bher_rewards(reward, w, rel, "weights")
     with pytest.raises(ValueError, match="--bher-mode must be one of projection, multiply"):
-        C.CorrectionConfig(name="bher", bher_mode="weights").validate()
+        C.CorrectionConfig(correction="bher", bher_mode="weights").validate()
 
 
 def test_bher_apply_on_the_line_episode():
@@ -160,7 +160,7 @@ def test_bher_apply_on_the_line_episode():
     sq = C.segment_log_ratio(line_actor, buf, b, "episode", identity_pre)
     np.testing.assert_allclose(sq, [-2.25, 0.75, 0.0])
     np.testing.assert_allclose(C.segment_log_ratio_naive(line_actor, buf, b, "episode", identity_pre), sq)
-    cfg = C.CorrectionConfig(name="bher", bher_r_bias=0.4)  # w = exp(-0.9), exp(0.3); mean 0.9726
+    cfg = C.CorrectionConfig(correction="bher", bher_r_bias=0.4)  # w = exp(-0.9), exp(0.3); mean 0.9726
     ctx = SimpleNamespace(agent=SimpleNamespace(actor=line_actor, preprocess=identity_pre), buffer=buf)
     stats = C.make(cfg).apply(b, ctx)
     w = np.array([math.exp(-0.9), math.exp(0.3)])
@@ -255,7 +255,7 @@ def test_fast_log_ratio_equals_naive():
             np.testing.assert_allclose(fast, naive, rtol=1e-4, atol=1e-5)
             assert np.all(fast[~b.relabelled] == 0)
             # the trainer's default path (Gaussian, summed) computes exactly the old m(e)
-            cc = C.CorrectionConfig(name="decayed", dh_segment=rule)
+            cc = C.CorrectionConfig(correction="decayed", dh_segment=rule)
             lr = C.dh_log_ratio(t.agent.actor, t.buffer, b, cc, t.agent.preprocess, 0.2, 0.3, 1.0)
             np.testing.assert_array_equal(C.decay_from_log_ratio(lr, b.relabelled, 0.99),
                                           C.decay_factor(fast, b.relabelled, 0.2, 0.99))
@@ -306,7 +306,7 @@ def test_bf16_segment_pass_is_close_to_fp32_and_selectable():
         assert not np.array_equal(x32, x16)  # the pass really ran in bfloat16
         # |a - mu|^2 with mu off by at most ~1e-2 (bf16 has an 8-bit mantissa, |mu| <= max_u = 1)
         np.testing.assert_allclose(x16, x32, atol=0.05 * (1 + np.sqrt(x32.max())))
-    cc = C.CorrectionConfig(name="decayed", dh_precision="bf16")
+    cc = C.CorrectionConfig(correction="decayed", dh_precision="bf16")
     lr = C.dh_log_ratio(t.agent.actor, t.buffer, b, cc, t.agent.preprocess, 0.2, 0.3, 1.0)
     assert np.all(lr[~b.relabelled] == 0) and np.all(np.isfinite(lr))
     with pytest.raises(ValueError, match="--dh-precision"):

@@ -98,13 +98,13 @@ def test_literal_frame_raises_and_shifted_lowers_in_the_agent(toy_batch):
 
 def test_readings_are_validated():
     with pytest.raises(ValueError, match="--dh-frame must be one of shifted, literal"):
-        C.CorrectionConfig(name="decayed", dh_frame="proof").validate()
+        C.CorrectionConfig(correction="decayed", dh_frame="proof").validate()
     with pytest.raises(ValueError, match="--dh-density must be one of gaussian, mixture, scaled"):
-        C.CorrectionConfig(name="decayed", dh_density="laplace").validate()
+        C.CorrectionConfig(correction="decayed", dh_density="laplace").validate()
     with pytest.raises(ValueError, match="--dh-temperature must be > 0"):
-        C.CorrectionConfig(name="decayed", dh_temperature=0.0).validate()
+        C.CorrectionConfig(correction="decayed", dh_temperature=0.0).validate()
     with pytest.raises(ValueError, match="--dh-segment must be one of to_goal, step, episode"):
-        C.CorrectionConfig(name="decayed", dh_segment="window").validate()
+        C.CorrectionConfig(correction="decayed", dh_segment="window").validate()
     assert math.isfinite(V_MIN)
 
 

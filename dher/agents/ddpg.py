@@ -7,7 +7,7 @@ OpenAI baselines ``her/ddpg.py``; paper section 4.1.1 "we implement Decayed-HER 
   to +-5;
 - critic target ``y = clip(r + gamma * mask * Q'(s', g, mu'(s', g)), -1/(1-gamma), 0)`` for the
   {-1, 0} rewards of Fetch and Hand; in general the clip is the value range
-  ``[reward_low, reward_high] / (1 - gamma)`` of the env's per-step rewards (``{0, 1}``: ``[0, 1/(1-gamma)]``);
+  ``[low, high] / (1 - gamma)`` (the ``reward_range`` argument) of the env's per-step rewards (``{0, 1}``: ``[0, 1/(1-gamma)]``);
 - actor loss ``-Q(s, g, mu(s, g)).mean() + action_l2 * mean((mu / max_u)^2)``;
 - both gradients are taken from the same, pre-update networks (as the reference does with
   one TF session call), then both optimisers step;
@@ -27,7 +27,8 @@ import torch
 from torch import nn
 
 from ..corrections import decayed_target
-from ..nets import MLP, polyak_update
+from ..fields import check_finite_fields, choice, doc, require
+from ..nets import MLP, PRECISIONS, polyak_update
 from ..normalizer import Normalizer
 
 
@@ -53,21 +54,36 @@ class Critic(nn.Module):
 
 @dataclass
 class DDPGConfig:
-    """Hyper-parameters of the reference HER's DDPG (baselines ``her/experiment/config.py``)."""
+    """The learner section: DDPG's hyper-parameters as the reference HER sets them (baselines
+    ``her/experiment/config.py``) and its exploration."""
 
-    hidden: int = 256
-    layers: int = 3
-    lr_actor: float = 1e-3
-    lr_critic: float = 1e-3
-    polyak: float = 0.95
-    action_l2: float = 1.0
-    clip_obs: float = 200.0
-    norm_clip: float = 5.0
-    norm_eps: float = 0.01
-    clip_return: bool = True
-    precision: str = "fp32"  # or "bf16": hidden layers in bfloat16, see MLP
-    reward_low: float = -1.0  # per-step reward of not reaching the goal (may be -inf: no lower clip)
-    reward_high: float = 0.0  # per-step reward of reaching it; targets are clipped to [low, high] / (1 - gamma)
+    hidden: int = doc("hidden units per layer", 256)
+    layers: int = doc("hidden layers", 3)
+    lr_actor: float = doc("actor learning rate (Adam)", 1e-3)
+    lr_critic: float = doc("critic learning rate (Adam)", 1e-3)
+    polyak: float = doc("Polyak factor of the target nets, updated once per cycle", 0.95)
+    action_l2: float = doc("L2 penalty on (mu / max_u) in the actor loss", 1.0)
+    noise_eps: float = doc("std of Gaussian exploration noise, in units of max_u", 0.2)
+    random_eps: float = doc("probability of a uniform random action while exploring", 0.3)
+    clip_obs: float = doc("raw observations and goals are clipped to +-clip_obs", 200.0)
+    norm_clip: float = doc("normalised inputs are clipped to +-norm_clip", 5.0)
+    norm_eps: float = doc("normalisers: the smallest standard deviation (reference HER: 0.01)", 0.01)
+    clip_return: bool = doc("clip critic targets to the value range [MISS, HIT] / (1 - gamma) of --reward-range "
+                            "([-1/(1-gamma), 0] for the {-1, 0} rewards of Fetch and Hand)", True)
+    precision: str = doc("network arithmetic: fp32, or bf16 (hidden layers in bfloat16, fp32 master weights "
+                         "and output layer; several times faster on CPUs with AMX)", "fp32")
+
+    def validate(self) -> None:
+        check_finite_fields(self, DDPGConfig)
+        for name in ("hidden", "layers"):
+            require(self, name, getattr(self, name) >= 1, "an integer >= 1")
+        for name in ("lr_actor", "lr_critic", "clip_obs", "norm_clip", "norm_eps"):
+            require(self, name, getattr(self, name) > 0, "> 0")
+        for name in ("noise_eps", "action_l2"):
+            require(self, name, getattr(self, name) >= 0, ">= 0")
+        require(self, "polyak", 0.0 <= self.polyak <= 1.0, "in [0, 1]")
+        require(self, "random_eps", 0.0 <= self.random_eps <= 1.0, "in [0, 1]")
+        choice(self, "precision", PRECISIONS)
 
 
 def ddpg_target(
@@ -92,17 +108,18 @@ class DDPG:
         max_u: float,
         gamma: float,
         cfg: DDPGConfig | None = None,
+        reward_range: tuple[float, float] = (-1.0, 0.0),
     ):
         self.cfg = cfg = cfg or DDPGConfig()
+        choice(cfg, "precision", PRECISIONS)  # the run config checks the rest; tests may set lr 0
         self.obs_dim, self.goal_dim, self.act_dim = obs_dim, goal_dim, act_dim
         self.max_u, self.gamma = max_u, gamma
-        if not cfg.reward_low < cfg.reward_high:
-            raise ValueError(f"reward range needs low < high, got [{cfg.reward_low}, {cfg.reward_high}]")
-        self.v_min = cfg.reward_low / (1.0 - gamma)  # value of never reaching the goal
-        self.v_max = cfg.reward_high / (1.0 - gamma)  # value of reaching it at every step
+        low, high = reward_range  # per-step reward of missing / reaching the goal (low may be -inf)
+        if not low < high:
+            raise ValueError(f"reward range needs low < high, got [{low}, {high}]")
+        self.v_min = low / (1.0 - gamma)  # value of never reaching the goal
+        self.v_max = high / (1.0 - gamma)  # value of reaching it at every step
         self.clip = (self.v_min, self.v_max) if cfg.clip_return else None
-        if cfg.precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be fp32 or bf16, got {cfg.precision!r}")
         inp, bf16 = obs_dim + goal_dim, cfg.precision == "bf16"
         self.actor = Actor(inp, act_dim, cfg.hidden, cfg.layers, max_u, bf16)
         self.critic = Critic(inp, act_dim, cfg.hidden, cfg.layers, max_u, bf16)

@@ -19,20 +19,29 @@ from dataclasses import dataclass
 
 import torch
 
+from ..fields import doc, require
 from .ddpg import DDPG, Critic, DDPGConfig
 
 
 @dataclass
 class TD3Config(DDPGConfig):
-    policy_noise: float = 0.2
-    noise_clip: float = 0.5
-    policy_delay: int = 2
+    """The learner section with TD3's own parameters (Fujimoto et al. 2018 defaults)."""
+
+    policy_noise: float = doc("TD3: std of the target policy smoothing noise, in units of max_u", 0.2)
+    noise_clip: float = doc("TD3: the smoothing noise is clipped to +-noise_clip (units of max_u)", 0.5)
+    policy_delay: int = doc("TD3: critic steps per actor step", 2)
+
+    def validate(self) -> None:
+        DDPGConfig.validate(self)
+        require(self, "policy_noise", self.policy_noise >= 0, ">= 0")
+        require(self, "noise_clip", self.noise_clip >= 0, ">= 0")
+        require(self, "policy_delay", self.policy_delay >= 1, "an integer >= 1")
 
 
 class TD3(DDPG):
-    def __init__(self, obs_dim, goal_dim, act_dim, max_u, gamma, cfg: TD3Config | None = None):
+    def __init__(self, obs_dim, goal_dim, act_dim, max_u, gamma, cfg: TD3Config | None = None, **kw):
         cfg = cfg or TD3Config()
-        super().__init__(obs_dim, goal_dim, act_dim, max_u, gamma, cfg)
+        super().__init__(obs_dim, goal_dim, act_dim, max_u, gamma, cfg, **kw)
         self.critic2 = Critic(obs_dim + goal_dim, act_dim, cfg.hidden, cfg.layers, max_u, cfg.precision == "bf16")
         self.critic2_target = copy.deepcopy(self.critic2).requires_grad_(False)
         self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *self.critic2.parameters()],

@@ -91,9 +91,9 @@ CORRECTIONS = tuple(REGISTRY)
 
 
 def make(cfg: CorrectionConfig) -> Correction:
-    """The correction that ``cfg.name`` names, configured by ``cfg``."""
+    """The correction that ``cfg.correction`` names, configured by ``cfg``."""
     cfg.validate()
-    return REGISTRY[cfg.name](cfg)
+    return REGISTRY[cfg.correction](cfg)
 
 
 __all__ = ["ARCHER", "BF16_ROWS", "BHER", "BHER_MODES", "BOOTSTRAPS", "bher_rewards", "CORRECTIONS", "DENSITIES", "FRAMES", "HER", "PRECISIONS", "REDUCTIONS", "REGISTRY",

@@ -1,0 +1,54 @@
+"""Config-field helpers every section uses (no dher imports, so any module may use them):
+a documented field, its flag, range and choice checks, and :func:`pick`, a section of a
+composed config."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import field
+from typing import Any
+
+
+def doc(text: str, default: Any) -> Any:
+    return field(default=default, metadata={"help": text})
+
+
+def flag(name: str) -> str:
+    """The command-line flag of a config field: ``lr_actor`` -> ``--lr-actor``."""
+    return "--" + name.replace("_", "-")
+
+
+def require(cfg: Any, name: str, ok: bool, allowed: str) -> None:
+    """Raise ``ValueError('--name must be <allowed>, got <value>')`` unless ``ok``."""
+    if not ok:
+        raise ValueError(f"{flag(name)} must be {allowed}, got {getattr(cfg, name)!r}")
+
+
+def choice(cfg: Any, name: str, options: tuple[str, ...]) -> None:
+    value = getattr(cfg, name)
+    if value not in options:
+        raise ValueError(f"{flag(name)} must be one of {', '.join(options)}, got {value!r}")
+
+
+def check_finite_fields(cfg: Any, cls: type | None = None) -> None:
+    """Every float field of a config dataclass (those of section ``cls``, if given) must be a
+    finite number (NaN and inf are refused: they would run to NaN losses and, on some envs, to a
+    perfect-looking success rate)."""
+    import math
+
+    for f in dataclasses.fields(cls or cfg):
+        v = getattr(cfg, f.name)
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"{flag(f.name)} must be a finite number, got {v}")
+
+
+def pick(cfg: Any, cls: type, **extra: Any) -> Any:
+    """The section ``cls`` of a composed config: an instance of ``cls`` holding ``cfg``'s values of
+    ``cls``'s fields (plus ``extra``), so no field is ever copied by hand."""
+    return cls(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cls) if f.init and hasattr(cfg, f.name)},
+               **extra)
+
+
+def sections_of(cls: type) -> list[type]:
+    """The section dataclasses a composed config class inherits from, in field order."""
+    return [b for b in reversed(cls.__bases__) if dataclasses.is_dataclass(b)]
