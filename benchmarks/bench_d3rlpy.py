@@ -42,7 +42,7 @@ print(json.dumps({"ms": (time.perf_counter() - t0) / steps * 1000}))
 
 
 def dher_ms(path: str, algo: str, steps: int) -> float:
-    from dher.offline.agents import OfflineAgentConfig, make_agent, to_tensors
+    from dher.offline.agents import OfflineAgentConfig, make_agent
     from dher.offline.datasets import load
     from dher.offline.replay import OfflineReplay
 
@@ -53,7 +53,7 @@ def dher_ms(path: str, algo: str, steps: int) -> float:
     agent = make_agent(algo, od, od, ad, 1.0, cfg)
     rng = np.random.default_rng(0)
     def step(i):
-        agent.update(to_tensors(rep.sample(256, rng)), i)
+        agent.update(rep.sample(256, rng).tensors(), i)
 
     for i in range(10):
         step(i)

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import torch
 
-from dher.offline.agents import OfflineAgentConfig, make_agent, to_tensors
+from dher.offline.agents import OfflineAgentConfig, make_agent
 from dher.offline.datasets import Trajectory
 from dher.offline.replay import OfflineReplay, segment_m
 
@@ -47,8 +47,8 @@ def main() -> None:
         def step(i):
             b = rep.sample(256, rng)
             if dh:
-                b["m"] = segment_m(agent.policy.log_prob, rep, b)
-            agent.update(to_tensors(b), i)
+                b.decay = segment_m(agent.policy.log_prob, rep, b)
+            agent.update(b.tensors(), i)
 
         for i in range(5):
             step(i)

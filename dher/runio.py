@@ -205,28 +205,78 @@ def read_csv(path: Path) -> list[dict]:
         return [{k: float(v) if v != "" else float("nan") for k, v in row.items()} for row in csv.DictReader(fh)]
 
 
-def plot_curve(path: Path, rows: list[dict], title: str) -> None:
-    """Test success rate (and mean Q) per epoch, as a PNG."""
+#: The online curve: test and exploring success, and the mean Q, per epoch.
+ONLINE_PANELS = (("success rate", (("test_success", "test"), ("train_success", "train (exploring)")), (-0.02, 1.02)),
+                 ("mean Q on replay batches", (("q_mean", None),), None))
+
+
+def plot_curve(path: Path, rows: list[dict], title: str, x: str = "epoch", panels=ONLINE_PANELS,
+               xlabel: str | None = None) -> None:
+    """One panel per ``(ylabel, ((key, label), ...), ylim)`` of ``rows`` against ``x``, as a PNG
+    written atomically (both trainers' ``curve.png``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ep = [r["epoch"] for r in rows]
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
-    a1.plot(ep, [r["test_success"] for r in rows], marker="o", label="test")
-    a1.plot(ep, [r["train_success"] for r in rows], alpha=0.6, label="train (exploring)")
-    a1.set(xlabel="epoch", ylabel="success rate", ylim=(-0.02, 1.02), title=title)
-    a1.legend()
-    a1.grid(alpha=0.3)
-    a2.plot(ep, [r["q_mean"] for r in rows], color="C2")
-    a2.set(xlabel="epoch", ylabel="mean Q on replay batches")
-    a2.grid(alpha=0.3)
+    xs = [r[x] for r in rows]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.6), squeeze=False)
+    for i, (ax, (ylabel, lines, ylim)) in enumerate(zip(axes[0], panels)):
+        for j, (key, label) in enumerate(lines):
+            ax.plot(xs, [r[key] for r in rows], marker="o" if j == 0 else None, alpha=1.0 if j == 0 else 0.6,
+                    label=label, color=None if len(lines) > 1 or i == 0 else "C2")
+        ax.set(xlabel=xlabel or x, ylabel=ylabel, title=title if i == 0 else None)
+        if ylim:
+            ax.set_ylim(*ylim)
+        if any(label for _, label in lines):
+            ax.legend()
+        ax.grid(alpha=0.3)
     fig.tight_layout()
     tmp = Path(str(path) + ".tmp.png")
     fig.savefig(tmp, dpi=110)
     plt.close(fig)
     os.replace(tmp, path)
+
+
+def start_run_dir(run_dir: Path, config: dict, meta: dict) -> None:
+    """Create a run directory and write its ``config.json`` and ``run.json`` (both trainers, at
+    every start and resume, so that both say what the run is now)."""
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunDirError(f"cannot create run directory {run_dir}: {exc.strerror or exc}") from exc
+    write_json(run_dir / "config.json", config)
+    write_json(run_dir / "run.json", {"versions": versions(), **meta})
+
+
+class RunLog:
+    """What both trainers do with each evaluation row, in this order: append it to the history,
+    checkpoint (``save``), clear a stale divergence marker, rewrite ``progress.csv``, redraw
+    ``curve.png`` and log it to TensorBoard (purging, on resume, events after the checkpoint at
+    step ``start``).  A context manager: TensorBoard is closed however the loop ends."""
+
+    def __init__(self, run_dir: Path, tensorboard: bool, start: int, step_key: str, plot):
+        self.run_dir, self.step_key, self.plot = run_dir, step_key, plot
+        self.tb = TensorBoard(run_dir, tensorboard, start)
+
+    def record(self, history: list[dict], row: dict, save) -> None:
+        from . import guards
+
+        history.append(row)
+        save()
+        guards.clear(self.run_dir)
+        write_csv(self.run_dir / "progress.csv", history)
+        self.plot(history)
+        self.tb.log(row, row[self.step_key])
+
+    def close(self) -> None:
+        self.tb.close()
+
+    def __enter__(self) -> "RunLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 class TensorBoard:

@@ -323,18 +323,13 @@ class Trainer:
 
     # ------------------------------------------------------------------ loop
     def _start_run_dir(self) -> None:
-        try:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise runio.RunDirError(f"cannot create run directory {self.run_dir}: {exc.strerror or exc}") from exc
-        runio.write_json(self.run_dir / "config.json", dataclasses.asdict(self.cfg))
         sp = self.spec
-        meta = {"versions": runio.versions(), "gamma": self.gamma, "horizon": sp.horizon,
+        meta = {"gamma": self.gamma, "horizon": sp.horizon,
                 "obs_dim": sp.obs_dim, "goal_dim": sp.goal_dim, "act_dim": sp.act_dim,
                 "success_key": sp.success_key, "reward_range": list(sp.reward_range), "sparse_reward": sp.sparse,
                 "target_clip": list(self.agent.clip) if self.agent.clip else None,
                 "torch_threads": self.threads, "torch_threads_why": self.threads_why}
-        runio.write_json(self.run_dir / "run.json", meta)
+        runio.start_run_dir(self.run_dir, dataclasses.asdict(self.cfg), meta)
 
     def train(self) -> list[dict]:
         """Train from the current epoch to ``cfg.epochs``; returns the history.
@@ -351,7 +346,8 @@ class Trainer:
         from tqdm import tqdm
 
         c = self.cfg
-        tb = runio.TensorBoard(self.run_dir, c.tensorboard, self.epoch)
+        log = runio.RunLog(self.run_dir, c.tensorboard, self.epoch, "epoch",
+                           lambda rows: runio.plot_curve(self.run_dir / "curve.png", rows, f"{c.env_id} (seed {c.seed})"))
         bar = tqdm(total=c.epochs * c.n_cycles, initial=self.epoch * c.n_cycles, disable=not c.progress,
                    desc=f"{c.env_id} s{c.seed}", unit="cycle", dynamic_ncols=True)
         try:
@@ -401,19 +397,14 @@ class Trainer:
                 extra = sorted({k for m in metrics for k in m} - {"q_mean", "target_mean", "critic_loss", "actor_loss"})
                 row.update({k: float(np.mean([m[k] for m in metrics if k in m])) for k in extra})
                 row.update(diag)
-                self.history.append(row)
-                self.save()
-                guards.clear(self.run_dir)
-                runio.write_csv(self.run_dir / "progress.csv", self.history)
-                runio.plot_curve(self.run_dir / "curve.png", self.history, f"{c.env_id} (seed {c.seed})")
-                tb.log(row, self.epoch)
+                log.record(self.history, row, self.save)
                 bar.set_postfix(test_success=f"{test_succ:.2f}", q=f"{row['q_mean']:.1f}")
                 if not c.progress:
                     print(f"epoch {self.epoch}/{c.epochs} test_success={test_succ:.3f} "
                           f"q_mean={row['q_mean']:.2f} epoch_s={dt:.1f}", flush=True)
         finally:
             bar.close()
-            tb.close()
+            log.close()
         return self.history
 
     def close(self) -> None:

@@ -15,7 +15,7 @@ from dher.offline.agents import (BRAC, BehaviourClone, OfflineAgentConfig, mmd_l
 from dher.offline.datasets import Trajectory, trajectories_to_d4rl, write_d4rl
 from dher.offline.generate import point_dataset
 from dher.offline.nets import TanhGaussianPolicy
-from dher.offline.replay import OfflineReplay, goal_distance, segment_log_ratio, segment_m
+from dher.offline.replay import OfflineBatch, OfflineReplay, goal_distance, segment_log_ratio, segment_m
 from dher.offline.train import OfflineConfig, OfflineTrainer
 from dher.runio import read_csv
 
@@ -24,10 +24,11 @@ def test_offline_dh_target_by_hand():
     # r = 1, eta = 10, gamma = 0.9, alpha = 0.1, m = 0.5:
     # paper's r~ = m r - (1 - m)(gamma eta + alpha) = 0.5 - 0.5 * 9.1 = -4.05; y = r~ + gamma eta = 4.95
     t = lambda *v: torch.tensor(v)  # noqa: E731
-    y = offline_dh_target(t(1.0, 1.0, 1.0), t(0.0, 0.0, 1.0), t(10.0, 10.0, 10.0), t(0.5, 1.0, 0.5), 0.9, 0.1)
+    # the second argument is the bootstrap mask 1 - terminal: the third row ends in a terminal
+    y = offline_dh_target(t(1.0, 1.0, 1.0), t(1.0, 1.0, 0.0), t(10.0, 10.0, 10.0), t(0.5, 1.0, 0.5), 0.9, 0.1)
     np.testing.assert_allclose(y.numpy(), [4.95, 10.0, 0.5 - 0.05], rtol=1e-6)
     # m = 1 is the plain target; m -> 0 leaves only the penalty -alpha
-    assert float(offline_dh_target(t(1.0), t(0.0), t(10.0), t(0.0), 0.9, 0.1)) == pytest.approx(-0.1)
+    assert float(offline_dh_target(t(1.0), t(1.0), t(10.0), t(0.0), 0.9, 0.1)) == pytest.approx(-0.1)
 
 
 def test_segment_log_ratio_by_hand():
@@ -56,24 +57,24 @@ def test_goal_sampler_invariants():
     rep = OfflineReplay(_line_trajs(), goal_conditioned=True, relabel_p=0.5, window=3, goal_top_frac=0.33,
                         goal_tol=1e-3, goal_reward_weight=2.0)
     b = rep.sample(4000, np.random.default_rng(0))
-    h = b["hindsight"] > 0
+    h = b.relabelled
     assert 0.45 < h.mean() < 0.55
     # original goals come from the best trajectory (return 2 * 5): its states, normalised
     pool = rep.normalize(_line_trajs()[2].observations)
-    assert all(np.isclose(pool, g).all(1).any() for g in b["g_o"][:50])
-    np.testing.assert_array_equal(b["goal"][~h], b["g_o"][~h])
-    np.testing.assert_array_equal(b["goal"][h], b["g_h"][h])
+    assert all(np.isclose(pool, g).all(1).any() for g in b.g_orig[:50])
+    np.testing.assert_array_equal(b.g[~h], b.g_orig[~h])
+    np.testing.assert_array_equal(b.g[h], b.g_hind[h])
     # a hindsight goal is the state L = 1..window steps later in the same trajectory, L = mask length
-    seg_len = b["seg_mask"].sum(1)
+    seg_len = b.seg_mask.sum(1)
     assert seg_len[h].min() == 1 and seg_len[h].max() == 3 and (seg_len[~h] == 0).all()
-    s_t = b["obs"][h]
-    np.testing.assert_allclose((b["g_h"][h] - s_t)[:, 0] * rep.std[0], seg_len[h], rtol=1e-4)
+    s_t = b.obs[h]
+    np.testing.assert_allclose((b.g_hind[h] - s_t)[:, 0] * rep.std[0], seg_len[h], rtol=1e-4)
     # segments never leave their trajectory and index consecutive steps from t
-    idx = b["seg_idx"][h]
+    idx = b.seg_idx[h]
     assert (rep.traj_id[idx] == rep.traj_id[idx[:, :1]]).all()
     # reward = external (the trajectory index) + 2 * goal signal; reached exactly when L = 1
     ext = rep.rew[idx[:, 0]]
-    np.testing.assert_allclose(b["rew"][h], ext + 2.0 * np.where(seg_len[h] == 1, 0.0, -1.0))
+    np.testing.assert_allclose(b.reward[h], ext + 2.0 * np.where(seg_len[h] == 1, 0.0, -1.0))
 
 
 def test_segment_m_uses_the_policy_and_clips():
@@ -82,12 +83,12 @@ def test_segment_m_uses_the_policy_and_clips():
     m = segment_m(lambda x, a: torch.zeros(len(x)), rep, b, clip=0.99)  # equal densities: ratio 1, clipped
     np.testing.assert_allclose(m, 0.99)
     m = segment_m(lambda x, a: -10.0 * x[:, -2], rep, b, clip=0.99)  # depends on the goal's first dim
-    expect = np.minimum(np.exp(-10.0 * (b["g_h"][:, 0] - b["g_o"][:, 0]) * b["seg_mask"].sum(1)), 0.99)
+    expect = np.minimum(np.exp(-10.0 * (b.g_hind[:, 0] - b.g_orig[:, 0]) * b.seg_mask.sum(1)), 0.99)
     np.testing.assert_allclose(m, expect, rtol=1e-4)
     # a strongly goal-dependent density: the log-ratio is about -1e4 per unit of goal gap, so m
     # underflows to exactly 0 unless floored
     steep = lambda x, a: -1e4 * x[:, -2]  # noqa: E731
-    lr = -1e4 * (b["g_h"][:, 0] - b["g_o"][:, 0]).astype(np.float64) * b["seg_mask"].sum(1)
+    lr = -1e4 * (b.g_hind[:, 0] - b.g_orig[:, 0]).astype(np.float64) * b.seg_mask.sum(1)
     assert (lr < -200).any() and segment_m(steep, rep, b, clip=0.99).min() == 0.0
     m = segment_m(steep, rep, b, clip=0.99, floor=1e-3)
     np.testing.assert_allclose(m, np.clip(np.exp(lr), 1e-3, 0.99), rtol=1e-4)
@@ -99,37 +100,38 @@ def test_brac_targets_v_p_and_dh_rows():
     beh = BehaviourClone(2, 1, 1.0, cfg)
     agent = BRAC(3, 2, 1, 1.0, cfg, beh)
     n = 5
-    batch = {"x": torch.randn(n, 3), "obs": torch.randn(n, 2), "act": torch.rand(n, 1) - 0.5, "rew": torch.ones(n),
-             "next_x": torch.randn(n, 3), "next_obs": torch.randn(n, 2), "done": torch.tensor([0, 0, 1, 0, 0.0])}
+    batch = OfflineBatch(x=torch.randn(n, 3), obs=torch.randn(n, 2), actions=torch.rand(n, 1) - 0.5,
+                         reward=torch.ones(n), next_x=torch.randn(n, 3), next_obs=torch.randn(n, 2),
+                         mask=1 - torch.tensor([0, 0, 1, 0, 0.0]))
     torch.manual_seed(1)
     y_p, _ = BRAC.target(_with(agent, "p"), batch)
     torch.manual_seed(1)
     with torch.no_grad():
-        kl, a2 = agent.divergence(batch["next_x"], batch["next_obs"])
-        eta = agent.q_t(batch["next_x"], a2[0]).min(0).values
+        kl, a2 = agent.divergence(batch.next_x, batch.next_obs)
+        eta = agent.q_t(batch.next_x, a2[0]).min(0).values
     torch.manual_seed(1)
     y_v, _ = agent.target(batch)
-    np.testing.assert_allclose(y_p.numpy(), (1 + 0.9 * (1 - batch["done"]) * eta).numpy(), rtol=1e-5)
-    np.testing.assert_allclose((y_p - y_v).numpy(), (0.9 * 0.5 * (1 - batch["done"]) * kl).numpy(), rtol=1e-4,
+    np.testing.assert_allclose(y_p.numpy(), (1 + 0.9 * batch.mask * eta).numpy(), rtol=1e-5)
+    np.testing.assert_allclose((y_p - y_v).numpy(), (0.9 * 0.5 * batch.mask * kl).numpy(), rtol=1e-4,
                                atol=1e-5)
     # hindsight rows take the decayed target, the others keep BRAC-v's
     m = torch.tensor([0.3, 1.0, 0.5, 0.0, 0.2])
-    hind = torch.tensor([1.0, 1.0, 1.0, 0.0, 0.0])
+    hind = torch.tensor([True, True, True, False, False])
     torch.manual_seed(1)
-    y_dh, info = agent.target({**batch, "m": m, "hindsight": hind})
-    expect = torch.where(hind > 0, offline_dh_target(batch["rew"], batch["done"], eta, m, 0.9, 0.5), y_v)
+    y_dh, info = agent.target(batch.replace(decay=m, relabelled=hind))
+    expect = torch.where(hind, offline_dh_target(batch.reward, batch.mask, eta, m, 0.9, 0.5), y_v)
     np.testing.assert_allclose(y_dh.numpy(), expect.numpy(), rtol=1e-5, atol=1e-5)
     # the decay raises a hindsight target exactly where m < 1 and the undecayed target is below -alpha
-    y_her = batch["rew"] + 0.9 * (1 - batch["done"]) * eta
-    h = hind > 0
+    y_her = batch.reward + 0.9 * batch.mask * eta
+    h = hind
     assert info["dh_raised"] == pytest.approx(float(((y_her < -0.5) & (m < 1))[h].float().mean()))
-    low = {**batch, "rew": torch.full((n,), -30.0), "m": m, "hindsight": hind}
+    low = batch.replace(reward=torch.full((n,), -30.0), decay=m, relabelled=hind)
     torch.manual_seed(1)
     assert agent.target(low)[1]["dh_raised"] == pytest.approx(2 / 3)  # rows 0 and 2 (m < 1), not row 1 (m = 1)
     # dh_value_penalty: the decay acts on BRAC-v's value eta - alpha KL, so m = 1 rows equal BRAC-v's target
     torch.manual_seed(1)
-    y_pen, _ = _with(agent, "v", dh_value_penalty=True).target({**batch, "m": m, "hindsight": hind})
-    expect = torch.where(hind > 0, offline_dh_target(batch["rew"], batch["done"], eta - 0.5 * kl, m, 0.9, 0.5), y_v)
+    y_pen, _ = _with(agent, "v", dh_value_penalty=True).target(batch.replace(decay=m, relabelled=hind))
+    expect = torch.where(hind, offline_dh_target(batch.reward, batch.mask, eta - 0.5 * kl, m, 0.9, 0.5), y_v)
     np.testing.assert_allclose(y_pen.numpy(), expect.numpy(), rtol=1e-5, atol=1e-5)
     assert float(y_pen[1]) == pytest.approx(float(y_v[1]), rel=1e-5)
 
@@ -141,8 +143,8 @@ def test_brac_update_leaves_the_cloned_behaviour_alone():
     agent = BRAC(2, 2, 1, 1.0, cfg, beh)
     before = [p.detach().clone() for p in beh.policy.parameters()]
     n = 8
-    batch = {"x": torch.randn(n, 2), "obs": torch.randn(n, 2), "act": torch.rand(n, 1) - 0.5, "rew": torch.ones(n),
-             "next_x": torch.randn(n, 2), "next_obs": torch.randn(n, 2), "done": torch.zeros(n)}
+    batch = OfflineBatch(x=torch.randn(n, 2), obs=torch.randn(n, 2), actions=torch.rand(n, 1) - 0.5,
+                         reward=torch.ones(n), next_x=torch.randn(n, 2), next_obs=torch.randn(n, 2), mask=torch.ones(n))
     for step in range(3):
         agent.update(batch, step)
     assert all(p.grad is None for p in beh.policy.parameters())
@@ -233,9 +235,9 @@ def test_offline_dh_runs_goal_conditioned_and_logs_m(point_data, tmp_path):
 def test_offline_config_errors(point_data, tmp_path):
     with pytest.raises(ValueError, match="needs --algo brac --goal-conditioned"):
         OfflineTrainer(_cfg(point_data, tmp_path, correction="decayed"))
-    with pytest.raises(ValueError, match="unknown algo"):
+    with pytest.raises(ValueError, match="--algo must be one of bc, brac, bcq, bear"):
         OfflineTrainer(_cfg(point_data, tmp_path, algo="cql"))
-    with pytest.raises(ValueError, match="dh_min must be in"):
+    with pytest.raises(ValueError, match=r"--dh-min must be in \[0, --dh-c\)"):
         OfflineTrainer(_cfg(point_data, tmp_path, dh_min=0.99))
     with pytest.raises(ValueError, match="--env-id Hopper-v5 does not match the dataset's env dher/PointGoal-v0"):
         OfflineTrainer(_cfg(point_data, tmp_path, env_id="Hopper-v5"))
@@ -310,3 +312,34 @@ def test_offline_cli_runs_resumes_and_reports_errors(point_data, tmp_path, capsy
     assert "missing.hdf5: no such file" in capsys.readouterr().err
     with pytest.raises(ValueError, match="no config field 'bogus'"):
         parse_set(["bogus=1"], OfflineConfig)
+
+
+def test_offline_config_sections_and_an_earlier_checkpoint(point_data, tmp_path):
+    """The learner section reaches the agent by pick (q_hidden, tau were not settable before); a
+    checkpoint whose config has the former name dh_clip and '' / 0 for automatic still resumes."""
+    import dataclasses
+
+    import torch
+
+    from dher import runio
+    from dher.fields import sections_of
+    from dher.offline.agents import OfflineAgentConfig
+    from dher.offline.train import OfflineRunConfig
+
+    assert sections_of(OfflineConfig) == [OfflineRunConfig, OfflineAgentConfig]
+    cfg = _cfg(point_data, tmp_path, algo="bc", steps=4, eval_every=2, eval_episodes=1, final_episodes=1,
+               pi_hidden=8, lr_bc=1e-3, correction="her")
+    tr = OfflineTrainer(cfg)
+    assert tr.agent.policy.net[0].out_features == 8 and tr.agent.opt.param_groups[0]["lr"] == 1e-3
+    tr.train(log=lambda *_: None)
+    tr.close()
+    ckpt = tmp_path / "run" / runio.CHECKPOINT
+    state = torch.load(ckpt, weights_only=False)
+    old = dataclasses.asdict(cfg)
+    old["dh_clip"] = old.pop("dh_c")
+    old.update(env_id="", max_episode_steps=0, run_dir="")
+    state["config"] = old
+    torch.save(state, ckpt)
+    back = OfflineTrainer.resume(tmp_path / "run", steps=6, progress=False)
+    assert (back.cfg.dh_c, back.cfg.env_id, back.cfg.max_episode_steps, back.step) == (0.99, None, None, 4)
+    back.close()

@@ -136,7 +136,7 @@ BAD = [
     (["offline", "--dataset", "{data}", "--gamma", "nan"], "--gamma must be a finite number"),
     (["offline", "--dataset", "{data}", "--alpha", "nan"], "--alpha must be a finite number"),
     (["offline", "--dataset", "{data}", "--alpha", "1e30"], "--alpha must be in [0, 1000]"),
-    (["offline", "--dataset", "{data}", "--brac-variant", "q"], "--brac-variant must be v or p"),
+    (["offline", "--dataset", "{data}", "--brac-variant", "q"], "--brac-variant must be one of v, p"),
     (["offline"], "--dataset is required"),
     (["offline", "--dataset", "{root}/missing.hdf5", "--run-dir", "{root}/o1"], "missing.hdf5"),
     (["offline", "--dataset", "{root}/not.hdf5", "--run-dir", "{root}/o2"], "not.hdf5"),

@@ -1,10 +1,11 @@
 """Offline learners: behaviour cloning, BRAC (value penalty and policy regularised), offline
 Decayed-HER on top of BRAC, BCQ and BEAR.
 
-Every agent takes batches of tensors ``x`` (the network input: the normalised observation,
-followed by the goal when learning goal-conditioned), ``obs`` (the normalised observation
-alone, the input of the cloned behaviour policy), ``act``, ``rew``, ``next_x``, ``next_obs`` and
-``done`` (a real terminal: ``1 - done`` masks the bootstrap; time-limit ends bootstrap).
+Every agent takes an :class:`~dher.offline.replay.OfflineBatch` of tensors, in the online batch's
+words: ``x`` (the network input: the normalised observation, followed by the goal when learning
+goal-conditioned), ``obs`` (the normalised observation alone, the input of the cloned behaviour
+policy), ``actions``, ``reward``, ``next_x``, ``next_obs`` and ``mask`` (``1 - terminal`` masks the
+bootstrap; time-limit ends bootstrap), and for offline DH ``relabelled`` and ``decay`` (m).
 ``update(batch, step) -> metrics`` does one gradient step; ``act(x)`` is the evaluation action.
 
 BRAC (Wu et al. 2019, "Behavior Regularized Offline Reinforcement Learning"), with the
@@ -49,24 +50,20 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from ..fields import check_finite_fields, choice, doc, require
 from ..nets import mlp
 from .nets import VAE, QEnsemble, TanhGaussianPolicy, soft_update
+from .replay import OfflineBatch
 
 ALGOS = ("bc", "brac", "bcq", "bear")
-#: The batch fields the learners read (``hindsight`` and ``m`` only for offline DH).
-BATCH_KEYS = ("x", "obs", "act", "rew", "next_x", "next_obs", "done", "hindsight", "m")
-
-
-def to_tensors(batch: dict) -> dict[str, torch.Tensor]:
-    """The learner-facing fields of a sampled numpy batch, as tensors."""
-    return {k: torch.as_tensor(batch[k]) for k in BATCH_KEYS if k in batch}
-
-
-def offline_dh_target(rew: torch.Tensor, done: torch.Tensor, eta: torch.Tensor, m: torch.Tensor,
+#: BRAC's divergence weight: Wu et al. (2019) search alpha in [0.1, 1000]; beyond, the penalty
+#: swamps every reward and the learner only clones.
+MAX_ALPHA = 1000.0
+def offline_dh_target(reward: torch.Tensor, mask: torch.Tensor, eta: torch.Tensor, m: torch.Tensor,
                       gamma: float, alpha: float) -> torch.Tensor:
-    """``m (r + gamma (1 - d) eta) - (1 - m) alpha``: the TD target of a hindsight sample with
-    the paper's decayed reward ``r~ = m r - (1 - m)(gamma eta + alpha)`` (section 3.5)."""
-    return m * (rew + gamma * (1.0 - done) * eta) - (1.0 - m) * alpha
+    """``m (r + gamma mask eta) - (1 - m) alpha`` (``mask = 1 - d``): the TD target of a hindsight
+    sample with the paper's decayed reward ``r~ = m r - (1 - m)(gamma eta + alpha)`` (section 3.5)."""
+    return m * (reward + gamma * mask * eta) - (1.0 - m) * alpha
 
 
 def soft_clipped_q(q: torch.Tensor, lam: float) -> torch.Tensor:
@@ -86,30 +83,47 @@ def mmd_laplacian(a: torch.Tensor, b: torch.Tensor, sigma: float) -> torch.Tenso
 
 @dataclass
 class OfflineAgentConfig:
-    gamma: float = 0.99
-    tau: float = 0.005
-    q_hidden: int = 300
-    pi_hidden: int = 200
-    lr_q: float = 1e-3
-    lr_pi: float = 3e-4
-    lr_bc: float = 5e-4
-    n_q: int = 2
-    # BRAC and offline DH
-    brac_variant: str = "v"
-    alpha: float = 0.1
-    kl_samples: int = 4
-    warm_start: int = 20_000
-    bc_steps: int = 300_000  # BRAC: steps of cloning the behaviour policy first
-    dh_value_penalty: bool = False
-    # BCQ
-    bcq_phi: float = 0.05
-    lam: float = 0.75
-    n_action_samples: int = 10
-    vae_hidden: int = 750
-    # BEAR
-    mmd_sigma: float = 20.0
-    mmd_samples: int = 5
-    mmd_epsilon: float = 0.05
+    """The learner section of an offline run: every offline learner's parameters (each paper's
+    defaults, cited in the module docstring)."""
+
+    algo: str = doc("bc, brac, bcq or bear", "brac")
+    gamma: float = doc("discount", 0.99)
+    tau: float = doc("Polyak step of the target nets after every update", 0.005)
+    q_hidden: int = doc("width of the critics' two hidden layers", 300)
+    pi_hidden: int = doc("width of the policies' two hidden layers", 200)
+    lr_q: float = doc("critic learning rate (Adam)", 1e-3)
+    lr_pi: float = doc("policy learning rate (Adam)", 3e-4)
+    lr_bc: float = doc("learning rate of BRAC's cloned behaviour policy and of BC", 5e-4)
+    n_q: int = doc("critics in the ensemble (their minimum makes the target)", 2)
+    brac_variant: str = doc("BRAC's penalty: v (in the target value) or p (in the policy loss only)", "v")
+    alpha: float = doc("BRAC's divergence weight, and offline DH's penalty alpha", 0.1)
+    kl_samples: int = doc("BRAC: actions drawn from pi to estimate KL(pi || pi_b)", 4)
+    warm_start: int = doc("BRAC / BEAR: steps before the Q term enters the policy loss", 20_000)
+    bc_steps: int = doc("steps of behaviour cloning before BRAC (BRAC: 3e5)", 300_000)
+    dh_value_penalty: bool = doc("offline DH: decay BRAC-v's penalised value eta - alpha D(x') instead of eta, "
+                                 "so that m = 1 is BRAC-v's target (the paper drops the penalty)", False)
+    bcq_phi: float = doc("BCQ: the perturbation's bound, in units of max_u", 0.05)
+    lam: float = doc("BCQ / BEAR: weight of the minimum in the soft clipped double-Q target", 0.75)
+    n_action_samples: int = doc("BCQ / BEAR: actions sampled to maximise the target and to act", 10)
+    vae_hidden: int = doc("BCQ / BEAR: width of the action VAE's two hidden layers (BCQ: 750)", 750)
+    mmd_sigma: float = doc("BEAR: bandwidth of the Laplacian MMD kernel", 20.0)
+    mmd_samples: int = doc("BEAR: actions per state in the sampled MMD", 5)
+    mmd_epsilon: float = doc("BEAR: the MMD threshold its Lagrange multiplier keeps", 0.05)
+
+    def validate(self) -> None:
+        check_finite_fields(self, OfflineAgentConfig)
+        choice(self, "algo", ALGOS)
+        choice(self, "brac_variant", ("v", "p"))
+        require(self, "gamma", 0.0 <= self.gamma < 1.0, "in [0, 1)")
+        require(self, "alpha", 0.0 <= self.alpha <= MAX_ALPHA, f"in [0, {MAX_ALPHA:g}]")
+        require(self, "tau", 0.0 < self.tau <= 1.0, "in (0, 1]")
+        require(self, "lam", 0.0 <= self.lam <= 1.0, "in [0, 1]")
+        for name in ("q_hidden", "pi_hidden", "n_q", "kl_samples", "n_action_samples", "vae_hidden", "mmd_samples"):
+            require(self, name, getattr(self, name) >= 1, "an integer >= 1")
+        for name in ("lr_q", "lr_pi", "lr_bc", "mmd_sigma", "mmd_epsilon", "bcq_phi"):
+            require(self, name, getattr(self, name) > 0, "> 0")
+        for name in ("warm_start", "bc_steps"):
+            require(self, name, getattr(self, name) >= 0, "an integer >= 0")
 
 
 def _t(x) -> torch.Tensor:
@@ -124,7 +138,7 @@ class _Base:
     _parts: tuple[str, ...] = ()
     pretrain_steps: int = 0
 
-    def pretrain_update(self, batch: dict) -> dict[str, float]:
+    def pretrain_update(self, batch: OfflineBatch) -> dict[str, float]:
         raise NotImplementedError(f"{type(self).__name__} has no pretraining")
 
     def state_dict(self) -> dict:
@@ -146,8 +160,8 @@ class BehaviourClone(_Base):
         self.opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr_bc)
         self.key = key
 
-    def update(self, batch: dict, step: int = 0) -> dict[str, float]:
-        loss = -self.policy.log_prob(batch[self.key], batch["act"]).mean()
+    def update(self, batch: OfflineBatch, step: int = 0) -> dict[str, float]:
+        loss = -self.policy.log_prob(getattr(batch, self.key), batch.actions).mean()
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
@@ -177,7 +191,7 @@ class BRAC(_Base):
         self.behaviour = behaviour.policy
         self.pretrain_steps = cfg.bc_steps
 
-    def pretrain_update(self, batch: dict) -> dict[str, float]:
+    def pretrain_update(self, batch: OfflineBatch) -> dict[str, float]:
         """One step of cloning the behaviour policy (BRAC's first phase)."""
         return self.behaviour_clone.update(batch)
 
@@ -200,27 +214,27 @@ class BRAC(_Base):
         logb = self.behaviour.log_prob(obs.expand(self.cfg.kl_samples, *obs.shape), a)
         return (logp - logb).mean(0), a
 
-    def target(self, batch: dict) -> tuple[torch.Tensor, dict]:
+    def target(self, batch: OfflineBatch) -> tuple[torch.Tensor, dict]:
         cfg = self.cfg
         with torch.no_grad():
-            kl_next, a2 = self.divergence(batch["next_x"], batch["next_obs"])
-            eta = self.q_t(batch["next_x"], a2[0]).min(0).values
+            kl_next, a2 = self.divergence(batch.next_x, batch.next_obs)
+            eta = self.q_t(batch.next_x, a2[0]).min(0).values
             v = eta - cfg.alpha * kl_next if cfg.brac_variant == "v" else eta
-            y = batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * v
+            y = batch.reward + cfg.gamma * batch.mask * v
             info = {"kl_next": float(kl_next.mean())}
-            if "m" in batch:
+            if batch.decay is not None:
                 base = v if cfg.dh_value_penalty else eta
-                y_dh = offline_dh_target(batch["rew"], batch["done"], base, batch["m"], cfg.gamma, cfg.alpha)
-                hind = batch["hindsight"] > 0
+                y_dh = offline_dh_target(batch.reward, batch.mask, base, batch.decay, cfg.gamma, cfg.alpha)
+                hind = batch.relabelled
                 # the decay pulls a target toward -alpha: upward wherever the undecayed one is below it
-                raised = y_dh > batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * base
+                raised = y_dh > batch.reward + cfg.gamma * batch.mask * base
                 info["dh_raised"] = float(raised[hind].float().mean()) if bool(hind.any()) else float("nan")
                 y = torch.where(hind, y_dh, y)
         return y, info
 
-    def update(self, batch: dict, step: int) -> dict[str, float]:
+    def update(self, batch: OfflineBatch, step: int) -> dict[str, float]:
         y, info = self.target(batch)
-        q = self.q(batch["x"], batch["act"])
+        q = self.q(batch.x, batch.actions)
         q_loss = (q - y).pow(2).mean(1).sum()
         self.q_opt.zero_grad(set_to_none=True)
         q_loss.backward()
@@ -228,11 +242,11 @@ class BRAC(_Base):
 
         # the cloned behaviour is fixed here: its parameters take no gradient from the policy loss
         self.behaviour.requires_grad_(False)
-        kl, a = self.divergence(batch["x"], batch["obs"])
+        kl, a = self.divergence(batch.x, batch.obs)
         pi_loss = self.cfg.alpha * kl.mean()
         if step >= self.cfg.warm_start:
             self.q.requires_grad_(False)
-            pi_loss = pi_loss - self.q(batch["x"], a[0]).min(0).values.mean()
+            pi_loss = pi_loss - self.q(batch.x, a[0]).min(0).values.mean()
             self.q.requires_grad_(True)
         self.pi_opt.zero_grad(set_to_none=True)
         pi_loss.backward()
@@ -265,27 +279,27 @@ class BCQ(_Base):
         xr = x.repeat_interleave(self.cfg.n_action_samples, 0)
         return xr, actor(xr, self.vae.decode(xr))
 
-    def update(self, batch: dict, step: int = 0) -> dict[str, float]:
+    def update(self, batch: OfflineBatch, step: int = 0) -> dict[str, float]:
         cfg = self.cfg
-        vae_loss = self.vae.loss(batch["x"], batch["act"])
+        vae_loss = self.vae.loss(batch.x, batch.actions)
         self.vae_opt.zero_grad(set_to_none=True)
         vae_loss.backward()
         self.vae_opt.step()
 
         with torch.no_grad():
-            xr, a2 = self._candidates(batch["next_x"], self.actor_t)
+            xr, a2 = self._candidates(batch.next_x, self.actor_t)
             v = soft_clipped_q(self.q_t(xr, a2), cfg.lam).view(-1, cfg.n_action_samples).max(1).values
-            y = batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * v
-        q = self.q(batch["x"], batch["act"])
+            y = batch.reward + cfg.gamma * batch.mask * v
+        q = self.q(batch.x, batch.actions)
         q_loss = (q - y).pow(2).mean(1).sum()
         self.q_opt.zero_grad(set_to_none=True)
         q_loss.backward()
         self.q_opt.step()
 
         with torch.no_grad():
-            sampled = self.vae.decode(batch["x"])
+            sampled = self.vae.decode(batch.x)
         self.q.requires_grad_(False)
-        actor_loss = -self.q(batch["x"], self.actor(batch["x"], sampled))[0].mean()
+        actor_loss = -self.q(batch.x, self.actor(batch.x, sampled))[0].mean()
         self.q.requires_grad_(True)
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
@@ -338,20 +352,20 @@ class BEAR(_Base):
         with torch.no_grad():
             self.log_lag.copy_(state["log_lag"])
 
-    def update(self, batch: dict, step: int) -> dict[str, float]:
+    def update(self, batch: OfflineBatch, step: int) -> dict[str, float]:
         cfg = self.cfg
-        x = batch["x"]
-        vae_loss = self.vae.loss(x, batch["act"])
+        x = batch.x
+        vae_loss = self.vae.loss(x, batch.actions)
         self.vae_opt.zero_grad(set_to_none=True)
         vae_loss.backward()
         self.vae_opt.step()
 
         with torch.no_grad():
-            xr = batch["next_x"].repeat_interleave(cfg.n_action_samples, 0)
+            xr = batch.next_x.repeat_interleave(cfg.n_action_samples, 0)
             a2 = self.policy.dist(xr).sample()
             v = soft_clipped_q(self.q_t(xr, a2), cfg.lam).view(-1, cfg.n_action_samples).max(1).values
-            y = batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * v
-        q = self.q(x, batch["act"])
+            y = batch.reward + cfg.gamma * batch.mask * v
+        q = self.q(x, batch.actions)
         q_loss = (q - y).pow(2).mean(1).sum()
         self.q_opt.zero_grad(set_to_none=True)
         q_loss.backward()

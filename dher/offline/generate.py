@@ -32,37 +32,38 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import asdict, dataclass
+from typing import Optional
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from ..config import doc
+from ..fields import check_finite_fields, doc, pick, require, sections_of
 from ..runio import versions
 from .datasets import read_d4rl, write_d4rl
-from .sac import SAC
+from .sac import SAC, SACConfig
 
 ENV_IDS = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5", "walker2d": "Walker2d-v5"}
 
 
 @dataclass
-class GenerateConfig:
+class GenerateRunConfig:
+    """What ``dher generate`` builds: the env, SAC's budget, the datasets' sizes."""
+
     env: str = doc("hopper, halfcheetah or walker2d (Gymnasium MuJoCo v5); point: the built-in env's small set",
                    "hopper")
     total_steps: int = doc("SAC steps to the expert policy (D4RL: 1e6)", 1_000_000)
     start_steps: int = doc("uniform random actions before SAC acts and learns", 10_000)
     eval_every: int = doc("steps between deterministic evaluations", 5_000)
     eval_episodes: int = doc("episodes per evaluation", 5)
-    medium_return: float = doc("return that makes the medium policy; 0 means a third of the expert's", 0.0)
+    medium_return: Optional[float] = doc("return that makes the medium policy; auto: a third of the expert's", None)
     dataset_steps: int = doc("samples in each of medium, expert and random (D4RL: 1e6)", 1_000_000)
     seed: int = doc("seed of SAC, the envs and the rollouts", 0)
     out_dir: str = doc("datasets are written to OUT_DIR/<env>/", "datasets")
 
     def validate(self) -> None:
-        from ..config import check_finite_fields, require
-
-        check_finite_fields(self)
+        check_finite_fields(self, GenerateRunConfig)
         if self.env not in (*ENV_IDS, "point"):
             raise ValueError(f"--env must be one of {', '.join((*ENV_IDS, 'point'))}, got {self.env!r}")
         for name in ("total_steps", "eval_every", "eval_episodes", "dataset_steps"):
@@ -70,7 +71,17 @@ class GenerateConfig:
         for name in ("start_steps", "seed"):
             require(self, name, getattr(self, name) >= 0, "an integer >= 0")
         require(self, "start_steps", self.start_steps <= self.total_steps, f"at most --total-steps ({self.total_steps})")
-        require(self, "medium_return", self.medium_return >= 0, ">= 0 (0: a third of the expert's return)")
+        require(self, "medium_return", self.medium_return is None or self.medium_return >= 0,
+                ">= 0 or auto (a third of the expert's return)")
+
+
+@dataclass
+class GenerateConfig(SACConfig, GenerateRunConfig):
+    """``dher generate``'s configuration: the run section and SAC's (:class:`~dher.offline.sac.SACConfig`)."""
+
+    def validate(self) -> None:
+        for section in sections_of(GenerateConfig):
+            section.validate(self)
 
 
 def _flat(steps: int, obs_dim: int, act_dim: int, nq: int, nv: int) -> dict[str, np.ndarray]:
@@ -130,8 +141,8 @@ def replay_actions(env, actions: np.ndarray, seed: int) -> dict:
     return data, rets
 
 
-def _policy_fn(actor_state: dict, od: int, ad: int, max_u: float, seed: int):
-    sac = SAC(od, ad, max_u)
+def _policy_fn(actor_state: dict, od: int, ad: int, max_u: float, seed: int, sac_cfg: SACConfig):
+    sac = SAC(od, ad, max_u, sac_cfg)
     sac.actor.load_state_dict(actor_state)
     gen = torch.Generator().manual_seed(seed)
 
@@ -152,11 +163,13 @@ def write_datasets(env_name: str, policies: dict, replay_act: np.ndarray, replay
     :func:`rebuild`, so shipped policies give the same files as a fresh generation."""
     env = gym.make(ENV_IDS[env_name])
     od, ad, max_u = policies["obs_dim"], policies["act_dim"], policies["max_u"]
+    # the actors' sizes (files written before they were recorded used the defaults)
+    sac_cfg = SACConfig(hidden=policies.get("hidden", SACConfig.hidden), layers=policies.get("layers", SACConfig.layers))
     rng = np.random.default_rng(seed + 2)
     rolled = {}
     for k, (name, fn) in enumerate((
-            ("medium", _policy_fn(policies["medium"], od, ad, max_u, seed + 1)),
-            ("expert", _policy_fn(policies["expert"], od, ad, max_u, seed + 1)),
+            ("medium", _policy_fn(policies["medium"], od, ad, max_u, seed + 1, sac_cfg)),
+            ("expert", _policy_fn(policies["expert"], od, ad, max_u, seed + 1, sac_cfg)),
             ("random", lambda o: rng.uniform(-max_u, max_u, ad).astype(np.float32)))):
         rolled[name] = collect(env, fn, dataset_steps, seed + 1 + k)
     rolled["medium-replay"] = replay_actions(env, replay_act, replay_seed)
@@ -194,7 +207,7 @@ def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
     env.action_space.seed(cfg.seed)
     od, ad = env.observation_space.shape[0], env.action_space.shape[0]
     max_u = float(env.action_space.high[0])
-    sac = SAC(od, ad, max_u)
+    sac = SAC(od, ad, max_u, pick(cfg, SACConfig))
     replay = _flat(cfg.total_steps, od, ad, env.unwrapped.model.nq, env.unwrapped.model.nv)
     state = {"step": 0, "snapshots": []}
     t0 = time.time()
@@ -221,7 +234,7 @@ def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
     evals = [(s, r) for s, r, _ in state["snapshots"]]
     e_idx = max(range(len(evals)), key=lambda k: evals[k][1])
     expert_step, expert_eval = evals[e_idx]
-    threshold = cfg.medium_return or expert_eval / 3.0
+    threshold = cfg.medium_return if cfg.medium_return is not None else expert_eval / 3.0
     m_idx = next((k for k, (_, r) in enumerate(evals) if r >= threshold), None)
     if m_idx is None:
         raise RuntimeError(f"{cfg.env}: the policy never reached the medium return {threshold:.0f} in "
@@ -229,7 +242,8 @@ def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
     medium_step, medium_eval = evals[m_idx]
     policies = {"medium": state["snapshots"][m_idx][2], "expert": state["snapshots"][e_idx][2], "obs_dim": od,
                 "act_dim": ad, "max_u": max_u, "medium_step": medium_step, "expert_step": expert_step,
-                "medium_eval_return": medium_eval, "expert_eval_return": expert_eval}
+                "medium_eval_return": medium_eval, "expert_eval_return": expert_eval, "hidden": cfg.hidden,
+                "layers": cfg.layers}
     torch.save(policies, out / "policies.pt")
     np.savez_compressed(out / "replay_actions.npz", actions=replay["actions"][:medium_step], seed=cfg.seed)
     base_meta = {"recipe": "D4RL (Fu et al. 2020) regenerated locally; NOT the D4RL files", "env_id": ENV_IDS[cfg.env],

@@ -22,10 +22,51 @@ current policy's density (a tanh-Gaussian, so no exploration-scale parameter is 
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 import torch
 
 from .datasets import Trajectory
+
+
+@dataclass
+class OfflineBatch:
+    """A sampled offline batch, in the online batch's words (:class:`dher.her.Batch`): ``actions``,
+    ``reward``, ``mask`` (1 - terminal: time-limit ends bootstrap), ``relabelled`` (bool, the
+    hindsight rows) and ``decay`` (offline DH's m(e), set by the trainer).  The learners' inputs are
+    ``x`` / ``next_x`` (the normalised observation, then the goal when goal-conditioned) and
+    ``obs`` / ``next_obs`` (the normalised observation alone, the cloned behaviour's input).
+    Goal-conditioned batches also carry ``g`` (the goal used), ``g_orig`` (the original goal),
+    ``g_hind`` (the hindsight goal) and m(e)'s segment, ``seg_idx`` / ``seg_mask``.  Arrays are
+    numpy as sampled; :meth:`tensors` gives the learner-facing fields as torch tensors."""
+
+    x: Any
+    obs: Any
+    actions: Any
+    reward: Any
+    next_x: Any
+    next_obs: Any
+    mask: Any
+    relabelled: Any = None
+    decay: Any = None
+    g: Any = None
+    g_orig: Any = None
+    g_hind: Any = None
+    seg_idx: Any = None
+    seg_mask: Any = None
+
+    #: The fields the learners read.
+    LEARNER_FIELDS = ("x", "obs", "actions", "reward", "next_x", "next_obs", "mask", "relabelled", "decay")
+
+    def tensors(self) -> "OfflineBatch":
+        return OfflineBatch(**{k: None if getattr(self, k) is None else torch.as_tensor(getattr(self, k))
+                               for k in self.LEARNER_FIELDS})
+
+    def replace(self, **changes: Any) -> "OfflineBatch":
+        return dataclasses.replace(self, **changes)
 
 
 def goal_distance(states: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -59,7 +100,7 @@ class OfflineReplay:
         self.obs_index = self.obs_start[self.traj_id] + self.pos  # row of s_t in all_obs
         self.act = np.concatenate([t.actions for t in trajs]).astype(np.float32)
         self.rew = np.concatenate([t.rewards for t in trajs]).astype(np.float32)
-        self.done = np.concatenate([t.terminations for t in trajs]).astype(np.float32)
+        self.mask = 1.0 - np.concatenate([t.terminations for t in trajs]).astype(np.float32)
         returns = np.array([t.ret for t in trajs])
         n_top = max(1, int(np.ceil(goal_top_frac * len(trajs))))
         self.goal_trajs = np.argsort(-returns, kind="stable")[:n_top]
@@ -77,26 +118,26 @@ class OfflineReplay:
     def goal_reward(self, next_states: np.ndarray, goals: np.ndarray) -> np.ndarray:
         return (goal_distance(next_states, goals) < self.goal_tol).astype(np.float32) - 1.0
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    def sample(self, batch_size: int, rng: np.random.Generator) -> OfflineBatch:
         idx = rng.integers(len(self), size=batch_size)
         oi = self.obs_index[idx]
         obs, next_obs = self.all_obs[oi], self.all_obs[oi + 1]
-        out = {"obs": obs, "next_obs": next_obs, "act": self.act[idx], "rew": self.rew[idx], "done": self.done[idx]}
+        common = dict(obs=obs, next_obs=next_obs, actions=self.act[idx], mask=self.mask[idx])
         if not self.goal_conditioned:
-            return out | {"x": obs, "next_x": next_obs}
+            return OfflineBatch(x=obs, next_x=next_obs, reward=self.rew[idx], **common)
         g_o = self.goal_pool[rng.integers(len(self.goal_pool), size=batch_size)]
         hind = rng.random(batch_size) < self.relabel_p
         max_l = np.minimum(self.window, self.lengths[self.traj_id[idx]] - self.pos[idx])
         seg_len = np.where(hind, 1 + (rng.random(batch_size) * max_l).astype(np.int64), 0)
         g_h = self.all_obs[oi + np.maximum(seg_len, 1)]
         g = np.where(hind[:, None], g_h, g_o)
-        rew = out["rew"] + self.goal_reward_weight * self.goal_reward(next_obs, g)
+        rew = self.rew[idx] + self.goal_reward_weight * self.goal_reward(next_obs, g)
         steps = np.arange(self.window)
         seg_mask = steps[None, :] < seg_len[:, None]
         seg_idx = np.where(seg_mask, idx[:, None] + steps[None, :], idx[:, None])
-        return out | {"x": np.concatenate([obs, g], 1), "next_x": np.concatenate([next_obs, g], 1), "rew": rew,
-                      "goal": g, "g_o": g_o, "g_h": g_h, "hindsight": hind.astype(np.float32),
-                      "seg_idx": seg_idx, "seg_mask": seg_mask}
+        return OfflineBatch(x=np.concatenate([obs, g], 1), next_x=np.concatenate([next_obs, g], 1), reward=rew,
+                            relabelled=hind, g=g, g_orig=g_o, g_hind=g_h, seg_idx=seg_idx, seg_mask=seg_mask,
+                            **common)
 
     def segment_obs(self, seg_idx: np.ndarray) -> np.ndarray:
         return self.all_obs[self.obs_index[seg_idx]]
@@ -118,15 +159,15 @@ def segment_log_ratio(log_prob, seg_obs: torch.Tensor, seg_act: torch.Tensor, se
     return out.index_add_(0, rows, diff)
 
 
-def segment_m(log_prob, replay: OfflineReplay, batch: dict[str, np.ndarray], clip: float = 0.99,
+def segment_m(log_prob, replay: OfflineReplay, batch: OfflineBatch, clip: float = 0.99,
               floor: float = 0.0) -> np.ndarray:
     """Offline DH's ``m(e) = clamp(exp(log-ratio), floor, clip)`` for hindsight rows; 1 elsewhere.
     ``floor = 0`` is the paper's ``(0, c]`` (in float32 ``exp`` of a log-ratio below about -104
     is exactly 0)."""
-    mask = torch.as_tensor(batch["seg_mask"] & (batch["hindsight"][:, None] > 0))
-    seg_obs = torch.as_tensor(replay.segment_obs(batch["seg_idx"]))
-    seg_act = torch.as_tensor(replay.act[batch["seg_idx"]])
-    lr = segment_log_ratio(log_prob, seg_obs, seg_act, mask, torch.as_tensor(batch["g_h"]),
-                           torch.as_tensor(batch["g_o"]))
+    mask = torch.as_tensor(batch.seg_mask & batch.relabelled[:, None])
+    seg_obs = torch.as_tensor(replay.segment_obs(batch.seg_idx))
+    seg_act = torch.as_tensor(replay.act[batch.seg_idx])
+    lr = segment_log_ratio(log_prob, seg_obs, seg_act, mask, torch.as_tensor(batch.g_hind),
+                           torch.as_tensor(batch.g_orig))
     m = torch.exp(lr.clamp(min=float(np.log(floor)) if floor > 0 else None, max=float(np.log(clip)))).numpy()
-    return np.where(batch["hindsight"] > 0, m, 1.0).astype(np.float32)
+    return np.where(batch.relabelled, m, 1.0).astype(np.float32)

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from ..fields import check_finite_fields, doc, require
 from ..nets import mlp, polyak_update
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
@@ -39,13 +40,24 @@ class TanhGaussianActor(nn.Module):
 
 @dataclass
 class SACConfig:
-    hidden: int = 256
-    layers: int = 2
-    lr: float = 3e-4
-    gamma: float = 0.99
-    tau: float = 0.005
-    batch_size: int = 256
-    init_alpha: float = 1.0
+    """The learner section of ``dher generate``: SAC's standard settings."""
+
+    hidden: int = doc("SAC: hidden units of the actor's and critics' layers", 256)
+    layers: int = doc("SAC: hidden layers", 2)
+    lr: float = doc("SAC: learning rate of actor, critics and temperature (Adam)", 3e-4)
+    gamma: float = doc("SAC: discount", 0.99)
+    tau: float = doc("SAC: Polyak step of the target critics after every update", 0.005)
+    batch_size: int = doc("SAC: minibatch size", 256)
+    init_alpha: float = doc("SAC: initial entropy temperature (tuned toward the target entropy -|A|)", 1.0)
+
+    def validate(self) -> None:
+        check_finite_fields(self, SACConfig)
+        for name in ("hidden", "layers", "batch_size"):
+            require(self, name, getattr(self, name) >= 1, "an integer >= 1")
+        for name in ("lr", "init_alpha"):
+            require(self, name, getattr(self, name) > 0, "> 0")
+        require(self, "gamma", 0.0 <= self.gamma < 1.0, "in [0, 1)")
+        require(self, "tau", 0.0 < self.tau <= 1.0, "in (0, 1]")
 
 
 class SAC:

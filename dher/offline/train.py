@@ -23,6 +23,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
+from typing import Optional
 from pathlib import Path
 
 import gymnasium as gym
@@ -30,22 +31,22 @@ import numpy as np
 import torch
 
 from .. import guards, runio
-from ..config import check_finite_fields, doc, require
+from ..fields import check_finite_fields, choice, doc, pick, require, sections_of
 from ..guards import DivergedError
-from .agents import ALGOS, OfflineAgentConfig, make_agent, to_tensors
+from .agents import MAX_ALPHA, OfflineAgentConfig, make_agent
 from .datasets import dataset_name, env_spec_of, load
 from .replay import OfflineReplay, goal_distance, segment_m
 from .scores import D4RL_REF, normalized_score
 
 
 @dataclass
-class OfflineConfig:
+class OfflineRunConfig:
+    """The offline run: the dataset, goal conditioning and offline DH's decay, budget, evaluation."""
+
     dataset: str = doc("a D4RL-layout .hdf5 file, a Minari folder, or a Minari dataset id under "
                        "MINARI_DATASETS_PATH", "")
-    env_id: str = doc("env to evaluate in; default: the dataset's (Minari env_spec / eval_env_spec, or the "
-                      "metadata's env_id); a different id is an error", "")
-    algo: str = doc("bc, brac, bcq or bear", "brac")
-    brac_variant: str = doc("BRAC's penalty: v (in the target value) or p (in the policy loss only)", "v")
+    env_id: Optional[str] = doc("env to evaluate in; auto: the dataset's (Minari env_spec / eval_env_spec, or "
+                                "the metadata's env_id); a different id is an error", None)
     goal_conditioned: bool = doc("learn a goal-conditioned policy, goals = states of high-return trajectories", False)
     correction: str = doc("goal-conditioned only: her (plain hindsight) or decayed (offline Decayed-HER)", "her")
     relabel_p: float = doc("share of hindsight samples (goal = a later state of the same trajectory)", 0.8)
@@ -53,64 +54,59 @@ class OfflineConfig:
     goal_top_frac: float = doc("goals are drawn from this top fraction of trajectories by return", 0.1)
     goal_tol: float = doc("success tolerance: RMS distance of normalised states", 0.5)
     goal_reward_weight: float = doc("weight of the sparse goal signal added to the external reward", 1.0)
-    dh_clip: float = doc("c, the upper clip of m(e)", 0.99)
-    dh_min: float = doc("lower clip of m(e); 0 keeps the paper's (0, c], where m can underflow to 0", 0.0)
-    dh_value_penalty: bool = doc("offline DH: decay BRAC-v's penalised value eta - alpha D(x') instead of eta, "
-                                 "so that m = 1 is BRAC-v's target (the paper drops the penalty)", False)
-    alpha: float = doc("BRAC's divergence weight, and offline DH's penalty alpha", 0.1)
-    vae_hidden: int = doc("BCQ / BEAR: width of the action VAE's two hidden layers (BCQ: 750)", 750)
+    dh_c: float = doc("offline DH: c, the upper clip of m(e) (the online --dh-c)", 0.99)
+    dh_min: float = doc("offline DH: lower clip of m(e); 0 keeps the paper's (0, c], where m can underflow to 0",
+                        0.0)
     steps: int = doc("gradient steps of the main learner (BRAC: 5e5, the paper: 1e6)", 500_000)
-    bc_steps: int = doc("steps of behaviour cloning before BRAC (BRAC: 3e5)", 300_000)
-    warm_start: int = doc("BRAC / BEAR: steps before the Q term enters the policy loss", 20_000)
     batch_size: int = doc("minibatch size", 256)
-    gamma: float = doc("discount", 0.99)
     eval_every: int = doc("steps between evaluations (BRAC: 5000)", 5_000)
     eval_episodes: int = doc("episodes per evaluation during training", 10)
     final_episodes: int = doc("episodes of the final evaluation (the paper: 100)", 100)
     eval_seed: int = doc("seed of evaluation episode k is eval_seed + k", 100_000)
-    max_episode_steps: int = doc("evaluation time limit; 0 keeps the env's (1000 for MuJoCo locomotion)", 0)
+    max_episode_steps: Optional[int] = doc("evaluation time limit; auto: the env's (1000 for MuJoCo locomotion)",
+                                           None)
     seed: int = doc("seed of networks and sampling", 0)
-    torch_threads: int = doc("torch intra-op threads; 0: auto, the cores divided by the runs sharing them (the "
-                             "number used is in run.json)", 0)
-    run_dir: str = doc("run directory; default runs/offline/<dataset>-<algo>-s<seed>", "")
+    torch_threads: Optional[int] = doc("torch intra-op threads; auto: the cores divided by the runs sharing them "
+                                       "(the number used is in run.json)", None)
+    run_dir: Optional[str] = doc("run directory; auto: runs/offline/<dataset>-<algo>-s<seed>", None)
     progress: bool = doc("show a progress bar", True)
     tensorboard: bool = doc("write TensorBoard event files (run_dir/tb)", True)
 
     def validate(self) -> None:
         if not self.dataset:
             raise ValueError("--dataset is required")
-        check_finite_fields(self)
-        require(self, "gamma", 0.0 <= self.gamma < 1.0, "in [0, 1)")
-        require(self, "alpha", 0.0 <= self.alpha <= MAX_ALPHA, f"in [0, {MAX_ALPHA:g}]")
+        check_finite_fields(self, OfflineRunConfig)
         require(self, "relabel_p", 0.0 <= self.relabel_p <= 1.0, "in [0, 1]")
         require(self, "goal_top_frac", 0.0 < self.goal_top_frac <= 1.0, "in (0, 1]")
         require(self, "goal_tol", self.goal_tol > 0, "> 0")
         require(self, "goal_reward_weight", self.goal_reward_weight >= 0, ">= 0")
-        for name in ("seed", "torch_threads", "max_episode_steps", "eval_seed"):
+        for name in ("seed", "eval_seed"):
             require(self, name, getattr(self, name) >= 0, "an integer >= 0")
-        require(self, "vae_hidden", self.vae_hidden >= 1, "an integer >= 1")
-        if self.brac_variant not in ("v", "p"):
-            raise ValueError(f"--brac-variant must be v or p, got {self.brac_variant!r}")
-        if self.algo not in ALGOS:
-            raise ValueError(f"unknown algo {self.algo!r}; choose from {', '.join(ALGOS)}")
-        if self.correction not in ("her", "decayed"):
-            raise ValueError(f"correction must be her or decayed, got {self.correction!r}")
+        for name in ("torch_threads", "max_episode_steps"):
+            require(self, name, getattr(self, name) is None or getattr(self, name) >= 1, "an integer >= 1 or auto")
+        choice(self, "correction", ("her", "decayed"))
+        require(self, "dh_c", 0.0 < self.dh_c <= 1.0, "in (0, 1]")
+        require(self, "dh_min", 0.0 <= self.dh_min < self.dh_c, "in [0, --dh-c)")
+        for name in ("steps", "batch_size", "eval_every", "eval_episodes", "final_episodes", "window"):
+            require(self, name, getattr(self, name) >= 1, "an integer >= 1")
+
+
+@dataclass
+class OfflineConfig(OfflineAgentConfig, OfflineRunConfig):
+    """An offline run's configuration: the run section and the learner section
+    (:class:`~dher.offline.agents.OfflineAgentConfig`), one flat namespace of flags."""
+
+    def validate(self) -> None:
+        for section in sections_of(OfflineConfig):
+            section.validate(self)
         if self.correction == "decayed" and not (self.goal_conditioned and self.algo == "brac"):
             raise ValueError("offline Decayed-HER (--correction decayed) needs --algo brac --goal-conditioned true")
-        if not 0.0 < self.dh_clip <= 1.0:
-            raise ValueError(f"dh_clip must be in (0, 1], got {self.dh_clip}")
-        if not 0.0 <= self.dh_min < self.dh_clip:
-            raise ValueError(f"dh_min must be in [0, dh_clip), got {self.dh_min}")
-        for name in ("steps", "batch_size", "eval_every", "eval_episodes", "final_episodes", "window"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.bc_steps < 0 or self.warm_start < 0:
-            raise ValueError("bc_steps and warm_start must be >= 0")
 
 
-#: BRAC's divergence weight: Wu et al. (2019) search alpha in [0.1, 1000]; beyond, the penalty
-#: swamps every reward and the learner only clones.
-MAX_ALPHA = 1000.0
+#: What earlier versions wrote before a field was renamed (dh_clip: the online name is dh_c) or
+#: took ``None`` for "automatic".
+RENAMED = {"dh_clip": "dh_c"}
+AUTO_BEFORE = {"env_id": "", "max_episode_steps": 0, "torch_threads": 0, "run_dir": ""}
 #: Config fields a resumed run may change (they do not alter what is learnt).
 RESUMABLE = ("steps", "progress", "tensorboard")
 #: Files an offline run directory holds; ``overwrite`` removes exactly these.
@@ -136,7 +132,7 @@ class _FlattenGoal(gym.ObservationWrapper):
         return np.concatenate([obs["observation"], obs["desired_goal"]]).astype(np.float32)
 
 
-def make_offline_env(env_id: str, max_episode_steps: int = 0, kwargs: dict | None = None):
+def make_offline_env(env_id: str, max_episode_steps: int | None = None, kwargs: dict | None = None):
     """The evaluation env: a Gymnasium env with Box observations (a goal env is flattened).
     ``kwargs`` are the env's own (from a Minari ``env_spec``)."""
     from .. import envs as _envs  # registers dher's own envs
@@ -179,7 +175,7 @@ class OfflineTrainer:
         if not self.env_id:
             raise ValueError(f"{cfg.dataset}: no env_id in the metadata; pass --env-id")
         kwargs = (spec or {}).get("kwargs") or {}
-        steps = cfg.max_episode_steps or (spec or {}).get("max_episode_steps") or 0
+        steps = cfg.max_episode_steps or (spec or {}).get("max_episode_steps") or None
         self.env = make_offline_env(self.env_id, steps, kwargs)
         od = ds.trajectories[0].observations.shape[1]
         if self.env.observation_space.shape[0] != od:
@@ -194,25 +190,12 @@ class OfflineTrainer:
         self.behaviour_returns = [t.ret for t in ds.trajectories]
         ad = self.env.action_space.shape[0]
         self.max_u = float(self.env.action_space.high[0])
-        acfg = OfflineAgentConfig(gamma=cfg.gamma, alpha=cfg.alpha, brac_variant=cfg.brac_variant,
-                                  warm_start=cfg.warm_start, vae_hidden=cfg.vae_hidden,
-                                  dh_value_penalty=cfg.dh_value_penalty, bc_steps=cfg.bc_steps)
+        acfg = pick(cfg, OfflineAgentConfig)  # the learner's section of the run config
         self.agent = make_agent(cfg.algo, od + self.replay.goal_dim, od, ad, self.max_u, acfg)
         self.bc_step = 0  # pretraining steps done (the agent's pretrain_steps: BRAC's cloning)
         self.step = 0
         self.history: list[dict] = []
         self._saved_step = 0
-        if not _resuming:
-            try:
-                self.run_dir.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise runio.RunDirError(f"cannot create run directory {self.run_dir}: {exc.strerror or exc}") from exc
-            runio.write_json(self.run_dir / "config.json", dataclasses.asdict(cfg))
-            runio.write_json(self.run_dir / "run.json", {"versions": runio.versions(), "env_id": self.env_id,
-                                                         "dataset_metadata": self.meta,
-                                                         "references": self.references(),
-                                                         "torch_threads": self.threads,
-                                                         "torch_threads_why": self.threads_why})
 
     # ------------------------------------------------------------------ scores
     def references(self) -> dict:
@@ -248,7 +231,7 @@ class OfflineTrainer:
         if self.bc_step < self.agent.pretrain_steps:
             self.bc_step += 1
             try:
-                metrics = self.agent.pretrain_update(to_tensors(batch))
+                metrics = self.agent.pretrain_update(batch.tensors())
             except RuntimeError as exc:
                 guards.diverged_on_error(f"behaviour-cloning step {self.bc_step}", self.agent, exc)
                 raise
@@ -256,15 +239,14 @@ class OfflineTrainer:
             return metrics
         info = {}
         if cfg.goal_conditioned and cfg.correction == "decayed":
-            batch["m"] = segment_m(self.agent.log_prob, self.replay, batch, cfg.dh_clip, cfg.dh_min)
-            h = batch["hindsight"] > 0
-            mh = batch["m"][h]
+            batch.decay = segment_m(self.agent.log_prob, self.replay, batch, cfg.dh_c, cfg.dh_min)
+            mh = batch.decay[batch.relabelled]
             info = {"m_mean": float(mh.mean()) if len(mh) else math.nan,
-                    "m_at_clip": float((mh >= cfg.dh_clip - 1e-6).mean()) if len(mh) else math.nan,
+                    "m_at_clip": float((mh >= cfg.dh_c - 1e-6).mean()) if len(mh) else math.nan,
                     "m_below_1e-3": float((mh < 1e-3).mean()) if len(mh) else math.nan}
         self.step += 1
         try:
-            metrics = self.agent.update(to_tensors(batch), self.step)
+            metrics = self.agent.update(batch.tensors(), self.step)
         except RuntimeError as exc:
             guards.diverged_on_error(f"step {self.step}", self.agent, exc)
             raise
@@ -325,6 +307,8 @@ class OfflineTrainer:
         state = runio.load_checkpoint(run_dir)
         known = {f.name for f in dataclasses.fields(OfflineConfig)}
         saved = state.get("config", {})
+        if isinstance(saved, dict):
+            saved = {RENAMED.get(k, k): (None if AUTO_BEFORE.get(k, object()) == v else v) for k, v in saved.items()}
         if not isinstance(saved, dict) or set(saved) - known:
             raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT}: its config has unknown keys "
                                     f"{sorted(set(saved) - known) if isinstance(saved, dict) else saved!r}")
@@ -348,6 +332,9 @@ class OfflineTrainer:
         """Train to ``cfg.steps`` and write ``final.json``.  Raises
         :class:`~dher.guards.DivergedError` (after writing ``diverged.json``, and no
         ``final.json``) when a number stops being finite; the last checkpoint is kept."""
+        runio.start_run_dir(self.run_dir, dataclasses.asdict(self.cfg),
+                            {"env_id": self.env_id, "dataset_metadata": self.meta, "references": self.references(),
+                             "torch_threads": self.threads, "torch_threads_why": self.threads_why})
         try:
             return self._train(log)
         except DivergedError as err:
@@ -361,7 +348,22 @@ class OfflineTrainer:
         total = pre + cfg.steps
         done_now = min(self.bc_step, pre) + self.step
         bar = tqdm(total=total, initial=done_now, disable=not cfg.progress, desc=self.run_dir.name, unit="step")
-        tb = runio.TensorBoard(self.run_dir, cfg.tensorboard, self.step)
+        try:
+            with runio.RunLog(self.run_dir, cfg.tensorboard, self.step, "step", self._plot) as run_log:
+                self._loop(bar, run_log)
+        finally:
+            bar.close()
+        if self.history and not (self.run_dir / "final.json").exists():
+            final = {"step": self.step, "episodes": cfg.final_episodes, **self.evaluate(cfg.final_episodes),
+                     "behaviour_return_mean": float(np.mean(self.behaviour_returns)),
+                     "references": self.references()}
+            runio.write_json(self.run_dir / "final.json", final)
+            log(runio.dumps(final))
+        return self.history
+
+    def _loop(self, bar, run_log: runio.RunLog) -> None:
+        cfg = self.cfg
+        pre = self.agent.pretrain_steps
         t0, metrics = time.time(), {}
         while self.bc_step < pre:
             metrics = self.update()
@@ -374,37 +376,12 @@ class OfflineTrainer:
             if self.step % cfg.eval_every == 0 or self.step == cfg.steps:
                 row = {"step": self.step, **self.evaluate(cfg.eval_episodes),
                        **{k: float(v) for k, v in metrics.items()}, "wall_s": time.time() - t0}
-                self.history.append(row)
-                self.save()
-                guards.clear(self.run_dir)
-                runio.write_csv(self.run_dir / "progress.csv", self.history)
-                tb.log(row, self.step)
-                self._plot()
+                run_log.record(self.history, row, self.save)
                 bar.set_postfix(ret=f"{row['return_mean']:.1f}", refresh=False)
-        bar.close()
-        tb.close()
-        if self.history and not (self.run_dir / "final.json").exists():
-            final = {"step": self.step, "episodes": cfg.final_episodes, **self.evaluate(cfg.final_episodes),
-                     "behaviour_return_mean": float(np.mean(self.behaviour_returns)),
-                     "references": self.references()}
-            runio.write_json(self.run_dir / "final.json", final)
-            log(runio.dumps(final))
-        return self.history
 
-    def _plot(self) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        rows = self.history
+    def _plot(self, rows: list[dict]) -> None:
         key = "score_d4rl_ref" if "score_d4rl_ref" in rows[0] else "return_mean"
-        fig, ax = plt.subplots(figsize=(5, 3.4))
-        ax.plot([r["step"] for r in rows], [r[key] for r in rows], marker="o")
-        ax.set(xlabel="gradient step", ylabel=key, title=f"{dataset_name(self.cfg.dataset)}: {self.cfg.algo}")
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(self.run_dir / "curve.png", dpi=100)
-        plt.close(fig)
+        runio.plot_curve(self.run_dir / "curve.png", rows, f"{dataset_name(self.cfg.dataset)}: {self.cfg.algo}",
+                         x="step", panels=((key, ((key, None),), None),), xlabel="gradient step")
 
 
