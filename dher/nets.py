@@ -1,12 +1,15 @@
 """Network parts shared by every learner, online and offline: the ReLU MLP (with its bf16
-variant) and Polyak averaging of target networks."""
+variant), the tanh-squashed Gaussian policy and Polyak averaging of target networks."""
 
 from __future__ import annotations
 
 from typing import Iterable
 
+import math
+
 import torch
 from torch import nn
+from torch.distributions import AffineTransform, Independent, Normal, TanhTransform, TransformedDistribution
 from torch.nn import functional as F
 
 #: Network arithmetic choices (MLP's ``bf16``: hidden layers in bfloat16, fp32 master weights).
@@ -47,6 +50,57 @@ class MLP(nn.Module):
             else:
                 h = m(h)
         return last(h.float())
+
+
+#: Dataset actions on the bound (|a| = max_u) have no finite tanh-Gaussian density; ``log_prob``
+#: pulls them inside by this fraction of max_u first.
+ACTION_EPS = 1e-4
+
+
+class TanhGaussian(nn.Module):
+    """``pi(a | x) = max_u * tanh(N(mu(x), sigma(x)^2))``, a diagonal Gaussian whose
+    ``log sigma`` is clamped to ``[log_std_min, log_std_max]``: the offline learners' policy
+    (bounds -5, 2) and SAC's actor (-20, 2).  Two ways to use it, one network:
+
+    - ``forward(x, deterministic)``: a reparameterised action and its log-density by the tanh
+      change of variables (SAC);
+    - ``dist(x)`` (a ``torch.distributions`` object, so that sampled divergences and likelihood
+      ratios share one code path), ``log_prob(x, a)`` of given actions and ``mean_action(x)``.
+    """
+
+    def __init__(self, inp: int, act_dim: int, max_u: float, hidden: int = 200, layers: int = 2,
+                 log_std_min: float = -5.0, log_std_max: float = 2.0):
+        super().__init__()
+        self.net = mlp(inp, 2 * act_dim, hidden, layers)
+        self.max_u = float(max_u)
+        self.log_std_min, self.log_std_max = log_std_min, log_std_max
+
+    def _mu_std(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mu, log_std = self.net(x).chunk(2, dim=-1)
+        return mu, log_std.clamp(self.log_std_min, self.log_std_max).exp()
+
+    def forward(self, x: torch.Tensor, deterministic: bool = False):
+        """Actions in [-max_u, max_u] and their log-density (tanh change of variables)."""
+        mu, std = self._mu_std(x)
+        u = mu if deterministic else mu + std * torch.randn_like(mu)
+        logp = (-0.5 * ((u - mu) / std).pow(2) - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+        logp = logp - (2 * (math.log(2.0) - u - F.softplus(-2 * u))).sum(-1)  # log(1 - tanh(u)^2)
+        return self.max_u * torch.tanh(u), logp - math.log(self.max_u) * u.shape[-1]
+
+    def dist(self, x: torch.Tensor) -> TransformedDistribution:
+        mu, std = self._mu_std(x)
+        base = Independent(Normal(mu, std, validate_args=False), 1, validate_args=False)
+        return TransformedDistribution(base, [TanhTransform(cache_size=1), AffineTransform(0.0, self.max_u, cache_size=1)],
+                                       validate_args=False)
+
+    def mean_action(self, x: torch.Tensor) -> torch.Tensor:
+        mu, _ = self.net(x).chunk(2, dim=-1)
+        return self.max_u * torch.tanh(mu)
+
+    def log_prob(self, x: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Log-density of given (dataset) actions, clamped inside the open action box."""
+        lim = self.max_u * (1.0 - ACTION_EPS)
+        return self.dist(x).log_prob(act.clamp(-lim, lim))
 
 
 @torch.no_grad()

@@ -1,45 +1,16 @@
-"""Networks shared by the offline learners: a tanh-squashed Gaussian policy that exposes a
-``torch.distributions`` object (so that sampled divergences and log-likelihood ratios are
-computed by one code path), a Q ensemble and the conditional VAE of BCQ and BEAR.
+"""Networks of the offline learners: the shared tanh-squashed Gaussian policy
+(:class:`dher.nets.TanhGaussian`), a Q ensemble and the conditional VAE of BCQ and BEAR.
 """
 
 from __future__ import annotations
 
 import torch
 from torch import nn
-from torch.distributions import AffineTransform, Independent, Normal, TanhTransform, TransformedDistribution
 
-from ..nets import mlp, polyak_update
+from ..nets import TanhGaussian, mlp, polyak_update
 
-LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
-#: Dataset actions on the bound (|a| = max_u) have no finite tanh-Gaussian density; they are
-#: pulled inside by this fraction of max_u before a log-density is taken.
-ACTION_EPS = 1e-4
-
-
-class TanhGaussianPolicy(nn.Module):
-    """``pi(a | x) = max_u * tanh(N(mu(x), sigma(x)^2))`` with a diagonal Gaussian."""
-
-    def __init__(self, inp: int, act_dim: int, max_u: float, hidden: int = 200, layers: int = 2):
-        super().__init__()
-        self.net = mlp(inp, 2 * act_dim, hidden, layers)
-        self.max_u = float(max_u)
-
-    def dist(self, x: torch.Tensor) -> TransformedDistribution:
-        mu, log_std = self.net(x).chunk(2, dim=-1)
-        std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
-        base = Independent(Normal(mu, std, validate_args=False), 1, validate_args=False)
-        return TransformedDistribution(base, [TanhTransform(cache_size=1), AffineTransform(0.0, self.max_u, cache_size=1)],
-                                       validate_args=False)
-
-    def mean_action(self, x: torch.Tensor) -> torch.Tensor:
-        mu, _ = self.net(x).chunk(2, dim=-1)
-        return self.max_u * torch.tanh(mu)
-
-    def log_prob(self, x: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        """Log-density of given (dataset) actions, clamped inside the open action box."""
-        lim = self.max_u * (1.0 - ACTION_EPS)
-        return self.dist(x).log_prob(act.clamp(-lim, lim))
+#: The offline learners' policy: the shared tanh-Gaussian with log sigma in [-5, 2].
+TanhGaussianPolicy = TanhGaussian
 
 
 class QEnsemble(nn.Module):

@@ -17,25 +17,14 @@ from torch import nn
 from torch.nn import functional as F
 
 from ..fields import check_finite_fields, doc, require
-from ..nets import mlp, polyak_update
+from ..nets import TanhGaussian, mlp, polyak_update
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
 
-class TanhGaussianActor(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int, max_u: float, hidden: int = 256, layers: int = 2):
-        super().__init__()
-        self.net = mlp(obs_dim, 2 * act_dim, hidden, layers)
-        self.max_u = max_u
-
-    def forward(self, obs: torch.Tensor, deterministic: bool = False):
-        """Actions in [-max_u, max_u] and their log-density (tanh change of variables)."""
-        mu, log_std = self.net(obs).chunk(2, dim=-1)
-        std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
-        u = mu if deterministic else mu + std * torch.randn_like(mu)
-        logp = (-0.5 * ((u - mu) / std).pow(2) - std.log() - 0.5 * np.log(2 * np.pi)).sum(-1)
-        logp = logp - (2 * (np.log(2.0) - u - F.softplus(-2 * u))).sum(-1)  # log(1 - tanh(u)^2)
-        return self.max_u * torch.tanh(u), logp - np.log(self.max_u) * u.shape[-1]
+def TanhGaussianActor(obs_dim: int, act_dim: int, max_u: float, hidden: int = 256, layers: int = 2) -> TanhGaussian:
+    """SAC's actor: the shared tanh-Gaussian with log sigma in [-20, 2]."""
+    return TanhGaussian(obs_dim, act_dim, max_u, hidden, layers, LOG_STD_MIN, LOG_STD_MAX)
 
 
 @dataclass
