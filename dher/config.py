@@ -16,7 +16,7 @@ from typing import Any, Optional
 
 from .agents.td3 import TD3Config
 from .corrections.base import CorrectionConfig
-from .fields import check_finite_fields, choice, doc, flag, pick, require, sections_of
+from .fields import AUTO, check_finite_fields, choice, doc, field_parser, flag, pick, require, sections_of
 from .her import ReplayConfig
 from .selectors import SelectorConfig
 
@@ -131,33 +131,6 @@ PRESETS: dict[str, dict[str, Any]] = {
     "dh-text": {"correction": "decayed", "dh_timing": "store", "dh_frame": "literal", "dh_bootstrap": "compound",
                 "dh_density": "gaussian", "dh_segment": "to_goal", "dh_reduce": "sum", "dh_c": 0.99},
 }
-
-
-def _parse_bool(s: str) -> bool:
-    if s.lower() in ("1", "true", "yes", "on"):
-        return True
-    if s.lower() in ("0", "false", "no", "off"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {s!r}")
-
-
-AUTO = "auto"
-
-
-def field_parser(f: dataclasses.Field):
-    """The string-to-value parser of a config field (bool, int, float or str); an ``Optional``
-    field also takes ``auto``, its ``None``."""
-    name = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
-    optional = name.startswith("Optional[")
-    base = {"bool": _parse_bool, "int": int, "float": float, "str": str}[name[9:-1] if optional else name]
-    if not optional:
-        return base
-
-    def parse(s: str):
-        return None if s == AUTO else base(s)
-
-    parse.__name__ = base.__name__  # argparse names the type in its errors
-    return parse
 
 
 def add_config_args(parser: argparse.ArgumentParser, cls: type = TrainConfig) -> None:

@@ -4,6 +4,7 @@ composed config."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 from dataclasses import field
 from typing import Any
@@ -52,3 +53,30 @@ def pick(cfg: Any, cls: type, **extra: Any) -> Any:
 def sections_of(cls: type) -> list[type]:
     """The section dataclasses a composed config class inherits from, in field order."""
     return [b for b in reversed(cls.__bases__) if dataclasses.is_dataclass(b)]
+
+
+AUTO = "auto"
+
+
+def _parse_bool(s: str) -> bool:
+    if s.lower() in ("1", "true", "yes", "on"):
+        return True
+    if s.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {s!r}")
+
+
+def field_parser(f: dataclasses.Field):
+    """The string-to-value parser of a config field (bool, int, float or str); an ``Optional``
+    field also takes ``auto``, its ``None``."""
+    name = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    optional = name.startswith("Optional[")
+    base = {"bool": _parse_bool, "int": int, "float": float, "str": str}[name[9:-1] if optional else name]
+    if not optional:
+        return base
+
+    def parse(s: str):
+        return None if s == AUTO else base(s)
+
+    parse.__name__ = base.__name__  # argparse names the type in its errors
+    return parse

@@ -2,6 +2,7 @@
 registry line, with nothing else changed, train through the Trainer."""
 
 import contextlib
+import dataclasses
 import io
 
 import numpy as np
@@ -24,26 +25,35 @@ class Halved(corrections.Correction):
         return {"halved_rows": float(batch.relabelled.mean())}
 
 
+@dataclasses.dataclass
+class CountingConfig(DDPGConfig):
+    """A learner config with a field of its own, which the run config does not have."""
+
+    count_step: int = 1
+
+
 class CountingDDPG(DDPG):
     """DDPG that counts its updates."""
 
     def update(self, batch):
-        self.count = getattr(self, "count", 0) + 1
+        self.count = getattr(self, "count", 0) + self.cfg.count_step
         return super().update(batch)
 
 
 @pytest.fixture
 def registered(monkeypatch):
     monkeypatch.setitem(corrections.REGISTRY, "halved", Halved)
-    monkeypatch.setitem(agents.REGISTRY, "counting", (CountingDDPG, DDPGConfig))
+    monkeypatch.setitem(agents.REGISTRY, "counting", (CountingDDPG, CountingConfig))
 
 
 def test_a_new_correction_and_learner_train(registered, tmp_path):
-    t = Trainer(TrainConfig(**SMALL, correction="halved", algo="counting"), tmp_path / "r")
+    t = Trainer(TrainConfig(**SMALL, correction="halved", algo="counting", lr_actor=5e-4), tmp_path / "r")
     with contextlib.redirect_stdout(io.StringIO()):
         t.train()
     t.close()
     assert isinstance(t.agent, CountingDDPG) and t.agent.count == 2 * 3
+    # its config is picked from the run's: the run's values for shared fields, its own default otherwise
+    assert type(t.agent.cfg) is CountingConfig and t.agent.cfg.lr_actor == 5e-4 and t.agent.cfg.count_step == 1
     assert 0.0 < t.history[-1]["halved_rows"] <= 1.0
 
 

@@ -260,7 +260,7 @@ def test_goal_distance_is_rms():
 def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     import shutil
 
-    from dher.experiments import execute
+    from dher.pool import execute
     from dher.offline.experiments import plan, run_one
     from dher.offline.report import datasets_table, figure6, table7
 
@@ -297,7 +297,7 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
 
 def test_offline_cli_runs_resumes_and_reports_errors(point_data, tmp_path, capsys):
     from dher.cli import main
-    from dher.experiments import parse_set
+    from dher.pool import parse_set
 
     run = tmp_path / "cli-run"
     args = ["offline", "--dataset", str(point_data), "--algo", "bc", "--steps", "10", "--eval-every", "5",

@@ -23,7 +23,7 @@ from .methods import GOAL_METHODS, LABELS, METHODS, SUBSETS  # noqa: F401  (LABE
 
 def run_one(cfg_dict: dict) -> str:
     """Train (or resume) one offline run, through the online side's :func:`run_or_resume`."""
-    from ..experiments import run_or_resume
+    from ..pool import run_or_resume
     from .train import OfflineConfig, OfflineTrainer
 
     return run_or_resume(cfg_dict, OfflineTrainer, OfflineConfig, "steps",
@@ -57,13 +57,13 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah", "walker2d"])
     p.add_argument("--subsets", default=",".join(SUBSETS), help="comma-separated dataset subsets")
     p.add_argument("--methods", default="bcq,bear,brac,dh", help=f"comma-separated, from {', '.join(METHODS)}")
-    from ..experiments import add_pool_args
+    from ..pool import add_pool_args
 
     add_pool_args(p, "runs/offline-compare", "table7.md and figure6.png", "<runs-root>/report")
 
 
 def main(args: argparse.Namespace) -> int:
-    from ..experiments import execute, parse_set
+    from ..pool import execute, parse_set
     from ..runio import dumps
     from .report import figure6, table7
     from .train import OfflineConfig
