@@ -88,7 +88,7 @@ def main(args: argparse.Namespace) -> int:
     if args.status:
         print(status(cfgs), end="")
         return 0
-    runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray)]
+    runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"
     out.mkdir(parents=True, exist_ok=True)
     print(table(runs, out / "table.md"), end="")

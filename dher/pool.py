@@ -43,10 +43,10 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -
     return str(run_dir)
 
 
-def execute(cfgs: list[dict], jobs: int = 2, ray_address: str | None = None, log=print, fn=None) -> list[str]:
-    """Run ``fn(cfg) -> run_dir`` (default :func:`run_one`) on every config, ``jobs`` local
-    processes at a time or one Ray task each; returns the run directories."""
-    fn = fn or run_one
+def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None, log=print) -> list[str]:
+    """Run ``fn(cfg) -> run_dir`` (a module-level function: it goes to other processes, e.g.
+    :func:`dher.experiments.run_one`) on every config, ``jobs`` local processes at a time or one
+    Ray task each; returns the run directories."""
     if jobs < 1:
         raise ValueError(f"--jobs must be an integer >= 1, got {jobs}")
     if ray_address:

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from dher.cli import main
-from dher.experiments import execute, plan
+from dher.experiments import execute, plan, run_one
 
 TINY = {"n_workers": 1, "n_cycles": 1, "n_batches": 2, "batch_size": 16, "hidden": 16, "layers": 1,
         "n_test_rollouts": 1, "torch_threads": 1, "tensorboard": False}
@@ -43,7 +43,7 @@ def test_bad_override_is_a_clear_error(tmp_path):
 def test_ray_local(tmp_path):
     pytest.importorskip("ray")
     cfgs = plan("dher/PointGoal-v0", ["her"], [0, 1], 1, TINY, tmp_path)
-    runs = execute(cfgs, ray_address="local", log=lambda *_: None)
+    runs = execute(cfgs, run_one, ray_address="local", log=lambda *_: None)
     assert len(runs) == 2 and all((tmp_path / r.split("/")[-1] / "checkpoint.pt").exists() for r in runs)
 
 

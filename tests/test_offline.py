@@ -274,7 +274,7 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     small = {"steps": 10, "bc_steps": 5, "warm_start": 5, "eval_every": 5, "eval_episodes": 2, "final_episodes": 3,
              "torch_threads": 1}
     cfgs = plan(tmp_path / "datasets", ["point"], ["medium"], ["gc", "dh"], [0, 1], small, tmp_path / "runs")
-    runs = execute(cfgs, jobs=1, fn=run_one, log=lambda *_: None)
+    runs = execute(cfgs, run_one, jobs=1, log=lambda *_: None)
     assert len(runs) == 4
     text = table7(runs)
     finals = [json.loads((Path(r) / "final.json").read_text()) for r in runs if r.endswith(("-dh-s0", "-dh-s1"))]
@@ -291,7 +291,7 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     assert "point-medium | 4000 | 200 |" in datasets_table(tmp_path / "datasets")
     # running the same plan again keeps the finished runs
     before = (Path(runs[0]) / "final.json").stat().st_mtime
-    execute(cfgs[:1], jobs=1, fn=run_one, log=lambda *_: None)
+    execute(cfgs[:1], run_one, jobs=1, log=lambda *_: None)
     assert (Path(runs[0]) / "final.json").stat().st_mtime == before
 
 

@@ -72,7 +72,7 @@ def main(args: argparse.Namespace) -> int:
     methods = args.methods.split(",")
     cfgs = plan(args.datasets_dir, args.envs, args.subsets.split(","), methods, args.seeds, overrides,
                 args.runs_root)
-    runs = [Path(r) for r in execute(cfgs, args.jobs, args.ray, fn=run_one)]
+    runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     args.out = args.out or args.runs_root / "report"
     args.out.mkdir(parents=True, exist_ok=True)
     print(table7(runs, args.out / "table7.md"), end="")
