@@ -14,6 +14,50 @@ from torch.nn import functional as F
 
 #: Network arithmetic choices (MLP's ``bf16``: hidden layers in bfloat16, fp32 master weights).
 PRECISIONS = ("fp32", "bf16")
+#: Set to ``emulated`` to run bf16 on a CPU without native bfloat16 anyway (slower than fp32).
+BF16_ENV = "DHER_BF16"
+#: CPU flags (Linux /proc/cpuinfo) of native bfloat16 arithmetic.
+BF16_FLAGS = ("avx512_bf16", "amx_bf16")
+
+
+def cpu_flags() -> set[str]:
+    """The CPU's feature flags (Linux), or an empty set where they cannot be read."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def bf16_native() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX512-BF16 or AMX-BF16); elsewhere torch
+    emulates it, several times slower than fp32.  Without readable flags (not Linux), oneDNN's
+    own check decides."""
+    flags = cpu_flags()
+    if flags:
+        return any(f in flags for f in BF16_FLAGS)
+    check = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
+    return bool(check()) if check is not None else False
+
+
+def require_bf16(flag: str) -> None:
+    """Refuse ``flag bf16`` on a CPU without native bfloat16 (it would be a silent slowdown), unless
+    ``DHER_BF16=emulated``, which runs it with a warning that names the cost."""
+    import os
+    import warnings
+
+    if bf16_native():
+        return
+    if os.environ.get(BF16_ENV) == "emulated":
+        warnings.warn(f"{flag} bf16 on a CPU without native bfloat16 ({' / '.join(BF16_FLAGS)}): torch emulates "
+                      "it, slower than fp32 (DHER_BF16=emulated)", RuntimeWarning, stacklevel=2)
+        return
+    raise ValueError(f"{flag} bf16 needs a CPU with native bfloat16 ({' or '.join(BF16_FLAGS)}); this one has "
+                     f"neither, so bf16 would be emulated and slower than fp32: use {flag} fp32 (or set "
+                     f"{BF16_ENV}=emulated to run it anyway)")
 
 
 def mlp(inp: int, out: int, hidden: int, layers: int) -> nn.Sequential:

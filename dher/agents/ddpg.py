@@ -28,7 +28,7 @@ from torch import nn
 
 from ..corrections import decayed_target
 from ..fields import check_finite_fields, choice, doc, require
-from ..nets import MLP, PRECISIONS, polyak_update
+from ..nets import MLP, PRECISIONS, polyak_update, require_bf16
 from ..normalizer import Normalizer
 
 
@@ -112,6 +112,8 @@ class DDPG:
     ):
         self.cfg = cfg = cfg or DDPGConfig()
         choice(cfg, "precision", PRECISIONS)  # the run config checks the rest; tests may set lr 0
+        if cfg.precision == "bf16":
+            require_bf16("--precision")
         self.obs_dim, self.goal_dim, self.act_dim = obs_dim, goal_dim, act_dim
         self.max_u, self.gamma = max_u, gamma
         low, high = reward_range  # per-step reward of missing / reaching the goal (low may be -inf)

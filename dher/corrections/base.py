@@ -9,7 +9,7 @@ import numpy as np
 
 from ..buffer import EpisodeBuffer
 from ..fields import check_finite_fields, choice, doc, require
-from ..nets import PRECISIONS
+from ..nets import PRECISIONS, require_bf16
 from ..her import Batch
 
 SEGMENT_RULES = ("to_goal", "step", "episode")
@@ -120,6 +120,8 @@ class Correction:
 
     def __init__(self, cfg: CorrectionConfig):
         self.cfg = cfg
+        if cfg.dh_precision == "bf16" and cfg.correction in ("decayed", "bher"):
+            require_bf16("--dh-precision")
 
     def reward_range(self, low: float, high: float) -> tuple[float, float]:
         """The per-step reward range after the correction (the target clip follows it)."""
