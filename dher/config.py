@@ -50,6 +50,9 @@ class RunConfig:
     batch_size: int = doc("batch size per worker, |B| (paper: 256)", 256)
     gamma: Optional[float] = doc("discount; auto: 1 - 1/T (0.98 Fetch, 0.99 Hand)", None)
     max_episode_steps: Optional[int] = doc("episode length T; auto: the env's own time limit", None)
+    env_procs: int = doc("processes that step the envs: 1 steps them all here; P > 1 keeps a share here and "
+                         "steps the rest in P - 1 worker processes over shared memory, bit-identical to 1 "
+                         "(pays with several envs, W >= 2, and an idle core)", 1)
     algo: str = doc("off-policy learner: ddpg (the reference HER) or td3", "ddpg")
     q_limit: float = doc("divergence guard: a mean critic estimate or target beyond this magnitude stops the run "
                          "as diverged (non-finite numbers always do)", 1e6)
@@ -60,7 +63,7 @@ class RunConfig:
 
     def validate(self) -> None:
         check_finite_fields(self, RunConfig)
-        for name in ("epochs", "n_cycles", "n_workers", "rollouts_per_worker", "batch_size"):
+        for name in ("epochs", "n_cycles", "n_workers", "rollouts_per_worker", "batch_size", "env_procs"):
             require(self, name, getattr(self, name) >= 1, "an integer >= 1")
         for name in ("n_batches", "seed"):
             require(self, name, getattr(self, name) >= 0, "an integer >= 0")

@@ -34,24 +34,35 @@ def explore(mu: np.ndarray, max_u: float, noise_eps: float, random_eps: float, r
 
 
 def run_episodes(
-    envs: list,
+    envs,
     horizon: int,
     policy: Callable[[np.ndarray, np.ndarray], np.ndarray],
     rng: np.random.Generator,
     dims: tuple[int, int, int],
     state_ios: list | None = None,
     success_key: str | None = "is_success",
+    n: int | None = None,
 ) -> tuple[Episodes, RolloutStats]:
-    """One episode on each env; ``policy(obs[E, O], g[E, G]) -> actions[E, A]``.
+    """One episode on each of the first ``n`` (default all) envs; ``policy(obs[E, O], g[E, G]) ->
+    actions[E, A]``.  ``envs`` is an :class:`~dher.vecenv.EnvGroup` (its envs may step in worker
+    processes) or a list of envs, stepped here in order.
 
-    With ``state_ios`` (one :class:`~dher.diagnostic.StateIO` per env) the simulator state of
-    every step is recorded too.  Success is ``info[success_key]`` at the last step; with
-    ``success_key=None`` (an env that reports no success) it is NaN, never 0.  An episode whose policy gives a non-finite action, or whose env
-    returns a non-finite observation, goal or reward, ends there, counts as a failure whatever the
-    env says, and is flagged in ``RolloutStats.nonfinite`` (its stored rows stay finite: the
-    action is zeroed and the last finite observation repeated).
+    With ``state_ios`` (a list: one :class:`~dher.diagnostic.StateIO` per env; with a group,
+    ``True`` records through the group's) the simulator state of every step is recorded too.
+    Success is ``info[success_key]`` at the last step; with ``success_key=None`` (an env that
+    reports no success) it is NaN, never 0.  An episode whose policy gives a non-finite action,
+    or whose env returns a non-finite observation, goal or reward, ends there, counts as a failure
+    whatever the env says, and is flagged in ``RolloutStats.nonfinite`` (its stored rows stay
+    finite: the action is zeroed and the last finite observation repeated).
     """
-    e, (od, gd, ad) = len(envs), dims
+    from .vecenv import EnvGroup
+
+    if isinstance(envs, EnvGroup):
+        group = envs
+    else:
+        group = EnvGroup(list(envs), dims, success_key, state_ios=state_ios or None)
+    record = bool(state_ios) and group.state_dim > 0
+    e, (od, gd, ad) = n or len(group), dims
     obs = np.zeros((e, horizon + 1, od), np.float32)
     ag = np.zeros((e, horizon + 1, gd), np.float32)
     g = np.zeros((e, horizon, gd), np.float32)
@@ -62,12 +73,12 @@ def run_episodes(
     success = np.zeros(e)
     returns = np.zeros(e)
     cur_g = np.zeros((e, gd), np.float32)
-    states = None if state_ios is None else np.zeros((e, horizon + 1, state_ios[0].size), np.float64)
-    for i, env in enumerate(envs):
-        o, _ = env.reset(seed=int(rng.integers(2**31 - 1)))
-        obs[i, 0], ag[i, 0], cur_g[i] = o["observation"], o["achieved_goal"], o["desired_goal"]
-        if states is not None:
-            states[i, 0] = state_ios[i].get()
+    states = np.zeros((e, horizon + 1, group.state_dim), np.float64) if record else None
+    g_obs, g_ag, g_dg = group.obs
+    group.reset(np.arange(e), [int(rng.integers(2**31 - 1)) for _ in range(e)], record)
+    obs[:, 0], ag[:, 0], cur_g[:] = g_obs[:e], g_ag[:e], g_dg[:e]
+    if states is not None:
+        states[:, 0] = group.states[:e]
     alive = np.ones(e, bool)
     nonfinite = np.zeros(e, bool)
     steps = 0
@@ -76,25 +87,27 @@ def run_episodes(
         if len(idx) == 0:
             break
         act = policy(obs[idx, t], cur_g[idx])
-        for j, i in enumerate(idx):
-            if not np.isfinite(act[j]).all():
-                _end_nonfinite(i, t, obs, ag, g, actions, states, cur_g, lengths, alive, nonfinite, success)
-                continue
-            o, r, term, trunc, info = envs[i].step(act[j])
-            if not (np.isfinite(o["observation"]).all() and np.isfinite(o["achieved_goal"]).all()
-                    and np.isfinite(o["desired_goal"]).all() and np.isfinite(r)):
-                steps += 1
-                _end_nonfinite(i, t, obs, ag, g, actions, states, cur_g, lengths, alive, nonfinite, success)
-                continue
+        finite = np.isfinite(act).all(axis=1)
+        for i in idx[~finite]:
+            _end_nonfinite(i, t, obs, ag, g, actions, states, cur_g, lengths, alive, nonfinite, success)
+        rows = np.flatnonzero(finite)
+        group.step(idx[rows], [act[j] for j in rows], record)
+        for j, i in zip(rows, idx[rows]):
+            r = group.reward[i]
             steps += 1
+            if not (np.isfinite(g_obs[i]).all() and np.isfinite(g_ag[i]).all() and np.isfinite(g_dg[i]).all()
+                    and np.isfinite(r)):
+                _end_nonfinite(i, t, obs, ag, g, actions, states, cur_g, lengths, alive, nonfinite, success)
+                continue
             actions[i, t], g[i, t] = act[j], cur_g[i]
-            obs[i, t + 1], ag[i, t + 1] = o["observation"], o["achieved_goal"]
-            cur_g[i] = o["desired_goal"]
+            obs[i, t + 1], ag[i, t + 1] = g_obs[i], g_ag[i]
+            cur_g[i] = g_dg[i]
+            term, trunc = bool(group.term[i]), bool(group.trunc[i])
             terminated[i, t], truncated[i, t] = term, trunc
             if states is not None:
-                states[i, t + 1] = state_ios[i].get()
+                states[i, t + 1] = group.states[i]
             returns[i] += r
-            success[i] = float(info.get(success_key, np.nan)) if success_key else np.nan
+            success[i] = group.success[i]
             if term or trunc:
                 alive[i] = False
                 lengths[i] = t + 1

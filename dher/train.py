@@ -32,6 +32,7 @@ from .envs import GoalEnvSpec, make_env, parse_reward_range
 from .her import HindsightSampler
 from .selectors import CHERSelector, MEPSelector
 from .rollout import explore, run_episodes
+from .vecenv import EnvFactory, EnvGroup
 from . import corrections, guards, runio
 from .guards import DivergedError
 
@@ -43,7 +44,7 @@ RETIRED = ("bher_clip",)
 #: What earlier versions wrote for "automatic" before these fields took ``None`` (auto).
 AUTO_BEFORE = {"gamma": 0.0, "max_episode_steps": 0, "torch_threads": 0, "run_dir": "", "env_module": ""}
 #: Config fields a resumed run may change: they do not alter what is learnt.
-RESUMABLE = ("epochs", "progress", "tensorboard")
+RESUMABLE = ("epochs", "progress", "tensorboard", "env_procs")
 
 
 def physical_memory() -> int:
@@ -112,18 +113,24 @@ class Trainer:
         n_envs = cfg.n_workers * cfg.rollouts_per_worker
         env_kw = dict(env_module=cfg.env_module, success_key=cfg.success_key)
         first, spec = make_env(cfg.env_id, seed=cfg.seed, max_episode_steps=cfg.max_episode_steps, **env_kw)
-        self.envs = [first] + [
+        # the envs this process steps; with --env-procs P > 1 worker processes build and step the rest
+        local = [first] + [
             make_env(cfg.env_id, seed=cfg.seed + i, max_episode_steps=spec.horizon, **env_kw)[0]
-            for i in range(1, n_envs)
+            for i in range(1, EnvGroup.local_count(n_envs, cfg.env_procs))
         ]
+        self.envs = local  # until the group is built (close() closes them on an error before)
         given = parse_reward_range(cfg.reward_range)
         if given is not None:
             spec = dataclasses.replace(spec, reward_range=given)
         self.spec: GoalEnvSpec = spec
         self.reward_low, self.reward_high = spec.reward_range
         self.gamma = cfg.gamma if cfg.gamma is not None else 1.0 - 1.0 / spec.horizon
-        self.state_ios = [StateIO(env) for env in self.envs] if cfg.diagnostic_pairs else None
-        self.state_io = self.state_ios[0] if self.state_ios else None
+        self.state_ios = [StateIO(env) for env in local] if cfg.diagnostic_pairs else None
+        self.state_io = self.state_ios[0] if self.state_ios else None  # env 0, always in this process
+        factory = EnvFactory(cfg.env_id, [cfg.seed + i for i in range(n_envs)], spec.horizon, cfg.env_module,
+                             cfg.success_key)
+        self.envs = EnvGroup(local, (spec.obs_dim, spec.goal_dim, spec.act_dim), spec.success_key, cfg.env_procs,
+                             factory, self.state_ios, n=n_envs)
         need = EpisodeBuffer.estimate_bytes(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                             self.state_io.size if self.state_io else 0)
         have = physical_memory()
@@ -183,7 +190,7 @@ class Trainer:
 
     def collect(self):
         eps, stats = run_episodes(self.envs, self.spec.horizon, self.explore_policy, self.rng, self.dims,
-                                  self.state_ios, self.spec.success_key)
+                                  bool(self.state_ios), self.spec.success_key)
         if stats.nonfinite.any():
             raise DivergedError(f"{int(stats.nonfinite.sum())} of {len(eps)} exploring episodes met a non-finite "
                                 "action, observation or reward", self._where)
@@ -248,9 +255,9 @@ class Trainer:
             raise ValueError(f"the number of evaluation episodes must be >= 1, got {n_episodes}")
         succ, rets, bad = [], [], 0
         while len(succ) < n_episodes:
-            envs = self.envs[: n_episodes - len(succ)]
-            _, stats = run_episodes(envs, self.spec.horizon, self.agent.act, self.rng, self.dims,
-                                    success_key=self.spec.success_key)
+            n = min(len(self.envs), n_episodes - len(succ))
+            _, stats = run_episodes(self.envs, self.spec.horizon, self.agent.act, self.rng, self.dims,
+                                    success_key=self.spec.success_key, n=n)
             succ += stats.success.tolist()
             rets += stats.returns.tolist()
             bad += int(stats.nonfinite.sum())
@@ -408,5 +415,8 @@ class Trainer:
         return self.history
 
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
+        if isinstance(self.envs, EnvGroup):
+            self.envs.close()
+        else:
+            for env in self.envs:
+                env.close()

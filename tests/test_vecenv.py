@@ -1,0 +1,154 @@
+"""Envs stepped in worker processes (``--env-procs``): runs bit-identical to serial stepping,
+the value-bias diagnostic's state restore included; subsets, non-finite actions and worker
+errors handled as serial stepping handles them; a resumed run may change the process count."""
+
+import contextlib
+import io
+import multiprocessing as mp
+
+import numpy as np
+import pytest
+import torch
+
+from dher.cli import main
+from dher.config import TrainConfig
+from dher.envs import make_env
+from dher.rollout import run_episodes
+from dher.train import Trainer
+from dher.vecenv import EnvFactory, EnvGroup
+
+SMALL = dict(n_workers=2, n_cycles=2, n_batches=2, batch_size=16, hidden=16, layers=1, n_test_rollouts=3,
+             progress=False, tensorboard=False, torch_threads=1, epochs=2)
+
+
+def _train(tmp_path, name, **kw):
+    t = Trainer(TrainConfig(**{**SMALL, **kw}), tmp_path / name)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            t.train()
+        weights = [p.detach().clone() for p in [*t.agent.actor.parameters(), *t.agent.critic.parameters()]]
+        t.procs_used = t.envs.procs
+        return t, weights
+    finally:
+        t.close()
+
+
+def _same(a, b, same_rows):
+    (ta, wa), (tb, wb) = a, b
+    assert len(ta.history) == len(tb.history)
+    assert all(same_rows(x, y) for x, y in zip(ta.history, tb.history))
+    assert all(torch.equal(x, y) for x, y in zip(wa, wb))
+
+
+@pytest.mark.parametrize("env_id,extra", [
+    ("dher/PointGoal-v0", {}),
+    # MuJoCo, with the diagnostic restoring simulator states into env 0 and states recorded in the buffer
+    ("FetchReach-v4", {"max_episode_steps": 10, "diagnostic_pairs": 3}),
+])
+def test_worker_processes_are_bit_identical_to_serial(tmp_path, same_rows, env_id, extra):
+    serial = _train(tmp_path, "serial", env_id=env_id, **extra)
+    parallel = _train(tmp_path, "parallel", env_id=env_id, env_procs=2, **extra)
+    _same(serial, parallel, same_rows)
+    if extra:
+        assert "diag_gap" in parallel[0].history[-1]
+        assert parallel[0].buffer.states is not None and np.abs(parallel[0].buffer.states).sum() > 0
+
+
+def test_three_processes_and_more_processes_than_envs(tmp_path, same_rows):
+    serial = _train(tmp_path, "serial", env_id="dher/PointGoal-v0", n_workers=3)
+    three = _train(tmp_path, "three", env_id="dher/PointGoal-v0", n_workers=3, env_procs=3)
+    many = _train(tmp_path, "many", env_id="dher/PointGoal-v0", n_workers=1, rollouts_per_worker=2, env_procs=8)
+    _same(serial, three, same_rows)
+    assert three[0].procs_used == 3 and many[0].procs_used == 2  # at most one process per env
+
+
+def test_a_resumed_run_may_change_the_process_count(tmp_path, same_rows):
+    whole = _train(tmp_path, "whole", env_id="dher/PointGoal-v0")
+    first = Trainer(TrainConfig(**{**SMALL, "epochs": 1, "env_id": "dher/PointGoal-v0"}), tmp_path / "split")
+    with contextlib.redirect_stdout(io.StringIO()):
+        first.train()
+    first.close()
+    assert main(["train", "--resume", str(tmp_path / "split"), "--epochs", "2", "--env-procs", "2",
+                 "--progress", "false"]) == 0
+    back = Trainer.resume(tmp_path / "split")
+    try:
+        assert back.cfg.env_procs == 2 and all(same_rows(x, y) for x, y in zip(whole[0].history, back.history))
+    finally:
+        back.close()
+
+
+def _group(n=4, procs=2, env_id="dher/PointGoal-v0"):
+    local = [make_env(env_id, seed=i)[0] for i in range(EnvGroup.local_count(n, procs))]
+    _, spec = make_env(env_id, seed=0)
+    factory = EnvFactory(env_id, list(range(n)), spec.horizon, None, "auto")
+    return EnvGroup(local, (spec.obs_dim, spec.goal_dim, spec.act_dim), spec.success_key, procs, factory, n=n), spec
+
+
+def test_group_steps_subsets_like_separate_envs():
+    group, spec = _group()
+    envs = [make_env("dher/PointGoal-v0", seed=i)[0] for i in range(4)]
+    try:
+        assert group.procs == 2 and len(group) == 4 and len(group.local) == 2
+        group.reset([0, 1, 2, 3], [10, 11, 12, 13])
+        ref = [e.reset(seed=10 + i)[0] for i, e in enumerate(envs)]
+        np.testing.assert_array_equal(group.obs[0], [r["observation"] for r in ref])
+        rng = np.random.default_rng(0)
+        for _ in range(25):
+            idx = np.flatnonzero(rng.random(4) < 0.6)  # a local env, a remote one, both or neither
+            acts = [rng.uniform(-1, 1, spec.act_dim).astype(np.float32) for _ in idx]
+            group.step(idx, acts)
+            for i, a in zip(idx, acts):
+                o, r, term, trunc, info = envs[i].step(a)
+                assert np.array_equal(group.obs[0][i], o["observation"]) and group.reward[i] == r
+                assert (group.term[i], group.trunc[i]) == (term, trunc)
+                assert group.success[i] == float(info["is_success"])
+                if term or trunc:
+                    seed = int(rng.integers(100))
+                    group.reset([i], [seed])
+                    envs[i].reset(seed=seed)
+    finally:
+        group.close()
+        for e in envs:
+            e.close()
+
+
+def test_non_finite_actions_end_episodes_as_serially(tmp_path):
+    def policy(o, g):
+        a = np.clip(g - o[:, :2], -1, 1).astype(np.float32)
+        a[o[:, 0] > 0.3] = np.nan  # some episodes, on local and remote envs, meet a NaN action
+        return a
+
+    group, spec = _group()
+    envs = [make_env("dher/PointGoal-v0", seed=i)[0] for i in range(4)]
+    try:
+        dims = (spec.obs_dim, spec.goal_dim, spec.act_dim)
+        a, sa = run_episodes(group, spec.horizon, policy, np.random.default_rng(3), dims)
+        b, sb = run_episodes(envs, spec.horizon, policy, np.random.default_rng(3), dims)
+        assert sa.nonfinite.any() and np.array_equal(sa.nonfinite, sb.nonfinite) and sa.steps == sb.steps
+        for k in ("obs", "ag", "g", "actions", "lengths", "terminated", "truncated"):
+            assert np.array_equal(getattr(a, k), getattr(b, k)), k
+        assert np.array_equal(sa.success, sb.success) and np.array_equal(sa.returns, sb.returns)
+    finally:
+        group.close()
+        for e in envs:
+            e.close()
+
+
+def test_a_worker_error_is_raised_here_and_close_leaves_no_process(monkeypatch):
+    from dher.envs import PointGoalEnv
+
+    def broken(self, action):
+        if action[0] > 5:
+            raise FloatingPointError("the simulator blew up")
+        return step(self, action)
+
+    step = PointGoalEnv.step
+    monkeypatch.setattr(PointGoalEnv, "step", broken)  # the forked workers inherit it
+    group, spec = _group()
+    try:
+        group.reset([0, 1, 2, 3], [0, 1, 2, 3])
+        with pytest.raises(RuntimeError, match="an env worker failed: FloatingPointError: the simulator blew up"):
+            group.step([1, 3], [np.zeros(spec.act_dim, np.float32), np.full(spec.act_dim, 9.0, np.float32)])
+    finally:
+        group.close()
+    assert not [p for p in mp.active_children() if p.is_alive()]
