@@ -53,6 +53,10 @@ class RunConfig:
     env_procs: int = doc("processes that step the envs: 1 steps them all here; P > 1 keeps a share here and "
                          "steps the rest in P - 1 worker processes over shared memory, bit-identical to 1 "
                          "(pays with several envs, W >= 2, and an idle core)", 1)
+    overlap: bool = doc("collect each cycle's episodes (but an epoch's first) in a thread during the previous "
+                        "cycle's updates, with a copy of the policy from before them: one cycle of policy lag, "
+                        "and exploration drawn from a generator of its own (results differ from --overlap false)",
+                        False)
     algo: str = doc("off-policy learner: ddpg (the reference HER) or td3", "ddpg")
     q_limit: float = doc("divergence guard: a mean critic estimate or target beyond this magnitude stops the run "
                          "as diverged (non-finite numbers always do)", 1e6)

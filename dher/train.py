@@ -178,6 +178,9 @@ class Trainer:
         self._where = "start"  # where the run is, for divergence messages
         self._saved_epoch = 0  # epoch of the checkpoint on disk
         self.last_nonfinite = 0  # test episodes of the last evaluation that met a non-finite number
+        # --overlap: episodes collected beside the updates draw from their own generator
+        self.collect_rng = np.random.default_rng([cfg.seed, 1])
+        self._pool = None
 
     # ------------------------------------------------------------------ pieces
     @property
@@ -189,8 +192,28 @@ class Trainer:
         return explore(self.agent.act(obs, g), self.spec.max_u, c.noise_eps, c.random_eps, self.rng)
 
     def collect(self):
-        eps, stats = run_episodes(self.envs, self.spec.horizon, self.explore_policy, self.rng, self.dims,
-                                  bool(self.state_ios), self.spec.success_key)
+        """Collect one cycle's episodes with the current policy and store them."""
+        return self.store(*run_episodes(self.envs, self.spec.horizon, self.explore_policy, self.rng, self.dims,
+                                        bool(self.state_ios), self.spec.success_key))
+
+    def collect_async(self):
+        """Start collecting one cycle's episodes in a thread, with a frozen copy of the current
+        policy and the collection generator (``--overlap``); ``.result()`` gives what
+        :meth:`store` takes.  The learner may update meanwhile: the episodes lag it by one cycle."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        act, c, rng = self.agent.frozen_policy(), self.cfg, self.collect_rng
+
+        def policy(obs, g):
+            return explore(act(obs, g), self.spec.max_u, c.noise_eps, c.random_eps, rng)
+
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dher-collect")
+        return self._pool.submit(run_episodes, self.envs, self.spec.horizon, policy, rng, self.dims,
+                                 bool(self.state_ios), self.spec.success_key)
+
+    def store(self, eps, stats):
+        """Store collected episodes: buffer, correction, normalisers, counters."""
         if stats.nonfinite.any():
             raise DivergedError(f"{int(stats.nonfinite.sum())} of {len(eps)} exploring episodes met a non-finite "
                                 "action, observation or reward", self._where)
@@ -273,6 +296,7 @@ class Trainer:
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict(),
             "rng": self.rng.bit_generator.state,
+            "collect_rng": self.collect_rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
             "counters": dict(self.counters),
             "selector": self.selector.state_dict() if self.selector else None,
@@ -285,6 +309,8 @@ class Trainer:
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
+        if "collect_rng" in state:
+            self.collect_rng.bit_generator.state = state["collect_rng"]
         torch.set_rng_state(state["torch_rng"])
         self.counters = dict(state["counters"])
         if self.selector is not None:
@@ -365,11 +391,17 @@ class Trainer:
                 train_succ, metrics = [], []
                 if isinstance(self.selector, MEPSelector):  # refit the trajectory density once per epoch
                     self.selector.update(self.buffer, self.rng)
+                pending = None
                 for cycle in range(c.n_cycles):
                     self._where = f"epoch {self.epoch + 1}, cycle {cycle + 1}"
                     ta = time.perf_counter()
-                    train_succ += self.collect().success.tolist()
+                    if pending is None:
+                        stats = self.collect()
+                    else:  # collected during the previous cycle's updates
+                        stats = self.store(*pending.result())
+                    train_succ += stats.success.tolist()
                     tb_ = time.perf_counter()
+                    pending = self.collect_async() if c.overlap and cycle + 1 < c.n_cycles else None
                     metrics += self.train_cycle()
                     t_roll += tb_ - ta
                     t_upd += time.perf_counter() - tb_
@@ -415,6 +447,9 @@ class Trainer:
         return self.history
 
     def close(self) -> None:
+        if getattr(self, "_pool", None) is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
         if isinstance(self.envs, EnvGroup):
             self.envs.close()
         else:

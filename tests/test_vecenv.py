@@ -152,3 +152,39 @@ def test_a_worker_error_is_raised_here_and_close_leaves_no_process(monkeypatch):
     finally:
         group.close()
     assert not [p for p in mp.active_children() if p.is_alive()]
+
+
+def test_overlap_is_deterministic_resumable_and_collects_as_many_episodes(tmp_path, same_rows):
+    kw = dict(env_id="dher/PointGoal-v0", n_cycles=3, overlap=True)
+    a, b = _train(tmp_path, "a", **kw), _train(tmp_path, "b", **kw, env_procs=2)
+    _same(a, b, same_rows)  # with worker processes too
+    plain = _train(tmp_path, "plain", env_id="dher/PointGoal-v0", n_cycles=3)
+    assert [r["episodes"] for r in a[0].history] == [r["episodes"] for r in plain[0].history] == [12, 24]
+    assert a[0].history[-1]["test_success"] != plain[0].history[-1]["test_success"] or \
+        a[0].history[-1]["q_mean"] != plain[0].history[-1]["q_mean"]  # one cycle of lag changes the run
+    first = Trainer(TrainConfig(**{**SMALL, **kw, "epochs": 1}), tmp_path / "split")
+    with contextlib.redirect_stdout(io.StringIO()):
+        first.train()
+    first.close()
+    back = Trainer.resume(tmp_path / "split", epochs=2)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            back.train()
+        assert all(same_rows(x, y) for x, y in zip(a[0].history, back.history))
+    finally:
+        back.close()
+
+
+def test_the_frozen_policy_ignores_later_updates(toy_batch):
+    from dher.agents import DDPG
+
+    agent = DDPG(3, 2, 2, 1.0, 0.9)
+    b = toy_batch()
+    act = agent.frozen_policy()
+    before = act(b.obs, b.g)
+    np.testing.assert_array_equal(before, agent.act(b.obs, b.g))
+    for _ in range(3):
+        agent.update(b)
+    agent.update_normalizers(b.obs * 5, b.g * 5)
+    assert not np.array_equal(agent.act(b.obs, b.g), before)
+    np.testing.assert_array_equal(act(b.obs, b.g), before)

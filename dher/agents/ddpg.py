@@ -148,11 +148,12 @@ class DDPG:
         self.g_norm.update(np.clip(goals, -c, c))
         self._sync_norm()
 
-    def preprocess(self, obs, g) -> torch.Tensor:
-        """Clip, normalise and concatenate observation and goal (numpy or tensor inputs)."""
+    def preprocess(self, obs, g, stats: list | None = None) -> torch.Tensor:
+        """Clip, normalise and concatenate observation and goal (numpy or tensor inputs), with the
+        normalisers' current statistics or the given ``stats`` (a frozen copy)."""
         o = torch.as_tensor(obs, dtype=torch.float32)
         g = torch.as_tensor(g, dtype=torch.float32)
-        om, os_, gm, gs = self._stats
+        om, os_, gm, gs = self._stats if stats is None else stats
         c, n = self.cfg.clip_obs, self.cfg.norm_clip
         o = ((o.clamp(-c, c) - om) / os_).clamp(-n, n)
         g = ((g.clamp(-c, c) - gm) / gs).clamp(-n, n)
@@ -163,6 +164,17 @@ class DDPG:
     def act(self, obs: np.ndarray, g: np.ndarray) -> np.ndarray:
         """Deterministic actions mu(s, g) for a batch."""
         return self.actor(self.preprocess(obs, g)).numpy()
+
+    def frozen_policy(self):
+        """``act`` with a copy of the current actor and normaliser statistics, unaffected by later
+        updates (a collection thread may use it while the learner updates)."""
+        actor, stats = copy.deepcopy(self.actor).requires_grad_(False), list(self._stats)
+
+        @torch.inference_mode()
+        def act(obs: np.ndarray, g: np.ndarray) -> np.ndarray:
+            return actor(self.preprocess(obs, g, stats)).numpy()
+
+        return act
 
     @torch.inference_mode()
     def q_value(self, obs: np.ndarray, g: np.ndarray, actions: np.ndarray) -> np.ndarray:
