@@ -333,7 +333,7 @@ def _check_vectorised(env_id: str, reward_fn: RewardFn, goals: np.ndarray, rng) 
 
 def make_env(
     env_id: str, seed: int | None = None, max_episode_steps: int | None = None, env_module: str = "",
-    success_key: str = "auto",
+    success_key: str = "auto", lean: bool = False,
 ) -> tuple[gym.Env, GoalEnvSpec]:
     """Build a goal env and describe it.
 
@@ -360,10 +360,17 @@ def make_env(
     if horizon is None:
         raise GoalEnvError(f"{env_id} has no time limit: pass max_episode_steps")
     kwargs = {} if gym.spec(env_id).max_episode_steps == horizon else {"max_episode_steps": horizon}
-    try:
-        env = gym.make(env_id, **kwargs)
-    except gym.error.Error as exc:
-        raise GoalEnvError(f"cannot make {env_id}: {exc}") from exc
+    if lean:
+        from .lean_fetch import LEAN_IDS, make_lean
+
+        if env_id not in LEAN_IDS:
+            raise GoalEnvError(f"--lean-env has a lean step for {', '.join(LEAN_IDS)} only, not {env_id}")
+        env = make_lean(env_id, max_episode_steps=horizon)
+    else:
+        try:
+            env = gym.make(env_id, **kwargs)
+        except gym.error.Error as exc:
+            raise GoalEnvError(f"cannot make {env_id}: {exc}") from exc
     space = env.observation_space
     keys = {"observation", "achieved_goal", "desired_goal"}
     if not isinstance(space, gym.spaces.Dict) or not keys <= set(space.spaces):

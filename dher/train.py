@@ -44,7 +44,7 @@ RETIRED = ("bher_clip",)
 #: What earlier versions wrote for "automatic" before these fields took ``None`` (auto).
 AUTO_BEFORE = {"gamma": 0.0, "max_episode_steps": 0, "torch_threads": 0, "run_dir": "", "env_module": ""}
 #: Config fields a resumed run may change: they do not alter what is learnt.
-RESUMABLE = ("epochs", "progress", "tensorboard", "env_procs")
+RESUMABLE = ("epochs", "progress", "tensorboard", "env_procs", "lean_env")
 
 
 def physical_memory() -> int:
@@ -111,7 +111,7 @@ class Trainer:
         self.threads, self.threads_why = runio.run_threads(self.run_dir, cfg.torch_threads, _resuming)
         self.rng = runio.seed_run(cfg.seed, self.threads)
         n_envs = cfg.n_workers * cfg.rollouts_per_worker
-        env_kw = dict(env_module=cfg.env_module, success_key=cfg.success_key)
+        env_kw = dict(env_module=cfg.env_module, success_key=cfg.success_key, lean=cfg.lean_env)
         first, spec = make_env(cfg.env_id, seed=cfg.seed, max_episode_steps=cfg.max_episode_steps, **env_kw)
         # the envs this process steps; with --env-procs P > 1 worker processes build and step the rest
         local = [first] + [
@@ -128,7 +128,7 @@ class Trainer:
         self.state_ios = [StateIO(env) for env in local] if cfg.diagnostic_pairs else None
         self.state_io = self.state_ios[0] if self.state_ios else None  # env 0, always in this process
         factory = EnvFactory(cfg.env_id, [cfg.seed + i for i in range(n_envs)], spec.horizon, cfg.env_module,
-                             cfg.success_key)
+                             cfg.success_key, cfg.lean_env)
         self.envs = EnvGroup(local, (spec.obs_dim, spec.goal_dim, spec.act_dim), spec.success_key, cfg.env_procs,
                              factory, self.state_ios, n=n_envs)
         need = EpisodeBuffer.estimate_bytes(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,

@@ -36,6 +36,7 @@ class EnvFactory:
     max_episode_steps: int | None
     env_module: str | None
     success_key: str
+    lean: bool = False
 
 
 class _Block:
@@ -78,7 +79,8 @@ def _worker(conn, factory: EnvFactory, dims, state_dim: int, shm_name: str, succ
     from .envs import make_env
 
     envs = [make_env(factory.env_id, seed=s, max_episode_steps=factory.max_episode_steps,
-                     env_module=factory.env_module or "", success_key=factory.success_key)[0] for s in factory.seeds]
+                     env_module=factory.env_module or "", success_key=factory.success_key, lean=factory.lean)[0]
+            for s in factory.seeds]
     ios = [StateIO(e) for e in envs] if state_dim else None
     block = _Block(len(envs), dims, state_dim, shm_name)
     conn.send("ready")
@@ -153,7 +155,7 @@ class EnvGroup:
                 break
             block = _Block(len(ids), dims, self.state_dim)
             sub = EnvFactory(factory.env_id, [factory.seeds[i] for i in ids], factory.max_episode_steps,
-                             factory.env_module, factory.success_key)
+                             factory.env_module, factory.success_key, factory.lean)
             parent, child = ctx.Pipe()
             proc = ctx.Process(target=_worker, args=(child, sub, dims, self.state_dim, block.shm.name, success_key),
                                daemon=True)

@@ -94,6 +94,8 @@ BAD = [
     (["train", "--torch-threads", "0"], "--torch-threads must be an integer >= 1 or auto"),
     (["train", "--gamma", "many"], "--gamma: invalid float value"),
     (["train", "--policy-delay", "0"], "--policy-delay must be an integer >= 1"),
+    (["train", "--preset", "point", "--lean-env", "true", "--run-dir", "{root}/lean"], "--lean-env has a lean step for"),
+    (["train", "--env-procs", "0"], "--env-procs must be an integer >= 1"),
     (["train", "--norm-eps", "0"], "--norm-eps must be > 0"),
     (["train", "--n-test-rollouts", "0"], "--n-test-rollouts must be an integer >= 1"),
     (["train", "--random-eps", "2"], "--random-eps must be in [0, 1]"),

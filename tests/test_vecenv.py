@@ -188,3 +188,16 @@ def test_the_frozen_policy_ignores_later_updates(toy_batch):
     agent.update_normalizers(b.obs * 5, b.g * 5)
     assert not np.array_equal(agent.act(b.obs, b.g), before)
     np.testing.assert_array_equal(act(b.obs, b.g), before)
+
+
+def test_lean_env_runs_are_bit_identical_to_gymnasium_robotics(tmp_path, same_rows):
+    kw = dict(env_id="FetchPush-v4", max_episode_steps=10, diagnostic_pairs=2, n_cycles=1, epochs=2)
+    reference = _train(tmp_path, "reference", **kw)
+    lean = _train(tmp_path, "lean", **kw, lean_env=True, env_procs=2)
+    _same(reference, lean, same_rows)
+    assert type(lean[0].state_io.env).__name__ == "LeanFetchEnv"
+
+
+def test_lean_env_on_another_env_is_refused(tmp_path):
+    with pytest.raises(Exception, match="--lean-env has a lean step for FetchReach-v4, FetchPush-v4"):
+        Trainer(TrainConfig(**{**SMALL, "env_id": "dher/PointGoal-v0", "lean_env": True}), tmp_path / "r")
