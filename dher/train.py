@@ -47,6 +47,16 @@ AUTO_BEFORE = {"gamma": 0.0, "max_episode_steps": 0, "torch_threads": 0, "run_di
 RESUMABLE = ("epochs", "progress", "tensorboard", "env_procs", "lean_env")
 
 
+def _one_torch_thread() -> None:
+    """Make the calling thread run torch on one thread.  A second OpenMP team (a collection
+    thread's, of the run's size) would outnumber the cores, and libgomp then stops spinning for
+    every team of the process: the learner's updates became about 2.5x slower (measured at W = 1).
+    torch sets a new thread's OpenMP size from the process-wide setting on the thread's first
+    query, so that query is made before the setting."""
+    torch.get_num_threads()
+    torch.set_num_threads(1)
+
+
 def physical_memory() -> int:
     """Bytes of physical memory of this machine (0 if unknown)."""
     import os
@@ -192,9 +202,18 @@ class Trainer:
         return explore(self.agent.act(obs, g), self.spec.max_u, c.noise_eps, c.random_eps, self.rng)
 
     def collect(self):
-        """Collect one cycle's episodes with the current policy and store them."""
-        return self.store(*run_episodes(self.envs, self.spec.horizon, self.explore_policy, self.rng, self.dims,
-                                        bool(self.state_ios), self.spec.success_key))
+        """Collect one cycle's episodes with the current policy and store them.  With env worker
+        processes the policy runs on one torch thread meanwhile, so that no spinning OpenMP
+        thread of the learner takes the core a worker steps on."""
+        threads = torch.get_num_threads()
+        if self.envs.procs > 1 and threads > 1:
+            torch.set_num_threads(1)
+        try:
+            out = run_episodes(self.envs, self.spec.horizon, self.explore_policy, self.rng, self.dims,
+                               bool(self.state_ios), self.spec.success_key)
+        finally:
+            torch.set_num_threads(threads)
+        return self.store(*out)
 
     def collect_async(self):
         """Start collecting one cycle's episodes in a thread, with a frozen copy of the current
@@ -208,7 +227,10 @@ class Trainer:
             return explore(act(obs, g), self.spec.max_u, c.noise_eps, c.random_eps, rng)
 
         if self._pool is None:
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dher-collect")
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dher-collect",
+                                            initializer=_one_torch_thread)
+            self._pool.submit(lambda: None).result()
+            torch.set_num_threads(self.threads)  # the learner's setting, for threads started later
         return self._pool.submit(run_episodes, self.envs, self.spec.horizon, policy, rng, self.dims,
                                  bool(self.state_ios), self.spec.success_key)
 

@@ -201,3 +201,10 @@ def test_lean_env_runs_are_bit_identical_to_gymnasium_robotics(tmp_path, same_ro
 def test_lean_env_on_another_env_is_refused(tmp_path):
     with pytest.raises(Exception, match="--lean-env has a lean step for FetchReach-v4, FetchPush-v4"):
         Trainer(TrainConfig(**{**SMALL, "env_id": "dher/PointGoal-v0", "lean_env": True}), tmp_path / "r")
+
+
+def test_two_torch_threads_with_worker_processes_are_bit_identical_too(tmp_path, same_rows):
+    """With env workers the policy runs on one torch thread while collecting (so that no spinning
+    OpenMP thread takes a worker's core); the actor's small forward passes give the same bits."""
+    kw = dict(env_id="FetchReach-v4", max_episode_steps=10, torch_threads=2, n_cycles=1)
+    _same(_train(tmp_path, "serial", **kw), _train(tmp_path, "procs", **kw, env_procs=2), same_rows)

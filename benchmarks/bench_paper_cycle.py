@@ -1,0 +1,207 @@
+"""The cost of one training cycle at the paper's setting and at W = 1, path by path, side by side.
+
+A cycle is what the trainer does M = 50 times per epoch: collect W * 2 episodes of 50 steps,
+store them, then N = 40 updates of batch W * 256 (paper Table 3 and section 4.1.1: W = 5
+workers).  Paths, each adding one thing to the one before:
+
+    fp32         today's default: fp32 networks, envs stepped serially in this process
+    bf16         --precision bf16 (and --dh-precision bf16 for DH)
+    +procs       --env-procs 2: a share of the envs steps in a worker process
+    +lean        --lean-env: dher's lean Fetch step instead of gymnasium-robotics' (same physics)
+    +overlap     --overlap: the next cycle's episodes are collected during the updates
+
+Every path gets ``--warmup`` cycles, then all are timed in a round-robin over ``--rounds`` rounds
+of ``--cycles`` cycles, so that machine noise hits all alike; printed are the medians.  With
+``--sb3`` (needs ``bash scripts/install.sh --bench``) Stable-Baselines3's DDPG + HerReplayBuffer
+runs the W = 1 cycle too (same sizes; see ``bench_sb3.py`` for what differs by design).  Then
+DH (dher's default reading) against HER at W = 5 in fp32 and bf16.  The targets of issue 14 are
+checked at the end; where one is missed, the floor that rules it out is printed (the updates
+alone, the physics alone).
+
+    .venv/bin/python benchmarks/bench_paper_cycle.py --cycles 3 --rounds 3 --sb3
+
+Machine noise: run it on an idle machine (``uptime`` is printed); the ratios are what counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+import torch
+
+from dher.config import TrainConfig
+from dher.train import Trainer
+
+PATHS = {
+    "fp32": {},
+    "bf16": {"precision": "bf16"},
+    "+procs": {"precision": "bf16", "env_procs": 2},
+    "+lean": {"precision": "bf16", "env_procs": 2, "lean_env": True},
+    "+overlap": {"precision": "bf16", "env_procs": 2, "lean_env": True, "overlap": True},
+}
+
+
+def trainer(env_id: str, workers: int, threads: int, **over) -> Trainer:
+    fields = {f for f in TrainConfig.__dataclass_fields__}
+    over = {k: v for k, v in over.items() if k in fields}
+    if over.get("correction") == "decayed" and over.get("precision") == "bf16":
+        over["dh_precision"] = "bf16"
+    cfg = TrainConfig(env_id=env_id, n_workers=workers, seed=0, progress=False, tensorboard=False,
+                      torch_threads=threads, **over)
+    return Trainer(cfg, f"/tmp/dher-bench-cycle-{os.getpid()}", overwrite=True)
+
+
+def cycles(t: Trainer, n: int) -> tuple[float, float, float]:
+    """Run ``n`` cycles as the trainer's loop runs them; returns (s per cycle, s collecting and
+    storing per cycle, s updating per cycle)."""
+    pending, t_col, t_upd = None, 0.0, 0.0
+    start = time.perf_counter()
+    for i in range(n):
+        a = time.perf_counter()
+        if pending is None:
+            t.collect()
+        else:
+            t.store(*pending.result())
+        pending = t.collect_async() if t.cfg.overlap and i + 1 < n else None
+        b = time.perf_counter()
+        t.train_cycle()
+        t_col += b - a
+        t_upd += time.perf_counter() - b
+    return (time.perf_counter() - start) / n, t_col / n, t_upd / n
+
+
+def physics_floor(env_id: str, steps: int = 1000) -> float:
+    """Seconds per env step spent in MuJoCo's mj_step alone (the lean env's own steps, random
+    actions, a reset every 50 steps): what no Python around the simulator can go below."""
+    import sys
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from bench_envs import floor
+
+    from dher.lean_fetch import make_lean
+
+    env = make_lean(env_id)
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (steps, env.action_space.shape[0])).astype(np.float32)
+    sec = floor(env, acts, [int(s) for s in rng.integers(2**31 - 1, size=steps // 50 + 1)])
+    env.close()
+    return sec / steps
+
+
+def timed(jobs: dict, args) -> dict[str, dict]:
+    for t in jobs.values():
+        cycles(t, args.warmup)
+    out = {k: [] for k in jobs}
+    for _ in range(args.rounds):
+        for k, t in jobs.items():
+            out[k].append(cycles(t, args.cycles))
+    for t in jobs.values():
+        t.close()
+    return {k: {"cycle": float(np.median([r[0] for r in v])), "collect": float(np.median([r[1] for r in v])),
+                "update": float(np.median([r[2] for r in v]))} for k, v in out.items()}
+
+
+def block(name: str, args, paths: list[str]) -> dict:
+    """One block of measurements, in a process of its own (so that no block's trainers, buffers
+    and worker processes weigh on the next)."""
+    torch.set_num_threads(args.threads)
+    if name in ("w5", "w1"):
+        w = 5 if name == "w5" else 1
+        return timed({k: trainer(args.env_id, w, args.threads, **PATHS[k]) for k in paths}, args)
+    if name == "floor":
+        return {"physics": physics_floor(args.env_id)}
+    if name == "sb3":
+        import sys
+
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        from bench_sb3 import bench_sb3
+
+        return bench_sb3(args.env_id, args.cycles * args.rounds, args.warmup, 0)
+    jobs = {f"{prec}-{corr}": trainer(args.env_id, 5, args.threads, precision=prec, correction=corr)
+            for prec in ("fp32", "bf16") for corr in ("her", "decayed")}
+    return timed(jobs, args)
+
+
+def main() -> None:
+    import json
+    import subprocess
+    import sys
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env-id", default="FetchPush-v4")
+    p.add_argument("--cycles", type=int, default=3)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--warmup", type=int, default=2)
+    p.add_argument("--threads", type=int, default=2, help="torch threads of the learner")
+    p.add_argument("--paths", default=",".join(PATHS))
+    p.add_argument("--sb3", action="store_true", help="also time Stable-Baselines3 at W = 1")
+    p.add_argument("--skip-dh", action="store_true")
+    p.add_argument("--block", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    fields = set(TrainConfig.__dataclass_fields__)
+    paths = [k for k in args.paths.split(",") if set(PATHS[k]) <= fields]
+    if args.block:
+        print(json.dumps(block(args.block, args, paths)))
+        return
+    skipped = [k for k in args.paths.split(",") if k not in paths]
+    print(f"{args.env_id}; medians of {args.rounds} rounds x {args.cycles} cycles after {args.warmup} warm-up; "
+          f"torch threads {args.threads}; load average {os.getloadavg()[0]:.2f} (2 cores); each block in a "
+          "process of its own")
+    if skipped:
+        print(f"paths not available in this version: {', '.join(skipped)}")
+
+    def run(name: str) -> dict:
+        out = subprocess.run([sys.executable, os.path.abspath(__file__), *sys.argv[1:], "--block", name],
+                             capture_output=True, text=True, check=True)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    res = {}
+    for w in (5, 1):
+        res[w] = run(f"w{w}")
+        base = res[w]["fp32"]["cycle"]
+        print(f"\nW = {w}: {2 * w} episodes (x 50 steps) + 40 updates of batch {256 * w} per cycle")
+        print(f"{'path':10s} {'ms/cycle':>9s} {'collect':>8s} {'update':>8s} {'speed-up':>9s}")
+        for k in paths:
+            r = res[w][k]
+            print(f"{k:10s} {1e3 * r['cycle']:9.0f} {1e3 * r['collect']:8.0f} {1e3 * r['update']:8.0f} "
+                  f"{base / r['cycle']:8.2f}x")
+    best5 = min(paths, key=lambda k: res[5][k]["cycle"])
+    floor = run("floor")["physics"]
+    sp5 = res[5]["fp32"]["cycle"] / res[5][best5]["cycle"]
+    print(f"\ntarget: the paper-setting cycle >= 2.5x cheaper than fp32 serial: {sp5:.2f}x with {best5} "
+          f"({'met' if sp5 >= 2.5 else 'missed'})")
+    if sp5 < 2.5:
+        upd = min(res[5][k]["update"] for k in paths)
+        low = max(upd, floor * 500 / 2)
+        print(f"  floor: the fastest updates alone take {1e3 * upd:.0f} ms per cycle and the physics alone "
+              f"{1e3 * floor * 500:.0f} ms (500 steps at {1e6 * floor:.0f} us, {1e3 * floor * 250:.0f} ms on each "
+              f"of 2 cores); even with perfect overlap the cycle cannot go below {1e3 * low:.0f} ms, i.e. "
+              f"{res[5]['fp32']['cycle'] / low:.2f}x")
+    if args.sb3:
+        sb = run("sb3")
+        best1 = min(paths, key=lambda k: res[1][k]["cycle"])
+        steps, upds = 100 / res[1][best1]["cycle"], 40 / res[1][best1]["cycle"]
+        print(f"\nW = 1 against SB3 (its cycle {1e3 * 100 / sb['env_steps_per_s']:.0f} ms): env steps/s "
+              f"{steps:.0f} vs {sb['env_steps_per_s']:.0f} ({steps / sb['env_steps_per_s']:.2f}x), updates/s "
+              f"{upds:.1f} vs {sb['updates_per_s']:.1f} ({upds / sb['updates_per_s']:.2f}x) with {best1}; "
+              f"target 2.5x: {'met' if steps / sb['env_steps_per_s'] >= 2.5 else 'missed'}")
+        if steps / sb["env_steps_per_s"] < 2.5:
+            upd1 = min(res[1][k]["update"] for k in paths)
+            print(f"  floor: dher's 40 updates of batch 256 alone take {1e3 * upd1:.0f} ms, so its cycle is at "
+                  f"least that: at most {1e3 * 100 / sb['env_steps_per_s'] / (1e3 * upd1):.2f}x SB3's cycle")
+    if not args.skip_dh:
+        r = run("dh")
+        print("\nDH (its default reading) against HER at W = 5")
+        for prec in ("fp32", "bf16"):
+            her, dh = r[f"{prec}-her"], r[f"{prec}-decayed"]
+            ratio = dh["cycle"] / her["cycle"]
+            print(f"  {prec}: HER {1e3 * her['cycle']:.0f} ms, DH {1e3 * dh['cycle']:.0f} ms per cycle "
+                  f"(updates {1e3 * her['update']:.0f} and {1e3 * dh['update']:.0f} ms): {ratio:.2f}x"
+                  + (f" (target <= 1.6x: {'met' if ratio <= 1.6 else 'missed'})" if prec == "bf16" else ""))
+
+
+if __name__ == "__main__":
+    main()
