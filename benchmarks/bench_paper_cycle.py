@@ -26,7 +26,10 @@ Machine noise: run it on an idle machine (``uptime`` is printed); the ratios are
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
+import shutil
+import tempfile
 import time
 
 import numpy as np
@@ -35,6 +38,9 @@ import torch
 from dher.config import TrainConfig
 from dher.train import Trainer
 
+#: Scratch run directories (removed at the end of each block).
+RUNS = tempfile.mkdtemp(prefix="dher-bench-cycle-")
+atexit.register(shutil.rmtree, RUNS, True)
 PATHS = {
     "fp32": {},
     "bf16": {"precision": "bf16"},
@@ -51,7 +57,7 @@ def trainer(env_id: str, workers: int, threads: int, **over) -> Trainer:
         over["dh_precision"] = "bf16"
     cfg = TrainConfig(env_id=env_id, n_workers=workers, seed=0, progress=False, tensorboard=False,
                       torch_threads=threads, **over)
-    return Trainer(cfg, f"/tmp/dher-bench-cycle-{os.getpid()}", overwrite=True)
+    return Trainer(cfg, os.path.join(RUNS, f"bench-cycle-{os.getpid()}"), overwrite=True)
 
 
 def cycles(t: Trainer, n: int) -> tuple[float, float, float]:

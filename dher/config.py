@@ -52,13 +52,15 @@ class RunConfig:
     max_episode_steps: Optional[int] = doc("episode length T; auto: the env's own time limit", None)
     env_procs: int = doc("processes that step the envs: 1 steps them all here; P > 1 keeps a share here and "
                          "steps the rest in P - 1 worker processes over shared memory, bit-identical to 1 "
-                         "(pays with several envs, W >= 2, and an idle core)", 1)
+                         "(tested; while workers step, the policy runs on one torch thread); pays with "
+                         "several envs, W >= 2, and an idle core", 1)
     lean_env: bool = doc("Fetch tasks: step them with dher's lean implementation (the same MuJoCo model and physics, "
                          "observations, rewards and success bit-identical to gymnasium-robotics', about 1.5x the "
                          "steps/s); gymnasium-robotics stays the reference and the default", False)
     overlap: bool = doc("collect each cycle's episodes (but an epoch's first) in a thread during the previous "
                         "cycle's updates, with a copy of the policy from before them: one cycle of policy lag, "
-                        "and exploration drawn from a generator of its own (results differ from --overlap false)",
+                        "and exploration drawn from a generator of its own (results differ from --overlap false); "
+                        "env_steps_per_s then divides by the wait for the thread, not its collection time",
                         False)
     algo: str = doc("off-policy learner: ddpg (the reference HER) or td3", "ddpg")
     q_limit: float = doc("divergence guard: a mean critic estimate or target beyond this magnitude stops the run "

@@ -68,10 +68,19 @@ def _parse_bool(s: str) -> bool:
 
 def field_parser(f: dataclasses.Field):
     """The string-to-value parser of a config field (bool, int, float or str); an ``Optional``
-    field also takes ``auto``, its ``None``."""
-    name = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
-    optional = name.startswith("Optional[")
-    base = {"bool": _parse_bool, "int": int, "float": float, "str": str}[name[9:-1] if optional else name]
+    field also takes ``auto``, its ``None``.  Annotations may be strings (``from __future__
+    import annotations``) or typing objects (``Optional[int]``, ``int | None``)."""
+    import typing
+
+    t = f.type
+    if isinstance(t, str):
+        optional = t.startswith("Optional[") or t.replace(" ", "").endswith("|None")
+        name = t[9:-1] if t.startswith("Optional[") else t.replace(" ", "").removesuffix("|None")
+    else:
+        args = [a for a in typing.get_args(t) if a is not type(None)]
+        optional = len(args) == 1 and type(None) in typing.get_args(t)
+        name = (args[0] if optional else t).__name__
+    base = {"bool": _parse_bool, "int": int, "float": float, "str": str}[name]
     if not optional:
         return base
 

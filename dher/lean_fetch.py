@@ -119,6 +119,8 @@ TASKS: dict[str, FetchTask] = {
 
 #: The env ids :func:`make_lean` supports.
 LEAN_IDS: tuple[str, ...] = tuple(TASKS)
+#: The gymnasium-robotics release whose Fetch step this reproduces bit for bit.
+REFERENCE_VERSION = "1.4.2"
 
 _FRAME_SIZE = 480  # offscreen buffer size the reference sets on the model (no effect on physics)
 _QUAT_DELTA = np.array([1.0, 0.0, 1.0, 0.0])  # added to the gripper quaternion at every step
@@ -457,4 +459,11 @@ def make_lean(env_id: str, max_episode_steps: int | None = None, full_forward: b
     """
     if env_id not in TASKS:
         raise ValueError(f"no lean Fetch env for {env_id!r}; supported: {', '.join(LEAN_IDS)}")
+    import warnings
+    from importlib.metadata import version
+
+    have = version("gymnasium-robotics")
+    if have != REFERENCE_VERSION:
+        warnings.warn(f"the lean Fetch step reproduces gymnasium-robotics {REFERENCE_VERSION}; {have} is installed, "
+                      "whose step may differ (tests/test_lean_fetch.py checks)", RuntimeWarning, stacklevel=2)
     return LeanFetchEnv(env_id, max_episode_steps=max_episode_steps, full_forward=full_forward)

@@ -86,9 +86,10 @@ def config_from_json(path: Path) -> TrainConfig:
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     for key in RETIRED:
         data.pop(key, None)
-    for key, auto in AUTO_BEFORE.items():
-        if key in data and data[key] == auto:
-            data[key] = None
+    if "env_procs" not in data:  # written before "auto" became None (every later config has env_procs)
+        for key, auto in AUTO_BEFORE.items():
+            if key in data and data[key] == auto:
+                data[key] = None
     if "correction" not in data and "name" in data:  # never written; a guard for hand-made configs
         data["correction"] = data.pop("name")
     unknown = sorted(set(data) - known)
@@ -141,56 +142,60 @@ class Trainer:
                              cfg.success_key, cfg.lean_env)
         self.envs = EnvGroup(local, (spec.obs_dim, spec.goal_dim, spec.act_dim), spec.success_key, cfg.env_procs,
                              factory, self.state_ios, n=n_envs)
-        need = EpisodeBuffer.estimate_bytes(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
-                                            self.state_io.size if self.state_io else 0)
-        have = physical_memory()
-        if have and need > have:
-            self.close()
-            raise ValueError(f"--buffer-size {cfg.buffer_size} needs {_size(need)} of memory for {cfg.env_id} "
-                             f"(T={spec.horizon}); this machine has {_size(have)}")
-        self.buffer = EpisodeBuffer(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
-                                    state_dim=self.state_io.size if self.state_io else 0)
-        strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
-        self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
-        self.selector = None
-        if cfg.selector == "cher":
-            self.selector = CHERSelector(cfg.cher_candidates, cfg.cher_keep, cfg.cher_lambda0)
-        elif cfg.selector == "mep":
-            self.selector = MEPSelector(cfg.mep_temperature, seed=cfg.seed)
-        self.ccfg = cfg.correction_config()
-        self.correction = corrections.make(self.ccfg)
-        if self.correction.needs_finite_miss and not np.isfinite(self.reward_low):
-            self.close()
-            raise ValueError(f"{cfg.env_id} has a dense reward whose never-reaching value {cfg.correction} decays "
-                             "toward cannot be measured: pass --reward-range MISS,HIT")
-        low, high = self.correction.reward_range(self.reward_low, self.reward_high)
-        agent_cls, cfg_cls = AGENTS[cfg.algo]
-        if self.ccfg.correction == "decayed" and self.ccfg.dh_bootstrap == "once":
-            if cfg.algo != "ddpg":
+        try:  # from here on an error must not leave env worker processes behind
+            need = EpisodeBuffer.estimate_bytes(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
+                                                self.state_io.size if self.state_io else 0)
+            have = physical_memory()
+            if have and need > have:
                 self.close()
-                raise ValueError(f"--dh-bootstrap once needs a learner with a decayed head: --algo ddpg, not "
-                                 f"{cfg.algo}")
-            from .agents.once import DDPGOnce
+                raise ValueError(f"--buffer-size {cfg.buffer_size} needs {_size(need)} of memory for {cfg.env_id} "
+                                 f"(T={spec.horizon}); this machine has {_size(have)}")
+            self.buffer = EpisodeBuffer(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
+                                        state_dim=self.state_io.size if self.state_io else 0)
+            strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
+            self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
+            self.selector = None
+            if cfg.selector == "cher":
+                self.selector = CHERSelector(cfg.cher_candidates, cfg.cher_keep, cfg.cher_lambda0)
+            elif cfg.selector == "mep":
+                self.selector = MEPSelector(cfg.mep_temperature, seed=cfg.seed)
+            self.ccfg = cfg.correction_config()
+            self.correction = corrections.make(self.ccfg)
+            if self.correction.needs_finite_miss and not np.isfinite(self.reward_low):
+                self.close()
+                raise ValueError(f"{cfg.env_id} has a dense reward whose never-reaching value {cfg.correction} decays "
+                                 "toward cannot be measured: pass --reward-range MISS,HIT")
+            low, high = self.correction.reward_range(self.reward_low, self.reward_high)
+            agent_cls, cfg_cls = AGENTS[cfg.algo]
+            if self.ccfg.correction == "decayed" and self.ccfg.dh_bootstrap == "once":
+                if cfg.algo != "ddpg":
+                    self.close()
+                    raise ValueError(f"--dh-bootstrap once needs a learner with a decayed head: --algo ddpg, not "
+                                     f"{cfg.algo}")
+                from .agents.once import DDPGOnce
 
-            agent_cls = DDPGOnce
-        dcfg = pick(cfg, cfg_cls)  # the learner's section of the run config
-        self.agent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg,
-                               reward_range=(low, high))
-        # what a correction may use; every part is loaded in place on resume, so one serves the run
-        self.context = corrections.Context(
-            agent=self.agent, buffer=self.buffer, max_u=spec.max_u, random_eps=cfg.random_eps,
-            reward_fn=spec.reward_fn, reward_hit=self.reward_high,
-            resample=lambda n: self.sampler.sample(self.buffer, n, self.rng), gamma=self.gamma,
-            v_miss=self.agent.v_min, replay_k=cfg.replay_k, rng=self.rng)
-        self.epoch = 0
-        self.counters = {"env_steps": 0, "episodes": 0, "updates": 0, "wall_s": 0.0}
-        self.history: list[dict] = []
-        self._where = "start"  # where the run is, for divergence messages
-        self._saved_epoch = 0  # epoch of the checkpoint on disk
-        self.last_nonfinite = 0  # test episodes of the last evaluation that met a non-finite number
-        # --overlap: episodes collected beside the updates draw from their own generator
-        self.collect_rng = np.random.default_rng([cfg.seed, 1])
-        self._pool = None
+                agent_cls = DDPGOnce
+            dcfg = pick(cfg, cfg_cls)  # the learner's section of the run config
+            self.agent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg,
+                                   reward_range=(low, high))
+            # what a correction may use; every part is loaded in place on resume, so one serves the run
+            self.context = corrections.Context(
+                agent=self.agent, buffer=self.buffer, max_u=spec.max_u, random_eps=cfg.random_eps,
+                reward_fn=spec.reward_fn, reward_hit=self.reward_high,
+                resample=lambda n: self.sampler.sample(self.buffer, n, self.rng), gamma=self.gamma,
+                v_miss=self.agent.v_min, replay_k=cfg.replay_k, rng=self.rng)
+            self.epoch = 0
+            self.counters = {"env_steps": 0, "episodes": 0, "updates": 0, "wall_s": 0.0}
+            self.history: list[dict] = []
+            self._where = "start"  # where the run is, for divergence messages
+            self._saved_epoch = 0  # epoch of the checkpoint on disk
+            self.last_nonfinite = 0  # test episodes of the last evaluation that met a non-finite number
+            # --overlap: episodes collected beside the updates draw from their own generator
+            self.collect_rng = np.random.default_rng([cfg.seed, 1])
+            self._pool = None
+        except BaseException:
+            self.close()
+            raise
 
     # ------------------------------------------------------------------ pieces
     @property
@@ -344,8 +349,9 @@ class Trainer:
     def resume(cls, run_dir: str | Path, **overrides) -> "Trainer":
         """Rebuild a run from its directory and load its last checkpoint.
 
-        ``overrides`` may change only :data:`RESUMABLE` fields, which do not alter what was learnt
-        (``epochs`` to train longer, never below the epochs done; ``progress``; ``tensorboard``).
+        ``overrides`` may change only :data:`RESUMABLE` fields, which do not alter what is learnt
+        (``epochs`` to train longer, never below the epochs done; ``progress``; ``tensorboard``;
+        ``env_procs`` and ``lean_env``, bit-identical to the defaults).
         """
         run_dir = Path(run_dir)
         cfg_path = run_dir / "config.json"

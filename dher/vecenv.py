@@ -145,10 +145,17 @@ class EnvGroup:
             raise ValueError("an EnvGroup with worker processes needs the env factory")
         for env in local[k:]:
             env.close()
-        share = -(-len(rest) // (procs - 1)) if procs > 1 else 0
         # fork (Linux): workers start at once and need no `if __name__ == "__main__"` guard in the
         # user's script; they never run torch, so torch's thread pools in this process do not matter
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        try:
+            self._start(ctx, procs, rest, factory, dims, success_key)
+        except BaseException:
+            self.close()
+            raise
+
+    def _start(self, ctx, procs: int, rest: list[int], factory: EnvFactory, dims, success_key) -> None:
+        share = -(-len(rest) // (procs - 1)) if procs > 1 else 0
         for w in range(procs - 1):
             ids = rest[w * share:(w + 1) * share]
             if not ids:
@@ -163,9 +170,11 @@ class EnvGroup:
             child.close()
             self.workers.append((proc, parent, block, ids[0], len(ids)))
         for proc, conn, *_ in self.workers:
-            msg = conn.recv() if conn.poll(120) else "no answer in 120 s"
+            try:
+                msg = conn.recv() if conn.poll(120) else "no answer in 120 s"
+            except (EOFError, OSError):
+                msg = f"it exited with code {proc.exitcode if not proc.is_alive() else '?'} (see its error above)"
             if msg != "ready":
-                self.close()
                 raise RuntimeError(f"an env worker did not start: {msg}")
 
     def __len__(self) -> int:
@@ -187,6 +196,36 @@ class EnvGroup:
                 conn.send((cmd, (idx[sel] - first).tolist(), [arg[s] if cmd == "reset" else arg[s][1] for s in sel],
                            record))
                 pending.append((conn, block, first, sel))
+        try:
+            self._run_local(cmd, idx, arg, record)
+        except BaseException:
+            for conn, *_ in pending:  # read the workers' replies before raising: the pipes stay in step
+                try:
+                    conn.recv()
+                except (EOFError, OSError):
+                    pass
+            raise
+        errors = []
+        for conn, block, first, sel in pending:  # every reply is read, so no later command meets a stale one
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                msg = "the worker process died"
+            if msg != "ok":
+                errors.append(msg)
+                continue
+            j, i = idx[sel] - first, idx[sel]
+            for a, b in zip(self.obs, (block.obs, block.ag, block.dg)):
+                a[i] = b[j]
+            self.success[i], self.reward[i] = block.success[j], block.reward[j]
+            self.term[i], self.trunc[i] = block.term[j], block.trunc[j]
+            if record:
+                self.states[i] = block.state[j]
+        if errors:
+            raise RuntimeError(f"an env worker failed: {errors[0]}")
+
+    def _run_local(self, cmd: str, idx: np.ndarray, arg: list, record: bool) -> None:
+        """Reset or step this process's envs among ``idx``."""
         for s, i in enumerate(idx):
             if i >= len(self.local):
                 continue
@@ -200,17 +239,6 @@ class EnvGroup:
                 self.reward[i], self.term[i], self.trunc[i] = r, term, trunc
             if record:
                 self.states[i] = self.state_ios[i].get()
-        for conn, block, first, sel in pending:
-            msg = conn.recv()
-            if msg != "ok":
-                raise RuntimeError(f"an env worker failed: {msg}")
-            j, i = idx[sel] - first, idx[sel]
-            for a, b in zip(self.obs, (block.obs, block.ag, block.dg)):
-                a[i] = b[j]
-            self.success[i], self.reward[i] = block.success[j], block.reward[j]
-            self.term[i], self.trunc[i] = block.term[j], block.trunc[j]
-            if record:
-                self.states[i] = block.state[j]
 
     def _store(self, i: int, o: dict, success: float) -> None:
         self.obs[0][i], self.obs[1][i], self.obs[2][i] = o["observation"], o["achieved_goal"], o["desired_goal"]
@@ -226,8 +254,10 @@ class EnvGroup:
         self._run("step", idx, [(a, np.asarray(a).dtype.str) for a in actions], record and self.state_dim > 0)
 
     def close(self) -> None:
+        """Close every env and stop the workers; closing twice is harmless."""
         for env in self.local:
             env.close()
+        self.local = []
         for proc, conn, block, *_ in self.workers:
             try:
                 conn.send(("close", [], [], False))

@@ -6,7 +6,7 @@
 #   STATUS=1 bash scripts/push_study.sh   # only write the manifest of what ran and what is left
 # Runs go seed-major (every variant's seed 0 first), so an interrupted study is usable early;
 # run the same command again to resume (finished runs are kept, others go on from their last
-# checkpoint). The code runs from a snapshot of the commit the study started at (runs/study-code),
+# checkpoint). The code runs from a snapshot of the commit the study started at ($RUNS/code),
 # so later edits in the work tree never change a run half-way; the manifest names that commit.
 # Env vars: VARIANTS SEEDS EPOCHS JOBS RUNS OUT SET STATUS.
 set -euo pipefail

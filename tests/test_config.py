@@ -103,3 +103,23 @@ def test_each_section_checks_its_own_fields():
         LoggingConfig(diagnostic_horizon=-2).validate()
     for section in sections_of(TrainConfig):
         section().validate()  # each section's defaults are valid on their own
+
+
+def test_a_run_with_gamma_zero_keeps_it_on_resume(tmp_path):
+    import contextlib
+    import io
+
+    t = Trainer(TrainConfig(**SMALL, gamma=0.0), tmp_path / "r")
+    with contextlib.redirect_stdout(io.StringIO()):
+        t.train()
+    t.close()
+    back = Trainer.resume(tmp_path / "r", epochs=2)
+    try:
+        assert back.cfg.gamma == 0.0 and back.gamma == 0.0
+    finally:
+        back.close()
+
+
+def test_td3_parameters_must_be_finite():
+    with pytest.raises(ValueError, match="--policy-noise must be a finite number"):
+        TD3Config(policy_noise=float("inf")).validate()

@@ -336,10 +336,11 @@ def test_offline_config_sections_and_an_earlier_checkpoint(point_data, tmp_path)
     ckpt = tmp_path / "run" / runio.CHECKPOINT
     state = torch.load(ckpt, weights_only=False)
     old = dataclasses.asdict(cfg)
-    old["dh_clip"] = old.pop("dh_c")
+    old.pop("dh_c")
+    old["dh_clip"] = 0.9
     old.update(env_id="", max_episode_steps=0, run_dir="")
     state["config"] = old
     torch.save(state, ckpt)
     back = OfflineTrainer.resume(tmp_path / "run", steps=6, progress=False)
-    assert (back.cfg.dh_c, back.cfg.env_id, back.cfg.max_episode_steps, back.step) == (0.99, None, None, 4)
+    assert (back.cfg.dh_c, back.cfg.env_id, back.cfg.max_episode_steps, back.step) == (0.9, None, None, 4)
     back.close()

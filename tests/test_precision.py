@@ -7,8 +7,9 @@ Tolerances (measured here at batch 1280, obs 25, 3 x 256 nets: gradient relative
 Q difference 7e-4, 99.8 % of first-update signs equal):
 - gradients of critic and actor losses: relative error ||g16 - g32|| / ||g32|| < 1e-2;
 - Q on the batch: |Q16 - Q32| < 5e-3 (bf16's 8-bit mantissa on the hidden layers);
-- Adam's first step is about lr * sign(g), so the updates may differ by at most 2 lr per weight,
-  and only where a gradient is near 0: at least 99 % of the weights move the same way.
+- Adam's first step is lr * g / (|g| + eps), below lr per weight, so the updates differ by at
+  most 2 lr anywhere; they must move at least 99 % of the weights the same way, and 95 % of the
+  weights by within 5 % of lr of what fp32 moves them.
 """
 
 import numpy as np
@@ -77,8 +78,11 @@ def test_bf16_first_update_matches_fp32_within_two_lr(cls, cfg_cls, toy_batch):
     d32 = torch.cat([(p.detach() - b).flatten() for p, b in zip(params(a32), before)])
     d16 = torch.cat([(p.detach() - b).flatten() for p, b in zip(params(a16), before)])
     lr = a32.cfg.lr_critic
-    assert float((d16 - d32).abs().max()) <= 2 * lr + 1e-6
+    assert float((d16 - d32).abs().max()) <= 2 * lr + 1e-6  # Adam's first step is below lr per weight
     assert float((torch.sign(d16) == torch.sign(d32)).float().mean()) >= 0.99
+    # bf16 really ran, and moved most weights by nearly what fp32 did: within 5 % of lr for 95 % of them
+    assert not torch.equal(d16, d32)
+    assert float(torch.quantile((d16 - d32).abs() / lr, 0.95)) < 0.05
     assert all(p.dtype == torch.float32 for p in params(a16))  # master weights stay fp32
 
 

@@ -72,7 +72,8 @@ def test_a_resumed_run_may_change_the_process_count(tmp_path, same_rows):
                  "--progress", "false"]) == 0
     back = Trainer.resume(tmp_path / "split")
     try:
-        assert back.cfg.env_procs == 2 and all(same_rows(x, y) for x, y in zip(whole[0].history, back.history))
+        assert back.cfg.env_procs == 2 and len(back.history) == len(whole[0].history) == 2
+        assert all(same_rows(x, y) for x, y in zip(whole[0].history, back.history))
     finally:
         back.close()
 
@@ -170,6 +171,7 @@ def test_overlap_is_deterministic_resumable_and_collects_as_many_episodes(tmp_pa
     try:
         with contextlib.redirect_stdout(io.StringIO()):
             back.train()
+        assert len(back.history) == len(a[0].history) == 2
         assert all(same_rows(x, y) for x, y in zip(a[0].history, back.history))
     finally:
         back.close()
@@ -208,3 +210,23 @@ def test_two_torch_threads_with_worker_processes_are_bit_identical_too(tmp_path,
     OpenMP thread takes a worker's core); the actor's small forward passes give the same bits."""
     kw = dict(env_id="FetchReach-v4", max_episode_steps=10, torch_threads=2, n_cycles=1)
     _same(_train(tmp_path, "serial", **kw), _train(tmp_path, "procs", **kw, env_procs=2), same_rows)
+
+
+def test_a_failed_trainer_leaves_no_worker_process(tmp_path, monkeypatch):
+    from dher import nets
+
+    monkeypatch.setattr(nets, "cpu_flags", lambda: {"avx2"})  # bf16 is refused after the workers started
+    monkeypatch.delenv(nets.BF16_ENV, raising=False)
+    with pytest.raises(ValueError, match="--precision bf16 needs a CPU with native bfloat16"):
+        Trainer(TrainConfig(**{**SMALL, "env_id": "dher/PointGoal-v0", "env_procs": 2, "precision": "bf16"}),
+                tmp_path / "r")
+    assert not [p for p in mp.active_children() if p.is_alive()]
+
+
+def test_a_worker_that_cannot_start_is_a_clear_error():
+    _, spec = make_env("dher/PointGoal-v0", seed=0)
+    local = [make_env("dher/PointGoal-v0", seed=0)[0]]
+    bad = EnvFactory("dher/NoSuchEnv-v0", [0, 1], spec.horizon, None, "auto")
+    with pytest.raises(RuntimeError, match="an env worker did not start"):
+        EnvGroup(local, (spec.obs_dim, spec.goal_dim, spec.act_dim), spec.success_key, 2, bad, n=2)
+    assert not [p for p in mp.active_children() if p.is_alive()]

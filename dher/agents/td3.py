@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..fields import doc, require
+from ..fields import check_finite_fields, doc, require
 from .ddpg import DDPG, Critic, DDPGConfig
 
 
@@ -33,6 +33,7 @@ class TD3Config(DDPGConfig):
 
     def validate(self) -> None:
         DDPGConfig.validate(self)
+        check_finite_fields(self, TD3Config)
         require(self, "policy_noise", self.policy_noise >= 0, ">= 0")
         require(self, "noise_clip", self.noise_clip >= 0, ">= 0")
         require(self, "policy_delay", self.policy_delay >= 1, "an integer >= 1")

@@ -94,7 +94,7 @@ class OfflineAgentConfig:
     lr_q: float = doc("critic learning rate (Adam)", 1e-3)
     lr_pi: float = doc("policy learning rate (Adam)", 3e-4)
     lr_bc: float = doc("learning rate of BRAC's cloned behaviour policy and of BC", 5e-4)
-    n_q: int = doc("critics in the ensemble (their minimum makes the target)", 2)
+    n_q: int = doc("BRAC / BEAR: critics in the ensemble (their minimum makes the target; BCQ keeps its 2)", 2)
     brac_variant: str = doc("BRAC's penalty: v (in the target value) or p (in the policy loss only)", "v")
     alpha: float = doc("BRAC's divergence weight, and offline DH's penalty alpha", 0.1)
     kl_samples: int = doc("BRAC: actions drawn from pi to estimate KL(pi || pi_b)", 4)
