@@ -29,6 +29,11 @@ manifest() {
   { echo "# Manifest: $runs (code at commit $(cat "$code/COMMIT"))"; echo
     echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`bash scripts/push_study.sh\`."; echo
     PYTHONPATH=$code .venv/bin/dher "${args[@]}" --status; } > "$out/MANIFEST.md"
+  # the finished runs' per-epoch logs (small CSVs; checkpoints stay under runs/)
+  mkdir -p "$out/runs"
+  grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" | cut -d' ' -f2 | while read -r name; do
+    cp "$runs/$name/progress.csv" "$out/runs/$name.csv"
+  done
 }
 manifest
 if [ -n "${STATUS:-}" ]; then cat "$out/MANIFEST.md"; exit 0; fi
