@@ -84,6 +84,8 @@ def test_gamma_zero_is_used_and_auto_is_one_minus_one_over_t(tmp_path):
 def test_an_earlier_config_json_with_zeros_for_auto_loads(tmp_path):
     old = {**dataclasses.asdict(TrainConfig(**SMALL)), "gamma": 0.0, "max_episode_steps": 0, "torch_threads": 0,
            "run_dir": "", "env_module": ""}
+    for new in ("env_procs", "lean_env", "overlap", "policy_noise", "noise_clip", "policy_delay", "norm_eps"):
+        del old[new]  # fields an earlier version did not write
     path = tmp_path / "config.json"
     path.write_text(json.dumps(old))
     cfg = config_from_json(path)
