@@ -25,13 +25,18 @@ args=(compare --env-id FetchPush-v4 --variants "${VARIANTS:-her,dh_literal,dh_sc
       --seeds ${SEEDS:-0 1 2} --epochs "${EPOCHS:-30}" --jobs "${JOBS:-2}" --runs-root "$runs" --out "$out/compare"
       # shellcheck disable=SC2086
       --set n_workers=2 torch_threads=1 diagnostic_pairs=20 diagnostic_horizon=-1 ${SET:-})
+# the command that runs (or resumes) this study, with the settings it was given
+command="bash scripts/push_study.sh"
+for v in VARIANTS SEEDS EPOCHS JOBS RUNS OUT SET; do
+  [ -n "${!v:-}" ] && command="$v=\"${!v}\" $command"
+done
 manifest() {
   { echo "# Manifest: $runs (code at commit $(cat "$code/COMMIT"))"; echo
-    echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`bash scripts/push_study.sh\`."; echo
+    echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`$command\`."; echo
     PYTHONPATH=$code .venv/bin/dher "${args[@]}" --status; } > "$out/MANIFEST.md"
   # the finished runs' per-epoch logs (small CSVs; checkpoints stay under runs/)
   mkdir -p "$out/runs"
-  grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" | cut -d' ' -f2 | while read -r name; do
+  { grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" || true; } | cut -d' ' -f2 | while read -r name; do
     cp "$runs/$name/progress.csv" "$out/runs/$name.csv"
   done
 }
