@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import copy
 import os
 import shutil
 import tempfile
@@ -128,7 +129,30 @@ def block(name: str, args, paths: list[str]) -> dict:
         return bench_sb3(args.env_id, args.cycles * args.rounds, args.warmup, 0)
     jobs = {f"{prec}-{corr}": trainer(args.env_id, 5, args.threads, precision=prec, correction=corr)
             for prec in ("fp32", "bf16") for corr in ("her", "decayed")}
-    return timed(jobs, args)
+    floors = {prec: segment_pass(jobs[f"{prec}-decayed"]) for prec in ("fp32", "bf16")}  # on warm buffers
+    out = timed(jobs, args)
+    return {**out, "pass": floors}
+
+
+def segment_pass(t: Trainer) -> float:
+    """Seconds of the actor pass alone that DH's m(e) needs on one batch of the run's size: the
+    actor on every segment step under both goals, in the run's --dh-precision."""
+    from dher import corrections as C
+
+    cycles(t, 2)  # episodes in the buffer
+    batch = t.sampler.sample(t.buffer, t.cfg.batch_size * t.cfg.n_workers, t.rng)
+    rows = 2 * len(C.segments(batch, t.ccfg.dh_segment)[0])
+    actor, x = t.agent.actor, torch.randn(rows, t.agent.actor.mlp.net[0].in_features)
+    with torch.no_grad():
+        if t.ccfg.dh_precision == "bf16":  # the same bf16 arithmetic as the correction's pass
+            actor = copy.deepcopy(actor)
+            actor.mlp.bf16 = True
+        for _ in range(3):
+            actor(x)
+        a = time.perf_counter()
+        for _ in range(10):
+            actor(x)
+    return (time.perf_counter() - a) / 10
 
 
 def main() -> None:
@@ -204,9 +228,12 @@ def main() -> None:
         for prec in ("fp32", "bf16"):
             her, dh = r[f"{prec}-her"], r[f"{prec}-decayed"]
             ratio = dh["cycle"] / her["cycle"]
+            floor = (her["cycle"] + 40 * r["pass"][prec]) / her["cycle"]
             print(f"  {prec}: HER {1e3 * her['cycle']:.0f} ms, DH {1e3 * dh['cycle']:.0f} ms per cycle "
                   f"(updates {1e3 * her['update']:.0f} and {1e3 * dh['update']:.0f} ms): {ratio:.2f}x"
-                  + (f" (target <= 1.6x: {'met' if ratio <= 1.6 else 'missed'})" if prec == "bf16" else ""))
+                  + (f" (target <= 1.6x: {'met' if ratio <= 1.6 else 'missed'})" if prec == "bf16" else "")
+                  + f"; floor: the actor pass over m(e)'s segment steps alone takes {1e3 * r['pass'][prec]:.1f} ms "
+                    f"per update, so DH costs at least {floor:.2f}x HER")
 
 
 if __name__ == "__main__":
