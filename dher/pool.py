@@ -83,18 +83,14 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
 
 def status(cfgs: list[dict], budget: str = "epochs") -> str:
     """A markdown manifest of planned runs: for each, done / at epoch k of n / diverged / not started."""
-    import csv
-
     from . import guards
+    from .runio import read_csv
 
     lines = ["| run | seed | state |", "|---|---|---|"]
     for c in cfgs:
         run = Path(c["run_dir"])
         progress = run / "progress.csv"
-        done = 0
-        if progress.exists():
-            with progress.open() as f:
-                done = sum(1 for _ in csv.DictReader(f))
+        done = len(read_csv(progress)) if progress.exists() else 0
         div = guards.diverged(run)
         if div:
             state = f"diverged ({div.get('where', '?')})"

@@ -147,7 +147,6 @@ class Trainer:
                                                 self.state_io.size if self.state_io else 0)
             have = physical_memory()
             if have and need > have:
-                self.close()
                 raise ValueError(f"--buffer-size {cfg.buffer_size} needs {_size(need)} of memory for {cfg.env_id} "
                                  f"(T={spec.horizon}); this machine has {_size(have)}")
             self.buffer = EpisodeBuffer(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
@@ -162,16 +161,11 @@ class Trainer:
             self.ccfg = cfg.correction_config()
             self.correction = corrections.make(self.ccfg)
             if self.correction.needs_finite_miss and not np.isfinite(self.reward_low):
-                self.close()
                 raise ValueError(f"{cfg.env_id} has a dense reward whose never-reaching value {cfg.correction} decays "
                                  "toward cannot be measured: pass --reward-range MISS,HIT")
             low, high = self.correction.reward_range(self.reward_low, self.reward_high)
             agent_cls, cfg_cls = AGENTS[cfg.algo]
-            if self.ccfg.correction == "decayed" and self.ccfg.dh_bootstrap == "once":
-                if cfg.algo != "ddpg":
-                    self.close()
-                    raise ValueError(f"--dh-bootstrap once needs a learner with a decayed head: --algo ddpg, not "
-                                     f"{cfg.algo}")
+            if self.ccfg.correction == "decayed" and self.ccfg.dh_bootstrap == "once":  # DDPG only (validate)
                 from .agents.once import DDPGOnce
 
                 agent_cls = DDPGOnce

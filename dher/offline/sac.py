@@ -13,8 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch import nn
-from torch.nn import functional as F
 
 from ..fields import check_finite_fields, doc, require
 from ..nets import TanhGaussian, mlp, polyak_update

@@ -33,7 +33,7 @@ import torch
 from .. import guards, runio
 from ..fields import check_finite_fields, choice, doc, pick, require, sections_of
 from ..guards import DivergedError
-from .agents import MAX_ALPHA, OfflineAgentConfig, make_agent
+from .agents import OfflineAgentConfig, make_agent
 from .datasets import dataset_name, env_spec_of, load
 from .replay import OfflineReplay, goal_distance, segment_m
 from .scores import D4RL_REF, normalized_score
