@@ -30,15 +30,18 @@ VARIANTS: dict[str, dict] = {
     "filtered": {"correction": "filtered"},
     "bher": {"correction": "bher"},
     "bher_multiply": {"correction": "bher", "bher_mode": "multiply"},
-    "dh": {"correction": "decayed"},
-    # readings of DH the paper allows (docs/decisions.md), one dimension at a time from dh
+    "dh": {"correction": "decayed"},  # dher's default reading (the literal frame since the readings study)
+    # readings of DH the paper allows (docs/decisions.md), one dimension at a time from the shifted
+    # frame, which was the default when the committed readings tables were run: pinned, so that their
+    # commands still run what they ran
+    "dh_shifted": {"correction": "decayed", "dh_frame": "shifted"},
     "dh_literal": {"correction": "decayed", "dh_frame": "literal"},
-    "dh_episode": {"correction": "decayed", "dh_segment": "episode"},
-    "dh_step": {"correction": "decayed", "dh_segment": "step"},
-    "dh_mixture": {"correction": "decayed", "dh_density": "mixture"},
-    "dh_scaled": {"correction": "decayed", "dh_density": "scaled"},
-    "dh_once": {"correction": "decayed", "dh_bootstrap": "once"},
-    "dh_store": {"correction": "decayed", "dh_timing": "store"},
+    "dh_episode": {"correction": "decayed", "dh_frame": "shifted", "dh_segment": "episode"},
+    "dh_step": {"correction": "decayed", "dh_frame": "shifted", "dh_segment": "step"},
+    "dh_mixture": {"correction": "decayed", "dh_frame": "shifted", "dh_density": "mixture"},
+    "dh_scaled": {"correction": "decayed", "dh_frame": "shifted", "dh_density": "scaled"},
+    "dh_once": {"correction": "decayed", "dh_frame": "shifted", "dh_bootstrap": "once"},
+    "dh_store": {"correction": "decayed", "dh_frame": "shifted", "dh_timing": "store"},
     "dh_text": {"correction": "decayed", "dh_timing": "store", "dh_frame": "literal"},  # = --preset dh-text
     "cher": {"selector": "cher"},
     "cher_dh": {"selector": "cher", "correction": "decayed"},

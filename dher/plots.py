@@ -40,7 +40,7 @@ def label_of(run: Path) -> str:
         name += f" ({cfg['bher_mode']})"
     if corr == "decayed":
         opts = [f"sigma {cfg['dh_sigma']:g}"] if cfg.get("dh_sigma", 0.2) != 0.2 else []
-        opts += [cfg[k] for k, default in (("dh_frame", "shifted"), ("dh_bootstrap", "compound"),
+        opts += [cfg[k] for k, default in (("dh_frame", "literal"), ("dh_bootstrap", "compound"),
                                            ("dh_timing", "sample"), ("dh_density", "gaussian"), ("dh_reduce", "sum"),
                                            ("dh_segment", "to_goal")) if cfg.get(k, default) != default]
         if cfg.get("dh_density") == "scaled":

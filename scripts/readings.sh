@@ -10,6 +10,6 @@ env_id=${ENV:-dher/PointGoal-v0}
 name=${env_id//\//-}
 # shellcheck disable=SC2086
 .venv/bin/dher compare --env-id "$env_id" \
-  --variants "${VARIANTS:-her,bher,dh,dh_literal,dh_once,dh_scaled,dh_text}" --seeds ${SEEDS:-0 1 2 3 4} \
+  --variants "${VARIANTS:-her,bher,dh_shifted,dh_literal,dh_once,dh_scaled,dh_text}" --seeds ${SEEDS:-0 1 2 3 4} \
   --epochs "${EPOCHS:-20}" --jobs "${JOBS:-2}" --runs-root "${RUNS:-runs/readings-$name}" \
   --out "${OUT:-results/readings/$name}" --set n_workers=1 n_cycles=10 hidden=64 ${SET:-}

@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 bash scripts/install.sh
 out=${OUT:-results/risky}
 # shellcheck disable=SC2086
-.venv/bin/dher compare --env-id dher/RiskyLine-v0 --variants "${VARIANTS:-her,bher,dh,dh_literal}" \
+.venv/bin/dher compare --env-id dher/RiskyLine-v0 --variants "${VARIANTS:-her,bher,dh_shifted,dh_literal}" \
   --seeds ${SEEDS:-0 1 2 3 4} --epochs "${EPOCHS:-20}" --jobs "${JOBS:-2}" --runs-root "${RUNS:-runs/risky}" \
   --out "$out/compare" --set n_workers=1 n_cycles=10 hidden=64 diagnostic_pairs=50 diagnostic_horizon=-1 ${SET:-}
 for key in diag_gap diag_gap_exact diag_gap_exact_hindsight diag_jump_share diag_policy_q diag_policy_q_exact; do

@@ -161,12 +161,16 @@ def test_reward_outside_the_range_is_an_error_not_a_clip(tmp_path, capsys):
 
 
 def test_dense_reward_needs_a_range_for_decayed_her(tmp_path, user_module, capsys):
+    # the shifted frame decays toward the never-reaching value, which a dense reward does not define
     args = ["train", "--env-module", user_module, "--env-id", "mine/Dense-v0", "--correction", "decayed",
-            "--epochs", "1", *TINY]
+            "--dh-frame", "shifted", "--epochs", "1", *TINY]
     assert main([*args, "--run-dir", str(tmp_path / "a")]) == 2
     assert "pass --reward-range" in capsys.readouterr().err
     assert main([*args, "--reward-range=-3,0", "--run-dir", str(tmp_path / "b")]) == 0
     assert json.loads((tmp_path / "b" / "run.json").read_text())["reward_range"] == [-3.0, 0.0]
+    # the literal frame (the default) decays toward 0 and needs no range
+    literal = [a for a in args if a not in ("--dh-frame", "shifted")]
+    assert main([*literal, "--run-dir", str(tmp_path / "c")]) == 0
 
 
 def test_auto_threads_never_oversubscribe(monkeypatch, tmp_path):

@@ -92,6 +92,24 @@ def test_an_earlier_config_json_with_zeros_for_auto_loads(tmp_path):
     assert (cfg.gamma, cfg.max_episode_steps, cfg.torch_threads, cfg.run_dir, cfg.env_module) == (None,) * 5
 
 
+def test_decayed_defaults_to_the_literal_frame_and_earlier_runs_keep_the_shifted_one(tmp_path):
+    from dher.experiments import VARIANTS
+
+    assert TrainConfig().dh_frame == "literal"
+    old = {k: v for k, v in dataclasses.asdict(TrainConfig(**SMALL, correction="decayed")).items() if k != "dh_frame"}
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(old))  # written before the frame was an option: the shifted frame ran
+    assert config_from_json(path).dh_frame == "shifted"
+    path.write_text(json.dumps({**old, "dh_frame": "literal"}))
+    assert config_from_json(path).dh_frame == "literal"
+    path.write_text(json.dumps({**old, "correction": "her"}))
+    assert config_from_json(path).dh_frame == "literal"  # irrelevant to HER: the default
+    # the one-dimension readings stay those the committed tables ran (from the shifted frame)
+    assert VARIANTS["dh"] == {"correction": "decayed"} and VARIANTS["dh_shifted"]["dh_frame"] == "shifted"
+    assert all(VARIANTS[v]["dh_frame"] == "shifted" for v in ("dh_episode", "dh_step", "dh_mixture", "dh_scaled",
+                                                                "dh_once", "dh_store"))
+
+
 def test_each_section_checks_its_own_fields():
     with pytest.raises(ValueError, match="--cher-keep must lie in 1..--cher-candidates"):
         SelectorConfig(cher_keep=200).validate()

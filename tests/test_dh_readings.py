@@ -97,7 +97,7 @@ def test_literal_frame_raises_and_shifted_lowers_in_the_agent(toy_batch):
 
 
 def test_readings_are_validated():
-    with pytest.raises(ValueError, match="--dh-frame must be one of shifted, literal"):
+    with pytest.raises(ValueError, match="--dh-frame must be one of literal, shifted"):
         C.CorrectionConfig(correction="decayed", dh_frame="proof").validate()
     with pytest.raises(ValueError, match="--dh-density must be one of gaussian, mixture, scaled"):
         C.CorrectionConfig(correction="decayed", dh_density="laplace").validate()
@@ -153,10 +153,15 @@ def test_once_bootstrap_trains_and_is_refused_where_it_cannot_apply(tmp_path):
 
     base = dict(env_id="dher/PointGoal-v0", epochs=1, n_cycles=2, n_workers=1, n_batches=4, batch_size=32, hidden=16,
                 n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)
-    t = Trainer(TrainConfig(**base, correction="decayed", dh_bootstrap="once"), tmp_path / "r")
-    row = t.train()[-1]
-    t.close()
-    assert np.isfinite(row["q_her_mean"]) and row["target_mean"] <= row["target_her_mean"] + 1e-6
+    for frame in ("shifted", "literal"):
+        t = Trainer(TrainConfig(**base, correction="decayed", dh_bootstrap="once", dh_frame=frame), tmp_path / frame)
+        row = t.train()[-1]
+        t.close()
+        assert np.isfinite(row["q_her_mean"])
+        if frame == "shifted":  # the head's targets decay toward the never-reaching value: below HER's
+            assert row["target_mean"] <= row["target_her_mean"] + 1e-6
+        else:  # toward 0: above HER's, never above 0
+            assert row["target_her_mean"] - 1e-6 <= row["target_mean"] <= 1e-6
     with pytest.raises(ValueError, match="needs a learner with a decayed head: --algo ddpg, not td3"):
         TrainConfig(**base, correction="decayed", dh_bootstrap="once", algo="td3").validate()
     with pytest.raises(ValueError, match="applies to --correction decayed only"):

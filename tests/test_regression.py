@@ -6,6 +6,9 @@ every network's) weights, the critic's, and the last logged Q, loss and success 
 On a CPU of the kind they were recorded on (torch's capability 'AVX512') the numbers must be
 equal to the last bit; elsewhere matrix kernels may round differently, so a relative 1e-6 is
 allowed there.
+
+The DH cases pin ``dh_frame="shifted"``, Decayed-HER's default when they were recorded; the literal
+frame, the default since, has its own fingerprint, recorded when it became the default.
 """
 
 import contextlib
@@ -33,6 +36,8 @@ RECORDED = {
     'off-bc': [35.2411233971543, -20.0, 0.0],
     'off-brac': [-442.1432141397806, -20.0, -0.9388258457183838],
     'off-gc-dh': [-347.881757139942, -20.0, -1.3447600603103638],
+    # the literal frame (dher's default reading since issue 13's readings study), recorded when it became the default
+    'ddpg-dh-literal': [-6.999883842392592, 3.8439161038259044, -0.2866026858488719, 0.25182652845978737, 0.0],
     'off-bcq': [-445.9103313691073, -20.0, -1.0737791061401367],
     'off-bear': [-425.96774772972935, -20.0, -0.9847806692123413],
 }
@@ -73,10 +78,11 @@ CASES = {
     "ddpg-archer": lambda: online(correction="archer"),
     "ddpg-filtered": lambda: online(correction="filtered"),
     "ddpg-bher": lambda: online(correction="bher"),
-    "ddpg-dh": lambda: online(correction="decayed"),
-    "ddpg-dh-mixture-mean": lambda: online(correction="decayed", dh_density="mixture", dh_reduce="mean"),
-    "td3-dh": lambda: online(algo="td3", correction="decayed"),
-    "ddpg-cher-dh": lambda: online(selector="cher", correction="decayed", cher_candidates=32, cher_keep=16),
+    "ddpg-dh": lambda: online(correction="decayed", dh_frame="shifted"),
+    "ddpg-dh-mixture-mean": lambda: online(correction="decayed", dh_frame="shifted", dh_density="mixture", dh_reduce="mean"),
+    "td3-dh": lambda: online(algo="td3", correction="decayed", dh_frame="shifted"),
+    "ddpg-cher-dh": lambda: online(selector="cher", correction="decayed", cher_candidates=32, cher_keep=16, dh_frame="shifted"),
+    "ddpg-dh-literal": lambda: online(correction="decayed"),
     "ddpg-mep": lambda: online(selector="mep"),
     "fetchreach-her": lambda: online(env_id="FetchReach-v4", epochs=1, n_cycles=2, max_episode_steps=10),
     "off-bc": lambda: offline(algo="bc"),

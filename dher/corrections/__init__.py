@@ -29,16 +29,22 @@ Each correction changes how a relabelled sample enters the critic update:
 
 Decisions for Decayed-HER (the points where the paper is ambiguous, see docs/decisions.md), each tested:
 
-1. Sign.  The paper's target ``m (r + gamma eta)`` shrinks values toward 0, which with
-   {-1, 0} rewards is the *optimistic* end.  The formula is applied to the shifted reward
-   ``r + 1`` in {0, 1} and value ``eta + 1/(1-gamma)`` >= 0, where 0 is "never reaches the
-   goal".  Shifting back gives ``y_DH = m * y_HER + (1 - m) * (-1/(1-gamma))``: a convex
-   combination of HER's (clipped) target and the pessimistic value, so DH never raises a
-   target above HER's; without ``clip_return`` a target can fall below -1/(1-gamma), and the
-   agent keeps ``min(y_HER, y_DH)`` there.  Rows that were not relabelled keep m = 1.
-   For an env with another reward range the pessimistic value is that range's never-reaching
-   value ``MISS / (1 - gamma)`` (``--reward-range``, measured from ``compute_reward``): 0 for the
-   {0, 1} rewards of the mazes, where the paper's formula then applies unshifted.
+1. Frame (``dh_frame``; sign of the decay).  The paper's target ``m (r + gamma eta)`` shrinks
+   values toward 0, which with {-1, 0} rewards is the *optimistic* end.  ``literal`` (the
+   default) applies it as printed, on the env's own rewards: ``y_DH = m * y_HER``, so a decayed
+   hindsight target rises toward 0.  ``shifted`` applies it to the shifted reward ``r + 1`` in
+   {0, 1} and value ``eta + 1/(1-gamma)`` >= 0, where 0 is "never reaches the goal"; shifting
+   back gives ``y_DH = m * y_HER + (1 - m) * (-1/(1-gamma))``: a convex combination of HER's
+   (clipped) target and the pessimistic value, so DH never raises a target above HER's; without
+   ``clip_return`` a target can fall below -1/(1-gamma), and the agent keeps ``min(y_HER, y_DH)``
+   there.  Rows that were not relabelled keep m = 1.  For an env with another reward range the
+   pessimistic value is that range's never-reaching value ``MISS / (1 - gamma)``
+   (``--reward-range``, measured from ``compute_reward``): 0 for the {0, 1} rewards of the mazes,
+   where both frames coincide.  ``shifted`` was the default until the readings study: through
+   the compounding bootstrap it erases hindsight values whatever m does (fixed point -21.4
+   against HER's -4.80 on a 5-step chain with m = 0.99, gamma = 0.98), and it learnt nothing on
+   the point env, the stochastic testbed or the robotics tasks, where ``literal`` learns at
+   least as well as HER (docs/decisions.md, ``results/readings/``, ``results/risky/``).
 2. Density.  pi(a|s,g) is the exploration Gaussian around the deterministic actor with
    std ``sigma = dh_sigma * max_u`` (default 0.2, the exploration noise):
    ``log pi(a_i|s_i,g_h) - log pi(a_i|s_i,g_o) = (||a_i - mu_o||^2 - ||a_i - mu_h||^2) / (2 sigma^2)``.

@@ -14,7 +14,7 @@ from ..her import Batch
 
 SEGMENT_RULES = ("to_goal", "step", "episode")
 DENSITIES = ("gaussian", "mixture", "scaled")
-FRAMES = ("shifted", "literal")
+FRAMES = ("literal", "shifted")
 BOOTSTRAPS = ("compound", "once")
 TIMINGS = ("sample", "store")
 REDUCTIONS = ("sum", "mean")
@@ -51,9 +51,10 @@ class CorrectionConfig:
     dh_timing: str = doc("Decayed-HER: sample (m and the decayed target computed when a batch is used) or store "
                          "(Algorithm 1: r~ computed when the episode is stored, eta at the stored next action, "
                          "then replayed as a plain reward)", "sample")
-    dh_frame: str = doc("Decayed-HER: shifted (the target decays toward the never-reaching value, so it never rises "
-                        "above HER's) or literal (the printed m (r + gamma eta) on the env's own rewards, which "
-                        "raises targets when rewards are {-1, 0})", "shifted")
+    dh_frame: str = doc("Decayed-HER: literal (the printed m (r + gamma eta) on the env's own rewards, which "
+                        "raises targets when rewards are {-1, 0}; the default, chosen from the readings study) or "
+                        "shifted (the target decays toward the never-reaching value, so it never rises above HER's)",
+                        "literal")
     dh_reduce: str = doc("Decayed-HER: sum (the paper's product of step ratios) or mean (their geometric mean) "
                          "of the per-step log-ratios", "sum")
     dh_precision: str = doc("Decayed-HER and BHER: arithmetic of the actor pass over the segments: fp32 (exact) "
