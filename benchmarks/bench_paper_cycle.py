@@ -169,6 +169,7 @@ def main() -> None:
     p.add_argument("--paths", default=",".join(PATHS))
     p.add_argument("--sb3", action="store_true", help="also time Stable-Baselines3 at W = 1")
     p.add_argument("--skip-dh", action="store_true")
+    p.add_argument("--widths", default="5,1", help="the worker counts W to time (5: the paper's setting)")
     p.add_argument("--block", help=argparse.SUPPRESS)
     args = p.parse_args()
     fields = set(TrainConfig.__dataclass_fields__)
@@ -189,7 +190,8 @@ def main() -> None:
         return json.loads(out.stdout.strip().splitlines()[-1])
 
     res = {}
-    for w in (5, 1):
+    widths = [int(w) for w in args.widths.split(",")]
+    for w in widths:
         res[w] = run(f"w{w}")
         base = res[w]["fp32"]["cycle"]
         print(f"\nW = {w}: {2 * w} episodes (x 50 steps) + 40 updates of batch {256 * w} per cycle")
@@ -198,19 +200,21 @@ def main() -> None:
             r = res[w][k]
             print(f"{k:10s} {1e3 * r['cycle']:9.0f} {1e3 * r['collect']:8.0f} {1e3 * r['update']:8.0f} "
                   f"{base / r['cycle']:8.2f}x")
-    best5 = min(paths, key=lambda k: res[5][k]["cycle"])
-    floor = run("floor")["physics"]
-    sp5 = res[5]["fp32"]["cycle"] / res[5][best5]["cycle"]
-    print(f"\ntarget: the paper-setting cycle >= 2.5x cheaper than fp32 serial: {sp5:.2f}x with {best5} "
-          f"({'met' if sp5 >= 2.5 else 'missed'})")
-    if sp5 < 2.5:
+    sp5 = None
+    if 5 in res:
+        best5 = min(paths, key=lambda k: res[5][k]["cycle"])
+        floor = run("floor")["physics"]
+        sp5 = res[5]["fp32"]["cycle"] / res[5][best5]["cycle"]
+        print(f"\ntarget: the paper-setting cycle >= 2.5x cheaper than fp32 serial: {sp5:.2f}x with {best5} "
+              f"({'met' if sp5 >= 2.5 else 'missed'})")
+    if sp5 is not None and sp5 < 2.5:
         upd = min(res[5][k]["update"] for k in paths)
         low = max(upd, floor * 500 / 2)
         print(f"  floor: the fastest updates alone take {1e3 * upd:.0f} ms per cycle and the physics alone "
               f"{1e3 * floor * 500:.0f} ms (500 steps at {1e6 * floor:.0f} us, {1e3 * floor * 250:.0f} ms on each "
               f"of 2 cores); even with perfect overlap the cycle cannot go below {1e3 * low:.0f} ms, i.e. "
               f"{res[5]['fp32']['cycle'] / low:.2f}x")
-    if args.sb3:
+    if args.sb3 and 1 in res:
         sb = run("sb3")
         best1 = min(paths, key=lambda k: res[1][k]["cycle"])
         steps, upds = 100 / res[1][best1]["cycle"], 40 / res[1][best1]["cycle"]

@@ -43,6 +43,12 @@ VARIANTS: dict[str, dict] = {
     "dh_once": {"correction": "decayed", "dh_frame": "shifted", "dh_bootstrap": "once"},
     "dh_store": {"correction": "decayed", "dh_frame": "shifted", "dh_timing": "store"},
     "dh_text": {"correction": "decayed", "dh_timing": "store", "dh_frame": "literal"},  # = --preset dh-text
+    # one dimension at a time from the literal frame (the default)
+    "dh_literal_once": {"correction": "decayed", "dh_frame": "literal", "dh_bootstrap": "once"},
+    "dh_literal_scaled": {"correction": "decayed", "dh_frame": "literal", "dh_density": "scaled"},
+    "dh_literal_mixture": {"correction": "decayed", "dh_frame": "literal", "dh_density": "mixture"},
+    "dh_literal_episode": {"correction": "decayed", "dh_frame": "literal", "dh_segment": "episode"},
+    "dh_literal_step": {"correction": "decayed", "dh_frame": "literal", "dh_segment": "step"},
     "cher": {"selector": "cher"},
     "cher_dh": {"selector": "cher", "correction": "decayed"},
     "mep": {"selector": "mep"},
