@@ -173,6 +173,9 @@ def main() -> None:
     p.add_argument("--block", help=argparse.SUPPRESS)
     args = p.parse_args()
     fields = set(TrainConfig.__dataclass_fields__)
+    unknown = [k for k in args.paths.split(",") if k not in PATHS]
+    if unknown or "fp32" not in args.paths.split(","):
+        p.error(f"--paths: choose from {', '.join(PATHS)}, fp32 (the baseline) included; got {args.paths!r}")
     paths = [k for k in args.paths.split(",") if set(PATHS[k]) <= fields]
     if args.block:
         print(json.dumps(block(args.block, args, paths)))
