@@ -70,14 +70,25 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
         return sorted(done)
     import os
 
-    from .runio import JOBS_ENV
+    from .runio import BUSY_ENV, JOBS_ENV, busy_cores
 
-    os.environ[JOBS_ENV] = str(jobs)  # the workers' auto threads: usable cores // jobs
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        done = []
-        for run in pool.map(fn, cfgs):
-            done.append(run)
-            log(f"finished {len(done)}/{len(cfgs)}: {run}")
+    # the workers' auto threads: (usable cores - busy ones) // jobs, with the busy cores measured
+    # before this pool's runs load them (a value the user set is kept)
+    saved = {k: os.environ.get(k) for k in (JOBS_ENV, BUSY_ENV)}
+    os.environ[JOBS_ENV] = str(jobs)
+    os.environ[BUSY_ENV] = saved[BUSY_ENV] or str(busy_cores())
+    try:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            done = []
+            for run in pool.map(fn, cfgs):
+                done.append(run)
+                log(f"finished {len(done)}/{len(cfgs)}: {run}")
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     return done
 
 

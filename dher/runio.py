@@ -73,6 +73,9 @@ def load_checkpoint(run_dir: Path) -> dict:
 #: Environment variable with the number of dher runs a comparison runs at once on this machine
 #: (set by ``dher compare`` and ``dher offline-compare`` for their worker processes).
 JOBS_ENV = "DHER_PARALLEL_JOBS"
+#: Environment variable with the cores other processes kept busy when that comparison started
+#: (its 1-minute load average, rounded), so that its runs leave them alone.
+BUSY_ENV = "DHER_BUSY_CORES"
 
 
 def usable_cores() -> int:
@@ -83,20 +86,31 @@ def usable_cores() -> int:
 
 
 def auto_threads() -> tuple[int, str]:
-    """Torch threads that do not oversubscribe the cores: the usable cores divided by the runs
-    that share them (``DHER_PARALLEL_JOBS``), and for a lone run the cores that other processes
-    leave idle (by the 1-minute load average), at least 1.  Returns (threads, reason)."""
+    """Torch threads that do not oversubscribe the cores: the cores that other processes leave
+    idle (by the 1-minute load average), divided by the runs that share them (a comparison's
+    ``DHER_PARALLEL_JOBS``, with the load measured when it started, ``DHER_BUSY_CORES``: its own
+    runs are in the load average later), at least 1.  Returns (threads, reason)."""
     cores = usable_cores()
     jobs = int(os.environ.get(JOBS_ENV, "0") or 0)
     if jobs >= 1:
-        n = max(1, cores // jobs)
-        return n, f"auto: {cores} usable cores / {jobs} parallel runs"
+        busy = min(cores - 1, int(os.environ.get(BUSY_ENV, "0") or 0))
+        n = max(1, (cores - busy) // jobs)
+        return n, f"auto: {cores} usable cores, {busy} busy elsewhere when the comparison started / {jobs} parallel runs"
+    n = max(1, cores - busy_cores(cores))
+    return n, f"auto: {cores} usable cores, load average {load_average():.2f} from other processes"
+
+
+def load_average() -> float:
     try:
-        load = os.getloadavg()[0]
+        return os.getloadavg()[0]
     except (AttributeError, OSError):
-        load = 0.0
-    n = max(1, min(cores, cores - int(load + 0.5)))
-    return n, f"auto: {cores} usable cores, load average {load:.2f} from other processes"
+        return 0.0
+
+
+def busy_cores(cores: int | None = None) -> int:
+    """Cores other processes keep busy, by the 1-minute load average (rounded; at most all)."""
+    cores = usable_cores() if cores is None else cores
+    return min(cores, int(load_average() + 0.5))
 
 
 def resolve_threads(requested: int | None) -> tuple[int, str]:

@@ -179,6 +179,14 @@ def test_auto_threads_never_oversubscribe(monkeypatch, tmp_path):
     assert runio.auto_threads()[0] == 1
     monkeypatch.setenv(runio.JOBS_ENV, "1")
     assert runio.auto_threads()[0] == 2
+    # a comparison started beside another busy process: its lone run takes the idle core only
+    monkeypatch.setenv(runio.BUSY_ENV, "1")
+    assert runio.auto_threads()[0] == 1
+    monkeypatch.setenv(runio.BUSY_ENV, "2")
+    assert runio.auto_threads()[0] == 1  # never below 1
+    monkeypatch.setenv(runio.JOBS_ENV, "2")
+    assert runio.auto_threads()[0] == 1
+    monkeypatch.delenv(runio.BUSY_ENV)
     monkeypatch.delenv(runio.JOBS_ENV)
     monkeypatch.setattr(runio.os, "getloadavg", lambda: (1.2, 0.0, 0.0))
     assert runio.auto_threads()[0] == 1  # one core busy elsewhere
