@@ -39,6 +39,7 @@ def label_of(run: Path) -> str:
     if corr == "bher" and cfg.get("bher_mode", "projection") != "projection":
         name += f" ({cfg['bher_mode']})"
     if corr == "decayed":
+        cfg = {"dh_frame": "shifted", **cfg}  # a config without the frame was written when shifted was the only one
         opts = [f"sigma {cfg['dh_sigma']:g}"] if cfg.get("dh_sigma", 0.2) != 0.2 else []
         opts += [cfg[k] for k, default in (("dh_frame", "literal"), ("dh_bootstrap", "compound"),
                                            ("dh_timing", "sample"), ("dh_density", "gaussian"), ("dh_reduce", "sum"),
@@ -185,6 +186,60 @@ def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 5)
     return text
 
 
+#: Two-sided 95 % quantiles of Student's t for 1..30 degrees of freedom (beyond: 2.0, a bit wide).
+T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+
+
+def paired_interval(diff) -> tuple[float, float, float]:
+    """Mean of per-seed differences and its two-sided 95 % t interval (nan without 2 seeds)."""
+    d = np.asarray(diff, float)
+    if len(d) < 2:
+        return (float(d.mean()) if len(d) else float("nan")), float("nan"), float("nan")
+    half = (T975[len(d) - 2] if len(d) - 1 <= len(T975) else 2.0) * d.std(ddof=1) / np.sqrt(len(d))
+    return float(d.mean()), float(d.mean() - half), float(d.mean() + half)
+
+
+def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", last: int = 5) -> str:
+    """Markdown table of each label against ``baseline``, seed by seed: the difference (label minus
+    baseline) of each seed's mean ``key`` over its last ``last`` epochs, its mean over the seeds
+    both have, the 95 % t interval of that mean, and on how many seeds the label is below.  Runs of
+    one seed share the env's random stream, so pairing by seed removes the seed's own difficulty
+    (on RiskyLine one seed's gaps are twice the others' for every variant).  Diverged or empty
+    runs are left out and counted."""
+    tails: dict[str, dict[int, float]] = defaultdict(dict)
+    left_out: dict[str, int] = defaultdict(int)
+    for run in runs:
+        label, rows = label_of(run), _rows(run)
+        if diverged(run) or not rows or key not in rows[-1]:
+            left_out[label] += 1
+            continue
+        seed = int(json.loads((run / "config.json").read_text())["seed"])
+        tails[label][seed] = float(np.mean([float(r[key]) for r in rows[-last:]]))
+    if baseline not in tails:
+        raise ValueError(f"no run labelled {baseline!r} among {sorted(tails)}")
+    base = tails[baseline]
+    lines = [f"Each seed's mean {key} over its last {last} epochs, minus {baseline}'s of the same seed.\n",
+             f"| variant | seeds | {baseline} | variant | difference (mean, 95 % t interval) | seeds below | per seed |",
+             "|---|---|---|---|---|---|---|"]
+    for label, vals in tails.items():
+        if label == baseline:
+            continue
+        seeds = sorted(set(vals) & set(base))
+        d = [vals[s] - base[s] for s in seeds]
+        note = f" ({left_out[label]} left out)" if left_out[label] else ""
+        if not seeds:
+            lines.append(f"| {label} | 0{note} | - | - | no seed in common | - | - |")
+            continue
+        mean, lo, hi = paired_interval(d)
+        lines.append(f"| {label} | {len(seeds)}{note} | {np.mean([base[s] for s in seeds]):.3f} | "
+                     f"{np.mean([vals[s] for s in seeds]):.3f} | {mean:+.3f} [{lo:+.3f}, {hi:+.3f}] | "
+                     f"{sum(x < 0 for x in d)} of {len(d)} | " + ", ".join(f"{x:+.2f}" for x in d) + " |")
+    text = "\n".join(lines) + "\n"
+    out.write_text(text)
+    return text
+
+
 #: The paper's Table 4 (final mean success rate over 6 seeds), keyed by task family.
 PAPER_TABLE4 = {
     "FetchPush": {"HER": 0.996, "ARCHER": 0.994, "FILTERED": 0.997, "BHER": 0.995, "DH": 0.996},
@@ -265,13 +320,19 @@ def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m dher.plots", description=__doc__)
-    p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4"])
+    p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired"])
     p.add_argument("runs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--key", default="test_success", help="progress.csv column of curves / table (e.g. q_mean)")
+    p.add_argument("--baseline", default="DDPG + HER", help="paired: the label every other is set against")
     a = p.parse_args(argv)
     a.runs = expand_runs(a.runs)
-    if a.kind in ("table", "table4"):
+    if a.kind == "paired":
+        try:
+            print(paired(a.runs, a.out, key=a.key, baseline=a.baseline), end="")
+        except ValueError as exc:
+            p.error(str(exc))
+    elif a.kind in ("table", "table4"):
         print((table if a.kind == "table" else table4)(a.runs, a.out, key=a.key), end="")
     elif a.kind == "figure2":
         figure2(a.runs, a.out)

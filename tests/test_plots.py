@@ -2,13 +2,20 @@
 
 import json
 
-from dher.plots import curves, expand_runs, figure2, figure2_table, table, table4
+import math
+
+import pytest
+
+from dher.plots import curves, expand_runs, figure2, figure2_table, label_of, paired, paired_interval, table, table4
 from dher.runio import write_csv
 
 
 def fake_run(path, correction, successes, diag=False):
     path.mkdir(parents=True)
-    (path / "config.json").write_text(json.dumps({"algo": "ddpg", "correction": correction, "selector": "uniform"}))
+    cfg = {"algo": "ddpg", "correction": correction, "selector": "uniform"}
+    if correction == "decayed":
+        cfg["dh_frame"] = "literal"
+    (path / "config.json").write_text(json.dumps(cfg))
     rows = []
     for i, s in enumerate(successes):
         row = {"epoch": i + 1, "test_success": s}
@@ -95,3 +102,35 @@ def test_figure2_groups_seeds_and_tabulates_the_gap(tmp_path):
     # (2 + 4) / 2 = 3 and (2 + 2) / 2 = 2 -> 2.5 +- 0.5.  DH: gap -1 at both epochs.
     assert "| DDPG + HER | 2 | 2 | -3.00 +- 1.00 | -6.00 +- 0.00 | 3.00 +- 1.00 | 2.50 +- 0.50 |" in text
     assert "| DDPG + DH | 1 | 2 | -5.00 +- 0.00 | -4.00 +- 0.00 | -1.00 +- 0.00 | -1.00 +- 0.00 |" in text
+
+
+def test_a_decayed_config_without_a_frame_is_labelled_shifted(tmp_path):
+    run = fake_run(tmp_path / "a", "decayed", [0.1])
+    assert label_of(run) == "DDPG + DH"  # the literal frame, the default
+    cfg = json.loads((run / "config.json").read_text())
+    del cfg["dh_frame"]
+    (run / "config.json").write_text(json.dumps(cfg))
+    assert label_of(run) == "DDPG + DH (shifted)"  # written when shifted was the only reading
+
+
+def test_paired_differences_by_seed(tmp_path):
+    def run(name, corr, seed, values):
+        r = fake_run(tmp_path / name, corr, values)
+        cfg = json.loads((r / "config.json").read_text())
+        (r / "config.json").write_text(json.dumps({**cfg, "seed": seed}))
+        return r
+
+    runs = [run("h0", "her", 0, [9.0, 1.0, 3.0]), run("h1", "her", 1, [0.0, 5.0, 7.0]),
+            run("h2", "her", 2, [0.0, 2.0, 2.0]),
+            run("d0", "decayed", 0, [0.0, 0.0, 1.0]), run("d1", "decayed", 1, [0.0, 6.0, 4.0]),
+            run("d2", "decayed", 2, [0.0, 1.0, 0.0]), run("a9", "archer", 9, [1.0, 1.0, 1.0])]
+    text = paired(runs, tmp_path / "p.md", key="test_success", last=2)
+    # last-2 means: HER 2, 6, 2; DH 0.5, 5, 0.5: differences -1.5, -1, -1.5, mean -4/3, sample std
+    # 0.2887, t(2) = 4.303: half width 4.303 * 0.2887 / sqrt(3) = 0.717 (rounded: -2.050)
+    assert "| DDPG + DH | 3 | 3.333 | 2.000 | -1.333 [-2.050, -0.616] | 3 of 3 | -1.50, -1.00, -1.50 |" in text
+    # ARCHER shares no seed with HER: no pair, no interval
+    assert "| DDPG + ARCHER | 0 | - | - | no seed in common |" in text
+    mean, lo, hi = paired_interval([1.0])
+    assert mean == 1.0 and math.isnan(lo) and math.isnan(hi)
+    with pytest.raises(ValueError, match=r"no run labelled 'DDPG \+ TD3'"):
+        paired(runs, tmp_path / "q.md", key="test_success", baseline="DDPG + TD3")
