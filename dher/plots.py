@@ -163,6 +163,9 @@ def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 5)
         if not rows:
             cells[label].append("no epoch")
             continue
+        if key not in rows[-1]:  # a column this run does not log (e.g. DH's m for HER)
+            cells[label].append("-")
+            continue
         finals[label].append(float(rows[-1][key]))
         tails[label].append(float(np.mean([r[key] for r in rows[-last:]])))
         epochs[label].append(int(rows[-1]["epoch"]))
@@ -171,6 +174,8 @@ def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 5)
              "|---|---|---|---|---|---|"]
     for label, per_seed in cells.items():
         vals, t = finals[label], tails[label]
+        if all(c == "-" for c in per_seed):
+            continue  # the label does not log this column
         n_bad = len(per_seed) - len(vals)
         seeds = f"{len(per_seed)}" + (f" ({n_bad} diverged or empty)" if n_bad else "")
         if vals:
