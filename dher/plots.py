@@ -39,7 +39,9 @@ def label_of(run: Path) -> str:
     if corr == "bher" and cfg.get("bher_mode", "projection") != "projection":
         name += f" ({cfg['bher_mode']})"
     if corr == "decayed":
-        cfg = {"dh_frame": "shifted", **cfg}  # a config without the frame was written when shifted was the only one
+        from .corrections.base import FRAME_BEFORE_CHOICE
+
+        cfg = {"dh_frame": FRAME_BEFORE_CHOICE, **cfg}  # a config written before the frame was a choice
         opts = [f"sigma {cfg['dh_sigma']:g}"] if cfg.get("dh_sigma", 0.2) != 0.2 else []
         opts += [cfg[k] for k, default in (("dh_frame", "literal"), ("dh_bootstrap", "compound"),
                                            ("dh_timing", "sample"), ("dh_density", "gaussian"), ("dh_reduce", "sum"),

@@ -96,8 +96,9 @@ def auto_threads() -> tuple[int, str]:
         busy = min(cores - 1, int(os.environ.get(BUSY_ENV, "0") or 0))
         n = max(1, (cores - busy) // jobs)
         return n, f"auto: {cores} usable cores, {busy} busy elsewhere when the comparison started / {jobs} parallel runs"
-    n = max(1, cores - busy_cores(cores))
-    return n, f"auto: {cores} usable cores, load average {load_average():.2f} from other processes"
+    load = load_average()
+    n = max(1, cores - busy_cores(cores, load))
+    return n, f"auto: {cores} usable cores, load average {load:.2f} from other processes"
 
 
 def load_average() -> float:
@@ -107,10 +108,11 @@ def load_average() -> float:
         return 0.0
 
 
-def busy_cores(cores: int | None = None) -> int:
+def busy_cores(cores: int | None = None, load: float | None = None) -> int:
     """Cores other processes keep busy, by the 1-minute load average (rounded; at most all)."""
     cores = usable_cores() if cores is None else cores
-    return min(cores, int(load_average() + 0.5))
+    load = load_average() if load is None else load
+    return min(cores, int(load + 0.5))
 
 
 def resolve_threads(requested: int | None) -> tuple[int, str]:

@@ -90,10 +90,10 @@ def config_from_json(path: Path) -> TrainConfig:
         for key, auto in AUTO_BEFORE.items():
             if key in data and data[key] == auto:
                 data[key] = None
-    if data.get("correction", data.get("name")) == "decayed" and "dh_frame" not in data:
-        data["dh_frame"] = "shifted"  # written when the shifted frame was Decayed-HER's only reading
     if "correction" not in data and "name" in data:  # never written; a guard for hand-made configs
         data["correction"] = data.pop("name")
+    if data.get("correction") == "decayed" and "dh_frame" not in data:
+        data["dh_frame"] = corrections.FRAME_BEFORE_CHOICE
     unknown = sorted(set(data) - known)
     if unknown:
         raise runio.RunDirError(f"{path} has unknown keys {unknown} (written by another version of dher?)")

@@ -77,7 +77,7 @@ Decisions for Decayed-HER (the points where the paper is ambiguous, see docs/dec
 from __future__ import annotations
 
 from .archer import ARCHER, archer_rewards
-from .base import (BOOTSTRAPS, DENSITIES, FRAMES, PRECISIONS, REDUCTIONS, SEGMENT_RULES, Context, Correction, CorrectionConfig,
+from .base import (BOOTSTRAPS, DENSITIES, FRAME_BEFORE_CHOICE, FRAMES, PRECISIONS, REDUCTIONS, SEGMENT_RULES, Context, Correction, CorrectionConfig,
                    weight_stats)
 from .bher import BHER, BHER_MODES, bher_rewards, bher_weight
 from .decayed import DecayedHER, decay_factor, decay_from_log_ratio, decayed_target, dh_log_ratio, mixture_log_density
@@ -102,7 +102,7 @@ def make(cfg: CorrectionConfig) -> Correction:
     return REGISTRY[cfg.correction](cfg)
 
 
-__all__ = ["ARCHER", "BF16_ROWS", "BHER", "BHER_MODES", "BOOTSTRAPS", "bher_rewards", "CORRECTIONS", "DENSITIES", "FRAMES", "HER", "PRECISIONS", "REDUCTIONS", "REGISTRY",
+__all__ = ["ARCHER", "BF16_ROWS", "BHER", "BHER_MODES", "BOOTSTRAPS", "bher_rewards", "CORRECTIONS", "DENSITIES", "FRAME_BEFORE_CHOICE", "FRAMES", "HER", "PRECISIONS", "REDUCTIONS", "REGISTRY",
            "SEGMENT_RULES", "Context", "Correction", "CorrectionConfig", "DecayedHER", "Filtered", "archer_rewards",
            "bher_weight", "decay_factor", "decay_from_log_ratio", "decayed_target", "dh_log_ratio", "filtered_rejects",
            "make", "mixture_log_density", "segment_distances", "segment_log_ratio", "segment_log_ratio_naive",

@@ -15,6 +15,8 @@ from ..her import Batch
 SEGMENT_RULES = ("to_goal", "step", "episode")
 DENSITIES = ("gaussian", "mixture", "scaled")
 FRAMES = ("literal", "shifted")
+#: The frame of a Decayed-HER config written before ``dh_frame`` existed: the only one there was then.
+FRAME_BEFORE_CHOICE = "shifted"
 BOOTSTRAPS = ("compound", "once")
 TIMINGS = ("sample", "store")
 REDUCTIONS = ("sum", "mean")
