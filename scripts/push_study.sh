@@ -2,50 +2,82 @@
 # Issue 13's study on FetchPush-v4: HER, BHER and the DH readings that did best on the stochastic
 # testbed and the point env, 2 virtual workers x 30 epochs, 3 seeds, with the value-bias
 # diagnostic (20 replayed pairs per epoch, returns rolled out until gamma^H < 1e-3).
-#   bash scripts/push_study.sh            # run or resume; about 19 core-hours in all (BHER ~3 h a run)
+#   bash scripts/push_study.sh            # run or resume what is left (about 19 core-hours in all)
 #   STATUS=1 bash scripts/push_study.sh   # only write the manifest of what ran and what is left
-# Runs go seed-major (every variant's seed 0 first), so an interrupted study is usable early;
-# run the same command again to resume (finished runs are kept, others go on from their last
-# checkpoint). The code runs from a snapshot of the commit the study started at ($RUNS/code),
-# so later edits in the work tree never change a run half-way; the manifest names that commit.
+#   VARIANTS=her SEEDS=1 bash scripts/push_study.sh   # only these runs (the manifest stays whole)
+# The study outlives sessions: a run's directory under $RUNS (checkpoints) is local, but each
+# finished run's per-epoch log and config are committed under $OUT/runs/, and a run found there
+# is restored (log and config, no checkpoint) and never run again.  A run cut off before its end
+# resumes from its last checkpoint while $RUNS is still there, else starts afresh.
+# The code runs from a snapshot of the commit the study started at ($RUNS/code, rebuilt from the
+# commit MANIFEST.md names), so later edits in the work tree never change a run half-way.
+# Runs go seed by seed (the pending variants of one seed at a time, JOBS in parallel).
 # Env vars: VARIANTS SEEDS EPOCHS JOBS RUNS OUT SET STATUS.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh > /dev/null
 runs=${RUNS:-runs/study-push-w2}
 out=${OUT:-results/study/FetchPush-v4-w2-30ep}
+all_variants=her,dh_literal,dh_scaled,bher
+all_seeds="0 1 2"
+variants=${VARIANTS:-$all_variants}
+seeds=${SEEDS:-$all_seeds}
 code=$runs/code
-mkdir -p "$runs" "$out"
+mkdir -p "$runs" "$out/runs"
 if [ ! -d "$code/dher" ]; then
+  commit=$(sed -n 's/^# Manifest: .*(code at commit \([0-9a-f]*\)).*/\1/p' "$out/MANIFEST.md" 2>/dev/null || true)
+  commit=${commit:-$(git rev-parse HEAD)}
   mkdir -p "$code"
-  git archive HEAD dher | tar -x -C "$code"
-  git rev-parse HEAD > "$code/COMMIT"
+  git archive "$commit" dher | tar -x -C "$code"
+  echo "$commit" > "$code/COMMIT"
 fi
-args=(compare --env-id FetchPush-v4 --variants "${VARIANTS:-her,dh_literal,dh_scaled,bher}"
-      --seeds ${SEEDS:-0 1 2} --epochs "${EPOCHS:-30}" --jobs "${JOBS:-2}" --runs-root "$runs" --out "$out/compare"
-      # shellcheck disable=SC2086
-      --set n_workers=2 torch_threads=1 diagnostic_pairs=20 diagnostic_horizon=-1 ${SET:-})
+# restore the committed finished runs (their logs and configs) where the run directory is gone
+for csv in "$out"/runs/*.csv; do
+  [ -e "$csv" ] || continue
+  name=$(basename "$csv" .csv)
+  if [ ! -f "$runs/$name/progress.csv" ]; then
+    mkdir -p "$runs/$name"
+    cp "$csv" "$runs/$name/progress.csv"
+    [ -f "$out/runs/$name.json" ] && cp "$out/runs/$name.json" "$runs/$name/config.json"
+  fi
+done
+grid() {  # the compare arguments for variants $1 and seeds $2
+  # shellcheck disable=SC2086
+  echo compare --env-id FetchPush-v4 --variants "$1" --seeds $2 --epochs "${EPOCHS:-30}" --jobs "${JOBS:-2}" \
+    --runs-root "$runs" --out "$out/compare" --set n_workers=2 torch_threads=1 diagnostic_pairs=20 \
+    diagnostic_horizon=-1 ${SET:-}
+}
+dher_() { PYTHONPATH=$code .venv/bin/dher "$@"; }
 # the command that runs (or resumes) this study, with the settings it was given
 command="bash scripts/push_study.sh"
-for v in VARIANTS SEEDS EPOCHS JOBS RUNS OUT SET; do
+for v in EPOCHS RUNS OUT SET; do
   [ -n "${!v:-}" ] && command="$v=\"${!v}\" $command"
 done
 manifest() {
+  # shellcheck disable=SC2046
   { echo "# Manifest: $runs (code at commit $(cat "$code/COMMIT"))"; echo
     echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`$command\`."; echo
-    PYTHONPATH=$code .venv/bin/dher "${args[@]}" --status; } > "$out/MANIFEST.md"
-  # the finished runs' per-epoch logs (small CSVs; checkpoints stay under runs/)
-  mkdir -p "$out/runs"
+    dher_ $(grid "$all_variants" "$all_seeds") --status; } > "$out/MANIFEST.md"
+  # the finished runs' per-epoch logs and configs (small files; checkpoints stay under runs/)
   { grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" || true; } | cut -d' ' -f2 | while read -r name; do
     cp "$runs/$name/progress.csv" "$out/runs/$name.csv"
+    [ -f "$runs/$name/config.json" ] && cp "$runs/$name/config.json" "$out/runs/$name.json"
   done
 }
 manifest
 if [ -n "${STATUS:-}" ]; then cat "$out/MANIFEST.md"; exit 0; fi
-PYTHONPATH=$code .venv/bin/dher "${args[@]}" || true
-manifest
-for key in diag_gap diag_gap_hindsight diag_gap_original q_mean dh_m_mean dh_m_below_1e-3 dh_m_at_clip epoch_s; do
-  PYTHONPATH=$code .venv/bin/python -m dher.plots table "$out/compare" --key "$key" --out "$out/$key.md" > /dev/null || true
+for seed in $seeds; do
+  # shellcheck disable=SC2046
+  pending=$(dher_ $(grid "$variants" "$seed") --status | awk -F' [|] ' '/^\| FetchPush/ && $3 !~ /^done/ {print $1}' \
+            | sed 's/^| FetchPush-v4-//; s/-s[0-9]*$//' | paste -sd, -)
+  if [ -n "$pending" ]; then
+    # shellcheck disable=SC2046
+    dher_ $(grid "$pending" "$seed") || true
+    manifest
+  fi
 done
-PYTHONPATH=$code .venv/bin/python -m dher.plots curves "$out/compare" --key diag_gap --out "$out/diag_gap.png" || true
+for key in test_success diag_gap diag_gap_hindsight diag_gap_original q_mean dh_m_mean dh_m_below_1e-3 dh_m_at_clip epoch_s; do
+  PYTHONPATH=$code .venv/bin/python -m dher.plots table "$runs"/FetchPush-v4-*-s* --key "$key" --out "$out/$key.md" > /dev/null || true
+done
+PYTHONPATH=$code .venv/bin/python -m dher.plots curves "$runs"/FetchPush-v4-*-s* --key diag_gap --out "$out/diag_gap.png" || true
 echo "wrote $out"
