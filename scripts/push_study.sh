@@ -4,7 +4,7 @@
 # diagnostic (20 replayed pairs per epoch, returns rolled out until gamma^H < 1e-3).
 #   bash scripts/push_study.sh            # run or resume what is left (about 19 core-hours in all)
 #   STATUS=1 bash scripts/push_study.sh   # only write the manifest of what ran and what is left
-#   VARIANTS=her SEEDS=1 bash scripts/push_study.sh   # only these runs (the manifest stays whole)
+#   ONLY_VARIANTS=her ONLY_SEEDS=1 bash scripts/push_study.sh   # only these runs now (the manifest stays whole)
 # The study outlives sessions: a run's directory under $RUNS (checkpoints) is local, but each
 # finished run's per-epoch log and config are committed under $OUT/runs/, and a run found there
 # is restored (log and config, no checkpoint) and never run again.  A run cut off before its end
@@ -12,16 +12,17 @@
 # The code runs from a snapshot of the commit the study started at ($RUNS/code, rebuilt from the
 # commit MANIFEST.md names), so later edits in the work tree never change a run half-way.
 # Runs go seed by seed (the pending variants of one seed at a time, JOBS in parallel).
-# Env vars: VARIANTS SEEDS EPOCHS JOBS RUNS OUT SET STATUS.
+# Env vars: VARIANTS SEEDS (the study's runs) ONLY_VARIANTS ONLY_SEEDS (the part to run now) EPOCHS
+# JOBS RUNS OUT SET STATUS.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh > /dev/null
 runs=${RUNS:-runs/study-push-w2}
 out=${OUT:-results/study/FetchPush-v4-w2-30ep}
-all_variants=her,dh_literal,dh_scaled,bher
-all_seeds="0 1 2"
-variants=${VARIANTS:-$all_variants}
-seeds=${SEEDS:-$all_seeds}
+all_variants=${VARIANTS:-her,dh_literal,dh_scaled,bher}
+all_seeds=${SEEDS:-0 1 2}
+variants=${ONLY_VARIANTS:-$all_variants}
+seeds=${ONLY_SEEDS:-$all_seeds}
 code=$runs/code
 mkdir -p "$runs" "$out/runs"
 if [ ! -d "$code/dher" ]; then
@@ -50,7 +51,7 @@ grid() {  # the compare arguments for variants $1 and seeds $2
 dher_() { PYTHONPATH=$code .venv/bin/dher "$@"; }
 # the command that runs (or resumes) this study, with the settings it was given
 command="bash scripts/push_study.sh"
-for v in EPOCHS RUNS OUT SET; do
+for v in VARIANTS SEEDS EPOCHS RUNS OUT SET; do
   [ -n "${!v:-}" ] && command="$v=\"${!v}\" $command"
 done
 manifest() {
