@@ -6,8 +6,13 @@
 # episode length T, which misses a gamma^T tail.  Seed 0's runs are named td3-<correction>,
 # other seeds' td3-<correction>-s<seed>; the figure averages the seeds of each correction and
 # figure2.md lists the final values and gaps.
-# Usage: [PAIRS=20] [HORIZON=-1] [SEEDS=0] [CORRECTIONS="her decayed"] [RUNS=runs/figure2-h-1]
+# Usage: [PAIRS=20] [HORIZON=-1] [SEEDS=0] [CORRECTIONS="her decayed"] [TAG=] [RUNS=runs/figure2-h-1]
 #        [OUT=results/figure2] [PLOT=1] bash scripts/figure2.sh [EPOCHS] [extra dher train flags...]
+# TAG names runs given extra flags (runs td3-<correction><TAG>[-s<seed>]), e.g. the literal frame:
+#   CORRECTIONS=decayed TAG=-literal SEEDS="0 1 2" bash scripts/figure2.sh 10 --dh-frame literal
+# Each finished run's log and config are committed in OUT (td3-*.csv, td3-*.json); a run found
+# there with EPOCHS epochs is restored into RUNS (run folders do not outlive a session) and not
+# run again, and the figure shows every run of OUT.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
@@ -17,24 +22,37 @@ horizon=${HORIZON:--1}
 runs=${RUNS:-runs/figure2-h$horizon}
 out=${OUT:-results/figure2}
 mkdir -p "$out" "$runs"
+rows() { [ -f "$1" ] && echo $(( $(wc -l < "$1") - 1 )) || echo 0; }
+shopt -s nullglob
+for csv in "$out"/td3-*.csv; do  # the committed runs, restored where their folder is gone
+  name=$(basename "$csv" .csv)
+  if [ ! -f "$runs/$name/progress.csv" ]; then
+    mkdir -p "$runs/$name"
+    cp "$csv" "$runs/$name/progress.csv"
+    [ -f "$out/$name.json" ] && cp "$out/$name.json" "$runs/$name/config.json"
+  fi
+done
 for seed in ${SEEDS:-0}; do
   suffix=$([ "$seed" = 0 ] && echo "" || echo "-s$seed")
   for corr in ${CORRECTIONS:-her decayed}; do
-    run="$runs/td3-$corr$suffix"
+    name="td3-$corr${TAG:-}$suffix"
+    run="$runs/$name"
+    if [ "$(rows "$out/$name.csv")" -ge "$epochs" ] && [ -f "$out/$name.json" ]; then
+      echo "$name: done (committed in $out)"; continue
+    fi
     .venv/bin/dher train --env-id parking-v0 --algo td3 --correction "$corr" --epochs "$epochs" --n-cycles 10 \
       --n-workers 1 --diagnostic-pairs "$pairs" --diagnostic-horizon "$horizon" --seed "$seed" --run-dir "$run" \
       --progress false "$@"
-    cp "$run/progress.csv" "$out/td3-$corr$suffix.csv"
+    cp "$run/progress.csv" "$out/$name.csv"
+    cp "$run/config.json" "$out/$name.json"
   done
 done
 if [ "${PLOT:-1}" = 1 ]; then
-  # every seed in this folder, so that seeds run by separate calls end up in one figure
-  shopt -s nullglob
+  # every run of this folder, so that runs made by separate calls end up in one figure
   dirs=()
-  for corr in ${CORRECTIONS:-her decayed}; do
-    for run in "$runs/td3-$corr" "$runs/td3-$corr"-s*; do
-      [ -f "$run/progress.csv" ] && dirs+=("$run")
-    done
+  for csv in "$out"/td3-*.csv; do
+    run="$runs/$(basename "$csv" .csv)"
+    [ -f "$run/config.json" ] && dirs+=("$run")
   done
   .venv/bin/python -m dher.plots figure2 "${dirs[@]}" --out "$out/figure2.png"
   .venv/bin/python -m dher.plots figure2-table "${dirs[@]}" --out "$out/figure2.md"
