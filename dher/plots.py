@@ -207,16 +207,40 @@ def paired_interval(diff) -> tuple[float, float, float]:
     return float(d.mean()), float(d.mean() - half), float(d.mean() + half)
 
 
+def summary_tails(path: Path, key: str, last: int) -> list[tuple[str, int, float]]:
+    """(label, seed, value) of the entries of a run-summary file that give ``key`` over the last
+    ``last`` epochs.  Such a file stands in for runs whose per-epoch logs are gone but whose
+    per-seed tail means were kept: ``{"summaries": [{"label": ..., "seed": ..., "last": ...,
+    "values": {key: value, ...}, "source": ...}, ...]}``; an entry over another number of epochs
+    is refused, not mixed in."""
+    try:
+        entries = json.loads(path.read_text())["summaries"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a run-summary file ({exc})") from exc
+    out = []
+    for e in entries:
+        if key not in e.get("values", {}):
+            continue
+        if int(e["last"]) != last:
+            raise ValueError(f"{path}: {e['label']} seed {e['seed']} gives the last {e['last']} epochs, not {last}")
+        out.append((str(e["label"]), int(e["seed"]), float(e["values"][key])))
+    return out
+
+
 def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", last: int = 5) -> str:
     """Markdown table of each label against ``baseline``, seed by seed: the difference (label minus
     baseline) of each seed's mean ``key`` over its last ``last`` epochs, its mean over the seeds
     both have, the 95 % t interval of that mean, and on how many seeds the label is below.  Runs of
     one seed share the env's random stream, so pairing by seed removes the seed's own difficulty
     (on RiskyLine one seed's gaps are twice the others' for every variant).  Diverged or empty
-    runs are left out and counted."""
+    runs are left out and counted.  A ``.json`` path among ``runs`` is a run-summary file
+    (:func:`summary_tails`): its seeds' tail means are used as they are."""
     tails: dict[str, dict[int, float]] = defaultdict(dict)
     left_out: dict[str, int] = defaultdict(int)
-    for run in runs:
+    for path in [r for r in runs if r.suffix == ".json"]:
+        for label, seed, value in summary_tails(path, key, last):
+            tails[label][seed] = value
+    for run in [r for r in runs if r.suffix != ".json"]:
         label, rows = label_of(run), _rows(run)
         if diverged(run) or not rows or key not in rows[-1]:
             left_out[label] += 1

@@ -134,3 +134,28 @@ def test_paired_differences_by_seed(tmp_path):
     assert mean == 1.0 and math.isnan(lo) and math.isnan(hi)
     with pytest.raises(ValueError, match=r"no run labelled 'DDPG \+ TD3'"):
         paired(runs, tmp_path / "q.md", key="test_success", baseline="DDPG + TD3")
+
+
+def test_paired_takes_seeds_from_a_run_summary(tmp_path):
+    def run(name, corr, seed, values):
+        r = fake_run(tmp_path / name, corr, values)
+        cfg = json.loads((r / "config.json").read_text())
+        (r / "config.json").write_text(json.dumps({**cfg, "seed": seed}))
+        return r
+
+    runs = [run("h1", "her", 1, [0.0, 5.0, 7.0]), run("d1", "decayed", 1, [0.0, 6.0, 4.0])]
+    summary = tmp_path / "seed0.json"
+    summary.write_text(json.dumps({"summaries": [
+        {"label": "DDPG + HER", "seed": 0, "last": 2, "values": {"test_success": 2.0}},
+        {"label": "DDPG + DH", "seed": 0, "last": 2, "values": {"test_success": 0.5, "q_mean": 9.0}}]}))
+    text = paired(runs + [summary], tmp_path / "p.md", key="test_success", last=2)
+    # seed 0 from the summary: 0.5 - 2 = -1.5; seed 1 from the logs: 5 - 6 = -1; mean -1.25,
+    # sample std 0.3536, t(1) = 12.706: half width 12.706 * 0.3536 / sqrt(2) = 12.706 / 4 = 3.1765
+    assert "| DDPG + DH | 2 | 4.000 | 2.750 | -1.250 [-4.426, +1.926] | 2 of 2 | -1.50, -1.00 |" in text
+    # a summary over another number of epochs is refused, and a file that is not one is named
+    with pytest.raises(ValueError, match="gives the last 2 epochs, not 5"):
+        paired(runs + [summary], tmp_path / "q.md", key="test_success", last=5)
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    with pytest.raises(ValueError, match="not a run-summary file"):
+        paired(runs + [bad], tmp_path / "r.md", key="test_success", last=2)
