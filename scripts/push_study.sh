@@ -10,10 +10,11 @@
 # is restored (log and config, no checkpoint) and never run again.  A run cut off before its end
 # resumes from its last checkpoint while $RUNS is still there, else starts afresh.
 # The code runs from a snapshot of the commit the study started at ($RUNS/code, rebuilt from the
-# commit MANIFEST.md names), so later edits in the work tree never change a run half-way.
+# commit MANIFEST.md names; a new study takes COMMIT, default HEAD), so later edits in the work
+# tree never change a run half-way.
 # Runs go seed by seed (the pending variants of one seed at a time, JOBS in parallel).
 # Env vars: VARIANTS SEEDS (the study's runs) ONLY_VARIANTS ONLY_SEEDS (the part to run now) EPOCHS
-# JOBS RUNS OUT SET STATUS.
+# JOBS RUNS OUT SET STATUS COMMIT.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh > /dev/null
@@ -27,7 +28,7 @@ code=$runs/code
 mkdir -p "$runs" "$out/runs"
 if [ ! -d "$code/dher" ]; then
   commit=$(sed -n 's/^# Manifest: .*(code at commit \([0-9a-f]*\)).*/\1/p' "$out/MANIFEST.md" 2>/dev/null || true)
-  commit=${commit:-$(git rev-parse HEAD)}
+  commit=${commit:-${COMMIT:-$(git rev-parse HEAD)}}
   mkdir -p "$code"
   git archive "$commit" dher | tar -x -C "$code"
   echo "$commit" > "$code/COMMIT"
