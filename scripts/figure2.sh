@@ -24,14 +24,10 @@ out=${OUT:-results/figure2}
 mkdir -p "$out" "$runs"
 rows() { [ -f "$1" ] && echo $(( $(wc -l < "$1") - 1 )) || echo 0; }
 shopt -s nullglob
-for csv in "$out"/td3-*.csv; do  # the committed runs, restored where their folder is gone
-  name=$(basename "$csv" .csv)
-  if [ ! -f "$runs/$name/progress.csv" ]; then
-    mkdir -p "$runs/$name"
-    cp "$csv" "$runs/$name/progress.csv"
-    [ -f "$out/$name.json" ] && cp "$out/$name.json" "$runs/$name/config.json"
-  fi
-done
+# the committed runs, restored where their folder is gone
+# shellcheck source=scripts/restore_runs.sh
+source scripts/restore_runs.sh
+restore_runs "$out" "$runs" "td3-*.csv"
 for seed in ${SEEDS:-0}; do
   suffix=$([ "$seed" = 0 ] && echo "" || echo "-s$seed")
   for corr in ${CORRECTIONS:-her decayed}; do

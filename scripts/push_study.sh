@@ -34,15 +34,9 @@ if [ ! -d "$code/dher" ]; then
   echo "$commit" > "$code/COMMIT"
 fi
 # restore the committed finished runs (their logs and configs) where the run directory is gone
-for csv in "$out"/runs/*.csv; do
-  [ -e "$csv" ] || continue
-  name=$(basename "$csv" .csv)
-  if [ ! -f "$runs/$name/progress.csv" ]; then
-    mkdir -p "$runs/$name"
-    cp "$csv" "$runs/$name/progress.csv"
-    [ -f "$out/runs/$name.json" ] && cp "$out/runs/$name.json" "$runs/$name/config.json"
-  fi
-done
+# shellcheck source=scripts/restore_runs.sh
+source scripts/restore_runs.sh
+restore_runs "$out/runs" "$runs"
 grid() {  # the compare arguments for variants $1 and seeds $2
   # shellcheck disable=SC2086
   echo compare --env-id FetchPush-v4 --variants "$1" --seeds $2 --epochs "${EPOCHS:-30}" --jobs "${JOBS:-2}" \

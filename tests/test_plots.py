@@ -113,12 +113,16 @@ def test_a_decayed_config_without_a_frame_is_labelled_shifted(tmp_path):
     assert label_of(run) == "DDPG + DH (shifted)"  # written when shifted was the only reading
 
 
+def seeded_run(path, correction, seed, successes):
+    r = fake_run(path, correction, successes)
+    cfg = json.loads((r / "config.json").read_text())
+    (r / "config.json").write_text(json.dumps({**cfg, "seed": seed}))
+    return r
+
+
 def test_paired_differences_by_seed(tmp_path):
     def run(name, corr, seed, values):
-        r = fake_run(tmp_path / name, corr, values)
-        cfg = json.loads((r / "config.json").read_text())
-        (r / "config.json").write_text(json.dumps({**cfg, "seed": seed}))
-        return r
+        return seeded_run(tmp_path / name, corr, seed, values)
 
     runs = [run("h0", "her", 0, [9.0, 1.0, 3.0]), run("h1", "her", 1, [0.0, 5.0, 7.0]),
             run("h2", "her", 2, [0.0, 2.0, 2.0]),
@@ -138,10 +142,7 @@ def test_paired_differences_by_seed(tmp_path):
 
 def test_paired_takes_seeds_from_a_run_summary(tmp_path):
     def run(name, corr, seed, values):
-        r = fake_run(tmp_path / name, corr, values)
-        cfg = json.loads((r / "config.json").read_text())
-        (r / "config.json").write_text(json.dumps({**cfg, "seed": seed}))
-        return r
+        return seeded_run(tmp_path / name, corr, seed, values)
 
     runs = [run("h1", "her", 1, [0.0, 5.0, 7.0]), run("d1", "decayed", 1, [0.0, 6.0, 4.0])]
     summary = tmp_path / "seed0.json"
