@@ -4,8 +4,9 @@ learners), recorded at commit b000345.  Each run's fingerprint: the sum of the a
 every network's) weights, the critic's, and the last logged Q, loss and success or return.
 
 On a CPU of the kind they were recorded on (torch's capability 'AVX512') the numbers must be
-equal to the last bit; elsewhere matrix kernels may round differently, so a relative 1e-6 is
-allowed there.
+equal to the last bit; elsewhere matrix kernels round differently and the differences grow
+through training, so a relative 1e-5 is allowed there (on an AVX2 CPU FetchReach's last critic
+loss differs by 2.3e-6 relative; a change of behaviour moves these numbers by far more).
 
 The DH cases pin ``dh_frame="shifted"``, Decayed-HER's default when they were recorded; the literal
 frame, the default since, has its own fingerprint, recorded when it became the default.
@@ -99,4 +100,4 @@ def test_results_are_unchanged(name):
     if torch.backends.cpu.get_cpu_capability() == RECORDED_CPU:
         assert got == RECORDED[name]
     else:
-        assert got == pytest.approx(RECORDED[name], rel=1e-6, abs=1e-9)
+        assert got == pytest.approx(RECORDED[name], rel=1e-5, abs=1e-8)
