@@ -78,7 +78,7 @@ def main() -> None:
     fast_ms = (time.perf_counter() - a) / 10 * 1e3
     a = time.perf_counter()
     for _ in range(10):
-        half = C.segment_log_ratio(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess, "bf16")
+        C.segment_log_ratio(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess, "bf16")
     half_ms = (time.perf_counter() - a) / 10 * 1e3
     a = time.perf_counter()
     naive = C.segment_log_ratio_naive(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess)

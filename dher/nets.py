@@ -71,6 +71,10 @@ def mlp(inp: int, out: int, hidden: int, layers: int) -> nn.Sequential:
     return nn.Sequential(*mods)
 
 
+#: Rows per block of :meth:`MLP._infer` (1024 rows of a 256-wide layer: 1 MiB of activations).
+INFER_ROWS = 1024
+
+
 class MLP(nn.Module):
     """ReLU MLP.  With ``bf16`` the hidden layers run in bfloat16 (weights cast from the fp32
     master copy at each call, so the optimiser still updates fp32 weights) and the output layer
@@ -85,7 +89,9 @@ class MLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.bf16:
-            return self.net(x)
+            if torch.is_grad_enabled() or x.dim() != 2:
+                return self.net(x)
+            return self._infer(x)
         *hidden, last = self.net
         h = x.to(torch.bfloat16)
         for m in hidden:
@@ -94,6 +100,23 @@ class MLP(nn.Module):
             else:
                 h = m(h)
         return last(h.float())
+
+    def _infer(self, x: torch.Tensor) -> torch.Tensor:
+        """The fp32 pass without autograd, :data:`INFER_ROWS` rows at a time with the ReLUs in
+        place: the same products as ``self.net(x)`` row by row, but each block's activations stay
+        in cache.  On the segment passes of BHER and Decayed-HER (tens of thousands of rows) this
+        is 2-3x cheaper on a 2-core AVX2 machine (``benchmarks/bench_segment_pass.py``)."""
+        *hidden, last = self.net
+        out = []
+        for block in x.split(INFER_ROWS):
+            h = block
+            for m in hidden:
+                if isinstance(m, nn.Linear):
+                    h = torch.addmm(m.bias, h, m.weight.t())
+                else:  # in place only on this pass's own activations, never on the input
+                    h = h.relu_() if isinstance(m, nn.ReLU) and h is not block else m(h)
+            out.append(torch.addmm(last.bias, h, last.weight.t()))
+        return out[0] if len(out) == 1 else torch.cat(out)
 
 
 #: Dataset actions on the bound (|a| = max_u) have no finite tanh-Gaussian density; ``log_prob``

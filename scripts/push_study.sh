@@ -10,8 +10,8 @@
 # is restored (log and config, no checkpoint) and never run again.  A run cut off before its end
 # resumes from its last checkpoint while $RUNS is still there, else starts afresh.
 # The code runs from a snapshot of the commit the study started at ($RUNS/code, rebuilt from the
-# commit MANIFEST.md names; a new study takes COMMIT, default HEAD), so later edits in the work
-# tree never change a run half-way.
+# commit MANIFEST.md names; a new study takes COMMIT, default HEAD; OUT/snapshot.patch, if there,
+# is applied to it), so later edits in the work tree never change a run half-way.
 # Runs go seed by seed (the pending variants of one seed at a time, JOBS in parallel).
 # Env vars: VARIANTS SEEDS (the study's runs) ONLY_VARIANTS ONLY_SEEDS (the part to run now) EPOCHS
 # JOBS RUNS OUT SET STATUS COMMIT.
@@ -32,6 +32,8 @@ if [ ! -d "$code/dher" ]; then
   mkdir -p "$code"
   git archive "$commit" dher | tar -x -C "$code"
   echo "$commit" > "$code/COMMIT"
+  # a change proven not to alter any number, applied to the snapshot (its README says which)
+  if [ -f "$out/snapshot.patch" ]; then patch -s -p1 -d "$code" < "$out/snapshot.patch"; fi
 fi
 # restore the committed finished runs (their logs and configs) where the run directory is gone
 # shellcheck source=scripts/restore_runs.sh
@@ -53,6 +55,7 @@ manifest() {
   # shellcheck disable=SC2046
   { echo "# Manifest: $runs (code at commit $(cat "$code/COMMIT"))"; echo
     echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`$command\`."; echo
+    if [ -f "$out/snapshot.patch" ]; then echo "The snapshot carries \`snapshot.patch\` (see README)."; echo; fi
     dher_ $(grid "$all_variants" "$all_seeds") --status; } > "$out/MANIFEST.md"
   # the finished runs' per-epoch logs and configs (small files; checkpoints stay under runs/)
   { grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" || true; } | cut -d' ' -f2 | while read -r name; do

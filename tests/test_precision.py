@@ -115,3 +115,33 @@ def test_no_native_bf16_is_refused_or_warned(monkeypatch):
     DDPG(3, 2, 2, 1.0, 0.9, DDPGConfig(precision="fp32"))  # fp32 never asks
     monkeypatch.setattr(nets, "cpu_flags", lambda: {"amx_bf16"})
     assert nets.bf16_native()
+
+
+def test_no_grad_pass_in_blocks_matches_the_plain_pass(monkeypatch):
+    """Without autograd the fp32 MLP runs in blocks of INFER_ROWS rows with in-place ReLUs: the
+    same values as the plain Sequential pass, across block edges, without touching its input."""
+    monkeypatch.setattr(nets, "INFER_ROWS", 7)
+    torch.manual_seed(0)
+    m = nets.MLP(5, 3, 16, 2)
+    x = torch.randn(23, 5)  # 3 full blocks and one of 2 rows
+    x0 = x.clone()
+    plain = m.net(x).detach()
+    with torch.no_grad():
+        blocks = m(x)
+        one_row = m(x[:1])
+        flat = m(x[0])  # not a batch: the plain pass
+    assert blocks.shape == (23, 3)
+    torch.testing.assert_close(blocks, plain, rtol=0, atol=1e-6)
+    torch.testing.assert_close(one_row, plain[:1], rtol=0, atol=1e-6)
+    torch.testing.assert_close(flat, plain[0], rtol=0, atol=1e-6)
+    assert torch.equal(x, x0)
+    # with autograd on, the plain pass (a graph to back-propagate through)
+    y = m(x)
+    assert y.requires_grad and y.grad_fn is not None
+
+    # a first layer that is a ReLU must not clobber the caller's tensor
+    m.net = torch.nn.Sequential(torch.nn.ReLU(), *m.net)
+    m.net[1] = torch.nn.Linear(5, 16)
+    with torch.no_grad():
+        m(x)
+    assert torch.equal(x, x0)
