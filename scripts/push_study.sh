@@ -75,8 +75,15 @@ for seed in $seeds; do
     manifest
   fi
 done
+# the tables, by the work tree's plots (they read logs, they change no run): per key, one over the
+# run folders, and one of each variant against HER seed by seed, with any run-summary files of
+# runs whose logs are gone (seed0/summary.json here)
+summaries=("$out"/*/summary.json)
+[ -e "${summaries[0]}" ] || summaries=()
 for key in test_success diag_gap diag_gap_hindsight diag_gap_original q_mean dh_m_mean dh_m_below_1e-3 dh_m_at_clip epoch_s; do
-  PYTHONPATH=$code .venv/bin/python -m dher.plots table "$runs"/FetchPush-v4-*-s* --key "$key" --out "$out/$key.md" > /dev/null || true
+  .venv/bin/python -m dher.plots table "$runs"/FetchPush-v4-*-s* --key "$key" --out "$out/$key.md" > /dev/null || true
+  .venv/bin/python -m dher.plots paired "${summaries[@]}" "$runs"/FetchPush-v4-*-s* --key "$key" \
+    --out "$out/paired_$key.md" > /dev/null || true
 done
-PYTHONPATH=$code .venv/bin/python -m dher.plots curves "$runs"/FetchPush-v4-*-s* --key diag_gap --out "$out/diag_gap.png" || true
+.venv/bin/python -m dher.plots curves "$runs"/FetchPush-v4-*-s* --key diag_gap --out "$out/diag_gap.png" || true
 echo "wrote $out"
