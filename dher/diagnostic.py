@@ -10,6 +10,12 @@ infinite-horizon value that a critic bootstrapping through time limits learns). 
 return of the rewards ``reward_fn(ag', g)`` is the Monte-Carlo value, compared with
 ``Q(s, g, a)``.  A rollout stops early only if the env reports ``terminated``.
 
+The pairs are drawn from a generator of the diagnostic's own (the trainer's ``diag_rng``), and
+every rollout starts from a restored state and ends before the next episode's reset, so a run
+with the diagnostic learns exactly what it learns without it (tested, on the point env and on
+MuJoCo).  Runs checkpointed before 2026-12-17 drew the pairs from the run's generator, so their
+diagnostic did change their random stream; resumed, they keep doing so.
+
 Simulator states are flat float64 vectors so that the replay buffer can keep one per step.
 An env that knows its optimal values (``exact_q``, ``policy_stats``: ``dher/RiskyLine-v0``) also
 gets the gap of Q to the exact optimal Q of each pair and statistics of its greedy policy.

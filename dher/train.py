@@ -188,6 +188,9 @@ class Trainer:
             self.last_nonfinite = 0  # test episodes of the last evaluation that met a non-finite number
             # --overlap: episodes collected beside the updates draw from their own generator
             self.collect_rng = np.random.default_rng([cfg.seed, 1])
+            # the value-bias diagnostic draws its pairs from its own generator, so that measuring
+            # leaves the run's own random stream, hence what it learns, as it would be without
+            self.diag_rng = np.random.default_rng([cfg.seed, 2])
             self._pool = None
         except BaseException:
             self.close()
@@ -320,6 +323,7 @@ class Trainer:
             "buffer": self.buffer.state_dict(),
             "rng": self.rng.bit_generator.state,
             "collect_rng": self.collect_rng.bit_generator.state,
+            "diag_rng": None if self.diag_rng is self.rng else self.diag_rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
             "counters": dict(self.counters),
             "selector": self.selector.state_dict() if self.selector else None,
@@ -334,6 +338,10 @@ class Trainer:
         self.rng.bit_generator.state = state["rng"]
         if "collect_rng" in state:
             self.collect_rng.bit_generator.state = state["collect_rng"]
+        if state.get("diag_rng") is not None:
+            self.diag_rng.bit_generator.state = state["diag_rng"]
+        else:  # a run checkpointed before the diagnostic had its own generator goes on as it began
+            self.diag_rng = self.rng
         torch.set_rng_state(state["torch_rng"])
         self.counters = dict(state["counters"])
         if self.selector is not None:
@@ -435,7 +443,7 @@ class Trainer:
                 if self.last_nonfinite:
                     raise DivergedError(f"{self.last_nonfinite} of {c.n_test_rollouts} test episodes met a non-finite "
                                         "action or observation", self._where)
-                diag = value_bias(self, c.diagnostic_pairs, self.rng) if c.diagnostic_pairs else {}
+                diag = value_bias(self, c.diagnostic_pairs, self.diag_rng) if c.diagnostic_pairs else {}
                 self.epoch += 1
                 dt = time.perf_counter() - t0
                 self.counters["wall_s"] += dt

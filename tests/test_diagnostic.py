@@ -85,3 +85,30 @@ def test_rollout_horizon():
     # what the default misses: a pair that never reaches its goal is worth -1/(1-gamma) = -50 to a
     # critic that bootstraps through time limits, but its T = 50 step return is -(1 - 0.98^50)/0.02
     assert -(1 - 0.98**50) / 0.02 == pytest.approx(-31.79, abs=0.01)
+
+
+@pytest.mark.parametrize("env_id, extra", [("dher/PointGoal-v0", {}), ("FetchReach-v4", {"max_episode_steps": 10})])
+def test_measuring_does_not_change_what_a_run_learns(tmp_path, env_id, extra):
+    """The diagnostic restores simulator states and rolls policies out on the run's own env, with
+    pairs drawn from its own generator: a run with it must learn exactly what it learns without."""
+    import torch
+
+    base = dict(env_id=env_id, epochs=2, n_cycles=2, n_workers=1, n_batches=5, hidden=32, progress=False,
+                tensorboard=False, torch_threads=1, **extra)
+    runs = {}
+    for pairs in (0, 4):
+        t = Trainer(TrainConfig(**base, diagnostic_pairs=pairs), tmp_path / f"p{pairs}")
+        hist = t.train()
+        runs[pairs] = (hist, {k: v.clone() for k, v in t.agent.actor.state_dict().items()}, t)
+    (h0, w0, t0), (h4, w4, t4) = runs[0], runs[4]
+    assert "diag_gap" in h4[-1] and "diag_gap" not in h0[-1]
+    for k in ("test_success", "test_return", "q_mean", "critic_loss", "actor_loss"):
+        assert [r[k] for r in h4] == [r[k] for r in h0], k
+    assert all(torch.equal(w0[k], w4[k]) for k in w0)
+    # a checkpoint from before the diagnostic had its own generator resumes on the run's own stream
+    state = t4.state_dict()
+    state["diag_rng"] = None
+    t4.load_state_dict(state)
+    assert t4.diag_rng is t4.rng
+    for t in (t0, t4):
+        t.close()
