@@ -46,6 +46,20 @@ grid() {  # the compare arguments for variants $1 and seeds $2
     diagnostic_horizon=-1 ${SET:-}
 }
 dher_() { PYTHONPATH=$code .venv/bin/dher "$@"; }
+# runs that finished but whose logs are gone, named in $out/*/finished.txt: never rerun, and the
+# manifest says where what is left of them is
+lost=$(cat "$out"/*/finished.txt 2>/dev/null || true)
+mark_lost() {
+  local line name
+  while IFS= read -r line; do
+    name=$(echo "$line" | sed -n 's/^| \([^ ]*\) | .*/\1/p')
+    if [ -n "$name" ] && echo "$lost" | grep -qx "$name" && ! echo "$line" | grep -q '| done'; then
+      echo "$line" | sed 's/| [^|]* |$/| done, log lost (see README) |/'
+    else
+      echo "$line"
+    fi
+  done
+}
 # the command that runs (or resumes) this study, with the settings it was given
 command="bash scripts/push_study.sh"
 for v in VARIANTS SEEDS EPOCHS RUNS OUT SET; do
@@ -56,9 +70,10 @@ manifest() {
   { echo "# Manifest: $runs (code at commit $(cat "$code/COMMIT"))"; echo
     echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`$command\`."; echo
     if [ -f "$out/snapshot.patch" ]; then echo "The snapshot carries \`snapshot.patch\` (see README)."; echo; fi
-    dher_ $(grid "$all_variants" "$all_seeds") --status; } > "$out/MANIFEST.md"
+    dher_ $(grid "$all_variants" "$all_seeds") --status | mark_lost; } > "$out/MANIFEST.md"
   # the finished runs' per-epoch logs and configs (small files; checkpoints stay under runs/)
   { grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" || true; } | cut -d' ' -f2 | while read -r name; do
+    [ -f "$runs/$name/progress.csv" ] || continue
     cp "$runs/$name/progress.csv" "$out/runs/$name.csv"
     [ -f "$runs/$name/config.json" ] && cp "$runs/$name/config.json" "$out/runs/$name.json"
   done
@@ -67,7 +82,7 @@ manifest
 if [ -n "${STATUS:-}" ]; then cat "$out/MANIFEST.md"; exit 0; fi
 for seed in $seeds; do
   # shellcheck disable=SC2046
-  pending=$(dher_ $(grid "$variants" "$seed") --status | awk -F' [|] ' '/^\| FetchPush/ && $3 !~ /^done/ {print $1}' \
+  pending=$(dher_ $(grid "$variants" "$seed") --status | mark_lost | awk -F' [|] ' '/^\| FetchPush/ && $3 !~ /^done/ {print $1}' \
             | sed 's/^| FetchPush-v4-//; s/-s[0-9]*$//' | paste -sd, -)
   if [ -n "$pending" ]; then
     # shellcheck disable=SC2046
