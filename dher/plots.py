@@ -108,6 +108,14 @@ def figure2_table(runs: list[Path], out: Path) -> str:
     return text
 
 
+def tail_mean(rows: list[dict], key: str, last: int) -> float:
+    """Mean of ``key`` over the last ``last`` epochs that have it: an empty cell (NaN; e.g. the
+    diagnostic's gap on original-goal pairs in an epoch that drew none) is skipped, so one such
+    epoch does not blank the run; NaN if none of them has it.  Infinities are kept."""
+    vals = [float(r[key]) for r in rows[-last:] if key in r and not np.isnan(float(r[key]))]
+    return float(np.mean(vals)) if vals else float("nan")
+
+
 def _rows(run: Path) -> list[dict]:
     p = run / "progress.csv"
     return read_csv(p) if p.exists() else []
@@ -169,7 +177,7 @@ def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 5)
             cells[label].append("-")
             continue
         finals[label].append(float(rows[-1][key]))
-        tails[label].append(float(np.mean([r[key] for r in rows[-last:]])))
+        tails[label].append(tail_mean(rows, key, last))
         epochs[label].append(int(rows[-1]["epoch"]))
         cells[label].append(f"{finals[label][-1]:.2f}")
     lines = [f"| variant | seeds | epochs | final {key} (mean +- std) | per seed | last {last} epochs (mean +- std) |",
@@ -246,7 +254,7 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
             left_out[label] += 1
             continue
         seed = int(json.loads((run / "config.json").read_text())["seed"])
-        tails[label][seed] = float(np.mean([float(r[key]) for r in rows[-last:]]))
+        tails[label][seed] = tail_mean(rows, key, last)
     if baseline not in tails:
         raise ValueError(f"no run labelled {baseline!r} among {sorted(tails)}")
     base = tails[baseline]

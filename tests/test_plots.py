@@ -160,3 +160,13 @@ def test_paired_takes_seeds_from_a_run_summary(tmp_path):
     bad.write_text("{}")
     with pytest.raises(ValueError, match="not a run-summary file"):
         paired(runs + [bad], tmp_path / "r.md", key="test_success", last=2)
+
+
+def test_tail_mean_skips_empty_epochs_only():
+    from dher.plots import tail_mean
+
+    rows = [{"k": 9.0}, {"k": 1.0}, {"k": float("nan")}, {"k": 3.0}]
+    assert tail_mean(rows, "k", 3) == 2.0  # (1 + 3) / 2: the empty epoch is skipped
+    assert tail_mean(rows, "k", 4) == 13.0 / 3
+    assert math.isnan(tail_mean([{"k": float("nan")}], "k", 5))
+    assert tail_mean([{"k": 1.0}, {"k": float("inf")}], "k", 2) == float("inf")
