@@ -5,6 +5,7 @@
 #   bash scripts/push_study.sh            # run or resume what is left (about 19 core-hours in all)
 #   STATUS=1 bash scripts/push_study.sh   # only write the manifest of what ran and what is left
 #   ONLY_VARIANTS=her ONLY_SEEDS=1 bash scripts/push_study.sh   # only these runs now (the manifest stays whole)
+#   TABLES=1 bash scripts/push_study.sh   # only the manifest and the tables, no run
 # The study outlives sessions: a run's directory under $RUNS (checkpoints) is local, but each
 # finished run's per-epoch log and config are committed under $OUT/runs/, and a run found there
 # is restored (log and config, no checkpoint) and never run again.  A run cut off before its end
@@ -14,7 +15,7 @@
 # is applied to it), so later edits in the work tree never change a run half-way.
 # Runs go seed by seed (the pending variants of one seed at a time, JOBS in parallel).
 # Env vars: VARIANTS SEEDS (the study's runs) ONLY_VARIANTS ONLY_SEEDS (the part to run now) EPOCHS
-# JOBS RUNS OUT SET STATUS COMMIT.
+# JOBS RUNS OUT SET STATUS TABLES COMMIT.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh > /dev/null
@@ -81,6 +82,7 @@ manifest() {
 manifest
 if [ -n "${STATUS:-}" ]; then cat "$out/MANIFEST.md"; exit 0; fi
 for seed in $seeds; do
+  [ -n "${TABLES:-}" ] && break
   # shellcheck disable=SC2046
   pending=$(dher_ $(grid "$variants" "$seed") --status | mark_lost | awk -F' [|] ' '/^\| FetchPush/ && $3 !~ /^done/ {print $1}' \
             | sed 's/^| FetchPush-v4-//; s/-s[0-9]*$//' | paste -sd, -)
@@ -91,14 +93,20 @@ for seed in $seeds; do
   fi
 done
 # the tables, by the work tree's plots (they read logs, they change no run): per key, one over the
-# run folders, and one of each variant against HER seed by seed, with any run-summary files of
+# finished runs' folders (a run still going, or cut off, would make the paired tables refuse its
+# shorter log), and one of each variant against HER seed by seed, with any run-summary files of
 # runs whose logs are gone (seed0/summary.json here)
 summaries=("$out"/*/summary.json)
 [ -e "${summaries[0]}" ] || summaries=()
+finished=()
+while read -r name; do
+  [ -f "$runs/$name/progress.csv" ] && finished+=("$runs/$name")
+done < <(grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" | cut -d' ' -f2)
+if [ ${#finished[@]} -eq 0 ]; then echo "no finished run: no tables"; exit 0; fi
 for key in test_success diag_gap diag_gap_hindsight diag_gap_original q_mean dh_m_mean dh_m_below_1e-3 dh_m_at_clip epoch_s; do
-  .venv/bin/python -m dher.plots table "$runs"/FetchPush-v4-*-s* --key "$key" --out "$out/$key.md" > /dev/null || true
-  .venv/bin/python -m dher.plots paired "${summaries[@]}" "$runs"/FetchPush-v4-*-s* --key "$key" \
+  .venv/bin/python -m dher.plots table "${finished[@]}" --key "$key" --out "$out/$key.md" > /dev/null || true
+  .venv/bin/python -m dher.plots paired "${summaries[@]}" "${finished[@]}" --key "$key" \
     --out "$out/paired_$key.md" > /dev/null || true
 done
-.venv/bin/python -m dher.plots curves "$runs"/FetchPush-v4-*-s* --key diag_gap --out "$out/diag_gap.png" || true
+.venv/bin/python -m dher.plots curves "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
 echo "wrote $out"
