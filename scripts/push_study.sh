@@ -66,6 +66,12 @@ command="bash scripts/push_study.sh"
 for v in VARIANTS SEEDS EPOCHS RUNS OUT SET; do
   [ -n "${!v:-}" ] && command="$v=\"${!v}\" $command"
 done
+finished_runs() {  # the runs MANIFEST.md marks done whose per-epoch logs are in $runs, one per line
+  local name
+  { grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" || true; } | cut -d' ' -f2 | while read -r name; do
+    if [ -f "$runs/$name/progress.csv" ]; then echo "$name"; fi
+  done
+}
 manifest() {
   # shellcheck disable=SC2046
   { echo "# Manifest: $runs (code at commit $(cat "$code/COMMIT"))"; echo
@@ -73,8 +79,7 @@ manifest() {
     if [ -f "$out/snapshot.patch" ]; then echo "The snapshot carries \`snapshot.patch\` (see README)."; echo; fi
     dher_ $(grid "$all_variants" "$all_seeds") --status | mark_lost; } > "$out/MANIFEST.md"
   # the finished runs' per-epoch logs and configs (small files; checkpoints stay under runs/)
-  { grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" || true; } | cut -d' ' -f2 | while read -r name; do
-    [ -f "$runs/$name/progress.csv" ] || continue
+  finished_runs | while read -r name; do
     cp "$runs/$name/progress.csv" "$out/runs/$name.csv"
     [ -f "$runs/$name/config.json" ] && cp "$runs/$name/config.json" "$out/runs/$name.json"
   done
@@ -99,9 +104,7 @@ done
 summaries=("$out"/*/summary.json)
 [ -e "${summaries[0]}" ] || summaries=()
 finished=()
-while read -r name; do
-  [ -f "$runs/$name/progress.csv" ] && finished+=("$runs/$name")
-done < <(grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" | cut -d' ' -f2)
+while read -r name; do finished+=("$runs/$name"); done < <(finished_runs)
 if [ ${#finished[@]} -eq 0 ]; then echo "no finished run: no tables"; exit 0; fi
 for key in test_success diag_gap diag_gap_hindsight diag_gap_original q_mean dh_m_mean dh_m_below_1e-3 dh_m_at_clip epoch_s; do
   .venv/bin/python -m dher.plots table "${finished[@]}" --key "$key" --out "$out/$key.md" > /dev/null || true
