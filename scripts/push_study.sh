@@ -106,8 +106,12 @@ summaries=("$out"/*/summary.json)
 finished=()
 while read -r name; do finished+=("$runs/$name"); done < <(finished_runs)
 if [ ${#finished[@]} -eq 0 ]; then echo "no finished run: no tables"; exit 0; fi
-for key in test_success diag_gap diag_gap_hindsight diag_gap_original q_mean dh_m_mean dh_m_below_1e-3 dh_m_at_clip bher_w_mean bher_w_at_clip bher_w_below_1e-3 epoch_s; do
+paired_keys="test_success diag_gap diag_gap_hindsight diag_gap_original q_mean epoch_s"
+own_keys="dh_m_mean dh_m_below_1e-3 dh_m_at_clip bher_w_mean bher_w_at_clip bher_w_below_1e-3"  # HER logs none
+for key in $paired_keys $own_keys; do
   .venv/bin/python -m dher.plots table "${finished[@]}" --key "$key" --out "$out/$key.md" > /dev/null || true
+done
+for key in $paired_keys; do
   .venv/bin/python -m dher.plots paired "${summaries[@]}" "${finished[@]}" --key "$key" \
     --out "$out/paired_$key.md" > /dev/null || true
 done
