@@ -17,7 +17,7 @@ import csv, os, torch
 out = os.environ["OUT"]
 rows = [list(csv.DictReader(open(f"{out}/t{t}/progress.csv"))) for t in (1, 2)]
 diff = [(i, k) for i, (a, b) in enumerate(zip(*rows)) for k in a
-        if k not in ("epoch_s", "wall_s") and not k.endswith("_s") and a[k] != b.get(k)]
+        if not k.endswith("_s") and a[k] != b.get(k)]  # all but the timings
 print("log columns that differ (epoch, column):", diff[:20], "count", len(diff))
 print("epoch_s t1:", [r["epoch_s"] for r in rows[0]], "t2:", [r["epoch_s"] for r in rows[1]])
 a = torch.load(f"{out}/t1/checkpoint.pt", weights_only=False)
