@@ -26,7 +26,10 @@ __all__ = ["VARIANTS", "add_args", "add_pool_args", "execute", "main", "parse_se
 #: The paper's variants (Table 1, Figure 5) as config overrides.
 VARIANTS: dict[str, dict] = {
     "her": {"correction": "her"},
-    "archer": {"correction": "archer"},
+    "archer": {"correction": "archer"},  # lambda_real 2, lambda_hindsight 1 (the public runs' factors)
+    # a second, more aggressive factor: the paper reports ARCHER with the best of several (Table 4's
+    # ARCHER_1) and their average (Figure 4's ARCHER_2)
+    "archer_3": {"correction": "archer", "archer_lambda_real": 3.0},
     "filtered": {"correction": "filtered"},
     "bher": {"correction": "bher"},
     "bher_multiply": {"correction": "bher", "bher_mode": "multiply"},

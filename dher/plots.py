@@ -36,6 +36,8 @@ def label_of(run: Path) -> str:
         parts.append(cfg["selector"].upper())
     corr = cfg.get("correction", "her")
     name = {"her": "HER", "decayed": "DH"}.get(corr, corr.upper())
+    if corr == "archer" and (cfg.get("archer_lambda_real", 2.0), cfg.get("archer_lambda_hindsight", 1.0)) != (2.0, 1.0):
+        name += f" (lambda {cfg.get('archer_lambda_real', 2.0):g} / {cfg.get('archer_lambda_hindsight', 1.0):g})"
     if corr == "bher" and cfg.get("bher_mode", "projection") != "projection":
         name += f" ({cfg['bher_mode']})"
     if corr == "decayed":

@@ -113,6 +113,14 @@ def test_a_decayed_config_without_a_frame_is_labelled_shifted(tmp_path):
     assert label_of(run) == "DDPG + DH (shifted)"  # written when shifted was the only reading
 
 
+def test_archer_factors_other_than_the_default_are_in_the_label(tmp_path):
+    run = fake_run(tmp_path / "a", "archer", [0.1])
+    assert label_of(run) == "DDPG + ARCHER"
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "archer_lambda_real": 3.0}))
+    assert label_of(run) == "DDPG + ARCHER (lambda 3 / 1)"  # two factors never share a label
+
+
 def seeded_run(path, correction, seed, successes):
     r = fake_run(path, correction, successes)
     cfg = json.loads((r / "config.json").read_text())

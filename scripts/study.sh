@@ -1,0 +1,122 @@
+#!/usr/bin/env bash
+# A study that outlives sessions: `dher compare` runs of one env, in parts (variants x seeds each),
+# run or resumed seed by seed from one code snapshot, with a committed manifest of what ran, on
+# which CPU and in which precision, and what is left.  Sourced by a study's own script, which sets
+#   ENV_ID  the env;  PARTS  one part per line, "variants|seeds" (e.g. "her,dh|0 1 2");
+#   RUNS    the local run folders (checkpoints, never committed);  OUT  the committed results;
+#   GRID_SET  the config overrides of every run;  EPOCHS  (50);  NAME  the study's script, for the
+#   manifest's command line;  and may set EVAL_EPISODES (0: none) for a final evaluation of each
+#   finished run, written beside its committed log as NAME.eval.json.
+# Env vars a user sets: STATUS=1 (only the manifest), TABLES=1 (manifest and tables, no run),
+# ONLY_VARIANTS / ONLY_SEEDS (only these runs now; the manifest stays whole), JOBS (2), COMMIT (the
+# snapshot of a new study, default HEAD).
+# A finished run's per-epoch log and config are committed under $OUT/runs/ and restored from there
+# when its folder is gone, so it is never run again; a run cut off before its end resumes from its
+# last checkpoint while its folder is there, else starts afresh (and machines.csv says so).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/install.sh > /dev/null
+: "${ENV_ID:?}" "${PARTS:?}" "${RUNS:?}" "${OUT:?}" "${NAME:?}"
+epochs=${EPOCHS:-50}
+code=$RUNS/code
+mkdir -p "$RUNS" "$OUT/runs"
+# one study process at a time: a second would train the same run folders at once
+exec 9> "$RUNS/.study.lock"
+if ! flock -n 9; then echo "another $NAME is running on $RUNS (lock $RUNS/.study.lock); not starting a second" >&2; exit 1; fi
+if [ ! -d "$code/dher" ]; then
+  commit=$(sed -n 's/^# Manifest: .*(code at commit \([0-9a-f]*\)).*/\1/p' "$OUT/MANIFEST.md" 2>/dev/null || true)
+  commit=${commit:-${COMMIT:-$(git rev-parse HEAD)}}
+  mkdir -p "$code"
+  git archive "$commit" dher | tar -x -C "$code"
+  echo "$commit" > "$code/COMMIT"
+fi
+# shellcheck source=scripts/restore_runs.sh
+source scripts/restore_runs.sh
+restore_runs "$OUT/runs" "$RUNS"
+dher_() { PYTHONPATH=$code .venv/bin/dher "$@"; }
+grid() {  # the compare arguments for variants $1 and seeds $2
+  # shellcheck disable=SC2086
+  echo compare --env-id "$ENV_ID" --variants "$1" --seeds $2 --epochs "$epochs" --jobs "${JOBS:-2}" \
+    --runs-root "$RUNS" --out "$OUT/compare" --set $GRID_SET
+}
+parts() { echo "$PARTS" | sed '/^ *$/d'; }
+status_all() {  # the manifest's table rows, every part
+  local part first=1
+  while IFS='|' read -r v s; do
+    # shellcheck disable=SC2046
+    dher_ $(grid "$v" "$s") --status | if [ $first = 1 ]; then cat; else tail -n +3; fi
+    first=0
+  done < <(parts)
+}
+cpu() { lscpu | sed -n 's/^Model name: *//p' | head -1; }
+native_bf16() { if grep -qE 'amx_bf16|avx512_bf16' /proc/cpuinfo; then echo yes; else echo no; fi; }
+log_start() {  # one machines.csv row per run about to be (re)started: when, where, from which epoch
+  local name=$1 from=0
+  [ -f "$RUNS/$name/progress.csv" ] && from=$(($(wc -l < "$RUNS/$name/progress.csv") - 1))
+  [ -f "$OUT/machines.csv" ] || echo "utc,run,from_epoch,cpu,native_bf16,precision,torch_threads,jobs" > "$OUT/machines.csv"
+  local prec threads
+  prec=$(echo "$GRID_SET" | tr ' ' '\n' | sed -n 's/^precision=//p'); threads=$(echo "$GRID_SET" | tr ' ' '\n' | sed -n 's/^torch_threads=//p')
+  echo "$(date -u +%Y-%m-%dT%H:%MZ),$name,$from,\"$(cpu)\",$(native_bf16),${prec:-fp32},${threads:-auto},${JOBS:-2}" >> "$OUT/machines.csv"
+}
+finished_runs() {  # the runs MANIFEST.md marks done whose per-epoch logs are in $RUNS
+  local name
+  { grep -o '^| [^ ]* | [0-9]* | done' "$OUT/MANIFEST.md" || true; } | cut -d' ' -f2 | while read -r name; do
+    if [ -f "$RUNS/$name/progress.csv" ]; then echo "$name"; fi
+  done
+}
+command="bash scripts/$NAME"
+for v in EPOCHS JOBS; do [ -n "${!v:-}" ] && command="$v=\"${!v}\" $command"; done
+manifest() {
+  { echo "# Manifest: $RUNS (code at commit $(cat "$code/COMMIT"))"; echo
+    echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`$command\`. Every run: \`--set $GRID_SET\`."; echo
+    status_all
+    if [ -f "$OUT/machines.csv" ]; then
+      echo; echo "Where each run started or resumed (\`machines.csv\`): run, from epoch, CPU, native bf16, precision, torch threads, jobs at once:"; echo
+      echo "| utc | run | from epoch | CPU | native bf16 | precision | threads | jobs |"; echo "|---|---|---|---|---|---|---|---|"
+      tail -n +2 "$OUT/machines.csv" | sed 's/"//g; s/,/ | /g; s/^/| /; s/$/ |/'
+    fi; } > "$OUT/MANIFEST.md"
+  finished_runs | while read -r name; do
+    cp "$RUNS/$name/progress.csv" "$OUT/runs/$name.csv"
+    [ -f "$RUNS/$name/config.json" ] && cp "$RUNS/$name/config.json" "$OUT/runs/$name.json"
+    [ -f "$RUNS/$name/run.json" ] && cp "$RUNS/$name/run.json" "$OUT/runs/$name.run.json"
+    if [ "${EVAL_EPISODES:-0}" -gt 0 ] && [ ! -f "$OUT/runs/$name.eval.json" ] && [ -f "$RUNS/$name/checkpoint.pt" ]; then
+      dher_ evaluate "$RUNS/$name" --episodes "$EVAL_EPISODES" > "$OUT/runs/$name.eval.json.tmp" \
+        && mv "$OUT/runs/$name.eval.json.tmp" "$OUT/runs/$name.eval.json"
+    fi
+  done
+  return 0
+}
+manifest
+if [ -n "${STATUS:-}" ]; then cat "$OUT/MANIFEST.md"; exit 0; fi
+pending_of() {  # the runs of variants $1 and seeds $2 not done, as "variant seed" lines, ONLY_* honoured
+  local name variant seed
+  # shellcheck disable=SC2046
+  dher_ $(grid "$1" "$2") --status | awk -F' [|] ' '/^\| / && $2 ~ /^[0-9]+$/ && $3 !~ /^done/ {print $1, $2}' \
+    | sed 's/^| //' | while read -r name seed; do
+      variant=${name#"${ENV_ID//\//-}-"}; variant=${variant%-s*}
+      if [ -n "${ONLY_VARIANTS:-}" ] && ! echo ",$ONLY_VARIANTS," | grep -q ",$variant,"; then continue; fi
+      if [ -n "${ONLY_SEEDS:-}" ] && ! echo " $ONLY_SEEDS " | grep -q " $seed "; then continue; fi
+      echo "$variant $seed"
+    done
+}
+if [ -z "${TABLES:-}" ]; then
+  while IFS='|' read -r v s; do
+    todo=$(pending_of "$v" "$s")
+    [ -z "$todo" ] && continue
+    vs=$(echo "$todo" | cut -d' ' -f1 | awk '!x[$0]++' | paste -sd, -)
+    ss=$(echo "$todo" | cut -d' ' -f2 | awk '!x[$0]++' | paste -sd' ' -)
+    while read -r variant seed; do log_start "${ENV_ID//\//-}-$variant-s$seed"; done <<< "$todo"
+    if [ "$(echo "$todo" | wc -l)" -eq $(( $(echo "$vs" | tr ',' '\n' | wc -l) * $(echo "$ss" | wc -w) )) ]; then
+      # a whole grid: one compare call, so that the pool keeps both cores busy across seeds
+      # shellcheck disable=SC2046
+      dher_ $(grid "$vs" "$ss") || true
+    else  # done runs among them (restored logs, no checkpoint): seed by seed, the pending ones only
+      for seed in $ss; do
+        # shellcheck disable=SC2046
+        dher_ $(grid "$(echo "$todo" | awk -v s="$seed" '$2 == s {print $1}' | paste -sd, -)" "$seed") || true
+        manifest
+      done
+    fi
+    manifest
+  done < <(parts)
+fi
