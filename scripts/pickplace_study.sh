@@ -15,6 +15,7 @@
 # 2 runs at once with 1 torch thread each: measured against 1 run with 2 threads before the first
 # run (results/table4/FetchPickAndPlace-v4/jobs_check.sh, jobs_check.txt).
 set -euo pipefail
+main() {  # read whole before it runs (see study.sh)
 export ENV_ID=FetchPickAndPlace-v4 NAME=pickplace_study.sh EVAL_EPISODES=100
 export RUNS=${RUNS:-runs/table4-pickplace} OUT=${OUT:-results/table4/FetchPickAndPlace-v4}
 export GRID_SET="precision=fp32 env_procs=2 lean_env=true torch_threads=${THREADS:-1} diagnostic_pairs=20 diagnostic_horizon=-1"
@@ -28,3 +29,6 @@ export PARTS
 bash "$(dirname "$0")/study.sh"
 [ -n "${STATUS:-}" ] && exit 0
 bash "$(dirname "$0")/table4_report.sh" "$OUT" "$RUNS"
+}
+main "$@"
+exit

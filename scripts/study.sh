@@ -14,6 +14,9 @@
 # when its folder is gone, so it is never run again; a run cut off before its end resumes from its
 # last checkpoint while its folder is there, else starts afresh (and machines.csv says so).
 set -euo pipefail
+# the whole script is one function, read before it runs: editing this file while a study runs
+# (for hours) cannot change what the running one does next
+main() {
 cd "$(dirname "$0")/.."
 bash scripts/install.sh > /dev/null
 : "${ENV_ID:?}" "${PARTS:?}" "${RUNS:?}" "${OUT:?}" "${NAME:?}"
@@ -72,7 +75,7 @@ manifest() {
     status_all
     if [ -f "$OUT/machines.csv" ]; then
       echo; echo "Where each run started or resumed (\`machines.csv\`): run, from epoch, CPU, native bf16, precision, torch threads, jobs at once:"; echo
-      echo "| utc | run | from epoch | CPU | native bf16 | precision | threads | jobs |"; echo "|---|---|---|---|---|---|---|---|"
+      echo "| queued (utc) | run | from epoch | CPU | native bf16 | precision | threads | jobs |"; echo "|---|---|---|---|---|---|---|---|"
       tail -n +2 "$OUT/machines.csv" | sed 's/"//g; s/,/ | /g; s/^/| /; s/$/ |/'
     fi; } > "$OUT/MANIFEST.md"
   finished_runs | while read -r name; do
@@ -120,3 +123,6 @@ if [ -z "${TABLES:-}" ]; then
     manifest
   done < <(parts)
 fi
+}
+main "$@"
+exit
