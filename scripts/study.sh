@@ -24,8 +24,11 @@ epochs=${EPOCHS:-50}
 code=$RUNS/code
 mkdir -p "$RUNS" "$OUT/runs"
 # one study process at a time: a second would train the same run folders at once
-exec 9> "$RUNS/.study.lock"
-if ! flock -n 9; then echo "another $NAME is running on $RUNS (lock $RUNS/.study.lock); not starting a second" >&2; exit 1; fi
+# (STATUS and TABLES train nothing, so they run beside it)
+if [ -z "${STATUS:-}${TABLES:-}" ]; then
+  exec 9> "$RUNS/.study.lock"
+  if ! flock -n 9; then echo "another $NAME is running on $RUNS (lock $RUNS/.study.lock); not starting a second" >&2; exit 1; fi
+fi
 if [ ! -d "$code/dher" ]; then
   commit=$(sed -n 's/^# Manifest: .*(code at commit \([0-9a-f]*\)).*/\1/p' "$OUT/MANIFEST.md" 2>/dev/null || true)
   commit=${commit:-${COMMIT:-$(git rev-parse HEAD)}}
