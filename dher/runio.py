@@ -54,20 +54,83 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
         os.close(dir_fd)
 
 
+def _numpy_globals() -> list:
+    """The numpy names a pickled array refers to: its rebuild function, the array and dtype
+    classes.  Allowing them lets an array's bytes load; an object-dtype array's elements still go
+    through the same restricted unpickler, so no other class or function can be reached."""
+    import numpy as np
+
+    rebuild = getattr(getattr(np, "_core", np.core), "multiarray")._reconstruct
+    dtypes = [getattr(np.dtypes, n) for n in dir(np.dtypes) if n.endswith("DType")]
+    return [rebuild, np.ndarray, np.dtype, *dtypes]
+
+
+def safe_load(path: Path, what: str = "checkpoint") -> Any:
+    """``torch.load`` of a file dher wrote (a checkpoint, a generation's ``policies.pt``) with
+    ``weights_only=True``: tensors, numpy arrays and plain Python values load; a file that names
+    any other class or function (a crafted pickle that would run code) is refused with
+    :class:`RunDirError` before anything in it runs."""
+    import pickle
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no {what} at {path}")
+    if path.stat().st_size == 0:
+        raise RunDirError(f"{what} {path} is empty (0 bytes): it cannot be loaded")
+    try:
+        with torch.serialization.safe_globals(_numpy_globals()):
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        text = str(exc)
+        if "Unsupported global" in text or "GLOBAL " in text:
+            name = text.split("GLOBAL ", 1)[1].split(" ", 1)[0] if "GLOBAL " in text else "a class or function"
+            raise RunDirError(f"{what} {path} refers to {name}, which dher never writes: refused (it is not loaded, "
+                              "so nothing in it ran; dher loads only tensors, arrays and plain values)") from None
+        text = text.split("WeightsUnpickler error:", 1)[-1]
+        first = text.strip().splitlines()[0] if text.strip() else type(exc).__name__
+        raise RunDirError(f"{what} {path} cannot be read (truncated or not a {what}: {first})") from exc
+    except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a damaged file
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RunDirError(f"{what} {path} cannot be read (truncated or not a {what}: {first})") from exc
+
+
 def load_checkpoint(run_dir: Path) -> dict:
     path = Path(run_dir) / CHECKPOINT
     if not path.exists():
         raise FileNotFoundError(f"no checkpoint in {run_dir} (expected {path})")
-    if path.stat().st_size == 0:
-        raise RunDirError(f"checkpoint {path} is empty (0 bytes): it cannot be resumed or evaluated")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a damaged file
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise RunDirError(f"checkpoint {path} cannot be read (truncated or not a checkpoint: {first})") from exc
+    state = safe_load(path)
     if not isinstance(state, dict):
         raise RunDirError(f"checkpoint {path} does not hold a dher checkpoint")
     return state
+
+
+def refuse_config_mismatch(trained: dict, now: dict, resumable: tuple[str, ...], ckpt: Path, cfg_path: Path) -> None:
+    """A checkpoint resumes or evaluates only under the config it was trained with: any field of
+    ``now`` (``config.json``) that differs from ``trained`` (the checkpoint's own record), other
+    than the ``resumable`` ones and ``run_dir`` (a moved folder), is an error naming the fields."""
+    skip = set(resumable) | {"run_dir"}
+    diff = sorted(k for k in set(trained) | set(now) if k not in skip and trained.get(k) != now.get(k))
+    if diff:
+        shown = ", ".join(f"{k}: {trained.get(k)!r} in the checkpoint, {now.get(k)!r} in config.json" for k in diff[:4])
+        more = f" and {len(diff) - 4} more" if len(diff) > 4 else ""
+        raise RunDirError(f"{ckpt} was not trained with {cfg_path} ({shown}{more}): a checkpoint continues or is "
+                          "evaluated only with its own config; restore config.json or start a new run")
+
+
+def repair_log(run_dir: Path, history: list[dict], plot) -> bool:
+    """Make ``progress.csv`` and ``curve.png`` say what the checkpoint's ``history`` says, when a
+    kill between the checkpoint's replacement and the log's rewrite left them behind (or gone).
+    Returns whether anything was rewritten."""
+    path = Path(run_dir) / "progress.csv"
+    try:
+        logged = len(read_csv(path)) if path.exists() else 0
+    except (OSError, ValueError, csv.Error):
+        logged = -1  # unreadable: rewrite it from the checkpoint
+    if not history or (logged == len(history) and (Path(run_dir) / "curve.png").exists()):
+        return False
+    write_csv(path, history)
+    plot(history)
+    return True
 
 
 #: Environment variable with the number of dher runs a comparison runs at once on this machine
@@ -163,24 +226,100 @@ def dumps(obj: Any, **kw: Any) -> str:
 
 def prepare_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resume_hint: str) -> None:
     """Refuse a run directory that already holds a run, unless ``overwrite`` (which removes the
-    run's files and nothing else); refuse a path that cannot be a directory."""
-    import shutil
-
-    run_dir = Path(run_dir)
-    if run_dir.exists() and not run_dir.is_dir():
-        raise RunDirError(f"run directory {run_dir} is a file")
-    for parent in run_dir.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise RunDirError(f"run directory {run_dir}: {parent} is a file, not a folder")
-            break
+    run's files and nothing else).  The caller holds the directory's :class:`RunLock`."""
+    run_dir = Path(run_dir)  # a path that cannot be a folder was refused by the run's RunLock
     held = [f for f in files if (run_dir / f).exists()]
     if held and not overwrite:
         raise FileExistsError(f"{run_dir} already holds a run ({', '.join(held)}); continue it with "
                               f"'{resume_hint} {run_dir}', pass --overwrite to replace it, or pick another --run-dir")
     for f in held:
         p = run_dir / f
-        shutil.rmtree(p) if p.is_dir() else p.unlink()
+        if p.is_dir():  # tb/: only the event files a run writes, never a user's own files beside them
+            for q in sorted(p.rglob(TB_EVENTS), reverse=True):
+                if q.is_file():
+                    q.unlink()
+            for d in sorted((d for d in p.rglob("*") if d.is_dir()), key=lambda d: len(d.parts), reverse=True) + [p]:
+                with contextlib.suppress(OSError):
+                    d.rmdir()  # only if empty
+        else:
+            p.unlink()
+
+
+#: The files TensorBoard writes in a run's ``tb/`` folder (``--overwrite`` removes these alone).
+TB_EVENTS = "events.out.tfevents.*"
+#: The lock file a live run holds in its directory.
+LOCK = "run.lock"
+
+
+#: Run directories whose lock this process holds: realpath -> [open lock file, holders].
+_HELD: dict[str, list] = {}
+
+
+class RunLock:
+    """An exclusive lock on a run directory, held for the life of a run (start, resume,
+    ``--overwrite``, evaluation), so that a second process on the same directory is refused
+    instead of writing over the first.  The lock is ``flock`` on ``run.lock``: the kernel frees it
+    when the holding process exits, however it exits (a kill -9 included), so no stale lock
+    survives it.  Within one process, trainers of the same directory share the lock (a notebook
+    that resumes a run it has not closed is one user, not two)."""
+
+    def __init__(self, run_dir: Path):
+        import fcntl
+
+        self.run_dir = run_dir = Path(run_dir)
+        self.released = False
+        if run_dir.exists() and not run_dir.is_dir():
+            raise RunDirError(f"run directory {run_dir} is a file")
+        for parent in run_dir.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise RunDirError(f"run directory {run_dir}: {parent} is a file, not a folder")
+                break
+        self.created = not run_dir.exists()
+        try:
+            run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunDirError(f"cannot create run directory {run_dir}: {exc.strerror or exc}") from exc
+        self.key = os.path.realpath(run_dir)
+        if self.key in _HELD:
+            _HELD[self.key][1] += 1
+            return
+        try:
+            fh = open(run_dir / LOCK, "a+")
+        except OSError as exc:
+            raise RunDirError(f"cannot write {run_dir / LOCK}: {exc.strerror or exc}") from exc
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.seek(0)
+            holder = fh.read().strip() or "?"
+            fh.close()
+            raise RunDirError(f"{run_dir} is in use by another dher process (pid {holder}, which holds "
+                              f"{run_dir / LOCK}); wait for it to end or pick another --run-dir") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        _HELD[self.key] = [fh, 1]
+
+    def release(self) -> None:
+        """Free this holder's share of the lock; the last one frees the file lock, and removes a
+        directory this lock created that nothing else filled."""
+        if self.released:
+            return
+        self.released = True
+        held = _HELD.get(self.key)
+        if held is None:
+            return
+        held[1] -= 1
+        if held[1] > 0:
+            return
+        del _HELD[self.key]
+        if self.created and [p.name for p in self.run_dir.iterdir()] == [LOCK]:
+            with contextlib.suppress(OSError):
+                (self.run_dir / LOCK).unlink()
+                self.run_dir.rmdir()
+        held[0].close()
 
 
 def run_threads(run_dir: Path, requested: int | None, resuming: bool) -> tuple[int, str]:

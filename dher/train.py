@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -81,6 +82,12 @@ def config_from_json(path: Path) -> TrainConfig:
         data = json.loads(Path(path).read_text())
     except ValueError as exc:
         raise runio.RunDirError(f"{path} is not valid JSON ({exc})") from exc
+    return config_from_dict(data, path)
+
+
+def config_from_dict(data, path) -> TrainConfig:
+    """A run config from what a ``config.json`` or a checkpoint holds (``path`` names it in errors),
+    configs of earlier versions brought to today's fields."""
     if not isinstance(data, dict):
         raise runio.RunDirError(f"{path} does not hold a config object")
     known = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -105,6 +112,13 @@ def config_from_json(path: Path) -> TrainConfig:
     return cfg
 
 
+def _logged_epochs(run_dir: Path) -> int:
+    try:
+        return len(runio.read_csv(run_dir / "progress.csv")) if (run_dir / "progress.csv").exists() else 0
+    except (OSError, ValueError):
+        return 0
+
+
 def default_run_dir(cfg: TrainConfig) -> Path:
     name = cfg.env_id.replace("/", "-")
     return Path("runs") / f"{name}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -119,6 +133,14 @@ class Trainer:
         cfg.validate()
         self.cfg = cfg
         self.run_dir = Path(run_dir) if run_dir else (Path(cfg.run_dir) if cfg.run_dir else default_run_dir(cfg))
+        self._lock = runio.RunLock(self.run_dir)  # held until close(): one process per run directory
+        try:
+            self._build(cfg, overwrite, _resuming)
+        except BaseException:
+            self.close()
+            raise
+
+    def _build(self, cfg: TrainConfig, overwrite: bool, _resuming: bool) -> None:
         if not _resuming:
             runio.prepare_run_dir(self.run_dir, overwrite, RUN_FILES, "dher train --resume")
         self.threads, self.threads_why = runio.run_threads(self.run_dir, cfg.torch_threads, _resuming)
@@ -366,9 +388,22 @@ class Trainer:
             raise ValueError(f"a resumed run keeps its config; {', '.join(map(flag, bad))} cannot change on resume "
                              f"(allowed: {', '.join(map(flag, RESUMABLE))})")
         cfg = config_from_json(cfg_path)
-        cfg = dataclasses.replace(cfg, **overrides)
         ckpt = run_dir / runio.CHECKPOINT
         state = runio.load_checkpoint(run_dir) if ckpt.exists() else None
+        if state is None:
+            logged = _logged_epochs(run_dir)
+            if logged:
+                raise runio.RunDirError(f"{run_dir} logs {logged} epochs but its {runio.CHECKPOINT} is gone: resuming "
+                                        "would restart it from epoch 0; start it afresh with --overwrite")
+        else:
+            trained = state.get("config")
+            if not isinstance(trained, dict):
+                raise runio.RunDirError(f"{ckpt} does not record the config it was trained with")
+            runio.refuse_config_mismatch(dataclasses.asdict(config_from_dict(trained, ckpt)), dataclasses.asdict(cfg),
+                                         RESUMABLE, ckpt, cfg_path)
+        if cfg.env_module:
+            print(f"dher: importing {cfg.env_module!r}, the env module {cfg_path} names", file=sys.stderr, flush=True)
+        cfg = dataclasses.replace(cfg, **overrides)
         done = int(state["epoch"]) if state else 0
         if cfg.epochs < done:
             raise ValueError(f"--epochs {cfg.epochs} is below the {done} epochs {run_dir} has done")
@@ -380,6 +415,8 @@ class Trainer:
                 trainer.close()
                 first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
                 raise runio.RunDirError(f"{ckpt} does not match {cfg_path}: {first}") from exc
+            # a kill between the checkpoint's replacement and the log's rewrite: the log catches up
+            runio.repair_log(run_dir, trainer.history, trainer._plot)
         return trainer
 
     def save(self) -> None:
@@ -387,6 +424,9 @@ class Trainer:
         self._saved_epoch = self.epoch
 
     # ------------------------------------------------------------------ loop
+    def _plot(self, rows: list[dict]) -> None:
+        runio.plot_curve(self.run_dir / "curve.png", rows, f"{self.cfg.env_id} (seed {self.cfg.seed})")
+
     def _start_run_dir(self) -> None:
         sp = self.spec
         meta = {"gamma": self.gamma, "horizon": sp.horizon,
@@ -411,8 +451,7 @@ class Trainer:
         from tqdm import tqdm
 
         c = self.cfg
-        log = runio.RunLog(self.run_dir, c.tensorboard, self.epoch, "epoch",
-                           lambda rows: runio.plot_curve(self.run_dir / "curve.png", rows, f"{c.env_id} (seed {c.seed})"))
+        log = runio.RunLog(self.run_dir, c.tensorboard, self.epoch, "epoch", self._plot)
         bar = tqdm(total=c.epochs * c.n_cycles, initial=self.epoch * c.n_cycles, disable=not c.progress,
                    desc=f"{c.env_id} s{c.seed}", unit="cycle", dynamic_ncols=True)
         try:
@@ -479,11 +518,16 @@ class Trainer:
         return self.history
 
     def close(self) -> None:
+        """Stop the env workers, close the envs and free the run directory's lock (idempotent)."""
         if getattr(self, "_pool", None) is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
-        if isinstance(self.envs, EnvGroup):
-            self.envs.close()
-        else:
-            for env in self.envs:
+        envs = getattr(self, "envs", None)
+        if isinstance(envs, EnvGroup):
+            envs.close()
+        elif envs:
+            for env in envs:
                 env.close()
+        self.envs = []
+        if getattr(self, "_lock", None) is not None:
+            self._lock.release()

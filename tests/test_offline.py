@@ -334,13 +334,14 @@ def test_offline_config_sections_and_an_earlier_checkpoint(point_data, tmp_path)
     tr.train(log=lambda *_: None)
     tr.close()
     ckpt = tmp_path / "run" / runio.CHECKPOINT
-    state = torch.load(ckpt, weights_only=False)
+    state = runio.safe_load(ckpt)
     old = dataclasses.asdict(cfg)
     old.pop("dh_c")
     old["dh_clip"] = 0.9
     old.update(env_id="", max_episode_steps=0, run_dir="")
     state["config"] = old
     torch.save(state, ckpt)
+    (tmp_path / "run" / "config.json").write_text(json.dumps(old))  # as that version wrote it too
     back = OfflineTrainer.resume(tmp_path / "run", steps=6, progress=False)
     assert (back.cfg.dh_c, back.cfg.env_id, back.cfg.max_episode_steps, back.step) == (0.9, None, None, 4)
     back.close()

@@ -125,7 +125,7 @@ BAD = [
     (["train", "--resume", "{zero}"], "is empty (0 bytes)"),
     (["train", "--resume", "{unknown_key}"], "unknown keys ['bogus_key']"),
     (["train", "--resume", "{badjson}"], "is not valid JSON"),
-    (["train", "--resume", "{shape}"], "does not match"),
+    (["train", "--resume", "{shape}"], "was not trained with"),
     (["train", "--resume", "{root}"], "not a dher run directory"),
     (["evaluate", "{good}", "--episodes", "0"], "--episodes must be an integer >= 1"),
     (["evaluate", "{good}", "--episodes", "-5"], "--episodes must be an integer >= 1"),

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 
 from ..fields import check_finite_fields, doc, pick, require, sections_of
-from ..runio import versions
+from ..runio import safe_load, versions
 from .datasets import read_d4rl, write_d4rl
 from .sac import SAC, SACConfig
 
@@ -272,7 +272,7 @@ def rebuild(env_name: str, source: str | Path, out_dir: str | Path, dataset_step
         if not (source / f).exists():
             raise FileNotFoundError(f"{source / f} is missing: rebuild needs a generation's policies.pt and "
                                     "replay_actions.npz")
-    policies = torch.load(source / "policies.pt", map_location="cpu", weights_only=False)
+    policies = safe_load(source / "policies.pt", "behaviour policies")
     rec = np.load(source / "replay_actions.npz")
     out = Path(out_dir) / env_name
     out.mkdir(parents=True, exist_ok=True)

@@ -20,6 +20,7 @@ a success when some state comes within ``goal_tol`` of its goal.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 from dataclasses import dataclass
@@ -160,6 +161,14 @@ class OfflineTrainer:
         self.run_dir = Path(run_dir or cfg.run_dir or f"runs/offline/{dataset_name(cfg.dataset)}-{cfg.algo}"
                             f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if cfg.correction == 'decayed' else ''}"
                             f"-s{cfg.seed}")
+        self._lock = runio.RunLock(self.run_dir)  # held until close(): one process per run directory
+        try:
+            self._build(cfg, overwrite, _resuming)
+        except BaseException:
+            self.close()
+            raise
+
+    def _build(self, cfg: OfflineConfig, overwrite: bool, _resuming: bool) -> None:
         if not _resuming:
             runio.prepare_run_dir(self.run_dir, overwrite, RUN_FILES, "dher offline --resume")
         self.threads, self.threads_why = runio.run_threads(self.run_dir, cfg.torch_threads, _resuming)
@@ -312,6 +321,21 @@ class OfflineTrainer:
         if not isinstance(saved, dict) or set(saved) - known:
             raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT}: its config has unknown keys "
                                     f"{sorted(set(saved) - known) if isinstance(saved, dict) else saved!r}")
+        cfg_path = run_dir / "config.json"
+        if cfg_path.exists():  # an edited config.json is refused, never silently overwritten
+            try:
+                now = json.loads(cfg_path.read_text())
+            except ValueError as exc:
+                raise runio.RunDirError(f"{cfg_path} is not valid JSON ({exc})") from exc
+            if not isinstance(now, dict):
+                raise runio.RunDirError(f"{cfg_path} does not hold a config object")
+            now = {RENAMED.get(k, k): (None if AUTO_BEFORE.get(k, object()) == v else v) for k, v in now.items()}
+            try:
+                now = dataclasses.asdict(OfflineConfig(**now))
+            except TypeError as exc:
+                raise runio.RunDirError(f"{cfg_path}: {exc}") from exc
+            runio.refuse_config_mismatch(dataclasses.asdict(OfflineConfig(**saved)), now, RESUMABLE,
+                                         run_dir / runio.CHECKPOINT, cfg_path)
         cfg = OfflineConfig(**{**saved, **overrides})
         if cfg.steps < int(state["step"]):
             raise ValueError(f"--steps {cfg.steps} is below the {state['step']} steps {run_dir} has done")
@@ -320,13 +344,21 @@ class OfflineTrainer:
         try:
             trainer.load_state_dict(state)
         except (RuntimeError, KeyError, ValueError, TypeError) as exc:
+            trainer.close()
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT} does not match its config: {first}") from exc
         trainer._saved_step = trainer.step
+        # a kill between the checkpoint's replacement and the log's rewrite: the log catches up
+        runio.repair_log(run_dir, trainer.history, trainer._plot)
         return trainer
 
     def close(self) -> None:
-        self.env.close()
+        """Close the evaluation env and free the run directory's lock (idempotent)."""
+        env, self.env = getattr(self, "env", None), None
+        if env is not None:
+            env.close()
+        if getattr(self, "_lock", None) is not None:
+            self._lock.release()
 
     def train(self, log=print) -> list[dict]:
         """Train to ``cfg.steps`` and write ``final.json``.  Raises

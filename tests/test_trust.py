@@ -1,0 +1,221 @@
+"""Trust: no file dher loads can run code, one process per run directory, a kill never leaves the
+log behind the checkpoint, ``--overwrite`` removes only what a run wrote, and a checkpoint is never
+resumed or evaluated under a config it was not trained with."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import torch
+
+from dher import runio
+from dher.cli import main
+from dher.config import TrainConfig
+from dher.offline.generate import point_dataset
+from dher.offline.train import OfflineConfig, OfflineTrainer
+from dher.train import Trainer
+
+TINY = dict(env_id="dher/PointGoal-v0", n_workers=1, n_cycles=2, n_batches=3, batch_size=16, hidden=16, layers=1,
+            n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)
+
+
+class Payload:
+    """What a crafted pickle carries: loading it would create the file ``marker``."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+def one_error_line(argv, capsys):
+    code = main(argv)
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("dher: importing")]
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("dher: error: ") and "Traceback" not in err, err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    root = tmp_path_factory.mktemp("trust")
+    run = root / "good"
+    t = Trainer(TrainConfig(**TINY, epochs=2), run)
+    t.train()
+    t.close()
+    return run
+
+
+def test_safe_load_reads_what_dher_writes_and_refuses_a_crafted_pickle(tmp_path, finished):
+    state = runio.load_checkpoint(finished)
+    assert state["epoch"] == 2 and isinstance(state["buffer"], dict)
+    marker = tmp_path / "ran"
+    torch.save({"format": 1, "x": Payload(marker)}, tmp_path / "evil.pt")
+    with pytest.raises(runio.RunDirError, match="which dher never writes: refused"):
+        runio.safe_load(tmp_path / "evil.pt")
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("command", ["evaluate", "train --resume"])
+def test_a_crafted_online_checkpoint_runs_nothing(tmp_path, finished, capsys, command):
+    run = tmp_path / "run"
+    shutil.copytree(finished, run)
+    marker = tmp_path / "ran"
+    state = runio.load_checkpoint(run)
+    state["history"] = Payload(marker)
+    torch.save(state, run / runio.CHECKPOINT)
+    line = one_error_line([*command.split(), str(run)], capsys)
+    assert "refused" in line and not marker.exists()
+
+
+def test_a_crafted_offline_checkpoint_and_policies_file_run_nothing(tmp_path, capsys):
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    cfg = OfflineConfig(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1,
+                        pi_hidden=8, run_dir=str(tmp_path / "off"), progress=False, tensorboard=False,
+                        torch_threads=1)
+    tr = OfflineTrainer(cfg)
+    tr.train(log=lambda *_: None)
+    tr.close()
+    marker = tmp_path / "ran"
+    state = runio.load_checkpoint(tmp_path / "off")
+    state["history"] = Payload(marker)
+    torch.save(state, tmp_path / "off" / runio.CHECKPOINT)
+    assert "refused" in one_error_line(["offline", "--resume", str(tmp_path / "off"), "--steps", "4"], capsys)
+    src = tmp_path / "gen"
+    src.mkdir()
+    torch.save({"medium": Payload(marker)}, src / "policies.pt")
+    np.savez(src / "replay_actions.npz", actions=np.zeros((2, 3), np.float32), seed=0)
+    line = one_error_line(["generate", "--env", "hopper", "--rebuild-from", str(src), "--out-dir",
+                           str(tmp_path / "ds")], capsys)
+    assert "refused" in line and not marker.exists()
+
+
+def test_a_second_process_on_a_run_dir_is_refused_until_the_first_dies(tmp_path):
+    run = tmp_path / "run"
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import sys, time
+        from dher.runio import RunLock
+        RunLock({str(run)!r}); print("held", flush=True); time.sleep(60)""")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(runio.RunDirError, match=f"in use by another dher process \\(pid {holder.pid}"):
+            Trainer(TrainConfig(**TINY, epochs=1), run)
+        with pytest.raises(runio.RunDirError, match="in use"):
+            Trainer(TrainConfig(**TINY, epochs=1), run, overwrite=True)  # nothing of the first is removed
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    t = Trainer(TrainConfig(**TINY, epochs=1), run)  # the kernel freed the killed holder's lock
+    t.train()
+    t.close()
+    assert (run / "progress.csv").exists()
+
+
+def test_a_kill_right_after_the_last_checkpoint_leaves_a_log_resume_rebuilds(tmp_path):
+    """The run is killed (SIGKILL) the moment its last epoch's checkpoint has replaced the old one,
+    before progress.csv and curve.png are written; resuming trains nothing and writes both."""
+    run = tmp_path / "run"
+    script = textwrap.dedent(f"""
+        import os, signal
+        from dher import runio
+        from dher.config import TrainConfig
+        from dher.train import Trainer
+        save = runio.atomic_torch_save
+        def save_then_die(obj, path):
+            save(obj, path)
+            if obj["epoch"] == 2:
+                os.kill(os.getpid(), signal.SIGKILL)
+        runio.atomic_torch_save = save_then_die
+        Trainer(TrainConfig(**{TINY!r}, epochs=2), {str(run)!r}).train()""")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert runio.load_checkpoint(run)["epoch"] == 2
+    assert len(runio.read_csv(run / "progress.csv")) == 1  # the log is one epoch behind the checkpoint
+    t = Trainer.resume(run, progress=False)
+    t.close()
+    rows = runio.read_csv(run / "progress.csv")
+    assert [r["epoch"] for r in rows] == [1.0, 2.0] and (run / "curve.png").exists()
+    (run / "progress.csv").unlink()  # and with the log gone altogether
+    Trainer.resume(run, progress=False).close()
+    assert len(runio.read_csv(run / "progress.csv")) == 2
+
+
+def test_overwrite_removes_the_runs_event_files_but_not_a_users_files_in_tb(tmp_path):
+    run = tmp_path / "run"
+    t = Trainer(TrainConfig(**{**TINY, "tensorboard": True}, epochs=1), run)
+    t.train()
+    t.close()
+    assert list((run / "tb").glob(runio.TB_EVENTS))
+    (run / "tb" / "notes.txt").write_text("mine")
+    t = Trainer(TrainConfig(**TINY, epochs=1), run, overwrite=True)
+    t.close()
+    assert (run / "tb" / "notes.txt").read_text() == "mine" and not list((run / "tb").glob(runio.TB_EVENTS))
+
+
+def test_an_edited_config_or_a_foreign_checkpoint_is_refused(tmp_path, finished, capsys):
+    run = tmp_path / "edited"
+    shutil.copytree(finished, run)
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "correction": "decayed"}))
+    line = one_error_line(["train", "--resume", str(run)], capsys)
+    assert "was not trained with" in line and "correction: 'her' in the checkpoint, 'decayed' in config.json" in line
+    assert "was not trained with" in one_error_line(["evaluate", str(run)], capsys)
+    other = tmp_path / "other"  # same shapes, another env: the positive-reward point env
+    t = Trainer(TrainConfig(**{**TINY, "env_id": "dher/PointGoalPositive-v0"}, epochs=1), other)
+    t.train()
+    t.close()
+    shutil.copy(finished / runio.CHECKPOINT, other / runio.CHECKPOINT)
+    assert "env_id: 'dher/PointGoal-v0' in the checkpoint" in one_error_line(["evaluate", str(other)], capsys)
+
+
+def test_an_edited_offline_config_is_refused(tmp_path, capsys):
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    cfg = OfflineConfig(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1,
+                        pi_hidden=8, run_dir=str(tmp_path / "off"), progress=False, tensorboard=False,
+                        torch_threads=1)
+    tr = OfflineTrainer(cfg)
+    tr.train(log=lambda *_: None)
+    tr.close()
+    path = tmp_path / "off" / "config.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), "algo": "brac"}))
+    line = one_error_line(["offline", "--resume", str(tmp_path / "off"), "--steps", "4"], capsys)
+    assert "algo: 'bc' in the checkpoint, 'brac' in config.json" in line
+
+
+def test_resume_without_the_checkpoint_of_a_logged_run_is_refused(tmp_path, finished, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(finished, run)
+    (run / runio.CHECKPOINT).unlink()
+    assert "logs 2 epochs but its checkpoint.pt is gone" in one_error_line(["train", "--resume", str(run)], capsys)
+
+
+def test_the_env_module_of_a_run_is_named_before_it_is_imported(tmp_path, capsys, monkeypatch):
+    mod = tmp_path / "mods" / "trust_envmod.py"
+    mod.parent.mkdir()
+    mod.write_text("import dher.envs  # registers nothing new; importing it is what is announced\n")
+    monkeypatch.syspath_prepend(str(mod.parent))
+    run = tmp_path / "run"
+    t = Trainer(TrainConfig(**{**TINY, "env_module": "trust_envmod"}, epochs=1), run)
+    t.train()
+    t.close()
+    capsys.readouterr()
+    assert main(["evaluate", str(run), "--episodes", "1"]) == 0
+    assert "dher: importing 'trust_envmod', the env module" in capsys.readouterr().err
+
+
+def test_a_lock_of_this_process_is_shared_and_a_failed_start_leaves_no_folder(tmp_path):
+    a = runio.RunLock(tmp_path / "x")
+    b = runio.RunLock(tmp_path / "x")  # the same process: shared
+    b.release()
+    a.release()
+    assert not (tmp_path / "x").exists()  # created by the lock, nothing else in it
+    with pytest.raises(Exception):
+        Trainer(TrainConfig(**{**TINY, "env_id": "NoSuchEnv-v9"}, epochs=1), tmp_path / "y")
+    assert not (tmp_path / "y").exists()
