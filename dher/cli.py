@@ -101,6 +101,9 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from .offline.generate import GenerateConfig, generate, point_dataset, rebuild
 
     cfg = config_from_args(args, GenerateConfig)
+    if cfg.env == "point" and args.rebuild_from:
+        raise ValueError("--rebuild-from rebuilds a MuJoCo env's datasets from its policies; the point dataset "
+                         "is generated directly (leave --rebuild-from out)")
     if cfg.env == "point":
         path = point_dataset(f"{cfg.out_dir}/point/point-mixed.hdf5", seed=cfg.seed)
         print(json.dumps({"mixed": str(path)}))

@@ -95,12 +95,26 @@ def main(args: argparse.Namespace) -> int:
     from .plots import curves, table
     from .runio import dumps
 
-    overrides = {"tensorboard": False, **parse_set(args.set, TrainConfig)}
-    cfgs = plan(args.env_id, args.variants.split(","), args.seeds, args.epochs, overrides, args.runs_root)
+    from .pool import check_lists, check_planned
+    from .train import RESUMABLE, config_from_json
+
+    reserved = {"epochs": "--epochs", "seed": "--seeds", "run_dir": "--runs-root", "env_id": "--env-id"}
+    overrides = {"tensorboard": False, **parse_set(args.set, TrainConfig, reserved)}
+    variants = args.variants.split(",")
+    check_lists(variants=variants, seeds=args.seeds)
+    for v in variants:  # a --set field that a variant sets to another value would be overridden
+        clash = [k for k, val in VARIANTS.get(v, {}).items() if k in overrides and overrides[k] != val]
+        if clash:
+            raise ValueError(f"--set {clash[0]}={overrides[clash[0]]}: variant {v} sets {clash[0]}="
+                             f"{VARIANTS[v][clash[0]]}")
+    cfgs = plan(args.env_id, variants, args.seeds, args.epochs, overrides, args.runs_root)
     if args.status:
         print(status(cfgs), end="")
         return 0
+    check_planned(cfgs, lambda p: dataclasses.asdict(config_from_json(p)), RESUMABLE)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
+    if len(runs) < len(cfgs):
+        print(f"{len(cfgs) - len(runs)} of {len(cfgs)} runs interrupted: the table below has the finished ones")
     out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"
     out.mkdir(parents=True, exist_ok=True)
     print(table(runs, out / "table.md"), end="")

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 from .fields import field_parser
@@ -78,18 +79,56 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
     os.environ[JOBS_ENV] = str(jobs)
     os.environ[BUSY_ENV] = saved[BUSY_ENV] or str(busy_cores())
     try:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            done = []
-            for run in pool.map(fn, cfgs):
-                done.append(run)
-                log(f"finished {len(done)}/{len(cfgs)}: {run}")
+        done: dict[int, str] = {}
+        # each run in a process of its own, jobs at a time: a run whose process is killed is reported
+        # interrupted and the others go on (one shared process pool would break and stop them all)
+        with ThreadPoolExecutor(max_workers=jobs) as slots:
+            futures = {slots.submit(_in_own_process, fn, c): i for i, c in enumerate(cfgs)}
+            for fut in as_completed(futures):
+                i = futures[fut]
+                try:
+                    done[i] = fut.result()
+                except BrokenProcessPool:
+                    log(f"interrupted: {cfgs[i]['run_dir']} (its process was killed); run the same command again "
+                        "to resume it")
+                    continue
+                log(f"finished {len(done)}/{len(cfgs)}: {done[i]}")
     finally:
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
-    return done
+    return [done[i] for i in sorted(done)]
+
+
+def _in_own_process(fn, cfg: dict) -> str:
+    with ProcessPoolExecutor(max_workers=1) as one:
+        return one.submit(fn, cfg).result()
+
+
+def check_planned(cfgs: list[dict], load_config, keep: tuple[str, ...]) -> None:
+    """Refuse a comparison whose planned run would resume a run folder that was started with other
+    settings (a changed ``--set``): it would go on with the old ones.  ``load_config(path)`` reads
+    a run's ``config.json`` as a dict; fields in ``keep`` may differ (the budget, progress, ...)."""
+    for c in cfgs:
+        path = Path(c["run_dir"]) / "config.json"
+        if not path.exists():
+            continue
+        old = load_config(path)
+        diff = [k for k in c if k not in keep and k != "run_dir" and old.get(k, c[k]) != c[k]]
+        if diff:
+            shown = ", ".join(f"{k}={old[k]!r} (this command: {c[k]!r})" for k in diff[:3])
+            raise ValueError(f"{c['run_dir']} was started with {shown}: resuming it would go on with those; rerun "
+                             "with the settings it was started with, or give another --runs-root")
+
+
+def check_lists(**lists: list) -> None:
+    """Refuse a repeated variant, method, seed or env (it would count one run twice)."""
+    for name, items in lists.items():
+        seen = [x for i, x in enumerate(items) if x in items[:i]]
+        if seen:
+            raise ValueError(f"--{name} names {seen[0]!r} twice")
 
 
 def status(cfgs: list[dict], budget: str = "epochs") -> str:
@@ -115,8 +154,10 @@ def status(cfgs: list[dict], budget: str = "epochs") -> str:
     return "\n".join(lines) + "\n"
 
 
-def parse_set(items: list[str], cls: type) -> dict:
-    """``FIELD=VALUE`` overrides of the dataclass ``cls``, each parsed by its field's type."""
+def parse_set(items: list[str], cls: type, reserved: dict[str, str] | None = None) -> dict:
+    """``FIELD=VALUE`` overrides of the dataclass ``cls``, each parsed by its field's type.  A field
+    the comparison sets itself (``reserved``: field -> the flag that sets it) is refused: the
+    comparison would overwrite it without a word."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
     out = {}
     for item in items:
@@ -124,6 +165,8 @@ def parse_set(items: list[str], cls: type) -> dict:
         key = key.replace("-", "_")
         if key not in fields:
             raise ValueError(f"--set {item}: no config field {key!r}")
+        if reserved and key in reserved:
+            raise ValueError(f"--set {item}: {key} is set by {reserved[key]}, not by --set")
         try:
             out[key] = field_parser(fields[key])(value)
         except (ValueError, argparse.ArgumentTypeError) as exc:

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import numpy as np
 import pytest
@@ -219,3 +220,62 @@ def test_a_lock_of_this_process_is_shared_and_a_failed_start_leaves_no_folder(tm
     with pytest.raises(Exception):
         Trainer(TrainConfig(**{**TINY, "env_id": "NoSuchEnv-v9"}, epochs=1), tmp_path / "y")
     assert not (tmp_path / "y").exists()
+
+
+def _die_on_seed_1(cfg):
+    if cfg["seed"] == 1:
+        os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(0.5)
+    return cfg["run_dir"]
+
+
+def test_a_killed_worker_is_reported_and_the_other_runs_finish():
+    from dher.pool import execute
+
+    cfgs = [{"seed": s, "run_dir": f"r{s}"} for s in range(4)]
+    lines = []
+    assert execute(cfgs, _die_on_seed_1, jobs=2, log=lines.append) == ["r0", "r2", "r3"]
+    assert any(ln.startswith("interrupted: r1") for ln in lines)
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["compare", "--env-id", "dher/PointGoal-v0", "--set", "epochs=3"], "epochs is set by --epochs"),
+    (["compare", "--env-id", "dher/PointGoal-v0", "--set", "seed=3"], "seed is set by --seeds"),
+    (["compare", "--env-id", "dher/PointGoal-v0", "--set", "run_dir=x"], "run_dir is set by --runs-root"),
+    (["compare", "--env-id", "dher/PointGoal-v0", "--set", "env_id=x"], "env_id is set by --env-id"),
+    (["compare", "--env-id", "dher/PointGoal-v0", "--variants", "her,her"], "--variants names 'her' twice"),
+    (["compare", "--env-id", "dher/PointGoal-v0", "--seeds", "0", "0"], "--seeds names 0 twice"),
+    (["compare", "--env-id", "dher/PointGoal-v0", "--variants", "dh", "--set", "correction=her"],
+     "variant dh sets correction=decayed"),
+    (["offline-compare", "--envs", "../hopper"], "not an env or subset name"),
+    (["offline-compare", "--set", "seed=1"], "seed is set by --seeds"),
+    (["offline-compare", "--methods", "bc,bc"], "--methods names 'bc' twice"),
+    (["offline", "--dataset", "../outside/ds-v0"], "not a Minari dataset id"),
+    (["generate", "--env", "point", "--rebuild-from", "x"], "--rebuild-from rebuilds"),
+])
+def test_comparison_settings_are_honoured_or_refused(argv, fragment, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert fragment in one_error_line(argv, capsys)
+
+
+def test_rerunning_a_comparison_with_another_set_value_is_refused(tmp_path, capsys):
+    base = ["compare", "--env-id", "dher/PointGoal-v0", "--variants", "her", "--seeds", "0", "--epochs", "1",
+            "--jobs", "1", "--runs-root", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--set",
+            *[f"{k}={v}" for k, v in TINY.items() if k not in ("progress", "tensorboard", "env_id")]]
+    assert main(base) == 0
+    capsys.readouterr()
+    line = one_error_line(base + ["lr_actor=0.01"], capsys)
+    assert "was started with lr_actor=0.001 (this command: 0.01)" in line
+
+
+def test_a_dataset_smaller_than_a_batch_is_warned_about(tmp_path, capsys):
+    from dher.offline.datasets import Trajectory, load, trajectories_to_d4rl, write_d4rl
+
+    ds = load(point_dataset(tmp_path / "point.hdf5", episodes=2, seed=0))
+    t = ds.trajectories[0]
+    one = Trajectory(t.observations[:2], t.actions[:1], t.rewards[:1], np.zeros(1, bool), np.ones(1, bool))
+    write_d4rl(tmp_path / "one.hdf5", trajectories_to_d4rl([one]), {"env_id": ds.metadata["env_id"]})
+    cfg = OfflineConfig(dataset=str(tmp_path / "one.hdf5"), algo="bc", steps=1, run_dir=str(tmp_path / "off"),
+                        progress=False, tensorboard=False, torch_threads=1)
+    OfflineTrainer(cfg).close()
+    assert "holds 1 transition, fewer than one batch (256)" in capsys.readouterr().err

@@ -347,6 +347,9 @@ def load(path: str | Path) -> Dataset:
     path = Path(path)
     if path.is_dir():
         return read_minari(path)
+    if not path.exists() and not path.suffix and (path.is_absolute() or ".." in path.parts):
+        raise DatasetError(f"{path}: no such file or folder (and not a Minari dataset id: an id has no '..' "
+                           "and is not an absolute path)")
     if not path.exists() and not path.suffix and (minari_root() / path).is_dir():
         return read_minari(minari_root() / path)
     if not path.exists() and not path.suffix:

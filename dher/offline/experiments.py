@@ -68,11 +68,27 @@ def main(args: argparse.Namespace) -> int:
     from .report import figure6, table7
     from .train import OfflineConfig
 
-    overrides = {"tensorboard": False, **parse_set(args.set, OfflineConfig)}
+    from ..pool import check_lists, check_planned
+    from .train import RESUMABLE
+
+    reserved = {"dataset": "--datasets-dir, --envs and --subsets", "seed": "--seeds", "run_dir": "--runs-root"}
+    overrides = {"tensorboard": False, **parse_set(args.set, OfflineConfig, reserved)}
     methods = args.methods.split(",")
-    cfgs = plan(args.datasets_dir, args.envs, args.subsets.split(","), methods, args.seeds, overrides,
-                args.runs_root)
+    subsets = args.subsets.split(",")
+    check_lists(methods=methods, seeds=args.seeds, envs=args.envs, subsets=subsets)
+    for name in args.envs + subsets:  # a name is one path part under --datasets-dir and --runs-root
+        if not name or "/" in name or "\\" in name or name in (".", "..") or name.startswith("."):
+            raise ValueError(f"{name!r} is not an env or subset name (a plain name, no path parts)")
+    for m in methods:
+        clash = [k for k, val in METHODS.get(m, {}).items() if k in overrides and overrides[k] != val]
+        if clash:
+            raise ValueError(f"--set {clash[0]}={overrides[clash[0]]}: method {m} sets {clash[0]}="
+                             f"{METHODS[m][clash[0]]}")
+    cfgs = plan(args.datasets_dir, args.envs, subsets, methods, args.seeds, overrides, args.runs_root)
+    check_planned(cfgs, lambda p: __import__("json").loads(p.read_text()), RESUMABLE)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
+    if len(runs) < len(cfgs):
+        print(f"{len(cfgs) - len(runs)} of {len(cfgs)} runs interrupted: the table below has the finished ones")
     args.out = args.out or args.runs_root / "report"
     args.out.mkdir(parents=True, exist_ok=True)
     print(table7(runs, args.out / "table7.md"), end="")

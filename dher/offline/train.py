@@ -194,6 +194,12 @@ class OfflineTrainer:
         if self.env.action_space.shape[0] != ad_data:
             raise ValueError(f"{cfg.dataset}: actions have {ad_data} dims but {self.env_id} takes "
                              f"{self.env.action_space.shape[0]}")
+        n = sum(len(t.actions) for t in ds.trajectories)
+        if n < cfg.batch_size:
+            import sys
+
+            print(f"dher: warning: {cfg.dataset} holds {n} transition{'s' * (n != 1)}, fewer than one batch "
+                  f"({cfg.batch_size}): every batch repeats them, and its scores say little", file=sys.stderr)
         self.replay = OfflineReplay(ds.trajectories, cfg.goal_conditioned, cfg.relabel_p, cfg.window,
                                     cfg.goal_top_frac, cfg.goal_tol, cfg.goal_reward_weight)
         self.behaviour_returns = [t.ret for t in ds.trajectories]
