@@ -73,13 +73,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The most evaluation episodes one ``dher evaluate`` runs (a million Fetch episodes are hours).
+MAX_EVAL_EPISODES = 100_000
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from . import guards
     from .runio import dumps
     from .train import Trainer
 
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be an integer >= 1, got {args.episodes}")
+    if not 1 <= args.episodes <= MAX_EVAL_EPISODES:
+        raise ValueError(f"--episodes must be an integer in [1, {MAX_EVAL_EPISODES}], got {args.episodes}")
     if args.seed < 0:
         raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
     trainer = Trainer.resume(args.run_dir, progress=False, tensorboard=False)

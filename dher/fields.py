@@ -66,10 +66,8 @@ def _parse_bool(s: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected true or false, got {s!r}")
 
 
-def field_parser(f: dataclasses.Field):
-    """The string-to-value parser of a config field (bool, int, float or str); an ``Optional``
-    field also takes ``auto``, its ``None``.  Annotations may be strings (``from __future__
-    import annotations``) or typing objects (``Optional[int]``, ``int | None``)."""
+def field_type(f: dataclasses.Field) -> tuple[str, bool]:
+    """(``bool`` / ``int`` / ``float`` / ``str``, whether ``None`` is allowed) of a config field."""
     import typing
 
     t = f.type
@@ -80,6 +78,30 @@ def field_parser(f: dataclasses.Field):
         args = [a for a in typing.get_args(t) if a is not type(None)]
         optional = len(args) == 1 and type(None) in typing.get_args(t)
         name = (args[0] if optional else t).__name__
+    return name, optional
+
+
+def check_types(data: dict, cls: type, where: str) -> None:
+    """Refuse a stored config (``config.json``, a checkpoint's) whose value has the wrong type for
+    its field: ``seed: 1.5``, ``batch_size: "x"``, ``env_id: null``."""
+    ok = {"bool": lambda v: isinstance(v, bool), "int": lambda v: isinstance(v, int) and not isinstance(v, bool),
+          "float": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool), "str": lambda v: isinstance(v, str)}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        name, optional = field_type(f)
+        v = data[f.name]
+        if (v is None and not optional) or (v is not None and not ok[name](v)):
+            shown = "null" if v is None else repr(v)
+            raise ValueError(f"{where + ': ' if where else ''}{f.name} is {shown}, not {'an' if name == 'int' else 'a'} "
+                             f"{name}" + (" or null (auto)" if optional else ""))
+
+
+def field_parser(f: dataclasses.Field):
+    """The string-to-value parser of a config field (bool, int, float or str); an ``Optional``
+    field also takes ``auto``, its ``None``.  Annotations may be strings (``from __future__
+    import annotations``) or typing objects (``Optional[int]``, ``int | None``)."""
+    name, optional = field_type(f)
     base = {"bool": _parse_bool, "int": int, "float": float, "str": str}[name]
     if not optional:
         return base

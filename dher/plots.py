@@ -10,7 +10,9 @@ the best variant on that task; DIR is a ``dher compare`` output folder or a run 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import os
 from collections import defaultdict
 from pathlib import Path
 
@@ -56,26 +58,33 @@ def label_of(run: Path) -> str:
     return " + ".join(parts)
 
 
-def _diag_groups(runs: list[Path]) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def _diag_groups(runs: list[Path]) -> tuple[dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]], dict[str, int]]:
     """Per label: epochs, and Q and Monte-Carlo return as (seeds, epochs) arrays, cut to the
-    shortest run of the label."""
+    shortest run of the label; and per label the diverged runs left out (their last epochs are no
+    estimates)."""
+    left_out: dict[str, int] = defaultdict(int)
     raw: dict[str, list[list[dict]]] = defaultdict(list)
     for run in runs:
-        raw[label_of(run)].append(read_csv(run / "progress.csv"))
+        if diverged(run):
+            left_out[label_of(run)] += 1
+            continue
+        rows = _rows(run)
+        if rows:
+            raw[label_of(run)].append(rows)
     groups = {}
     for label, seeds in raw.items():
         n = min(len(rows) for rows in seeds)
         groups[label] = (np.array([r["epoch"] for r in seeds[0][:n]]),
                          np.array([[r["diag_q"] for r in rows[:n]] for rows in seeds], float),
                          np.array([[r["diag_return"] for r in rows[:n]] for rows in seeds], float))
-    return groups
+    return groups, left_out
 
 
 def figure2(runs: list[Path], out: Path) -> None:
     """Paper Figure 2: one panel per label, the critic's value of the replayed pairs and their
     Monte-Carlo return per epoch; with several seeds, the mean over seeds and its min-max band."""
     plt = _plt()
-    groups = _diag_groups(runs)
+    groups, left_out = _diag_groups(runs)
     fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 3.6), sharey=True, squeeze=False)
     for ax, (label, (ep, q, ret)) in zip(axes[0], groups.items()):
         for arr, name in ((q, "value estimate Q(s, g, a)"), (ret, "Monte-Carlo return")):
@@ -83,6 +92,8 @@ def figure2(runs: list[Path], out: Path) -> None:
             if len(arr) > 1:
                 ax.fill_between(ep, arr.min(0), arr.max(0), color=line.get_color(), alpha=0.2)
         seeds = f" ({len(q)} seeds)" if len(q) > 1 else ""
+        if left_out[label]:
+            seeds += f" ({left_out[label]} diverged, left out)"
         ax.set(title=label + seeds, xlabel="epoch")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("discounted value")
@@ -101,9 +112,11 @@ def figure2_table(runs: list[Path], out: Path) -> str:
     def ms(x):
         return f"{np.mean(x):.2f} +- {np.std(x):.2f}"
 
-    for label, (ep, q, ret) in _diag_groups(runs).items():
+    groups, left_out = _diag_groups(runs)
+    for label, (ep, q, ret) in groups.items():
         gap = q - ret
-        lines.append(f"| {label} | {len(q)} | {int(ep[-1])} | {ms(q[:, -1])} | {ms(ret[:, -1])} | {ms(gap[:, -1])} | "
+        div = f" ({left_out[label]} diverged, left out)" if left_out[label] else ""
+        lines.append(f"| {label} | {len(q)}{div} | {int(ep[-1])} | {ms(q[:, -1])} | {ms(ret[:, -1])} | {ms(gap[:, -1])} | "
                      f"{ms(gap.mean(1))} |")
     text = "\n".join(lines) + "\n"
     out.write_text(text)
@@ -310,14 +323,16 @@ def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
     finals: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     variants: list[str] = []
     n_div: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+    n_empty: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # no epoch yet: not diverged
     for run in runs:
         env = json.loads((run / "config.json").read_text())["env_id"]
         label = label_of(run)
         if label not in variants:
             variants.append(label)
-        rows = [] if diverged(run) else _rows(run)
+        div = diverged(run)
+        rows = [] if div else _rows(run)
         if not rows:
-            n_div[env][label] += 1
+            (n_div if div else n_empty)[env][label] += 1
             finals[env].setdefault(label, [])
             continue
         finals[env][label].append(float(rows[-1][key]))
@@ -328,14 +343,16 @@ def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
         best = max(by.values()) if by else float("nan")
         cells = []
         for v in variants:
-            bad = n_div[env][v]
+            bad, empty = n_div[env][v], n_empty[env][v]
+            missing = ", ".join(x for x in (f"{bad} diverged" if bad else "", f"{empty} with no epoch" if empty else "")
+                                if x)
             if v not in by:
-                cells.append(f"diverged ({bad} seeds)" if bad else "-")
+                cells.append(f"no score ({missing})" if missing else "-")
                 continue
             ratio = by[v] / best if best > 0 else float("nan")
             ratios[v].append(ratio)
             cells.append(f"{by[v]:.3f} / {100 * ratio:.1f}% ({len(finals[env][v])} seeds"
-                         + (f", {bad} diverged" if bad else "") + ")")
+                         + (f", {missing}" if missing else "") + ")")
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
     n_tasks = len(means)
 
@@ -359,29 +376,74 @@ def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
     return text
 
 
+def check_runs(runs: list[Path], keys: tuple[str, ...] = ()) -> None:
+    """Refuse, with one line, what no report can read: a path that is not a run folder, an offline
+    run (its reports are ``python -m dher.offline.report``), a damaged ``config.json`` or
+    ``progress.csv``, and a column no run logs."""
+    if not runs:
+        raise ValueError("no run folder given")
+    logged: set[str] = set()
+    for run in runs:
+        if run.suffix == ".json" and run.is_file():
+            continue  # a run-summary file (paired)
+        if not run.is_dir():
+            raise ValueError(f"{run}: {'not a folder' if run.exists() else 'no such folder'}")
+        try:
+            cfg = json.loads((run / "config.json").read_text())
+        except FileNotFoundError:
+            raise ValueError(f"{run} is not a dher run folder (no config.json)") from None
+        except ValueError as exc:
+            raise ValueError(f"{run / 'config.json'} is not valid JSON ({exc})") from None
+        if not isinstance(cfg, dict):
+            raise ValueError(f"{run / 'config.json'} does not hold a config object")
+        if "dataset" in cfg:  # an offline run's config names its dataset; an online one never does
+            raise ValueError(f"{run} is an offline run: python -m dher.offline.report reads offline runs")
+        if (run / "progress.csv").exists():
+            try:
+                rows = read_csv(run / "progress.csv")
+            except (ValueError, csv.Error) as exc:
+                raise ValueError(f"{run / 'progress.csv'} cannot be read ({exc})") from None
+            for r in rows:
+                logged.update(r)
+    for key in keys:
+        if logged and key not in logged:
+            raise ValueError(f"no run logs the column {key!r} (logged: {', '.join(sorted(logged))})")
+
+
 def main(argv: list[str] | None = None) -> None:
+    import sys
+
     p = argparse.ArgumentParser(prog="python -m dher.plots", description=__doc__)
     p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired"])
     p.add_argument("runs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--key", default="test_success", help="progress.csv column of curves / table (e.g. q_mean)")
     p.add_argument("--baseline", default="DDPG + HER", help="paired: the label every other is set against")
+    p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
     a = p.parse_args(argv)
-    a.runs = expand_runs(a.runs)
-    if a.kind == "paired":
-        try:
+    try:
+        if not a.out.parent.is_dir():
+            raise ValueError(f"--out {a.out}: the folder {a.out.parent} does not exist")
+        if not os.access(a.out.parent, os.W_OK):
+            raise ValueError(f"--out {a.out}: the folder {a.out.parent} cannot be written")
+        a.runs = expand_runs(a.runs)
+        check_runs(a.runs, ("diag_q", "diag_return") if a.kind.startswith("figure2") else (a.key,))
+        if a.kind == "paired":
             print(paired(a.runs, a.out, key=a.key, baseline=a.baseline), end="")
-        except ValueError as exc:
-            p.error(str(exc))
-    elif a.kind in ("table", "table4"):
-        print((table if a.kind == "table" else table4)(a.runs, a.out, key=a.key), end="")
-    elif a.kind == "figure2":
-        figure2(a.runs, a.out)
-    elif a.kind == "figure2-table":
-        print(figure2_table(a.runs, a.out), end="")
-    else:
-        curves(a.runs, a.out, key=a.key)
+        elif a.kind in ("table", "table4"):
+            print((table if a.kind == "table" else table4)(a.runs, a.out, key=a.key), end="")
+        elif a.kind == "figure2":
+            figure2(a.runs, a.out)
+        elif a.kind == "figure2-table":
+            print(figure2_table(a.runs, a.out), end="")
+        else:
+            curves(a.runs, a.out, key=a.key)
+    except (ValueError, KeyError, OSError) as exc:
+        where = f"{exc.filename}: " if isinstance(exc, OSError) and getattr(exc, "filename", None) else ""
+        text = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        p.exit(2, f"dher: error: {where}{' '.join(text.split()) or type(exc).__name__}\n")
     print(f"wrote {a.out}")
+    sys.stdout.flush()
 
 
 if __name__ == "__main__":

@@ -133,6 +133,52 @@ def repair_log(run_dir: Path, history: list[dict], plot) -> bool:
     return True
 
 
+def available_memory() -> int:
+    """Bytes of memory this machine can still give (``MemAvailable``; physical memory where that
+    is unknown; 0 if neither is)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 0
+
+
+def mlp_params(sizes: list[int]) -> int:
+    """Weights and biases of a fully connected net with these layer sizes."""
+    return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
+
+
+def training_bytes(params: int, batch: int, widest: int, depth: int) -> int:
+    """A rough upper estimate of what learning nets of ``params`` numbers takes: weights,
+    gradients, two Adam moments and a target copy (5 numbers of 4 bytes each), plus the
+    activations of a batch through ``depth`` layers of at most ``widest`` units, kept for the
+    backward passes of a few nets (8 copies)."""
+    return 20 * params + 8 * 4 * batch * widest * depth
+
+
+def size_text(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} PiB"
+
+
+def refuse_if_too_big(need: int, what: str) -> None:
+    """Refuse with one line what would not fit in the memory this machine has available (the
+    kernel would otherwise kill the process without a word)."""
+    have = available_memory()
+    if have and need > have:
+        raise ValueError(f"{what} needs about {size_text(need)} of memory; this machine has {size_text(have)} "
+                         "available")
+
+
 #: Environment variable with the number of dher runs a comparison runs at once on this machine
 #: (set by ``dher compare`` and ``dher offline-compare`` for their worker processes).
 JOBS_ENV = "DHER_PARALLEL_JOBS"

@@ -29,6 +29,7 @@ from .agents import REGISTRY as AGENTS
 from .buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
 from .config import TrainConfig, flag, pick
+from .fields import check_types
 from .envs import GoalEnvSpec, make_env, parse_reward_range
 from .her import HindsightSampler
 from .selectors import CHERSelector, MEPSelector
@@ -58,22 +59,7 @@ def _one_torch_thread() -> None:
     torch.set_num_threads(1)
 
 
-def physical_memory() -> int:
-    """Bytes of physical memory of this machine (0 if unknown)."""
-    import os
-
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        return 0
-
-
-def _size(n: float) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
-        if n < 1024 or unit == "PiB":
-            return f"{n:.1f} {unit}"
-        n /= 1024
-    return f"{n:.1f} PiB"
+_size = runio.size_text
 
 
 def config_from_json(path: Path) -> TrainConfig:
@@ -103,8 +89,10 @@ def config_from_dict(data, path) -> TrainConfig:
         data["dh_frame"] = corrections.FRAME_BEFORE_CHOICE
     unknown = sorted(set(data) - known)
     if unknown:
-        raise runio.RunDirError(f"{path} has unknown keys {unknown} (written by another version of dher?)")
+        offline = " (it is an offline run: dher offline --resume continues it)" if "dataset" in data else ""
+        raise runio.RunDirError(f"{path} has unknown keys {unknown}{offline or ' (written by another version of dher?)'}")
     try:
+        check_types(data, TrainConfig, "")
         cfg = TrainConfig(**data)
         cfg.validate()
     except (TypeError, ValueError) as exc:
@@ -169,10 +157,14 @@ class Trainer:
         try:  # from here on an error must not leave env worker processes behind
             need = EpisodeBuffer.estimate_bytes(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                                 self.state_io.size if self.state_io else 0)
-            have = physical_memory()
-            if have and need > have:
-                raise ValueError(f"--buffer-size {cfg.buffer_size} needs {_size(need)} of memory for {cfg.env_id} "
-                                 f"(T={spec.horizon}); this machine has {_size(have)}")
+            od, gd, ad, h = spec.obs_dim, spec.goal_dim, spec.act_dim, cfg.hidden
+            params = (runio.mlp_params([od + gd] + [h] * cfg.layers + [ad])
+                      + runio.mlp_params([od + gd + ad] + [h] * cfg.layers + [1]))
+            batch = cfg.batch_size * cfg.n_workers
+            nets = runio.training_bytes(params, batch, max(h, od + gd + ad), cfg.layers + 1)
+            what = (f"--buffer-size {cfg.buffer_size} ({_size(need)} for {cfg.env_id}, T={spec.horizon}) with "
+                    f"--hidden {h} x --layers {cfg.layers} and batches of {batch} (--batch-size x --n-workers)")
+            runio.refuse_if_too_big(need + nets, what)
             self.buffer = EpisodeBuffer(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                         state_dim=self.state_io.size if self.state_io else 0)
             strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)

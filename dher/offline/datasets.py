@@ -293,6 +293,8 @@ def read_minari(folder: str | Path) -> Dataset:
         meta = json.loads(meta_path.read_text())
     except json.JSONDecodeError as exc:
         raise DatasetError(f"{meta_path}: not valid JSON: {exc}") from exc
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{meta_path}: holds a {type(meta).__name__}, not the metadata object Minari writes")
     for key in ("eval_env_spec", "env_spec"):
         spec = env_spec_of(meta, key)
         if spec and "env_id" not in meta:

@@ -273,7 +273,22 @@ def rebuild(env_name: str, source: str | Path, out_dir: str | Path, dataset_step
             raise FileNotFoundError(f"{source / f} is missing: rebuild needs a generation's policies.pt and "
                                     "replay_actions.npz")
     policies = safe_load(source / "policies.pt", "behaviour policies")
-    rec = np.load(source / "replay_actions.npz")
+    try:
+        with np.load(source / "replay_actions.npz") as npz:  # allow_pickle stays False: arrays only
+            rec = {"actions": npz["actions"], "seed": npz["seed"]}
+    except (OSError, ValueError, KeyError, EOFError, __import__("zipfile").BadZipFile) as exc:
+        raise ValueError(f"{source / 'replay_actions.npz'} cannot be read (truncated or not a generation's "
+                         f"recorded actions: {' '.join(str(exc).split()) or type(exc).__name__})") from None
+    env = gym.make(ENV_IDS[env_name])
+    want = (int(env.observation_space.shape[0]), int(env.action_space.shape[0]))
+    env.close()
+    have = (policies.get("obs_dim"), policies.get("act_dim")) if isinstance(policies, dict) else (None, None)
+    if have != want:
+        raise ValueError(f"{source / 'policies.pt'} holds policies for {have[0]} observation and {have[1]} action "
+                         f"dims; {ENV_IDS[env_name]} has {want[0]} and {want[1]} (a folder of another env?)")
+    if len(rec["actions"]) and np.asarray(rec["actions"]).shape[-1] != want[1]:
+        raise ValueError(f"{source / 'replay_actions.npz'} records {np.asarray(rec['actions']).shape[-1]}-dim actions; "
+                         f"{ENV_IDS[env_name]} takes {want[1]}")
     out = Path(out_dir) / env_name
     out.mkdir(parents=True, exist_ok=True)
     gen = json.loads((source / "generation.json").read_text()) if (source / "generation.json").exists() else {}

@@ -71,15 +71,22 @@ def _parse(run: Path) -> tuple[str, str, str, int]:
     ``<env>-<subset>-<method>-s<seed>``."""
     cfg_path = run / "config.json"
     if cfg_path.exists():
-        cfg = json.loads(cfg_path.read_text())
-        method = _method_of(cfg)
-        task = dataset_name(cfg["dataset"]) if cfg.get("dataset") else ""
-        if method and "-" in task:
-            env, sub = task.split("-", 1)
-            return env, sub, method, int(cfg.get("seed", 0))
+        try:
+            cfg = json.loads(cfg_path.read_text())
+        except ValueError as exc:
+            raise ValueError(f"{cfg_path} is not valid JSON ({exc})") from None
+        if not isinstance(cfg, dict):
+            raise ValueError(f"{cfg_path} does not hold a config object")
+        if "dataset" not in cfg:
+            raise ValueError(f"{run} is an online run: python -m dher.plots reads online runs")
+        task = dataset_name(cfg["dataset"]) if cfg.get("dataset") else run.name
+        env, _, sub = task.partition("-")
+        return env, sub or "-", _method_of(cfg) or str(cfg.get("algo", "?")), int(cfg.get("seed", 0))
     stem, _, seed = run.name.rpartition("-s")
-    env, rest = stem.split("-", 1)
+    env, _, rest = stem.partition("-")
     sub, _, method = rest.rpartition("-")
+    if not (env and sub and method and seed.isdigit()):
+        raise ValueError(f"{run}: no config.json, and its name is not <env>-<subset>-<method>-s<seed>")
     return env, sub, method, int(seed)
 
 
@@ -241,13 +248,25 @@ def main(argv=None) -> int:
     f.add_argument("runs", nargs="+")
     f.add_argument("--env", default="hopper")
     f.add_argument("--out", required=True)
+    p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
     a = p.parse_args(argv)
-    if a.what == "datasets":
-        print(datasets_table(a.root, a.out), end="")
-    elif a.what == "table7":
-        print(table7(a.runs, a.out), end="")
-    else:
-        figure6(a.runs, a.env, a.out)
+    try:
+        for r in getattr(a, "runs", []):
+            if not Path(r).is_dir():
+                raise ValueError(f"{r}: {'not a folder' if Path(r).exists() else 'no such folder'}")
+            _parse(Path(r))  # refuses an online run or a folder it cannot read, before anything is written
+        if a.what == "datasets":
+            if not Path(a.root).is_dir():
+                raise ValueError(f"{a.root}: no such folder")
+            print(datasets_table(a.root, a.out), end="")
+        elif a.what == "table7":
+            print(table7(a.runs, a.out), end="")
+        else:
+            figure6(a.runs, a.env, a.out)
+    except (ValueError, KeyError, OSError) as exc:
+        text = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        where = f"{exc.filename}: " if isinstance(exc, OSError) and getattr(exc, "filename", None) else ""
+        p.exit(2, f"dher: error: {where}{' '.join(text.split()) or type(exc).__name__}\n")
     return 0
 
 

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from .. import guards, runio
-from ..fields import check_finite_fields, choice, doc, pick, require, sections_of
+from ..fields import check_finite_fields, check_types, choice, doc, pick, require, sections_of
 from ..guards import DivergedError
 from .agents import OfflineAgentConfig, make_agent
 from .datasets import dataset_name, env_spec_of, load
@@ -206,6 +206,14 @@ class OfflineTrainer:
         ad = self.env.action_space.shape[0]
         self.max_u = float(self.env.action_space.high[0])
         acfg = pick(cfg, OfflineAgentConfig)  # the learner's section of the run config
+        ind = od + self.replay.goal_dim
+        params = (runio.mlp_params([ind, cfg.pi_hidden, cfg.pi_hidden, 2 * ad])  # policy (and its clone)
+                  + 2 * runio.mlp_params([ind + ad, cfg.q_hidden, cfg.q_hidden, 1])  # two critics
+                  + 2 * runio.mlp_params([ind + ad, cfg.vae_hidden, cfg.vae_hidden, 2 * ad]))  # BCQ / BEAR's VAE
+        widest = max(cfg.pi_hidden, cfg.q_hidden, cfg.vae_hidden, ind + ad)
+        runio.refuse_if_too_big(2 * runio.training_bytes(params, cfg.batch_size, widest, 3),
+                                f"--pi-hidden {cfg.pi_hidden}, --q-hidden {cfg.q_hidden}, --vae-hidden {cfg.vae_hidden} "
+                                f"and --batch-size {cfg.batch_size}")
         self.agent = make_agent(cfg.algo, od + self.replay.goal_dim, od, ad, self.max_u, acfg)
         self.bc_step = 0  # pretraining steps done (the agent's pretrain_steps: BRAC's cloning)
         self.step = 0
@@ -336,12 +344,18 @@ class OfflineTrainer:
             if not isinstance(now, dict):
                 raise runio.RunDirError(f"{cfg_path} does not hold a config object")
             now = {RENAMED.get(k, k): (None if AUTO_BEFORE.get(k, object()) == v else v) for k, v in now.items()}
+            if set(now) - known:
+                online = " (an online run: dher train --resume continues it)" if "env_id" in now and "dataset" not in now \
+                    else ""
+                raise runio.RunDirError(f"{cfg_path} has unknown keys {sorted(set(now) - known)}{online}")
+            check_types(now, OfflineConfig, str(cfg_path))
             try:
                 now = dataclasses.asdict(OfflineConfig(**now))
             except TypeError as exc:
                 raise runio.RunDirError(f"{cfg_path}: {exc}") from exc
             runio.refuse_config_mismatch(dataclasses.asdict(OfflineConfig(**saved)), now, RESUMABLE,
                                          run_dir / runio.CHECKPOINT, cfg_path)
+        check_types(saved, OfflineConfig, str(run_dir / runio.CHECKPOINT))
         cfg = OfflineConfig(**{**saved, **overrides})
         if cfg.steps < int(state["step"]):
             raise ValueError(f"--steps {cfg.steps} is below the {state['step']} steps {run_dir} has done")
