@@ -90,6 +90,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     try:
         if trainer.epoch == 0:
             raise ValueError(f"{args.run_dir} has no finished epoch to evaluate")
+        from . import guards as _guards
+
+        if not _guards.modules_finite(trainer.agent):
+            raise DivergedError("the checkpoint's network weights are not finite, so it has no score",
+                                f"the checkpoint of {args.run_dir} (epoch {trainer.epoch})")
         trainer.rng.bit_generator.state = __import__("numpy").random.default_rng(args.seed).bit_generator.state
         succ, ret = trainer.evaluate(args.episodes)
     finally:

@@ -65,6 +65,11 @@ class RunConfig:
     algo: str = doc("off-policy learner: ddpg (the reference HER) or td3", "ddpg")
     q_limit: float = doc("divergence guard: a mean critic estimate or target beyond this magnitude stops the run "
                          "as diverged (non-finite numbers always do)", 1e6)
+    q_range_tolerance: float = doc("divergence guard: a mean critic estimate further outside the values the rewards "
+                                   "allow ([miss, hit] / (1 - gamma)) than this share of that range's width counts "
+                                   "as out of range (logged per epoch as q_range_excess)", 0.5)
+    q_range_patience: int = doc("divergence guard: epochs in a row out of range that stop the run as diverged "
+                                "(0: never stop for it)", 3)
     torch_threads: Optional[int] = doc("torch intra-op threads; auto: the cores divided by the runs sharing them "
                                        "and never more than other processes leave idle (the number used is in "
                                        "run.json)", None)
@@ -81,6 +86,8 @@ class RunConfig:
         require(self, "seed", self.seed < 2**32, "below 2**32")
         require(self, "gamma", self.gamma is None or 0.0 <= self.gamma < 1.0, "in [0, 1) or auto (1 - 1/T)")
         require(self, "q_limit", self.q_limit > 0, "> 0")
+        require(self, "q_range_tolerance", self.q_range_tolerance >= 0, ">= 0")
+        require(self, "q_range_patience", self.q_range_patience >= 0, "an integer >= 0")
         from .agents import REGISTRY as AGENTS
 
         choice(self, "algo", tuple(AGENTS))

@@ -88,12 +88,13 @@ def mark(run_dir: Path, err: DivergedError, **extra: Any) -> None:
                                         "detail": err.detail, **extra})
 
 
-def stopped(err: DivergedError, run_dir: Path, unit: str, good: int) -> DivergedError:
+def stopped(err: DivergedError, run_dir: Path, unit: str, good: int, kept: str | None = None) -> DivergedError:
     """Mark ``run_dir`` as diverged (``diverged.json`` with ``last_good_<unit>``) and return the
-    error to raise: its place names the run and it says which checkpoint was kept."""
+    error to raise: its place names the run and it says which checkpoint was kept (``kept``, when
+    the caller knows better: e.g. a checkpoint of pretraining before any counted step)."""
     mark(run_dir, err, **{f"last_good_{unit}": good})
-    kept = (f"the last good checkpoint ({unit} {good}) is kept" if good
-            else f"no {unit} had been checkpointed, so there is no checkpoint")
+    kept = kept or (f"the last good checkpoint ({unit} {good}) is kept" if good
+                    else f"no {unit} had been checkpointed, so there is no checkpoint")
     return DivergedError(err.what, f"{err.where} of {run_dir}", f"{err.detail + '; ' if err.detail else ''}{kept}")
 
 

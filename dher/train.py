@@ -311,6 +311,27 @@ class Trainer:
         self.counters["updates"] += self.cfg.n_batches
         return metrics
 
+    def q_range_excess(self, q: float) -> float:
+        """How far a mean critic estimate lies outside the values the rewards allow, [v_miss,
+        v_hit] = [miss, hit] / (1 - gamma), in units of that range's width (0 inside it)."""
+        lo, hi = self.agent.v_min, self.agent.v_max
+        width = hi - lo
+        if not (np.isfinite(width) and width > 0 and np.isfinite(q)):
+            return 0.0
+        return float(max(lo - q, q - hi, 0.0) / width)
+
+    def check_q_range(self) -> None:
+        """Stop as diverged when the mean critic estimate has been out of range (beyond
+        ``q_range_tolerance``) for ``q_range_patience`` epochs in a row."""
+        n, tol = self.cfg.q_range_patience, self.cfg.q_range_tolerance
+        recent = [r.get("q_range_excess", 0.0) for r in self.history[-n:]] if n else []
+        if n and len(recent) == n and all(x > tol for x in recent):
+            q = self.history[-1]["q_mean"]
+            raise DivergedError(f"mean Q {q:.4g} has been outside the values the rewards allow "
+                                f"[{self.agent.v_min:.4g}, {self.agent.v_max:.4g}] by more than "
+                                f"{tol:g} of their range for {n} epochs", f"epoch {self.epoch}",
+                                "--q-range-tolerance / --q-range-patience set this guard")
+
     def evaluate(self, n_episodes: int) -> tuple[float, float]:
         """Deterministic episodes; returns (success rate, mean return).  An episode that met a
         non-finite action or observation counts as a failure; their number is ``self.last_nonfinite``."""
@@ -499,7 +520,9 @@ class Trainer:
                 extra = sorted({k for m in metrics for k in m} - {"q_mean", "target_mean", "critic_loss", "actor_loss"})
                 row.update({k: float(np.mean([m[k] for m in metrics if k in m])) for k in extra})
                 row.update(diag)
+                row["q_range_excess"] = self.q_range_excess(row["q_mean"])
                 log.record(self.history, row, self.save)
+                self.check_q_range()
                 bar.set_postfix(test_success=f"{test_succ:.2f}", q=f"{row['q_mean']:.1f}")
                 if not c.progress:
                     print(f"epoch {self.epoch}/{c.epochs} test_success={test_succ:.3f} "

@@ -279,3 +279,50 @@ def test_a_dataset_smaller_than_a_batch_is_warned_about(tmp_path, capsys):
                         progress=False, tensorboard=False, torch_threads=1)
     OfflineTrainer(cfg).close()
     assert "holds 1 transition, fewer than one batch (256)" in capsys.readouterr().err
+
+
+def test_q_range_excess_by_hand_and_a_runaway_critic_stops_the_run(tmp_path, capsys):
+    t = Trainer(TrainConfig(**TINY, epochs=1), tmp_path / "a")  # T = 20, gamma 0.95: Q in [-20, 0]
+    assert (t.agent.v_min, t.agent.v_max) == pytest.approx((-20.0, 0.0))
+    assert [t.q_range_excess(q) for q in (-10.0, -30.0, 45.0, 0.0)] == pytest.approx([0.0, 0.5, 2.25, 0.0])
+    t.history = [{"q_range_excess": x, "q_mean": 45.0} for x in (0.9, 0.8, 0.7)]
+    with pytest.raises(Exception, match="outside the values the rewards allow"):
+        t.check_q_range()  # three epochs in a row beyond 0.5 of the width
+    t.history[-2]["q_range_excess"] = 0.2
+    t.check_q_range()  # not in a row: goes on
+    t.close()
+    argv = ["train", "--run-dir", str(tmp_path / "b"), "--lr-actor", "10", "--lr-critic", "10", "--epochs", "8",
+            "--q-range-patience", "2", *[x for k, v in TINY.items() for x in ("--" + k.replace("_", "-"), str(v))]]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 3 and "outside the values the rewards allow" in err, err
+    rows = runio.read_csv(tmp_path / "b" / "progress.csv")
+    assert rows[-1]["q_range_excess"] > 0.5 and json.loads((tmp_path / "b" / "diverged.json").read_text())["diverged"]
+
+
+def test_a_checkpoint_with_non_finite_weights_has_no_score(tmp_path, finished, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(finished, run)
+    state = runio.load_checkpoint(run)
+    actor = state["agent"]["actor"]
+    key = next(k for k in actor if k.endswith("weight"))
+    actor[key] = torch.full_like(actor[key], float("nan"))
+    torch.save(state, run / runio.CHECKPOINT)
+    assert main(["evaluate", str(run), "--episodes", "2"]) == 3
+    assert "weights are not finite" in capsys.readouterr().err
+
+
+def test_brac_diverging_after_its_cloning_says_the_cloning_checkpoint_is_kept(tmp_path):
+    from dher import guards
+
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    cfg = OfflineConfig(dataset=str(data), algo="brac", steps=6, bc_steps=2, warm_start=1, eval_every=3,
+                        eval_episodes=1, final_episodes=1, torch_threads=1, progress=False, tensorboard=False,
+                        run_dir=str(tmp_path / "brac"))
+    t = OfflineTrainer(cfg)
+    with torch.no_grad():
+        next(t.agent.q.parameters()).fill_(float("nan"))  # the critics only: the cloning goes through
+    with pytest.raises(guards.DivergedError, match="the checkpoint of behaviour-cloning step 2 is kept"):
+        t.train(log=lambda *_: None)
+    t.close()
+    assert runio.load_checkpoint(tmp_path / "brac")["bc_step"] == 2

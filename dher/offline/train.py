@@ -219,6 +219,7 @@ class OfflineTrainer:
         self.step = 0
         self.history: list[dict] = []
         self._saved_step = 0
+        self._saved_bc_step = 0  # pretraining steps in the checkpoint on disk
 
     # ------------------------------------------------------------------ scores
     def references(self) -> dict:
@@ -318,6 +319,7 @@ class OfflineTrainer:
     def save(self) -> None:
         runio.atomic_torch_save(self.state_dict(), self.run_dir / runio.CHECKPOINT)
         self._saved_step = self.step
+        self._saved_bc_step = self.bc_step
 
     @classmethod
     def resume(cls, run_dir: str | Path, **overrides) -> "OfflineTrainer":
@@ -367,7 +369,7 @@ class OfflineTrainer:
             trainer.close()
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT} does not match its config: {first}") from exc
-        trainer._saved_step = trainer.step
+        trainer._saved_step, trainer._saved_bc_step = trainer.step, trainer.bc_step
         # a kill between the checkpoint's replacement and the log's rewrite: the log catches up
         runio.repair_log(run_dir, trainer.history, trainer._plot)
         return trainer
@@ -390,7 +392,10 @@ class OfflineTrainer:
         try:
             return self._train(log)
         except DivergedError as err:
-            raise guards.stopped(err, self.run_dir, "step", self._saved_step) from None
+            kept = None
+            if not self._saved_step and self._saved_bc_step:
+                kept = f"the checkpoint of behaviour-cloning step {self._saved_bc_step} is kept"
+            raise guards.stopped(err, self.run_dir, "step", self._saved_step, kept) from None
 
     def _train(self, log=print) -> list[dict]:
         from tqdm import tqdm
