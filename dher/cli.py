@@ -86,7 +86,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be an integer in [1, {MAX_EVAL_EPISODES}], got {args.episodes}")
     if args.seed < 0:
         raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
-    trainer = Trainer.resume(args.run_dir, progress=False, tensorboard=False)
+    trainer = Trainer.for_evaluation(args.run_dir)
     try:
         if trainer.epoch == 0:
             raise ValueError(f"{args.run_dir} has no finished epoch to evaluate")

@@ -117,9 +117,10 @@ class Trainer:
     ``overwrite``; :meth:`resume` continues one."""
 
     def __init__(self, cfg: TrainConfig, run_dir: Path | None = None, overwrite: bool = False,
-                 _resuming: bool = False):
+                 _resuming: bool = False, _evaluate_only: bool = False):
         cfg.validate()
         self.cfg = cfg
+        self.evaluate_only = _evaluate_only  # built to evaluate a checkpoint: a one-episode buffer, no training
         self.run_dir = Path(run_dir) if run_dir else (Path(cfg.run_dir) if cfg.run_dir else default_run_dir(cfg))
         self._lock = runio.RunLock(self.run_dir)  # held until close(): one process per run directory
         try:
@@ -155,7 +156,8 @@ class Trainer:
         self.envs = EnvGroup(local, (spec.obs_dim, spec.goal_dim, spec.act_dim), spec.success_key, cfg.env_procs,
                              factory, self.state_ios, n=n_envs)
         try:  # from here on an error must not leave env worker processes behind
-            need = EpisodeBuffer.estimate_bytes(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
+            size = spec.horizon if self.evaluate_only else cfg.buffer_size  # evaluating needs no replay
+            need = EpisodeBuffer.estimate_bytes(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                                 self.state_io.size if self.state_io else 0)
             od, gd, ad, h = spec.obs_dim, spec.goal_dim, spec.act_dim, cfg.hidden
             params = (runio.mlp_params([od + gd] + [h] * cfg.layers + [ad])
@@ -165,7 +167,7 @@ class Trainer:
             what = (f"--buffer-size {cfg.buffer_size} ({_size(need)} for {cfg.env_id}, T={spec.horizon}) with "
                     f"--hidden {h} x --layers {cfg.layers} and batches of {batch} (--batch-size x --n-workers)")
             runio.refuse_if_too_big(need + nets, what)
-            self.buffer = EpisodeBuffer(cfg.buffer_size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
+            self.buffer = EpisodeBuffer(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                         state_dim=self.state_io.size if self.state_io else 0)
             strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
             self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
@@ -369,6 +371,9 @@ class Trainer:
     def load_state_dict(self, state: dict) -> None:
         self.epoch = self._saved_epoch = int(state["epoch"])
         self.agent.load_state_dict(state["agent"])
+        if self.evaluate_only:  # the policy and its normalisers are all an evaluation needs
+            self.history = list(state["history"])
+            return
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
         if "collect_rng" in state:
@@ -385,7 +390,13 @@ class Trainer:
         self.history = list(state["history"])
 
     @classmethod
-    def resume(cls, run_dir: str | Path, **overrides) -> "Trainer":
+    def for_evaluation(cls, run_dir: str | Path) -> "Trainer":
+        """A run's last checkpoint, ready for :meth:`evaluate`: the policy and normalisers loaded,
+        the replay buffer neither allocated nor read (a 2 GB buffer costs an evaluation nothing)."""
+        return cls.resume(run_dir, progress=False, tensorboard=False, _evaluate_only=True)
+
+    @classmethod
+    def resume(cls, run_dir: str | Path, _evaluate_only: bool = False, **overrides) -> "Trainer":
         """Rebuild a run from its directory and load its last checkpoint.
 
         ``overrides`` may change only :data:`RESUMABLE` fields, which do not alter what is learnt
@@ -420,7 +431,7 @@ class Trainer:
         done = int(state["epoch"]) if state else 0
         if cfg.epochs < done:
             raise ValueError(f"--epochs {cfg.epochs} is below the {done} epochs {run_dir} has done")
-        trainer = cls(cfg, run_dir, _resuming=True)
+        trainer = cls(cfg, run_dir, _resuming=True, _evaluate_only=_evaluate_only)
         if state is not None:
             try:
                 trainer.load_state_dict(state)
@@ -454,6 +465,8 @@ class Trainer:
 
         Raises :class:`~dher.guards.DivergedError` (after writing ``diverged.json``) when a number
         stops being finite; the checkpoint of the last finished epoch is left as it was."""
+        if self.evaluate_only:
+            raise RuntimeError("this trainer was built for evaluation (Trainer.for_evaluation): resume the run to train")
         self._start_run_dir()
         try:
             return self._train()

@@ -280,16 +280,17 @@ def test_non_finite_episode_counts_as_failure():
     assert eps.lengths.tolist() == [4] and np.isfinite(eps.obs).all() and np.isfinite(eps.actions).all()
 
 
-def test_evaluate_reports_non_finite_episodes(runs, tmp_path, capsys):
+def test_evaluate_gives_no_score_to_non_finite_weights(runs, tmp_path, capsys):
+    """(It once scored them: success 0, exit 0.)  Now it says they diverged and exits 3."""
     run = tmp_path / "ev"
     shutil.copytree(runs["good"], run)
     state = runio.load_checkpoint(run)
     for k in state["agent"]["actor"]:
         state["agent"]["actor"][k].fill_(float("nan"))
     runio.atomic_torch_save(state, run / runio.CHECKPOINT)
-    assert main(["evaluate", str(run), "--episodes", "3"]) == 0
-    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert res["success_rate"] == 0.0 and res["nonfinite_episodes"] == 3
+    assert main(["evaluate", str(run), "--episodes", "3"]) == guards.EXIT_DIVERGED
+    captured = capsys.readouterr()
+    assert "weights are not finite" in captured.err and not captured.out.strip()
 
 
 @pytest.mark.parametrize("algo", ["bc", "brac", "bcq", "bear"])

@@ -300,18 +300,6 @@ def test_q_range_excess_by_hand_and_a_runaway_critic_stops_the_run(tmp_path, cap
     assert rows[-1]["q_range_excess"] > 0.5 and json.loads((tmp_path / "b" / "diverged.json").read_text())["diverged"]
 
 
-def test_a_checkpoint_with_non_finite_weights_has_no_score(tmp_path, finished, capsys):
-    run = tmp_path / "run"
-    shutil.copytree(finished, run)
-    state = runio.load_checkpoint(run)
-    actor = state["agent"]["actor"]
-    key = next(k for k in actor if k.endswith("weight"))
-    actor[key] = torch.full_like(actor[key], float("nan"))
-    torch.save(state, run / runio.CHECKPOINT)
-    assert main(["evaluate", str(run), "--episodes", "2"]) == 3
-    assert "weights are not finite" in capsys.readouterr().err
-
-
 def test_brac_diverging_after_its_cloning_says_the_cloning_checkpoint_is_kept(tmp_path):
     from dher import guards
 
@@ -326,3 +314,17 @@ def test_brac_diverging_after_its_cloning_says_the_cloning_checkpoint_is_kept(tm
         t.train(log=lambda *_: None)
     t.close()
     assert runio.load_checkpoint(tmp_path / "brac")["bc_step"] == 2
+
+
+def test_evaluation_needs_no_replay_buffer_and_scores_the_same(finished):
+    full = Trainer.resume(finished, progress=False)
+    full.rng = np.random.default_rng(7)
+    want = full.evaluate(4)
+    full.close()
+    lean = Trainer.for_evaluation(finished)
+    lean.rng = np.random.default_rng(7)
+    assert lean.evaluate(4) == want
+    assert lean.buffer.max_episodes == 1 and full.buffer.max_episodes == 10**6 // 20
+    with pytest.raises(RuntimeError, match="built for evaluation"):
+        lean.train()
+    lean.close()
