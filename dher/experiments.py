@@ -112,6 +112,10 @@ def main(args: argparse.Namespace) -> int:
         print(status(cfgs), end="")
         return 0
     check_planned(cfgs, lambda p: dataclasses.asdict(config_from_json(p)), RESUMABLE)
+    from .envs import make_env
+
+    env, _ = make_env(args.env_id, env_module=overrides.get("env_module"))  # a bad env id: one line, no folder
+    env.close()
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     if len(runs) < len(cfgs):
         print(f"{len(cfgs) - len(runs)} of {len(cfgs)} runs interrupted: the table below has the finished ones")

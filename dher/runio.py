@@ -321,7 +321,8 @@ class RunLock:
                 if not parent.is_dir():
                     raise RunDirError(f"run directory {run_dir}: {parent} is a file, not a folder")
                 break
-        self.created = not run_dir.exists()
+        # the folders this lock makes (the run's and any missing parents), removed again if left empty
+        self.created = [p for p in (run_dir, *run_dir.parents) if not p.exists()]
         try:
             run_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -364,7 +365,8 @@ class RunLock:
         if self.created and [p.name for p in self.run_dir.iterdir()] == [LOCK]:
             with contextlib.suppress(OSError):
                 (self.run_dir / LOCK).unlink()
-                self.run_dir.rmdir()
+                for folder in self.created:  # deepest first; stops at the first that is not empty
+                    folder.rmdir()
         held[0].close()
 
 

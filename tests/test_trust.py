@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -328,3 +329,310 @@ def test_evaluation_needs_no_replay_buffer_and_scores_the_same(finished):
     with pytest.raises(RuntimeError, match="built for evaluation"):
         lean.train()
     lean.close()
+
+
+# Every subcommand, with what the reliability table (tests/test_reliability.py) does not hold:
+# (arguments, a fragment of the one line); {root}, {data}: the fixture's folder and point dataset.
+BAD_MORE = [
+    (['offline', '--dataset', '{data}', '--relabel-p', '1.5', '--run-dir', '{root}/o'], '--relabel-p must be in [0, 1], got 1.5'),
+    (['offline', '--dataset', '{data}', '--relabel-p', 'nan', '--run-dir', '{root}/o'], '--relabel-p must be a finite number, got nan'),
+    (['offline', '--dataset', '{data}', '--window', '0', '--run-dir', '{root}/o'], '--window must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--window', 'x', '--run-dir', '{root}/o'], "argument --window: invalid int value: 'x'"),
+    (['offline', '--dataset', '{data}', '--goal-top-frac', '0', '--run-dir', '{root}/o'], '--goal-top-frac must be in (0, 1], got 0.0'),
+    (['offline', '--dataset', '{data}', '--goal-top-frac', '2', '--run-dir', '{root}/o'], '--goal-top-frac must be in (0, 1], got 2.0'),
+    (['offline', '--dataset', '{data}', '--goal-tol', '0', '--run-dir', '{root}/o'], '--goal-tol must be > 0, got 0.0'),
+    (['offline', '--dataset', '{data}', '--goal-tol', 'nan', '--run-dir', '{root}/o'], '--goal-tol must be a finite number, got nan'),
+    (['offline', '--dataset', '{data}', '--goal-tol', '-1', '--run-dir', '{root}/o'], '--goal-tol must be > 0, got -1.0'),
+    (['offline', '--dataset', '{data}', '--goal-reward-weight', 'nan', '--run-dir', '{root}/o'], '--goal-reward-weight must be a finite number, got nan'),
+    (['offline', '--dataset', '{data}', '--goal-reward-weight', '-1', '--run-dir', '{root}/o'], '--goal-reward-weight must be >= 0, got -1.0'),
+    (['offline', '--dataset', '{data}', '--dh-c', '0', '--run-dir', '{root}/o'], '--dh-c must be in (0, 1], got 0.0'),
+    (['offline', '--dataset', '{data}', '--dh-c', '2', '--run-dir', '{root}/o'], '--dh-c must be in (0, 1], got 2.0'),
+    (['offline', '--dataset', '{data}', '--dh-min', '-1', '--run-dir', '{root}/o'], '--dh-min must be in [0, --dh-c), got -1.0'),
+    (['offline', '--dataset', '{data}', '--dh-min', '2', '--run-dir', '{root}/o'], '--dh-min must be in [0, --dh-c), got 2.0'),
+    (['offline', '--dataset', '{data}', '--steps', '0', '--run-dir', '{root}/o'], '--steps must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--steps', 'x', '--run-dir', '{root}/o'], "argument --steps: invalid int value: 'x'"),
+    (['offline', '--dataset', '{data}', '--batch-size', '0', '--run-dir', '{root}/o'], '--batch-size must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--batch-size', '-3', '--run-dir', '{root}/o'], '--batch-size must be an integer >= 1, got -3'),
+    (['offline', '--dataset', '{data}', '--eval-every', '0', '--run-dir', '{root}/o'], '--eval-every must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--eval-episodes', '0', '--run-dir', '{root}/o'], '--eval-episodes must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--final-episodes', '0', '--run-dir', '{root}/o'], '--final-episodes must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--eval-seed', '-1', '--run-dir', '{root}/o'], '--eval-seed must be an integer >= 0, got -1'),
+    (['offline', '--dataset', '{data}', '--max-episode-steps', '0', '--run-dir', '{root}/o'], '--max-episode-steps must be an integer >= 1 or auto, got 0'),
+    (['offline', '--dataset', '{data}', '--seed', '-1', '--run-dir', '{root}/o'], '--seed must be an integer >= 0, got -1'),
+    (['offline', '--dataset', '{data}', '--seed', '1.5', '--run-dir', '{root}/o'], "argument --seed: invalid int value: '1.5'"),
+    (['offline', '--dataset', '{data}', '--torch-threads', '0', '--run-dir', '{root}/o'], '--torch-threads must be an integer >= 1 or auto, got 0'),
+    (['offline', '--dataset', '{data}', '--algo', 'sac', '--run-dir', '{root}/o'], "--algo must be one of bc, brac, bcq, bear, got 'sac'"),
+    (['offline', '--dataset', '{data}', '--tau', '2', '--run-dir', '{root}/o'], '--tau must be in (0, 1], got 2.0'),
+    (['offline', '--dataset', '{data}', '--tau', 'nan', '--run-dir', '{root}/o'], '--tau must be a finite number, got nan'),
+    (['offline', '--dataset', '{data}', '--q-hidden', '0', '--run-dir', '{root}/o'], '--q-hidden must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--pi-hidden', '0', '--run-dir', '{root}/o'], '--pi-hidden must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--pi-hidden', '1000000', '--run-dir', '{root}/o'], '--pi-hidden 1000000, --q-hidden 300, --vae-hidden 750 and --'),
+    (['offline', '--dataset', '{data}', '--lr-q', '0', '--run-dir', '{root}/o'], '--lr-q must be > 0, got 0.0'),
+    (['offline', '--dataset', '{data}', '--lr-q', 'nan', '--run-dir', '{root}/o'], '--lr-q must be a finite number, got nan'),
+    (['offline', '--dataset', '{data}', '--lr-pi', '0', '--run-dir', '{root}/o'], '--lr-pi must be > 0, got 0.0'),
+    (['offline', '--dataset', '{data}', '--lr-bc', '-1', '--run-dir', '{root}/o'], '--lr-bc must be > 0, got -1.0'),
+    (['offline', '--dataset', '{data}', '--n-q', '0', '--run-dir', '{root}/o'], '--n-q must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--kl-samples', '0', '--run-dir', '{root}/o'], '--kl-samples must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--warm-start', '-1', '--run-dir', '{root}/o'], '--warm-start must be an integer >= 0, got -1'),
+    (['offline', '--dataset', '{data}', '--bc-steps', '-1', '--run-dir', '{root}/o'], '--bc-steps must be an integer >= 0, got -1'),
+    (['offline', '--dataset', '{data}', '--bcq-phi', '-1', '--run-dir', '{root}/o'], '--bcq-phi must be > 0, got -1.0'),
+    (['offline', '--dataset', '{data}', '--bcq-phi', 'nan', '--run-dir', '{root}/o'], '--bcq-phi must be a finite number, got nan'),
+    (['offline', '--dataset', '{data}', '--lam', '2', '--run-dir', '{root}/o'], '--lam must be in [0, 1], got 2.0'),
+    (['offline', '--dataset', '{data}', '--lam', 'nan', '--run-dir', '{root}/o'], '--lam must be a finite number, got nan'),
+    (['offline', '--dataset', '{data}', '--n-action-samples', '0', '--run-dir', '{root}/o'], '--n-action-samples must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--vae-hidden', '0', '--run-dir', '{root}/o'], '--vae-hidden must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--mmd-sigma', '0', '--run-dir', '{root}/o'], '--mmd-sigma must be > 0, got 0.0'),
+    (['offline', '--dataset', '{data}', '--mmd-sigma', 'nan', '--run-dir', '{root}/o'], '--mmd-sigma must be a finite number, got nan'),
+    (['offline', '--dataset', '{data}', '--mmd-samples', '0', '--run-dir', '{root}/o'], '--mmd-samples must be an integer >= 1, got 0'),
+    (['offline', '--dataset', '{data}', '--mmd-epsilon', 'nan', '--run-dir', '{root}/o'], '--mmd-epsilon must be a finite number, got nan'),
+    (['offline', '--dataset', '{data}', '--mmd-epsilon', '-1', '--run-dir', '{root}/o'], '--mmd-epsilon must be > 0, got -1.0'),
+    (['offline', '--dataset', '{data}', '--correction', 'foo', '--run-dir', '{root}/o'], "--correction must be one of her, decayed, got 'foo'"),
+    (['offline', '--dataset', '{data}', '--goal-conditioned', 'maybe', '--run-dir', '{root}/o'], "argument --goal-conditioned: expected true or false, got 'ma"),
+    (['offline', '--dataset', '{data}', '--progress', 'maybe', '--run-dir', '{root}/o'], "argument --progress: expected true or false, got 'maybe'"),
+    (['offline', '--dataset', '{data}', '--dh-value-penalty', 'maybe', '--run-dir', '{root}/o'], "argument --dh-value-penalty: expected true or false, got 'ma"),
+    (['generate', '--env', 'hopper', '--start-steps', '-1', '--out-dir', '{root}/g'], '--start-steps must be an integer >= 0, got -1'),
+    (['generate', '--env', 'hopper', '--eval-every', '0', '--out-dir', '{root}/g'], '--eval-every must be an integer >= 1, got 0'),
+    (['generate', '--env', 'hopper', '--eval-episodes', '0', '--out-dir', '{root}/g'], '--eval-episodes must be an integer >= 1, got 0'),
+    (['generate', '--env', 'hopper', '--medium-return', 'nan', '--out-dir', '{root}/g'], '--medium-return must be a finite number, got nan'),
+    (['generate', '--env', 'hopper', '--dataset-steps', '0', '--out-dir', '{root}/g'], '--dataset-steps must be an integer >= 1, got 0'),
+    (['generate', '--env', 'hopper', '--seed', '-1', '--out-dir', '{root}/g'], '--seed must be an integer >= 0, got -1'),
+    (['generate', '--env', 'hopper', '--hidden', '0', '--out-dir', '{root}/g'], '--hidden must be an integer >= 1, got 0'),
+    (['generate', '--env', 'hopper', '--layers', '0', '--out-dir', '{root}/g'], '--layers must be an integer >= 1, got 0'),
+    (['generate', '--env', 'hopper', '--lr', '0', '--out-dir', '{root}/g'], '--lr must be > 0, got 0.0'),
+    (['generate', '--env', 'hopper', '--lr', 'nan', '--out-dir', '{root}/g'], '--lr must be a finite number, got nan'),
+    (['generate', '--env', 'hopper', '--gamma', '1.5', '--out-dir', '{root}/g'], '--gamma must be in [0, 1), got 1.5'),
+    (['generate', '--env', 'hopper', '--tau', '2', '--out-dir', '{root}/g'], '--tau must be in (0, 1], got 2.0'),
+    (['generate', '--env', 'hopper', '--batch-size', '0', '--out-dir', '{root}/g'], '--batch-size must be an integer >= 1, got 0'),
+    (['generate', '--env', 'hopper', '--init-alpha', '0', '--out-dir', '{root}/g'], '--init-alpha must be > 0, got 0.0'),
+    (['generate', '--env', 'hopper', '--init-alpha', 'nan', '--out-dir', '{root}/g'], '--init-alpha must be a finite number, got nan'),
+    (['evaluate', '{root}/nope'], 'is not a dher run directory (no config.json)'),
+    (['evaluate', '{root}'], ' is not a dher run directory (no config.json)'),
+    (['evaluate', '{data}'], 'is not a dher run directory (no config.json)'),
+    (['evaluate', '{root}/o', '--seed', '-1'], '--seed must be an integer >= 0, got -1'),
+    (['evaluate'], 'the following arguments are required: run_dir'),
+    (['evaluate', '{root}/x', '--episodes', 'x'], "argument --episodes: invalid int value: 'x'"),
+    (['compare', '--env-id', 'NoEnv-v0', '--runs-root', '{root}/c'], "unknown env id 'NoEnv-v0'. (a goal env of your own: --env-mo"),
+    (['compare', '--env-id', 'CartPole-v1', '--runs-root', '{root}/c'], 'CartPole-v1 is not a goal env: its observation must be a dic'),
+    (['compare', '--env-id', 'dher/PointGoal-v0', '--epochs', '0', '--runs-root', '{root}/c'], '--epochs must be an integer >= 1, got 0'),
+    (['compare', '--env-id', 'dher/PointGoal-v0', '--seeds', '-1', '--runs-root', '{root}/c'], '--seed must be an integer >= 0, got -1'),
+    (['compare', '--env-id', 'dher/PointGoal-v0', '--set', 'lr_actor=abc', '--runs-root', '{root}/c'], "--set lr_actor=abc: could not convert string to float: 'abc'"),
+    (['compare', '--env-id', 'dher/PointGoal-v0', '--set', 'lr_actor=0', '--runs-root', '{root}/c'], '--lr-actor must be > 0, got 0.0'),
+    (['compare', '--env-id', 'dher/PointGoal-v0', '--ray', 'auto', '--runs-root', '{root}/c'], "--ray needs Ray, which is not installed: pip install 'ray==2"),
+    (['compare'], 'the following arguments are required: --env-id'),
+    (['compare', '--env-id', 'dher/PointGoal-v0', '--variants', '', '--runs-root', '{root}/c'], "unknown variants ['']; choose from ['archer', 'archer_3', 'b"),
+    (['offline-compare', '--datasets-dir', '{root}/none'], 'is missing: generate it with scripts/generate_datasets.sh'),
+    (['offline-compare', '--methods', 'foo'], "unknown methods ['foo']; choose from ['bc', 'bcq', 'bear', '"),
+    (['offline-compare', '--jobs', '0'], 'is missing: generate it with scripts/generate_datasets.sh'),
+    (['offline-compare', '--set', 'nofield=1'], "--set nofield=1: no config field 'nofield'"),
+    (['offline-compare', '--set', 'alpha=x'], "--set alpha=x: could not convert string to float: 'x'"),
+    (['offline-compare', '--subsets', '../x'], "'../x' is not an env or subset name (a plain name, no path p"),
+    (['offline-compare', '--seeds', '1', '1'], '--seeds names 1 twice'),
+    (['offline-compare', '--envs', 'hopper', 'hopper'], "--envs names 'hopper' twice"),
+    (['offline-compare', '--set', 'run_dir=x'], '--set run_dir=x: run_dir is set by --runs-root, not by --set'),
+    (['offline', '--dataset', '{data}', '--env-id', 'Hopper-v5', '--run-dir', '{root}/o'], "Hopper-v5 does not match the dataset's env dher/PointGoal-v0"),
+    (['offline', '--resume', '{root}/nope'], 'no checkpoint in'),
+    (['offline', '--resume', '{root}'], 'no checkpoint in'),
+    (['generate', '--rebuild-from', '{root}/nope', '--env', 'hopper'], "is missing: rebuild needs a generation's policies.pt and rep"),
+    (['train', '--resume', '{root}/nope'], 'is not a dher run directory (no config.json)'),
+    (['train', '--env-module', 'no_such_module_x', '--env-id', 'x/Y-v0'], "cannot import env module 'no_such_module_x': No module named"),
+    (['train', '--env-id', 'no_such_mod:x/Y-v0'], "cannot import env module 'no_such_mod': No module named 'no_"),
+    (['train', '--reward-range', 'abc'], "--reward-range must be auto or LO,HI (e.g. -1,0), got 'abc'"),
+    (['train', '--reward-range', '0,-1'], "--reward-range needs finite LO < HI, got '0,-1'"),
+    (['train', '--success-key', ''], "FetchPush-v4: --success-key '' is not in the env's info (it"),
+    (['train', '--n-workers', '0'], '--n-workers must be an integer >= 1, got 0'),
+    (['train', '--n-cycles', '0'], '--n-cycles must be an integer >= 1, got 0'),
+    (['train', '--batch-size', '0'], '--batch-size must be an integer >= 1, got 0'),
+    (['train', '--buffer-size', '0'], '--buffer-size must be an integer >= 1, got 0'),
+    (['train', '--replay-k', '-1'], '--replay-k must be >= 0, got -1.0'),
+    (['train', '--hidden', '0'], '--hidden must be an integer >= 1, got 0'),
+    (['train', '--layers', '0'], '--layers must be an integer >= 1, got 0'),
+    (['train', '--dh-bootstrap', 'x'], "--dh-bootstrap must be one of compound, once, got 'x'"),
+    (['train', '--dh-frame', 'x'], "--dh-frame must be one of literal, shifted, got 'x'"),
+    (['train', '--dh-segment', 'x'], "--dh-segment must be one of to_goal, step, episode, got 'x'"),
+    (['train', '--dh-density', 'x'], "--dh-density must be one of gaussian, mixture, scaled, got '"),
+    (['train', '--dh-reduce', 'x'], "--dh-reduce must be one of sum, mean, got 'x'"),
+    (['train', '--dh-timing', 'x'], "--dh-timing must be one of sample, store, got 'x'"),
+    (['train', '--bher-mode', 'x'], "--bher-mode must be one of projection, multiply, got 'x'"),
+    (['train', '--bher-r-bias', 'nan'], '--bher-r-bias must be a finite number, got nan'),
+    (['train', '--mep-temperature', 'nan'], '--mep-temperature must be a finite number, got nan'),
+    (['train', '--diagnostic-pairs', '-1'], '--diagnostic-pairs must be an integer >= 0, got -1'),
+    (['train', '--diagnostic-horizon', '-2'], '--diagnostic-horizon must be -1, 0 or a number of steps, got'),
+    (['train', '--max-episode-steps', '0'], '--max-episode-steps must be an integer >= 1 or auto, got 0'),
+    (['train', '--rollouts-per-worker', '0'], '--rollouts-per-worker must be an integer >= 1, got 0'),
+    (['train', '--q-range-tolerance', '-1'], '--q-range-tolerance must be >= 0, got -1.0'),
+    (['train', '--q-range-patience', '-1'], '--q-range-patience must be an integer >= 0, got -1'),
+    (['train', '--policy-noise', 'nan'], '--policy-noise must be a finite number, got nan'),
+    (['train', '--noise-clip', '-1'], '--noise-clip must be >= 0, got -1.0'),
+    (['train', '--filtered-max-rounds', '-1'], '--filtered-max-rounds must be an integer >= 0, got -1'),
+    (['train', '--cher-candidates', '0'], '--cher-keep must lie in 1..--cher-candidates (0), got 64'),
+    (['train', '--dh-temperature', '0'], '--dh-temperature must be > 0, got 0.0'),
+    (['train', '--archer-lambda-hindsight', '0'], '--archer-lambda-hindsight must be > 0, got 0.0'),
+    (['train', '--bher-clip-high', 'nan'], '--bher-clip-high must be a finite number, got nan'),
+    (['train', '--dh-precision', 'x'], "--dh-precision must be one of fp32, bf16, got 'x'"),
+    (['train', '--overlap', 'maybe'], "argument --overlap: expected true or false, got 'maybe'"),
+    (['train', '--nope'], 'unrecognized arguments: --nope'),
+]
+
+# the report tools: (tool, arguments, fragment); --out {root}/report.md is added where none is given
+REPORTS = [
+    ("plots", ["table", "{root}/missing"], "no such folder"),
+    ("plots", ["table", "{data}"], "not a folder"),
+    ("plots", ["table", "{root}"], "is not a dher run folder (no config.json)"),
+    ("plots", ["table", "{good}", "--key", "nokey"], "no run logs the column 'nokey'"),
+    ("plots", ["curves", "{good}", "--key", "nokey"], "no run logs the column 'nokey'"),
+    ("plots", ["curves", "{good}", "--out", "{root}/nodir/x.png"], "the folder"),
+    ("plots", ["table", "{garbage_csv}"], "cannot be read"),
+    ("plots", ["table", "{garbage_cfg}"], "is not valid JSON"),
+    ("plots", ["table", "{list_cfg}"], "does not hold a config object"),
+    ("plots", ["figure2", "{good}"], "no run logs the column 'diag_q'"),
+    ("plots", ["figure2-table", "{good}"], "no run logs the column 'diag_q'"),
+    ("plots", ["table", "{loop}"], "no such folder"),
+    ("plots", ["table", "{off}"], "is an offline run"),
+    ("plots", ["table4", "{off}"], "is an offline run"),
+    ("plots", ["paired", "{good}", "--baseline", "X"], "no run labelled 'X'"),
+    ("plots", ["nokind", "{good}"], "invalid choice"),
+    ("report", ["table7", "{good}"], "is an online run"),
+    ("report", ["table7", "{root}/missing"], "no such folder"),
+    ("report", ["figure6", "{good}", "--out", "{root}/f.png"], "is an online run"),
+    ("report", ["datasets", "{root}/missing"], "no such folder"),
+    ("report", ["table7", "{badname}"], "its name is not <env>-<subset>-<method>-s<seed>"),
+    ("report", ["table7", "{garbage_cfg}"], "is not valid JSON"),
+    ("report", ["datasets", "{corrupt}"], "corrupt"),
+]
+
+
+@pytest.fixture(scope="module")
+def bad_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bad")
+    good = root / "good"
+    t = Trainer(TrainConfig(**TINY, epochs=1), good)
+    t.train()
+    t.close()
+    data = point_dataset(root / "point.hdf5", episodes=20, seed=0)
+    off = root / "off"
+    tr = OfflineTrainer(OfflineConfig(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1,
+                                      final_episodes=1, pi_hidden=8, run_dir=str(off), progress=False,
+                                      tensorboard=False, torch_threads=1))
+    tr.train(log=lambda *_: None)
+    tr.close()
+    paths = {"root": root, "good": good, "data": data, "off": off}
+    for name, cfg, csv_text in (("garbage_csv", None, "epoch,test_success\n1,abc\n"),
+                                ("garbage_cfg", "{not json", None), ("list_cfg", "[1, 2]", None)):
+        d = root / name
+        shutil.copytree(good, d)
+        if cfg is not None:
+            (d / "config.json").write_text(cfg)
+        if csv_text is not None:
+            (d / "progress.csv").write_text(csv_text)
+        paths[name] = d
+    (root / "loop").symlink_to(root / "loop")
+    paths["loop"] = root / "loop"
+    (root / "oddname").mkdir()
+    paths["badname"] = root / "oddname"
+    (root / "corrupt" / "hopper").mkdir(parents=True)
+    (root / "corrupt" / "hopper" / "hopper-medium.hdf5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 40)
+    paths["corrupt"] = root / "corrupt"
+    return paths
+
+
+def _tree(*dirs):
+    return {str(p) for d in dirs for p in Path(d).rglob("*") if not p.is_symlink()}
+
+
+def _run_tool(tool, argv):
+    from dher.offline.report import main as report_main
+    from dher.plots import main as plots_main
+
+    if tool == "dher":
+        return main(argv)
+    try:
+        (plots_main if tool == "plots" else report_main)(argv)
+        return 0
+    except SystemExit as exc:
+        return exc.code
+
+
+CASES = [("dher", a, f) for a, f in BAD_MORE] + [
+    (tool, a if "--out" in a else [*a, "--out", "{root}/report.md"], f) for tool, a, f in REPORTS]
+
+
+def test_at_least_150_bad_inputs_between_both_tables():
+    from tests.test_reliability import BAD
+
+    assert len(BAD) + len(CASES) >= 150
+
+
+@pytest.mark.parametrize("tool,argv,fragment", CASES, ids=[f"{t} " + " ".join(a)[:60] for t, a, _ in CASES])
+def test_every_bad_input_is_one_line_and_writes_nothing(bad_root, tool, argv, fragment, capsys, tmp_path,
+                                                         monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a command that writes under its working folder would show here
+    argv = [a.format(**{k: str(v) for k, v in bad_root.items()}) for a in argv]
+    before = _tree(bad_root["root"], tmp_path)
+    try:
+        code = _run_tool(tool, argv)
+    except SystemExit as exc:  # argparse errors
+        code = exc.code
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1, err
+    assert lines[0].startswith("dher: error: ") and "Traceback" not in err and fragment in lines[0], lines[0]
+    assert _tree(bad_root["root"], tmp_path) == before
+
+
+KILL_SCRIPT = """
+import os, signal, sys
+from dher import runio
+which, nth, kind, run, data = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]
+real = getattr(runio, which)
+calls = []
+def write_then_die(*a, **k):
+    real(*a, **k)
+    calls.append(1)
+    if len(calls) == nth:
+        os.kill(os.getpid(), signal.SIGKILL)
+setattr(runio, which, write_then_die)
+if kind == "online":
+    from dher.config import TrainConfig
+    from dher.train import Trainer
+    Trainer(TrainConfig(**%r, epochs=3), run).train()
+else:
+    from dher.offline.train import OfflineConfig, OfflineTrainer
+    OfflineTrainer(OfflineConfig(dataset=data, algo="bc", steps=6, eval_every=2, eval_episodes=1, final_episodes=1,
+                                 pi_hidden=8, run_dir=run, progress=False, tensorboard=False,
+                                 torch_threads=1)).train(log=lambda *_: None)
+""" % (TINY,)
+
+
+@pytest.mark.parametrize("kind", ["online", "offline"])
+@pytest.mark.parametrize("which,nth", [("write_json", 1), ("write_json", 2), ("atomic_torch_save", 1),
+                                       ("atomic_torch_save", 3), ("write_csv", 2), ("plot_curve", 2),
+                                       ("plot_curve", 3)])
+def test_a_kill_right_after_any_file_a_run_writes_loses_nothing(tmp_path, kind, which, nth):
+    """SIGKILL right after the nth write of one kind of file (config.json / run.json, the checkpoint,
+    progress.csv, curve.png), then resume: the run ends with every epoch (offline: evaluation) in
+    the log exactly once, the same rows as the checkpoint's history, and its curve."""
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    run = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-c", KILL_SCRIPT, which, str(nth), kind, str(run), str(data)],
+                          capture_output=True, text=True)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
+    if kind == "online":
+        t = Trainer.resume(run, progress=False) if (run / runio.CHECKPOINT).exists() else \
+            Trainer(TrainConfig(**TINY, epochs=3), run, overwrite=True)
+        t.train()
+        t.close()
+        key, n = "epoch", 3
+    else:
+        if (run / runio.CHECKPOINT).exists():
+            t = OfflineTrainer.resume(run, progress=False)
+        else:
+            t = OfflineTrainer(OfflineConfig(dataset=str(data), algo="bc", steps=6, eval_every=2, eval_episodes=1,
+                                             final_episodes=1, pi_hidden=8, run_dir=str(run), progress=False,
+                                             tensorboard=False, torch_threads=1), overwrite=True)
+        t.train(log=lambda *_: None)
+        t.close()
+        key, n = "step", 3
+    rows = runio.read_csv(run / "progress.csv")
+    history = runio.load_checkpoint(run)["history"]
+    assert [r[key] for r in rows] == [float(h[key]) for h in history]
+    assert len(rows) == n and len({r[key] for r in rows}) == n and (run / "curve.png").exists()
