@@ -636,3 +636,15 @@ def test_a_kill_right_after_any_file_a_run_writes_loses_nothing(tmp_path, kind, 
     history = runio.load_checkpoint(run)["history"]
     assert [r[key] for r in rows] == [float(h[key]) for h in history]
     assert len(rows) == n and len({r[key] for r in rows}) == n and (run / "curve.png").exists()
+
+
+def test_recorded_actions_holding_objects_are_refused(tmp_path, capsys):
+    """replay_actions.npz is read without pickle: an array of Python objects (a pickle inside) is
+    refused, never loaded."""
+    src = tmp_path / "gen"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "results" / "datasets" / "hopper", src)
+    marker = tmp_path / "ran"
+    np.savez(src / "replay_actions.npz", actions=np.array([Payload(marker)], dtype=object), seed=0)
+    line = one_error_line(["generate", "--env", "hopper", "--rebuild-from", str(src), "--out-dir",
+                           str(tmp_path / "ds")], capsys)
+    assert "replay_actions.npz cannot be read" in line and not marker.exists()
