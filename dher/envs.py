@@ -232,7 +232,15 @@ def _import_quietly(module: str):
 
 
 def import_env_module(module: str) -> None:
-    """Import a user's module that registers goal envs (``--env-module pkg.envs``)."""
+    """Import a user's module that registers goal envs (``--env-module pkg.envs``), looked up
+    in the current folder too (the console script, unlike ``python -m``, does not put it on the
+    import path)."""
+    import os
+    import sys
+
+    here = os.getcwd()
+    if here not in sys.path and "" not in sys.path:
+        sys.path.insert(0, here)
     try:
         _import_quietly(module)
     except ImportError as exc:
@@ -358,7 +366,8 @@ def make_env(
     horizon = max_episode_steps or gym.spec(env_id).max_episode_steps
     horizon = horizon or DEFAULT_HORIZON.get(env_id)
     if horizon is None:
-        raise GoalEnvError(f"{env_id} has no time limit: pass max_episode_steps")
+        raise GoalEnvError(f"{env_id} has no time limit: pass --max-episode-steps T (in Python, "
+                           "max_episode_steps=T)")
     kwargs = {} if gym.spec(env_id).max_episode_steps == horizon else {"max_episode_steps": horizon}
     if lean:
         from .lean_fetch import LEAN_IDS, make_lean
@@ -382,6 +391,16 @@ def make_env(
     if not isinstance(env.action_space, gym.spaces.Box):
         env.close()
         raise GoalEnvError(f"{env_id}: dher needs a continuous (Box) action space")
+    box = env.action_space
+    if not (np.isfinite(box.low).all() and np.isfinite(box.high).all()):
+        env.close()
+        raise GoalEnvError(f"{env_id}: dher needs a bounded action box, got low {box.low} and high {box.high}")
+    if not np.allclose(box.high, -box.low) or not np.allclose(box.high, box.high.flat[0]):
+        # an asymmetric box (e.g. [0, 1]) or one with several bounds: the actor acts in [-1, 1] and
+        # each action is mapped linearly onto the env's box (as Stable-Baselines3 does)
+        from gymnasium.wrappers import RescaleAction
+
+        env = RescaleAction(env, min_action=-1.0, max_action=1.0)
     unwrapped = env.unwrapped
     if not callable(getattr(unwrapped, "compute_reward", None)):
         env.close()
@@ -412,9 +431,6 @@ def make_env(
     key = _success_key(env_id, success_key, infos)
     env.reset(seed=seed)
     high = env.action_space.high
-    if not np.allclose(high, -env.action_space.low) or not np.allclose(high, high.flat[0]):
-        env.close()
-        raise GoalEnvError(f"{env_id}: dher needs a symmetric action box with one bound")
     spec = GoalEnvSpec(
         env_id=env_id,
         obs_dim=int(np.prod(space["observation"].shape)),

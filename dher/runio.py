@@ -421,6 +421,7 @@ def plot_curve(path: Path, rows: list[dict], title: str, x: str = "epoch", panel
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     xs = [r[x] for r in rows]
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.6), squeeze=False)
@@ -429,6 +430,7 @@ def plot_curve(path: Path, rows: list[dict], title: str, x: str = "epoch", panel
             ax.plot(xs, [r[key] for r in rows], marker="o" if j == 0 else None, alpha=1.0 if j == 0 else 0.6,
                     label=label, color=None if len(lines) > 1 or i == 0 else "C2")
         ax.set(xlabel=xlabel or x, ylabel=ylabel, title=title if i == 0 else None)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # whole epochs (steps), never 1.5
         if ylim:
             ax.set_ylim(*ylim)
         if any(label for _, label in lines):

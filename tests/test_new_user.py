@@ -1,0 +1,105 @@
+"""What a new user hits (issue 26): asymmetric action boxes, an env module in the current folder
+with the console script, an env without a time limit, integer epoch ticks."""
+
+import contextlib
+import io
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from dher.config import PRESETS, TrainConfig
+from dher.envs import GoalEnvError, make_env
+from dher.train import Trainer
+
+ASYM = textwrap.dedent("""
+    import gymnasium as gym
+    import numpy as np
+    from dher.envs import PointGoalEnv
+
+    class AsymPoint(PointGoalEnv):
+        '''The point env with actions in [0, 1] (velocity 2a - 1): the box an SB3 user may bring.'''
+        def __init__(self, **kw):
+            super().__init__(**kw)
+            self.action_space = gym.spaces.Box(0.0, 1.0, shape=(2,), dtype=np.float32)
+            self.seen = []
+
+        def step(self, action):
+            self.seen.append(np.asarray(action, float).copy())
+            return super().step(2.0 * np.asarray(action) - 1.0)
+
+    class NoLimit(PointGoalEnv):
+        pass
+
+    gym.register("asym/Point-v0", entry_point=AsymPoint, max_episode_steps=20)
+    gym.register("asym/NoLimit-v0", entry_point=NoLimit)
+""")
+
+
+@pytest.fixture
+def asym_module(tmp_path, monkeypatch):
+    (tmp_path / "asym_envs.py").write_text(ASYM)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return tmp_path
+
+
+def test_an_asymmetric_action_box_is_rescaled_and_learnt(asym_module, tmp_path):
+    env, spec = make_env("asym/Point-v0", seed=0, env_module="asym_envs")
+    assert spec.max_u == 1.0 and np.allclose(env.action_space.low, -1) and np.allclose(env.action_space.high, 1)
+    env.reset(seed=0)
+    env.step(np.array([-1.0, 1.0], np.float32))
+    assert np.allclose(env.unwrapped.seen[-1], [0.0, 1.0])  # the actor's [-1, 1] lands on the env's [0, 1]
+    env.close()
+    cfg = TrainConfig(**{**PRESETS["point"], "env_id": "asym/Point-v0", "env_module": "asym_envs", "epochs": 20,
+                         "hidden": 64, "progress": False, "tensorboard": False, "torch_threads": 1})
+    t = Trainer(cfg, tmp_path / "run")
+    with contextlib.redirect_stdout(io.StringIO()):
+        t.train()
+    success, _ = t.evaluate(100)
+    t.close()
+    assert success >= 0.9, success  # as HER on the symmetric point env (tests/test_learning.py)
+
+
+def test_an_env_without_a_time_limit_names_the_flag(asym_module):
+    with pytest.raises(GoalEnvError, match="pass --max-episode-steps T"):
+        make_env("asym/NoLimit-v0", env_module="asym_envs")
+
+
+def test_the_console_script_finds_an_env_module_in_the_current_folder(tmp_path):
+    (tmp_path / "myenv.py").write_text(ASYM)
+    script = shutil.which("dher", path=os.path.dirname(sys.executable))
+    assert script, "the dher console script is installed beside the interpreter"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run([script, "train", "--env-module", "myenv", "--env-id", "asym/Point-v0", "--epochs", "1",
+                          "--n-cycles", "1", "--n-workers", "1", "--n-batches", "1", "--batch-size", "8",
+                          "--hidden", "8", "--n-test-rollouts", "1", "--progress", "false", "--tensorboard",
+                          "false", "--run-dir", str(tmp_path / "run")], cwd=tmp_path, env=env,
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "run" / "progress.csv").exists()
+
+
+def test_curve_ticks_are_whole_epochs(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from dher import runio
+
+    seen = []
+    real = matplotlib.figure.Figure.savefig
+
+    def grab(fig, *a, **k):
+        seen.extend(t for ax in fig.axes for t in ax.get_xticks())
+        return real(fig, *a, **k)
+
+    matplotlib.figure.Figure.savefig = grab
+    try:
+        rows = [{"epoch": e, "test_success": 0.1 * e, "train_success": 0.0, "q_mean": -1.0} for e in (1, 2, 3)]
+        runio.plot_curve(tmp_path / "c.png", rows, "t")
+    finally:
+        matplotlib.figure.Figure.savefig = real
+    assert seen and all(float(t).is_integer() for t in seen), seen
