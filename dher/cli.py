@@ -86,6 +86,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be an integer in [1, {MAX_EVAL_EPISODES}], got {args.episodes}")
     if args.seed < 0:
         raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
+    if _is_offline_run(args.run_dir):
+        return _evaluate_offline(args)
     trainer = Trainer.for_evaluation(args.run_dir)
     try:
         if trainer.epoch == 0:
@@ -103,6 +105,41 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     print(dumps({"run_dir": str(args.run_dir), "epoch": trainer.epoch, "episodes": args.episodes,
                  "success_rate": succ, "mean_return": ret, "nonfinite_episodes": trainer.last_nonfinite,
                  "diverged": bool(div)}))
+    return 0
+
+
+def _is_offline_run(run_dir) -> bool:
+    from pathlib import Path
+
+    try:
+        cfg = json.loads((Path(run_dir) / "config.json").read_text())
+    except (OSError, ValueError):
+        return False  # the online path gives the error that names the file
+    return isinstance(cfg, dict) and "dataset" in cfg
+
+
+def _evaluate_offline(args: argparse.Namespace) -> int:
+    """``dher evaluate`` of an offline run: its last checkpoint's policy on ``--episodes`` seeded
+    episodes of the dataset's env (the scores ``final.json`` reports, against the same references)."""
+    import dataclasses
+
+    from . import guards
+    from .offline.train import OfflineTrainer
+    from .runio import dumps
+
+    trainer = OfflineTrainer.resume(args.run_dir, progress=False, tensorboard=False)
+    try:
+        if not trainer.history:
+            raise ValueError(f"{args.run_dir} has no evaluated step to evaluate")
+        if not guards.modules_finite(trainer.agent):
+            raise DivergedError("the checkpoint's network weights are not finite, so it has no score",
+                                f"the checkpoint of {args.run_dir} (step {trainer.step})")
+        trainer.cfg = dataclasses.replace(trainer.cfg, eval_seed=args.seed)
+        res = trainer.evaluate(args.episodes)
+    finally:
+        trainer.close()
+    print(dumps({"run_dir": str(args.run_dir), "offline": True, "step": trainer.step, "episodes": args.episodes,
+                 **res, "diverged": bool(guards.diverged(args.run_dir))}))
     return 0
 
 
@@ -178,10 +215,27 @@ def build_parser() -> argparse.ArgumentParser:
     oc = sub.add_parser("offline-compare", help="offline methods x datasets x seeds, then Table 7 and Figure 6")
     off_exp.add_args(oc)
     oc.set_defaults(func=off_exp.main)
+    pl = sub.add_parser("plots", help="tables and figures of online runs (python -m dher.plots: its --help)",
+                        add_help=False)
+    pl.add_argument("plots_args", nargs=argparse.REMAINDER)
+    pl.set_defaults(func=cmd_plots)
     return p
 
 
+def cmd_plots(args: argparse.Namespace) -> int:
+    from .plots import main as plots_main
+
+    try:
+        plots_main(args.plots_args)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["plots"]:  # its own parser, flags and --help (argparse cannot forward "--help")
+        return cmd_plots(argparse.Namespace(plots_args=argv[1:]))
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

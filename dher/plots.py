@@ -58,19 +58,51 @@ def label_of(run: Path) -> str:
     return " + ".join(parts)
 
 
+#: Config fields runs of one label may differ in: the seed, where and how a run was kept and shown,
+#: and the options proven bit-identical (env procs, lean step); the budget (a shorter run is cut).
+SAME_LABEL_MAY_DIFFER = ("seed", "run_dir", "progress", "tensorboard", "torch_threads", "env_procs", "lean_env",
+                         "epochs")
+
+
+def labels_of(runs: list[Path]) -> dict[Path, str]:
+    """Each run's label: :func:`label_of`, prefixed by its env when the runs span several envs, so
+    that runs of different envs never share a line.  Runs sharing a label must share their settings
+    (other than :data:`SAME_LABEL_MAY_DIFFER`): seeds of one setting are averaged, different settings
+    are refused, naming the field, never averaged silently."""
+    cfgs = {r: json.loads((r / "config.json").read_text()) for r in runs if r.suffix != ".json"}
+    envs = {c.get("env_id") for c in cfgs.values()}
+    out, first = {}, {}
+    for run, cfg in cfgs.items():
+        label = label_of(run)
+        if len(envs) > 1:
+            label = f"{cfg.get('env_id')}: {label}"
+        out[run] = label
+        if label in first:
+            other_run, other = first[label]
+            diff = sorted(k for k in set(cfg) | set(other) if k not in SAME_LABEL_MAY_DIFFER and cfg.get(k) != other.get(k))
+            if diff:
+                k = diff[0]
+                raise ValueError(f"{other_run} and {run} share the label {label!r} but differ in {k} "
+                                 f"({other.get(k)!r} and {cfg.get(k)!r}): report them separately")
+        else:
+            first[label] = (run, cfg)
+    return out
+
+
 def _diag_groups(runs: list[Path]) -> tuple[dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]], dict[str, int]]:
     """Per label: epochs, and Q and Monte-Carlo return as (seeds, epochs) arrays, cut to the
     shortest run of the label; and per label the diverged runs left out (their last epochs are no
     estimates)."""
     left_out: dict[str, int] = defaultdict(int)
     raw: dict[str, list[list[dict]]] = defaultdict(list)
+    labels = labels_of(runs)
     for run in runs:
         if diverged(run):
-            left_out[label_of(run)] += 1
+            left_out[labels[run]] += 1
             continue
         rows = _rows(run)
         if rows:
-            raw[label_of(run)].append(rows)
+            raw[labels[run]].append(rows)
     groups = {}
     for label, seeds in raw.items():
         n = min(len(rows) for rows in seeds)
@@ -142,14 +174,15 @@ def curves(runs: list[Path], out: Path, key: str = "test_success") -> None:
     plt = _plt()
     groups: dict[str, list[list[float]]] = defaultdict(list)
     n_div: dict[str, int] = defaultdict(int)
+    labels = labels_of(runs)
     for run in runs:
         if diverged(run):
-            n_div[label_of(run)] += 1
-            groups.setdefault(label_of(run), [])
+            n_div[labels[run]] += 1
+            groups.setdefault(labels[run], [])
             continue
         rows = _rows(run)
-        if rows:
-            groups[label_of(run)].append([r[key] for r in rows])
+        if rows and key in rows[0]:
+            groups[labels[run]].append([r[key] for r in rows])
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, series in groups.items():
         note = f", {n_div[label]} diverged" if n_div[label] else ""
@@ -178,8 +211,9 @@ def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 5)
     tails: dict[str, list[float]] = defaultdict(list)
     epochs: dict[str, list[int]] = defaultdict(list)
     cells: dict[str, list[str]] = defaultdict(list)
+    labels = labels_of(runs)
     for run in runs:
-        label = label_of(run)
+        label = labels[run]
         div = diverged(run)
         if div:
             cells[label].append(f"diverged ({div.get('where', '?').split(' of ')[0]})")
@@ -263,8 +297,9 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
     for path in [r for r in runs if r.suffix == ".json"]:
         for label, seed, value in summary_tails(path, key, last):
             tails[label][seed] = value
+    labels = labels_of(runs)
     for run in [r for r in runs if r.suffix != ".json"]:
-        label, rows = label_of(run), _rows(run)
+        label, rows = labels[run], _rows(run)
         if diverged(run) or not rows or key not in rows[-1]:
             left_out[label] += 1
             continue
@@ -413,7 +448,7 @@ def check_runs(runs: list[Path], keys: tuple[str, ...] = ()) -> None:
 def main(argv: list[str] | None = None) -> None:
     import sys
 
-    p = argparse.ArgumentParser(prog="python -m dher.plots", description=__doc__)
+    p = argparse.ArgumentParser(prog="dher plots", description=__doc__)
     p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired"])
     p.add_argument("runs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)

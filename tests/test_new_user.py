@@ -87,6 +87,8 @@ def test_curve_ticks_are_whole_epochs(tmp_path):
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.figure
+
     from dher import runio
 
     seen = []
@@ -103,3 +105,92 @@ def test_curve_ticks_are_whole_epochs(tmp_path):
     finally:
         matplotlib.figure.Figure.savefig = real
     assert seen and all(float(t).is_integer() for t in seen), seen
+
+
+TINY = dict(n_workers=1, n_cycles=2, n_batches=3, batch_size=16, hidden=16, layers=1, n_test_rollouts=2,
+            progress=False, tensorboard=False, torch_threads=1)
+
+
+def _run(path, **kw):
+    t = Trainer(TrainConfig(**{**TINY, **kw}), path)
+    with contextlib.redirect_stdout(io.StringIO()):
+        t.train()
+    t.close()
+    return path
+
+
+def test_plots_never_put_runs_of_two_envs_or_two_settings_on_one_line(tmp_path):
+    from dher.plots import curves, table
+
+    a = _run(tmp_path / "a", env_id="dher/PointGoal-v0", epochs=1)
+    b = _run(tmp_path / "b", env_id="dher/PointGoalPositive-v0", epochs=1)
+    text = table([a, b], tmp_path / "t.md")
+    assert "dher/PointGoal-v0: DDPG + HER" in text and "dher/PointGoalPositive-v0: DDPG + HER" in text
+    c = _run(tmp_path / "c", env_id="dher/PointGoal-v0", epochs=1, lr_actor=3e-4)
+    with pytest.raises(ValueError, match="differ in lr_actor"):
+        curves([a, c], tmp_path / "c.png")
+
+
+def test_dher_plots_is_a_subcommand(tmp_path, capsys):
+    from dher.cli import main
+
+    a = _run(tmp_path / "a", env_id="dher/PointGoal-v0", epochs=1)
+    assert main(["plots", "table", str(a), "--out", str(tmp_path / "t.md")]) == 0
+    assert "DDPG + HER" in (tmp_path / "t.md").read_text()
+    assert main(["plots", "table", str(tmp_path / "nope"), "--out", str(tmp_path / "t.md")]) == 2
+
+
+def _offline_run(tmp_path, **kw):
+    from dher.offline.generate import point_dataset
+    from dher.offline.train import OfflineConfig, OfflineTrainer
+
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    cfg = OfflineConfig(**{"dataset": str(data), "algo": "bc", "steps": 4, "eval_every": 2, "eval_episodes": 1,
+                           "final_episodes": 1, "pi_hidden": 8, "progress": False, "tensorboard": False,
+                           "torch_threads": 1, **kw})
+    tr = OfflineTrainer(cfg)
+    tr.train(log=lambda *_: None)
+    tr.close()
+    return tr.run_dir
+
+
+def test_dher_evaluate_scores_an_offline_run(tmp_path, capsys):
+    import json
+
+    from dher.cli import main
+
+    run = _offline_run(tmp_path, run_dir=str(tmp_path / "off"))
+    capsys.readouterr()
+    assert main(["evaluate", str(run), "--episodes", "3"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["offline"] is True and res["episodes"] == 3 and "return_mean" in res
+
+
+def test_offline_success_reads_the_envs_success_key(tmp_path):
+    """The positive point env reports info['success'] (as gymnasium-robotics' mazes do): offline
+    evaluation reads it as online training does, instead of logging null."""
+    from dher.offline.generate import rollout_trajectories
+    from dher.offline.datasets import trajectories_to_d4rl, write_d4rl
+    from dher.offline.train import OfflineConfig, OfflineTrainer, make_offline_env
+
+    env = make_offline_env("dher/PointGoalPositive-v0")
+    trajs = rollout_trajectories(env, lambda o, rng: rng.uniform(-1, 1, 2).astype(np.float32), 5, seed=0)
+    env.close()
+    write_d4rl(tmp_path / "pos.hdf5", trajectories_to_d4rl(trajs), {"env_id": "dher/PointGoalPositive-v0"})
+    cfg = OfflineConfig(dataset=str(tmp_path / "pos.hdf5"), algo="bc", steps=2, eval_every=2, eval_episodes=2,
+                        final_episodes=2, pi_hidden=8, progress=False, tensorboard=False, torch_threads=1,
+                        run_dir=str(tmp_path / "off"))
+    tr = OfflineTrainer(cfg)
+    res = tr.evaluate(2)
+    tr.close()
+    assert res["success"] == res["success"] and 0.0 <= res["success"] <= 1.0  # a number, not NaN
+
+
+def test_the_default_offline_run_folder_is_new_each_time(tmp_path, monkeypatch):
+    import time as _time
+
+    monkeypatch.chdir(tmp_path)
+    first = _offline_run(tmp_path)
+    _time.sleep(1.1)
+    second = _offline_run(tmp_path)
+    assert first != second and first.parent == second.parent == type(first)("runs/offline")

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from .. import guards, runio
+from ..envs import SUCCESS_KEYS
 from ..fields import check_finite_fields, check_types, choice, doc, pick, require, sections_of
 from ..guards import DivergedError
 from .agents import OfflineAgentConfig, make_agent
@@ -158,9 +159,10 @@ class OfflineTrainer:
                  overwrite: bool = False):
         cfg.validate()
         self.cfg = cfg
+        # the default folder has the time in its name (as online), so the same command twice makes two runs
         self.run_dir = Path(run_dir or cfg.run_dir or f"runs/offline/{dataset_name(cfg.dataset)}-{cfg.algo}"
                             f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if cfg.correction == 'decayed' else ''}"
-                            f"-s{cfg.seed}")
+                            f"-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
         self._lock = runio.RunLock(self.run_dir)  # held until close(): one process per run directory
         try:
             self._build(cfg, overwrite, _resuming)
@@ -300,7 +302,8 @@ class OfflineTrainer:
                 done = term or trunc
             returns.append(ret)
             # goal-conditioned: the goal was reached; otherwise the env's own flag, if it has one
-            successes.append(float(reached) if goal is not None else float(info.get("is_success", math.nan)))
+            own = next((info[k] for k in SUCCESS_KEYS if k in info), math.nan)  # the env's flag, as online
+            successes.append(float(reached) if goal is not None else float(own))
         return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
                 "success": float(np.mean(successes)), **self.scores(returns)}
 
@@ -437,7 +440,10 @@ class OfflineTrainer:
                 bar.set_postfix(ret=f"{row['return_mean']:.1f}", refresh=False)
 
     def _plot(self, rows: list[dict]) -> None:
-        key = "score_d4rl_ref" if "score_d4rl_ref" in rows[0] else "return_mean"
+        # the dataset's own references first (a Minari dataset's ref_min/max_score), then the locally
+        # measured ones, then D4RL's (only a D4RL task has them), else the raw return
+        key = next((k for k in ("score_dataset_ref", "score_local_ref", "score_d4rl_ref") if k in rows[0]),
+                   "return_mean")
         runio.plot_curve(self.run_dir / "curve.png", rows, f"{dataset_name(self.cfg.dataset)}: {self.cfg.algo}",
                          x="step", panels=((key, ((key, None),), None),), xlabel="gradient step")
 
