@@ -351,7 +351,7 @@ def expand_runs(paths: list[Path]) -> list[Path]:
     return out
 
 
-def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
+def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path | None = None) -> str:
     """Paper Table 4: per task (env id) and variant, the final ``key`` averaged over seeds and its
     ratio to the best variant's on that task; then each variant's average success rate and average
     ratio over the tasks it has, and the paper's numbers for the same tasks."""
@@ -359,6 +359,7 @@ def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
     variants: list[str] = []
     n_div: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     n_empty: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # no epoch yet: not diverged
+    n_eval: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # seeds scored by their evaluation
     for run in runs:
         env = json.loads((run / "config.json").read_text())["env_id"]
         label = label_of(run)
@@ -370,7 +371,12 @@ def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
             (n_div if div else n_empty)[env][label] += 1
             finals[env].setdefault(label, [])
             continue
-        finals[env][label].append(float(rows[-1][key]))
+        ev = evals / f"{run.name}.eval.json" if evals else None
+        if ev is not None and ev.exists():  # the final policy on the larger evaluation
+            n_eval[env][label] += 1
+            finals[env][label].append(float(json.loads(ev.read_text())["success_rate"]))
+        else:
+            finals[env][label].append(float(rows[-1][key]))
     means = {env: {v: float(np.mean(vals)) for v, vals in by.items() if vals} for env, by in finals.items()}
     lines = ["| task | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
     ratios: dict[str, list[float]] = defaultdict(list)
@@ -386,7 +392,10 @@ def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
                 continue
             ratio = by[v] / best if best > 0 else float("nan")
             ratios[v].append(ratio)
-            cells.append(f"{by[v]:.3f} / {100 * ratio:.1f}% ({len(finals[env][v])} seeds"
+            on_eval = n_eval[env][v]
+            how = "" if not evals else (", evaluation" if on_eval == len(finals[env][v]) else
+                                        f", {on_eval} by evaluation, the rest by the last epoch")
+            cells.append(f"{by[v]:.3f} / {100 * ratio:.1f}% ({len(finals[env][v])} seeds{how}"
                          + (f", {missing}" if missing else "") + ")")
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
     n_tasks = len(means)
@@ -406,6 +415,66 @@ def table4(runs: list[Path], out: Path, key: str = "test_success") -> str:
                   "| task | HER | ARCHER_1 | Filtered-HER | BHER | Decayed-HER |", "|---|---|---|---|---|---|"]
         lines += [f"| {env} | " + " | ".join(f"{PAPER_TABLE4[fam][n]:.3f}" for n in names) + " |"
                   for env, fam in paper]
+    text = "\n".join(lines) + "\n"
+    out.write_text(text)
+    return text
+
+
+def first_epoch_at(rows: list[dict], key: str, level: float) -> int | None:
+    """The first epoch whose ``key`` reaches ``level`` (None if none does)."""
+    return next((int(r["epoch"]) for r in rows if key in r and r[key] >= level), None)
+
+
+def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: int = 5) -> str:
+    """Markdown, one row per run, grouped by label (the per-seed page of a Table 4 row): the
+    success rate of the final policy on a larger evaluation (``<evals>/<run name>.eval.json``, as
+    ``dher evaluate`` writes it; '-' without one), the last ``last`` epochs' mean test success (10
+    episodes each), the first epochs at which test success reached 0.5 and 0.9, the last epoch's
+    mean Q, and the value-bias diagnostic's gap Q - return over the last ``last`` epochs.  Then,
+    per label, the means over its seeds."""
+    labels = labels_of(runs)
+    head = ["| variant | seed | epochs | final success (evaluation) | last 5 epochs | first epoch >= 0.5 | "
+            "first epoch >= 0.9 | final mean Q | gap Q - return (last 5) |", "|---|---|---|---|---|---|---|---|---|"]
+    lines, summary = list(head), defaultdict(lambda: defaultdict(list))
+    for run in sorted(runs, key=lambda r: (labels[r], json.loads((r / "config.json").read_text()).get("seed", 0))):
+        label, rows = labels[run], _rows(run)
+        seed = json.loads((run / "config.json").read_text()).get("seed", "?")
+        div = diverged(run)
+        if div or not rows:
+            lines.append(f"| {label} | {seed} | - | {'diverged' if div else 'no epoch'} | - | - | - | - | - |")
+            continue
+        ev = (evals / f"{run.name}.eval.json") if evals else None
+        final = json.loads(ev.read_text()) if ev is not None and ev.exists() else None
+        cells = {"final": final["success_rate"] if final else float("nan"),
+                 "episodes": final["episodes"] if final else 0,
+                 "tail": tail_mean(rows, "test_success", last),
+                 "at05": first_epoch_at(rows, "test_success", 0.5), "at09": first_epoch_at(rows, "test_success", 0.9),
+                 "q": float(rows[-1].get("q_mean", float("nan"))), "gap": tail_mean(rows, "diag_gap", last)}
+        for k, v in cells.items():
+            summary[label][k].append(v)
+
+        def num(v, fmt="{:.3f}"):
+            return "-" if v is None or v != v else fmt.format(v)
+
+        lines.append(f"| {label} | {seed} | {int(rows[-1]['epoch'])} | "
+                     + (f"{cells['final']:.3f} ({cells['episodes']} episodes)" if final else "-")
+                     + f" | {num(cells['tail'])} | {num(cells['at05'], '{}')} | {num(cells['at09'], '{}')} | "
+                     f"{num(cells['q'], '{:.2f}')} | {num(cells['gap'], '{:+.2f}')} |")
+    lines += ["", "Means over each variant's seeds (a first epoch is averaged over the seeds that reached the level; "
+              "'k of n' says how many did):", "",
+              "| variant | seeds | final success (evaluation) | last 5 epochs | first epoch >= 0.5 | first epoch >= 0.9 | "
+              "final mean Q | gap Q - return (last 5) |", "|---|---|---|---|---|---|---|---|"]
+    for label, c in summary.items():
+        def mean(k, fmt="{:.3f}"):
+            vals = [v for v in c[k] if v is not None and v == v]
+            return fmt.format(float(np.mean(vals))) if vals else "-"
+
+        def reached(k):
+            got = [v for v in c[k] if v is not None]
+            return f"{np.mean(got):.1f} ({len(got)} of {len(c[k])})" if got else f"- (0 of {len(c[k])})"
+
+        lines.append(f"| {label} | {len(c['tail'])} | {mean('final')} | {mean('tail')} | {reached('at05')} | "
+                     f"{reached('at09')} | {mean('q', '{:.2f}')} | {mean('gap', '{:+.2f}')} |")
     text = "\n".join(lines) + "\n"
     out.write_text(text)
     return text
@@ -449,11 +518,13 @@ def main(argv: list[str] | None = None) -> None:
     import sys
 
     p = argparse.ArgumentParser(prog="dher plots", description=__doc__)
-    p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired"])
+    p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired", "seeds"])
     p.add_argument("runs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--key", default="test_success", help="progress.csv column of curves / table (e.g. q_mean)")
     p.add_argument("--baseline", default="DDPG + HER", help="paired: the label every other is set against")
+    p.add_argument("--evals", type=Path, help="seeds, table4: the folder of <run name>.eval.json files (dher evaluate's "
+                   "output); table4 then scores each seed by its evaluation where there is one")
     p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
     a = p.parse_args(argv)
     try:
@@ -462,11 +533,16 @@ def main(argv: list[str] | None = None) -> None:
         if not os.access(a.out.parent, os.W_OK):
             raise ValueError(f"--out {a.out}: the folder {a.out.parent} cannot be written")
         a.runs = expand_runs(a.runs)
-        check_runs(a.runs, ("diag_q", "diag_return") if a.kind.startswith("figure2") else (a.key,))
+        check_runs(a.runs, ("diag_q", "diag_return") if a.kind.startswith("figure2") else
+                   () if a.kind == "seeds" else (a.key,))
         if a.kind == "paired":
             print(paired(a.runs, a.out, key=a.key, baseline=a.baseline), end="")
-        elif a.kind in ("table", "table4"):
-            print((table if a.kind == "table" else table4)(a.runs, a.out, key=a.key), end="")
+        elif a.kind == "table":
+            print(table(a.runs, a.out, key=a.key), end="")
+        elif a.kind == "table4":
+            print(table4(a.runs, a.out, key=a.key, evals=a.evals), end="")
+        elif a.kind == "seeds":
+            print(seeds_table(a.runs, a.out, a.evals), end="")
         elif a.kind == "figure2":
             figure2(a.runs, a.out)
         elif a.kind == "figure2-table":

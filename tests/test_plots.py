@@ -7,6 +7,7 @@ import math
 import pytest
 
 from dher.plots import curves, expand_runs, figure2, figure2_table, label_of, paired, paired_interval, table, table4
+from dher import runio
 from dher.runio import write_csv
 
 
@@ -178,3 +179,25 @@ def test_tail_mean_skips_empty_epochs_only():
     assert tail_mean(rows, "k", 4) == 13.0 / 3
     assert math.isnan(tail_mean([{"k": float("nan")}], "k", 5))
     assert tail_mean([{"k": 1.0}, {"k": float("inf")}], "k", 2) == float("inf")
+
+
+def test_seeds_table_by_hand(tmp_path):
+    from dher.plots import seeds_table
+
+    def run(name, corr, seed, succ, q, gap):
+        r = seeded_run(tmp_path / name, corr, seed, succ)
+        rows = runio.read_csv(r / "progress.csv")
+        runio.write_csv(r / "progress.csv", [{**row, "q_mean": q, "diag_gap": gap} for row in rows])
+        return r
+
+    evals = tmp_path / "evals"
+    evals.mkdir()
+    a = run("h0", "her", 0, [0.2, 0.6, 0.4, 0.9, 1.0], -3.0, 2.0)
+    b = run("h1", "her", 1, [0.0, 0.1, 0.2, 0.3, 0.4], -5.0, 4.0)
+    (evals / "h0.eval.json").write_text(json.dumps({"success_rate": 0.97, "episodes": 100}))
+    text = seeds_table([a, b], tmp_path / "s.md", evals)
+    # h0: last-5 mean (0.2 + 0.6 + 0.4 + 0.9 + 1.0) / 5 = 0.62; 0.5 first at epoch 2, 0.9 at epoch 4
+    assert "| DDPG + HER | 0 | 5 | 0.970 (100 episodes) | 0.620 | 2 | 4 | -3.00 | +2.00 |" in text
+    assert "| DDPG + HER | 1 | 5 | - | 0.200 | - | - | -5.00 | +4.00 |" in text
+    # means: final over the one evaluated seed; first epochs over the seeds that reached them
+    assert "| DDPG + HER | 2 | 0.970 | 0.410 | 2.0 (1 of 2) | 4.0 (1 of 2) | -4.00 | +3.00 |" in text

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# The results page of a Table 4 study (scripts/study.sh) from its finished runs: the row of Table 4
+# beside the paper's (each seed scored by its 100-episode evaluation), one row per seed (final
+# evaluation, last 5 epochs, first epochs at 0.5 and 0.9, mean Q, value gap), differences from HER
+# paired by seed with 95 % t intervals, and Figure 4's curves (median, 25th-75th percentile).
+#   bash scripts/table4_report.sh results/table4/FetchPickAndPlace-v4 runs/table4-pickplace
+# It reads the run folders under RUNS that OUT/MANIFEST.md marks done (restored from OUT/runs/ when
+# their folders are gone); it trains nothing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=${1:?OUT} runs=${2:?RUNS}
+# shellcheck source=scripts/restore_runs.sh
+source scripts/restore_runs.sh
+restore_runs "$out/runs" "$runs"
+finished=()
+while read -r name; do
+  [ -f "$runs/$name/progress.csv" ] && finished+=("$runs/$name")
+done < <({ grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" || true; } | cut -d' ' -f2)
+if [ ${#finished[@]} -eq 0 ]; then echo "no finished run yet: no results page"; exit 0; fi
+plots() { .venv/bin/python -m dher.plots "$@" > /dev/null; }
+plots table4 "${finished[@]}" --evals "$out/runs" --out "$out/table4.md"
+plots seeds "${finished[@]}" --evals "$out/runs" --out "$out/seeds.md"
+plots curves "${finished[@]}" --out "$out/curves.png"
+for key in test_success diag_gap q_mean; do
+  plots paired "${finished[@]}" --key "$key" --out "$out/paired_$key.md" || echo "no paired $key table (no HER run to pair with yet?)"
+done
+plots curves "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
+echo "wrote $out: table4.md seeds.md paired_*.md curves.png diag_gap.png (${#finished[@]} finished runs)"
