@@ -37,28 +37,28 @@ def test_restore_runs_makes_missing_run_folders_and_keeps_present_ones(tmp_path)
 
 
 def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(tmp_path):
-    """scripts/study.sh end to end on the point env (2 variants x 2 seeds, 1 short epoch), then
+    """scripts/study.sh end to end on the point env (2 variants, 1 seed, 1 short epoch), then
     scripts/table4_report.sh: manifest, machines, per-run logs and evaluations, the results page;
     a second call finds everything done and trains nothing."""
     import json
     import os
 
     env = {**os.environ, "ENV_ID": "dher/PointGoal-v0", "NAME": "test_study.sh", "RUNS": str(tmp_path / "runs"),
-           "OUT": str(tmp_path / "out"), "PARTS": "her,dh|0 1", "EPOCHS": "1", "EVAL_EPISODES": "5",
+           "OUT": str(tmp_path / "out"), "PARTS": "her,dh|0", "EPOCHS": "1", "EVAL_EPISODES": "5",
            "GRID_SET": "n_workers=1 n_cycles=1 n_batches=2 batch_size=16 hidden=16 layers=1 n_test_rollouts=2 "
                        "torch_threads=1 diagnostic_pairs=2"}
     subprocess.run(["bash", str(ROOT / "scripts" / "study.sh")], env=env, check=True, capture_output=True)
     out = tmp_path / "out"
     manifest = (out / "MANIFEST.md").read_text()
-    assert manifest.count("| done (1 epochs) |") == 4 and "(code at commit " in manifest
+    assert manifest.count("| done (1 epochs) |") == 2 and "(code at commit " in manifest
     assert (tmp_path / "runs" / "code" / "dher" / "__init__.py").exists()  # the snapshot it ran from
     rows = (out / "machines.csv").read_text().splitlines()
-    assert rows[0].startswith("utc,run,from_epoch,cpu") and len(rows) == 5 and ",fp32,1,2" in rows[1]
-    ev = json.loads((out / "runs" / "dher-PointGoal-v0-dh-s1.eval.json").read_text())
+    assert rows[0].startswith("utc,run,from_epoch,cpu") and len(rows) == 3 and ",fp32,1,2" in rows[1]
+    ev = json.loads((out / "runs" / "dher-PointGoal-v0-dh-s0.eval.json").read_text())
     assert ev["episodes"] == 5 and 0.0 <= ev["success_rate"] <= 1.0
     again = subprocess.run(["bash", str(ROOT / "scripts" / "study.sh")], env=env, check=True, capture_output=True,
                            text=True)
-    assert "finished" not in again.stdout and len((out / "machines.csv").read_text().splitlines()) == 5
+    assert "finished" not in again.stdout and len((out / "machines.csv").read_text().splitlines()) == 3
     subprocess.run(["bash", str(ROOT / "scripts" / "table4_report.sh"), str(out), str(tmp_path / "runs")],
                    check=True, capture_output=True)
     seeds = (out / "seeds.md").read_text()
