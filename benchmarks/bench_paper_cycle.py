@@ -13,7 +13,9 @@ workers).  Paths, each adding one thing to the one before:
 Every path gets ``--warmup`` cycles, then all are timed in a round-robin over ``--rounds`` rounds
 of ``--cycles`` cycles, so that machine noise hits all alike; printed are the medians.  With
 ``--sb3`` (needs ``bash scripts/install.sh --bench``) Stable-Baselines3's DDPG + HerReplayBuffer
-runs the W = 1 cycle too (same sizes; see ``bench_sb3.py`` for what differs by design).  Then
+runs the W = 1 cycle too, in the same round-robin (same sizes; see ``bench_sb3.py`` for what
+differs by design).  On a CPU without native bfloat16 the bf16 path is left out and the rest of
+the fast path is timed in fp32.  Then
 DH (dher's default reading) against HER at W = 5 in fp32 and bf16.  The targets of issue 14 are
 checked at the end; where one is missed, the floor that rules it out is printed (the updates
 alone, the physics alone).
@@ -42,13 +44,20 @@ from dher.train import Trainer
 #: Scratch run directories (removed at the end of each block).
 RUNS = tempfile.mkdtemp(prefix="dher-bench-cycle-")
 atexit.register(shutil.rmtree, RUNS, True)
+from dher.nets import bf16_native
+
+#: bf16 where this CPU computes it natively; elsewhere the fast path's other parts are timed in fp32
+#: (emulated bf16 is slower than fp32, and dher refuses it there) and the bf16 path is left out.
+FAST = "bf16" if bf16_native() else "fp32"
 PATHS = {
     "fp32": {},
     "bf16": {"precision": "bf16"},
-    "+procs": {"precision": "bf16", "env_procs": 2},
-    "+lean": {"precision": "bf16", "env_procs": 2, "lean_env": True},
-    "+overlap": {"precision": "bf16", "env_procs": 2, "lean_env": True, "overlap": True},
+    "+procs": {"precision": FAST, "env_procs": 2},
+    "+lean": {"precision": FAST, "env_procs": 2, "lean_env": True},
+    "+overlap": {"precision": FAST, "env_procs": 2, "lean_env": True, "overlap": True},
 }
+if FAST == "fp32":
+    del PATHS["bf16"]
 
 
 def trainer(env_id: str, workers: int, threads: int, **over) -> Trainer:
@@ -98,17 +107,57 @@ def physics_floor(env_id: str, steps: int = 1000) -> float:
     return sec / steps
 
 
+class SB3Cycle:
+    """Stable-Baselines3's DDPG + HerReplayBuffer at W = 1 with dher's sizes (bench_sb3.py says what
+    differs by design), run cycle by cycle: one cycle is ``learn`` of 100 steps, i.e. 2 episodes of
+    50 steps and then its 40 gradient steps of batch 256 (``train_freq=(2, "episode")``)."""
+
+    def __init__(self, env_id: str, seed: int = 0):
+        import gymnasium as gym
+        import gymnasium_robotics
+        from stable_baselines3 import DDPG, HerReplayBuffer
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        gym.register_envs(gymnasium_robotics)
+        self.env = gym.make(env_id)
+        act_dim = self.env.action_space.shape[0]
+        self.model = DDPG(
+            "MultiInputPolicy", self.env, learning_rate=1e-3, buffer_size=1_000_000, batch_size=256,
+            learning_starts=100, gamma=0.98, train_freq=(2, "episode"), gradient_steps=40,
+            action_noise=NormalActionNoise(np.zeros(act_dim), 0.2 * np.ones(act_dim)),
+            replay_buffer_class=HerReplayBuffer,
+            replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
+            policy_kwargs=dict(net_arch=[256, 256, 256]), seed=seed, verbose=0, device="cpu")
+        self.started = False
+
+    def cycles(self, n: int) -> tuple[float, float, float]:
+        a = time.perf_counter()
+        self.model.learn(total_timesteps=100 * n, reset_num_timesteps=not self.started)
+        self.started = True
+        return (time.perf_counter() - a) / n, float("nan"), float("nan")
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def run_cycles(job, n: int) -> tuple[float, float, float]:
+    return job.cycles(n) if isinstance(job, SB3Cycle) else cycles(job, n)
+
+
 def timed(jobs: dict, args) -> dict[str, dict]:
+    """Every job warmed up, then timed in a round-robin (each round runs every job once), so that
+    machine noise hits all alike; medians, and the spread (min, max) over the rounds."""
     for t in jobs.values():
-        cycles(t, args.warmup)
+        run_cycles(t, args.warmup)
     out = {k: [] for k in jobs}
     for _ in range(args.rounds):
         for k, t in jobs.items():
-            out[k].append(cycles(t, args.cycles))
+            out[k].append(run_cycles(t, args.cycles))
     for t in jobs.values():
         t.close()
     return {k: {"cycle": float(np.median([r[0] for r in v])), "collect": float(np.median([r[1] for r in v])),
-                "update": float(np.median([r[2] for r in v]))} for k, v in out.items()}
+                "update": float(np.median([r[2] for r in v])), "min": float(min(r[0] for r in v)),
+                "max": float(max(r[0] for r in v))} for k, v in out.items()}
 
 
 def block(name: str, args, paths: list[str]) -> dict:
@@ -117,19 +166,16 @@ def block(name: str, args, paths: list[str]) -> dict:
     torch.set_num_threads(args.threads)
     if name in ("w5", "w1"):
         w = 5 if name == "w5" else 1
-        return timed({k: trainer(args.env_id, w, args.threads, **PATHS[k]) for k in paths}, args)
+        jobs = {k: trainer(args.env_id, w, args.threads, **PATHS[k]) for k in paths}
+        if w == 1 and args.sb3:  # in the same round-robin as dher's paths, not timed apart
+            jobs["sb3"] = SB3Cycle(args.env_id)
+        return timed(jobs, args)
     if name == "floor":
         return {"physics": physics_floor(args.env_id)}
-    if name == "sb3":
-        import sys
-
-        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-        from bench_sb3 import bench_sb3
-
-        return bench_sb3(args.env_id, args.cycles * args.rounds, args.warmup, 0)
+    precs = ("fp32", "bf16") if FAST == "bf16" else ("fp32",)
     jobs = {f"{prec}-{corr}": trainer(args.env_id, 5, args.threads, precision=prec, correction=corr)
-            for prec in ("fp32", "bf16") for corr in ("her", "decayed")}
-    floors = {prec: segment_pass(jobs[f"{prec}-decayed"]) for prec in ("fp32", "bf16")}  # on warm buffers
+            for prec in precs for corr in ("her", "decayed")}
+    floors = {prec: segment_pass(jobs[f"{prec}-decayed"]) for prec in precs}  # on warm buffers
     out = timed(jobs, args)
     return {**out, "pass": floors}
 
@@ -186,6 +232,9 @@ def main() -> None:
           "process of its own")
     if skipped:
         print(f"paths not available in this version: {', '.join(skipped)}")
+    if FAST == "fp32":
+        print("this CPU has no native bfloat16 (avx512_bf16 / amx_bf16): the bf16 path is left out, and "
+              "+procs, +lean and +overlap are timed in fp32")
 
     def run(name: str) -> dict:
         out = subprocess.run([sys.executable, os.path.abspath(__file__), *sys.argv[1:], "--block", name],
@@ -198,10 +247,12 @@ def main() -> None:
         res[w] = run(f"w{w}")
         base = res[w]["fp32"]["cycle"]
         print(f"\nW = {w}: {2 * w} episodes (x 50 steps) + 40 updates of batch {256 * w} per cycle")
-        print(f"{'path':10s} {'ms/cycle':>9s} {'collect':>8s} {'update':>8s} {'speed-up':>9s}")
-        for k in paths:
+        print(f"{'path':10s} {'ms/cycle':>9s} {'min-max':>11s} {'collect':>8s} {'update':>8s} {'speed-up':>9s}")
+        for k in [*paths, *(["sb3"] if "sb3" in res[w] else [])]:
             r = res[w][k]
-            print(f"{k:10s} {1e3 * r['cycle']:9.0f} {1e3 * r['collect']:8.0f} {1e3 * r['update']:8.0f} "
+            col = "-" if r["collect"] != r["collect"] else f"{1e3 * r['collect']:.0f}"
+            upd = "-" if r["update"] != r["update"] else f"{1e3 * r['update']:.0f}"
+            print(f"{k:10s} {1e3 * r['cycle']:9.0f} {1e3 * r['min']:5.0f}-{1e3 * r['max']:<5.0f} {col:>8s} {upd:>8s} "
                   f"{base / r['cycle']:8.2f}x")
     sp5 = None
     if 5 in res:
@@ -217,22 +268,28 @@ def main() -> None:
               f"{1e3 * floor * 500:.0f} ms (500 steps at {1e6 * floor:.0f} us, {1e3 * floor * 250:.0f} ms on each "
               f"of 2 cores); even with perfect overlap the cycle cannot go below {1e3 * low:.0f} ms, i.e. "
               f"{res[5]['fp32']['cycle'] / low:.2f}x")
+        cores = os.cpu_count() or 2
+        per_core = (upd * args.threads + floor * 500) / cores
+        print(f"  floor from the work per core: the updates keep {args.threads} threads busy for {1e3 * upd:.0f} ms "
+              f"and the physics one core for {1e3 * floor * 500:.0f} ms; on {cores} cores that work alone takes "
+              f"{1e3 * per_core:.0f} ms per cycle, i.e. at most {res[5]['fp32']['cycle'] / max(per_core, low):.2f}x "
+              "(the collection is not free: it takes the cores the updates would use)")
     if args.sb3 and 1 in res:
-        sb = run("sb3")
+        sb = res[1]["sb3"]
         best1 = min(paths, key=lambda k: res[1][k]["cycle"])
-        steps, upds = 100 / res[1][best1]["cycle"], 40 / res[1][best1]["cycle"]
-        print(f"\nW = 1 against SB3 (its cycle {1e3 * 100 / sb['env_steps_per_s']:.0f} ms): env steps/s "
-              f"{steps:.0f} vs {sb['env_steps_per_s']:.0f} ({steps / sb['env_steps_per_s']:.2f}x), updates/s "
-              f"{upds:.1f} vs {sb['updates_per_s']:.1f} ({upds / sb['updates_per_s']:.2f}x) with {best1}; "
-              f"target 2.5x: {'met' if steps / sb['env_steps_per_s'] >= 2.5 else 'missed'}")
-        if steps / sb["env_steps_per_s"] < 2.5:
+        ratio = sb["cycle"] / res[1][best1]["cycle"]
+        print(f"\nW = 1 against SB3, in the same round-robin: SB3's cycle {1e3 * sb['cycle']:.0f} ms "
+              f"({1e3 * sb['min']:.0f}-{1e3 * sb['max']:.0f} over the rounds), dher's {1e3 * res[1][best1]['cycle']:.0f} ms "
+              f"with {best1} ({1e3 * res[1][best1]['min']:.0f}-{1e3 * res[1][best1]['max']:.0f}): dher {ratio:.2f}x SB3; "
+              f"target 2.5x: {'met' if ratio >= 2.5 else 'missed'}")
+        if ratio < 2.5:
             upd1 = min(res[1][k]["update"] for k in paths)
             print(f"  floor: dher's 40 updates of batch 256 alone take {1e3 * upd1:.0f} ms, so its cycle is at "
-                  f"least that: at most {1e3 * 100 / sb['env_steps_per_s'] / (1e3 * upd1):.2f}x SB3's cycle")
+                  f"least that: at most {sb['cycle'] / upd1:.2f}x SB3's cycle")
     if not args.skip_dh:
         r = run("dh")
         print("\nDH (its default reading) against HER at W = 5")
-        for prec in ("fp32", "bf16"):
+        for prec in [p for p in ("fp32", "bf16") if f"{p}-her" in r]:
             her, dh = r[f"{prec}-her"], r[f"{prec}-decayed"]
             ratio = dh["cycle"] / her["cycle"]
             floor = (her["cycle"] + 40 * r["pass"][prec]) / her["cycle"]

@@ -166,6 +166,7 @@ def cmd_offline(args: argparse.Namespace) -> int:
     from .offline.train import RESUMABLE, OfflineConfig, OfflineTrainer
 
     trainer = _start(args, OfflineTrainer, OfflineConfig, RESUMABLE)
+    print(f"plan: {trainer.cfg.plan()}", flush=True)  # what --steps means for this learner, before it starts
     try:
         trainer.train()
     except KeyboardInterrupt:

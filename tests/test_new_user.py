@@ -194,3 +194,23 @@ def test_the_default_offline_run_folder_is_new_each_time(tmp_path, monkeypatch):
     _time.sleep(1.1)
     second = _offline_run(tmp_path)
     assert first != second and first.parent == second.parent == type(first)("runs/offline")
+
+
+def test_offline_says_what_it_runs_in_all_and_refuses_a_warm_start_beyond_its_steps(tmp_path, capsys):
+    from dher.cli import main
+    from dher.offline.generate import point_dataset
+    from dher.offline.train import OfflineConfig
+
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    cfg = OfflineConfig(dataset=str(data), algo="brac", steps=200, bc_steps=300_000, warm_start=100)
+    assert cfg.plan() == ("300,000 steps of behaviour cloning, then 200 steps of brac (the Q term enters the policy "
+                          "loss after 100 of them): 300,200 gradient steps in all")
+    assert OfflineConfig(dataset="x", algo="bc", steps=200).plan() == "200 steps of bc"
+    assert main(["offline", "--dataset", str(data), "--algo", "brac", "--steps", "200",
+                 "--run-dir", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "--warm-start 20000 leaves no step of --steps 200" in err and not (tmp_path / "r").exists()
+    assert main(["offline", "--dataset", str(data), "--algo", "brac", "--steps", "4", "--bc-steps", "2",
+                 "--warm-start", "2", "--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "1",
+                 "--progress", "false", "--tensorboard", "false", "--run-dir", str(tmp_path / "ok")]) == 0
+    assert "plan: 2 steps of behaviour cloning, then 4 steps of brac" in capsys.readouterr().out

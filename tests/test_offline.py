@@ -247,7 +247,7 @@ def test_offline_config_errors(point_data, tmp_path):
         OfflineTrainer(_cfg(bare, tmp_path))
     with pytest.raises(ValueError, match="observations have 2 dims but Hopper-v5 gives 11"):
         OfflineTrainer(_cfg(bare, tmp_path, env_id="Hopper-v5"))
-    OfflineTrainer(_cfg(point_data, tmp_path, steps=1, eval_every=1, eval_episodes=1, final_episodes=1)).train(
+    OfflineTrainer(_cfg(point_data, tmp_path, steps=1, warm_start=0, eval_every=1, eval_episodes=1, final_episodes=1)).train(
         log=lambda *_: None)
     with pytest.raises(FileExistsError, match="already holds a run"):
         OfflineTrainer(_cfg(point_data, tmp_path))

@@ -103,8 +103,25 @@ class OfflineConfig(OfflineAgentConfig, OfflineRunConfig):
             section.validate(self)
         if self.correction == "decayed" and not (self.goal_conditioned and self.algo == "brac"):
             raise ValueError("offline Decayed-HER (--correction decayed) needs --algo brac --goal-conditioned true")
+        if self.algo in WARM_STARTED and self.warm_start >= self.steps:
+            raise ValueError(f"--warm-start {self.warm_start} leaves no step of --steps {self.steps} in which the Q term "
+                             f"enters {self.algo}'s policy loss: give --warm-start below --steps")
+
+    def plan(self) -> str:
+        """What a run of this config does in all, said before it starts (BRAC's cloning comes on top
+        of ``--steps``)."""
+        parts = []
+        if self.algo == "brac" and self.bc_steps:
+            parts.append(f"{self.bc_steps:,} steps of behaviour cloning, then")
+        parts.append(f"{self.steps:,} steps of {self.algo}")
+        if self.algo in WARM_STARTED and self.warm_start:
+            parts.append(f"(the Q term enters the policy loss after {self.warm_start:,} of them)")
+        total = self.steps + (self.bc_steps if self.algo == "brac" else 0)
+        return " ".join(parts) + (f": {total:,} gradient steps in all" if total != self.steps else "")
 
 
+#: Learners whose policy loss takes the Q term only after ``warm_start`` steps.
+WARM_STARTED = ("brac", "bear")
 #: What earlier versions wrote before a field was renamed (dh_clip: the online name is dh_c) or
 #: took ``None`` for "automatic".
 RENAMED = {"dh_clip": "dh_c"}
