@@ -151,11 +151,11 @@ def cmd_generate(args: argparse.Namespace) -> int:
         raise ValueError("--rebuild-from rebuilds a MuJoCo env's datasets from its policies; the point dataset "
                          "is generated directly (leave --rebuild-from out)")
     if cfg.env == "point":
-        path = point_dataset(f"{cfg.out_dir}/point/point-mixed.hdf5", seed=cfg.seed)
+        path = point_dataset(f"{cfg.out_dir}/point/point-mixed.hdf5", seed=cfg.seed, fmt=cfg.format)
         print(json.dumps({"mixed": str(path)}))
         return 0
     if args.rebuild_from:
-        paths = rebuild(cfg.env, args.rebuild_from, cfg.out_dir, cfg.dataset_steps, cfg.seed)
+        paths = rebuild(cfg.env, args.rebuild_from, cfg.out_dir, cfg.dataset_steps, cfg.seed, fmt=cfg.format)
     else:
         paths = generate(cfg)
     print(json.dumps({k: str(v) for k, v in paths.items()}))

@@ -214,3 +214,21 @@ def test_offline_says_what_it_runs_in_all_and_refuses_a_warm_start_beyond_its_st
                  "--warm-start", "2", "--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "1",
                  "--progress", "false", "--tensorboard", "false", "--run-dir", str(tmp_path / "ok")]) == 0
     assert "plan: 2 steps of behaviour cloning, then 4 steps of brac" in capsys.readouterr().out
+
+
+def test_generate_writes_minari_folders_that_train_and_that_minari_opens(tmp_path, capsys, monkeypatch):
+    import json
+
+    from dher.cli import main
+
+    assert main(["generate", "--env", "point", "--format", "minari", "--out-dir", str(tmp_path / "ds")]) == 0
+    folder = tmp_path / "ds" / "point" / "point-mixed"
+    assert json.loads(capsys.readouterr().out)["mixed"] == str(folder)
+    assert (folder / "data" / "main_data.hdf5").exists() and (folder / "data" / "metadata.json").exists()
+    minari = pytest.importorskip("minari")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "ds" / "point"))
+    ds = minari.load_dataset("point-mixed")
+    assert ds.total_episodes == 200
+    assert main(["offline", "--dataset", str(folder), "--algo", "bc", "--steps", "2", "--eval-every", "2",
+                 "--eval-episodes", "1", "--final-episodes", "1", "--progress", "false", "--tensorboard", "false",
+                 "--run-dir", str(tmp_path / "run")]) == 0

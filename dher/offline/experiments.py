@@ -41,8 +41,11 @@ def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[
     for env in envs:
         for sub in subsets:
             path = datasets_dir / env / f"{env}-{sub}.hdf5"
+            if not path.exists() and path.with_suffix("").is_dir():  # written with dher generate --format minari
+                path = path.with_suffix("")
             if not path.exists():
-                raise FileNotFoundError(f"{path} is missing: generate it with scripts/generate_datasets.sh")
+                raise FileNotFoundError(f"{path} is missing (nor a Minari folder {path.with_suffix('')}): generate it "
+                                        "with scripts/generate_datasets.sh")
             for m in methods:
                 for seed in seeds:
                     cfg = OfflineConfig(**{**overrides, **METHODS[m], "dataset": str(path), "seed": seed,

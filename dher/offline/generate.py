@@ -39,12 +39,27 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ..fields import check_finite_fields, doc, pick, require, sections_of
+from ..fields import check_finite_fields, choice, doc, pick, require, sections_of
 from ..runio import safe_load, versions
 from .datasets import read_d4rl, write_d4rl
 from .sac import SAC, SACConfig
 
 ENV_IDS = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5", "walker2d": "Walker2d-v5"}
+#: The file formats ``dher generate`` writes.
+FORMATS = ("d4rl", "minari")
+
+
+def write_dataset(path: Path, data: dict, meta: dict, fmt: str = "d4rl") -> Path:
+    """One dataset as a D4RL HDF5 file at ``path``, or as a Minari folder beside it (``path``
+    without its ``.hdf5``); returns where it went."""
+    if fmt == "minari":
+        from .datasets import d4rl_to_trajectories, write_minari
+
+        folder = Path(path).with_suffix("")
+        write_minari(folder, d4rl_to_trajectories(data), meta, env_id=meta.get("env_id"))
+        return folder
+    write_d4rl(path, data, meta)
+    return Path(path)
 
 
 @dataclass
@@ -61,9 +76,12 @@ class GenerateRunConfig:
     dataset_steps: int = doc("samples in each of medium, expert and random (D4RL: 1e6)", 1_000_000)
     seed: int = doc("seed of SAC, the envs and the rollouts", 0)
     out_dir: str = doc("datasets are written to OUT_DIR/<env>/", "datasets")
+    format: str = doc("d4rl: one HDF5 file per dataset (OUT_DIR/<env>/<env>-<subset>.hdf5); minari: one Minari "
+                      "folder per dataset (OUT_DIR/<env>/<env>-<subset>/, as minari.load_dataset reads it)", "d4rl")
 
     def validate(self) -> None:
         check_finite_fields(self, GenerateRunConfig)
+        choice(self, "format", FORMATS)
         if self.env not in (*ENV_IDS, "point"):
             raise ValueError(f"--env must be one of {', '.join((*ENV_IDS, 'point'))}, got {self.env!r}")
         for name in ("total_steps", "eval_every", "eval_episodes", "dataset_steps"):
@@ -157,7 +175,7 @@ def _policy_fn(actor_state: dict, od: int, ad: int, max_u: float, seed: int, sac
 
 
 def write_datasets(env_name: str, policies: dict, replay_act: np.ndarray, replay_seed: int, dataset_steps: int,
-                   seed: int, out: Path, base_meta: dict, log=print) -> dict[str, Path]:
+                   seed: int, out: Path, base_meta: dict, log=print, fmt: str = "d4rl") -> dict[str, Path]:
     """Roll the five datasets from the behaviour policies (``policies.pt`` content) and the
     recorded actions of the SAC run up to the medium policy.  Shared by :func:`generate` and
     :func:`rebuild`, so shipped policies give the same files as a fresh generation."""
@@ -189,8 +207,7 @@ def write_datasets(env_name: str, policies: dict, replay_act: np.ndarray, replay
                 "samples": int(len(data["rewards"])), "episodes": len(rets),
                 "mean_episode_return": float(np.mean(rets)) if rets else float("nan"),
                 "medium_step": policies["medium_step"], "expert_step": policies["expert_step"]}
-        paths[name] = out / f"{env_name}-{name}.hdf5"
-        write_d4rl(paths[name], data, meta)
+        paths[name] = write_dataset(out / f"{env_name}-{name}.hdf5", data, meta, fmt)
         log(f"wrote {paths[name]} ({meta['samples']} samples, {meta['episodes']} episodes, "
             f"mean return {meta['mean_episode_return']:.1f})")
     return paths
@@ -249,8 +266,13 @@ def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
     base_meta = {"recipe": "D4RL (Fu et al. 2020) regenerated locally; NOT the D4RL files", "env_id": ENV_IDS[cfg.env],
                  "seed": cfg.seed, "versions": versions(), "config": asdict(cfg), "medium_return_threshold": threshold}
     paths = write_datasets(cfg.env, policies, replay["actions"][:medium_step], cfg.seed, cfg.dataset_steps, cfg.seed,
-                           out, base_meta, log)
-    rebuilt = read_d4rl(paths["medium-replay"])
+                           out, base_meta, log, cfg.format)
+    if paths["medium-replay"].suffix == ".hdf5":
+        rebuilt = read_d4rl(paths["medium-replay"])
+    else:
+        from .datasets import load, trajectories_to_d4rl
+
+        rebuilt = trajectories_to_d4rl(load(paths["medium-replay"]).trajectories)
     if not np.allclose(rebuilt["observations"], replay["observations"][:medium_step], atol=1e-4):
         log("warning: re-simulating the recorded actions does not reproduce the SAC run's observations; "
             "medium-replay was written from the re-simulation")
@@ -263,7 +285,7 @@ def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
 
 
 def rebuild(env_name: str, source: str | Path, out_dir: str | Path, dataset_steps: int, seed: int = 0,
-            log=print) -> dict[str, Path]:
+            log=print, fmt: str = "d4rl") -> dict[str, Path]:
     """The five datasets from shipped ``policies.pt`` and ``replay_actions.npz`` (minutes, no SAC)."""
     if env_name not in ENV_IDS:
         raise ValueError(f"unknown env {env_name!r}; choose from {sorted(ENV_IDS)}")
@@ -296,7 +318,7 @@ def rebuild(env_name: str, source: str | Path, out_dir: str | Path, dataset_step
                            "NOT the D4RL files", "env_id": ENV_IDS[env_name], "seed": seed, "versions": versions(),
                  "source": str(source), "generation": gen.get("config", {})}
     return write_datasets(env_name, policies, rec["actions"], int(rec["seed"]), dataset_steps, seed, out,
-                          base_meta, log)
+                          base_meta, log, fmt)
 
 
 # --------------------------------------------------------------------------- the built-in env
@@ -321,7 +343,7 @@ def rollout_trajectories(env, policy, episodes: int, seed: int) -> list:
 
 
 def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0.3, noise: float = 0.6,
-                  seed: int = 0) -> Path:
+                  seed: int = 0, fmt: str = "d4rl") -> Path:
     """A small D4RL-layout dataset of ``dher/PointGoal-v0`` (observation and goal flattened):
     uniform random actions, and in ``expert_share`` of the episodes a goal-directed policy with
     Gaussian noise ``noise``.  Metadata carry the locally measured random and expert returns."""
@@ -348,5 +370,4 @@ def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0
             "local_expert_return": float(np.mean([t.ret for t in best])), "versions": versions()}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_d4rl(path, trajectories_to_d4rl(trajs), meta)
-    return path
+    return write_dataset(path, trajectories_to_d4rl(trajs), meta, fmt)
