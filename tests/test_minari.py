@@ -104,4 +104,7 @@ def test_default_run_dirs_are_named_after_the_dataset(minari_root, tmp_path, mon
     a = OfflineTrainer(OfflineConfig(dataset="test/pa-v0", algo="bc", steps=1, progress=False, tensorboard=False))
     b = OfflineTrainer(OfflineConfig(dataset=str(minari_root / "test" / "pb-v0"), algo="bc", steps=1,
                                      progress=False, tensorboard=False))
-    assert a.run_dir.name == "test-pa-v0-bc-s0" and b.run_dir.name == "test-pb-v0-bc-s0"
+    # the dataset's name, then the time (so that the same command twice makes two runs)
+    assert a.run_dir.name.startswith("test-pa-v0-bc-s0-") and b.run_dir.name.startswith("test-pb-v0-bc-s0-")
+    a.close()
+    b.close()
