@@ -53,12 +53,20 @@ def _start(args: argparse.Namespace, trainer_cls, cfg_cls, resumable: tuple[str,
     return trainer
 
 
+def _epoch_line(epochs: int):
+    """The line per epoch ``dher train --progress false`` prints (logs of background runs)."""
+    def line(row: dict) -> None:
+        print(f"epoch {row['epoch']}/{epochs} test_success={row['test_success']:.3f} q_mean={row['q_mean']:.2f} "
+              f"epoch_s={row['epoch_s']:.1f}", flush=True)
+    return line
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from .train import RESUMABLE, Trainer
 
     trainer = _start(args, Trainer, TrainConfig, RESUMABLE)
     try:
-        history = trainer.train()
+        history = trainer.train(on_epoch=None if trainer.cfg.progress else _epoch_line(trainer.cfg.epochs))
     except KeyboardInterrupt:
         print(f"\ninterrupted; resume with: dher train --resume {trainer.run_dir}", file=sys.stderr)
         return 130

@@ -460,8 +460,10 @@ class Trainer:
                 "torch_threads": self.threads, "torch_threads_why": self.threads_why}
         runio.start_run_dir(self.run_dir, dataclasses.asdict(self.cfg), meta)
 
-    def train(self) -> list[dict]:
-        """Train from the current epoch to ``cfg.epochs``; returns the history.
+    def train(self, on_epoch=None) -> list[dict]:
+        """Train from the current epoch to ``cfg.epochs``; returns the history.  ``on_epoch(row)`` is
+        called with each epoch's log row (the CLI prints a line with it when the bar is off;
+        ``progress=False`` alone is silent).
 
         Raises :class:`~dher.guards.DivergedError` (after writing ``diverged.json``) when a number
         stops being finite; the checkpoint of the last finished epoch is left as it was."""
@@ -469,11 +471,11 @@ class Trainer:
             raise RuntimeError("this trainer was built for evaluation (Trainer.for_evaluation): resume the run to train")
         self._start_run_dir()
         try:
-            return self._train()
+            return self._train(on_epoch)
         except DivergedError as err:
             raise guards.stopped(err, self.run_dir, "epoch", self._saved_epoch) from None
 
-    def _train(self) -> list[dict]:
+    def _train(self, on_epoch=None) -> list[dict]:
         from tqdm import tqdm
 
         c = self.cfg
@@ -537,9 +539,8 @@ class Trainer:
                 log.record(self.history, row, self.save)
                 self.check_q_range()
                 bar.set_postfix(test_success=f"{test_succ:.2f}", q=f"{row['q_mean']:.1f}")
-                if not c.progress:
-                    print(f"epoch {self.epoch}/{c.epochs} test_success={test_succ:.3f} "
-                          f"q_mean={row['q_mean']:.2f} epoch_s={dt:.1f}", flush=True)
+                if on_epoch is not None:
+                    on_epoch(row)
         finally:
             bar.close()
             log.close()

@@ -232,3 +232,17 @@ def test_generate_writes_minari_folders_that_train_and_that_minari_opens(tmp_pat
     assert main(["offline", "--dataset", str(folder), "--algo", "bc", "--steps", "2", "--eval-every", "2",
                  "--eval-episodes", "1", "--final-episodes", "1", "--progress", "false", "--tensorboard", "false",
                  "--run-dir", str(tmp_path / "run")]) == 0
+
+
+def test_progress_false_is_silent_in_python_and_a_line_per_epoch_on_the_cli(tmp_path, capsys):
+    from dher.cli import main
+
+    t = Trainer(TrainConfig(**{**TINY, "env_id": "dher/PointGoal-v0", "epochs": 2}), tmp_path / "a")
+    t.train()
+    t.close()
+    assert capsys.readouterr().out == ""
+    argv = ["train", "--env-id", "dher/PointGoal-v0", "--epochs", "2", "--run-dir", str(tmp_path / "b"),
+            *[x for k, v in TINY.items() for x in ("--" + k.replace("_", "-"), str(v))]]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "epoch 1/2 test_success=" in out and "epoch 2/2 test_success=" in out
