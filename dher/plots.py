@@ -31,8 +31,37 @@ def _plt():
     return plt
 
 
+def is_offline(cfg: dict) -> bool:
+    """An offline run's config names its dataset; an online one never does."""
+    return "dataset" in cfg
+
+
+def x_key(rows: list[dict]) -> str:
+    """The log's clock: ``epoch`` online, ``step`` (gradient steps) offline."""
+    return "epoch" if rows and "epoch" in rows[0] else "step"
+
+
+#: The column an offline run's report shows by default: its best-founded score first.
+OFFLINE_KEYS = ("score_dataset_ref", "score_local_ref", "score_d4rl_ref", "return_mean")
+
+
+def default_key(runs: list[Path]) -> str:
+    """``test_success`` for online runs; for offline runs the first of :data:`OFFLINE_KEYS` they log."""
+    cfgs = [json.loads((r / "config.json").read_text()) for r in runs if r.suffix != ".json"]
+    if not cfgs or not all(is_offline(c) for c in cfgs):
+        return "test_success"
+    logged = set().union(*(set(rows[0]) for rows in (_rows(r) for r in runs if r.suffix != ".json") if rows))
+    return next((k for k in OFFLINE_KEYS if k in logged), "return_mean")
+
+
 def label_of(run: Path) -> str:
     cfg = json.loads((run / "config.json").read_text())
+    if is_offline(cfg):
+        from .offline.methods import LABELS
+        from .offline.report import _method_of
+
+        method = _method_of(cfg) or str(cfg.get("algo", "?"))
+        return LABELS.get(method, method)
     parts = [cfg.get("algo", "ddpg").upper()]
     if cfg.get("selector", "uniform") != "uniform":
         parts.append(cfg["selector"].upper())
@@ -69,13 +98,19 @@ def labels_of(runs: list[Path]) -> dict[Path, str]:
     that runs of different envs never share a line.  Runs sharing a label must share their settings
     (other than :data:`SAME_LABEL_MAY_DIFFER`): seeds of one setting are averaged, different settings
     are refused, naming the field, never averaged silently."""
+    from .offline.datasets import dataset_name
+
     cfgs = {r: json.loads((r / "config.json").read_text()) for r in runs if r.suffix != ".json"}
-    envs = {c.get("env_id") for c in cfgs.values()}
+
+    def task(c: dict) -> str:  # offline: the dataset (an env has several)
+        return dataset_name(c["dataset"]) if is_offline(c) else str(c.get("env_id"))
+
+    envs = {task(c) for c in cfgs.values()}
     out, first = {}, {}
     for run, cfg in cfgs.items():
         label = label_of(run)
         if len(envs) > 1:
-            label = f"{cfg.get('env_id')}: {label}"
+            label = f"{task(cfg)}: {label}"
         out[run] = label
         if label in first:
             other_run, other = first[label]
@@ -168,13 +203,16 @@ def _rows(run: Path) -> list[dict]:
     return read_csv(p) if p.exists() else []
 
 
-def curves(runs: list[Path], out: Path, key: str = "test_success") -> None:
+def curves(runs: list[Path], out: Path, key: str | None = None) -> None:
     """Median and quartiles over the seeds of each label.  Diverged runs are left out of the
     curves (their last epochs are not scores) and counted in the legend."""
     plt = _plt()
+    key = key or default_key(runs)
     groups: dict[str, list[list[float]]] = defaultdict(list)
+    clocks: dict[str, list[float]] = {}
     n_div: dict[str, int] = defaultdict(int)
     labels = labels_of(runs)
+    xk = "epoch"
     for run in runs:
         if diverged(run):
             n_div[labels[run]] += 1
@@ -182,7 +220,9 @@ def curves(runs: list[Path], out: Path, key: str = "test_success") -> None:
             continue
         rows = _rows(run)
         if rows and key in rows[0]:
+            xk = x_key(rows)
             groups[labels[run]].append([r[key] for r in rows])
+            clocks.setdefault(labels[run], [r[xk] for r in rows])
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, series in groups.items():
         note = f", {n_div[label]} diverged" if n_div[label] else ""
@@ -191,10 +231,11 @@ def curves(runs: list[Path], out: Path, key: str = "test_success") -> None:
             continue
         n = min(len(s) for s in series)
         arr = np.array([s[:n] for s in series])
-        x = np.arange(1, n + 1)
+        x = np.array(clocks[label][:n])
         ax.plot(x, np.median(arr, 0), label=f"{label} ({len(series)} seeds{note})")
         ax.fill_between(x, np.percentile(arr, 25, 0), np.percentile(arr, 75, 0), alpha=0.2)
-    ax.set(xlabel="epoch", ylabel=key.replace("_", " "), ylim=(-0.02, 1.02) if "success" in key else None)
+    ax.set(xlabel="epoch" if xk == "epoch" else "gradient step", ylabel=key.replace("_", " "),
+           ylim=(-0.02, 1.02) if "success" in key else None)
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
@@ -202,11 +243,14 @@ def curves(runs: list[Path], out: Path, key: str = "test_success") -> None:
     plt.close(fig)
 
 
-def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 5) -> str:
+def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) -> str:
     """Markdown table per label: the final ``key`` (mean +- std over seeds, and per seed) and the
     mean over seeds of each run's mean over its last ``last`` epochs (less noisy than one epoch's
     10 test episodes).  A diverged run is listed as ``diverged@<where>`` among the seeds and left
     out of the means, which say over how many seeds they are."""
+    key = key or default_key(runs)
+    clock = "epochs" if key in ("test_success",) or not all(
+        is_offline(json.loads((r / "config.json").read_text())) for r in runs) else "steps"
     finals: dict[str, list[float]] = defaultdict(list)
     tails: dict[str, list[float]] = defaultdict(list)
     epochs: dict[str, list[int]] = defaultdict(list)
@@ -227,9 +271,9 @@ def table(runs: list[Path], out: Path, key: str = "test_success", last: int = 5)
             continue
         finals[label].append(float(rows[-1][key]))
         tails[label].append(tail_mean(rows, key, last))
-        epochs[label].append(int(rows[-1]["epoch"]))
+        epochs[label].append(int(rows[-1][x_key(rows)]))
         cells[label].append(f"{finals[label][-1]:.2f}")
-    lines = [f"| variant | seeds | epochs | final {key} (mean +- std) | per seed | last {last} epochs (mean +- std) |",
+    lines = [f"| variant | seeds | {clock} | final {key} (mean +- std) | per seed | last {last} {'epochs' if clock == 'epochs' else 'evaluations'} (mean +- std) |",
              "|---|---|---|---|---|---|"]
     for label, per_seed in cells.items():
         vals, t = finals[label], tails[label]
@@ -487,6 +531,7 @@ def check_runs(runs: list[Path], keys: tuple[str, ...] = ()) -> None:
     if not runs:
         raise ValueError("no run folder given")
     logged: set[str] = set()
+    kinds: set[str] = set()
     for run in runs:
         if run.suffix == ".json" and run.is_file():
             continue  # a run-summary file (paired)
@@ -500,8 +545,10 @@ def check_runs(runs: list[Path], keys: tuple[str, ...] = ()) -> None:
             raise ValueError(f"{run / 'config.json'} is not valid JSON ({exc})") from None
         if not isinstance(cfg, dict):
             raise ValueError(f"{run / 'config.json'} does not hold a config object")
-        if "dataset" in cfg:  # an offline run's config names its dataset; an online one never does
-            raise ValueError(f"{run} is an offline run: python -m dher.offline.report reads offline runs")
+        kinds.add("offline" if is_offline(cfg) else "online")
+        if len(kinds) > 1:
+            raise ValueError(f"{run}: online and offline runs in one report (their logs count epochs and gradient "
+                             "steps): report them apart")
         if (run / "progress.csv").exists():
             try:
                 rows = read_csv(run / "progress.csv")
@@ -521,7 +568,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired", "seeds"])
     p.add_argument("runs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--key", default="test_success", help="progress.csv column of curves / table (e.g. q_mean)")
+    p.add_argument("--key", help="progress.csv column of curves / table (e.g. q_mean; default test_success, offline "
+                   "runs: their score)")
     p.add_argument("--baseline", default="DDPG + HER", help="paired: the label every other is set against")
     p.add_argument("--evals", type=Path, help="seeds, table4: the folder of <run name>.eval.json files (dher evaluate's "
                    "output); table4 then scores each seed by its evaluation where there is one")
@@ -534,7 +582,12 @@ def main(argv: list[str] | None = None) -> None:
             raise ValueError(f"--out {a.out}: the folder {a.out.parent} cannot be written")
         a.runs = expand_runs(a.runs)
         check_runs(a.runs, ("diag_q", "diag_return") if a.kind.startswith("figure2") else
-                   () if a.kind == "seeds" else (a.key,))
+                   () if a.kind == "seeds" or a.key is None else (a.key,))
+        offline = any(is_offline(json.loads((r / "config.json").read_text())) for r in a.runs if r.suffix != ".json")
+        if offline and a.kind not in ("curves", "table"):
+            raise ValueError(f"{a.kind} reads online runs; offline runs: dher plots curves / table, or "
+                             "python -m dher.offline.report table7 / figure6")
+        a.key = a.key or default_key(a.runs)
         if a.kind == "paired":
             print(paired(a.runs, a.out, key=a.key, baseline=a.baseline), end="")
         elif a.kind == "table":

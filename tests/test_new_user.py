@@ -246,3 +246,14 @@ def test_progress_false_is_silent_in_python_and_a_line_per_epoch_on_the_cli(tmp_
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "epoch 1/2 test_success=" in out and "epoch 2/2 test_success=" in out
+
+
+def test_plots_read_offline_runs(tmp_path):
+    from dher.plots import curves, table
+
+    a = _offline_run(tmp_path, run_dir=str(tmp_path / "a"), seed=0)
+    b = _offline_run(tmp_path, run_dir=str(tmp_path / "b"), seed=1)
+    text = table([a, b], tmp_path / "t.md")
+    assert "| BC | 2 | 4 | " in text and "score_local_ref" in text  # the point dataset's own local references
+    curves([a, b], tmp_path / "c.png")
+    assert (tmp_path / "c.png").stat().st_size > 1000
