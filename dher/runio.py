@@ -370,6 +370,16 @@ class RunLock:
         held[0].close()
 
 
+def drop_inherited_locks() -> None:
+    """In a process forked from a run (an env worker): close its copies of the run's lock files, so
+    that the lock lives exactly as long as the run's own process (a worker outliving a killed run
+    for a moment must not keep its folder locked)."""
+    for fh, _ in list(_HELD.values()):
+        with contextlib.suppress(OSError):
+            fh.close()
+    _HELD.clear()
+
+
 def run_threads(run_dir: Path, requested: int | None, resuming: bool) -> tuple[int, str]:
     """Torch threads of a run: a resumed run keeps the number it started with (so that it
     continues bit for bit), a new one resolves ``torch_threads`` (None: auto)."""

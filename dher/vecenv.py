@@ -77,7 +77,9 @@ def _success(info: dict, key: str | None) -> float:
 def _worker(conn, factory: EnvFactory, dims, state_dim: int, shm_name: str, success_key: str | None) -> None:
     from .diagnostic import StateIO
     from .envs import make_env
+    from .runio import drop_inherited_locks
 
+    drop_inherited_locks()  # the run's lock belongs to the run's process alone
     envs = [make_env(factory.env_id, seed=s, max_episode_steps=factory.max_episode_steps,
                      env_module=factory.env_module or "", success_key=factory.success_key, lean=factory.lean)[0]
             for s in factory.seeds]

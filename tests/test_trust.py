@@ -648,3 +648,33 @@ def test_recorded_actions_holding_objects_are_refused(tmp_path, capsys):
     line = one_error_line(["generate", "--env", "hopper", "--rebuild-from", str(src), "--out-dir",
                            str(tmp_path / "ds")], capsys)
     assert "replay_actions.npz cannot be read" in line and not marker.exists()
+
+
+def test_env_worker_processes_do_not_hold_the_runs_lock(tmp_path):
+    """A run with env worker processes (forked, so they inherit its open files) is killed; its
+    folder is free at once, even before the workers notice and exit."""
+    run = tmp_path / "run"
+    script = textwrap.dedent(f"""
+        import os, signal, time
+        from dher.config import TrainConfig
+        from dher.train import Trainer
+        t = Trainer(TrainConfig(**{{**{TINY!r}, "env_procs": 2, "n_workers": 2}}, epochs=1), {str(run)!r})
+        print("built", flush=True)
+        time.sleep(60)""")
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "built"
+        children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+        assert children, "the run has an env worker process"
+        for pid in children:
+            os.kill(int(pid), signal.SIGSTOP)  # a worker that cannot exit yet
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        lock = runio.RunLock(run)  # free although the stopped worker still lives
+        lock.release()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for pid in locals().get("children", []):
+            with __import__("contextlib").suppress(ProcessLookupError):
+                os.kill(int(pid), signal.SIGKILL)
