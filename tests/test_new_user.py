@@ -257,3 +257,84 @@ def test_plots_read_offline_runs(tmp_path):
     assert "| BC | 2 | 4 | " in text and "score_local_ref" in text  # the point dataset's own local references
     curves([a, b], tmp_path / "c.png")
     assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+@pytest.fixture(scope="module")
+def point_goals(tmp_path_factory):
+    from dher.offline.generate import point_goal_dataset
+
+    return point_goal_dataset(tmp_path_factory.mktemp("pg") / "point-goals", episodes=200, seed=0)
+
+
+def test_a_goal_dataset_keeps_its_goals_and_relabels_with_its_achieved_goals(point_goals):
+    import json
+
+    from dher.envs import make_env
+    from dher.offline.datasets import load
+    from dher.offline.replay import DatasetGoalReplay
+
+    meta = json.loads((point_goals / "data" / "metadata.json").read_text())
+    assert json.loads(meta["observation_space"])["type"] == "Dict"  # the space the env really returns
+    ds = load(point_goals)
+    t = ds.trajectories[0]
+    assert t.goal_dim == 2 and t.achieved_goals.shape == (len(t) + 1, 2)
+    _, spec = make_env("dher/PointGoal-v0")
+    rp = DatasetGoalReplay(ds.trajectories, spec.reward_fn, relabel_p=0.5, window=5)
+    b = rp.sample(512, np.random.default_rng(0))
+    assert rp.obs_dim == 4 and rp.goal_dim == 2 and b.x.shape == (512, 6)
+    raw = b.g * rp.g_std + rp.g_mean  # back to raw goals
+    idx = np.flatnonzero(~b.relabelled)
+    # an original row's goal is its episode's desired goal; a hindsight row's, an achieved goal of a later step
+    row = rp.obs_index[np.argmax(np.all(np.isclose(rp.all_obs[rp.obs_index], b.obs[idx[0]]), 1))]
+    assert np.allclose(raw[idx[0]], rp.raw_dg[row], atol=1e-4)
+    assert b.relabelled.any() and np.all(b.seg_mask[b.relabelled].sum(1) >= 1)
+    # the reward is the env's compute_reward of the next achieved goal against the goal used
+    next_ag = b.next_obs[:, :2] * rp.std[:2] + rp.mean[:2]  # the point's position is its achieved goal
+    want = spec.reward_fn(next_ag, raw)
+    assert np.array_equal(b.reward, want) and set(np.unique(b.reward)) <= {-1.0, 0.0}
+
+
+def test_goal_conditioned_bc_on_the_datasets_goals_learns_to_reach_them(point_goals, tmp_path):
+    """The behaviour reaches its goal in about a quarter of the episodes; hindsight relabelling
+    over its achieved goals lets goal-conditioned BC reach most goals (0.86 on 50 episodes here,
+    BRAC 1.0 and BRAC + DH 0.94 at 2000 steps)."""
+    import json
+
+    from dher.offline.train import OfflineConfig, OfflineTrainer
+
+    behaviour = json.loads((point_goals / "data" / "metadata.json").read_text())["behaviour_success"]
+    cfg = OfflineConfig(dataset=str(point_goals), algo="bc", goal_conditioned=True, steps=2000, eval_every=1000,
+                        eval_episodes=10, final_episodes=50, progress=False, tensorboard=False, torch_threads=1,
+                        run_dir=str(tmp_path / "bc"))
+    tr = OfflineTrainer(cfg)
+    assert tr.dataset_goals
+    tr.train(log=lambda *_: None)
+    success = tr.evaluate(50)["success"]
+    tr.close()
+    assert behaviour < 0.4 and success >= 0.7, (behaviour, success)
+
+
+def test_offline_dh_and_brac_run_end_to_end_on_a_goal_dataset(point_goals, tmp_path):
+    from dher.offline.train import OfflineConfig, OfflineTrainer
+
+    for corr in ("her", "decayed"):
+        cfg = OfflineConfig(dataset=str(point_goals), algo="brac", goal_conditioned=True, correction=corr, steps=40,
+                            bc_steps=20, warm_start=10, eval_every=20, eval_episodes=2, final_episodes=2,
+                            progress=False, tensorboard=False, torch_threads=1, run_dir=str(tmp_path / corr))
+        tr = OfflineTrainer(cfg)
+        tr.train(log=lambda *_: None)
+        row = tr.history[-1]
+        tr.close()
+        assert 0.0 <= row["success"] <= 1.0
+        if corr == "decayed":
+            assert 0.0 <= row["m_mean"] <= 0.99
+
+
+def test_goals_dataset_needs_achieved_goals(tmp_path):
+    from dher.offline.generate import point_dataset
+    from dher.offline.train import OfflineConfig, OfflineTrainer
+
+    data = point_dataset(tmp_path / "flat.hdf5", episodes=5)
+    with pytest.raises(ValueError, match="holds no achieved goals"):
+        OfflineTrainer(OfflineConfig(dataset=str(data), algo="bc", goal_conditioned=True, goals="dataset",
+                                     run_dir=str(tmp_path / "r")))

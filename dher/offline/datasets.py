@@ -42,13 +42,18 @@ class DatasetError(ValueError):
 
 @dataclass
 class Trajectory:
-    """One episode: T+1 observations, T actions / rewards / flags."""
+    """One episode: T+1 observations, T actions / rewards / flags.  An episode of a goal env holds
+    its observations flattened as ``[observation, desired_goal]`` (the last ``goal_dim`` columns are
+    the desired goal) and, when the data has them, its T+1 ``achieved_goals``: then offline
+    goal-conditioned learning relabels with the dataset's own goals."""
 
     observations: np.ndarray
     actions: np.ndarray
     rewards: np.ndarray
     terminations: np.ndarray
     truncations: np.ndarray
+    achieved_goals: np.ndarray | None = None
+    goal_dim: int = 0
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -219,6 +224,12 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
             g.attrs["id"] = i
             g.attrs["total_steps"] = len(t)
             for key in MINARI_REQUIRED:
+                if key == "observations" and t.achieved_goals is not None:  # a goal env's dict observations
+                    sub = g.create_group("observations")
+                    sub.create_dataset("observation", data=t.observations[:, :-t.goal_dim], compression="gzip")
+                    sub.create_dataset("desired_goal", data=t.observations[:, -t.goal_dim:], compression="gzip")
+                    sub.create_dataset("achieved_goal", data=t.achieved_goals, compression="gzip")
+                    continue
                 g.create_dataset(key, data=getattr(t, key), compression="gzip")
             g.create_group("infos")
     meta = {"total_episodes": len(trajs), "total_steps": int(sum(len(t) for t in trajs)), "data_format": "hdf5",
@@ -233,7 +244,8 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
             raise DatasetError(f"{folder}: cannot make {env_id!r} to describe it: {exc}") from exc
         meta["env_spec"] = env.spec.to_json()
         space = env.observation_space
-        if isinstance(space, gym.spaces.Dict):  # dher's files hold goal envs flattened: [observation, desired_goal]
+        if isinstance(space, gym.spaces.Dict) and trajs[0].achieved_goals is None:
+            # episodes without achieved goals are held flattened, [observation, desired_goal]: declared so
             lo = np.concatenate([space["observation"].low, space["desired_goal"].low]).astype(np.float32)
             hi = np.concatenate([space["observation"].high, space["desired_goal"].high]).astype(np.float32)
             space = gym.spaces.Box(lo, hi, dtype=np.float32)
@@ -268,16 +280,23 @@ def env_spec_of(meta: dict, key: str = "env_spec") -> dict | None:
     return spec if isinstance(spec, dict) and spec.get("id") else None
 
 
-def _read_obs(group, where: Path) -> np.ndarray:
+def _read_obs(group, where: Path) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """(observations, achieved goals or None, goal dims): a goal env's dict observations flattened
+    as dher evaluates them, ``[observation, desired_goal]``, with their achieved goals kept."""
     import h5py
 
     if "observations" in group and isinstance(group["observations"], h5py.Group):
         sub = group["observations"]
         if "observation" in sub and "desired_goal" in sub:  # a goal env, flattened as dher evaluates it
-            return np.concatenate([_read(sub, "observation", where), _read(sub, "desired_goal", where)], axis=1)
+            obs, dg = _read(sub, "observation", where), _read(sub, "desired_goal", where)
+            obs, dg = obs.reshape(len(obs), -1), dg.reshape(len(dg), -1)
+            ag = _read(sub, "achieved_goal", where).reshape(len(dg), -1) if "achieved_goal" in sub else None
+            if ag is not None and ag.shape != dg.shape:
+                raise DatasetError(f"{where}: achieved_goal has shape {ag.shape}, desired_goal {dg.shape}")
+            return np.concatenate([obs, dg], axis=1), ag, dg.shape[1]
         raise DatasetError(f"{where}: 'observations' is a group without observation / desired_goal "
                            f"(keys {sorted(sub)}); only Box and goal-dict observations are supported")
-    return _read(group, "observations", where)
+    return _read(group, "observations", where), None, 0
 
 
 def read_minari(folder: str | Path) -> Dataset:
@@ -306,7 +325,8 @@ def read_minari(folder: str | Path) -> Dataset:
             raise DatasetError(f"{data_path}: no episode_* groups")
         for name in names:
             where = Path(f"{data_path}:{name}")
-            arrs = {"observations": _read_obs(f[name], where),
+            flat, ag, gd = _read_obs(f[name], where)
+            arrs = {"observations": flat, **({"achieved_goals": ag} if ag is not None else {}),
                     **{k: _read(f[name], k, where) for k in MINARI_REQUIRED if k != "observations"}}
             if arrs["actions"].ndim == 1:
                 arrs["actions"] = arrs["actions"][:, None]
@@ -321,7 +341,8 @@ def read_minari(folder: str | Path) -> Dataset:
                 _check_finite(v, k, where)
             trajs.append(Trajectory(arrs["observations"].astype(np.float32), arrs["actions"].astype(np.float32),
                                     arrs["rewards"].astype(np.float32), arrs["terminations"].astype(bool),
-                                    arrs["truncations"].astype(bool)))
+                                    arrs["truncations"].astype(bool),
+                                    None if ag is None else ag.astype(np.float32), gd))
     if "total_episodes" in meta and meta["total_episodes"] != len(trajs):
         raise DatasetError(f"{meta_path}: says {meta['total_episodes']} episodes, {data_path} holds {len(trajs)}")
     return Dataset(trajs, meta)

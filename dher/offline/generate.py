@@ -371,3 +371,41 @@ def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     return write_dataset(path, trajectories_to_d4rl(trajs), meta, fmt)
+
+
+def point_goal_dataset(folder: str | Path, episodes: int = 200, expert_share: float = 0.3, noise: float = 0.6,
+                       seed: int = 0) -> Path:
+    """A small Minari folder of ``dher/PointGoal-v0`` with its goal-dict observations kept whole
+    (observation, achieved_goal, desired_goal): the same behaviour as :func:`point_dataset`
+    (uniform random actions, and in ``expert_share`` of the episodes a noisy goal-directed policy),
+    for goal-conditioned learning with the dataset's own goals."""
+    from .datasets import Trajectory, write_minari
+    from .. import envs as _envs  # noqa: F401  registers dher's own envs
+
+    env = gym.make("dher/PointGoal-v0")
+    rng = np.random.default_rng(seed)
+    trajs, successes = [], []
+    for ep in range(episodes):
+        o, _ = env.reset(seed=seed + ep)
+        directed = rng.random() < expert_share
+        obs, ag, dg, acts, rews, terms, truncs = [o["observation"]], [o["achieved_goal"]], [o["desired_goal"]], [], [], [], []
+        done, info = False, {}
+        while not done:
+            if directed:
+                a = np.clip(5.0 * (o["desired_goal"] - o["achieved_goal"]) + noise * rng.standard_normal(2), -1.0, 1.0)
+            else:
+                a = rng.uniform(-1.0, 1.0, 2)
+            o, r, term, trunc, info = env.step(a.astype(np.float32))
+            obs.append(o["observation"]), ag.append(o["achieved_goal"]), dg.append(o["desired_goal"])
+            acts.append(a), rews.append(r), terms.append(term), truncs.append(trunc)
+            done = term or trunc
+        successes.append(float(info.get("is_success", 0.0)))
+        trajs.append(Trajectory(np.concatenate([np.array(obs), np.array(dg)], 1).astype(np.float32),
+                                np.array(acts, np.float32), np.array(rews, np.float32), np.array(terms, bool),
+                                np.array(truncs, bool), np.array(ag, np.float32), 2))
+    env.close()
+    meta = {"recipe": "built-in point env with its goals: random and noisy goal-directed actions",
+            "env_id": "dher/PointGoal-v0", "episodes": episodes, "expert_share": expert_share, "noise": noise,
+            "seed": seed, "behaviour_success": float(np.mean(successes)), "versions": versions()}
+    write_minari(Path(folder), trajs, meta, env_id="dher/PointGoal-v0")
+    return Path(folder)

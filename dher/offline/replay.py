@@ -143,6 +143,58 @@ class OfflineReplay:
         return self.all_obs[self.obs_index[seg_idx]]
 
 
+class DatasetGoalReplay(OfflineReplay):
+    """Goal-conditioned replay over a goal env's dataset with its own goals (Minari's dict
+    observations: observation, achieved_goal, desired_goal), as online hindsight replay does:
+
+    - the state is the ``observation`` part, normalised; goals are normalised by the achieved
+      goals' statistics (one goal space for desired and achieved goals);
+    - the original goal ``g_o`` is the episode's own desired goal at step ``t``; with probability
+      ``relabel_p`` the sample is a hindsight one whose goal ``g_h`` is the achieved goal ``L``
+      steps later (``L`` uniform in ``1..min(window, T_i - t)``, the future strategy in a window);
+    - the reward is the env's own ``compute_reward(achieved_goal_{t+1}, g)`` (``reward_fn``,
+      vectorised) on raw goals; the dataset's reward column is not used for relabelled goals.
+
+    ``segment_m`` (offline Decayed-HER) works unchanged: its segments are the observation part."""
+
+    def __init__(self, trajs: list[Trajectory], reward_fn, relabel_p: float = 0.8, window: int = 10):
+        if not trajs or any(t.achieved_goals is None for t in trajs):
+            raise ValueError("the dataset's own goals need achieved goals in every episode")
+        gd = trajs[0].goal_dim
+        states = [dataclasses.replace(t, observations=t.observations[:, :-gd]) for t in trajs]
+        super().__init__(states, goal_conditioned=False, relabel_p=relabel_p, window=window)
+        self.goal_conditioned, self.reward_fn = True, reward_fn
+        ag = np.concatenate([t.achieved_goals for t in trajs]).astype(np.float32)
+        dg = np.concatenate([t.observations[:, -gd:] for t in trajs]).astype(np.float32)
+        self.g_mean, self.g_std = ag.mean(0), ag.std(0) + 1e-3
+        self.raw_ag, self.raw_dg = ag, dg  # T_i + 1 rows per episode, as all_obs
+        self.all_ag, self.all_dg = self.normalize_goal(ag), self.normalize_goal(dg)
+        self.goal_dim = gd
+        self.goal_pool = self.all_dg  # (unused for evaluation: the env gives its goal)
+
+    def normalize_goal(self, g: np.ndarray) -> np.ndarray:
+        return ((np.asarray(g, np.float32) - self.g_mean) / self.g_std).astype(np.float32)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> OfflineBatch:
+        idx = rng.integers(len(self), size=batch_size)
+        oi = self.obs_index[idx]
+        obs, next_obs = self.all_obs[oi], self.all_obs[oi + 1]
+        hind = rng.random(batch_size) < self.relabel_p
+        max_l = np.minimum(self.window, self.lengths[self.traj_id[idx]] - self.pos[idx])
+        seg_len = np.where(hind, 1 + (rng.random(batch_size) * max_l).astype(np.int64), 0)
+        future = oi + np.maximum(seg_len, 1)
+        g_o, g_h = self.all_dg[oi], self.all_ag[future]
+        g = np.where(hind[:, None], g_h, g_o)
+        raw_g = np.where(hind[:, None], self.raw_ag[future], self.raw_dg[oi])
+        rew = np.asarray(self.reward_fn(self.raw_ag[oi + 1], raw_g), np.float32)
+        steps = np.arange(self.window)
+        seg_mask = steps[None, :] < seg_len[:, None]
+        seg_idx = np.where(seg_mask, idx[:, None] + steps[None, :], idx[:, None])
+        return OfflineBatch(x=np.concatenate([obs, g], 1), next_x=np.concatenate([next_obs, g], 1), reward=rew,
+                            relabelled=hind, g=g, g_orig=g_o, g_hind=g_h, seg_idx=seg_idx, seg_mask=seg_mask,
+                            obs=obs, next_obs=next_obs, actions=self.act[idx], mask=self.mask[idx])
+
+
 @torch.no_grad()
 def segment_log_ratio(log_prob, seg_obs: torch.Tensor, seg_act: torch.Tensor, seg_mask: torch.Tensor,
                       g_h: torch.Tensor, g_o: torch.Tensor) -> torch.Tensor:

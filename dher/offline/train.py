@@ -37,7 +37,7 @@ from ..fields import check_finite_fields, check_types, choice, doc, pick, requir
 from ..guards import DivergedError
 from .agents import OfflineAgentConfig, make_agent
 from .datasets import dataset_name, env_spec_of, load
-from .replay import OfflineReplay, goal_distance, segment_m
+from .replay import DatasetGoalReplay, OfflineReplay, goal_distance, segment_m
 from .scores import D4RL_REF, normalized_score
 
 
@@ -50,6 +50,10 @@ class OfflineRunConfig:
     env_id: Optional[str] = doc("env to evaluate in; auto: the dataset's (Minari env_spec / eval_env_spec, or "
                                 "the metadata's env_id); a different id is an error", None)
     goal_conditioned: bool = doc("learn a goal-conditioned policy, goals = states of high-return trajectories", False)
+    goals: str = doc("goal-conditioned: whose goals; states: states of high-return trajectories (the paper's recipe "
+                     "for datasets without goals); dataset: a goal env's own desired goals, relabelled with its "
+                     "achieved goals and rewarded by its compute_reward, success from its info (as online); auto: "
+                     "dataset when the data holds achieved goals, else states", "auto")
     correction: str = doc("goal-conditioned only: her (plain hindsight) or decayed (offline Decayed-HER)", "her")
     relabel_p: float = doc("share of hindsight samples (goal = a later state of the same trajectory)", 0.8)
     window: int = doc("hindsight goals lie 1..window steps ahead; also the longest m(e) segment", 10)
@@ -87,6 +91,7 @@ class OfflineRunConfig:
         for name in ("torch_threads", "max_episode_steps"):
             require(self, name, getattr(self, name) is None or getattr(self, name) >= 1, "an integer >= 1 or auto")
         choice(self, "correction", ("her", "decayed"))
+        choice(self, "goals", GOAL_SOURCES)
         require(self, "dh_c", 0.0 < self.dh_c <= 1.0, "in (0, 1]")
         require(self, "dh_min", 0.0 <= self.dh_min < self.dh_c, "in [0, --dh-c)")
         for name in ("steps", "batch_size", "eval_every", "eval_episodes", "final_episodes", "window"):
@@ -120,6 +125,8 @@ class OfflineConfig(OfflineAgentConfig, OfflineRunConfig):
         return " ".join(parts) + (f": {total:,} gradient steps in all" if total != self.steps else "")
 
 
+#: Where goal-conditioned goals come from (``--goals``).
+GOAL_SOURCES = ("auto", "states", "dataset")
 #: Learners whose policy loss takes the Q term only after ``warm_start`` steps.
 WARM_STARTED = ("brac", "bear")
 #: What earlier versions wrote before a field was renamed (dh_clip: the online name is dh_c) or
@@ -219,12 +226,24 @@ class OfflineTrainer:
 
             print(f"dher: warning: {cfg.dataset} holds {n} transition{'s' * (n != 1)}, fewer than one batch "
                   f"({cfg.batch_size}): every batch repeats them, and its scores say little", file=sys.stderr)
-        self.replay = OfflineReplay(ds.trajectories, cfg.goal_conditioned, cfg.relabel_p, cfg.window,
-                                    cfg.goal_top_frac, cfg.goal_tol, cfg.goal_reward_weight)
+        has_goals = all(t.achieved_goals is not None for t in ds.trajectories)
+        if cfg.goals == "dataset" and not has_goals:
+            raise ValueError(f"--goals dataset: {cfg.dataset} holds no achieved goals (a goal env's dict observations "
+                             "with observation, achieved_goal and desired_goal); use --goals states")
+        self.dataset_goals = cfg.goal_conditioned and has_goals and cfg.goals in ("auto", "dataset")
+        if self.dataset_goals:
+            from ..envs import _env_reward_fn
+
+            self.reward_fn = _env_reward_fn(self.env.unwrapped)
+            self.replay = DatasetGoalReplay(ds.trajectories, self.reward_fn, cfg.relabel_p, cfg.window)
+        else:
+            self.replay = OfflineReplay(ds.trajectories, cfg.goal_conditioned, cfg.relabel_p, cfg.window,
+                                        cfg.goal_top_frac, cfg.goal_tol, cfg.goal_reward_weight)
         self.behaviour_returns = [t.ret for t in ds.trajectories]
         ad = self.env.action_space.shape[0]
         self.max_u = float(self.env.action_space.high[0])
         acfg = pick(cfg, OfflineAgentConfig)  # the learner's section of the run config
+        od = self.replay.obs_dim  # the state part (a goal env's desired goal is the goal, not the state)
         ind = od + self.replay.goal_dim
         params = (runio.mlp_params([ind, cfg.pi_hidden, cfg.pi_hidden, 2 * ad])  # policy (and its clone)
                   + 2 * runio.mlp_params([ind + ad, cfg.q_hidden, cfg.q_hidden, 1])  # two critics
@@ -302,6 +321,11 @@ class OfflineTrainer:
         for k in range(episodes):
             obs, _ = self.env.reset(seed=self.cfg.eval_seed + k)
             goal = None
+            if self.dataset_goals:  # the env's own goal, its own success flag
+                steps_info = self._evaluate_goal_env(obs)
+                returns.append(steps_info[0])
+                successes.append(steps_info[1])
+                continue
             if self.cfg.goal_conditioned:
                 g_rng = np.random.default_rng(self.cfg.eval_seed + k)
                 goal = self.replay.goal_pool[g_rng.integers(len(self.replay.goal_pool))]
@@ -323,6 +347,21 @@ class OfflineTrainer:
             successes.append(float(reached) if goal is not None else float(own))
         return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
                 "success": float(np.mean(successes)), **self.scores(returns)}
+
+    def _evaluate_goal_env(self, obs) -> tuple[float, float]:
+        """One episode of a goal env from its first (flattened) observation, toward the env's own
+        desired goal: (return, success from the env's info at the last step, as online)."""
+        od = self.replay.obs_dim
+        done, ret, info = False, 0.0, {}
+        while not done:
+            x = np.concatenate([self.replay.normalize(obs[:od]), self.replay.normalize_goal(obs[od:])])
+            a = self.agent.act(torch.as_tensor(x[None]))[0].numpy()
+            guards.check_finite(f"step {self.step}, evaluation", action=a)
+            obs, r, term, trunc, info = self.env.step(a)
+            guards.check_finite(f"step {self.step}, evaluation", observation=obs, reward=r)
+            ret += float(r)
+            done = term or trunc
+        return ret, float(next((info[k] for k in SUCCESS_KEYS if k in info), math.nan))
 
     # ------------------------------------------------------------------ run directory
     def state_dict(self) -> dict:
@@ -354,6 +393,7 @@ class OfflineTrainer:
         saved = state.get("config", {})
         if isinstance(saved, dict):
             saved = {RENAMED.get(k, k): (None if AUTO_BEFORE.get(k, object()) == v else v) for k, v in saved.items()}
+            saved.setdefault("goals", "states")  # runs from before --goals learnt from state goals
         if not isinstance(saved, dict) or set(saved) - known:
             raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT}: its config has unknown keys "
                                     f"{sorted(set(saved) - known) if isinstance(saved, dict) else saved!r}")
@@ -366,6 +406,7 @@ class OfflineTrainer:
             if not isinstance(now, dict):
                 raise runio.RunDirError(f"{cfg_path} does not hold a config object")
             now = {RENAMED.get(k, k): (None if AUTO_BEFORE.get(k, object()) == v else v) for k, v in now.items()}
+            now.setdefault("goals", "states")
             if set(now) - known:
                 online = " (an online run: dher train --resume continues it)" if "env_id" in now and "dataset" not in now \
                     else ""
