@@ -370,6 +370,18 @@ class RunLock:
         held[0].close()
 
 
+def open_locked(owner: Any, run_dir: Path, build) -> None:
+    """The start every trainer shares: take ``run_dir``'s :class:`RunLock` (held until
+    ``owner.close()``), then ``build()`` the run; on any error ``owner.close()`` frees the lock and
+    whatever ``build`` had made before the error is raised."""
+    owner._lock = RunLock(run_dir)
+    try:
+        build()
+    except BaseException:
+        owner.close()
+        raise
+
+
 def drop_inherited_locks() -> None:
     """In a process forked from a run (an env worker): close its copies of the run's lock files, so
     that the lock lives exactly as long as the run's own process (a worker outliving a killed run

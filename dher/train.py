@@ -122,12 +122,7 @@ class Trainer:
         self.cfg = cfg
         self.evaluate_only = _evaluate_only  # built to evaluate a checkpoint: a one-episode buffer, no training
         self.run_dir = Path(run_dir) if run_dir else (Path(cfg.run_dir) if cfg.run_dir else default_run_dir(cfg))
-        self._lock = runio.RunLock(self.run_dir)  # held until close(): one process per run directory
-        try:
-            self._build(cfg, overwrite, _resuming)
-        except BaseException:
-            self.close()
-            raise
+        runio.open_locked(self, self.run_dir, lambda: self._build(cfg, overwrite, _resuming))  # one process a folder
 
     def _build(self, cfg: TrainConfig, overwrite: bool, _resuming: bool) -> None:
         if not _resuming:

@@ -37,6 +37,18 @@ class Payload:
         return (os.system, (f"touch {self.marker}",))
 
 
+def tiny_offline_run(tmp_path, name="off"):
+    """A finished 2-step BC run on a small point dataset, in ``tmp_path / name``."""
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    cfg = OfflineConfig(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1,
+                        pi_hidden=8, run_dir=str(tmp_path / name), progress=False, tensorboard=False,
+                        torch_threads=1)
+    tr = OfflineTrainer(cfg)
+    tr.train(log=lambda *_: None)
+    tr.close()
+    return tmp_path / name
+
+
 def one_error_line(argv, capsys):
     code = main(argv)
     err = capsys.readouterr().err
@@ -78,13 +90,7 @@ def test_a_crafted_online_checkpoint_runs_nothing(tmp_path, finished, capsys, co
 
 
 def test_a_crafted_offline_checkpoint_and_policies_file_run_nothing(tmp_path, capsys):
-    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
-    cfg = OfflineConfig(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1,
-                        pi_hidden=8, run_dir=str(tmp_path / "off"), progress=False, tensorboard=False,
-                        torch_threads=1)
-    tr = OfflineTrainer(cfg)
-    tr.train(log=lambda *_: None)
-    tr.close()
+    tiny_offline_run(tmp_path)
     marker = tmp_path / "ran"
     state = runio.load_checkpoint(tmp_path / "off")
     state["history"] = Payload(marker)
@@ -178,13 +184,7 @@ def test_an_edited_config_or_a_foreign_checkpoint_is_refused(tmp_path, finished,
 
 
 def test_an_edited_offline_config_is_refused(tmp_path, capsys):
-    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
-    cfg = OfflineConfig(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1,
-                        pi_hidden=8, run_dir=str(tmp_path / "off"), progress=False, tensorboard=False,
-                        torch_threads=1)
-    tr = OfflineTrainer(cfg)
-    tr.train(log=lambda *_: None)
-    tr.close()
+    tiny_offline_run(tmp_path)
     path = tmp_path / "off" / "config.json"
     path.write_text(json.dumps({**json.loads(path.read_text()), "algo": "brac"}))
     line = one_error_line(["offline", "--resume", str(tmp_path / "off"), "--steps", "4"], capsys)

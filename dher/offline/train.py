@@ -187,12 +187,7 @@ class OfflineTrainer:
         self.run_dir = Path(run_dir or cfg.run_dir or f"runs/offline/{dataset_name(cfg.dataset)}-{cfg.algo}"
                             f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if cfg.correction == 'decayed' else ''}"
                             f"-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
-        self._lock = runio.RunLock(self.run_dir)  # held until close(): one process per run directory
-        try:
-            self._build(cfg, overwrite, _resuming)
-        except BaseException:
-            self.close()
-            raise
+        runio.open_locked(self, self.run_dir, lambda: self._build(cfg, overwrite, _resuming))  # one process a folder
 
     def _build(self, cfg: OfflineConfig, overwrite: bool, _resuming: bool) -> None:
         if not _resuming:
