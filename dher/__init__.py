@@ -4,6 +4,7 @@ Implements Decayed Hindsight Experience Replay (Feng 2022, Machines 10, 856) and
 baselines it is compared with.
 """
 
+from .api import Policy, RunResult, evaluate, learn, learn_offline, load
 from .buffer import EpisodeBuffer, Episodes
 from .envs import GoalEnvError, GoalEnvSpec, PointGoalEnv, make_env
 from .her import Batch, HindsightSampler
@@ -12,4 +13,5 @@ from .normalizer import Normalizer
 __version__ = "0.1.0"
 
 __all__ = ["Batch", "EpisodeBuffer", "Episodes", "GoalEnvError", "GoalEnvSpec", "HindsightSampler",
-           "Normalizer", "PointGoalEnv", "make_env", "__version__"]
+           "Normalizer", "Policy", "PointGoalEnv", "RunResult", "evaluate", "learn", "learn_offline", "load", "make_env",
+           "__version__"]

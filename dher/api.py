@@ -1,0 +1,189 @@
+"""dher from Python, as a Stable-Baselines3 user expects it: an env in; a trained agent, its history
+and ``predict`` out.
+
+    import dher
+
+    result = dher.learn("dher/PointGoal-v0", correction="decayed", epochs=5, n_cycles=10, n_workers=1)
+    result.success                    # the last epoch's test success rate
+    result.history[-1]["q_mean"]      # every column of progress.csv, epoch by epoch
+    action = result.predict(obs)      # obs: the env's goal dict (observation, achieved_goal, desired_goal)
+
+    policy = dher.load(result.run_dir)       # a finished run, later: predict with its policy
+    dher.evaluate(result.run_dir, episodes=100)
+
+The env is a registered id (``"FetchPush-v4"``, ``"mypkg.envs:mine/Reach-v0"``), a factory (a
+function of no arguments that returns a new goal env; dher makes one per rollout) or an instance
+made by ``gymnasium.make`` (dher makes new ones from its spec, as it needs several).  Every keyword
+is a field of :class:`~dher.config.TrainConfig` (``dher train --help`` lists them); the defaults
+are the paper's.  ``learn_offline`` does the same for an offline learner on a dataset.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import itertools
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["RunResult", "Policy", "learn", "learn_offline", "load", "evaluate"]
+
+_factories = itertools.count()
+
+
+def _env_id(env: Any) -> tuple[str, dict]:
+    """An id ``make_env`` can make, and the config fields it implies (a factory's time limit)."""
+    import gymnasium as gym
+
+    if isinstance(env, str):
+        return env, {}
+    if isinstance(env, gym.Env):
+        spec = env.spec
+        if spec is None or spec.id is None:
+            raise ValueError("dher needs several copies of the env (one per rollout): pass an env made by "
+                             "gymnasium.make, a registered id, or a factory (a function that returns a new env)")
+        if spec.kwargs:
+            return _register(lambda: gym.make(spec.id, **spec.kwargs), spec.max_episode_steps)
+        return spec.id, {}
+    if callable(env):
+        probe = env()
+        try:
+            limit = probe.spec.max_episode_steps if probe.spec is not None else None
+            limit = limit or getattr(probe, "_max_episode_steps", None)
+        finally:
+            probe.close()
+        return _register(env, limit)
+    raise TypeError(f"env must be an env id, a gymnasium env or a factory of envs, got {type(env).__name__}")
+
+
+def _register(factory: Callable, limit: int | None) -> tuple[str, dict]:
+    import gymnasium as gym
+
+    env_id = f"dher-api/env{next(_factories)}-v0"
+    gym.register(env_id, entry_point=lambda **_: factory(), max_episode_steps=limit)
+    return env_id, {}
+
+
+@dataclasses.dataclass
+class Policy:
+    """A trained goal-conditioned policy: ``predict`` gives the deterministic action for a goal
+    observation (a dict with ``observation`` and ``desired_goal``, or a batch of them), in the env's
+    own action box (an asymmetric box, which the actor sees as [-1, 1], is mapped back onto it)."""
+
+    agent: Any
+    low: np.ndarray | None = None  # the env's box where dher rescaled it, else None
+    high: np.ndarray | None = None
+
+    def predict(self, observation: dict, deterministic: bool = True) -> np.ndarray:
+        if not deterministic:
+            raise ValueError("dher's policies are deterministic (DDPG / TD3): exploration noise is for training")
+        obs = np.asarray(observation["observation"], np.float32)
+        goal = np.asarray(observation["desired_goal"], np.float32)
+        single = obs.ndim == 1
+        a = np.asarray(self.agent.act(obs[None] if single else obs, goal[None] if single else goal))
+        if self.low is not None:
+            a = self.low + (a + 1.0) * 0.5 * (self.high - self.low)
+        return a[0] if single else a
+
+
+def _policy_of(trainer) -> Policy:
+    env = trainer.envs.local[0]
+    if type(env).__name__ == "RescaleAction":  # see make_env: an asymmetric box
+        return Policy(trainer.agent, env.env.action_space.low, env.env.action_space.high)
+    return Policy(trainer.agent)
+
+
+@dataclasses.dataclass
+class RunResult:
+    """What :func:`learn` gives back: the run's per-epoch history (``progress.csv``'s rows), its
+    last test success rate, its run directory (``dher train --resume`` / :func:`load` take it) and
+    the trained policy."""
+
+    history: list[dict]
+    success: float
+    run_dir: Path
+    policy: Policy
+    config: Any
+
+    @property
+    def agent(self):
+        return self.policy.agent
+
+    def predict(self, observation: dict, deterministic: bool = True) -> np.ndarray:
+        return self.policy.predict(observation, deterministic)
+
+
+def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = False, progress: bool = True,
+          **config: Any) -> RunResult:
+    """Train an online agent on ``env`` (an id, an instance or a factory) with the config fields
+    given as keywords (``correction``, ``selector``, ``algo``, ``epochs``, ...); returns a
+    :class:`RunResult`.  An interrupted run continues with ``dher train --resume RUN_DIR``."""
+    from .config import TrainConfig
+    from .train import Trainer
+
+    env_id, implied = _env_id(env)
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(config) - fields)
+    if unknown:
+        raise TypeError(f"unknown config fields {unknown} (dher train --help lists them)")
+    cfg = TrainConfig(**{"tensorboard": False, **implied, **config, "env_id": env_id, "progress": progress})
+    trainer = Trainer(cfg, Path(run_dir) if run_dir else None, overwrite=overwrite)
+    try:
+        history = trainer.train()
+        policy = _policy_of(trainer)
+    finally:
+        trainer.close()
+    success = float(history[-1]["test_success"]) if history else float("nan")
+    return RunResult(history, success, trainer.run_dir, policy, cfg)
+
+
+def load(run_dir: str | Path) -> Policy:
+    """The policy of a run's last checkpoint (online), without its replay buffer."""
+    from .train import Trainer
+
+    trainer = Trainer.for_evaluation(run_dir)
+    try:
+        return _policy_of(trainer)
+    finally:
+        trainer.close()
+
+
+def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345) -> dict:
+    """``dher evaluate``: success rate and mean return of a run's last checkpoint (online or
+    offline) over ``episodes`` seeded episodes, as the dict the CLI prints."""
+    import json
+
+    from .cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(["evaluate", str(run_dir), "--episodes", str(episodes), "--seed", str(seed)])
+    if code != 0:
+        raise ValueError(f"dher evaluate {run_dir} failed (exit {code}); its message is above")
+    return json.loads(out.getvalue().strip().splitlines()[-1])
+
+
+def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Path | None = None,
+                  progress: bool = True, **config: Any) -> RunResult:
+    """Train an offline learner (``bc``, ``brac``, ``bcq``, ``bear``; offline Decayed-HER with
+    ``goal_conditioned=True, correction="decayed"``) on a D4RL file, a Minari folder or a Minari
+    id; returns a :class:`RunResult` whose history has one row per evaluation and whose
+    ``success`` is the final evaluation's (NaN for an env that reports none)."""
+    from .offline.train import OfflineConfig, OfflineTrainer
+
+    fields = {f.name for f in dataclasses.fields(OfflineConfig)}
+    unknown = sorted(set(config) - fields)
+    if unknown:
+        raise TypeError(f"unknown config fields {unknown} (dher offline --help lists them)")
+    cfg = OfflineConfig(**{"tensorboard": False, **config, "dataset": str(dataset), "algo": algo,
+                           "progress": progress, **({"run_dir": str(run_dir)} if run_dir else {})})
+    trainer = OfflineTrainer(cfg)
+    try:
+        history = trainer.train(log=lambda *_: None)
+    finally:
+        trainer.close()
+    success = float(history[-1].get("success", float("nan"))) if history else float("nan")
+    return RunResult(history, success, trainer.run_dir, None, cfg)  # type: ignore[arg-type]

@@ -1,0 +1,62 @@
+"""docs/api.md runs as written: its Python blocks, one after the other in one namespace, in a fresh
+folder (so a block that stops working fails here)."""
+
+import re
+from pathlib import Path
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "api.md"
+
+
+def test_every_block_of_the_api_docs_runs(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), re.S)
+    assert len(blocks) >= 5
+    namespace: dict = {}
+    for i, block in enumerate(blocks):
+        exec(compile(block, f"{DOC.name} block {i + 1}", "exec"), namespace)
+    out = capsys.readouterr().out
+    assert (tmp_path / "runs" / "api-point" / "progress.csv").exists()
+    assert (tmp_path / "runs" / "api-offline" / "final.json").exists()
+    assert "True" in out.splitlines()[-1]  # the offline evaluation says it is one
+
+
+def test_learn_result_and_predict_in_the_envs_box(tmp_path):
+    import json
+
+    import numpy as np
+
+    import dher
+    from tests.test_new_user import ASYM
+
+    (tmp_path / "asym_api_envs.py").write_text(ASYM)
+    import sys
+
+    sys.path.insert(0, str(tmp_path))
+    try:
+        r = dher.learn("asym/Point-v0", env_module="asym_api_envs", epochs=1, n_cycles=2, n_workers=1,
+                       progress=False, run_dir=tmp_path / "run")
+    finally:
+        sys.path.remove(str(tmp_path))
+    obs = {"observation": np.zeros(4), "desired_goal": np.array([0.5, 0.5])}
+    a = r.predict(obs)
+    assert a.shape == (2,) and np.all((a >= 0.0) & (a <= 1.0))  # the env's [0, 1] box, not the actor's [-1, 1]
+    batch = r.predict({"observation": np.zeros((3, 4)), "desired_goal": np.zeros((3, 2))})
+    assert batch.shape == (3, 2)
+    assert r.success == r.history[-1]["test_success"] and json.loads((r.run_dir / "config.json").read_text())
+    assert np.allclose(dher.load(r.run_dir).predict(obs), a)
+
+
+def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
+    import gymnasium as gym
+    import pytest
+
+    import dher
+    from dher.envs import PointGoalEnv
+
+    with pytest.raises(TypeError, match="unknown config fields \\['epoch'\\]"):
+        dher.learn("dher/PointGoal-v0", epoch=3)
+    with pytest.raises(ValueError, match="pass an env made by gymnasium.make"):
+        dher.learn(PointGoalEnv())
+    with pytest.raises(TypeError, match="env must be"):
+        dher.learn(3)
+    assert gym  # noqa
