@@ -338,3 +338,23 @@ def test_goals_dataset_needs_achieved_goals(tmp_path):
     with pytest.raises(ValueError, match="holds no achieved goals"):
         OfflineTrainer(OfflineConfig(dataset=str(data), algo="bc", goal_conditioned=True, goals="dataset",
                                      run_dir=str(tmp_path / "r")))
+
+
+def test_the_offline_curve_plots_the_datasets_own_references_before_d4rls(tmp_path, monkeypatch):
+    from pathlib import Path as P
+
+    from dher import runio
+    from dher.offline.generate import rebuild
+    from dher.offline.train import OfflineConfig, OfflineTrainer
+
+    src = P(__file__).resolve().parents[1] / "results" / "datasets" / "hopper"
+    paths = rebuild("hopper", src, tmp_path / "ds", dataset_steps=300, log=lambda *_: None)
+    seen = []
+    monkeypatch.setattr(runio, "plot_curve", lambda path, rows, title, **kw: seen.append(kw["panels"][0][0]))
+    cfg = OfflineConfig(dataset=str(paths["medium"]), algo="bc", steps=2, eval_every=2, eval_episodes=1,
+                        final_episodes=1, pi_hidden=8, progress=False, tensorboard=False, torch_threads=1,
+                        run_dir=str(tmp_path / "run"))
+    tr = OfflineTrainer(cfg)
+    tr.train(log=lambda *_: None)
+    tr.close()
+    assert "score_d4rl_ref" in tr.history[-1] and seen[-1] == "score_local_ref"  # this data's own references
