@@ -1,4 +1,5 @@
-"""Run configuration: one dataclass, whose field docs are the CLI help.
+"""Run configuration: the online run's config, composed of one dataclass per section (the run's
+here, the others beside their code), whose field docs are the CLI help.
 
 Defaults are the paper's Table 3 (epochs 50, cycles M = 50, N = 40 updates, batch 256,
 |R| = 1e6, T from the env) and the reference HER's DDPG settings (OpenAI baselines

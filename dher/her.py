@@ -55,7 +55,8 @@ class Batch:
     mask [B] (1 = bootstrap), episode [B] and t [B] (where the row came from),
     goal_index [B] (index into the achieved goals of ``goal_episode``; -1 when not relabelled),
     goal_episode [B], relabelled [B] (bool).  Set by a correction before the update (None: not
-    used): weight [B] scales each row's critic loss (BHER), decay [B] is Decayed-HER's m(e) and
+    used): weight [B] scales each row's critic loss (none of the built-in corrections sets it: BHER
+    scales rewards), decay [B] is Decayed-HER's m(e) and
     decay_toward the value its decay pulls toward (None: the never-reaching value).
     """
 

@@ -210,8 +210,8 @@ def test_filtered_trainer_falls_back_to_own_goal():
 @given(y=st.floats(-50.0, 0.0), m=st.floats(1e-9, 0.99))
 def test_dh_target_never_above_her(y, m):
     out = C.decayed_target(torch.tensor([y], dtype=torch.float64), torch.tensor([m], dtype=torch.float64), -50.0)
-    assert out.item() <= y + 1e-9
-    assert out.item() >= -50.0 - 1e-9
+    assert out.item() == pytest.approx(m * y + (1 - m) * -50.0, abs=1e-9)  # the formula, not only its bound
+    assert -50.0 - 1e-9 <= out.item() <= y + 1e-9
 
 
 def test_dh_in_agent_update_lowers_target(toy_batch):

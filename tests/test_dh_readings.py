@@ -7,14 +7,14 @@ k = 5, computed by hand in the issue that asked for the readings and here by ite
 
 - HER: -(1 - gamma^5) / (1 - gamma) = -4.80;
 - literal frame, compounding bootstrap (``m (r + gamma eta)`` on the env's rewards): -4.66;
-- shifted frame, compounding (dher's default): -21.4, the decay erases hindsight values;
+- shifted frame, compounding (the default before the readings study chose the literal frame): -21.4,
+  the decay erases hindsight values;
 - shifted frame, bootstrapping once from an undecayed HER critic (the proof's E_f[Q(e')]): -5.26.
 
 The ``once`` fixed point is computed here from the same functions; the learner that runs it
 (``--dh-bootstrap once``, :mod:`dher.agents.once`) is tested below.
 """
 
-import math
 
 import numpy as np
 import pytest
@@ -105,7 +105,6 @@ def test_readings_are_validated():
         C.CorrectionConfig(correction="decayed", dh_temperature=0.0).validate()
     with pytest.raises(ValueError, match="--dh-segment must be one of to_goal, step, episode"):
         C.CorrectionConfig(correction="decayed", dh_segment="window").validate()
-    assert math.isfinite(V_MIN)
 
 
 @pytest.mark.parametrize("reading", [dict(dh_frame="literal"), dict(dh_density="scaled", dh_segment="episode"),

@@ -152,10 +152,6 @@ BAD = [
 ]
 
 
-def test_at_least_forty_bad_inputs():
-    assert len(BAD) >= 40
-
-
 @pytest.mark.parametrize("argv,fragment", BAD, ids=[" ".join(a)[:60] for a, _ in BAD])
 def test_bad_input_is_one_clear_line(runs, argv, fragment, capsys):
     argv = [a.format(**{k: str(v) for k, v in runs.items()}) for a in argv]

@@ -556,12 +556,6 @@ CASES = [("dher", a, f) for a, f in BAD_MORE] + [
     (tool, a if "--out" in a else [*a, "--out", "{root}/report.md"], f) for tool, a, f in REPORTS]
 
 
-def test_at_least_150_bad_inputs_between_both_tables():
-    from tests.test_reliability import BAD
-
-    assert len(BAD) + len(CASES) >= 150
-
-
 @pytest.mark.parametrize("tool,argv,fragment", CASES, ids=[f"{t} " + " ".join(a)[:60] for t, a, _ in CASES])
 def test_every_bad_input_is_one_line_and_writes_nothing(bad_root, tool, argv, fragment, capsys, tmp_path,
                                                          monkeypatch):

@@ -230,7 +230,8 @@ class DDPG:
     def update(self, batch) -> dict[str, float]:
         """One gradient step of critic and actor on a relabelled batch.
 
-        ``batch.weight`` (optional, [B]) scales each row's critic loss (BHER); ``batch.decay``
+        ``batch.weight`` (optional, [B]) scales each row's critic loss (no built-in correction sets it:
+        BHER changes rewards, not loss weights; a correction of one's own may); ``batch.decay``
         (optional, [B]) is Decayed-HER's m(e): the target becomes ``m * y + (1 - m) * v_min``.
         """
         weights = getattr(batch, "weight", None)

@@ -173,7 +173,8 @@ class BehaviourClone(_Base):
 
 
 class BRAC(_Base):
-    """BRAC-v / BRAC-p, and offline Decayed-HER when batches carry ``hindsight`` and ``m``."""
+    """BRAC-v / BRAC-p, and offline Decayed-HER when batches carry ``relabelled`` rows and their
+    ``decay`` (m(e), set by the trainer)."""
 
     _parts = ("policy", "q", "q_t", "pi_opt", "q_opt")
 
