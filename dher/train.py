@@ -88,9 +88,11 @@ def config_from_dict(data, path) -> TrainConfig:
     if data.get("correction") == "decayed" and "dh_frame" not in data:
         data["dh_frame"] = corrections.FRAME_BEFORE_CHOICE
     unknown = sorted(set(data) - known)
+    if unknown and "dataset" in data:
+        raise runio.RunDirError(f"{path} is an offline run's (it names a dataset): dher offline --resume continues "
+                                "such a run and dher evaluate scores it, not as an online run")
     if unknown:
-        offline = " (it is an offline run: dher offline --resume continues it)" if "dataset" in data else ""
-        raise runio.RunDirError(f"{path} has unknown keys {unknown}{offline or ' (written by another version of dher?)'}")
+        raise runio.RunDirError(f"{path} has unknown keys {unknown} (written by another version of dher?)")
     try:
         check_types(data, TrainConfig, "")
         cfg = TrainConfig(**data)

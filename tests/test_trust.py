@@ -672,3 +672,12 @@ def test_env_worker_processes_do_not_hold_the_runs_lock(tmp_path):
         for pid in locals().get("children", []):
             with __import__("contextlib").suppress(ProcessLookupError):
                 os.kill(int(pid), signal.SIGKILL)
+
+
+def test_an_offline_checkpoint_in_an_online_run_is_one_line(tmp_path, finished, capsys):
+    off = tiny_offline_run(tmp_path)
+    run = tmp_path / "mixed"
+    shutil.copytree(finished, run)
+    shutil.copy(off / runio.CHECKPOINT, run / runio.CHECKPOINT)
+    line = one_error_line(["train", "--resume", str(run)], capsys)
+    assert "is an offline run's (it names a dataset)" in line
