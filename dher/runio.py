@@ -330,6 +330,9 @@ class RunLock:
         self.key = os.path.realpath(run_dir)
         if self.key in _HELD:
             _HELD[self.key][1] += 1
+            import atexit
+
+            atexit.register(self.release)
             return
         try:
             fh = open(run_dir / LOCK, "a+")
@@ -348,6 +351,9 @@ class RunLock:
         fh.write(f"{os.getpid()}\n")
         fh.flush()
         _HELD[self.key] = [fh, 1]
+        import atexit
+
+        atexit.register(self.release)  # a trainer never closed: its lock (and an empty folder) go at exit
 
     def release(self) -> None:
         """Free this holder's share of the lock; the last one frees the file lock, and removes a

@@ -180,10 +180,7 @@ class Trainer:
                                  "toward cannot be measured: pass --reward-range MISS,HIT")
             low, high = self.correction.reward_range(self.reward_low, self.reward_high)
             agent_cls, cfg_cls = AGENTS[cfg.algo]
-            if self.ccfg.correction == "decayed" and self.ccfg.dh_bootstrap == "once":  # DDPG only (validate)
-                from .agents.once import DDPGOnce
-
-                agent_cls = DDPGOnce
+            agent_cls = self.correction.learner(agent_cls)  # e.g. DH's --dh-bootstrap once
             dcfg = pick(cfg, cfg_cls)  # the learner's section of the run config
             self.agent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg,
                                    reward_range=(low, high))

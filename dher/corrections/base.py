@@ -121,10 +121,18 @@ class Correction:
     #: a finite never-reaching value is needed (Decayed-HER decays toward it)
     needs_finite_miss = False
 
+    #: the correction runs the actor over segments (in ``--dh-precision``)
+    uses_segment_pass = False
+
     def __init__(self, cfg: CorrectionConfig):
         self.cfg = cfg
-        if cfg.dh_precision == "bf16" and cfg.correction in ("decayed", "bher"):
+        if cfg.dh_precision == "bf16" and self.uses_segment_pass:
             require_bf16("--dh-precision")
+
+    def learner(self, agent_cls: type) -> type:
+        """The learner class this correction trains with (default: the configured one; a correction
+        whose target needs another learner returns it, so that the trainer knows no correction)."""
+        return agent_cls
 
     def reward_range(self, low: float, high: float) -> tuple[float, float]:
         """The per-step reward range after the correction (the target clip follows it)."""

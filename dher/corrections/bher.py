@@ -49,6 +49,8 @@ def bher_rewards(reward: np.ndarray, w: np.ndarray, relabelled: np.ndarray, mode
 
 
 class BHER(Correction):
+    uses_segment_pass = True
+
     def apply(self, batch: Batch, ctx: Context) -> dict[str, float]:
         c = self.cfg
         sq = segment_log_ratio(ctx.agent.actor, ctx.buffer, batch, "episode", ctx.agent.preprocess, c.dh_precision)

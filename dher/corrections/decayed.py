@@ -92,12 +92,23 @@ class DecayedHER(Correction):
     one of its step's stored goals and r~ as a plain reward, with no decay at update time.
     """
 
+    uses_segment_pass = True
+
     def __init__(self, cfg: CorrectionConfig):
         super().__init__(cfg)
         self.needs_finite_miss = cfg.dh_frame == "shifted"
         self.goal_index: np.ndarray | None = None  # [episodes, T, K] stored goals (store timing)
         self.reward: np.ndarray | None = None  # [episodes, T, K] stored r~
         self.m: np.ndarray | None = None  # [episodes, T, K] m of the stored goals
+
+    def learner(self, agent_cls: type) -> type:
+        """``--dh-bootstrap once``: a decayed head bootstrapping from an undecayed critic, which
+        :class:`~dher.agents.once.DDPGOnce` keeps (DDPG only, checked by the config)."""
+        if self.cfg.dh_bootstrap == "once":
+            from ..agents.once import DDPGOnce
+
+            return DDPGOnce
+        return agent_cls
 
     # ------------------------------------------------------------------ store timing
     def on_store(self, slots: np.ndarray, ctx: Context) -> None:
