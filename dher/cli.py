@@ -158,6 +158,12 @@ def cmd_generate(args: argparse.Namespace) -> int:
     if cfg.env == "point" and args.rebuild_from:
         raise ValueError("--rebuild-from rebuilds a MuJoCo env's datasets from its policies; the point dataset "
                          "is generated directly (leave --rebuild-from out)")
+    if cfg.env == "point" and cfg.format == "minari":  # the env's goal dicts kept whole, declared as such
+        from .offline.generate import point_goal_dataset
+
+        path = point_goal_dataset(f"{cfg.out_dir}/point/point-mixed", seed=cfg.seed)
+        print(json.dumps({"mixed": str(path)}))
+        return 0
     if cfg.env == "point":
         path = point_dataset(f"{cfg.out_dir}/point/point-mixed.hdf5", seed=cfg.seed, fmt=cfg.format)
         print(json.dumps({"mixed": str(path)}))

@@ -225,6 +225,8 @@ def test_generate_writes_minari_folders_that_train_and_that_minari_opens(tmp_pat
     folder = tmp_path / "ds" / "point" / "point-mixed"
     assert json.loads(capsys.readouterr().out)["mixed"] == str(folder)
     assert (folder / "data" / "main_data.hdf5").exists() and (folder / "data" / "metadata.json").exists()
+    meta = json.loads((folder / "data" / "metadata.json").read_text())
+    assert json.loads(meta["observation_space"])["type"] == "Dict"  # what dher/PointGoal-v0 really returns
     minari = pytest.importorskip("minari")
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "ds" / "point"))
     ds = minari.load_dataset("point-mixed")
