@@ -368,8 +368,8 @@ class RunLock:
         if held[1] > 0:
             return
         del _HELD[self.key]
-        if self.created and [p.name for p in self.run_dir.iterdir()] == [LOCK]:
-            with contextlib.suppress(OSError):
+        with contextlib.suppress(OSError):  # a folder removed meanwhile (a temporary one) has nothing to clean
+            if self.created and [p.name for p in self.run_dir.iterdir()] == [LOCK]:
                 (self.run_dir / LOCK).unlink()
                 for folder in self.created:  # deepest first; stops at the first that is not empty
                     folder.rmdir()
