@@ -20,9 +20,7 @@ are the paper's.  ``learn_offline`` does the same for an offline learner on a da
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
 import itertools
 from pathlib import Path
 from typing import Any, Callable
@@ -34,12 +32,13 @@ __all__ = ["RunResult", "Policy", "learn", "learn_offline", "load", "evaluate"]
 _factories = itertools.count()
 
 
-def _env_id(env: Any) -> tuple[str, dict]:
-    """An id ``make_env`` can make, and the config fields it implies (a factory's time limit)."""
+def _env_id(env: Any) -> str:
+    """An id ``make_env`` can make: the id given, or one registered for a factory (with its time
+    limit) or for an instance made with kwargs."""
     import gymnasium as gym
 
     if isinstance(env, str):
-        return env, {}
+        return env
     if isinstance(env, gym.Env):
         spec = env.spec
         if spec is None or spec.id is None:
@@ -47,7 +46,7 @@ def _env_id(env: Any) -> tuple[str, dict]:
                              "gymnasium.make, a registered id, or a factory (a function that returns a new env)")
         if spec.kwargs:
             return _register(lambda: gym.make(spec.id, **spec.kwargs), spec.max_episode_steps)
-        return spec.id, {}
+        return spec.id
     if callable(env):
         probe = env()
         try:
@@ -59,12 +58,12 @@ def _env_id(env: Any) -> tuple[str, dict]:
     raise TypeError(f"env must be an env id, a gymnasium env or a factory of envs, got {type(env).__name__}")
 
 
-def _register(factory: Callable, limit: int | None) -> tuple[str, dict]:
+def _register(factory: Callable, limit: int | None) -> str:
     import gymnasium as gym
 
     env_id = f"dher-api/env{next(_factories)}-v0"
     gym.register(env_id, entry_point=lambda **_: factory(), max_episode_steps=limit)
-    return env_id, {}
+    return env_id
 
 
 @dataclasses.dataclass
@@ -124,12 +123,12 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
     from .config import TrainConfig
     from .train import Trainer
 
-    env_id, implied = _env_id(env)
+    env_id = _env_id(env)
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
     unknown = sorted(set(config) - fields)
     if unknown:
         raise TypeError(f"unknown config fields {unknown} (dher train --help lists them)")
-    cfg = TrainConfig(**{"tensorboard": False, **implied, **config, "env_id": env_id, "progress": progress})
+    cfg = TrainConfig(**{"tensorboard": False, **config, "env_id": env_id, "progress": progress})
     trainer = Trainer(cfg, Path(run_dir) if run_dir else None, overwrite=overwrite)
     try:
         history = trainer.train()
@@ -151,19 +150,61 @@ def load(run_dir: str | Path) -> Policy:
         trainer.close()
 
 
+#: The most evaluation episodes one evaluation runs (a million Fetch episodes are hours).
+MAX_EVAL_EPISODES = 100_000
+
+
+def _refuse_nonfinite(agent, where: str) -> None:
+    from .guards import DivergedError, modules_finite
+
+    if not modules_finite(agent):
+        raise DivergedError("the checkpoint's network weights are not finite, so it has no score", where)
+
+
 def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345) -> dict:
     """``dher evaluate``: success rate and mean return of a run's last checkpoint (online or
-    offline) over ``episodes`` seeded episodes, as the dict the CLI prints."""
+    offline) over ``episodes`` seeded episodes, as the dict the CLI prints.  Raises ValueError for
+    a bad input and :class:`~dher.guards.DivergedError` for a checkpoint with non-finite weights."""
     import json
 
-    from .cli import main
+    from . import guards, runio
 
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        code = main(["evaluate", str(run_dir), "--episodes", str(episodes), "--seed", str(seed)])
-    if code != 0:
-        raise ValueError(f"dher evaluate {run_dir} failed (exit {code}); its message is above")
-    return json.loads(out.getvalue().strip().splitlines()[-1])
+    if not 1 <= episodes <= MAX_EVAL_EPISODES:
+        raise ValueError(f"--episodes must be an integer in [1, {MAX_EVAL_EPISODES}], got {episodes}")
+    if seed < 0:
+        raise ValueError(f"--seed must be an integer >= 0, got {seed}")
+    try:
+        offline = runio.is_offline_config(json.loads((Path(run_dir) / "config.json").read_text()))
+    except (OSError, ValueError):
+        offline = False  # the online path gives the error that names the file
+    if offline:
+        from .offline.train import OfflineTrainer
+
+        trainer = OfflineTrainer.resume(run_dir, progress=False, tensorboard=False)
+        try:
+            if not trainer.history:
+                raise ValueError(f"{run_dir} has no evaluated step to evaluate")
+            _refuse_nonfinite(trainer.agent, f"the checkpoint of {run_dir} (step {trainer.step})")
+            trainer.cfg = dataclasses.replace(trainer.cfg, eval_seed=seed)
+            res = trainer.evaluate(episodes)
+        finally:
+            trainer.close()
+        return {"run_dir": str(run_dir), "offline": True, "step": trainer.step, "episodes": episodes, **res,
+                "diverged": bool(guards.diverged(run_dir))}
+    from .train import Trainer
+
+    trainer = Trainer.for_evaluation(run_dir)
+    try:
+        if trainer.epoch == 0:
+            raise ValueError(f"{run_dir} has no finished epoch to evaluate")
+        _refuse_nonfinite(trainer.agent, f"the checkpoint of {run_dir} (epoch {trainer.epoch})")
+        trainer.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
+        succ, ret = trainer.evaluate(episodes)
+    finally:
+        trainer.close()
+    return {"run_dir": str(run_dir), "epoch": trainer.epoch, "episodes": episodes, "success_rate": succ,
+            "mean_return": ret, "nonfinite_episodes": trainer.last_nonfinite,
+            "diverged": bool(guards.diverged(run_dir))}
 
 
 def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Path | None = None,

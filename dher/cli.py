@@ -81,73 +81,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-#: The most evaluation episodes one ``dher evaluate`` runs (a million Fetch episodes are hours).
-MAX_EVAL_EPISODES = 100_000
-
-
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from . import guards
-    from .runio import dumps
-    from .train import Trainer
-
-    if not 1 <= args.episodes <= MAX_EVAL_EPISODES:
-        raise ValueError(f"--episodes must be an integer in [1, {MAX_EVAL_EPISODES}], got {args.episodes}")
-    if args.seed < 0:
-        raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
-    if _is_offline_run(args.run_dir):
-        return _evaluate_offline(args)
-    trainer = Trainer.for_evaluation(args.run_dir)
-    try:
-        if trainer.epoch == 0:
-            raise ValueError(f"{args.run_dir} has no finished epoch to evaluate")
-        from . import guards as _guards
-
-        if not _guards.modules_finite(trainer.agent):
-            raise DivergedError("the checkpoint's network weights are not finite, so it has no score",
-                                f"the checkpoint of {args.run_dir} (epoch {trainer.epoch})")
-        trainer.rng.bit_generator.state = __import__("numpy").random.default_rng(args.seed).bit_generator.state
-        succ, ret = trainer.evaluate(args.episodes)
-    finally:
-        trainer.close()
-    div = guards.diverged(args.run_dir)
-    print(dumps({"run_dir": str(args.run_dir), "epoch": trainer.epoch, "episodes": args.episodes,
-                 "success_rate": succ, "mean_return": ret, "nonfinite_episodes": trainer.last_nonfinite,
-                 "diverged": bool(div)}))
-    return 0
-
-
-def _is_offline_run(run_dir) -> bool:
-    from pathlib import Path
-
-    try:
-        cfg = json.loads((Path(run_dir) / "config.json").read_text())
-    except (OSError, ValueError):
-        return False  # the online path gives the error that names the file
-    return isinstance(cfg, dict) and "dataset" in cfg
-
-
-def _evaluate_offline(args: argparse.Namespace) -> int:
-    """``dher evaluate`` of an offline run: its last checkpoint's policy on ``--episodes`` seeded
-    episodes of the dataset's env (the scores ``final.json`` reports, against the same references)."""
-    import dataclasses
-
-    from . import guards
-    from .offline.train import OfflineTrainer
+    from .api import evaluate
     from .runio import dumps
 
-    trainer = OfflineTrainer.resume(args.run_dir, progress=False, tensorboard=False)
-    try:
-        if not trainer.history:
-            raise ValueError(f"{args.run_dir} has no evaluated step to evaluate")
-        if not guards.modules_finite(trainer.agent):
-            raise DivergedError("the checkpoint's network weights are not finite, so it has no score",
-                                f"the checkpoint of {args.run_dir} (step {trainer.step})")
-        trainer.cfg = dataclasses.replace(trainer.cfg, eval_seed=args.seed)
-        res = trainer.evaluate(args.episodes)
-    finally:
-        trainer.close()
-    print(dumps({"run_dir": str(args.run_dir), "offline": True, "step": trainer.step, "episodes": args.episodes,
-                 **res, "diverged": bool(guards.diverged(args.run_dir))}))
+    print(dumps(evaluate(args.run_dir, args.episodes, args.seed)))
     return 0
 
 

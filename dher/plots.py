@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .guards import diverged
+from .runio import is_offline_config as is_offline  # an offline run's config names its dataset
 from .runio import read_csv
 
 
@@ -29,11 +30,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def is_offline(cfg: dict) -> bool:
-    """An offline run's config names its dataset; an online one never does."""
-    return "dataset" in cfg
 
 
 def x_key(rows: list[dict]) -> str:

@@ -104,6 +104,12 @@ def load_checkpoint(run_dir: Path) -> dict:
     return state
 
 
+def is_offline_config(cfg) -> bool:
+    """Whether a stored config (``config.json``, a checkpoint's) is an offline run's: only an offline
+    config names a dataset."""
+    return isinstance(cfg, dict) and "dataset" in cfg
+
+
 def refuse_config_mismatch(trained: dict, now: dict, resumable: tuple[str, ...], ckpt: Path, cfg_path: Path) -> None:
     """A checkpoint resumes or evaluates only under the config it was trained with: any field of
     ``now`` (``config.json``) that differs from ``trained`` (the checkpoint's own record), other

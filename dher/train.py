@@ -88,7 +88,7 @@ def config_from_dict(data, path) -> TrainConfig:
     if data.get("correction") == "decayed" and "dh_frame" not in data:
         data["dh_frame"] = corrections.FRAME_BEFORE_CHOICE
     unknown = sorted(set(data) - known)
-    if unknown and "dataset" in data:
+    if unknown and runio.is_offline_config(data):
         raise runio.RunDirError(f"{path} is an offline run's (it names a dataset): dher offline --resume continues "
                                 "such a run and dher evaluate scores it, not as an online run")
     if unknown:
