@@ -96,14 +96,11 @@ def cmd_generate(args: argparse.Namespace) -> int:
     if cfg.env == "point" and args.rebuild_from:
         raise ValueError("--rebuild-from rebuilds a MuJoCo env's datasets from its policies; the point dataset "
                          "is generated directly (leave --rebuild-from out)")
-    if cfg.env == "point" and cfg.format == "minari":  # the env's goal dicts kept whole, declared as such
+    if cfg.env == "point":  # a Minari folder keeps the env's goal dicts whole (a D4RL file holds them flat)
         from .offline.generate import point_goal_dataset
 
-        path = point_goal_dataset(f"{cfg.out_dir}/point/point-mixed", seed=cfg.seed)
-        print(json.dumps({"mixed": str(path)}))
-        return 0
-    if cfg.env == "point":
-        path = point_dataset(f"{cfg.out_dir}/point/point-mixed.hdf5", seed=cfg.seed, fmt=cfg.format)
+        path = (point_goal_dataset(f"{cfg.out_dir}/point/point-mixed", seed=cfg.seed) if cfg.format == "minari"
+                else point_dataset(f"{cfg.out_dir}/point/point-mixed.hdf5", seed=cfg.seed))
         print(json.dumps({"mixed": str(path)}))
         return 0
     if args.rebuild_from:

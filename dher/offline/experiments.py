@@ -14,6 +14,7 @@ interrupted comparison (finished runs are kept).
 from __future__ import annotations
 
 import argparse
+import json
 import dataclasses
 from pathlib import Path
 
@@ -88,7 +89,7 @@ def main(args: argparse.Namespace) -> int:
             raise ValueError(f"--set {clash[0]}={overrides[clash[0]]}: method {m} sets {clash[0]}="
                              f"{METHODS[m][clash[0]]}")
     cfgs = plan(args.datasets_dir, args.envs, subsets, methods, args.seeds, overrides, args.runs_root)
-    check_planned(cfgs, lambda p: __import__("json").loads(p.read_text()), RESUMABLE)
+    check_planned(cfgs, lambda p: json.loads(p.read_text()), RESUMABLE)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     if len(runs) < len(cfgs):
         print(f"{len(cfgs) - len(runs)} of {len(cfgs)} runs interrupted: the table below has the finished ones")

@@ -343,7 +343,7 @@ def rollout_trajectories(env, policy, episodes: int, seed: int) -> list:
 
 
 def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0.3, noise: float = 0.6,
-                  seed: int = 0, fmt: str = "d4rl") -> Path:
+                  seed: int = 0) -> Path:
     """A small D4RL-layout dataset of ``dher/PointGoal-v0`` (observation and goal flattened):
     uniform random actions, and in ``expert_share`` of the episodes a goal-directed policy with
     Gaussian noise ``noise``.  Metadata carry the locally measured random and expert returns."""
@@ -370,7 +370,8 @@ def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0
             "local_expert_return": float(np.mean([t.ret for t in best])), "versions": versions()}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    return write_dataset(path, trajectories_to_d4rl(trajs), meta, fmt)
+    write_d4rl(path, trajectories_to_d4rl(trajs), meta)
+    return path
 
 
 def point_goal_dataset(folder: str | Path, episodes: int = 200, expert_share: float = 0.3, noise: float = 0.6,

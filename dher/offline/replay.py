@@ -126,18 +126,27 @@ class OfflineReplay:
         if not self.goal_conditioned:
             return OfflineBatch(x=obs, next_x=next_obs, reward=self.rew[idx], **common)
         g_o = self.goal_pool[rng.integers(len(self.goal_pool), size=batch_size)]
-        hind = rng.random(batch_size) < self.relabel_p
-        max_l = np.minimum(self.window, self.lengths[self.traj_id[idx]] - self.pos[idx])
-        seg_len = np.where(hind, 1 + (rng.random(batch_size) * max_l).astype(np.int64), 0)
+        hind, seg_len = self._hindsight(idx, rng)
         g_h = self.all_obs[oi + np.maximum(seg_len, 1)]
         g = np.where(hind[:, None], g_h, g_o)
         rew = self.rew[idx] + self.goal_reward_weight * self.goal_reward(next_obs, g)
+        return self._goal_batch(idx, g, g_o, g_h, hind, seg_len, rew, common)
+
+    def _hindsight(self, idx: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Which rows are hindsight ones (``relabel_p``) and their segment lengths ``L``, uniform in
+        ``1..min(window, T_i - t)`` (0 for the others)."""
+        hind = rng.random(len(idx)) < self.relabel_p
+        max_l = np.minimum(self.window, self.lengths[self.traj_id[idx]] - self.pos[idx])
+        return hind, np.where(hind, 1 + (rng.random(len(idx)) * max_l).astype(np.int64), 0)
+
+    def _goal_batch(self, idx, g, g_o, g_h, hind, seg_len, rew, common: dict) -> OfflineBatch:
+        """A goal-conditioned batch: the goal appended to the state, and m(e)'s segments."""
         steps = np.arange(self.window)
         seg_mask = steps[None, :] < seg_len[:, None]
         seg_idx = np.where(seg_mask, idx[:, None] + steps[None, :], idx[:, None])
-        return OfflineBatch(x=np.concatenate([obs, g], 1), next_x=np.concatenate([next_obs, g], 1), reward=rew,
-                            relabelled=hind, g=g, g_orig=g_o, g_hind=g_h, seg_idx=seg_idx, seg_mask=seg_mask,
-                            **common)
+        return OfflineBatch(x=np.concatenate([common["obs"], g], 1), next_x=np.concatenate([common["next_obs"], g], 1),
+                            reward=rew, relabelled=hind, g=g, g_orig=g_o, g_hind=g_h, seg_idx=seg_idx,
+                            seg_mask=seg_mask, **common)
 
     def segment_obs(self, seg_idx: np.ndarray) -> np.ndarray:
         return self.all_obs[self.obs_index[seg_idx]]
@@ -153,7 +162,7 @@ class DatasetGoalReplay(OfflineReplay):
       ``relabel_p`` the sample is a hindsight one whose goal ``g_h`` is the achieved goal ``L``
       steps later (``L`` uniform in ``1..min(window, T_i - t)``, the future strategy in a window);
     - the reward is the env's own ``compute_reward(achieved_goal_{t+1}, g)`` (``reward_fn``,
-      vectorised) on raw goals; the dataset's reward column is not used for relabelled goals.
+      vectorised) on raw goals, for every row; the dataset's reward column is not used.
 
     ``segment_m`` (offline Decayed-HER) works unchanged: its segments are the observation part."""
 
@@ -178,21 +187,14 @@ class DatasetGoalReplay(OfflineReplay):
     def sample(self, batch_size: int, rng: np.random.Generator) -> OfflineBatch:
         idx = rng.integers(len(self), size=batch_size)
         oi = self.obs_index[idx]
-        obs, next_obs = self.all_obs[oi], self.all_obs[oi + 1]
-        hind = rng.random(batch_size) < self.relabel_p
-        max_l = np.minimum(self.window, self.lengths[self.traj_id[idx]] - self.pos[idx])
-        seg_len = np.where(hind, 1 + (rng.random(batch_size) * max_l).astype(np.int64), 0)
+        common = dict(obs=self.all_obs[oi], next_obs=self.all_obs[oi + 1], actions=self.act[idx], mask=self.mask[idx])
+        hind, seg_len = self._hindsight(idx, rng)
         future = oi + np.maximum(seg_len, 1)
         g_o, g_h = self.all_dg[oi], self.all_ag[future]
         g = np.where(hind[:, None], g_h, g_o)
         raw_g = np.where(hind[:, None], self.raw_ag[future], self.raw_dg[oi])
         rew = np.asarray(self.reward_fn(self.raw_ag[oi + 1], raw_g), np.float32)
-        steps = np.arange(self.window)
-        seg_mask = steps[None, :] < seg_len[:, None]
-        seg_idx = np.where(seg_mask, idx[:, None] + steps[None, :], idx[:, None])
-        return OfflineBatch(x=np.concatenate([obs, g], 1), next_x=np.concatenate([next_obs, g], 1), reward=rew,
-                            relabelled=hind, g=g, g_orig=g_o, g_hind=g_h, seg_idx=seg_idx, seg_mask=seg_mask,
-                            obs=obs, next_obs=next_obs, actions=self.act[idx], mask=self.mask[idx])
+        return self._goal_batch(idx, g, g_o, g_h, hind, seg_len, rew, common)
 
 
 @torch.no_grad()

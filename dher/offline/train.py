@@ -125,6 +125,20 @@ class OfflineConfig(OfflineAgentConfig, OfflineRunConfig):
         return " ".join(parts) + (f": {total:,} gradient steps in all" if total != self.steps else "")
 
 
+def _stored(cfg: dict) -> dict:
+    """A stored offline config (a checkpoint's or ``config.json``) in today's fields: renamed keys,
+    earlier "automatic" values, and ``goals`` for runs from before it (they learnt from state goals)."""
+    out = {RENAMED.get(k, k): (None if AUTO_BEFORE.get(k, object()) == v else v) for k, v in cfg.items()}
+    out.setdefault("goals", "states")
+    return out
+
+
+def _own_success(info: dict) -> float:
+    """The env's own success flag (``info['is_success']`` or ``info['success']``, as online), NaN
+    for an env that reports none."""
+    return float(next((info[k] for k in SUCCESS_KEYS if k in info), math.nan))
+
+
 #: Where goal-conditioned goals come from (``--goals``).
 GOAL_SOURCES = ("auto", "states", "dataset")
 #: Learners whose policy loss takes the Q term only after ``warm_start`` steps.
@@ -317,9 +331,9 @@ class OfflineTrainer:
             obs, _ = self.env.reset(seed=self.cfg.eval_seed + k)
             goal = None
             if self.dataset_goals:  # the env's own goal, its own success flag
-                steps_info = self._evaluate_goal_env(obs)
-                returns.append(steps_info[0])
-                successes.append(steps_info[1])
+                ret, success = self._evaluate_goal_env(obs)
+                returns.append(ret)
+                successes.append(success)
                 continue
             if self.cfg.goal_conditioned:
                 g_rng = np.random.default_rng(self.cfg.eval_seed + k)
@@ -338,8 +352,7 @@ class OfflineTrainer:
                 done = term or trunc
             returns.append(ret)
             # goal-conditioned: the goal was reached; otherwise the env's own flag, if it has one
-            own = next((info[k] for k in SUCCESS_KEYS if k in info), math.nan)  # the env's flag, as online
-            successes.append(float(reached) if goal is not None else float(own))
+            successes.append(float(reached) if goal is not None else _own_success(info))
         return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
                 "success": float(np.mean(successes)), **self.scores(returns)}
 
@@ -356,7 +369,7 @@ class OfflineTrainer:
             guards.check_finite(f"step {self.step}, evaluation", observation=obs, reward=r)
             ret += float(r)
             done = term or trunc
-        return ret, float(next((info[k] for k in SUCCESS_KEYS if k in info), math.nan))
+        return ret, _own_success(info)
 
     # ------------------------------------------------------------------ run directory
     def state_dict(self) -> dict:
@@ -387,8 +400,7 @@ class OfflineTrainer:
         known = {f.name for f in dataclasses.fields(OfflineConfig)}
         saved = state.get("config", {})
         if isinstance(saved, dict):
-            saved = {RENAMED.get(k, k): (None if AUTO_BEFORE.get(k, object()) == v else v) for k, v in saved.items()}
-            saved.setdefault("goals", "states")  # runs from before --goals learnt from state goals
+            saved = _stored(saved)
         if not isinstance(saved, dict) or set(saved) - known:
             raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT}: its config has unknown keys "
                                     f"{sorted(set(saved) - known) if isinstance(saved, dict) else saved!r}")
@@ -400,8 +412,7 @@ class OfflineTrainer:
                 raise runio.RunDirError(f"{cfg_path} is not valid JSON ({exc})") from exc
             if not isinstance(now, dict):
                 raise runio.RunDirError(f"{cfg_path} does not hold a config object")
-            now = {RENAMED.get(k, k): (None if AUTO_BEFORE.get(k, object()) == v else v) for k, v in now.items()}
-            now.setdefault("goals", "states")
+            now = _stored(now)
             if set(now) - known:
                 online = " (an online run: dher train --resume continues it)" if "env_id" in now and "dataset" not in now \
                     else ""
