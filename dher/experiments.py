@@ -95,18 +95,14 @@ def main(args: argparse.Namespace) -> int:
     from .plots import curves, table
     from .runio import dumps
 
-    from .pool import check_lists, check_planned
+    from .pool import check_lists, check_planned, check_presets
     from .train import RESUMABLE, config_from_json
 
     reserved = {"epochs": "--epochs", "seed": "--seeds", "run_dir": "--runs-root", "env_id": "--env-id"}
     overrides = {"tensorboard": False, **parse_set(args.set, TrainConfig, reserved)}
     variants = args.variants.split(",")
     check_lists(variants=variants, seeds=args.seeds)
-    for v in variants:  # a --set field that a variant sets to another value would be overridden
-        clash = [k for k, val in VARIANTS.get(v, {}).items() if k in overrides and overrides[k] != val]
-        if clash:
-            raise ValueError(f"--set {clash[0]}={overrides[clash[0]]}: variant {v} sets {clash[0]}="
-                             f"{VARIANTS[v][clash[0]]}")
+    check_presets(overrides, VARIANTS, variants, "variant")
     cfgs = plan(args.env_id, variants, args.seeds, args.epochs, overrides, args.runs_root)
     if args.status:
         print(status(cfgs), end="")

@@ -123,6 +123,16 @@ def check_planned(cfgs: list[dict], load_config, keep: tuple[str, ...]) -> None:
                              "with the settings it was started with, or give another --runs-root")
 
 
+def check_presets(overrides: dict, presets: dict[str, dict], chosen: list[str], kind: str) -> None:
+    """Refuse a ``--set`` field that a chosen variant (``kind``: variant / method) sets to another
+    value: the preset would override it without a word."""
+    for name in chosen:
+        clash = [k for k, val in presets.get(name, {}).items() if k in overrides and overrides[k] != val]
+        if clash:
+            raise ValueError(f"--set {clash[0]}={overrides[clash[0]]}: {kind} {name} sets {clash[0]}="
+                             f"{presets[name][clash[0]]}")
+
+
 def check_lists(**lists: list) -> None:
     """Refuse a repeated variant, method, seed or env (it would count one run twice)."""
     for name, items in lists.items():

@@ -72,7 +72,7 @@ def main(args: argparse.Namespace) -> int:
     from .report import figure6, table7
     from .train import OfflineConfig
 
-    from ..pool import check_lists, check_planned
+    from ..pool import check_lists, check_planned, check_presets
     from .train import RESUMABLE
 
     reserved = {"dataset": "--datasets-dir, --envs and --subsets", "seed": "--seeds", "run_dir": "--runs-root"}
@@ -83,11 +83,7 @@ def main(args: argparse.Namespace) -> int:
     for name in args.envs + subsets:  # a name is one path part under --datasets-dir and --runs-root
         if not name or "/" in name or "\\" in name or name in (".", "..") or name.startswith("."):
             raise ValueError(f"{name!r} is not an env or subset name (a plain name, no path parts)")
-    for m in methods:
-        clash = [k for k, val in METHODS.get(m, {}).items() if k in overrides and overrides[k] != val]
-        if clash:
-            raise ValueError(f"--set {clash[0]}={overrides[clash[0]]}: method {m} sets {clash[0]}="
-                             f"{METHODS[m][clash[0]]}")
+    check_presets(overrides, METHODS, methods, "method")
     cfgs = plan(args.datasets_dir, args.envs, subsets, methods, args.seeds, overrides, args.runs_root)
     check_planned(cfgs, lambda p: json.loads(p.read_text()), RESUMABLE)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
