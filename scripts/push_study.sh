@@ -27,18 +27,10 @@ variants=${ONLY_VARIANTS:-$all_variants}
 seeds=${ONLY_SEEDS:-$all_seeds}
 code=$runs/code
 mkdir -p "$runs" "$out/runs"
-if [ ! -d "$code/dher" ]; then
-  commit=$(sed -n 's/^# Manifest: .*(code at commit \([0-9a-f]*\)).*/\1/p' "$out/MANIFEST.md" 2>/dev/null || true)
-  commit=${commit:-${COMMIT:-$(git rev-parse HEAD)}}
-  mkdir -p "$code"
-  git archive "$commit" dher | tar -x -C "$code"
-  echo "$commit" > "$code/COMMIT"
-  # a change proven not to alter any number, applied to the snapshot (its README says which)
-  if [ -f "$out/snapshot.patch" ]; then patch -s -p1 -d "$code" < "$out/snapshot.patch"; fi
-fi
-# restore the committed finished runs (their logs and configs) where the run directory is gone
 # shellcheck source=scripts/restore_runs.sh
 source scripts/restore_runs.sh
+snapshot_code "$code" "$out"
+# restore the committed finished runs (their logs and configs) where the run directory is gone
 restore_runs "$out/runs" "$runs"
 grid() {  # the compare arguments for variants $1 and seeds $2
   # shellcheck disable=SC2086

@@ -29,15 +29,9 @@ if [ -z "${STATUS:-}${TABLES:-}" ]; then
   exec 9> "$RUNS/.study.lock"
   if ! flock -n 9; then echo "another $NAME is running on $RUNS (lock $RUNS/.study.lock); not starting a second" >&2; exit 1; fi
 fi
-if [ ! -d "$code/dher" ]; then
-  commit=$(sed -n 's/^# Manifest: .*(code at commit \([0-9a-f]*\)).*/\1/p' "$OUT/MANIFEST.md" 2>/dev/null || true)
-  commit=${commit:-${COMMIT:-$(git rev-parse HEAD)}}
-  mkdir -p "$code"
-  git archive "$commit" dher | tar -x -C "$code"
-  echo "$commit" > "$code/COMMIT"
-fi
 # shellcheck source=scripts/restore_runs.sh
 source scripts/restore_runs.sh
+snapshot_code "$code" "$OUT"
 restore_runs "$OUT/runs" "$RUNS"
 dher_() { PYTHONPATH=$code .venv/bin/dher "$@"; }
 grid() {  # the compare arguments for variants $1 and seeds $2
