@@ -89,8 +89,10 @@ class Policy:
 
 
 def _policy_of(trainer) -> Policy:
+    from gymnasium.wrappers import RescaleAction
+
     env = trainer.envs.local[0]
-    if type(env).__name__ == "RescaleAction":  # see make_env: an asymmetric box
+    if isinstance(env, RescaleAction):  # see make_env: an asymmetric box
         return Policy(trainer.agent, env.env.action_space.low, env.env.action_space.high)
     return Policy(trainer.agent)
 

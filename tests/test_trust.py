@@ -37,6 +37,14 @@ class Payload:
         return (os.system, (f"touch {self.marker}",))
 
 
+def tiny_run(run, epochs=1, **kw):
+    """A finished online run of the point env at TINY's sizes (``kw`` overrides them), in ``run``."""
+    t = Trainer(TrainConfig(**{**TINY, **kw}, epochs=epochs), run)
+    t.train()
+    t.close()
+    return run
+
+
 def tiny_offline_run(tmp_path, name="off"):
     """A finished 2-step BC run on a small point dataset, in ``tmp_path / name``."""
     data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
@@ -61,9 +69,7 @@ def one_error_line(argv, capsys):
 def finished(tmp_path_factory):
     root = tmp_path_factory.mktemp("trust")
     run = root / "good"
-    t = Trainer(TrainConfig(**TINY, epochs=2), run)
-    t.train()
-    t.close()
+    tiny_run(run, epochs=2)
     return run
 
 
@@ -120,9 +126,7 @@ def test_a_second_process_on_a_run_dir_is_refused_until_the_first_dies(tmp_path)
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
-    t = Trainer(TrainConfig(**TINY, epochs=1), run)  # the kernel freed the killed holder's lock
-    t.train()
-    t.close()
+    tiny_run(run)  # the kernel freed the killed holder's lock
     assert (run / "progress.csv").exists()
 
 
@@ -157,9 +161,7 @@ def test_a_kill_right_after_the_last_checkpoint_leaves_a_log_resume_rebuilds(tmp
 
 def test_overwrite_removes_the_runs_event_files_but_not_a_users_files_in_tb(tmp_path):
     run = tmp_path / "run"
-    t = Trainer(TrainConfig(**{**TINY, "tensorboard": True}, epochs=1), run)
-    t.train()
-    t.close()
+    tiny_run(run, tensorboard=True)
     assert list((run / "tb").glob(runio.TB_EVENTS))
     (run / "tb" / "notes.txt").write_text("mine")
     t = Trainer(TrainConfig(**TINY, epochs=1), run, overwrite=True)
@@ -176,9 +178,7 @@ def test_an_edited_config_or_a_foreign_checkpoint_is_refused(tmp_path, finished,
     assert "was not trained with" in line and "correction: 'her' in the checkpoint, 'decayed' in config.json" in line
     assert "was not trained with" in one_error_line(["evaluate", str(run)], capsys)
     other = tmp_path / "other"  # same shapes, another env: the positive-reward point env
-    t = Trainer(TrainConfig(**{**TINY, "env_id": "dher/PointGoalPositive-v0"}, epochs=1), other)
-    t.train()
-    t.close()
+    tiny_run(other, env_id="dher/PointGoalPositive-v0")
     shutil.copy(finished / runio.CHECKPOINT, other / runio.CHECKPOINT)
     assert "env_id: 'dher/PointGoal-v0' in the checkpoint" in one_error_line(["evaluate", str(other)], capsys)
 
@@ -204,9 +204,7 @@ def test_the_env_module_of_a_run_is_named_before_it_is_imported(tmp_path, capsys
     mod.write_text("import dher.envs  # registers nothing new; importing it is what is announced\n")
     monkeypatch.syspath_prepend(str(mod.parent))
     run = tmp_path / "run"
-    t = Trainer(TrainConfig(**{**TINY, "env_module": "trust_envmod"}, epochs=1), run)
-    t.train()
-    t.close()
+    tiny_run(run, env_module="trust_envmod")
     capsys.readouterr()
     assert main(["evaluate", str(run), "--episodes", "1"]) == 0
     assert "dher: importing 'trust_envmod', the env module" in capsys.readouterr().err
@@ -505,9 +503,7 @@ REPORTS = [
 def bad_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("bad")
     good = root / "good"
-    t = Trainer(TrainConfig(**TINY, epochs=1), good)
-    t.train()
-    t.close()
+    tiny_run(good)
     data = point_dataset(root / "point.hdf5", episodes=20, seed=0)
     off = root / "off"
     tr = OfflineTrainer(OfflineConfig(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1,
