@@ -131,10 +131,11 @@ class TrainConfig(LoggingConfig, SelectorConfig, CorrectionConfig, TD3Config, Re
         each section checks its own fields once, then the checks across sections."""
         for section in sections_of(TrainConfig):
             section.validate(self)
-        if self.dh_bootstrap != "compound" and self.correction != "decayed":
-            raise ValueError(f"--dh-bootstrap {self.dh_bootstrap} applies to --correction decayed only")
-        if self.dh_bootstrap == "once" and self.algo != "ddpg":
-            raise ValueError(f"--dh-bootstrap once needs a learner with a decayed head: --algo ddpg, not {self.algo}")
+        from .agents import REGISTRY as LEARNERS
+        from .corrections import REGISTRY as CORRECTIONS
+
+        for name, correction in CORRECTIONS.items():  # each correction's checks across sections
+            correction.check_run(self, LEARNERS, selected=name == self.correction)
 
     def correction_config(self) -> CorrectionConfig:
         return pick(self, CorrectionConfig)

@@ -54,10 +54,11 @@ class Batch:
     g_orig [B, G], actions [B, A], next_obs [B, O], next_ag [B, G], reward [B] (float32),
     mask [B] (1 = bootstrap), episode [B] and t [B] (where the row came from),
     goal_index [B] (index into the achieved goals of ``goal_episode``; -1 when not relabelled),
-    goal_episode [B], relabelled [B] (bool).  Set by a correction before the update (None: not
-    used): weight [B] scales each row's critic loss (none of the built-in corrections sets it: BHER
-    scales rewards), decay [B] is Decayed-HER's m(e) and
-    decay_toward the value its decay pulls toward (None: the never-reaching value).
+    goal_episode [B], relabelled [B] (bool).  Set by a correction's ``apply`` before the update
+    (None: not used): ``weight`` [B] scales each row's critic loss (none of the built-in corrections
+    sets it: BHER scales rewards); ``target`` is the correction's target hook, ``target(y) -> y'``
+    on the learner's TD target ``y`` [B] (a tensor), which the learner calls and knows nothing
+    else of (Decayed-HER's decay is one).
     """
 
     obs: np.ndarray
@@ -75,8 +76,7 @@ class Batch:
     goal_episode: np.ndarray
     relabelled: np.ndarray
     weight: np.ndarray | None = None
-    decay: np.ndarray | None = None
-    decay_toward: float | None = None
+    target: Callable | None = None
 
     def __len__(self) -> int:
         return len(self.reward)

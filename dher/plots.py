@@ -58,28 +58,15 @@ def label_of(run: Path) -> str:
 
         method = _method_of(cfg) or str(cfg.get("algo", "?"))
         return LABELS.get(method, method)
-    parts = [cfg.get("algo", "ddpg").upper()]
-    if cfg.get("selector", "uniform") != "uniform":
-        parts.append(cfg["selector"].upper())
-    corr = cfg.get("correction", "her")
-    name = {"her": "HER", "decayed": "DH"}.get(corr, corr.upper())
-    if corr == "archer" and (cfg.get("archer_lambda_real", 2.0), cfg.get("archer_lambda_hindsight", 1.0)) != (2.0, 1.0):
-        name += f" (lambda {cfg.get('archer_lambda_real', 2.0):g} / {cfg.get('archer_lambda_hindsight', 1.0):g})"
-    if corr == "bher" and cfg.get("bher_mode", "projection") != "projection":
-        name += f" ({cfg['bher_mode']})"
-    if corr == "decayed":
-        from .corrections.base import FRAME_BEFORE_CHOICE
+    from .corrections import REGISTRY
+    from .selectors import REGISTRY as SELECTORS
 
-        cfg = {"dh_frame": FRAME_BEFORE_CHOICE, **cfg}  # a config written before the frame was a choice
-        opts = [f"sigma {cfg['dh_sigma']:g}"] if cfg.get("dh_sigma", 0.2) != 0.2 else []
-        opts += [cfg[k] for k, default in (("dh_frame", "literal"), ("dh_bootstrap", "compound"),
-                                           ("dh_timing", "sample"), ("dh_density", "gaussian"), ("dh_reduce", "sum"),
-                                           ("dh_segment", "to_goal")) if cfg.get(k, default) != default]
-        if cfg.get("dh_density") == "scaled":
-            opts.append(f"temperature {cfg.get('dh_temperature', 0.002):g}")
-        if opts:
-            name += f" ({', '.join(opts)})"
-    parts.append(name)
+    parts = [cfg.get("algo", "ddpg").upper()]
+    selector = cfg.get("selector", "uniform")
+    if SELECTORS.get(selector, selector) is not None:  # the plain sampler goes unnamed
+        parts.append(selector.upper())
+    corr = cfg.get("correction", "her")
+    parts.append(REGISTRY[corr].label(cfg) if corr in REGISTRY else str(corr).upper())
     return " + ".join(parts)
 
 

@@ -35,9 +35,6 @@ from .buffer import EpisodeBuffer
 from .fields import check_finite_fields, choice, doc, require
 from .her import Batch
 
-SELECTORS = ("uniform", "cher", "mep")
-
-
 @dataclass
 class SelectorConfig:
     """The goal-selector section of a run."""
@@ -94,7 +91,32 @@ def cher_select(goals: np.ndarray, proximity: np.ndarray, k: int, lam: float) ->
     return np.array(order, np.int64)
 
 
-class CHERSelector:
+class Selector:
+    """A goal selector: ``sample`` draws a batch through the hindsight sampler; ``on_epoch`` is
+    called before every epoch; ``state_dict`` is what a checkpoint keeps of it."""
+
+    @classmethod
+    def from_config(cls, cfg) -> "Selector":
+        raise NotImplementedError
+
+    def on_epoch(self, buffer: EpisodeBuffer, rng: np.random.Generator) -> None:
+        pass
+
+    def sample(self, sampler, buffer: EpisodeBuffer, batch_size: int, rng: np.random.Generator) -> Batch:
+        raise NotImplementedError
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+class CHERSelector(Selector):
+    @classmethod
+    def from_config(cls, cfg) -> "CHERSelector":
+        return cls(cfg.cher_candidates, cfg.cher_keep, cfg.cher_lambda0)
+
     def __init__(self, candidates: int = 128, keep: int = 64, lambda0: float = 1.0, growth: float = 1e-4):
         if not 0 < keep <= candidates:
             raise ValueError(f"CHER needs 0 < keep <= candidates, got {keep} and {candidates}")
@@ -133,7 +155,11 @@ def rank_probabilities(neg_log_p: np.ndarray, temperature: float) -> np.ndarray:
     return w / w.sum()
 
 
-class MEPSelector:
+class MEPSelector(Selector):
+    @classmethod
+    def from_config(cls, cfg) -> "MEPSelector":
+        return cls(cfg.mep_temperature, seed=cfg.seed)
+
     def __init__(self, temperature: float = 1.0, components: int = 3, fit_max: int = 2000, seed: int = 0):
         self.temperature, self.components, self.fit_max, self.seed = temperature, components, fit_max, seed
         self.probs: np.ndarray | None = None
@@ -142,8 +168,9 @@ class MEPSelector:
     def trajectories(buffer: EpisodeBuffer, idx: np.ndarray) -> np.ndarray:
         return buffer.ag[idx].reshape(len(idx), -1).astype(np.float64)
 
-    def update(self, buffer: EpisodeBuffer, rng: np.random.Generator) -> None:
-        """Refit the density on stored achieved-goal trajectories and recompute priorities."""
+    def on_epoch(self, buffer: EpisodeBuffer, rng: np.random.Generator) -> None:
+        """Refit the density on stored achieved-goal trajectories and recompute priorities (once per
+        epoch)."""
         from sklearn.mixture import BayesianGaussianMixture
 
         n = buffer.size
@@ -171,3 +198,18 @@ class MEPSelector:
 
     def load_state_dict(self, state: dict) -> None:
         self.probs = state["probs"]
+
+
+#: Every goal selector by its ``--selector`` name (None: the hindsight sampler as it is).
+REGISTRY: dict[str, type[Selector] | None] = {
+    "uniform": None,
+    "cher": CHERSelector,
+    "mep": MEPSelector,
+}
+SELECTORS = tuple(REGISTRY)
+
+
+def make(cfg) -> Selector | None:
+    """The selector that ``cfg.selector`` names, configured by ``cfg`` (None for ``uniform``)."""
+    cls = REGISTRY[cfg.selector]
+    return None if cls is None else cls.from_config(cfg)

@@ -32,10 +32,9 @@ from .config import TrainConfig, flag, pick
 from .fields import check_types
 from .envs import GoalEnvSpec, make_env, parse_reward_range
 from .her import HindsightSampler
-from .selectors import CHERSelector, MEPSelector
 from .rollout import explore, run_episodes
 from .vecenv import EnvFactory, EnvGroup
-from . import corrections, guards, runio
+from . import corrections, guards, runio, selectors
 from .guards import DivergedError
 
 #: Files a run directory holds; ``overwrite`` removes exactly these.
@@ -168,11 +167,7 @@ class Trainer:
                                         state_dim=self.state_io.size if self.state_io else 0)
             strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
             self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
-            self.selector = None
-            if cfg.selector == "cher":
-                self.selector = CHERSelector(cfg.cher_candidates, cfg.cher_keep, cfg.cher_lambda0)
-            elif cfg.selector == "mep":
-                self.selector = MEPSelector(cfg.mep_temperature, seed=cfg.seed)
+            self.selector = selectors.make(cfg)
             self.ccfg = cfg.correction_config()
             self.correction = corrections.make(self.ccfg)
             if self.correction.needs_finite_miss and not np.isfinite(self.reward_low):
@@ -482,8 +477,8 @@ class Trainer:
                 t_roll = t_upd = 0.0
                 steps0, upd0 = self.counters["env_steps"], self.counters["updates"]
                 train_succ, metrics = [], []
-                if isinstance(self.selector, MEPSelector):  # refit the trajectory density once per epoch
-                    self.selector.update(self.buffer, self.rng)
+                if self.selector is not None:  # e.g. MEP refits its trajectory density
+                    self.selector.on_epoch(self.buffer, self.rng)
                 pending = None
                 for cycle in range(c.n_cycles):
                     self._where = f"epoch {self.epoch + 1}, cycle {cycle + 1}"

@@ -220,10 +220,10 @@ def test_dh_in_agent_update_lowers_target(toy_batch):
         agent.critic_target.mlp.net[-1].weight.zero_()
         agent.critic_target.mlp.net[-1].bias.fill_(-3.0)
     b = toy_batch(reward=-1.0)
-    b.decay = np.full(len(b), math.exp(-1), np.float32)
-    m = agent.update(b)
+    b.target = C.DecayedTarget(np.full(len(b), math.exp(-1), np.float32), agent.v_min, never_above=True)
+    m = agent.update(b)  # e^-1 * -3.7 + (1 - e^-1) * -10
     assert m["target_mean"] == pytest.approx(-7.682363, rel=1e-5)
-    b.decay = None  # a batch without decay: HER's target
+    b.target = None  # a batch without a target hook: HER's target
     m = agent.update(b)
     assert m["target_mean"] == pytest.approx(-3.7, rel=1e-5)
 
@@ -236,7 +236,7 @@ def test_dh_never_raises_an_unclipped_target(toy_batch):
     b = toy_batch(reward=-1.0)
     assert agent.update(b)["target_mean"] == pytest.approx(-28.0, rel=1e-5)
     # the convex combination 0.5 * -28 + 0.5 * -10 = -19 would lie above HER's -28: DH keeps -28
-    b.decay = np.full(len(b), 0.5, np.float32)
+    b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), agent.v_min, never_above=True)
     m = agent.update(b)
     assert m["target_mean"] == pytest.approx(-28.0, rel=1e-5)
 

@@ -83,16 +83,16 @@ def half_decayed_batch(agent, toy_batch):
         agent.critic_target.mlp.net[-1].weight.zero_()
         agent.critic_target.mlp.net[-1].bias.fill_(-3.0)
     b = toy_batch(reward=-1.0)
-    b.decay = np.full(len(b), 0.5, np.float32)
+    b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), agent.v_min, never_above=True)  # shifted
     return b
 
 
 def test_literal_frame_raises_and_shifted_lowers_in_the_agent(toy_batch):
     agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9)
     b = half_decayed_batch(agent, toy_batch)
-    b.decay_toward = 0.0  # literal: 0.5 * -3.7 = -1.85, above HER's target
+    b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), 0.0, never_above=False)  # literal: 0.5 * -3.7 = -1.85, above HER's target
     assert agent.update(b)["target_mean"] == pytest.approx(-1.85, rel=1e-5)
-    b.decay_toward = None  # shifted: 0.5 * -3.7 + 0.5 * -10 = -6.85
+    b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), agent.v_min, never_above=True)  # shifted: 0.5 * -3.7 + 0.5 * -10 = -6.85
     assert agent.update(b)["target_mean"] == pytest.approx(-6.85, rel=1e-5)
 
 
@@ -134,7 +134,7 @@ def test_once_bootstrap_learner(toy_batch):
     m = agent.update(b)
     assert m["target_her_mean"] == pytest.approx(-3.7, rel=1e-6)
     assert m["target_mean"] == pytest.approx(0.5 * -3.7 + 0.5 * -10.0, rel=1e-6)
-    assert b.decay is not None  # the batch is left as it was
+    assert b.target is not None  # the batch is left as it was
     x = agent.preprocess(b.obs, b.g)
     before = agent.critic_dh(x, agent.actor(x)).mean().item()
     for _ in range(20):

@@ -74,7 +74,7 @@ def test_mep_prefers_the_rare_trajectory():
                      actions=np.zeros((n, horizon, 2), np.float32), terminated=np.zeros((n, horizon), bool),
                      truncated=np.zeros((n, horizon), bool), lengths=np.full(n, horizon)))
     mep = MEPSelector(temperature=1.0)
-    mep.update(buf, rng)
+    mep.on_epoch(buf, rng)
     assert int(np.argmax(mep.probs)) == 7
     assert mep.probs[7] == pytest.approx(n / (n * (n + 1) / 2) ** 1, rel=0.05)  # top rank n, exponent ~1
 

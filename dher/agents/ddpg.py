@@ -26,7 +26,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..corrections import decayed_target
 from ..fields import check_finite_fields, choice, doc, require
 from ..nets import MLP, PRECISIONS, polyak_update, require_bf16
 from ..normalizer import Normalizer
@@ -186,29 +185,27 @@ class DDPG:
         return self.critic_target(next_x, self.actor_target(next_x))
 
     @torch.no_grad()
-    def inputs_and_target(self, batch):
-        """Normalised (s, g), actions and the (clipped, possibly decayed) TD target of a batch
-        (decayed where ``batch.decay`` is set)."""
-        decay = getattr(batch, "decay", None)
+    def inputs_and_target(self, batch, corrected: bool = True):
+        """Normalised (s, g), actions and the (clipped) TD target of a batch; ``corrected``: passed
+        through the batch's target hook (``batch.target``, set by its correction) where there is one."""
         x = self.preprocess(batch.obs, batch.g)
         x2 = self.preprocess(batch.next_obs, batch.g)
         a = torch.as_tensor(batch.actions, dtype=torch.float32)
         r = torch.as_tensor(batch.reward, dtype=torch.float32)
         mask = torch.as_tensor(batch.mask, dtype=torch.float32)
         y = ddpg_target(r, mask, self.target_q(x2), self.gamma, self.clip)
-        if decay is not None:
-            y = self.decayed(y, decay, getattr(batch, "decay_toward", None))
+        hook = getattr(batch, "target", None)
+        if corrected and hook is not None:
+            y = hook(y)
         return x, a, y
 
-    def decayed(self, y: torch.Tensor, decay: np.ndarray, toward: float | None) -> torch.Tensor:
-        """Decayed-HER's target from HER's: ``m y + (1 - m) toward``.  Toward the never-reaching
-        value (``toward`` None) it never rises above HER's target, also without the clip (where y
-        can fall below v_min and the convex combination would lift it); toward another value (the
-        literal frame's 0) it may."""
-        m = torch.as_tensor(decay, dtype=torch.float32)
-        if toward is None:
-            return torch.minimum(y, decayed_target(y, m, self.v_min))
-        return decayed_target(y, m, toward)
+    @classmethod
+    def with_head(cls) -> type | None:
+        """This learner with a second critic, the head, that learns the corrected target from the
+        plain critic's (:mod:`dher.agents.once`), for a correction that asks for one; None: it has none."""
+        from .once import DDPGOnce
+
+        return DDPGOnce
 
     @property
     def policy_critic(self) -> nn.Module:
@@ -230,9 +227,9 @@ class DDPG:
     def update(self, batch) -> dict[str, float]:
         """One gradient step of critic and actor on a relabelled batch.
 
-        ``batch.weight`` (optional, [B]) scales each row's critic loss (no built-in correction sets it:
-        BHER changes rewards, not loss weights; a correction of one's own may); ``batch.decay``
-        (optional, [B]) is Decayed-HER's m(e): the target becomes ``m * y + (1 - m) * v_min``.
+        ``batch.weight`` (optional, [B]) scales each row's critic loss (no built-in correction sets it;
+        a correction of one's own may); ``batch.target`` (optional) is the correction's target hook,
+        applied to the TD target (:meth:`inputs_and_target`).
         """
         weights = getattr(batch, "weight", None)
         x, a, y = self.inputs_and_target(batch)

@@ -1,16 +1,18 @@
-"""DDPG with a decayed head: Decayed-HER's ``once`` bootstrap (``--dh-bootstrap once``).
+"""DDPG with a second critic, the head, that learns the corrected target bootstrapped from an
+uncorrected critic: Decayed-HER's ``once`` bootstrap (``--dh-bootstrap once``) runs on it.
 
 The proof of the paper's Theorem 1 ends with ``E_h[m(e) (r + gamma E_f[Q(e')])]``: the decayed
 value bootstraps from the *undecayed* value of the next experience, where dher's default reading
 (``compound``) bootstraps the decayed critic from itself, so the decay compounds over every step
 (on a 5-step chain with m = 0.99 and gamma 0.98: -21.4 against HER's -4.80; once: -5.26).
 
-Here the HER critic Q learns HER's target ``y = clip(r + gamma Q'(s', g, mu'(s', g)))`` and a
-second critic, the decayed head eta, learns ``m y + (1 - m) v_miss`` (the same decay rule as the
-compounding reading, applied once).  Decision: the actor maximises eta, the surrogate the paper
-proposes to learn (section 3.3), so that the decay acts on the policy; ``q_value`` (the
-diagnostic's Q) is eta too, and ``q_her_mean`` logs the HER critic.  Rows without a decay train
-both critics on the same target.  The head has no target network: its targets come from Q'.
+Here the critic Q learns the plain TD target ``y = clip(r + gamma Q'(s', g, mu'(s', g)))`` and the
+head learns ``batch.target(y)``, the correction's target hook applied once to that ``y`` (for
+Decayed-HER ``m y + (1 - m) v_miss``); the learner knows no correction.  Decision: the actor
+maximises the head, the surrogate the paper proposes to learn (section 3.3), so that the
+correction acts on the policy; ``q_value`` (the diagnostic's Q) is the head too, and
+``q_her_mean`` logs the plain critic.  Rows of a batch without a hook train both critics on the
+same target.  The head has no target network: its targets come from Q'.
 """
 
 from __future__ import annotations
@@ -28,19 +30,20 @@ class DDPGOnce(DDPG):
         self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *self.critic_dh.parameters()],
                                            lr=c.lr_critic, fused=True)
 
+    @classmethod
+    def with_head(cls) -> type | None:
+        return cls
+
     @property
     def policy_critic(self):
-        """The decayed head: the actor maximises it and ``q_value`` reads it."""
+        """The head: the actor maximises it and ``q_value`` reads it."""
         return self.critic_dh
 
     def update(self, batch) -> dict[str, float]:
-        decay, batch.decay = batch.decay, None
-        try:
-            x, a, y = self.inputs_and_target(batch)  # HER's target, undecayed
-        finally:
-            batch.decay = decay
+        x, a, y = self.inputs_and_target(batch, corrected=False)  # the plain target
+        hook = getattr(batch, "target", None)
         with torch.no_grad():
-            y_dh = y if decay is None else self.decayed(y, decay, getattr(batch, "decay_toward", None))
+            y_dh = y if hook is None else hook(y)
         actor_loss = self.actor_backward(x)
         q, q_dh = self.critic(x, a), self.critic_dh(x, a)
         err = (q - y).pow(2) + (q_dh - y_dh).pow(2)

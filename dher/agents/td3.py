@@ -49,6 +49,11 @@ class TD3(DDPG):
                                            lr=cfg.lr_critic, fused=True)
         self.n_updates = 0
 
+    @classmethod
+    def with_head(cls) -> type | None:
+        """TD3 has no head learner (its twin critics would need one each)."""
+        return None
+
     def target_q(self, next_x: torch.Tensor) -> torch.Tensor:
         c: TD3Config = self.cfg  # type: ignore[assignment]
         a = self.actor_target(next_x)

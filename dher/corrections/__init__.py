@@ -80,7 +80,7 @@ from .archer import ARCHER, archer_rewards
 from .base import (BOOTSTRAPS, DENSITIES, FRAME_BEFORE_CHOICE, FRAMES, PRECISIONS, REDUCTIONS, SEGMENT_RULES, Context, Correction, CorrectionConfig,
                    weight_stats)
 from .bher import BHER, BHER_MODES, bher_rewards, bher_weight
-from .decayed import DecayedHER, decay_factor, decay_from_log_ratio, decayed_target, dh_log_ratio, mixture_log_density
+from .decayed import DecayedHER, DecayedTarget, decay_factor, decay_from_log_ratio, decayed_target, dh_log_ratio, mixture_log_density
 from .filtered import Filtered, filtered_rejects
 from .her import HER
 from .segments import BF16_ROWS, segment_distances, segment_log_ratio, segment_log_ratio_naive, segments
@@ -103,7 +103,7 @@ def make(cfg: CorrectionConfig) -> Correction:
 
 
 __all__ = ["ARCHER", "BF16_ROWS", "BHER", "BHER_MODES", "BOOTSTRAPS", "bher_rewards", "CORRECTIONS", "DENSITIES", "FRAME_BEFORE_CHOICE", "FRAMES", "HER", "PRECISIONS", "REDUCTIONS", "REGISTRY",
-           "SEGMENT_RULES", "Context", "Correction", "CorrectionConfig", "DecayedHER", "Filtered", "archer_rewards",
+           "SEGMENT_RULES", "Context", "Correction", "CorrectionConfig", "DecayedHER", "DecayedTarget", "Filtered", "archer_rewards",
            "bher_weight", "decay_factor", "decay_from_log_ratio", "decayed_target", "dh_log_ratio", "filtered_rejects",
            "make", "mixture_log_density", "segment_distances", "segment_log_ratio", "segment_log_ratio_naive",
            "segments", "weight_stats"]

@@ -16,6 +16,11 @@ def archer_rewards(reward: np.ndarray, relabelled: np.ndarray, lambda_real: floa
 
 
 class ARCHER(Correction):
+    @classmethod
+    def label(cls, cfg: dict) -> str:
+        lams = (cfg.get("archer_lambda_real", 2.0), cfg.get("archer_lambda_hindsight", 1.0))
+        return "ARCHER" if lams == (2.0, 1.0) else f"ARCHER (lambda {lams[0]:g} / {lams[1]:g})"
+
     def _factors(self) -> tuple[float, float]:
         return self.cfg.archer_lambda_real, self.cfg.archer_lambda_hindsight
 

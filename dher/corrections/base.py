@@ -129,6 +129,18 @@ class Correction:
         if cfg.dh_precision == "bf16" and self.uses_segment_pass:
             require_bf16("--dh-precision")
 
+    @classmethod
+    def label(cls, cfg: dict) -> str:
+        """The correction's name in plots and tables, from a run's stored config (a plain dict,
+        possibly written by an earlier version: read fields with their defaults)."""
+        return str(cfg.get("correction", "her")).upper()
+
+    @classmethod
+    def check_run(cls, cfg: Any, learners: dict[str, tuple[type, type]], selected: bool) -> None:
+        """Raise ValueError for a run config this correction cannot accept: called for every
+        registered correction, ``selected`` for the one the run uses (a correction's own options
+        may be refused when another one is selected); ``learners`` is the learner registry."""
+
     def learner(self, agent_cls: type) -> type:
         """The learner class this correction trains with (default: the configured one; a correction
         whose target needs another learner returns it, so that the trainer knows no correction)."""

@@ -49,6 +49,11 @@ def bher_rewards(reward: np.ndarray, w: np.ndarray, relabelled: np.ndarray, mode
 
 
 class BHER(Correction):
+    @classmethod
+    def label(cls, cfg: dict) -> str:
+        mode = cfg.get("bher_mode", "projection")
+        return "BHER" if mode == "projection" else f"BHER ({mode})"
+
     uses_segment_pass = True
 
     def apply(self, batch: Batch, ctx: Context) -> dict[str, float]:

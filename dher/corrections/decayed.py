@@ -8,7 +8,7 @@ import torch
 
 from ..buffer import EpisodeBuffer
 from ..her import Batch
-from .base import Context, Correction, CorrectionConfig, weight_stats
+from .base import FRAME_BEFORE_CHOICE, Context, Correction, CorrectionConfig, weight_stats
 from .segments import segment_distances, segments
 
 
@@ -64,6 +64,22 @@ def decayed_target(y_her: torch.Tensor, m: torch.Tensor, v_min: float) -> torch.
     return m * y_her + (1.0 - m) * v_min
 
 
+class DecayedTarget:
+    """Decayed-HER's target hook (``batch.target``): HER's TD target ``y`` in, ``m y + (1 - m)
+    toward`` out.  ``toward`` is the never-reaching value in the ``shifted`` frame, where the
+    target never rises above HER's, also without the clip (where y can fall below it and the
+    convex combination would lift it: ``min(y, ...)`` is kept); it is 0 in the ``literal`` frame,
+    where a decayed target may rise."""
+
+    def __init__(self, m: np.ndarray, toward: float, never_above: bool):
+        self.m, self.toward, self.never_above = m, toward, never_above
+
+    def __call__(self, y: torch.Tensor) -> torch.Tensor:
+        m = torch.as_tensor(self.m, dtype=torch.float32)
+        out = decayed_target(y, m, self.toward)
+        return torch.minimum(y, out) if self.never_above else out
+
+
 
 def stored_reward(r: np.ndarray, m: np.ndarray, eta: np.ndarray, gamma: float, frame: str,
                   v_miss: float) -> np.ndarray:
@@ -81,8 +97,9 @@ def stored_reward(r: np.ndarray, m: np.ndarray, eta: np.ndarray, gamma: float, f
 
 
 class DecayedHER(Correction):
-    """Sets ``batch.decay`` (m per row) and, for the ``literal`` frame, ``batch.decay_toward = 0``:
-    the agent's target becomes ``m y + (1 - m) toward``, toward the never-reaching value by default.
+    """Sets the batch's target hook to :class:`DecayedTarget` with m per row: the learner's
+    target becomes ``m y + (1 - m) toward`` (toward 0 in the ``literal`` frame, toward the
+    never-reaching value in the ``shifted`` one).
 
     With ``dh_timing = store`` (Algorithm 1, lines 10-17) r~ is computed when an episode is
     stored instead: for every step t and each of ceil(replay_k) goals drawn by the future
@@ -101,13 +118,31 @@ class DecayedHER(Correction):
         self.reward: np.ndarray | None = None  # [episodes, T, K] stored r~
         self.m: np.ndarray | None = None  # [episodes, T, K] m of the stored goals
 
-    def learner(self, agent_cls: type) -> type:
-        """``--dh-bootstrap once``: a decayed head bootstrapping from an undecayed critic, which
-        :class:`~dher.agents.once.DDPGOnce` keeps (DDPG only, checked by the config)."""
-        if self.cfg.dh_bootstrap == "once":
-            from ..agents.once import DDPGOnce
+    @classmethod
+    def label(cls, cfg: dict) -> str:
+        """``DH``, with every reading that is not the default in brackets."""
+        cfg = {"dh_frame": FRAME_BEFORE_CHOICE, **cfg}  # a config written before the frame was a choice
+        opts = [f"sigma {cfg['dh_sigma']:g}"] if cfg.get("dh_sigma", 0.2) != 0.2 else []
+        opts += [cfg[k] for k, default in (("dh_frame", "literal"), ("dh_bootstrap", "compound"),
+                                           ("dh_timing", "sample"), ("dh_density", "gaussian"), ("dh_reduce", "sum"),
+                                           ("dh_segment", "to_goal")) if cfg.get(k, default) != default]
+        if cfg.get("dh_density") == "scaled":
+            opts.append(f"temperature {cfg.get('dh_temperature', 0.002):g}")
+        return "DH" + (f" ({', '.join(opts)})" if opts else "")
 
-            return DDPGOnce
+    @classmethod
+    def check_run(cls, cfg, learners: dict[str, tuple[type, type]], selected: bool) -> None:
+        if cfg.dh_bootstrap != "compound" and not selected:
+            raise ValueError(f"--dh-bootstrap {cfg.dh_bootstrap} applies to --correction decayed only")
+        if selected and cfg.dh_bootstrap == "once" and learners[cfg.algo][0].with_head() is None:
+            able = ", ".join(name for name, (agent, _) in learners.items() if agent.with_head() is not None)
+            raise ValueError(f"--dh-bootstrap once needs a learner with a decayed head: --algo {able}, not {cfg.algo}")
+
+    def learner(self, agent_cls: type) -> type:
+        """``--dh-bootstrap once``: the learner's head variant, whose head learns the decayed
+        target from an undecayed critic (:mod:`dher.agents.once`; the config checks it has one)."""
+        if self.cfg.dh_bootstrap == "once":
+            return agent_cls.with_head()
         return agent_cls
 
     # ------------------------------------------------------------------ store timing
@@ -180,6 +215,7 @@ class DecayedHER(Correction):
             return {}
         lr = dh_log_ratio(ctx.agent.actor, ctx.buffer, batch, c, ctx.agent.preprocess, c.dh_sigma * ctx.max_u,
                           ctx.random_eps, ctx.max_u)
-        batch.decay = decay_from_log_ratio(lr, batch.relabelled, c.dh_c)
-        batch.decay_toward = 0.0 if c.dh_frame == "literal" else None
-        return weight_stats("dh_m", batch.decay, batch.relabelled, c.dh_c)
+        m = decay_from_log_ratio(lr, batch.relabelled, c.dh_c)
+        literal = c.dh_frame == "literal"
+        batch.target = DecayedTarget(m, 0.0 if literal else ctx.v_miss, never_above=not literal)
+        return weight_stats("dh_m", m, batch.relabelled, c.dh_c)

@@ -7,3 +7,7 @@ from .base import Correction
 
 class HER(Correction):
     """No correction."""
+
+    @classmethod
+    def label(cls, cfg: dict) -> str:
+        return "HER"
