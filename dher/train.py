@@ -32,6 +32,7 @@ from .config import TrainConfig, flag, pick
 from .fields import check_types
 from .envs import GoalEnvSpec, make_env, parse_reward_range
 from .her import HindsightSampler
+from .protocols import GoalAgent
 from .rollout import explore, run_episodes
 from .vecenv import EnvFactory, EnvGroup
 from . import corrections, guards, runio, selectors
@@ -84,8 +85,8 @@ def config_from_dict(data, path) -> TrainConfig:
                 data[key] = None
     if "correction" not in data and "name" in data:  # never written; a guard for hand-made configs
         data["correction"] = data.pop("name")
-    if data.get("correction") == "decayed" and "dh_frame" not in data:
-        data["dh_frame"] = corrections.FRAME_BEFORE_CHOICE
+    if data.get("correction") in corrections.REGISTRY:  # the correction brings its own fields up to date
+        corrections.REGISTRY[data["correction"]].upgrade_config(data)
     unknown = sorted(set(data) - known)
     if unknown and runio.is_offline_config(data):
         raise runio.RunDirError(f"{path} is an offline run's (it names a dataset): dher offline --resume continues "
@@ -177,7 +178,7 @@ class Trainer:
             agent_cls, cfg_cls = AGENTS[cfg.algo]
             agent_cls = self.correction.learner(agent_cls)  # e.g. DH's --dh-bootstrap once
             dcfg = pick(cfg, cfg_cls)  # the learner's section of the run config
-            self.agent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg,
+            self.agent: GoalAgent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg,
                                    reward_range=(low, high))
             # what a correction may use; every part is loaded in place on resume, so one serves the run
             self.context = corrections.Context(

@@ -8,6 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dher import agents
 from dher import corrections as C
 from dher.agents import DDPG
 from dher.agents.ddpg import DDPGConfig
@@ -261,7 +262,7 @@ def test_fast_log_ratio_equals_naive():
                                           C.decay_factor(fast, b.relabelled, 0.2, 0.99))
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+@pytest.mark.parametrize("algo", list(agents.REGISTRY))
 @pytest.mark.parametrize("correction", C.CORRECTIONS)
 def test_every_correction_trains_one_epoch(tmp_path, correction, algo):
     cfg = TrainConfig(env_id="dher/PointGoal-v0", correction=correction, algo=algo, epochs=1, n_cycles=2, n_workers=1,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from dher import guards, runio
+from dher import agents, guards, runio
 from dher.cli import main
 from dher.config import TrainConfig
 from dher.offline.datasets import Trajectory, trajectories_to_d4rl, write_d4rl
@@ -204,7 +204,7 @@ def _poison(net: torch.nn.Module) -> None:
         next(net.parameters()).fill_(float("nan"))
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+@pytest.mark.parametrize("algo", list(agents.REGISTRY))
 def test_online_divergence_stops_marks_and_keeps_the_checkpoint(tmp_path, algo):
     run = tmp_path / algo
     t = Trainer(TrainConfig(**TINY, epochs=1, algo=algo), run)

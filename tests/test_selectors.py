@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from dher import agents, selectors
 from dher import corrections as C
 from dher.buffer import EpisodeBuffer, Episodes
 from dher.config import TrainConfig
@@ -79,8 +80,8 @@ def test_mep_prefers_the_rare_trajectory():
     assert mep.probs[7] == pytest.approx(n / (n * (n + 1) / 2) ** 1, rel=0.05)  # top rank n, exponent ~1
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3"])
-@pytest.mark.parametrize("selector", ["cher", "mep"])
+@pytest.mark.parametrize("algo", list(agents.REGISTRY))
+@pytest.mark.parametrize("selector", [n for n, s in selectors.REGISTRY.items() if s is not None])
 @pytest.mark.parametrize("correction", C.CORRECTIONS)
 def test_every_selector_correction_algo_trains_one_epoch(tmp_path, selector, correction, algo):
     cfg = TrainConfig(env_id="dher/PointGoal-v0", selector=selector, correction=correction, algo=algo, epochs=2,

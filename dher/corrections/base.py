@@ -136,6 +136,11 @@ class Correction:
         return str(cfg.get("correction", "her")).upper()
 
     @classmethod
+    def upgrade_config(cls, data: dict) -> None:
+        """Bring a stored config of an earlier version of dher to today's fields, in place (most
+        corrections have nothing to bring)."""
+
+    @classmethod
     def check_run(cls, cfg: Any, learners: dict[str, tuple[type, type]], selected: bool) -> None:
         """Raise ValueError for a run config this correction cannot accept: called for every
         registered correction, ``selected`` for the one the run uses (a correction's own options

@@ -131,6 +131,11 @@ class DecayedHER(Correction):
         return "DH" + (f" ({', '.join(opts)})" if opts else "")
 
     @classmethod
+    def upgrade_config(cls, data: dict) -> None:
+        """A config written before ``dh_frame`` was a choice ran the only frame there was then."""
+        data.setdefault("dh_frame", FRAME_BEFORE_CHOICE)
+
+    @classmethod
     def check_run(cls, cfg, learners: dict[str, tuple[type, type]], selected: bool) -> None:
         if cfg.dh_bootstrap != "compound" and not selected:
             raise ValueError(f"--dh-bootstrap {cfg.dh_bootstrap} applies to --correction decayed only")
