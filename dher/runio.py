@@ -436,10 +436,23 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     os.replace(tmp, path)
 
 
+#: Metric names of earlier offline logs and the names both trainers use today (one vocabulary:
+#: ``critic_loss``, ``actor_loss``, ``dh_m_*`` mean the same thing online and offline).
+RENAMED_METRICS = {"q_loss": "critic_loss", "pi_loss": "actor_loss", "m_mean": "dh_m_mean",
+                   "m_at_clip": "dh_m_at_clip", "m_below_1e-3": "dh_m_below_1e-3"}
+
+
+def current_names(row: dict) -> dict:
+    """A logged row with the metric names of :data:`RENAMED_METRICS` brought to today's."""
+    return {RENAMED_METRICS.get(k, k): v for k, v in row.items()}
+
+
 def read_csv(path: Path) -> list[dict]:
-    """Rows of floats; an empty cell (a column a row did not have) reads as NaN."""
+    """Rows of floats; an empty cell (a column a row did not have) reads as NaN; metrics logged
+    under an earlier name read under today's (:data:`RENAMED_METRICS`)."""
     with open(path, newline="") as fh:
-        return [{k: float(v) if v != "" else float("nan") for k, v in row.items()} for row in csv.DictReader(fh)]
+        return [current_names({k: float(v) if v != "" else float("nan") for k, v in row.items()})
+                for row in csv.DictReader(fh)]
 
 
 #: The online curve: test and exploring success, and the mean Q, per epoch.

@@ -66,13 +66,13 @@ def test_m_and_decayed_target_on_three_step_example():
     # row 1: t = 0, g_h = ag[2] = 2; steps 0, 1: mu_o = (2.5, 1.5), mu_h = (2, 1)
     #   ||a - mu_o||^2 = 2.25 + 0.25 = 2.5, ||a - mu_h||^2 = 1 + 0 = 1 -> sum = 1.5
     b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
-    sq = C.segment_log_ratio(line_actor, buf, b, "to_goal", identity_pre)
+    sq = C.segment_distance_gap(line_actor, buf, b, "to_goal", identity_pre)
     np.testing.assert_allclose(sq, [-0.5, 1.5, 0.0])
     # sigma = 0.5 -> 2 sigma^2 = 0.5: log m = -1 and 3; m = e^-1 and min(e^3, 0.99); real row: 1
     m = C.decay_factor(sq, b.relabelled, sigma=0.5, c=0.99)
     np.testing.assert_allclose(m, [math.exp(-1), 0.99, 1.0], rtol=1e-6)
     # gamma 0.9: v_min = -10; y_HER = -3.7 -> y_DH = e^-1 * -3.7 + (1 - e^-1) * -10 = -7.682363
-    y = C.decayed_target(torch.full((3,), -3.7), torch.as_tensor(m), v_min=-10.0)
+    y = C.decayed_target(torch.full((3,), -3.7), torch.as_tensor(m), toward=-10.0)
     np.testing.assert_allclose(y.numpy(), [-7.682363, 0.99 * -3.7 + 0.01 * -10.0, -3.7], rtol=1e-5)
 
 
@@ -158,9 +158,9 @@ def test_bher_apply_on_the_line_episode():
 
     buf = line_buffer(g_o=2.5)
     b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
-    sq = C.segment_log_ratio(line_actor, buf, b, "episode", identity_pre)
+    sq = C.segment_distance_gap(line_actor, buf, b, "episode", identity_pre)
     np.testing.assert_allclose(sq, [-2.25, 0.75, 0.0])
-    np.testing.assert_allclose(C.segment_log_ratio_naive(line_actor, buf, b, "episode", identity_pre), sq)
+    np.testing.assert_allclose(C.segment_distance_gap_naive(line_actor, buf, b, "episode", identity_pre), sq)
     cfg = C.CorrectionConfig(correction="bher", bher_r_bias=0.4)  # w = exp(-0.9), exp(0.3); mean 0.9726
     ctx = SimpleNamespace(agent=SimpleNamespace(actor=line_actor, preprocess=identity_pre), buffer=buf)
     stats = C.make(cfg).apply(b, ctx)
@@ -251,8 +251,8 @@ def test_fast_log_ratio_equals_naive():
         sampler = HindsightSampler(t.spec.reward_fn, strategy, k=4)
         b = sampler.sample(t.buffer, 64, rng)
         for rule in ("to_goal", "step"):
-            fast = C.segment_log_ratio(t.agent.actor, t.buffer, b, rule, t.agent.preprocess)
-            naive = C.segment_log_ratio_naive(t.agent.actor, t.buffer, b, rule, t.agent.preprocess)
+            fast = C.segment_distance_gap(t.agent.actor, t.buffer, b, rule, t.agent.preprocess)
+            naive = C.segment_distance_gap_naive(t.agent.actor, t.buffer, b, rule, t.agent.preprocess)
             np.testing.assert_allclose(fast, naive, rtol=1e-4, atol=1e-5)
             assert np.all(fast[~b.relabelled] == 0)
             # the trainer's default path (Gaussian, summed) computes exactly the old m(e)

@@ -329,7 +329,7 @@ def test_offline_dh_and_brac_run_end_to_end_on_a_goal_dataset(point_goals, tmp_p
         tr.close()
         assert 0.0 <= row["success"] <= 1.0
         if corr == "decayed":
-            assert 0.0 <= row["m_mean"] <= 0.99
+            assert 0.0 <= row["dh_m_mean"] <= 0.99
 
 
 def test_goals_dataset_needs_achieved_goals(tmp_path):

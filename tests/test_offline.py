@@ -228,7 +228,7 @@ def test_offline_dh_runs_goal_conditioned_and_logs_m(point_data, tmp_path):
                              bc_steps=5, warm_start=5, eval_every=10, eval_episodes=2, final_episodes=2))
     tr.train(log=lambda *_: None)
     row = tr.history[-1]
-    assert 0.0 <= row["m_mean"] <= 0.99 and 0.0 <= row["m_below_1e-3"] <= 1.0
+    assert 0.0 <= row["dh_m_mean"] <= 0.99 and 0.0 <= row["dh_m_below_1e-3"] <= 1.0
     assert 0.0 <= row["success"] <= 1.0
 
 
@@ -283,7 +283,7 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     assert f"{mean:.1f} +- {std:.1f} (2)" in text and "NOT the D4RL files" in text
     # the DH runs' last m statistics, averaged over the two seeds
     last = [read_csv(Path(r) / "progress.csv")[-1] for r in runs if r.endswith(("-dh-s0", "-dh-s1"))]
-    m_mean = np.mean([x["m_mean"] for x in last])
+    m_mean = np.mean([x["dh_m_mean"] for x in last])
     raised = np.mean([x["dh_raised"] for x in last])
     assert f"| point-medium | offline Decayed-HER | {m_mean:.3f} |" in text and f"| {raised:.2f} |" in text
     figure6(runs, "point", tmp_path / "fig6.png")
@@ -345,3 +345,13 @@ def test_offline_config_sections_and_an_earlier_checkpoint(point_data, tmp_path)
     back = OfflineTrainer.resume(tmp_path / "run", steps=6, progress=False)
     assert (back.cfg.dh_c, back.cfg.env_id, back.cfg.max_episode_steps, back.step) == (0.9, None, None, 4)
     back.close()
+
+
+def test_offline_and_online_share_one_metric_vocabulary(tmp_path):
+    """An offline log of an earlier version (q_loss, pi_loss, m_mean, ...) reads under today's
+    names, the online ones; today's offline learners log those names."""
+    path = tmp_path / "progress.csv"
+    path.write_text("step,q_loss,pi_loss,m_mean,m_at_clip,m_below_1e-3\n10,1.5,-2.0,0.25,0.5,0.0\n")
+    row = read_csv(path)[0]
+    assert row == {"step": 10.0, "critic_loss": 1.5, "actor_loss": -2.0, "dh_m_mean": 0.25, "dh_m_at_clip": 0.5,
+                   "dh_m_below_1e-3": 0.0}

@@ -83,7 +83,7 @@ from .bher import BHER, BHER_MODES, bher_rewards, bher_weight
 from .decayed import DecayedHER, DecayedTarget, decay_factor, decay_from_log_ratio, decayed_target, dh_log_ratio, mixture_log_density
 from .filtered import Filtered, filtered_rejects
 from .her import HER
-from .segments import BF16_ROWS, segment_distances, segment_log_ratio, segment_log_ratio_naive, segments
+from .segments import BF16_ROWS, segment_distances, segment_distance_gap, segment_distance_gap_naive, segments
 
 #: Every correction by its ``--correction`` name.  A new correction: its file, and a line here.
 REGISTRY: dict[str, type[Correction]] = {
@@ -105,5 +105,5 @@ def make(cfg: CorrectionConfig) -> Correction:
 __all__ = ["ARCHER", "BF16_ROWS", "BHER", "BHER_MODES", "BOOTSTRAPS", "bher_rewards", "CORRECTIONS", "DENSITIES", "FRAME_BEFORE_CHOICE", "FRAMES", "HER", "PRECISIONS", "REDUCTIONS", "REGISTRY",
            "SEGMENT_RULES", "Context", "Correction", "CorrectionConfig", "DecayedHER", "DecayedTarget", "Filtered", "archer_rewards",
            "bher_weight", "decay_factor", "decay_from_log_ratio", "decayed_target", "dh_log_ratio", "filtered_rejects",
-           "make", "mixture_log_density", "segment_distances", "segment_log_ratio", "segment_log_ratio_naive",
+           "make", "mixture_log_density", "segment_distances", "segment_distance_gap", "segment_distance_gap_naive",
            "segments", "weight_stats"]

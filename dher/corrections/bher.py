@@ -24,7 +24,7 @@ import numpy as np
 
 from ..her import Batch
 from .base import Context, Correction, weight_stats
-from .segments import segment_log_ratio
+from .segments import segment_distance_gap
 
 BHER_MODES = ("projection", "multiply")
 
@@ -58,7 +58,7 @@ class BHER(Correction):
 
     def apply(self, batch: Batch, ctx: Context) -> dict[str, float]:
         c = self.cfg
-        sq = segment_log_ratio(ctx.agent.actor, ctx.buffer, batch, "episode", ctx.agent.preprocess, c.dh_precision)
+        sq = segment_distance_gap(ctx.agent.actor, ctx.buffer, batch, "episode", ctx.agent.preprocess, c.dh_precision)
         w = bher_weight(sq, batch.relabelled, c.bher_r_bias, c.bher_clip_low, c.bher_clip_high)
         batch.reward = bher_rewards(batch.reward, w, batch.relabelled, c.bher_mode)
         stats = weight_stats("bher_w", w.astype(np.float32), batch.relabelled, c.bher_clip_high)

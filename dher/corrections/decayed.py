@@ -7,8 +7,9 @@ import numpy as np
 import torch
 
 from ..buffer import EpisodeBuffer
+from ..decay import decay_from_log_ratio, decay_stats, decayed_target, segment_sum
 from ..her import Batch
-from .base import FRAME_BEFORE_CHOICE, Context, Correction, CorrectionConfig, weight_stats
+from .base import FRAME_BEFORE_CHOICE, Context, Correction, CorrectionConfig
 from .segments import segment_distances, segments
 
 
@@ -30,17 +31,15 @@ def dh_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, cfg: CorrectionConf
         return out
     d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess, cfg.dh_precision)
     if cfg.dh_density == "gaussian":
-        np.add.at(out, seg_row, (d_o - d_h).astype(np.float64))
-        out /= 2.0 * sigma**2
+        out = segment_sum(d_o - d_h, seg_row, len(batch)) / (2.0 * sigma**2)
     elif cfg.dh_density == "scaled":  # BHER's scale: a temperature instead of 1 / (2 sigma^2)
-        np.add.at(out, seg_row, (d_o - d_h).astype(np.float64))
-        out *= cfg.dh_temperature
+        out = segment_sum(d_o - d_h, seg_row, len(batch)) * cfg.dh_temperature
     else:
         act_dim = buffer.actions.shape[-1]
         d_o, d_h = d_o.astype(np.float64), d_h.astype(np.float64)
         terms = (mixture_log_density(d_h, sigma, random_eps, max_u, act_dim)
                  - mixture_log_density(d_o, sigma, random_eps, max_u, act_dim))
-        np.add.at(out, seg_row, terms)
+        out = segment_sum(terms, seg_row, len(batch))
     if cfg.dh_reduce == "mean":
         out /= np.maximum(np.bincount(seg_row, minlength=len(batch)), 1)
     return out
@@ -49,19 +48,6 @@ def dh_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, cfg: CorrectionConf
 def decay_factor(sq_ratio: np.ndarray, relabelled: np.ndarray, sigma: float, c: float) -> np.ndarray:
     """m(e) = min(exp(sq_ratio / (2 sigma^2)), c) for relabelled rows; 1 for real rows."""
     return decay_from_log_ratio(sq_ratio / (2.0 * sigma**2), relabelled, c)
-
-
-def decay_from_log_ratio(log_ratio: np.ndarray, relabelled: np.ndarray, c: float) -> np.ndarray:
-    """m(e) = min(exp(log_ratio), c) for relabelled rows; 1 for real rows."""
-    log_m = np.minimum(log_ratio, np.log(c))
-    return np.where(relabelled, np.exp(log_m), 1.0).astype(np.float32)
-
-
-def decayed_target(y_her: torch.Tensor, m: torch.Tensor, v_min: float) -> torch.Tensor:
-    """``m * y_HER + (1 - m) * v_min``: the paper's ``m (r + gamma eta)`` on rewards shifted to
-    {0, 1} and values shifted by ``-v_min = 1/(1-gamma)``, shifted back (the ``shifted`` frame).
-    With ``v_min = 0`` it is the printed formula on the env's own rewards (the ``literal`` frame)."""
-    return m * y_her + (1.0 - m) * v_min
 
 
 class DecayedTarget:
@@ -210,8 +196,7 @@ class DecayedHER(Correction):
         batch.g[rows] = ctx.buffer.ag[ep, batch.goal_index[rows]]
         batch.reward[rows] = self.reward[ep, t, pick]
         m = self.m[ep, t, pick]
-        return {"dh_m_mean": float(m.mean()), "dh_m_below_1e-3": float((m < 1e-3).mean()),
-                "dh_m_at_clip": float((m >= self.cfg.dh_c * (1 - 1e-6)).mean())} if len(rows) else {}
+        return decay_stats(m, np.ones(len(m), bool), self.cfg.dh_c)
 
     # ------------------------------------------------------------------ sample timing
     def apply(self, batch: Batch, ctx: Context) -> dict[str, float]:
@@ -223,4 +208,4 @@ class DecayedHER(Correction):
         m = decay_from_log_ratio(lr, batch.relabelled, c.dh_c)
         literal = c.dh_frame == "literal"
         batch.target = DecayedTarget(m, 0.0 if literal else ctx.v_miss, never_above=not literal)
-        return weight_stats("dh_m", m, batch.relabelled, c.dh_c)
+        return decay_stats(m, batch.relabelled, c.dh_c)

@@ -7,6 +7,7 @@ import numpy as np
 import torch
 
 from ..buffer import EpisodeBuffer
+from ..decay import segment_sum
 from ..her import Batch
 
 BF16_ROWS = 512  # row quantum of the bf16 segment pass (see segment_distances)
@@ -68,19 +69,20 @@ def segment_distances(actor, buffer: EpisodeBuffer, batch: Batch, seg_row, seg_e
     return d_o.numpy(), d_h.numpy()
 
 
-def segment_log_ratio(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess,
-                      precision: str = "fp32") -> np.ndarray:
-    """``sum_i ||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2`` per row (0 if not relabelled)."""
+def segment_distance_gap(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess,
+                         precision: str = "fp32") -> np.ndarray:
+    """``sum_i ||a_i - mu(s_i, g_o)||^2 - ||a_i - mu(s_i, g_h)||^2`` per row (0 if not relabelled):
+    a sum of squared distances, which a Gaussian density turns into a log-ratio (times
+    ``1 / (2 sigma^2)``) and BHER scales by its ``r_bias``."""
     seg_row, seg_ep, seg_step = segments(batch, rule, buffer.lengths[batch.episode])
-    out = np.zeros(len(batch), np.float64)
-    if len(seg_row):
-        d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess, precision)
-        np.add.at(out, seg_row, (d_o - d_h).astype(np.float64))
-    return out
+    if not len(seg_row):
+        return np.zeros(len(batch), np.float64)
+    d_o, d_h = segment_distances(actor, buffer, batch, seg_row, seg_ep, seg_step, preprocess, precision)
+    return segment_sum(d_o - d_h, seg_row, len(batch))
 
 
-def segment_log_ratio_naive(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess) -> np.ndarray:
-    """Reference implementation, one row at a time; used to test :func:`segment_log_ratio`."""
+def segment_distance_gap_naive(actor, buffer: EpisodeBuffer, batch: Batch, rule: str, preprocess) -> np.ndarray:
+    """Reference implementation, one row at a time; used to test :func:`segment_distance_gap`."""
     out = np.zeros(len(batch), np.float64)
     for r in range(len(batch)):
         if not batch.relabelled[r]:

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from ..decay import decayed_target
 from ..fields import check_finite_fields, choice, doc, require
 from ..nets import mlp
 from .nets import VAE, QEnsemble, TanhGaussianPolicy, soft_update
@@ -59,11 +60,14 @@ ALGOS = ("bc", "brac", "bcq", "bear")
 #: BRAC's divergence weight: Wu et al. (2019) search alpha in [0.1, 1000]; beyond, the penalty
 #: swamps every reward and the learner only clones.
 MAX_ALPHA = 1000.0
+
+
 def offline_dh_target(reward: torch.Tensor, mask: torch.Tensor, eta: torch.Tensor, m: torch.Tensor,
                       gamma: float, alpha: float) -> torch.Tensor:
     """``m (r + gamma mask eta) - (1 - m) alpha`` (``mask = 1 - d``): the TD target of a hindsight
-    sample with the paper's decayed reward ``r~ = m r - (1 - m)(gamma eta + alpha)`` (section 3.5)."""
-    return m * (reward + gamma * mask * eta) - (1.0 - m) * alpha
+    sample with the paper's decayed reward ``r~ = m r - (1 - m)(gamma eta + alpha)`` (section 3.5),
+    which is Decayed-HER's shared target (:func:`dher.decay.decayed_target`) toward ``-alpha``."""
+    return decayed_target(reward + gamma * mask * eta, m, -alpha)
 
 
 def soft_clipped_q(q: torch.Tensor, lam: float) -> torch.Tensor:
@@ -254,7 +258,7 @@ class BRAC(_Base):
         self.pi_opt.step()
         self.behaviour.requires_grad_(True)
         soft_update(self.q, self.q_t, self.cfg.tau)
-        return {"q_loss": float(q_loss.detach()), "pi_loss": float(pi_loss.detach()), "kl": float(kl.mean().detach()),
+        return {"critic_loss": float(q_loss.detach()), "actor_loss": float(pi_loss.detach()), "kl": float(kl.mean().detach()),
                 "q_mean": float(q.mean().detach()), **info}
 
     @torch.no_grad()
@@ -307,7 +311,7 @@ class BCQ(_Base):
         self.actor_opt.step()
         soft_update(self.q, self.q_t, cfg.tau)
         soft_update(self.actor, self.actor_t, cfg.tau)
-        return {"q_loss": float(q_loss.detach()), "vae_loss": float(vae_loss.detach()),
+        return {"critic_loss": float(q_loss.detach()), "vae_loss": float(vae_loss.detach()),
                 "actor_loss": float(actor_loss.detach()), "q_mean": float(q.mean().detach())}
 
     @torch.no_grad()
@@ -393,8 +397,8 @@ class BEAR(_Base):
         with torch.no_grad():
             self.log_lag.clamp_(-5.0, 10.0)
         soft_update(self.q, self.q_t, cfg.tau)
-        return {"q_loss": float(q_loss.detach()), "vae_loss": float(vae_loss.detach()),
-                "pi_loss": float(pi_loss.detach()), "mmd": float(mmd.mean().detach()), "lagrange": float(lag),
+        return {"critic_loss": float(q_loss.detach()), "vae_loss": float(vae_loss.detach()),
+                "actor_loss": float(pi_loss.detach()), "mmd": float(mmd.mean().detach()), "lagrange": float(lag),
                 "q_mean": float(q.mean().detach())}
 
     @torch.no_grad()

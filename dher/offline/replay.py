@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..decay import decay_from_log_ratio, segment_sum
 from .datasets import Trajectory
 
 
@@ -201,27 +202,26 @@ class DatasetGoalReplay(OfflineReplay):
 def segment_log_ratio(log_prob, seg_obs: torch.Tensor, seg_act: torch.Tensor, seg_mask: torch.Tensor,
                       g_h: torch.Tensor, g_o: torch.Tensor) -> torch.Tensor:
     """``sum_j mask_j [log pi(a_j | s_j, g_h) - log pi(a_j | s_j, g_o)]`` per row, evaluated on the
-    valid (unpadded) entries only, in one batched call per goal.  ``log_prob(x, a)`` is the
-    policy's log-density; shapes ``seg_obs [B, W, O]``, ``seg_act [B, W, A]``, ``g [B, G]``."""
+    valid (unpadded) entries only, in one batched call per goal (the sum is Decayed-HER's shared
+    :func:`dher.decay.segment_sum`).  ``log_prob(x, a)`` is the policy's log-density; shapes
+    ``seg_obs [B, W, O]``, ``seg_act [B, W, A]``, ``g [B, G]``."""
     b, w = seg_mask.shape
     rows, cols = seg_mask.nonzero(as_tuple=True)
-    out = torch.zeros(b)
     if len(rows) == 0:
-        return out
+        return torch.zeros(b)
     s, a = seg_obs[rows, cols], seg_act[rows, cols]
     diff = log_prob(torch.cat([s, g_h[rows]], -1), a) - log_prob(torch.cat([s, g_o[rows]], -1), a)
-    return out.index_add_(0, rows, diff)
+    return segment_sum(diff, rows, b)
 
 
 def segment_m(log_prob, replay: OfflineReplay, batch: OfflineBatch, clip: float = 0.99,
               floor: float = 0.0) -> np.ndarray:
-    """Offline DH's ``m(e) = clamp(exp(log-ratio), floor, clip)`` for hindsight rows; 1 elsewhere.
-    ``floor = 0`` is the paper's ``(0, c]`` (in float32 ``exp`` of a log-ratio below about -104
-    is exactly 0)."""
+    """Offline DH's ``m(e) = clamp(exp(log-ratio), floor, clip)`` for hindsight rows; 1 elsewhere
+    (:func:`dher.decay.decay_from_log_ratio`, the online rule).  ``floor = 0`` is the paper's
+    ``(0, c]`` (in float32 ``exp`` of a log-ratio below about -104 is exactly 0)."""
     mask = torch.as_tensor(batch.seg_mask & batch.relabelled[:, None])
     seg_obs = torch.as_tensor(replay.segment_obs(batch.seg_idx))
     seg_act = torch.as_tensor(replay.act[batch.seg_idx])
     lr = segment_log_ratio(log_prob, seg_obs, seg_act, mask, torch.as_tensor(batch.g_hind),
                            torch.as_tensor(batch.g_orig))
-    m = torch.exp(lr.clamp(min=float(np.log(floor)) if floor > 0 else None, max=float(np.log(clip)))).numpy()
-    return np.where(batch.relabelled, m, 1.0).astype(np.float32)
+    return decay_from_log_ratio(lr, batch.relabelled, clip, floor)

@@ -122,13 +122,13 @@ def decay_stats(runs) -> dict:
     for r in map(Path, runs):
         if (r / "final.json").exists() and (r / "progress.csv").exists():
             last = read_csv(r / "progress.csv")[-1]
-            if "m_mean" in last:
+            if "dh_m_mean" in last:
                 env, sub, method, _ = _parse(r)
                 rows[(f"{env}-{sub}", method)].append(last)
     out = {}
     for k, rs in rows.items():
         raised = [x["dh_raised"] for x in rs if "dh_raised" in x and np.isfinite(x["dh_raised"])]
-        out[k] = (float(np.mean([x["m_mean"] for x in rs])), float(np.mean([x["m_below_1e-3"] for x in rs])),
+        out[k] = (float(np.mean([x["dh_m_mean"] for x in rs])), float(np.mean([x["dh_m_below_1e-3"] for x in rs])),
                   f"{np.mean(raised):.2f}" if raised else "-")
     return out
 

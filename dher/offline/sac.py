@@ -104,7 +104,7 @@ class SAC:
         self.alpha_opt.step()
 
         polyak_update([(self.q1, self.q1_t), (self.q2, self.q2_t)], 1 - self.cfg.tau, self.cfg.tau)
-        return {"q_loss": float(q_loss.detach()), "actor_loss": float(actor_loss.detach()),
+        return {"critic_loss": float(q_loss.detach()), "actor_loss": float(actor_loss.detach()),
                 "alpha": float(alpha), "entropy": float(-logp.detach().mean())}
 
     def state_dict(self) -> dict:

@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .. import guards, runio
+from .. import decay, guards, runio
 from ..envs import SUCCESS_KEYS
 from ..fields import check_finite_fields, check_types, choice, doc, pick, require, sections_of
 from ..guards import DivergedError
@@ -311,10 +311,7 @@ class OfflineTrainer:
         info = {}
         if cfg.goal_conditioned and cfg.correction == "decayed":
             batch.decay = segment_m(self.agent.log_prob, self.replay, batch, cfg.dh_c, cfg.dh_min)
-            mh = batch.decay[batch.relabelled]
-            info = {"m_mean": float(mh.mean()) if len(mh) else math.nan,
-                    "m_at_clip": float((mh >= cfg.dh_c - 1e-6).mean()) if len(mh) else math.nan,
-                    "m_below_1e-3": float((mh < 1e-3).mean()) if len(mh) else math.nan}
+            info = dict.fromkeys(decay.STAT_KEYS, math.nan) | decay.decay_stats(batch.decay, batch.relabelled, cfg.dh_c)
         self.step += 1
         try:
             metrics = self.agent.update(batch.tensors(), self.step)
@@ -379,7 +376,8 @@ class OfflineTrainer:
 
     def load_state_dict(self, state: dict) -> None:
         self.agent.load_state_dict(state["agent"])
-        self.step, self.bc_step, self.history = state["step"], state["bc_step"], state["history"]
+        self.step, self.bc_step = state["step"], state["bc_step"]
+        self.history = [runio.current_names(row) for row in state["history"]]  # an older run: today's names
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
 
