@@ -1,5 +1,5 @@
 """Decayed-HER (paper sections 3.3-3.4): ``m(e)`` from the policy's density over the segment,
-and the target decayed toward the never-reaching value (decisions 1-6 of the package docstring)."""
+and the target decayed toward the never-reaching value (its readings: docs/decisions.md, "Decayed hindsight")."""
 
 from __future__ import annotations
 

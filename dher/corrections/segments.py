@@ -1,5 +1,5 @@
 """The actor pass over the steps of each relabelled row's segment, shared by BHER and
-Decayed-HER (decisions 3 and 6 of the package docstring)."""
+Decayed-HER (the segment and arithmetic readings: docs/decisions.md)."""
 
 from __future__ import annotations
 
