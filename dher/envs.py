@@ -351,65 +351,102 @@ def make_env(
     of a package that is not installed, an env without the three goal keys, a non-box action
     space, a reward function that is not vectorised, or a ``success_key`` the env does not report.
     """
+    env_id = _resolve_id(env_id, env_module)
+    horizon = _horizon(env_id, max_episode_steps)
+    env = _checked_goal_env(_build(env_id, horizon, lean), env_id)
+    reward_fn = hand_reward_fn(env.unwrapped) if env_id.startswith("HandManipulate") else _env_reward_fn(env.unwrapped)
+    goal_arr, infos = _probe(env, seed)
+    _check_vectorised(env_id, reward_fn, goal_arr, np.random.default_rng(0))
+    rrange, sparse = reward_range(env_id, reward_fn, goal_arr)
+    key = _success_key(env_id, success_key, infos)
+    env.reset(seed=seed)
+    space = env.observation_space
+    spec = GoalEnvSpec(
+        env_id=env_id,
+        obs_dim=int(np.prod(space["observation"].shape)),
+        goal_dim=int(np.prod(space["desired_goal"].shape)),
+        act_dim=int(np.prod(env.action_space.shape)),
+        max_u=float(env.action_space.high.flat[0]),
+        horizon=int(horizon),
+        reward_fn=reward_fn,
+        success_key=key,
+        reward_range=rrange,
+        sparse=sparse,
+    )
+    return env, spec
+
+
+def _resolve_id(env_id: str, env_module: str) -> str:
+    """Import what registers the env (``env_module``, the ``module:`` of ``module:Id``, an optional
+    suite) and return the bare id, refusing one Gymnasium does not know (with close matches)."""
     if env_module:
         import_env_module(env_module)
     module, name = split_env_id(env_id)
     if module:
         import_env_module(module)
-    env_id = name
-    _register_optional_suites(env_id)
-    if env_id not in gym.registry:
-        close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6)
+    _register_optional_suites(name)
+    if name not in gym.registry:
+        close = difflib.get_close_matches(name, list(gym.registry), n=3, cutoff=0.6)
         hint = f" Did you mean {', '.join(close)}?" if close else ""
-        raise GoalEnvError(f"unknown env id {env_id!r}.{hint} (a goal env of your own: --env-module MODULE "
+        raise GoalEnvError(f"unknown env id {name!r}.{hint} (a goal env of your own: --env-module MODULE "
                            "that registers it, or MODULE:ID)")
-    horizon = max_episode_steps or gym.spec(env_id).max_episode_steps
-    horizon = horizon or DEFAULT_HORIZON.get(env_id)
+    return name
+
+
+def _horizon(env_id: str, max_episode_steps: int | None) -> int:
+    """The episode length T: the one asked for, else the registered time limit, else dher's default."""
+    horizon = max_episode_steps or gym.spec(env_id).max_episode_steps or DEFAULT_HORIZON.get(env_id)
     if horizon is None:
         raise GoalEnvError(f"{env_id} has no time limit: pass --max-episode-steps T (in Python, "
                            "max_episode_steps=T)")
-    kwargs = {} if gym.spec(env_id).max_episode_steps == horizon else {"max_episode_steps": horizon}
+    return horizon
+
+
+def _build(env_id: str, horizon: int, lean: bool) -> gym.Env:
+    """The env itself: Gymnasium's, or dher's lean step of a Fetch task (``lean``)."""
     if lean:
         from .lean_fetch import LEAN_IDS, make_lean
 
         if env_id not in LEAN_IDS:
             raise GoalEnvError(f"--lean-env has a lean step for {', '.join(LEAN_IDS)} only, not {env_id}")
-        env = make_lean(env_id, max_episode_steps=horizon)
-    else:
-        try:
-            env = gym.make(env_id, **kwargs)
-        except gym.error.Error as exc:
-            raise GoalEnvError(f"cannot make {env_id}: {exc}") from exc
+        return make_lean(env_id, max_episode_steps=horizon)
+    kwargs = {} if gym.spec(env_id).max_episode_steps == horizon else {"max_episode_steps": horizon}
+    try:
+        return gym.make(env_id, **kwargs)
+    except gym.error.Error as exc:
+        raise GoalEnvError(f"cannot make {env_id}: {exc}") from exc
+
+
+def _checked_goal_env(env: gym.Env, env_id: str) -> gym.Env:
+    """Refuse (closing it) an env that is not a goal env with a bounded box of actions and a
+    ``compute_reward``; an asymmetric box is rescaled to [-1, 1]."""
+    def refuse(why: str):
+        env.close()
+        raise GoalEnvError(why)
+
     space = env.observation_space
     keys = {"observation", "achieved_goal", "desired_goal"}
     if not isinstance(space, gym.spaces.Dict) or not keys <= set(space.spaces):
-        env.close()
-        raise GoalEnvError(
-            f"{env_id} is not a goal env: its observation must be a dict with keys "
-            f"{sorted(keys)}, got {space}"
-        )
+        refuse(f"{env_id} is not a goal env: its observation must be a dict with keys {sorted(keys)}, got {space}")
     if not isinstance(env.action_space, gym.spaces.Box):
-        env.close()
-        raise GoalEnvError(f"{env_id}: dher needs a continuous (Box) action space")
+        refuse(f"{env_id}: dher needs a continuous (Box) action space")
     box = env.action_space
     if not (np.isfinite(box.low).all() and np.isfinite(box.high).all()):
-        env.close()
-        raise GoalEnvError(f"{env_id}: dher needs a bounded action box, got low {box.low} and high {box.high}")
+        refuse(f"{env_id}: dher needs a bounded action box, got low {box.low} and high {box.high}")
     if not np.allclose(box.high, -box.low) or not np.allclose(box.high, box.high.flat[0]):
         # an asymmetric box (e.g. [0, 1]) or one with several bounds: the actor acts in [-1, 1] and
         # each action is mapped linearly onto the env's box (as Stable-Baselines3 does)
         from gymnasium.wrappers import RescaleAction
 
         env = RescaleAction(env, min_action=-1.0, max_action=1.0)
-    unwrapped = env.unwrapped
-    if not callable(getattr(unwrapped, "compute_reward", None)):
-        env.close()
-        raise GoalEnvError(f"{env_id} has no compute_reward(achieved_goal, desired_goal, info)")
-    if env_id.startswith("HandManipulate"):
-        reward_fn = hand_reward_fn(unwrapped)
-    else:
-        reward_fn = _env_reward_fn(unwrapped)
+    if not callable(getattr(env.unwrapped, "compute_reward", None)):
+        refuse(f"{env_id} has no compute_reward(achieved_goal, desired_goal, info)")
+    return env
 
+
+def _probe(env: gym.Env, seed: int | None) -> tuple[np.ndarray, list[dict]]:
+    """Goals and infos from a few random steps and resets (seeded from ``seed``), from which the
+    reward range, its vectorisation and the success key are measured."""
     obs, info = env.reset(seed=seed)
     goals = [obs["achieved_goal"], obs["desired_goal"]]
     act_rng = np.random.default_rng(0 if seed is None else seed)
@@ -425,25 +462,7 @@ def make_env(
     for k in range(3):  # more desired goals, so that unreached pairs are many
         obs, _ = env.reset(seed=None if seed is None else seed + 100 + k)
         goals.append(obs["desired_goal"])
-    goal_arr = np.array(goals, dtype=np.float64)
-    _check_vectorised(env_id, reward_fn, goal_arr, np.random.default_rng(0))
-    rrange, sparse = reward_range(env_id, reward_fn, goal_arr)
-    key = _success_key(env_id, success_key, infos)
-    env.reset(seed=seed)
-    high = env.action_space.high
-    spec = GoalEnvSpec(
-        env_id=env_id,
-        obs_dim=int(np.prod(space["observation"].shape)),
-        goal_dim=int(np.prod(space["desired_goal"].shape)),
-        act_dim=int(np.prod(env.action_space.shape)),
-        max_u=float(high.flat[0]),
-        horizon=int(horizon),
-        reward_fn=reward_fn,
-        success_key=key,
-        reward_range=rrange,
-        sparse=sparse,
-    )
-    return env, spec
+    return np.array(goals, dtype=np.float64), infos
 
 
 def _success_key(env_id: str, success_key: str, infos: list[dict]) -> str | None:

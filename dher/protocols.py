@@ -28,8 +28,8 @@ class GoalAgent(Protocol):
     act_dim: int
     max_u: float  #: the action bound: actions lie in [-max_u, max_u]
     gamma: float
-    v_min: float  #: the never-reaching value, MISS / (1 - gamma)
-    v_max: float  #: the value of reaching the goal at every step, HIT / (1 - gamma)
+    v_miss: float  #: the never-reaching value, MISS / (1 - gamma)
+    v_hit: float  #: the value of reaching the goal at every step, HIT / (1 - gamma)
     clip: tuple[float, float] | None  #: the range TD targets are clipped to (None: no clip)
     actor: nn.Module  #: mu(preprocess(s, g)) -> action; corrections run it over segments
     actor_target: nn.Module

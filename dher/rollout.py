@@ -57,78 +57,97 @@ def run_episodes(
     """
     from .vecenv import EnvGroup
 
-    if isinstance(envs, EnvGroup):
-        group = envs
-    else:
-        group = EnvGroup(list(envs), dims, success_key, state_ios=state_ios or None)
+    group = envs if isinstance(envs, EnvGroup) else EnvGroup(list(envs), dims, success_key,
+                                                             state_ios=state_ios or None)
     record = bool(state_ios) and group.state_dim > 0
-    e, (od, gd, ad) = n or len(group), dims
-    obs = np.zeros((e, horizon + 1, od), np.float32)
-    ag = np.zeros((e, horizon + 1, gd), np.float32)
-    g = np.zeros((e, horizon, gd), np.float32)
-    actions = np.zeros((e, horizon, ad), np.float32)
-    terminated = np.zeros((e, horizon), bool)
-    truncated = np.zeros((e, horizon), bool)
-    lengths = np.full(e, horizon, np.int64)
-    success = np.zeros(e)
-    returns = np.zeros(e)
-    cur_g = np.zeros((e, gd), np.float32)
-    states = np.zeros((e, horizon + 1, group.state_dim), np.float64) if record else None
-    g_obs, g_ag, g_dg = group.obs
+    ep = _EpisodeArrays(n or len(group), horizon, dims, group.state_dim if record else None)
+    e = ep.e
     group.reset(np.arange(e), [int(rng.integers(2**31 - 1)) for _ in range(e)], record)
-    obs[:, 0], ag[:, 0], cur_g[:] = g_obs[:e], g_ag[:e], g_dg[:e]
-    if states is not None:
-        states[:, 0] = group.states[:e]
-    alive = np.ones(e, bool)
-    nonfinite = np.zeros(e, bool)
+    ep.start(group)
     steps = 0
     for t in range(horizon):
-        idx = np.flatnonzero(alive)
+        idx = np.flatnonzero(ep.alive)
         if len(idx) == 0:
             break
-        act = policy(obs[idx, t], cur_g[idx])
+        act = policy(ep.obs[idx, t], ep.cur_g[idx])
         finite = np.isfinite(act).all(axis=1)
         for i in idx[~finite]:
-            _end_nonfinite(i, t, obs, ag, g, actions, states, cur_g, lengths, alive, nonfinite, success)
+            ep.end_nonfinite(i, t)
         rows = np.flatnonzero(finite)
         group.step(idx[rows], [act[j] for j in rows], record)
         for j, i in zip(rows, idx[rows]):
-            r = group.reward[i]
             steps += 1
-            if not (np.isfinite(g_obs[i]).all() and np.isfinite(g_ag[i]).all() and np.isfinite(g_dg[i]).all()
-                    and np.isfinite(r)):
-                _end_nonfinite(i, t, obs, ag, g, actions, states, cur_g, lengths, alive, nonfinite, success)
-                continue
-            actions[i, t], g[i, t] = act[j], cur_g[i]
-            obs[i, t + 1], ag[i, t + 1] = g_obs[i], g_ag[i]
-            cur_g[i] = g_dg[i]
-            term, trunc = bool(group.term[i]), bool(group.trunc[i])
-            terminated[i, t], truncated[i, t] = term, trunc
-            if states is not None:
-                states[i, t + 1] = group.states[i]
-            returns[i] += r
-            success[i] = group.success[i]
-            if term or trunc:
-                alive[i] = False
-                lengths[i] = t + 1
-                # pad the unused steps with the last state so that padded rows stay finite
-                obs[i, t + 2 :], ag[i, t + 2 :] = obs[i, t + 1], ag[i, t + 1]
-                g[i, t + 1 :] = g[i, t]
-                if states is not None:
-                    states[i, t + 2 :] = states[i, t + 1]
-    truncated[np.arange(e), lengths - 1] |= ~terminated[np.arange(e), lengths - 1]
-    eps = Episodes(obs, ag, g, actions, terminated, truncated, lengths, states)
-    return eps, RolloutStats(success=success, returns=returns, steps=steps, nonfinite=nonfinite)
+            ep.store(i, t, act[j], group)
+    ep.truncated[np.arange(e), ep.lengths - 1] |= ~ep.terminated[np.arange(e), ep.lengths - 1]
+    eps = Episodes(ep.obs, ep.ag, ep.g, ep.actions, ep.terminated, ep.truncated, ep.lengths, ep.states)
+    return eps, RolloutStats(success=ep.success, returns=ep.returns, steps=steps, nonfinite=ep.nonfinite)
 
 
-def _end_nonfinite(i, t, obs, ag, g, actions, states, cur_g, lengths, alive, nonfinite, success) -> None:
-    """End episode i at step t with finite padding: a zero action, the last finite observation."""
-    actions[i, t] = 0.0
-    g[i, t:] = cur_g[i]
-    obs[i, t + 1 :], ag[i, t + 1 :] = obs[i, t], ag[i, t]
-    if states is not None:
-        states[i, t + 1 :] = states[i, t]
-    lengths[i] = t + 1
-    alive[i] = False
-    nonfinite[i] = True
-    success[i] = 0.0
+class _EpisodeArrays:
+    """The arrays :func:`run_episodes` fills, one row per env, and the three things that happen
+    to a row: it starts, it stores a step (ending at a termination or truncation), or it ends on a
+    non-finite number."""
+
+    def __init__(self, e: int, horizon: int, dims: tuple[int, int, int], state_dim: int | None):
+        od, gd, ad = dims
+        self.e = e
+        self.obs = np.zeros((e, horizon + 1, od), np.float32)
+        self.ag = np.zeros((e, horizon + 1, gd), np.float32)
+        self.g = np.zeros((e, horizon, gd), np.float32)
+        self.actions = np.zeros((e, horizon, ad), np.float32)
+        self.terminated = np.zeros((e, horizon), bool)
+        self.truncated = np.zeros((e, horizon), bool)
+        self.lengths = np.full(e, horizon, np.int64)
+        self.success = np.zeros(e)
+        self.returns = np.zeros(e)
+        self.cur_g = np.zeros((e, gd), np.float32)
+        self.states = np.zeros((e, horizon + 1, state_dim), np.float64) if state_dim is not None else None
+        self.alive = np.ones(e, bool)
+        self.nonfinite = np.zeros(e, bool)
+
+    def start(self, group) -> None:
+        """Step 0 from the group's reset."""
+        g_obs, g_ag, g_dg = group.obs
+        e = self.e
+        self.obs[:, 0], self.ag[:, 0], self.cur_g[:] = g_obs[:e], g_ag[:e], g_dg[:e]
+        if self.states is not None:
+            self.states[:, 0] = group.states[:e]
+
+    def store(self, i: int, t: int, act: np.ndarray, group) -> None:
+        """Env i took ``act`` at step t: keep the transition, or end the row on a non-finite
+        observation, goal or reward."""
+        g_obs, g_ag, g_dg = group.obs
+        r = group.reward[i]
+        if not (np.isfinite(g_obs[i]).all() and np.isfinite(g_ag[i]).all() and np.isfinite(g_dg[i]).all()
+                and np.isfinite(r)):
+            self.end_nonfinite(i, t)
+            return
+        self.actions[i, t], self.g[i, t] = act, self.cur_g[i]
+        self.obs[i, t + 1], self.ag[i, t + 1] = g_obs[i], g_ag[i]
+        self.cur_g[i] = g_dg[i]
+        term, trunc = bool(group.term[i]), bool(group.trunc[i])
+        self.terminated[i, t], self.truncated[i, t] = term, trunc
+        if self.states is not None:
+            self.states[i, t + 1] = group.states[i]
+        self.returns[i] += r
+        self.success[i] = group.success[i]
+        if term or trunc:
+            self.alive[i] = False
+            self.lengths[i] = t + 1
+            # pad the unused steps with the last state so that padded rows stay finite
+            self.obs[i, t + 2 :], self.ag[i, t + 2 :] = self.obs[i, t + 1], self.ag[i, t + 1]
+            self.g[i, t + 1 :] = self.g[i, t]
+            if self.states is not None:
+                self.states[i, t + 2 :] = self.states[i, t + 1]
+
+    def end_nonfinite(self, i: int, t: int) -> None:
+        """End episode i at step t with finite padding: a zero action, the last finite observation."""
+        self.actions[i, t] = 0.0
+        self.g[i, t:] = self.cur_g[i]
+        self.obs[i, t + 1 :], self.ag[i, t + 1 :] = self.obs[i, t], self.ag[i, t]
+        if self.states is not None:
+            self.states[i, t + 1 :] = self.states[i, t]
+        self.lengths[i] = t + 1
+        self.alive[i] = False
+        self.nonfinite[i] = True
+        self.success[i] = 0.0

@@ -127,10 +127,24 @@ class Trainer:
         runio.open_locked(self, self.run_dir, lambda: self._build(cfg, overwrite, _resuming))  # one process a folder
 
     def _build(self, cfg: TrainConfig, overwrite: bool, _resuming: bool) -> None:
+        """The run's parts, in order: its folder and random streams, the envs, then (closing the
+        envs on any error) the replay, the correction and the learner, and the counters."""
         if not _resuming:
             runio.prepare_run_dir(self.run_dir, overwrite, RUN_FILES, "dher train --resume")
         self.threads, self.threads_why = runio.run_threads(self.run_dir, cfg.torch_threads, _resuming)
         self.rng = runio.seed_run(cfg.seed, self.threads)
+        self._build_envs(cfg)
+        try:  # from here on an error must not leave env worker processes behind
+            self._build_replay(cfg)
+            self._build_learner(cfg)
+            self._start_counters(cfg)
+        except BaseException:
+            self.close()
+            raise
+
+    def _build_envs(self, cfg: TrainConfig) -> None:
+        """The env group (this process's envs and, with --env-procs, the workers'), the env's spec
+        with the reward range and discount the run uses, and the diagnostic's state access."""
         n_envs = cfg.n_workers * cfg.rollouts_per_worker
         env_kw = dict(env_module=cfg.env_module, success_key=cfg.success_key, lean=cfg.lean_env)
         first, spec = make_env(cfg.env_id, seed=cfg.seed, max_episode_steps=cfg.max_episode_steps, **env_kw)
@@ -144,7 +158,7 @@ class Trainer:
         if given is not None:
             spec = dataclasses.replace(spec, reward_range=given)
         self.spec: GoalEnvSpec = spec
-        self.reward_low, self.reward_high = spec.reward_range
+        self.reward_miss, self.reward_hit = spec.reward_range
         self.gamma = cfg.gamma if cfg.gamma is not None else 1.0 - 1.0 / spec.horizon
         self.state_ios = [StateIO(env) for env in local] if cfg.diagnostic_pairs else None
         self.state_io = self.state_ios[0] if self.state_ios else None  # env 0, always in this process
@@ -152,55 +166,65 @@ class Trainer:
                              cfg.success_key, cfg.lean_env)
         self.envs = EnvGroup(local, (spec.obs_dim, spec.goal_dim, spec.act_dim), spec.success_key, cfg.env_procs,
                              factory, self.state_ios, n=n_envs)
-        try:  # from here on an error must not leave env worker processes behind
-            size = spec.horizon if self.evaluate_only else cfg.buffer_size  # evaluating needs no replay
-            need = EpisodeBuffer.estimate_bytes(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
-                                                self.state_io.size if self.state_io else 0)
-            od, gd, ad, h = spec.obs_dim, spec.goal_dim, spec.act_dim, cfg.hidden
-            params = (runio.mlp_params([od + gd] + [h] * cfg.layers + [ad])
-                      + runio.mlp_params([od + gd + ad] + [h] * cfg.layers + [1]))
-            batch = cfg.batch_size * cfg.n_workers
-            nets = runio.training_bytes(params, batch, max(h, od + gd + ad), cfg.layers + 1)
-            what = (f"--buffer-size {cfg.buffer_size} ({_size(need)} for {cfg.env_id}, T={spec.horizon}) with "
-                    f"--hidden {h} x --layers {cfg.layers} and batches of {batch} (--batch-size x --n-workers)")
-            runio.refuse_if_too_big(need + nets, what)
-            self.buffer = EpisodeBuffer(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
-                                        state_dim=self.state_io.size if self.state_io else 0)
-            strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
-            self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
-            self.selector = selectors.make(cfg)
-            self.ccfg = cfg.correction_config()
-            self.correction = corrections.make(self.ccfg)
-            if self.correction.needs_finite_miss and not np.isfinite(self.reward_low):
-                raise ValueError(f"{cfg.env_id} has a dense reward whose never-reaching value {cfg.correction} decays "
-                                 "toward cannot be measured: pass --reward-range MISS,HIT")
-            low, high = self.correction.reward_range(self.reward_low, self.reward_high)
-            agent_cls, cfg_cls = AGENTS[cfg.algo]
-            agent_cls = self.correction.learner(agent_cls)  # e.g. DH's --dh-bootstrap once
-            dcfg = pick(cfg, cfg_cls)  # the learner's section of the run config
-            self.agent: GoalAgent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg,
-                                   reward_range=(low, high))
-            # what a correction may use; every part is loaded in place on resume, so one serves the run
-            self.context = corrections.Context(
-                agent=self.agent, buffer=self.buffer, max_u=spec.max_u, random_eps=cfg.random_eps,
-                reward_fn=spec.reward_fn, reward_hit=self.reward_high,
-                resample=lambda n: self.sampler.sample(self.buffer, n, self.rng), gamma=self.gamma,
-                v_miss=self.agent.v_min, replay_k=cfg.replay_k, rng=self.rng)
-            self.epoch = 0
-            self.counters = {"env_steps": 0, "episodes": 0, "updates": 0, "wall_s": 0.0}
-            self.history: list[dict] = []
-            self._where = "start"  # where the run is, for divergence messages
-            self._saved_epoch = 0  # epoch of the checkpoint on disk
-            self.last_nonfinite = 0  # test episodes of the last evaluation that met a non-finite number
-            # --overlap: episodes collected beside the updates draw from their own generator
-            self.collect_rng = np.random.default_rng([cfg.seed, 1])
-            # the value-bias diagnostic draws its pairs from its own generator, so that measuring
-            # leaves the run's own random stream, hence what it learns, as it would be without
-            self.diag_rng = np.random.default_rng([cfg.seed, 2])
-            self._pool = None
-        except BaseException:
-            self.close()
-            raise
+
+    def _build_replay(self, cfg: TrainConfig) -> None:
+        """The replay buffer (refused when it and the networks would not fit in memory), the
+        hindsight sampler and the goal selector."""
+        spec = self.spec
+        size = spec.horizon if self.evaluate_only else cfg.buffer_size  # evaluating needs no replay
+        need = EpisodeBuffer.estimate_bytes(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
+                                            self.state_io.size if self.state_io else 0)
+        od, gd, ad, h = spec.obs_dim, spec.goal_dim, spec.act_dim, cfg.hidden
+        params = (runio.mlp_params([od + gd] + [h] * cfg.layers + [ad])
+                  + runio.mlp_params([od + gd + ad] + [h] * cfg.layers + [1]))
+        batch = cfg.batch_size * cfg.n_workers
+        nets = runio.training_bytes(params, batch, max(h, od + gd + ad), cfg.layers + 1)
+        what = (f"--buffer-size {cfg.buffer_size} ({_size(need)} for {cfg.env_id}, T={spec.horizon}) with "
+                f"--hidden {h} x --layers {cfg.layers} and batches of {batch} (--batch-size x --n-workers)")
+        runio.refuse_if_too_big(need + nets, what)
+        self.buffer = EpisodeBuffer(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
+                                    state_dim=self.state_io.size if self.state_io else 0)
+        strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
+        self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
+        self.selector = selectors.make(cfg)
+
+    def _build_learner(self, cfg: TrainConfig) -> None:
+        """The correction, the learner it trains with (over the correction's reward range), and
+        the context the correction's hooks receive."""
+        spec = self.spec
+        self.ccfg = cfg.correction_config()
+        self.correction = corrections.make(self.ccfg)
+        if self.correction.needs_finite_miss and not np.isfinite(self.reward_miss):
+            raise ValueError(f"{cfg.env_id} has a dense reward whose never-reaching value {cfg.correction} decays "
+                             "toward cannot be measured: pass --reward-range MISS,HIT")
+        low, high = self.correction.reward_range(self.reward_miss, self.reward_hit)
+        agent_cls, cfg_cls = AGENTS[cfg.algo]
+        agent_cls = self.correction.learner(agent_cls)  # e.g. DH's --dh-bootstrap once
+        dcfg = pick(cfg, cfg_cls)  # the learner's section of the run config
+        self.agent: GoalAgent = agent_cls(spec.obs_dim, spec.goal_dim, spec.act_dim, spec.max_u, self.gamma, dcfg,
+                                          reward_range=(low, high))
+        # what a correction may use; every part is loaded in place on resume, so one serves the run
+        self.context = corrections.Context(
+            agent=self.agent, buffer=self.buffer, max_u=spec.max_u, random_eps=cfg.random_eps,
+            reward_fn=spec.reward_fn, reward_hit=self.reward_hit,
+            resample=lambda n: self.sampler.sample(self.buffer, n, self.rng), gamma=self.gamma,
+            v_miss=self.agent.v_miss, replay_k=cfg.replay_k, rng=self.rng)
+
+    def _start_counters(self, cfg: TrainConfig) -> None:
+        """Epoch 0: counters, history and the side generators (collection beside the updates, the
+        diagnostic), each seeded from the run's seed."""
+        self.epoch = 0
+        self.counters = {"env_steps": 0, "episodes": 0, "updates": 0, "wall_s": 0.0}
+        self.history: list[dict] = []
+        self._where = "start"  # where the run is, for divergence messages
+        self._saved_epoch = 0  # epoch of the checkpoint on disk
+        self.last_nonfinite = 0  # test episodes of the last evaluation that met a non-finite number
+        # --overlap: episodes collected beside the updates draw from their own generator
+        self.collect_rng = np.random.default_rng([cfg.seed, 1])
+        # the value-bias diagnostic draws its pairs from its own generator, so that measuring
+        # leaves the run's own random stream, hence what it learns, as it would be without
+        self.diag_rng = np.random.default_rng([cfg.seed, 2])
+        self._pool = None
 
     # ------------------------------------------------------------------ pieces
     @property
@@ -271,7 +295,7 @@ class Trainer:
 
     def check_rewards(self, reward: np.ndarray) -> None:
         """A relabelled reward outside the reward range in use is an error, never a silent clip."""
-        lo, hi = self.reward_low, self.reward_high
+        lo, hi = self.reward_miss, self.reward_hit
         bad = (reward < lo - 1e-6) | (reward > hi + 1e-6)
         if bad.any():
             v = float(reward[np.flatnonzero(bad)[0]])
@@ -306,7 +330,7 @@ class Trainer:
     def q_range_excess(self, q: float) -> float:
         """How far a mean critic estimate lies outside the values the rewards allow, [v_miss,
         v_hit] = [miss, hit] / (1 - gamma), in units of that range's width (0 inside it)."""
-        lo, hi = self.agent.v_min, self.agent.v_max
+        lo, hi = self.agent.v_miss, self.agent.v_hit
         width = hi - lo
         if not (np.isfinite(width) and width > 0 and np.isfinite(q)):
             return 0.0
@@ -320,7 +344,7 @@ class Trainer:
         if n and len(recent) == n and all(x > tol for x in recent):
             q = self.history[-1]["q_mean"]
             raise DivergedError(f"mean Q {q:.4g} has been outside the values the rewards allow "
-                                f"[{self.agent.v_min:.4g}, {self.agent.v_max:.4g}] by more than "
+                                f"[{self.agent.v_miss:.4g}, {self.agent.v_hit:.4g}] by more than "
                                 f"{tol:g} of their range for {n} epochs", f"epoch {self.epoch}",
                                 "--q-range-tolerance / --q-range-patience set this guard")
 

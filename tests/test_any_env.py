@@ -76,7 +76,7 @@ def test_positive_rewards_are_clipped_to_their_own_range():
     t = Trainer(TrainConfig(env_id="dher/PointGoalPositive-v0", n_workers=1, progress=False, tensorboard=False),
                 "/tmp/unused-run-dir-positive")
     assert t.agent.clip == pytest.approx((0.0, 20.0))  # T = 20: gamma 0.95, 1 / (1 - gamma) = 20
-    assert t.agent.v_min == 0.0 and t.spec.success_key == "success"
+    assert t.agent.v_miss == 0.0 and t.spec.success_key == "success"
     t.close()
 
 

@@ -59,7 +59,7 @@ def test_td3_parameters_reach_the_agent(tmp_path):
     t = Trainer(TrainConfig(**SMALL, algo="td3", policy_delay=3, noise_clip=0.25, norm_eps=0.05), tmp_path / "r")
     try:
         assert (t.agent.cfg.policy_delay, t.agent.cfg.noise_clip, t.agent.o_norm.eps) == (3, 0.25, 0.05)
-        assert t.agent.v_min == -1.0 / (1.0 - t.gamma)  # the measured reward range reaches the agent
+        assert t.agent.v_miss == -1.0 / (1.0 - t.gamma)  # the measured reward range reaches the agent
     finally:
         t.close()
 

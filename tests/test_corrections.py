@@ -71,7 +71,7 @@ def test_m_and_decayed_target_on_three_step_example():
     # sigma = 0.5 -> 2 sigma^2 = 0.5: log m = -1 and 3; m = e^-1 and min(e^3, 0.99); real row: 1
     m = C.decay_factor(sq, b.relabelled, sigma=0.5, c=0.99)
     np.testing.assert_allclose(m, [math.exp(-1), 0.99, 1.0], rtol=1e-6)
-    # gamma 0.9: v_min = -10; y_HER = -3.7 -> y_DH = e^-1 * -3.7 + (1 - e^-1) * -10 = -7.682363
+    # gamma 0.9: v_miss = -10; y_HER = -3.7 -> y_DH = e^-1 * -3.7 + (1 - e^-1) * -10 = -7.682363
     y = C.decayed_target(torch.full((3,), -3.7), torch.as_tensor(m), toward=-10.0)
     np.testing.assert_allclose(y.numpy(), [-7.682363, 0.99 * -3.7 + 0.01 * -10.0, -3.7], rtol=1e-5)
 
@@ -221,7 +221,7 @@ def test_dh_in_agent_update_lowers_target(toy_batch):
         agent.critic_target.mlp.net[-1].weight.zero_()
         agent.critic_target.mlp.net[-1].bias.fill_(-3.0)
     b = toy_batch(reward=-1.0)
-    b.target = C.DecayedTarget(np.full(len(b), math.exp(-1), np.float32), agent.v_min, never_above=True)
+    b.target = C.DecayedTarget(np.full(len(b), math.exp(-1), np.float32), agent.v_miss, never_above=True)
     m = agent.update(b)  # e^-1 * -3.7 + (1 - e^-1) * -10
     assert m["target_mean"] == pytest.approx(-7.682363, rel=1e-5)
     b.target = None  # a batch without a target hook: HER's target
@@ -231,13 +231,13 @@ def test_dh_in_agent_update_lowers_target(toy_batch):
 
 def test_dh_never_raises_an_unclipped_target(toy_batch):
     agent = DDPG(3, 2, 2, max_u=1.0, gamma=0.9, cfg=DDPGConfig(clip_return=False))
-    with torch.no_grad():  # target critic -30: y_HER = -1 + 0.9 * -30 = -28, below v_min = -10
+    with torch.no_grad():  # target critic -30: y_HER = -1 + 0.9 * -30 = -28, below v_miss = -10
         agent.critic_target.mlp.net[-1].weight.zero_()
         agent.critic_target.mlp.net[-1].bias.fill_(-30.0)
     b = toy_batch(reward=-1.0)
     assert agent.update(b)["target_mean"] == pytest.approx(-28.0, rel=1e-5)
     # the convex combination 0.5 * -28 + 0.5 * -10 = -19 would lie above HER's -28: DH keeps -28
-    b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), agent.v_min, never_above=True)
+    b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), agent.v_miss, never_above=True)
     m = agent.update(b)
     assert m["target_mean"] == pytest.approx(-28.0, rel=1e-5)
 

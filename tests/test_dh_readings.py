@@ -83,7 +83,7 @@ def half_decayed_batch(agent, toy_batch):
         agent.critic_target.mlp.net[-1].weight.zero_()
         agent.critic_target.mlp.net[-1].bias.fill_(-3.0)
     b = toy_batch(reward=-1.0)
-    b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), agent.v_min, never_above=True)  # shifted
+    b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), agent.v_miss, never_above=True)  # shifted
     return b
 
 
@@ -92,7 +92,7 @@ def test_literal_frame_raises_and_shifted_lowers_in_the_agent(toy_batch):
     b = half_decayed_batch(agent, toy_batch)
     b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), 0.0, never_above=False)  # literal: 0.5 * -3.7 = -1.85, above HER's target
     assert agent.update(b)["target_mean"] == pytest.approx(-1.85, rel=1e-5)
-    b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), agent.v_min, never_above=True)  # shifted: 0.5 * -3.7 + 0.5 * -10 = -6.85
+    b.target = C.DecayedTarget(np.full(len(b), 0.5, np.float32), agent.v_miss, never_above=True)  # shifted: 0.5 * -3.7 + 0.5 * -10 = -6.85
     assert agent.update(b)["target_mean"] == pytest.approx(-6.85, rel=1e-5)
 
 
@@ -125,7 +125,7 @@ def test_each_reading_trains(tmp_path, reading):
 
 
 def test_once_bootstrap_learner(toy_batch):
-    """The HER critic learns HER's target, the decayed head m y + (1 - m) v_min of the same y,
+    """The HER critic learns HER's target, the decayed head m y + (1 - m) v_miss of the same y,
     and the actor climbs the head."""
     from dher.agents.once import DDPGOnce
 

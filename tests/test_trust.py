@@ -282,7 +282,7 @@ def test_a_dataset_smaller_than_a_batch_is_warned_about(tmp_path, capsys):
 
 def test_q_range_excess_by_hand_and_a_runaway_critic_stops_the_run(tmp_path, capsys):
     t = Trainer(TrainConfig(**TINY, epochs=1), tmp_path / "a")  # T = 20, gamma 0.95: Q in [-20, 0]
-    assert (t.agent.v_min, t.agent.v_max) == pytest.approx((-20.0, 0.0))
+    assert (t.agent.v_miss, t.agent.v_hit) == pytest.approx((-20.0, 0.0))
     assert [t.q_range_excess(q) for q in (-10.0, -30.0, 45.0, 0.0)] == pytest.approx([0.0, 0.5, 2.25, 0.0])
     t.history = [{"q_range_excess": x, "q_mean": 45.0} for x in (0.9, 0.8, 0.7)]
     with pytest.raises(Exception, match="outside the values the rewards allow"):

@@ -118,9 +118,9 @@ class DDPG:
         low, high = reward_range  # per-step reward of missing / reaching the goal (low may be -inf)
         if not low < high:
             raise ValueError(f"reward range needs low < high, got [{low}, {high}]")
-        self.v_min = low / (1.0 - gamma)  # value of never reaching the goal
-        self.v_max = high / (1.0 - gamma)  # value of reaching it at every step
-        self.clip = (self.v_min, self.v_max) if cfg.clip_return else None
+        self.v_miss = low / (1.0 - gamma)  # value of never reaching the goal
+        self.v_hit = high / (1.0 - gamma)  # value of reaching it at every step
+        self.clip = (self.v_miss, self.v_hit) if cfg.clip_return else None
         inp, bf16 = obs_dim + goal_dim, cfg.precision == "bf16"
         self.actor = Actor(inp, act_dim, cfg.hidden, cfg.layers, max_u, bf16)
         self.critic = Critic(inp, act_dim, cfg.hidden, cfg.layers, max_u, bf16)
