@@ -7,6 +7,9 @@ On a CPU of the kind they were recorded on (torch's capability 'AVX512') the num
 equal to the last bit; elsewhere matrix kernels round differently and the differences grow
 through training, so a relative 1e-5 is allowed there (on an AVX2 CPU FetchReach's last critic
 loss differs by 2.3e-6 relative; a change of behaviour moves these numbers by far more).
+Cases added later name their CPU kind in ``RECORDED_ON``.  ``scripts/fingerprints.py`` records,
+compares and prints these numbers (a refactor records them before and after, on one machine,
+and compares them to the last bit).
 
 The DH cases pin ``dh_frame="shifted"``, Decayed-HER's default when they were recorded; the literal
 frame, the default since, has its own fingerprint, recorded when it became the default.
@@ -41,7 +44,17 @@ RECORDED = {
     'ddpg-dh-literal': [-6.999883842392592, 3.8439161038259044, -0.2866026858488719, 0.25182652845978737, 0.0],
     'off-bcq': [-445.9103313691073, -20.0, -1.0737791061401367],
     'off-bear': [-425.96774772972935, -20.0, -0.9847806692123413],
+    # paths without a fingerprint until issue 27, recorded before its refactor on an AVX2 CPU
+    'ddpg-dh-once': [-6.386185097129783, 4.529731297283433, -0.18095126934349537, 0.6104144354661306, 0.0],
+    'ddpg-dh-once-shifted': [-6.423573159438092, 4.5333156763226725, -0.19101379004617533, 37.16996240615845, 0.0],
+    'ddpg-dh-store': [-7.607091143232537, 3.5127440494543407, -0.30263922984401387, 0.2640393003821373, 0.0],
+    'td3-her': [-6.326691173147992, 4.624341675429605, -0.3084287854532401, 0.7315571953852972, 0.0],
+    'ddpg-bher-multiply': [-6.963329482561676, 4.6192367606417974, -0.3095969806114833, 0.31072765837113064, 0.0],
+    'off-gc-dh-penalty': [-356.0825406406694, -20.0, -1.329925537109375],
 }
+#: The CPU kind each fingerprint was recorded on, where it is not RECORDED_CPU.
+RECORDED_ON = {name: 'AVX2' for name in ('ddpg-dh-once', 'ddpg-dh-once-shifted', 'ddpg-dh-store', 'td3-her',
+                                         'ddpg-bher-multiply', 'off-gc-dh-penalty')}
 
 def online(**kw):
     from dher.config import TrainConfig
@@ -91,13 +104,19 @@ CASES = {
     "off-gc-dh": lambda: offline(algo="brac", goal_conditioned=True, correction="decayed"),
     "off-bcq": lambda: offline(algo="bcq"),
     "off-bear": lambda: offline(algo="bear"),
+    "ddpg-dh-once": lambda: online(correction="decayed", dh_bootstrap="once"),
+    "ddpg-dh-once-shifted": lambda: online(correction="decayed", dh_bootstrap="once", dh_frame="shifted"),
+    "ddpg-dh-store": lambda: online(correction="decayed", dh_timing="store"),
+    "td3-her": lambda: online(algo="td3"),
+    "ddpg-bher-multiply": lambda: online(correction="bher", bher_mode="multiply"),
+    "off-gc-dh-penalty": lambda: offline(algo="brac", goal_conditioned=True, correction="decayed", dh_value_penalty=True),
 }
 
 
 @pytest.mark.parametrize("name", list(RECORDED))
 def test_results_are_unchanged(name):
     got = CASES[name]()
-    if torch.backends.cpu.get_cpu_capability() == RECORDED_CPU:
+    if torch.backends.cpu.get_cpu_capability() == RECORDED_ON.get(name, RECORDED_CPU):
         assert got == RECORDED[name]
     else:
         assert got == pytest.approx(RECORDED[name], rel=1e-5, abs=1e-8)

@@ -65,3 +65,20 @@ def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(
     assert "| DDPG + HER | 0 | 1 | " in seeds and "(5 episodes)" in seeds
     assert "dher/PointGoal-v0" in (out / "table4.md").read_text() and (out / "curves.png").stat().st_size > 1000
     assert "DDPG + DH" in (out / "paired_test_success.md").read_text()
+
+
+def test_fingerprints_script_compares_to_the_last_bit(tmp_path, capsys):
+    import importlib.util
+    import json as _json
+
+    spec = importlib.util.spec_from_file_location("fingerprints", ROOT / "scripts" / "fingerprints.py")
+    fp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fp)
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(_json.dumps({"cpu": "AVX2", "cases": {"x": [1.0, 2.0], "y": [3.0]}}))
+    b.write_text(_json.dumps({"cpu": "AVX2", "cases": {"x": [1.0, 2.0000000000000004], "y": [3.0]}}))
+    assert fp.compare(a, a) == 0 and fp.compare(a, b) == 1
+    out = capsys.readouterr().out
+    assert "2 of 2 cases identical" in out and "x: [1.0, 2.0] -> [1.0, 2.0000000000000004]" in out
+    fp.show(a)
+    assert "RECORDED_CPU = 'AVX2'" in capsys.readouterr().out
