@@ -21,8 +21,8 @@ import numpy as np
 import torch
 
 from dher import corrections as C
-from dher.config import TrainConfig
-from dher.train import Trainer
+from dher.online.config import TrainConfig
+from dher.online.train import Trainer
 
 
 def main() -> None:
@@ -74,14 +74,14 @@ def main() -> None:
     n_rows = len(C.segments(batch, "to_goal")[0])
     a = time.perf_counter()
     for _ in range(10):
-        fast = C.segment_log_ratio(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess)
+        fast = C.segment_distance_gap(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess)
     fast_ms = (time.perf_counter() - a) / 10 * 1e3
     a = time.perf_counter()
     for _ in range(10):
-        C.segment_log_ratio(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess, "bf16")
+        C.segment_distance_gap(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess, "bf16")
     half_ms = (time.perf_counter() - a) / 10 * 1e3
     a = time.perf_counter()
-    naive = C.segment_log_ratio_naive(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess)
+    naive = C.segment_distance_gap_naive(t.agent.actor, t.buffer, batch, "to_goal", t.agent.preprocess)
     naive_ms = (time.perf_counter() - a) * 1e3
     a = time.perf_counter()
     for _ in range(10):
@@ -95,7 +95,7 @@ def main() -> None:
     m32, m16 = [], []
     for b in [batch] + [t.sampler.sample(t.buffer, 256, rng) for _ in range(9)]:
         for out, prec in ((m32, "fp32"), (m16, "bf16")):
-            sq = C.segment_log_ratio(t.agent.actor, t.buffer, b, "to_goal", t.agent.preprocess, prec)
+            sq = C.segment_distance_gap(t.agent.actor, t.buffer, b, "to_goal", t.agent.preprocess, prec)
             out.append(C.decay_factor(sq, b.relabelled, sigma, t.ccfg.dh_c)[b.relabelled])
     m32, m16 = np.concatenate(m32), np.concatenate(m16)
     diff = np.abs(m16 - m32)

@@ -3,7 +3,7 @@
     python benchmarks/bench_envs.py --steps 3000 --ids FetchPush-v4 FetchReach-v4
 
 For each id, side by side in one run: the env made by ``gymnasium.make`` (gymnasium-robotics, with
-its wrappers), the lean env of :mod:`dher.lean_fetch`, and the floor: the time spent in the
+its wrappers), the lean env of :mod:`dher.envs.lean_fetch`, and the floor: the time spent in the
 ``mj_step`` calls alone (20 substeps per env step), measured inside the lean env's own steps, so
 on the same states and actions.  All three run the same uniform random actions in [-1, 1], reset
 with the same seeds every 50 steps (resets are inside the timed loop for the two envs, outside the
@@ -35,7 +35,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from dher import lean_fetch
+from dher.envs import lean_fetch
 
 EPISODE = 50
 
@@ -45,7 +45,7 @@ clock = time.process_time
 
 
 class _TimedMujoco:
-    """Stands in for the ``mujoco`` module inside :mod:`dher.lean_fetch`: adds up the time of mj_step."""
+    """Stands in for the ``mujoco`` module inside :mod:`dher.envs.lean_fetch`: adds up the time of mj_step."""
 
     def __init__(self):
         self.seconds = 0.0

@@ -38,13 +38,13 @@ import time
 import numpy as np
 import torch
 
-from dher.config import TrainConfig
-from dher.train import Trainer
+from dher.online.config import TrainConfig
+from dher.online.train import Trainer
 
 #: Scratch run directories (removed at the end of each block).
 RUNS = tempfile.mkdtemp(prefix="dher-bench-cycle-")
 atexit.register(shutil.rmtree, RUNS, True)
-from dher.nets import bf16_native
+from dher.core.nets import bf16_native
 
 #: bf16 where this CPU computes it natively; elsewhere the fast path's other parts are timed in fp32
 #: (emulated bf16 is slower than fp32, and dher refuses it there) and the bf16 path is left out.
@@ -97,7 +97,7 @@ def physics_floor(env_id: str, steps: int = 1000) -> float:
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from bench_envs import floor
 
-    from dher.lean_fetch import make_lean
+    from dher.envs.lean_fetch import make_lean
 
     env = make_lean(env_id)
     rng = np.random.default_rng(0)

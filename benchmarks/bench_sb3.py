@@ -25,8 +25,8 @@ import torch
 
 
 def bench_dher(env_id: str, cycles: int, warmup: int, seed: int, precision: str = "fp32") -> dict:
-    from dher.config import TrainConfig
-    from dher.train import Trainer
+    from dher.online.config import TrainConfig
+    from dher.online.train import Trainer
 
     cfg = TrainConfig(env_id=env_id, n_workers=1, rollouts_per_worker=2, n_batches=40, batch_size=256,
                       seed=seed, progress=False, tensorboard=False, torch_threads=torch.get_num_threads(),

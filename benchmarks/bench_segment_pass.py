@@ -1,5 +1,5 @@
 """The no-grad actor pass of BHER's and Decayed-HER's segments: the plain ``nn.Sequential`` pass
-against :meth:`dher.nets.MLP._infer` (blocks of ``INFER_ROWS`` rows, ReLUs in place), side by side.
+against :meth:`dher.core.nets.MLP._infer` (blocks of ``INFER_ROWS`` rows, ReLUs in place), side by side.
 
 Rows default to BHER's on FetchPush with 2 workers: 2 goals x 410 relabelled rows x 50 steps.
 The two are timed in alternation over ``--rounds`` rounds (the best of each is printed, then
@@ -16,7 +16,7 @@ import time
 import torch
 
 from dher.agents.ddpg import Actor
-from dher.nets import INFER_ROWS
+from dher.core.nets import INFER_ROWS
 
 
 def main() -> None:

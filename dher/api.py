@@ -14,7 +14,7 @@ and ``predict`` out.
 The env is a registered id (``"FetchPush-v4"``, ``"mypkg.envs:mine/Reach-v0"``), a factory (a
 function of no arguments that returns a new goal env; dher makes one per rollout) or an instance
 made by ``gymnasium.make`` (dher makes new ones from its spec, as it needs several).  Every keyword
-is a field of :class:`~dher.config.TrainConfig` (``dher train --help`` lists them); the defaults
+is a field of :class:`~dher.online.config.TrainConfig` (``dher train --help`` lists them); the defaults
 are the paper's.  ``learn_offline`` does the same for an offline learner on a dataset.
 """
 
@@ -122,8 +122,8 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
     """Train an online agent on ``env`` (an id, an instance or a factory) with the config fields
     given as keywords (``correction``, ``selector``, ``algo``, ``epochs``, ...); returns a
     :class:`RunResult`.  An interrupted run continues with ``dher train --resume RUN_DIR``."""
-    from .config import TrainConfig
-    from .train import Trainer
+    from .online.config import TrainConfig
+    from .online.train import Trainer
 
     env_id = _env_id(env)
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -143,7 +143,7 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
 
 def load(run_dir: str | Path) -> Policy:
     """The policy of a run's last checkpoint (online), without its replay buffer."""
-    from .train import Trainer
+    from .online.train import Trainer
 
     trainer = Trainer.for_evaluation(run_dir)
     try:
@@ -157,7 +157,7 @@ MAX_EVAL_EPISODES = 100_000
 
 
 def _refuse_nonfinite(agent, where: str) -> None:
-    from .guards import DivergedError, modules_finite
+    from .core.guards import DivergedError, modules_finite
 
     if not modules_finite(agent):
         raise DivergedError("the checkpoint's network weights are not finite, so it has no score", where)
@@ -166,10 +166,10 @@ def _refuse_nonfinite(agent, where: str) -> None:
 def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345) -> dict:
     """``dher evaluate``: success rate and mean return of a run's last checkpoint (online or
     offline) over ``episodes`` seeded episodes, as the dict the CLI prints.  Raises ValueError for
-    a bad input and :class:`~dher.guards.DivergedError` for a checkpoint with non-finite weights."""
+    a bad input and :class:`~dher.core.guards.DivergedError` for a checkpoint with non-finite weights."""
     import json
 
-    from . import guards, runio
+    from .core import guards, runio
 
     if not 1 <= episodes <= MAX_EVAL_EPISODES:
         raise ValueError(f"--episodes must be an integer in [1, {MAX_EVAL_EPISODES}], got {episodes}")
@@ -193,7 +193,7 @@ def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345) -> dic
             trainer.close()
         return {"run_dir": str(run_dir), "offline": True, "step": trainer.step, "episodes": episodes, **res,
                 "diverged": bool(guards.diverged(run_dir))}
-    from .train import Trainer
+    from .online.train import Trainer
 
     trainer = Trainer.for_evaluation(run_dir)
     try:

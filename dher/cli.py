@@ -7,9 +7,9 @@ import argparse
 import json
 import sys
 
-from .config import PRESETS, TrainConfig, add_config_args, config_from_args, flag
-from .envs import GoalEnvError
-from .guards import EXIT_DIVERGED, DivergedError
+from .online.config import PRESETS, TrainConfig, add_config_args, config_from_args, flag
+from .envs.goal import GoalEnvError
+from .core.guards import EXIT_DIVERGED, DivergedError
 
 
 class Parser(argparse.ArgumentParser):
@@ -62,7 +62,7 @@ def _epoch_line(epochs: int):
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .train import RESUMABLE, Trainer
+    from .online.train import RESUMABLE, Trainer
 
     trainer = _start(args, Trainer, TrainConfig, RESUMABLE)
     try:
@@ -83,7 +83,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .api import evaluate
-    from .runio import dumps
+    from .core.runio import dumps
 
     print(dumps(evaluate(args.run_dir, args.episodes, args.seed)))
     return 0
@@ -141,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
     e.set_defaults(func=cmd_evaluate)
-    from . import experiments
+    from .compare import online as experiments
 
     cmp_ = sub.add_parser("compare", help="variants x seeds on one env (local pool or Ray), then table and curves")
     experiments.add_args(cmp_)
@@ -160,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
     off.add_argument("--overwrite", action="store_true", help="replace the run already in --run-dir (default: refuse)")
     add_config_args(off, OfflineConfig)
     off.set_defaults(func=cmd_offline)
-    from .offline import experiments as off_exp
+    from .compare import offline as off_exp
 
     oc = sub.add_parser("offline-compare", help="offline methods x datasets x seeds, then Table 7 and Figure 6")
     off_exp.add_args(oc)

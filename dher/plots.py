@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .guards import diverged
-from .runio import is_offline_config as is_offline  # an offline run's config names its dataset
-from .runio import read_csv
+from .core.guards import diverged
+from .core.runio import is_offline_config as is_offline  # an offline run's config names its dataset
+from .core.runio import read_csv
 
 
 def _plt():
@@ -59,7 +59,7 @@ def label_of(run: Path) -> str:
         method = _method_of(cfg) or str(cfg.get("algo", "?"))
         return LABELS.get(method, method)
     from .corrections import REGISTRY
-    from .selectors import REGISTRY as SELECTORS
+    from .replay.selectors import REGISTRY as SELECTORS
 
     parts = [cfg.get("algo", "ddpg").upper()]
     selector = cfg.get("selector", "uniform")

@@ -4,7 +4,7 @@ progress rows that ignores timings."""
 import numpy as np
 import pytest
 
-from dher.her import Batch
+from dher.replay.her import Batch
 
 TIMING = {"env_steps_per_s", "updates_per_s", "epoch_s", "wall_s"}
 

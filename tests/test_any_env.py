@@ -8,10 +8,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from dher import runio
+from dher.core import runio
 from dher.cli import main
-from dher.envs import GoalEnvError, make_env, parse_reward_range, reward_range
-from dher.runio import read_csv
+from dher.envs.goal import GoalEnvError, make_env, parse_reward_range, reward_range
+from dher.core.runio import read_csv
 
 TINY = ["--n-workers", "1", "--n-cycles", "2", "--n-batches", "3", "--batch-size", "16", "--hidden", "16",
         "--layers", "1", "--n-test-rollouts", "2", "--progress", "false", "--tensorboard", "false",
@@ -25,7 +25,7 @@ def user_module(tmp_path, monkeypatch):
     (tmp_path / "my_goal_envs.py").write_text(textwrap.dedent('''
         import gymnasium as gym
         import numpy as np
-        from dher.envs import PointGoalEnv
+        from dher.envs.goal import PointGoalEnv
 
         class Silent(PointGoalEnv):
             """Reports no success at all."""
@@ -70,8 +70,8 @@ def test_maze_trains_through_the_cli_and_its_success_is_read(tmp_path):
 
 
 def test_positive_rewards_are_clipped_to_their_own_range():
-    from dher.config import TrainConfig
-    from dher.train import Trainer
+    from dher.online.config import TrainConfig
+    from dher.online.train import Trainer
 
     t = Trainer(TrainConfig(env_id="dher/PointGoalPositive-v0", n_workers=1, progress=False, tensorboard=False),
                 "/tmp/unused-run-dir-positive")
@@ -86,8 +86,8 @@ def test_a_zero_one_reward_env_learns(tmp_path):
     import contextlib
     import io
 
-    from dher.config import PRESETS, TrainConfig
-    from dher.train import Trainer
+    from dher.online.config import PRESETS, TrainConfig
+    from dher.online.train import Trainer
 
     cfg = TrainConfig(**{**PRESETS["point"], "env_id": "dher/PointGoalPositive-v0", "epochs": 20, "hidden": 64,
                          "progress": False, "tensorboard": False, "torch_threads": 1})

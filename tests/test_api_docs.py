@@ -51,7 +51,7 @@ def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
     import pytest
 
     import dher
-    from dher.envs import PointGoalEnv
+    from dher.envs.goal import PointGoalEnv
 
     with pytest.raises(TypeError, match="unknown config fields \\['epoch'\\]"):
         dher.learn("dher/PointGoal-v0", epoch=3)

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from dher import runio
-from dher.config import TrainConfig
-from dher.train import Trainer
+from dher.core import runio
+from dher.online.config import TrainConfig
+from dher.online.train import Trainer
 
 SMALL = dict(env_id="dher/PointGoal-v0", n_workers=1, n_cycles=3, n_batches=5, batch_size=32, hidden=32,
              layers=2, n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)
@@ -92,7 +92,7 @@ def test_impossible_configs():
 
 
 def test_csv_rows_with_different_columns(tmp_path):
-    from dher.runio import read_csv, write_csv
+    from dher.core.runio import read_csv, write_csv
 
     write_csv(tmp_path / "p.csv", [{"step": 1, "a": 0.5}, {"step": 2, "a": 1.5, "b": 3.0}])
     rows = read_csv(tmp_path / "p.csv")

@@ -9,12 +9,12 @@ import pytest
 
 from dher.agents import REGISTRY as AGENTS
 from dher.agents import DDPGConfig, TD3Config
-from dher.config import (LoggingConfig, RunConfig, TrainConfig, add_config_args, config_from_args, pick,
+from dher.online.config import (LoggingConfig, RunConfig, TrainConfig, add_config_args, config_from_args, pick,
                          sections_of)
 from dher.corrections import CorrectionConfig
-from dher.her import ReplayConfig
-from dher.selectors import SelectorConfig
-from dher.train import Trainer, config_from_json
+from dher.replay.her import ReplayConfig
+from dher.replay.selectors import SelectorConfig
+from dher.online.train import Trainer, config_from_json
 
 SMALL = dict(env_id="dher/PointGoal-v0", n_workers=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1,
              n_test_rollouts=1, progress=False, tensorboard=False, torch_threads=1, epochs=1)
@@ -28,7 +28,8 @@ def parse(*argv):
 
 def test_sections_partition_the_fields():
     sections = sections_of(TrainConfig)
-    assert sections == [RunConfig, ReplayConfig, TD3Config, CorrectionConfig, SelectorConfig, LoggingConfig]
+    # the built-in sections first; a learner's own section (docs/extending.md) may follow them
+    assert sections[:6] == [RunConfig, ReplayConfig, TD3Config, CorrectionConfig, SelectorConfig, LoggingConfig]
     names = [f.name for s in sections for f in dataclasses.fields(s)]
     # TD3Config holds DDPG's fields too; every field belongs to exactly one section
     assert sorted(names) == sorted(f.name for f in dataclasses.fields(TrainConfig))
@@ -93,7 +94,7 @@ def test_an_earlier_config_json_with_zeros_for_auto_loads(tmp_path):
 
 
 def test_decayed_defaults_to_the_literal_frame_and_earlier_runs_keep_the_shifted_one(tmp_path):
-    from dher.experiments import VARIANTS
+    from dher.compare.online import VARIANTS
 
     assert TrainConfig().dh_frame == "literal"
     old = {k: v for k, v in dataclasses.asdict(TrainConfig(**SMALL, correction="decayed")).items() if k != "dh_frame"}

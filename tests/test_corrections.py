@@ -12,10 +12,10 @@ from dher import agents
 from dher import corrections as C
 from dher.agents import DDPG
 from dher.agents.ddpg import DDPGConfig
-from dher.buffer import EpisodeBuffer, Episodes
-from dher.config import TrainConfig
-from dher.her import Batch, HindsightSampler
-from dher.train import Trainer
+from dher.replay.buffer import EpisodeBuffer, Episodes
+from dher.online.config import TrainConfig
+from dher.replay.her import Batch, HindsightSampler
+from dher.online.train import Trainer
 
 
 def line_buffer(g_o: float = 2.5) -> EpisodeBuffer:

@@ -1,4 +1,4 @@
-"""Decayed-HER's shared core (dher/decay.py) on hand-made numbers, numpy and torch alike, and the
+"""Decayed-HER's shared core (dher/core/decay.py) on hand-made numbers, numpy and torch alike, and the
 online and offline paths calling it."""
 
 import math
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from dher import decay
+from dher.core import decay
 from dher.corrections import DecayedTarget
 from dher.offline.agents import offline_dh_target
 

@@ -110,8 +110,8 @@ def test_readings_are_validated():
 @pytest.mark.parametrize("reading", [dict(dh_frame="literal"), dict(dh_density="scaled", dh_segment="episode"),
                                      dict(dh_frame="literal", dh_density="scaled", dh_temperature=0.5)])
 def test_each_reading_trains(tmp_path, reading):
-    from dher.config import TrainConfig
-    from dher.train import Trainer
+    from dher.online.config import TrainConfig
+    from dher.online.train import Trainer
 
     cfg = TrainConfig(env_id="dher/PointGoal-v0", correction="decayed", epochs=1, n_cycles=2, n_workers=1,
                       n_batches=4, batch_size=32, hidden=16, n_test_rollouts=2, progress=False, tensorboard=False,
@@ -147,8 +147,8 @@ def test_once_bootstrap_learner(toy_batch):
 
 
 def test_once_bootstrap_trains_and_is_refused_where_it_cannot_apply(tmp_path):
-    from dher.config import TrainConfig
-    from dher.train import Trainer
+    from dher.online.config import TrainConfig
+    from dher.online.train import Trainer
 
     base = dict(env_id="dher/PointGoal-v0", epochs=1, n_cycles=2, n_workers=1, n_batches=4, batch_size=32, hidden=16,
                 n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)
@@ -182,8 +182,8 @@ def test_stored_reward_by_hand():
 
 
 def test_store_timing_trains_resumes_exactly_and_the_text_preset(tmp_path):
-    from dher.config import PRESETS, TrainConfig
-    from dher.train import Trainer
+    from dher.online.config import PRESETS, TrainConfig
+    from dher.online.train import Trainer
 
     base = dict(env_id="dher/PointGoal-v0", n_cycles=2, n_workers=1, n_batches=4, batch_size=32, hidden=16,
                 n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)

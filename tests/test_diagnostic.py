@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from dher.config import TrainConfig
-from dher.diagnostic import StateIO, mc_return
-from dher.envs import make_env
-from dher.rollout import run_episodes
-from dher.train import Trainer
+from dher.online.config import TrainConfig
+from dher.online.diagnostic import StateIO, mc_return
+from dher.envs.goal import make_env
+from dher.online.rollout import run_episodes
+from dher.online.train import Trainer
 
 
 def still(o, g):
@@ -74,7 +74,7 @@ def test_unsupported_env_for_diagnostic():
 
 
 def test_rollout_horizon():
-    from dher.diagnostic import rollout_horizon
+    from dher.online.diagnostic import rollout_horizon
 
     assert rollout_horizon(0, 50, 0.98) == 50
     assert rollout_horizon(30, 50, 0.98) == 30

@@ -4,10 +4,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from dher.envs import POINT_ENV_ID, GoalEnvError, PointGoalEnv, _check_vectorised, _env_reward_fn, make_env
-from dher.her import HindsightSampler
-from dher.rollout import run_episodes
-from dher.buffer import EpisodeBuffer
+from dher.envs.goal import POINT_ENV_ID, GoalEnvError, PointGoalEnv, _check_vectorised, _env_reward_fn, make_env
+from dher.replay.her import HindsightSampler
+from dher.online.rollout import run_episodes
+from dher.replay.buffer import EpisodeBuffer
 
 
 class ScalarRewardEnv(PointGoalEnv):

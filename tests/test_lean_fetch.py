@@ -1,4 +1,4 @@
-"""dher.lean_fetch against gymnasium-robotics 1.4.2 (``gymnasium.make(env_id)``), bit for bit.
+"""dher.envs.lean_fetch against gymnasium-robotics 1.4.2 (``gymnasium.make(env_id)``), bit for bit.
 
 For each of the four Fetch ids: thousands of seeded random steps over many resets (actions
 partly outside [-1, 1], as float32, float64 and lists; seeded and unseeded resets; steps past the
@@ -18,8 +18,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from dher.diagnostic import StateIO, mc_return
-from dher.lean_fetch import LEAN_IDS, LeanFetchEnv, goal_distance, make_lean
+from dher.online.diagnostic import StateIO, mc_return
+from dher.envs.lean_fetch import LEAN_IDS, LeanFetchEnv, goal_distance, make_lean
 
 with contextlib.redirect_stderr(io.StringIO()):  # gymnasium-robotics prints a notice on import
     import gymnasium_robotics

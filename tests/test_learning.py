@@ -10,8 +10,8 @@ import io
 
 import pytest
 
-from dher.config import PRESETS, TrainConfig
-from dher.train import Trainer
+from dher.online.config import PRESETS, TrainConfig
+from dher.online.train import Trainer
 
 
 def final_success(tmp_path, replay_strategy: str, seed: int = 0) -> float:

@@ -17,7 +17,7 @@ from dher.offline.train import OfflineConfig, OfflineTrainer  # noqa: E402
 
 
 def collect(env_id: str, dataset_id: str, episodes: int = 4, steps: int = 15, **kw):
-    import dher.envs  # noqa: F401  registers dher/PointGoal-v0
+    import dher.envs.goal  # noqa: F401  registers dher/PointGoal-v0
 
     env = minari.DataCollector(gym.make(env_id, max_episode_steps=steps))
     rng = np.random.default_rng(0)

@@ -12,14 +12,14 @@ import textwrap
 import numpy as np
 import pytest
 
-from dher.config import PRESETS, TrainConfig
-from dher.envs import GoalEnvError, make_env
-from dher.train import Trainer
+from dher.online.config import PRESETS, TrainConfig
+from dher.envs.goal import GoalEnvError, make_env
+from dher.online.train import Trainer
 
 ASYM = textwrap.dedent("""
     import gymnasium as gym
     import numpy as np
-    from dher.envs import PointGoalEnv
+    from dher.envs.goal import PointGoalEnv
 
     class AsymPoint(PointGoalEnv):
         '''The point env with actions in [0, 1] (velocity 2a - 1): the box an SB3 user may bring.'''
@@ -89,7 +89,7 @@ def test_curve_ticks_are_whole_epochs(tmp_path):
     matplotlib.use("Agg")
     import matplotlib.figure
 
-    from dher import runio
+    from dher.core import runio
 
     seen = []
     real = matplotlib.figure.Figure.savefig
@@ -271,7 +271,7 @@ def point_goals(tmp_path_factory):
 def test_a_goal_dataset_keeps_its_goals_and_relabels_with_its_achieved_goals(point_goals):
     import json
 
-    from dher.envs import make_env
+    from dher.envs.goal import make_env
     from dher.offline.datasets import load
     from dher.offline.replay import DatasetGoalReplay
 
@@ -345,7 +345,7 @@ def test_goals_dataset_needs_achieved_goals(tmp_path):
 def test_the_offline_curve_plots_the_datasets_own_references_before_d4rls(tmp_path, monkeypatch):
     from pathlib import Path as P
 
-    from dher import runio
+    from dher.core import runio
     from dher.offline.generate import rebuild
     from dher.offline.train import OfflineConfig, OfflineTrainer
 

@@ -6,7 +6,7 @@ import torch
 
 from dher.agents import DDPG, DDPGConfig
 from dher.agents.ddpg import ddpg_target
-from dher.normalizer import Normalizer
+from dher.core.normalizer import Normalizer
 
 
 def test_normalizer_matches_numpy_over_chunks():

@@ -17,7 +17,7 @@ from dher.offline.generate import point_dataset
 from dher.offline.nets import TanhGaussianPolicy
 from dher.offline.replay import OfflineBatch, OfflineReplay, goal_distance, segment_log_ratio, segment_m
 from dher.offline.train import OfflineConfig, OfflineTrainer
-from dher.runio import read_csv
+from dher.core.runio import read_csv
 
 
 def test_offline_dh_target_by_hand():
@@ -260,8 +260,8 @@ def test_goal_distance_is_rms():
 def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     import shutil
 
-    from dher.pool import execute
-    from dher.offline.experiments import plan, run_one
+    from dher.compare.pool import execute
+    from dher.compare.offline import plan, run_one
     from dher.offline.report import datasets_table, figure6, table7
 
     root = tmp_path / "datasets" / "point"
@@ -297,7 +297,7 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
 
 def test_offline_cli_runs_resumes_and_reports_errors(point_data, tmp_path, capsys):
     from dher.cli import main
-    from dher.pool import parse_set
+    from dher.compare.pool import parse_set
 
     run = tmp_path / "cli-run"
     args = ["offline", "--dataset", str(point_data), "--algo", "bc", "--steps", "10", "--eval-every", "5",
@@ -321,8 +321,8 @@ def test_offline_config_sections_and_an_earlier_checkpoint(point_data, tmp_path)
 
     import torch
 
-    from dher import runio
-    from dher.fields import sections_of
+    from dher.core import runio
+    from dher.core.fields import sections_of
     from dher.offline.agents import OfflineAgentConfig
     from dher.offline.train import OfflineRunConfig
 

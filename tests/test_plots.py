@@ -7,8 +7,8 @@ import math
 import pytest
 
 from dher.plots import curves, expand_runs, figure2, figure2_table, label_of, paired, paired_interval, table, table4
-from dher import runio
-from dher.runio import write_csv
+from dher.core import runio
+from dher.core.runio import write_csv
 
 
 def fake_run(path, correction, successes, diag=False):

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 import torch
 
-from dher import nets
+from dher.core import nets
 from dher.agents import DDPG, TD3, DDPGConfig, TD3Config
-from dher.config import TrainConfig
-from dher.train import Trainer
+from dher.online.config import TrainConfig
+from dher.online.train import Trainer
 
 native = pytest.mark.skipif(not nets.bf16_native(), reason="this CPU has no native bfloat16")
 

@@ -1,4 +1,4 @@
-"""Every registry entry against its protocol (dher/protocols.py), member by member and argument by
+"""Every registry entry against its protocol (dher/core/protocols.py), member by member and argument by
 argument, and the rule that the trainer and the learners know no correction by name."""
 
 import inspect
@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from dher import agents, corrections, selectors
-from dher.protocols import CorrectionHooks, GoalAgent, SelectorHooks
+from dher import agents, corrections
+from dher.replay import selectors
+from dher.core.protocols import CorrectionHooks, GoalAgent, SelectorHooks
 
 ROOT = Path(__file__).resolve().parents[1] / "dher"
 
@@ -72,7 +73,7 @@ def test_every_correction_has_every_hook(name):
 
 @pytest.mark.parametrize("name", [n for n, s in selectors.REGISTRY.items() if s is not None])
 def test_every_selector_has_every_hook(name):
-    from dher.config import TrainConfig
+    from dher.online.config import TrainConfig
 
     sel = selectors.make(TrainConfig(selector=name))
     assert isinstance(sel, SelectorHooks) and missing(sel, SelectorHooks) == []

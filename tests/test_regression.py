@@ -57,8 +57,8 @@ RECORDED_ON = {name: 'AVX2' for name in ('ddpg-dh-once', 'ddpg-dh-once-shifted',
                                          'ddpg-bher-multiply', 'off-gc-dh-penalty')}
 
 def online(**kw):
-    from dher.config import TrainConfig
-    from dher.train import Trainer
+    from dher.online.config import TrainConfig
+    from dher.online.train import Trainer
     base = dict(env_id="dher/PointGoal-v0", n_workers=1, n_cycles=3, n_batches=4, batch_size=32, hidden=32, layers=2,
                 n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1, epochs=2)
     base.update(kw)

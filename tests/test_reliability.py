@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 import torch
 
-from dher import agents, guards, runio
+from dher import agents
+from dher.core import guards, runio
 from dher.cli import main
-from dher.config import TrainConfig
+from dher.online.config import TrainConfig
 from dher.offline.datasets import Trajectory, trajectories_to_d4rl, write_d4rl
 from dher.offline.generate import point_dataset
 from dher.offline.train import OfflineConfig, OfflineTrainer
-from dher.train import Trainer
+from dher.online.train import Trainer
 
 TINY = dict(env_id="dher/PointGoal-v0", n_workers=1, n_cycles=2, n_batches=3, batch_size=16, hidden=16, layers=1,
             n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)
@@ -252,7 +253,7 @@ def test_q_limit_catches_a_finite_explosion():
 
 
 def test_nan_position_is_never_a_success():
-    from dher.envs import PointGoalEnv
+    from dher.envs.goal import PointGoalEnv
 
     env = PointGoalEnv()
     r = env.compute_reward(np.array([[np.nan, 0.0], [0.0, 0.0], [0.5, 0.5]]), np.zeros((3, 2)))
@@ -260,8 +261,8 @@ def test_nan_position_is_never_a_success():
 
 
 def test_non_finite_episode_counts_as_failure():
-    from dher.envs import make_env
-    from dher.rollout import run_episodes
+    from dher.envs.goal import make_env
+    from dher.online.rollout import run_episodes
 
     env, spec = make_env("dher/PointGoal-v0", seed=0)
     rng = np.random.default_rng(0)
@@ -366,7 +367,7 @@ def test_tensorboard_keeps_every_epoch_on_resume(tmp_path):
 
 
 def test_buffer_memory_estimate():
-    from dher.buffer import EpisodeBuffer
+    from dher.replay.buffer import EpisodeBuffer
 
     # T = 2, O = 1, G = 1, A = 1: 4 * (3 * 2 + 2 * 2) + 2 * 2 + 8 = 52 bytes per episode, 5 episodes
     assert EpisodeBuffer.estimate_bytes(10, 2, 1, 1, 1) == 5 * 52

@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dher.buffer import EpisodeBuffer, Episodes
-from dher.her import HindsightSampler
+from dher.replay.buffer import EpisodeBuffer, Episodes
+from dher.replay.her import HindsightSampler
 
 
 def tagged_episodes(n_eps: int, horizon: int, lengths=None, first_id: int = 0) -> Episodes:

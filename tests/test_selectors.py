@@ -5,12 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from dher import agents, selectors
+from dher import agents
+from dher.replay import selectors
 from dher import corrections as C
-from dher.buffer import EpisodeBuffer, Episodes
-from dher.config import TrainConfig
-from dher.selectors import MEPSelector, cher_select, one_nn_similarity, rank_probabilities
-from dher.train import Trainer
+from dher.replay.buffer import EpisodeBuffer, Episodes
+from dher.online.config import TrainConfig
+from dher.replay.selectors import MEPSelector, cher_select, one_nn_similarity, rank_probabilities
+from dher.online.train import Trainer
 
 LINE = np.array([[0.0], [1.0], [2.0], [10.0], [11.0], [12.0]])
 

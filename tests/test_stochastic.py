@@ -4,7 +4,7 @@ value iteration), the optimal policy's success, and the diagnostic's exact-value
 import numpy as np
 import pytest
 
-from dher.stochastic import KINDS, PIT, RiskyLineEnv, optimal_success, q_table
+from dher.envs.stochastic import KINDS, PIT, RiskyLineEnv, optimal_success, q_table
 
 GAMMA = 0.95
 
@@ -66,8 +66,8 @@ def test_exact_q_of_replayed_pairs_and_policy_stats():
 
 
 def test_diagnostic_logs_the_exact_gap(tmp_path):
-    from dher.config import TrainConfig
-    from dher.train import Trainer
+    from dher.online.config import TrainConfig
+    from dher.online.train import Trainer
 
     cfg = TrainConfig(env_id="dher/RiskyLine-v0", epochs=1, n_cycles=2, n_workers=1, n_batches=3, batch_size=32,
                       hidden=16, n_test_rollouts=2, diagnostic_pairs=8, progress=False, tensorboard=False,

@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 import torch
 
-from dher import runio
+from dher.core import runio
 from dher.cli import main
-from dher.config import TrainConfig
+from dher.online.config import TrainConfig
 from dher.offline.generate import point_dataset
 from dher.offline.train import OfflineConfig, OfflineTrainer
-from dher.train import Trainer
+from dher.online.train import Trainer
 
 TINY = dict(env_id="dher/PointGoal-v0", n_workers=1, n_cycles=2, n_batches=3, batch_size=16, hidden=16, layers=1,
             n_test_rollouts=2, progress=False, tensorboard=False, torch_threads=1)
@@ -115,7 +115,7 @@ def test_a_second_process_on_a_run_dir_is_refused_until_the_first_dies(tmp_path)
     run = tmp_path / "run"
     holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
         import sys, time
-        from dher.runio import RunLock
+        from dher.core.runio import RunLock
         RunLock({str(run)!r}); print("held", flush=True); time.sleep(60)""")], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
@@ -136,9 +136,9 @@ def test_a_kill_right_after_the_last_checkpoint_leaves_a_log_resume_rebuilds(tmp
     run = tmp_path / "run"
     script = textwrap.dedent(f"""
         import os, signal
-        from dher import runio
-        from dher.config import TrainConfig
-        from dher.train import Trainer
+        from dher.core import runio
+        from dher.online.config import TrainConfig
+        from dher.online.train import Trainer
         save = runio.atomic_torch_save
         def save_then_die(obj, path):
             save(obj, path)
@@ -201,7 +201,7 @@ def test_resume_without_the_checkpoint_of_a_logged_run_is_refused(tmp_path, fini
 def test_the_env_module_of_a_run_is_named_before_it_is_imported(tmp_path, capsys, monkeypatch):
     mod = tmp_path / "mods" / "trust_envmod.py"
     mod.parent.mkdir()
-    mod.write_text("import dher.envs  # registers nothing new; importing it is what is announced\n")
+    mod.write_text("import dher.envs.goal  # registers nothing new; importing it is what is announced\n")
     monkeypatch.syspath_prepend(str(mod.parent))
     run = tmp_path / "run"
     tiny_run(run, env_module="trust_envmod")
@@ -229,7 +229,7 @@ def _die_on_seed_1(cfg):
 
 
 def test_a_killed_worker_is_reported_and_the_other_runs_finish():
-    from dher.pool import execute
+    from dher.compare.pool import execute
 
     cfgs = [{"seed": s, "run_dir": f"r{s}"} for s in range(4)]
     lines = []
@@ -300,7 +300,7 @@ def test_q_range_excess_by_hand_and_a_runaway_critic_stops_the_run(tmp_path, cap
 
 
 def test_brac_diverging_after_its_cloning_says_the_cloning_checkpoint_is_kept(tmp_path):
-    from dher import guards
+    from dher.core import guards
 
     data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
     cfg = OfflineConfig(dataset=str(data), algo="brac", steps=6, bc_steps=2, warm_start=1, eval_every=3,
@@ -571,7 +571,7 @@ def test_every_bad_input_is_one_line_and_writes_nothing(bad_root, tool, argv, fr
 
 KILL_SCRIPT = """
 import os, signal, sys
-from dher import runio
+from dher.core import runio
 which, nth, kind, run, data = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]
 real = getattr(runio, which)
 calls = []
@@ -582,8 +582,8 @@ def write_then_die(*a, **k):
         os.kill(os.getpid(), signal.SIGKILL)
 setattr(runio, which, write_then_die)
 if kind == "online":
-    from dher.config import TrainConfig
-    from dher.train import Trainer
+    from dher.online.config import TrainConfig
+    from dher.online.train import Trainer
     Trainer(TrainConfig(**%r, epochs=3), run).train()
 else:
     from dher.offline.train import OfflineConfig, OfflineTrainer
@@ -646,8 +646,8 @@ def test_env_worker_processes_do_not_hold_the_runs_lock(tmp_path):
     run = tmp_path / "run"
     script = textwrap.dedent(f"""
         import os, signal, time
-        from dher.config import TrainConfig
-        from dher.train import Trainer
+        from dher.online.config import TrainConfig
+        from dher.online.train import Trainer
         t = Trainer(TrainConfig(**{{**{TINY!r}, "env_procs": 2, "n_workers": 2}}, epochs=1), {str(run)!r})
         print("built", flush=True)
         time.sleep(60)""")

@@ -11,11 +11,11 @@ import pytest
 import torch
 
 from dher.cli import main
-from dher.config import TrainConfig
-from dher.envs import make_env
-from dher.rollout import run_episodes
-from dher.train import Trainer
-from dher.vecenv import EnvFactory, EnvGroup
+from dher.online.config import TrainConfig
+from dher.envs.goal import make_env
+from dher.online.rollout import run_episodes
+from dher.online.train import Trainer
+from dher.online.vecenv import EnvFactory, EnvGroup
 
 SMALL = dict(n_workers=2, n_cycles=2, n_batches=2, batch_size=16, hidden=16, layers=1, n_test_rollouts=3,
              progress=False, tensorboard=False, torch_threads=1, epochs=2)
@@ -136,7 +136,7 @@ def test_non_finite_actions_end_episodes_as_serially(tmp_path):
 
 
 def test_a_worker_error_is_raised_here_and_close_leaves_no_process(monkeypatch):
-    from dher.envs import PointGoalEnv
+    from dher.envs.goal import PointGoalEnv
 
     def broken(self, action):
         if action[0] > 5:
@@ -213,7 +213,7 @@ def test_two_torch_threads_with_worker_processes_are_bit_identical_too(tmp_path,
 
 
 def test_a_failed_trainer_leaves_no_worker_process(tmp_path, monkeypatch):
-    from dher import nets
+    from dher.core import nets
 
     monkeypatch.setattr(nets, "cpu_flags", lambda: {"avx2"})  # bf16 is refused after the workers started
     monkeypatch.delenv(nets.BF16_ENV, raising=False)

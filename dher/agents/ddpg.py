@@ -26,9 +26,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..fields import check_finite_fields, choice, doc, require
-from ..nets import MLP, PRECISIONS, polyak_update, require_bf16
-from ..normalizer import Normalizer
+from ..core.fields import check_finite_fields, choice, doc, require
+from ..core.nets import MLP, PRECISIONS, polyak_update, require_bf16
+from ..core.normalizer import Normalizer
 
 
 class Actor(nn.Module):
@@ -199,13 +199,14 @@ class DDPG:
             y = hook(y)
         return x, a, y
 
+    #: This learner with a second critic, the head, that learns the corrected target from the plain
+    #: critic's (:mod:`dher.agents.once`; once.py builds on this file, so dher/agents/__init__.py links it).
+    head_learner: type | None = None
+
     @classmethod
     def with_head(cls) -> type | None:
-        """This learner with a second critic, the head, that learns the corrected target from the
-        plain critic's (:mod:`dher.agents.once`), for a correction that asks for one; None: it has none."""
-        from .once import DDPGOnce
-
-        return DDPGOnce
+        """The head variant of this learner, for a correction that asks for one; None: it has none."""
+        return cls.head_learner
 
     @property
     def policy_critic(self) -> nn.Module:

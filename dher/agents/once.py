@@ -30,10 +30,6 @@ class DDPGOnce(DDPG):
         self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *self.critic_dh.parameters()],
                                            lr=c.lr_critic, fused=True)
 
-    @classmethod
-    def with_head(cls) -> type | None:
-        return cls
-
     @property
     def policy_critic(self):
         """The head: the actor maximises it and ``q_value`` reads it."""

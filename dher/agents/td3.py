@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..fields import check_finite_fields, doc, require
+from ..core.fields import check_finite_fields, doc, require
 from .ddpg import DDPG, Critic, DDPGConfig
 
 
@@ -49,10 +49,7 @@ class TD3(DDPG):
                                            lr=cfg.lr_critic, fused=True)
         self.n_updates = 0
 
-    @classmethod
-    def with_head(cls) -> type | None:
-        """TD3 has no head learner (its twin critics would need one each)."""
-        return None
+    head_learner = None  # no head variant (its twin critics would need one each)
 
     def target_q(self, next_x: torch.Tensor) -> torch.Tensor:
         c: TD3Config = self.cfg  # type: ignore[assignment]

@@ -4,7 +4,7 @@ A correction is a :class:`~dher.corrections.base.Correction` in :data:`REGISTRY`
 the reward range (``reward_range``), resample rows of a batch (``resample``) and change the
 batch before the update (``apply``: its rewards, its optional per-row ``weight``, or its target
 hook ``target``, which the learner applies to its TD target); every learner has a single
-``update(batch)`` that honours them and knows no correction (dher/protocols.py).  Adding a
+``update(batch)`` that honours them and knows no correction (dher/core/protocols.py).  Adding a
 correction is one file with a subclass and one line in :data:`REGISTRY` (docs/extending.md).
 The formulas stay pure functions on arrays, each tested by hand.
 
@@ -37,12 +37,14 @@ each reading is tested.
 from __future__ import annotations
 
 from .archer import ARCHER, archer_rewards
-from .base import (BOOTSTRAPS, DENSITIES, FRAME_BEFORE_CHOICE, FRAMES, PRECISIONS, REDUCTIONS, SEGMENT_RULES, Context, Correction, CorrectionConfig,
-                   weight_stats)
-from .bher import BHER, BHER_MODES, bher_rewards, bher_weight
+from .base import Context, Correction, weight_stats
+from .bher import BHER, bher_rewards, bher_weight
+from .config import (BHER_MODES, BOOTSTRAPS, DENSITIES, FRAME_BEFORE_CHOICE, FRAMES, PRECISIONS, REDUCTIONS,
+                     SEGMENT_RULES, CorrectionConfig)
 from .decayed import DecayedHER, DecayedTarget, decay_factor, decay_from_log_ratio, decayed_target, dh_log_ratio, mixture_log_density
 from .filtered import Filtered, filtered_rejects
 from .her import HER
+from ..core.fields import choice
 from .segments import BF16_ROWS, segment_distances, segment_distance_gap, segment_distance_gap_naive, segments
 
 #: Every correction by its ``--correction`` name.  A new correction: its file, and a line here.
@@ -58,6 +60,7 @@ CORRECTIONS = tuple(REGISTRY)
 
 def make(cfg: CorrectionConfig) -> Correction:
     """The correction that ``cfg.correction`` names, configured by ``cfg``."""
+    choice(cfg, "correction", tuple(REGISTRY))
     cfg.validate()
     return REGISTRY[cfg.correction](cfg)
 

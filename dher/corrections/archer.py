@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..her import Batch
+from ..replay.her import Batch
 from .base import Context, Correction
 
 

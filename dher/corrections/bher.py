@@ -22,11 +22,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..her import Batch
+from ..replay.her import Batch
 from .base import Context, Correction, weight_stats
+from .config import BHER_MODES
 from .segments import segment_distance_gap
 
-BHER_MODES = ("projection", "multiply")
 
 
 def bher_weight(sq_ratio: np.ndarray, relabelled: np.ndarray, r_bias: float, low: float, high: float) -> np.ndarray:

@@ -6,10 +6,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..buffer import EpisodeBuffer
-from ..decay import decay_from_log_ratio, decay_stats, decayed_target, segment_sum
-from ..her import Batch
-from .base import FRAME_BEFORE_CHOICE, Context, Correction, CorrectionConfig
+from ..replay.buffer import EpisodeBuffer
+from ..core.decay import decay_from_log_ratio, decay_stats, decayed_target, segment_sum
+from ..replay.her import Batch
+from .base import Context, Correction
+from .config import FRAME_BEFORE_CHOICE, CorrectionConfig
 from .segments import segment_distances, segments
 
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..buffer import EpisodeBuffer
-from ..decay import segment_sum
-from ..her import Batch
+from ..replay.buffer import EpisodeBuffer
+from ..core.decay import segment_sum
+from ..replay.her import Batch
 
 BF16_ROWS = 512  # row quantum of the bf16 segment pass (see segment_distances)
 

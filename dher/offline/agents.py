@@ -50,9 +50,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from ..decay import decayed_target
-from ..fields import check_finite_fields, choice, doc, require
-from ..nets import mlp
+from ..core.decay import decayed_target
+from ..core.fields import check_finite_fields, choice, doc, require
+from ..core.nets import mlp
 from .nets import VAE, QEnsemble, TanhGaussianPolicy, soft_update
 from .replay import OfflineBatch
 
@@ -66,7 +66,7 @@ def offline_dh_target(reward: torch.Tensor, mask: torch.Tensor, eta: torch.Tenso
                       gamma: float, alpha: float) -> torch.Tensor:
     """``m (r + gamma mask eta) - (1 - m) alpha`` (``mask = 1 - d``): the TD target of a hindsight
     sample with the paper's decayed reward ``r~ = m r - (1 - m)(gamma eta + alpha)`` (section 3.5),
-    which is Decayed-HER's shared target (:func:`dher.decay.decayed_target`) toward ``-alpha``."""
+    which is Decayed-HER's shared target (:func:`dher.core.decay.decayed_target`) toward ``-alpha``."""
     return decayed_target(reward + gamma * mask * eta, m, -alpha)
 
 

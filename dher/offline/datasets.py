@@ -236,7 +236,7 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
             "minari_version": MINARI_VERSION, "num_episodes_average_score": 100, **(metadata or {})}
     env_id = env_id or meta.get("env_id")
     if env_id and "env_spec" not in meta:
-        from ..envs import POINT_ENV_ID  # noqa: F401  registers dher's own envs
+        from ..envs.goal import POINT_ENV_ID  # noqa: F401  registers dher's own envs
 
         try:
             env = gym.make(env_id)

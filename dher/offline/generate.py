@@ -39,8 +39,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ..fields import check_finite_fields, choice, doc, pick, require, sections_of
-from ..runio import safe_load, versions
+from ..core.fields import check_finite_fields, choice, doc, pick, require, sections_of
+from ..core.runio import safe_load, versions
 from .datasets import read_d4rl, write_d4rl
 from .sac import SAC, SACConfig
 
@@ -381,7 +381,7 @@ def point_goal_dataset(folder: str | Path, episodes: int = 200, expert_share: fl
     (uniform random actions, and in ``expert_share`` of the episodes a noisy goal-directed policy),
     for goal-conditioned learning with the dataset's own goals."""
     from .datasets import Trajectory, write_minari
-    from .. import envs as _envs  # noqa: F401  registers dher's own envs
+    from ..envs import goal as _envs  # noqa: F401  registers dher's own envs
 
     env = gym.make("dher/PointGoal-v0")
     rng = np.random.default_rng(seed)

@@ -1,5 +1,5 @@
 """Networks of the offline learners: the shared tanh-squashed Gaussian policy
-(:class:`dher.nets.TanhGaussian`), a Q ensemble and the conditional VAE of BCQ and BEAR.
+(:class:`dher.core.nets.TanhGaussian`), a Q ensemble and the conditional VAE of BCQ and BEAR.
 """
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ..nets import TanhGaussian, mlp, polyak_update
+from ..core.nets import TanhGaussian, mlp, polyak_update
 
 #: The offline learners' policy: the shared tanh-Gaussian with log sigma in [-5, 2].
 TanhGaussianPolicy = TanhGaussian

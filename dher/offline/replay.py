@@ -29,13 +29,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..decay import decay_from_log_ratio, segment_sum
+from ..core.decay import decay_from_log_ratio, segment_sum
 from .datasets import Trajectory
 
 
 @dataclass
 class OfflineBatch:
-    """A sampled offline batch, in the online batch's words (:class:`dher.her.Batch`): ``actions``,
+    """A sampled offline batch, in the online batch's words (:class:`dher.replay.her.Batch`): ``actions``,
     ``reward``, ``mask`` (1 - terminal: time-limit ends bootstrap), ``relabelled`` (bool, the
     hindsight rows) and ``decay`` (offline DH's m(e), set by the trainer).  The learners' inputs are
     ``x`` / ``next_x`` (the normalised observation, then the goal when goal-conditioned) and
@@ -203,7 +203,7 @@ def segment_log_ratio(log_prob, seg_obs: torch.Tensor, seg_act: torch.Tensor, se
                       g_h: torch.Tensor, g_o: torch.Tensor) -> torch.Tensor:
     """``sum_j mask_j [log pi(a_j | s_j, g_h) - log pi(a_j | s_j, g_o)]`` per row, evaluated on the
     valid (unpadded) entries only, in one batched call per goal (the sum is Decayed-HER's shared
-    :func:`dher.decay.segment_sum`).  ``log_prob(x, a)`` is the policy's log-density; shapes
+    :func:`dher.core.decay.segment_sum`).  ``log_prob(x, a)`` is the policy's log-density; shapes
     ``seg_obs [B, W, O]``, ``seg_act [B, W, A]``, ``g [B, G]``."""
     b, w = seg_mask.shape
     rows, cols = seg_mask.nonzero(as_tuple=True)
@@ -217,7 +217,7 @@ def segment_log_ratio(log_prob, seg_obs: torch.Tensor, seg_act: torch.Tensor, se
 def segment_m(log_prob, replay: OfflineReplay, batch: OfflineBatch, clip: float = 0.99,
               floor: float = 0.0) -> np.ndarray:
     """Offline DH's ``m(e) = clamp(exp(log-ratio), floor, clip)`` for hindsight rows; 1 elsewhere
-    (:func:`dher.decay.decay_from_log_ratio`, the online rule).  ``floor = 0`` is the paper's
+    (:func:`dher.core.decay.decay_from_log_ratio`, the online rule).  ``floor = 0`` is the paper's
     ``(0, c]`` (in float32 ``exp`` of a log-ratio below about -104 is exactly 0)."""
     mask = torch.as_tensor(batch.seg_mask & batch.relabelled[:, None])
     seg_obs = torch.as_tensor(replay.segment_obs(batch.seg_idx))

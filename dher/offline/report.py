@@ -103,7 +103,7 @@ def collect_finals(runs) -> dict:
 
 def collect_diverged(runs) -> dict:
     """``{(env-subset, method): number of diverged runs}``: these have no final score."""
-    from ..guards import diverged
+    from ..core.guards import diverged
 
     out: dict = defaultdict(int)
     for r in map(Path, runs):
@@ -116,7 +116,7 @@ def collect_diverged(runs) -> dict:
 def decay_stats(runs) -> dict:
     """``{(task, method): (mean m, share below 1e-3, share of targets raised or '-')}`` from the last
     progress row of every finished offline DH run, averaged over seeds."""
-    from ..runio import read_csv
+    from ..core.runio import read_csv
 
     rows = defaultdict(list)
     for r in map(Path, runs):

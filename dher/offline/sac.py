@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..fields import check_finite_fields, doc, require
-from ..nets import TanhGaussian, mlp, polyak_update
+from ..core.fields import check_finite_fields, doc, require
+from ..core.nets import TanhGaussian, mlp, polyak_update
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 

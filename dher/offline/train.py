@@ -31,10 +31,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .. import decay, guards, runio
-from ..envs import SUCCESS_KEYS
-from ..fields import check_finite_fields, check_types, choice, doc, pick, require, sections_of
-from ..guards import DivergedError
+from ..core import decay, guards, lifecycle, runio
+from ..envs.goal import SUCCESS_KEYS
+from ..core.fields import check_finite_fields, check_types, choice, doc, pick, require, sections_of
+from ..core.guards import DivergedError
 from .agents import OfflineAgentConfig, make_agent
 from .datasets import dataset_name, env_spec_of, load
 from .replay import DatasetGoalReplay, OfflineReplay, goal_distance, segment_m
@@ -175,7 +175,7 @@ class _FlattenGoal(gym.ObservationWrapper):
 def make_offline_env(env_id: str, max_episode_steps: int | None = None, kwargs: dict | None = None):
     """The evaluation env: a Gymnasium env with Box observations (a goal env is flattened).
     ``kwargs`` are the env's own (from a Minari ``env_spec``)."""
-    from .. import envs as _envs  # registers dher's own envs
+    from ..envs import goal as _envs  # registers dher's own envs
 
     _envs._register_optional_suites(env_id)
     try:
@@ -241,7 +241,7 @@ class OfflineTrainer:
                              "with observation, achieved_goal and desired_goal); use --goals states")
         self.dataset_goals = cfg.goal_conditioned and has_goals and cfg.goals in ("auto", "dataset")
         if self.dataset_goals:
-            from ..envs import _env_reward_fn
+            from ..envs.goal import _env_reward_fn
 
             self.reward_fn = _env_reward_fn(self.env.unwrapped)
             self.replay = DatasetGoalReplay(ds.trajectories, self.reward_fn, cfg.relabel_p, cfg.window)
@@ -449,7 +449,7 @@ class OfflineTrainer:
 
     def train(self, log=print) -> list[dict]:
         """Train to ``cfg.steps`` and write ``final.json``.  Raises
-        :class:`~dher.guards.DivergedError` (after writing ``diverged.json``, and no
+        :class:`~dher.core.guards.DivergedError` (after writing ``diverged.json``, and no
         ``final.json``) when a number stops being finite; the last checkpoint is kept."""
         runio.start_run_dir(self.run_dir, dataclasses.asdict(self.cfg),
                             {"env_id": self.env_id, "dataset_metadata": self.meta, "references": self.references(),
@@ -471,7 +471,7 @@ class OfflineTrainer:
         done_now = min(self.bc_step, pre) + self.step
         bar = tqdm(total=total, initial=done_now, disable=not cfg.progress, desc=self.run_dir.name, unit="step")
         try:
-            with runio.RunLog(self.run_dir, cfg.tensorboard, self.step, "step", self._plot) as run_log:
+            with lifecycle.RunLog(self.run_dir, cfg.tensorboard, self.step, "step", self._plot) as run_log:
                 self._loop(bar, run_log)
         finally:
             bar.close()
@@ -483,7 +483,7 @@ class OfflineTrainer:
             log(runio.dumps(final))
         return self.history
 
-    def _loop(self, bar, run_log: runio.RunLog) -> None:
+    def _loop(self, bar, run_log: lifecycle.RunLog) -> None:
         cfg = self.cfg
         pre = self.agent.pretrain_steps
         t0, metrics = time.time(), {}

@@ -10,7 +10,7 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_compl
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
-from .fields import field_parser
+from ..core.fields import field_parser
 
 
 def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -> str:
@@ -23,8 +23,8 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -
     import contextlib
     import io
 
-    from . import guards
-    from .runio import CHECKPOINT
+    from ..core import guards
+    from ..core.runio import CHECKPOINT
 
     run_dir = Path(cfg_dict["run_dir"])
     if guards.diverged(run_dir):
@@ -46,7 +46,7 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -
 
 def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None, log=print) -> list[str]:
     """Run ``fn(cfg) -> run_dir`` (a module-level function: it goes to other processes, e.g.
-    :func:`dher.experiments.run_one`) on every config, ``jobs`` local processes at a time or one
+    :func:`dher.compare.online.run_one`) on every config, ``jobs`` local processes at a time or one
     Ray task each; returns the run directories."""
     if jobs < 1:
         raise ValueError(f"--jobs must be an integer >= 1, got {jobs}")
@@ -71,7 +71,7 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
         return sorted(done)
     import os
 
-    from .runio import BUSY_ENV, JOBS_ENV, busy_cores
+    from ..core.runio import BUSY_ENV, JOBS_ENV, busy_cores
 
     # the workers' auto threads: (usable cores - busy ones) // jobs, with the busy cores measured
     # before this pool's runs load them (a value the user set is kept)
@@ -143,8 +143,8 @@ def check_lists(**lists: list) -> None:
 
 def status(cfgs: list[dict], budget: str = "epochs") -> str:
     """A markdown manifest of planned runs: for each, done / at epoch k of n / diverged / not started."""
-    from . import guards
-    from .runio import read_csv
+    from ..core import guards
+    from ..core.runio import read_csv
 
     lines = ["| run | seed | state |", "|---|---|---|"]
     for c in cfgs:

@@ -2,11 +2,11 @@
 
 A learner (:data:`dher.agents.REGISTRY`) is a :class:`GoalAgent`, a correction
 (:data:`dher.corrections.REGISTRY`) a :class:`CorrectionHooks`, a goal selector
-(:data:`dher.selectors.REGISTRY`) a :class:`SelectorHooks`.  The trainer and the corrections use
+(:data:`dher.replay.selectors.REGISTRY`) a :class:`SelectorHooks`.  The trainer and the corrections use
 these members and no others; ``tests/test_protocols.py`` checks every registry entry against its
 protocol, member by member and argument by argument, so a new entry that misses one fails there
 rather than in the middle of a run.  Subclassing :class:`~dher.agents.DDPG`,
-:class:`~dher.corrections.Correction` or :class:`~dher.selectors.Selector` gives all of them.
+:class:`~dher.corrections.Correction` or :class:`~dher.replay.selectors.Selector` gives all of them.
 """
 
 from __future__ import annotations
@@ -117,7 +117,7 @@ class CorrectionHooks(Protocol):
 
 @runtime_checkable
 class SelectorHooks(Protocol):
-    """A goal selector, as the trainer calls it (see :mod:`dher.selectors`)."""
+    """A goal selector, as the trainer calls it (see :mod:`dher.replay.selectors`)."""
 
     @classmethod
     def from_config(cls, cfg: Any) -> Any:

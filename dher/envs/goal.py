@@ -145,11 +145,11 @@ class PointGoalEnv(gym.Env):
 
 
 if POINT_ENV_ID not in gym.registry:
-    gym.register(POINT_ENV_ID, entry_point="dher.envs:PointGoalEnv", max_episode_steps=20)
+    gym.register(POINT_ENV_ID, entry_point="dher.envs.goal:PointGoalEnv", max_episode_steps=20)
 from . import stochastic as _stochastic  # noqa: E402,F401  registers dher/RiskyLine-v0
 
 if POINT_POSITIVE_ENV_ID not in gym.registry:
-    gym.register(POINT_POSITIVE_ENV_ID, entry_point="dher.envs:PointGoalEnv", max_episode_steps=20,
+    gym.register(POINT_POSITIVE_ENV_ID, entry_point="dher.envs.goal:PointGoalEnv", max_episode_steps=20,
                  kwargs={"positive": True})
 
 

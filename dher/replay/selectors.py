@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .buffer import EpisodeBuffer
-from .fields import check_finite_fields, choice, doc, require
+from ..core.fields import check_finite_fields, choice, doc, require
 from .her import Batch
 
 @dataclass

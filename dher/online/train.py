@@ -25,18 +25,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .agents import REGISTRY as AGENTS
-from .buffer import EpisodeBuffer
+from ..agents import REGISTRY as AGENTS
+from ..replay.buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
 from .config import TrainConfig, flag, pick
-from .fields import check_types
-from .envs import GoalEnvSpec, make_env, parse_reward_range
-from .her import HindsightSampler
-from .protocols import GoalAgent
+from ..core.fields import check_types
+from ..envs.goal import GoalEnvSpec, make_env, parse_reward_range
+from ..replay.her import HindsightSampler
+from ..core.protocols import GoalAgent
 from .rollout import explore, run_episodes
 from .vecenv import EnvFactory, EnvGroup
-from . import corrections, guards, runio, selectors
-from .guards import DivergedError
+from .. import corrections
+from ..core import guards, lifecycle, runio
+from ..replay import selectors
+from ..core.guards import DivergedError
 
 #: Files a run directory holds; ``overwrite`` removes exactly these.
 RUN_FILES = ("config.json", "run.json", "progress.csv", "curve.png", runio.CHECKPOINT, guards.MARKER, "tb")
@@ -479,7 +481,7 @@ class Trainer:
         called with each epoch's log row (the CLI prints a line with it when the bar is off;
         ``progress=False`` alone is silent).
 
-        Raises :class:`~dher.guards.DivergedError` (after writing ``diverged.json``) when a number
+        Raises :class:`~dher.core.guards.DivergedError` (after writing ``diverged.json``) when a number
         stops being finite; the checkpoint of the last finished epoch is left as it was."""
         if self.evaluate_only:
             raise RuntimeError("this trainer was built for evaluation (Trainer.for_evaluation): resume the run to train")
@@ -493,7 +495,7 @@ class Trainer:
         from tqdm import tqdm
 
         c = self.cfg
-        log = runio.RunLog(self.run_dir, c.tensorboard, self.epoch, "epoch", self._plot)
+        log = lifecycle.RunLog(self.run_dir, c.tensorboard, self.epoch, "epoch", self._plot)
         bar = tqdm(total=c.epochs * c.n_cycles, initial=self.epoch * c.n_cycles, disable=not c.progress,
                    desc=f"{c.env_id} s{c.seed}", unit="cycle", dynamic_ncols=True)
         try:

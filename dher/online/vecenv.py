@@ -1,6 +1,6 @@
 """A group of envs stepped together, in this process and in worker processes (``--env-procs``).
 
-:class:`EnvGroup` is what :func:`dher.rollout.run_episodes` steps: ``reset(idx, seeds)`` and
+:class:`EnvGroup` is what :func:`dher.online.rollout.run_episodes` steps: ``reset(idx, seeds)`` and
 ``step(idx, actions)`` on any subset of its E envs, returning arrays.  With ``procs = 1`` every
 env lives in this process and is stepped in order, as a plain list of envs would be.  With
 ``procs = P > 1`` the first ``ceil(E / P)`` envs stay here (env 0 among them, the one the
@@ -10,7 +10,7 @@ pipe; actions, observations, rewards, flags and recorded simulator states throug
 shared memory per worker, so that a step costs one small message each way.
 
 Results are bit-identical to serial stepping: each worker builds its envs with the same
-:func:`dher.envs.make_env` calls as the trainer (same seeds, so the same construction history,
+:func:`dher.envs.goal.make_env` calls as the trainer (same seeds, so the same construction history,
 which matters for MuJoCo's solver warm start), receives every action in its own dtype, and
 returns float64 observations that are cast exactly where serial stepping casts them.
 Measured on 2 cores (issue 14): 10 Fetch envs serially 760 steps/s, 2 processes x 5 envs 1,084
@@ -29,7 +29,7 @@ import numpy as np
 
 @dataclass
 class EnvFactory:
-    """How a worker builds env ``i``: the arguments of :func:`dher.envs.make_env`."""
+    """How a worker builds env ``i``: the arguments of :func:`dher.envs.goal.make_env`."""
 
     env_id: str
     seeds: list[int | None]
@@ -76,8 +76,8 @@ def _success(info: dict, key: str | None) -> float:
 
 def _worker(conn, factory: EnvFactory, dims, state_dim: int, shm_name: str, success_key: str | None) -> None:
     from .diagnostic import StateIO
-    from .envs import make_env
-    from .runio import drop_inherited_locks
+    from ..envs.goal import make_env
+    from ..core.runio import drop_inherited_locks
 
     drop_inherited_locks()  # the run's lock belongs to the run's process alone
     envs = [make_env(factory.env_id, seed=s, max_episode_steps=factory.max_episode_steps,
@@ -117,7 +117,7 @@ class EnvGroup:
     in ``procs - 1`` worker processes, which build them from ``factory``.
 
     ``local`` are envs built in this process, at least the first ``ceil(n / procs)`` (more are
-    closed).  ``state_ios`` (one :class:`~dher.diagnostic.StateIO` per local env, or None) lets
+    closed).  ``state_ios`` (one :class:`~dher.online.diagnostic.StateIO` per local env, or None) lets
     ``record`` read the simulator state after every reset and step (workers make their own)."""
 
     @staticmethod

@@ -19,13 +19,13 @@ import dataclasses
 from pathlib import Path
 
 
-from .methods import GOAL_METHODS, LABELS, METHODS, SUBSETS  # noqa: F401  (LABELS: part of this module's API)
+from ..offline.methods import GOAL_METHODS, LABELS, METHODS, SUBSETS  # noqa: F401  (LABELS: part of this module's API)
 
 
 def run_one(cfg_dict: dict) -> str:
     """Train (or resume) one offline run, through the online side's :func:`run_or_resume`."""
-    from ..pool import run_or_resume
-    from .train import OfflineConfig, OfflineTrainer
+    from .pool import run_or_resume
+    from ..offline.train import OfflineConfig, OfflineTrainer
 
     return run_or_resume(cfg_dict, OfflineTrainer, OfflineConfig, "steps",
                          lambda t: t.step >= t.cfg.steps and (t.run_dir / "final.json").exists())
@@ -33,7 +33,7 @@ def run_one(cfg_dict: dict) -> str:
 
 def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[str], seeds: list[int],
          overrides: dict, runs_root: Path) -> list[dict]:
-    from .train import OfflineConfig
+    from ..offline.train import OfflineConfig
 
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
@@ -61,19 +61,19 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah", "walker2d"])
     p.add_argument("--subsets", default=",".join(SUBSETS), help="comma-separated dataset subsets")
     p.add_argument("--methods", default="bcq,bear,brac,dh", help=f"comma-separated, from {', '.join(METHODS)}")
-    from ..pool import add_pool_args
+    from .pool import add_pool_args
 
     add_pool_args(p, "runs/offline-compare", "table7.md and figure6.png", "<runs-root>/report")
 
 
 def main(args: argparse.Namespace) -> int:
-    from ..pool import execute, parse_set
-    from ..runio import dumps
-    from .report import figure6, table7
-    from .train import OfflineConfig
+    from .pool import execute, parse_set
+    from ..core.runio import dumps
+    from ..offline.report import figure6, table7
+    from ..offline.train import OfflineConfig
 
-    from ..pool import check_lists, check_planned, check_presets
-    from .train import RESUMABLE
+    from .pool import check_lists, check_planned, check_presets
+    from ..offline.train import RESUMABLE
 
     reserved = {"dataset": "--datasets-dir, --envs and --subsets", "seed": "--seeds", "run_dir": "--runs-root"}
     overrides = {"tensorboard": False, **parse_set(args.set, OfflineConfig, reserved)}

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 
-from .agents.td3 import TD3Config
-from .corrections.base import CorrectionConfig
-from .fields import AUTO, check_finite_fields, choice, doc, field_parser, flag, pick, require, sections_of
-from .her import ReplayConfig
-from .selectors import SelectorConfig
+from ..agents.td3 import TD3Config
+from ..corrections.config import CorrectionConfig
+from ..core.fields import AUTO, check_finite_fields, choice, doc, field_parser, flag, pick, require, sections_of
+from ..replay.her import ReplayConfig
+from ..replay.selectors import SelectorConfig
 
 __all__ = ["RunConfig", "LoggingConfig", "TrainConfig", "PRESETS", "check_finite_fields", "choice", "doc", "flag",
            "pick", "require", "sections_of", "field_parser", "add_config_args", "config_from_args"]
@@ -89,10 +89,10 @@ class RunConfig:
         require(self, "q_limit", self.q_limit > 0, "> 0")
         require(self, "q_range_tolerance", self.q_range_tolerance >= 0, ">= 0")
         require(self, "q_range_patience", self.q_range_patience >= 0, "an integer >= 0")
-        from .agents import REGISTRY as AGENTS
+        from ..agents import REGISTRY as AGENTS
 
         choice(self, "algo", tuple(AGENTS))
-        from .envs import parse_reward_range
+        from ..envs.goal import parse_reward_range
 
         parse_reward_range(self.reward_range)
 
@@ -119,9 +119,9 @@ class LoggingConfig:
 @dataclass
 class TrainConfig(LoggingConfig, SelectorConfig, CorrectionConfig, TD3Config, ReplayConfig, RunConfig):
     """An online run's configuration, composed of its sections: the run (:class:`RunConfig`),
-    replay (:class:`~dher.her.ReplayConfig`), the learner (:class:`~dher.agents.td3.TD3Config`,
+    replay (:class:`~dher.replay.her.ReplayConfig`), the learner (:class:`~dher.agents.td3.TD3Config`,
     DDPG's parameters and TD3's), the correction (:class:`~dher.corrections.base.CorrectionConfig`),
-    the goal selector (:class:`~dher.selectors.SelectorConfig`) and logging
+    the goal selector (:class:`~dher.replay.selectors.SelectorConfig`) and logging
     (:class:`LoggingConfig`).  Each section holds its own fields, docs (the CLI help) and checks;
     :func:`pick` gives a component its section.  Flags and ``config.json`` keys are the field
     names, one flat namespace, so ``--lr-actor`` and ``--set lr_actor=...`` stay one word."""
@@ -129,11 +129,12 @@ class TrainConfig(LoggingConfig, SelectorConfig, CorrectionConfig, TD3Config, Re
     def validate(self) -> None:
         """Raise ValueError, naming the flag and what it allows, for a configuration that cannot run:
         each section checks its own fields once, then the checks across sections."""
+        from ..agents import REGISTRY as LEARNERS
+        from ..corrections import REGISTRY as CORRECTIONS
+
+        choice(self, "correction", tuple(CORRECTIONS))
         for section in sections_of(TrainConfig):
             section.validate(self)
-        from .agents import REGISTRY as LEARNERS
-        from .corrections import REGISTRY as CORRECTIONS
-
         for name, correction in CORRECTIONS.items():  # each correction's checks across sections
             correction.check_run(self, LEARNERS, selected=name == self.correction)
 

@@ -501,36 +501,6 @@ def start_run_dir(run_dir: Path, config: dict, meta: dict) -> None:
     write_json(run_dir / "run.json", {"versions": versions(), **meta})
 
 
-class RunLog:
-    """What both trainers do with each evaluation row, in this order: append it to the history,
-    checkpoint (``save``), clear a stale divergence marker, rewrite ``progress.csv``, redraw
-    ``curve.png`` and log it to TensorBoard (purging, on resume, events after the checkpoint at
-    step ``start``).  A context manager: TensorBoard is closed however the loop ends."""
-
-    def __init__(self, run_dir: Path, tensorboard: bool, start: int, step_key: str, plot):
-        self.run_dir, self.step_key, self.plot = run_dir, step_key, plot
-        self.tb = TensorBoard(run_dir, tensorboard, start)
-
-    def record(self, history: list[dict], row: dict, save) -> None:
-        from . import guards
-
-        history.append(row)
-        save()
-        guards.clear(self.run_dir)
-        write_csv(self.run_dir / "progress.csv", history)
-        self.plot(history)
-        self.tb.log(row, row[self.step_key])
-
-    def close(self) -> None:
-        self.tb.close()
-
-    def __enter__(self) -> "RunLog":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
 class TensorBoard:
     """Thin wrapper that, on resume, purges the events logged after the checkpoint; a no-op when
     disabled.  ``start`` is the last step already logged and checkpointed: events with a step above

@@ -18,7 +18,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from .config import TrainConfig
+from ..online.config import TrainConfig
 from .pool import add_pool_args, execute, parse_set, run_or_resume, status
 
 __all__ = ["VARIANTS", "add_args", "add_pool_args", "execute", "main", "parse_set", "plan", "run_one", "status"]
@@ -62,7 +62,7 @@ VARIANTS: dict[str, dict] = {
 
 def run_one(cfg_dict: dict) -> str:
     """Train (or resume) one online run; returns its directory."""
-    from .train import Trainer
+    from ..online.train import Trainer
 
     return run_or_resume(cfg_dict, Trainer, TrainConfig, "epochs", lambda t: t.epoch >= t.cfg.epochs)
 
@@ -92,11 +92,11 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from .plots import curves, table
-    from .runio import dumps
+    from ..plots import curves, table
+    from ..core.runio import dumps
 
     from .pool import check_lists, check_planned, check_presets
-    from .train import RESUMABLE, config_from_json
+    from ..online.train import RESUMABLE, config_from_json
 
     reserved = {"epochs": "--epochs", "seed": "--seeds", "run_dir": "--runs-root", "env_id": "--env-id"}
     overrides = {"tensorboard": False, **parse_set(args.set, TrainConfig, reserved)}
@@ -108,7 +108,7 @@ def main(args: argparse.Namespace) -> int:
         print(status(cfgs), end="")
         return 0
     check_planned(cfgs, lambda p: dataclasses.asdict(config_from_json(p)), RESUMABLE)
-    from .envs import make_env
+    from ..envs.goal import make_env
 
     env, _ = make_env(args.env_id, env_module=overrides.get("env_module"))  # a bad env id: one line, no folder
     env.close()

@@ -162,4 +162,4 @@ def optimal_success(env: RiskyLineEnv, start: int, goal: int, steps: int, gamma:
 
 
 if RISKY_ENV_ID not in gym.registry:
-    gym.register(RISKY_ENV_ID, entry_point="dher.stochastic:RiskyLineEnv", max_episode_steps=20)
+    gym.register(RISKY_ENV_ID, entry_point="dher.envs.stochastic:RiskyLineEnv", max_episode_steps=20)

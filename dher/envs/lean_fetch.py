@@ -44,7 +44,7 @@ then the goal: initial gripper position plus a uniform offset within ``target_ra
 tasks: plus ``target_offset``, at the table height, and PickAndPlace lifts it by U(0, 0.45) with
 probability 1/2).  The draws are the same calls on the env's ``np_random`` in the same order.
 
-The env has ``model``, ``data``, ``goal`` and ``_get_obs()``, so :class:`dher.diagnostic.StateIO`
+The env has ``model``, ``data``, ``goal`` and ``_get_obs()``, so :class:`dher.online.diagnostic.StateIO`
 restores and reads it as it does the reference env.  One difference of structure: the reference
 is ``TimeLimit(OrderEnforcing(PassiveEnvChecker(env)))`` and its ``unwrapped.step`` never
 truncates; here ``env.unwrapped is env`` and every ``step`` counts towards the time limit (the

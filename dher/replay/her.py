@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 
 from .buffer import EpisodeBuffer
-from .fields import check_finite_fields, choice, doc, require
+from ..core.fields import check_finite_fields, choice, doc, require
 
 STRATEGIES = ("future", "final", "episode", "random")
 

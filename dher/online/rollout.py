@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from .buffer import Episodes
+from ..replay.buffer import Episodes
 
 
 @dataclass
@@ -44,10 +44,10 @@ def run_episodes(
     n: int | None = None,
 ) -> tuple[Episodes, RolloutStats]:
     """One episode on each of the first ``n`` (default all) envs; ``policy(obs[E, O], g[E, G]) ->
-    actions[E, A]``.  ``envs`` is an :class:`~dher.vecenv.EnvGroup` (its envs may step in worker
+    actions[E, A]``.  ``envs`` is an :class:`~dher.online.vecenv.EnvGroup` (its envs may step in worker
     processes) or a list of envs, stepped here in order.
 
-    With ``state_ios`` (a list: one :class:`~dher.diagnostic.StateIO` per env; with a group,
+    With ``state_ios`` (a list: one :class:`~dher.online.diagnostic.StateIO` per env; with a group,
     ``True`` records through the group's) the simulator state of every step is recorded too.
     Success is ``info[success_key]`` at the last step; with ``success_key=None`` (an env that
     reports no success) it is NaN, never 0.  An episode whose policy gives a non-finite action,

@@ -1,0 +1,2 @@
+"""Replay: the episode buffer (``buffer``), hindsight relabelling (``her``) and goal selectors
+(``selectors``: uniform, CHER, MEP)."""
