@@ -23,7 +23,7 @@ import importlib.util
 import sys
 import warnings
 
-from .api import Policy, RunResult, evaluate, learn, learn_offline, load
+from .api import Policy, RunResult, evaluate, learn, learn_offline, load, resume, resume_offline
 from .core.normalizer import Normalizer
 from .envs.goal import GoalEnvError, GoalEnvSpec, PointGoalEnv, make_env
 from .replay.buffer import EpisodeBuffer, Episodes
@@ -65,4 +65,5 @@ __version__ = "0.1.0"
 
 __all__ = ["Batch", "EpisodeBuffer", "Episodes", "GoalEnvError", "GoalEnvSpec", "HindsightSampler",
            "Normalizer", "Policy", "PointGoalEnv", "RunResult", "evaluate", "learn", "learn_offline", "load", "make_env",
+           "resume", "resume_offline",
            "__version__"]

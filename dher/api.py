@@ -118,10 +118,13 @@ class RunResult:
 
 
 def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = False, progress: bool = True,
+          on_epoch: Callable[[dict], None] | None = None, on_start: Callable[..., None] | None = None,
           **config: Any) -> RunResult:
     """Train an online agent on ``env`` (an id, an instance or a factory) with the config fields
     given as keywords (``correction``, ``selector``, ``algo``, ``epochs``, ...); returns a
-    :class:`RunResult`.  An interrupted run continues with ``dher train --resume RUN_DIR``."""
+    :class:`RunResult`.  ``on_epoch(row)`` is called after every epoch with its logged row;
+    ``on_start(run_dir, config, epoch)`` once, before the first epoch.  An interrupted run continues
+    with :func:`resume` (``dher train --resume RUN_DIR``)."""
     from .online.config import TrainConfig
     from .online.train import Trainer
 
@@ -130,15 +133,32 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
     unknown = sorted(set(config) - fields)
     if unknown:
         raise TypeError(f"unknown config fields {unknown} (dher train --help lists them)")
-    cfg = TrainConfig(**{"tensorboard": False, **config, "env_id": env_id, "progress": progress})
-    trainer = Trainer(cfg, Path(run_dir) if run_dir else None, overwrite=overwrite)
+    where = {"run_dir": str(run_dir)} if run_dir else {}
+    cfg = TrainConfig(**{"tensorboard": False, **config, "env_id": env_id, "progress": progress, **where})
+    return _train(Trainer(cfg, overwrite=overwrite), on_epoch, on_start)
+
+
+def resume(run_dir: str | Path, *, on_epoch: Callable[[dict], None] | None = None,
+           on_start: Callable[..., None] | None = None, **changes: Any) -> RunResult:
+    """Continue an online run from its last checkpoint, under the config it was trained with;
+    ``changes`` may set only the fields that do not alter what is learnt (``epochs``, never below
+    the epochs done, ``progress``, ``tensorboard``, ``env_procs``, ``lean_env``)."""
+    from .online.train import Trainer
+
+    return _train(Trainer.resume(run_dir, **changes), on_epoch, on_start)
+
+
+def _train(trainer, on_epoch, on_start) -> RunResult:
+    """Train a built trainer to its last epoch and close it; its :class:`RunResult`."""
     try:
-        history = trainer.train()
+        if on_start is not None:
+            on_start(trainer.run_dir, trainer.cfg, trainer.epoch)
+        history = trainer.train(on_epoch=on_epoch)
         policy = _policy_of(trainer)
     finally:
         trainer.close()
     success = float(history[-1]["test_success"]) if history else float("nan")
-    return RunResult(history, success, trainer.run_dir, policy, cfg)
+    return RunResult(history, success, trainer.run_dir, policy, trainer.cfg)
 
 
 def load(run_dir: str | Path) -> Policy:
@@ -210,11 +230,14 @@ def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345) -> dic
 
 
 def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Path | None = None,
-                  progress: bool = True, **config: Any) -> RunResult:
+                  overwrite: bool = False, progress: bool = True, log: Callable[[str], None] | None = None,
+                  on_start: Callable[..., None] | None = None, **config: Any) -> RunResult:
     """Train an offline learner (``bc``, ``brac``, ``bcq``, ``bear``; offline Decayed-HER with
     ``goal_conditioned=True, correction="decayed"``) on a D4RL file, a Minari folder or a Minari
     id; returns a :class:`RunResult` whose history has one row per evaluation and whose
-    ``success`` is the final evaluation's (NaN for an env that reports none)."""
+    ``success`` is the final evaluation's (NaN for an env that reports none).  ``log(line)``
+    receives the trainer's lines (None: silent); ``on_start(run_dir, config, step)`` is called once
+    before the first step.  An interrupted run continues with :func:`resume_offline`."""
     from .offline.train import OfflineConfig, OfflineTrainer
 
     fields = {f.name for f in dataclasses.fields(OfflineConfig)}
@@ -223,10 +246,24 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
         raise TypeError(f"unknown config fields {unknown} (dher offline --help lists them)")
     cfg = OfflineConfig(**{"tensorboard": False, **config, "dataset": str(dataset), "algo": algo,
                            "progress": progress, **({"run_dir": str(run_dir)} if run_dir else {})})
-    trainer = OfflineTrainer(cfg)
+    return _train_offline(OfflineTrainer(cfg, overwrite=overwrite), log, on_start)
+
+
+def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = None,
+                   on_start: Callable[..., None] | None = None, **changes: Any) -> RunResult:
+    """Continue an offline run from its last checkpoint, under the config it was trained with
+    (``changes``: only the fields that do not alter what is learnt, e.g. ``steps``)."""
+    from .offline.train import OfflineTrainer
+
+    return _train_offline(OfflineTrainer.resume(run_dir, **changes), log, on_start)
+
+
+def _train_offline(trainer, log, on_start) -> RunResult:
     try:
-        history = trainer.train(log=lambda *_: None)
+        if on_start is not None:
+            on_start(trainer.run_dir, trainer.cfg, trainer.step)
+        history = trainer.train(log=log if log is not None else (lambda *_: None))
     finally:
         trainer.close()
     success = float(history[-1].get("success", float("nan"))) if history else float("nan")
-    return RunResult(history, success, trainer.run_dir, None, cfg)  # type: ignore[arg-type]
+    return RunResult(history, success, trainer.run_dir, None, trainer.cfg)  # type: ignore[arg-type]

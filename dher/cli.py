@@ -4,6 +4,7 @@ generated from the config dataclasses."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 
@@ -38,46 +39,64 @@ def _refuse_on_resume(args: argparse.Namespace, cls: type, allowed: tuple[str, .
     return {k: getattr(args, k) for k in given}
 
 
-def _start(args: argparse.Namespace, trainer_cls, cfg_cls, resumable: tuple[str, ...]):
-    """A trainer for ``args``: resumed from ``--resume`` (with only the resumable flags) or new."""
-    if args.resume:
-        if args.overwrite:
-            raise ValueError("--resume and --overwrite exclude each other")
-        trainer = trainer_cls.resume(args.resume, **_refuse_on_resume(args, cfg_cls, resumable, "the run"))
-        at = (f"epoch {trainer.epoch}/{trainer.cfg.epochs}" if hasattr(trainer, "epoch")
-              else f"step {trainer.step}/{trainer.cfg.steps}")
-        print(f"resuming {trainer.run_dir} at {at}", flush=True)
-    else:
-        trainer = trainer_cls(config_from_args(args, cfg_cls), overwrite=args.overwrite)
-        print(f"run directory: {trainer.run_dir}", flush=True)
-    return trainer
+class _Console:
+    """What ``dher train`` and ``dher offline`` print around the API: the run directory first (or
+    where a resumed run stands), the plan of an offline run, and a line per epoch when the
+    progress bar is off (logs of background runs)."""
+
+    def __init__(self, unit: str, run_dir=None):
+        self.unit, self.run_dir, self.cfg = unit, run_dir, None
+
+    def on_start(self, run_dir, cfg, at) -> None:
+        self.run_dir, self.cfg = run_dir, cfg
+        if at:
+            total = cfg.epochs if self.unit == "epoch" else cfg.steps
+            print(f"resuming {run_dir} at {self.unit} {at}/{total}", flush=True)
+        else:
+            print(f"run directory: {run_dir}", flush=True)
+        if self.unit == "step":
+            print(f"plan: {cfg.plan()}", flush=True)  # what --steps means for this learner, before it starts
+
+    def on_epoch(self, row: dict) -> None:
+        if not self.cfg.progress:
+            print(f"epoch {row['epoch']}/{self.cfg.epochs} test_success={row['test_success']:.3f} "
+                  f"q_mean={row['q_mean']:.2f} epoch_s={row['epoch_s']:.1f}", flush=True)
+
+    def interrupted(self, command: str) -> int:
+        if self.run_dir:
+            print(f"\ninterrupted; resume with: dher {command} --resume {self.run_dir}", file=sys.stderr)
+        return 130
 
 
-def _epoch_line(epochs: int):
-    """The line per epoch ``dher train --progress false`` prints (logs of background runs)."""
-    def line(row: dict) -> None:
-        print(f"epoch {row['epoch']}/{epochs} test_success={row['test_success']:.3f} q_mean={row['q_mean']:.2f} "
-              f"epoch_s={row['epoch_s']:.1f}", flush=True)
-    return line
+def _resume_changes(args: argparse.Namespace, cls: type, resumable: tuple[str, ...]) -> dict:
+    if args.overwrite:
+        raise ValueError("--resume and --overwrite exclude each other")
+    return _refuse_on_resume(args, cls, resumable, "the run")
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .online.train import RESUMABLE, Trainer
+    """``dher train``: :func:`dher.learn` (or :func:`dher.resume`) with the flags as its config."""
+    from . import api
+    from .online.train import RESUMABLE
 
-    trainer = _start(args, Trainer, TrainConfig, RESUMABLE)
+    console = _Console("epoch", args.resume)
     try:
-        history = trainer.train(on_epoch=None if trainer.cfg.progress else _epoch_line(trainer.cfg.epochs))
+        if args.resume:
+            result = api.resume(args.resume, on_epoch=console.on_epoch, on_start=console.on_start,
+                                **_resume_changes(args, TrainConfig, RESUMABLE))
+        else:
+            cfg = config_from_args(args, TrainConfig)
+            config = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("env_id", "run_dir", "progress")}
+            result = api.learn(cfg.env_id, run_dir=cfg.run_dir, overwrite=args.overwrite, progress=cfg.progress,
+                               on_epoch=console.on_epoch, on_start=console.on_start, **config)
     except KeyboardInterrupt:
-        print(f"\ninterrupted; resume with: dher train --resume {trainer.run_dir}", file=sys.stderr)
-        return 130
-    finally:
-        trainer.close()
-    if history:
-        last = history[-1]
+        return console.interrupted("train")
+    if result.history:
+        last = result.history[-1]
         succ = last["test_success"]
         succ = f"{succ:.3f}" if succ == succ else "missing (the env reports no success; see --success-key)"
         print(f"final test success rate {succ} after {last['epoch']} epochs "
-              f"({last['env_steps']} env steps, {last['wall_s'] / 60:.1f} min); results in {trainer.run_dir}")
+              f"({last['env_steps']} env steps, {last['wall_s'] / 60:.1f} min); results in {result.run_dir}")
     return 0
 
 
@@ -112,18 +131,23 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_offline(args: argparse.Namespace) -> int:
-    from .offline.train import RESUMABLE, OfflineConfig, OfflineTrainer
+    """``dher offline``: :func:`dher.learn_offline` (or :func:`dher.resume_offline`) with the flags."""
+    from . import api
+    from .offline.train import RESUMABLE, OfflineConfig
 
-    trainer = _start(args, OfflineTrainer, OfflineConfig, RESUMABLE)
-    print(f"plan: {trainer.cfg.plan()}", flush=True)  # what --steps means for this learner, before it starts
+    console = _Console("step", args.resume)
     try:
-        trainer.train()
+        if args.resume:
+            api.resume_offline(args.resume, log=print, on_start=console.on_start,
+                               **_resume_changes(args, OfflineConfig, RESUMABLE))
+        else:
+            cfg = config_from_args(args, OfflineConfig)
+            config = {k: v for k, v in dataclasses.asdict(cfg).items()
+                      if k not in ("dataset", "algo", "run_dir", "progress")}
+            api.learn_offline(cfg.dataset, cfg.algo, run_dir=cfg.run_dir, overwrite=args.overwrite,
+                              progress=cfg.progress, log=print, on_start=console.on_start, **config)
     except KeyboardInterrupt:
-        print(f"\ninterrupted (the last checkpoint is at step {trainer.history[-1]['step'] if trainer.history else 0}); "
-              f"resume with: dher offline --resume {trainer.run_dir}", file=sys.stderr)
-        return 130
-    finally:
-        trainer.close()
+        return console.interrupted("offline")
     return 0
 
 

@@ -17,7 +17,9 @@ def test_every_block_of_the_api_docs_runs(tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     assert (tmp_path / "runs" / "api-point" / "progress.csv").exists()
     assert (tmp_path / "runs" / "api-offline" / "final.json").exists()
-    assert "True" in out.splitlines()[-1]  # the offline evaluation says it is one
+    lines = out.splitlines()
+    assert lines[-2] == "True" and lines[-1] == "300"  # the offline evaluation says it is one; resumed to 300
+    assert "[1, 2] 2" in lines  # on_epoch saw both epochs, the resumed run logs both
 
 
 def test_learn_result_and_predict_in_the_envs_box(tmp_path):

@@ -1,7 +1,13 @@
-"""What both trainers (online and offline) do over a run's life, written once: the log of each
-evaluation row (:class:`RunLog`).  The run folder's start, lock, checkpoint and resume checks are
-:mod:`dher.core.runio`'s functions, which both trainers call in the same order; divergence is
-:mod:`dher.core.guards`."""
+"""What both trainers (online and offline) do over a run's life, written once.
+
+A run folder is opened under its lock (:func:`dher.core.runio.open_locked`), started
+(``config.json``, ``run.json``), logged row by row (:class:`RunLog`: history, checkpoint, divergence
+marker, ``progress.csv``, ``curve.png``, TensorBoard), checkpointed atomically
+(:meth:`RunLifecycle.save`), stopped on divergence with the last good checkpoint named
+(:meth:`RunLifecycle.run`), resumed under the config it was trained with
+(:meth:`RunLifecycle.refuse_changes`, :meth:`RunLifecycle.continued`) and closed, freeing the lock.
+Each trainer says what differs: its unit (``epoch`` or ``step``), its budget field, the fields a
+resume may change, its parts to close."""
 
 from __future__ import annotations
 
@@ -36,3 +42,79 @@ class RunLog:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class RunLifecycle:
+    """The parts of a trainer's life both trainers share.  A subclass sets :attr:`UNIT` (the log's
+    clock: ``epoch`` or ``step``), :attr:`BUDGET` (the config field of its length), :attr:`RESUMABLE`
+    (the config fields a resume may change) and :attr:`COMMAND` (how a user resumes it), and has
+    ``state_dict`` / ``load_state_dict``, ``history``, ``run_dir``, ``cfg`` and ``_plot``."""
+
+    UNIT = "epoch"
+    BUDGET = "epochs"
+    RESUMABLE: tuple[str, ...] = ()
+    COMMAND = "dher train"
+
+    @classmethod
+    def refuse_changes(cls, overrides: dict) -> None:
+        """A resumed run keeps its config: only :attr:`RESUMABLE` fields may change."""
+        from .fields import flag
+
+        bad = sorted(set(overrides) - set(cls.RESUMABLE))
+        if bad:
+            raise ValueError(f"a resumed run keeps its config; {', '.join(map(flag, bad))} cannot change on resume "
+                             f"(allowed: {', '.join(map(flag, cls.RESUMABLE))})")
+
+    @classmethod
+    def refuse_short_budget(cls, cfg, done: int, run_dir: Path) -> None:
+        budget = getattr(cfg, cls.BUDGET)
+        if budget < done:
+            raise ValueError(f"--{cls.BUDGET} {budget} is below the {done} {cls.UNIT}s {run_dir} has done")
+
+    def continued(self, state: dict, what: str):
+        """Load a checkpoint's ``state`` into this freshly built trainer (closing it and naming
+        ``what`` the checkpoint was checked against, if they do not fit), then let the log catch
+        up with a kill between the checkpoint's replacement and the log's rewrite."""
+        try:
+            self.load_state_dict(state)
+        except (RuntimeError, KeyError, ValueError, TypeError) as exc:
+            self.close()
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise runio.RunDirError(f"{self.run_dir / runio.CHECKPOINT} does not match {what}: {first}") from exc
+        runio.repair_log(self.run_dir, self.history, self._plot)
+        return self
+
+    def save(self) -> None:
+        """Checkpoint atomically, and remember where the checkpoint on disk stands."""
+        runio.atomic_torch_save(self.state_dict(), self.run_dir / runio.CHECKPOINT)
+        self.saved()
+
+    def saved(self) -> None:
+        """Where the checkpoint on disk stands, for the divergence message (the trainer's counters)."""
+
+    def run(self, meta: dict, train, kept: str | None = None):
+        """Start the run folder (``config.json``, ``run.json`` with ``meta``) and ``train()``; a
+        divergence stops the run with ``diverged.json`` and names the checkpoint that is kept."""
+        import dataclasses
+
+        runio.start_run_dir(self.run_dir, dataclasses.asdict(self.cfg), meta)
+        try:
+            return train()
+        except guards.DivergedError as err:
+            raise guards.stopped(err, self.run_dir, self.UNIT, self.last_saved(), self.kept_note()) from None
+
+    def last_saved(self) -> int:
+        return 0
+
+    def kept_note(self) -> str | None:
+        """What the divergence message says is kept, where it is not the last checkpoint's unit."""
+        return None
+
+    def close_parts(self) -> None:
+        """Close what the trainer holds besides its lock (envs, worker processes)."""
+
+    def close(self) -> None:
+        """Close the trainer's parts and free the run directory's lock (idempotent)."""
+        self.close_parts()
+        if getattr(self, "_lock", None) is not None:
+            self._lock.release()

@@ -192,7 +192,11 @@ def _family(env_id: str) -> str | None:
     return next((k for k in D4RL_REF if low.startswith(k)), None)
 
 
-class OfflineTrainer:
+class OfflineTrainer(lifecycle.RunLifecycle):
+    """One offline run, with the online trainer's life (:class:`~dher.core.lifecycle.RunLifecycle`)."""
+
+    UNIT, BUDGET, RESUMABLE, COMMAND = "step", "steps", RESUMABLE, "dher offline"
+
     def __init__(self, cfg: OfflineConfig, run_dir: Path | None = None, _resuming: bool = False,
                  overwrite: bool = False):
         cfg.validate()
@@ -381,19 +385,23 @@ class OfflineTrainer:
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
 
-    def save(self) -> None:
-        runio.atomic_torch_save(self.state_dict(), self.run_dir / runio.CHECKPOINT)
-        self._saved_step = self.step
-        self._saved_bc_step = self.bc_step
+    def saved(self) -> None:
+        self._saved_step, self._saved_bc_step = self.step, self.bc_step
+
+    def last_saved(self) -> int:
+        return self._saved_step
+
+    def kept_note(self) -> str | None:
+        if not self._saved_step and self._saved_bc_step:  # only behaviour cloning was checkpointed
+            return f"the checkpoint of behaviour-cloning step {self._saved_bc_step} is kept"
+        return None
 
     @classmethod
     def resume(cls, run_dir: str | Path, **overrides) -> "OfflineTrainer":
         """Continue a run from its checkpoint; only :data:`RESUMABLE` fields may change, and
         ``steps`` never below the steps done."""
         run_dir = Path(run_dir)
-        bad = sorted(set(overrides) - set(RESUMABLE))
-        if bad:
-            raise ValueError(f"a resumed run keeps its config; {', '.join(bad)} cannot change on resume")
+        cls.refuse_changes(overrides)
         state = runio.load_checkpoint(run_dir)
         known = {f.name for f in dataclasses.fields(OfflineConfig)}
         saved = state.get("config", {})
@@ -424,43 +432,25 @@ class OfflineTrainer:
                                          run_dir / runio.CHECKPOINT, cfg_path)
         check_types(saved, OfflineConfig, str(run_dir / runio.CHECKPOINT))
         cfg = OfflineConfig(**{**saved, **overrides})
-        if cfg.steps < int(state["step"]):
-            raise ValueError(f"--steps {cfg.steps} is below the {state['step']} steps {run_dir} has done")
+        cls.refuse_short_budget(cfg, int(state["step"]), run_dir)
         trainer = cls(cfg, run_dir, _resuming=True)
-        trainer.run_dir = run_dir
-        try:
-            trainer.load_state_dict(state)
-        except (RuntimeError, KeyError, ValueError, TypeError) as exc:
-            trainer.close()
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT} does not match its config: {first}") from exc
-        trainer._saved_step, trainer._saved_bc_step = trainer.step, trainer.bc_step
-        # a kill between the checkpoint's replacement and the log's rewrite: the log catches up
-        runio.repair_log(run_dir, trainer.history, trainer._plot)
+        trainer.continued(state, "its config")
+        trainer.saved()  # the checkpoint it resumed from
         return trainer
 
-    def close(self) -> None:
-        """Close the evaluation env and free the run directory's lock (idempotent)."""
+    def close_parts(self) -> None:
+        """Close the evaluation env (:meth:`close` also frees the lock)."""
         env, self.env = getattr(self, "env", None), None
         if env is not None:
             env.close()
-        if getattr(self, "_lock", None) is not None:
-            self._lock.release()
 
     def train(self, log=print) -> list[dict]:
         """Train to ``cfg.steps`` and write ``final.json``.  Raises
         :class:`~dher.core.guards.DivergedError` (after writing ``diverged.json``, and no
         ``final.json``) when a number stops being finite; the last checkpoint is kept."""
-        runio.start_run_dir(self.run_dir, dataclasses.asdict(self.cfg),
-                            {"env_id": self.env_id, "dataset_metadata": self.meta, "references": self.references(),
-                             "torch_threads": self.threads, "torch_threads_why": self.threads_why})
-        try:
-            return self._train(log)
-        except DivergedError as err:
-            kept = None
-            if not self._saved_step and self._saved_bc_step:
-                kept = f"the checkpoint of behaviour-cloning step {self._saved_bc_step} is kept"
-            raise guards.stopped(err, self.run_dir, "step", self._saved_step, kept) from None
+        meta = {"env_id": self.env_id, "dataset_metadata": self.meta, "references": self.references(),
+                "torch_threads": self.threads, "torch_threads_why": self.threads_why}
+        return self.run(meta, lambda: self._train(log))
 
     def _train(self, log=print) -> list[dict]:
         from tqdm import tqdm

@@ -116,9 +116,13 @@ def default_run_dir(cfg: TrainConfig) -> Path:
     return Path("runs") / f"{name}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
-class Trainer:
+class Trainer(lifecycle.RunLifecycle):
     """One online run.  A new run refuses a ``run_dir`` that already holds one unless
-    ``overwrite``; :meth:`resume` continues one."""
+    ``overwrite``; :meth:`resume` continues one.  Its life (lock, start, log, checkpoint,
+    divergence, resume, close) is :class:`~dher.core.lifecycle.RunLifecycle`'s, shared with the
+    offline trainer."""
+
+    UNIT, BUDGET, RESUMABLE, COMMAND = "epoch", "epochs", RESUMABLE, "dher train"
 
     def __init__(self, cfg: TrainConfig, run_dir: Path | None = None, overwrite: bool = False,
                  _resuming: bool = False, _evaluate_only: bool = False):
@@ -423,10 +427,7 @@ class Trainer:
         cfg_path = run_dir / "config.json"
         if not cfg_path.exists():
             raise FileNotFoundError(f"{run_dir} is not a dher run directory (no config.json)")
-        bad = sorted(set(overrides) - set(RESUMABLE))
-        if bad:
-            raise ValueError(f"a resumed run keeps its config; {', '.join(map(flag, bad))} cannot change on resume "
-                             f"(allowed: {', '.join(map(flag, RESUMABLE))})")
+        cls.refuse_changes(overrides)
         cfg = config_from_json(cfg_path)
         ckpt = run_dir / runio.CHECKPOINT
         state = runio.load_checkpoint(run_dir) if ckpt.exists() else None
@@ -444,37 +445,29 @@ class Trainer:
         if cfg.env_module:
             print(f"dher: importing {cfg.env_module!r}, the env module {cfg_path} names", file=sys.stderr, flush=True)
         cfg = dataclasses.replace(cfg, **overrides)
-        done = int(state["epoch"]) if state else 0
-        if cfg.epochs < done:
-            raise ValueError(f"--epochs {cfg.epochs} is below the {done} epochs {run_dir} has done")
+        cls.refuse_short_budget(cfg, int(state["epoch"]) if state else 0, run_dir)
         trainer = cls(cfg, run_dir, _resuming=True, _evaluate_only=_evaluate_only)
-        if state is not None:
-            try:
-                trainer.load_state_dict(state)
-            except (RuntimeError, KeyError, ValueError, TypeError) as exc:
-                trainer.close()
-                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-                raise runio.RunDirError(f"{ckpt} does not match {cfg_path}: {first}") from exc
-            # a kill between the checkpoint's replacement and the log's rewrite: the log catches up
-            runio.repair_log(run_dir, trainer.history, trainer._plot)
-        return trainer
+        return trainer.continued(state, cfg_path) if state is not None else trainer
 
-    def save(self) -> None:
-        runio.atomic_torch_save(self.state_dict(), self.run_dir / runio.CHECKPOINT)
+    def saved(self) -> None:
         self._saved_epoch = self.epoch
+
+    def last_saved(self) -> int:
+        return self._saved_epoch
 
     # ------------------------------------------------------------------ loop
     def _plot(self, rows: list[dict]) -> None:
         runio.plot_curve(self.run_dir / "curve.png", rows, f"{self.cfg.env_id} (seed {self.cfg.seed})")
 
-    def _start_run_dir(self) -> None:
+    def _run_meta(self) -> dict:
+        """What ``run.json`` records besides the versions."""
         sp = self.spec
         meta = {"gamma": self.gamma, "horizon": sp.horizon,
                 "obs_dim": sp.obs_dim, "goal_dim": sp.goal_dim, "act_dim": sp.act_dim,
                 "success_key": sp.success_key, "reward_range": list(sp.reward_range), "sparse_reward": sp.sparse,
                 "target_clip": list(self.agent.clip) if self.agent.clip else None,
                 "torch_threads": self.threads, "torch_threads_why": self.threads_why}
-        runio.start_run_dir(self.run_dir, dataclasses.asdict(self.cfg), meta)
+        return meta
 
     def train(self, on_epoch=None) -> list[dict]:
         """Train from the current epoch to ``cfg.epochs``; returns the history.  ``on_epoch(row)`` is
@@ -485,11 +478,7 @@ class Trainer:
         stops being finite; the checkpoint of the last finished epoch is left as it was."""
         if self.evaluate_only:
             raise RuntimeError("this trainer was built for evaluation (Trainer.for_evaluation): resume the run to train")
-        self._start_run_dir()
-        try:
-            return self._train(on_epoch)
-        except DivergedError as err:
-            raise guards.stopped(err, self.run_dir, "epoch", self._saved_epoch) from None
+        return self.run(self._run_meta(), lambda: self._train(on_epoch))
 
     def _train(self, on_epoch=None) -> list[dict]:
         from tqdm import tqdm
@@ -562,8 +551,8 @@ class Trainer:
             log.close()
         return self.history
 
-    def close(self) -> None:
-        """Stop the env workers, close the envs and free the run directory's lock (idempotent)."""
+    def close_parts(self) -> None:
+        """Stop the env workers and close the envs (:meth:`close` also frees the lock)."""
         if getattr(self, "_pool", None) is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
@@ -574,5 +563,3 @@ class Trainer:
             for env in envs:
                 env.close()
         self.envs = []
-        if getattr(self, "_lock", None) is not None:
-            self._lock.release()
