@@ -56,7 +56,6 @@ from ..core.nets import mlp
 from .nets import VAE, QEnsemble, TanhGaussianPolicy, soft_update
 from .replay import OfflineBatch
 
-ALGOS = ("bc", "brac", "bcq", "bear")
 #: BRAC's divergence weight: Wu et al. (2019) search alpha in [0.1, 1000]; beyond, the penalty
 #: swamps every reward and the learner only clones.
 MAX_ALPHA = 1000.0
@@ -128,10 +127,6 @@ class OfflineAgentConfig:
             require(self, name, getattr(self, name) > 0, "> 0")
         for name in ("warm_start", "bc_steps"):
             require(self, name, getattr(self, name) >= 0, "an integer >= 0")
-
-
-def _t(x) -> torch.Tensor:
-    return torch.as_tensor(x, dtype=torch.float32)
 
 
 class _Base:
@@ -411,13 +406,20 @@ class BEAR(_Base):
         return a.view(-1, n, a.shape[-1])[torch.arange(len(x)), best]
 
 
+#: Every offline learner by its ``--algo`` name: a builder from (input size, observation size,
+#: action size, action bound, config).  BC learns on the full input (with the goal when
+#: goal-conditioned); BRAC first clones the behaviour on observations alone.
+REGISTRY = {
+    "bc": lambda x_dim, obs_dim, act_dim, max_u, cfg: BehaviourClone(x_dim, act_dim, max_u, cfg, key="x"),
+    "brac": lambda x_dim, obs_dim, act_dim, max_u, cfg: BRAC(x_dim, obs_dim, act_dim, max_u, cfg,
+                                                             BehaviourClone(obs_dim, act_dim, max_u, cfg)),
+    "bcq": lambda x_dim, obs_dim, act_dim, max_u, cfg: BCQ(x_dim, act_dim, max_u, cfg),
+    "bear": lambda x_dim, obs_dim, act_dim, max_u, cfg: BEAR(x_dim, act_dim, max_u, cfg),
+}
+ALGOS = tuple(REGISTRY)
+
+
 def make_agent(algo: str, x_dim: int, obs_dim: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig):
-    if algo == "bc":
-        return BehaviourClone(x_dim, act_dim, max_u, cfg, key="x")
-    if algo == "brac":
-        return BRAC(x_dim, obs_dim, act_dim, max_u, cfg, BehaviourClone(obs_dim, act_dim, max_u, cfg))
-    if algo == "bcq":
-        return BCQ(x_dim, act_dim, max_u, cfg)
-    if algo == "bear":
-        return BEAR(x_dim, act_dim, max_u, cfg)
-    raise ValueError(f"unknown offline algo {algo!r}; choose from {', '.join(ALGOS)}")
+    if algo not in REGISTRY:
+        raise ValueError(f"unknown offline algo {algo!r}; choose from {', '.join(ALGOS)}")
+    return REGISTRY[algo](x_dim, obs_dim, act_dim, max_u, cfg)
