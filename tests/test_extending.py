@@ -148,7 +148,10 @@ def test_the_recipes_run_as_written(tmp_path):
     cfg = json.loads((run / "config.json").read_text())
     assert (cfg["correction"], cfg["halved_factor"], cfg["algo"], cfg["count_step"]) == ("halved", 0.25, "counting", 2)
     rows = (run / "progress.csv").read_text().splitlines()
-    assert "halved_rows" in rows[0].split(",") and len(rows) == 2
+    header, values = rows[0].split(","), rows[1].split(",")
+    assert len(rows) == 2 and "halved_rows" in header
+    # 2 cycles x 3 updates counting by 2: 2, 4, ..., 12, whose mean the epoch logs
+    assert float(values[header.index("count")]) == 7.0
     bad = subprocess.run([sys.executable, "-m", "dher", "train", *small, "--correction", "halved", "--halved-factor",
                           "2"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "--halved-factor must be in (0, 1]" in bad.stderr
@@ -156,19 +159,15 @@ def test_the_recipes_run_as_written(tmp_path):
         import dataclasses
         from dher.agents import REGISTRY
         from dher.online.config import TrainConfig
-        from dher.online.train import Trainer
         from dher.core.fields import sections_of
         names = [f.name for s in sections_of(TrainConfig) for f in dataclasses.fields(s)]
         assert sorted(names) == sorted(f.name for f in dataclasses.fields(TrainConfig)) and len(names) == len(set(names))
-        t = Trainer(TrainConfig(env_id="dher/PointGoal-v0", algo="counting", count_step=3, correction="halved",
-                                epochs=1, n_cycles=1, n_workers=1, n_batches=2, batch_size=16, hidden=16, layers=1,
-                                n_test_rollouts=1, progress=False, tensorboard=False, torch_threads=1), "r2")
-        t.train(); t.close()
-        assert t.agent.count == 3 * 2, t.agent.count
         from dher import corrections
         from dher.core.protocols import CorrectionHooks, GoalAgent
-        assert isinstance(t.agent, GoalAgent) and isinstance(t.correction, CorrectionHooks)
-        assert "halved" in corrections.REGISTRY and "counting" in REGISTRY
+        agent_cls, cfg_cls = REGISTRY["counting"]
+        assert isinstance(agent_cls(3, 2, 2, 1.0, 0.9, cfg_cls(hidden=8, layers=1)), GoalAgent)
+        corr = corrections.make(corrections.CorrectionConfig(correction="halved", halved_factor=0.25))
+        assert isinstance(corr, CorrectionHooks) and corr.cfg.halved_factor == 0.25
         print("ok")
     """)
     out = subprocess.run([sys.executable, "-c", check], cwd=tmp_path, env=env, capture_output=True, text=True,
