@@ -79,7 +79,10 @@ def test_every_selector_has_every_hook(name):
     assert isinstance(sel, SelectorHooks) and missing(sel, SelectorHooks) == []
 
 
-NAMES = "|".join(sorted({*corrections.REGISTRY, *agents.REGISTRY, *selectors.REGISTRY} - {"her"}))
+from dher.offline import agents as offline_agents  # noqa: E402
+
+NAMES = "|".join(sorted({*corrections.REGISTRY, *agents.REGISTRY, *selectors.REGISTRY, *offline_agents.REGISTRY}
+                        - {"her"}))
 BRANCH = re.compile(rf"""(==|!=|\bin)\s*\(?\s*["']({NAMES}|her)["']""")
 
 
@@ -89,16 +92,16 @@ def test_the_branch_pattern_finds_branches():
 
 
 def test_no_branch_on_a_name_outside_its_own_file():
-    """``x == "decayed"`` and the like appear only in the named thing's own file (or its registry).
-    The offline package keeps its own names (bc, brac, ...) and is not scanned here."""
+    """``x == "decayed"`` and the like appear only in the named thing's own file (or its registry),
+    online and offline (the offline learners bc, brac, bcq, bear live in offline/agents.py)."""
     own = {"decayed": "corrections/decayed.py", "archer": "corrections/archer.py", "bher": "corrections/bher.py",
-           "filtered": "corrections/filtered.py", "her": "corrections/her.py", "cher": "selectors.py",
-           "mep": "selectors.py", "uniform": "selectors.py", "ddpg": "agents/ddpg.py", "td3": "agents/td3.py"}
+           "filtered": "corrections/filtered.py", "her": "corrections/her.py", "cher": "replay/selectors.py",
+           "mep": "replay/selectors.py", "uniform": "replay/selectors.py", "ddpg": "agents/ddpg.py",
+           "td3": "agents/td3.py", **dict.fromkeys(offline_agents.REGISTRY, "offline/agents.py")}
+    assert all((ROOT / path).exists() for path in own.values())
     found = []
     for path in ROOT.rglob("*.py"):
         rel = path.relative_to(ROOT).as_posix()
-        if rel.startswith("offline/"):
-            continue
         for i, line in enumerate(path.read_text().splitlines(), 1):
             for m in BRANCH.finditer(line.split("#")[0]):
                 if own.get(m.group(2)) != rel:

@@ -136,6 +136,18 @@ class _Base:
 
     _parts: tuple[str, ...] = ()
     pretrain_steps: int = 0
+    #: the learner first clones the behaviour for ``bc_steps`` (BRAC), on top of ``--steps``
+    clones_first = False
+    #: the Q term enters its policy loss only after ``warm_start`` steps (BRAC, BEAR)
+    warm_started = False
+    #: offline Decayed-HER can decay its hindsight targets (BRAC's target takes ``decay``)
+    takes_decay = False
+
+    @classmethod
+    def build(cls, x_dim: int, obs_dim: int, act_dim: int, max_u: float, cfg: "OfflineAgentConfig"):
+        """The learner for inputs of ``x_dim`` (the observation, and the goal when goal-conditioned),
+        observations of ``obs_dim`` and actions of ``act_dim`` in ``[-max_u, max_u]``."""
+        return cls(x_dim, act_dim, max_u, cfg)
 
     def pretrain_update(self, batch: OfflineBatch) -> dict[str, float]:
         raise NotImplementedError(f"{type(self).__name__} has no pretraining")
@@ -153,6 +165,10 @@ class BehaviourClone(_Base):
     the ``bc`` baseline when trained on ``x``."""
 
     _parts = ("policy", "opt")
+
+    @classmethod
+    def build(cls, x_dim, obs_dim, act_dim, max_u, cfg):
+        return cls(x_dim, act_dim, max_u, cfg, key="x")  # as a learner: on the full input
 
     def __init__(self, inp: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig, key: str = "obs"):
         self.policy = TanhGaussianPolicy(inp, act_dim, max_u, cfg.pi_hidden)
@@ -176,6 +192,11 @@ class BRAC(_Base):
     ``decay`` (m(e), set by the trainer)."""
 
     _parts = ("policy", "q", "q_t", "pi_opt", "q_opt")
+    clones_first = warm_started = takes_decay = True
+
+    @classmethod
+    def build(cls, x_dim, obs_dim, act_dim, max_u, cfg):
+        return cls(x_dim, obs_dim, act_dim, max_u, cfg, BehaviourClone(obs_dim, act_dim, max_u, cfg))
 
     def __init__(self, x_dim: int, obs_dim: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig,
                  behaviour: BehaviourClone):
@@ -332,6 +353,8 @@ class _Perturbation(nn.Module):
 class BEAR(_Base):
     _parts = ("vae", "policy", "q", "q_t", "vae_opt", "pi_opt", "q_opt", "lag_opt")
 
+    warm_started = True
+
     def __init__(self, x_dim: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig):
         self.cfg = cfg
         self.vae = VAE(x_dim, act_dim, max_u, cfg.vae_hidden)
@@ -406,20 +429,12 @@ class BEAR(_Base):
         return a.view(-1, n, a.shape[-1])[torch.arange(len(x)), best]
 
 
-#: Every offline learner by its ``--algo`` name: a builder from (input size, observation size,
-#: action size, action bound, config).  BC learns on the full input (with the goal when
-#: goal-conditioned); BRAC first clones the behaviour on observations alone.
-REGISTRY = {
-    "bc": lambda x_dim, obs_dim, act_dim, max_u, cfg: BehaviourClone(x_dim, act_dim, max_u, cfg, key="x"),
-    "brac": lambda x_dim, obs_dim, act_dim, max_u, cfg: BRAC(x_dim, obs_dim, act_dim, max_u, cfg,
-                                                             BehaviourClone(obs_dim, act_dim, max_u, cfg)),
-    "bcq": lambda x_dim, obs_dim, act_dim, max_u, cfg: BCQ(x_dim, act_dim, max_u, cfg),
-    "bear": lambda x_dim, obs_dim, act_dim, max_u, cfg: BEAR(x_dim, act_dim, max_u, cfg),
-}
+#: Every offline learner by its ``--algo`` name (each builds itself: :meth:`_Base.build`).
+REGISTRY: dict[str, type[_Base]] = {"bc": BehaviourClone, "brac": BRAC, "bcq": BCQ, "bear": BEAR}
 ALGOS = tuple(REGISTRY)
 
 
 def make_agent(algo: str, x_dim: int, obs_dim: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig):
     if algo not in REGISTRY:
         raise ValueError(f"unknown offline algo {algo!r}; choose from {', '.join(ALGOS)}")
-    return REGISTRY[algo](x_dim, obs_dim, act_dim, max_u, cfg)
+    return REGISTRY[algo].build(x_dim, obs_dim, act_dim, max_u, cfg)

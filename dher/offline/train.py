@@ -35,6 +35,7 @@ from ..core import decay, guards, lifecycle, runio
 from ..envs.goal import SUCCESS_KEYS
 from ..core.fields import check_finite_fields, check_types, choice, doc, pick, require, sections_of
 from ..core.guards import DivergedError
+from .agents import REGISTRY as LEARNERS
 from .agents import OfflineAgentConfig, make_agent
 from .datasets import dataset_name, env_spec_of, load
 from .replay import DatasetGoalReplay, OfflineReplay, goal_distance, segment_m
@@ -90,7 +91,7 @@ class OfflineRunConfig:
             require(self, name, getattr(self, name) >= 0, "an integer >= 0")
         for name in ("torch_threads", "max_episode_steps"):
             require(self, name, getattr(self, name) is None or getattr(self, name) >= 1, "an integer >= 1 or auto")
-        choice(self, "correction", ("her", "decayed"))
+        choice(self, "correction", tuple(DECAYS))
         choice(self, "goals", GOAL_SOURCES)
         require(self, "dh_c", 0.0 < self.dh_c <= 1.0, "in (0, 1]")
         require(self, "dh_min", 0.0 <= self.dh_min < self.dh_c, "in [0, --dh-c)")
@@ -106,22 +107,25 @@ class OfflineConfig(OfflineAgentConfig, OfflineRunConfig):
     def validate(self) -> None:
         for section in sections_of(OfflineConfig):
             section.validate(self)
-        if self.correction == "decayed" and not (self.goal_conditioned and self.algo == "brac"):
-            raise ValueError("offline Decayed-HER (--correction decayed) needs --algo brac --goal-conditioned true")
-        if self.algo in WARM_STARTED and self.warm_start >= self.steps:
+        learner = LEARNERS[self.algo]
+        if DECAYS[self.correction] and not (self.goal_conditioned and learner.takes_decay):
+            able = ", ".join(name for name, cls in LEARNERS.items() if cls.takes_decay)
+            raise ValueError(f"offline Decayed-HER (--correction {self.correction}) needs --algo {able} "
+                             "--goal-conditioned true")
+        if learner.warm_started and self.warm_start >= self.steps:
             raise ValueError(f"--warm-start {self.warm_start} leaves no step of --steps {self.steps} in which the Q term "
                              f"enters {self.algo}'s policy loss: give --warm-start below --steps")
 
     def plan(self) -> str:
         """What a run of this config does in all, said before it starts (BRAC's cloning comes on top
         of ``--steps``)."""
-        parts = []
-        if self.algo == "brac" and self.bc_steps:
+        parts, learner = [], LEARNERS[self.algo]
+        if learner.clones_first and self.bc_steps:
             parts.append(f"{self.bc_steps:,} steps of behaviour cloning, then")
         parts.append(f"{self.steps:,} steps of {self.algo}")
-        if self.algo in WARM_STARTED and self.warm_start:
+        if learner.warm_started and self.warm_start:
             parts.append(f"(the Q term enters the policy loss after {self.warm_start:,} of them)")
-        total = self.steps + (self.bc_steps if self.algo == "brac" else 0)
+        total = self.steps + (self.bc_steps if learner.clones_first else 0)
         return " ".join(parts) + (f": {total:,} gradient steps in all" if total != self.steps else "")
 
 
@@ -142,7 +146,9 @@ def _own_success(info: dict) -> float:
 #: Where goal-conditioned goals come from (``--goals``).
 GOAL_SOURCES = ("auto", "states", "dataset")
 #: Learners whose policy loss takes the Q term only after ``warm_start`` steps.
-WARM_STARTED = ("brac", "bear")
+#: The offline corrections by ``--correction`` name: whether hindsight rows are decayed (offline
+#: Decayed-HER, m(e) from the policy's density: :func:`dher.offline.replay.segment_m`) or kept (HER).
+DECAYS = {"her": False, "decayed": True}
 #: What earlier versions wrote before a field was renamed (dh_clip: the online name is dh_c) or
 #: took ``None`` for "automatic".
 RENAMED = {"dh_clip": "dh_c"}
@@ -203,7 +209,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         self.cfg = cfg
         # the default folder has the time in its name (as online), so the same command twice makes two runs
         self.run_dir = Path(run_dir or cfg.run_dir or f"runs/offline/{dataset_name(cfg.dataset)}-{cfg.algo}"
-                            f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if cfg.correction == 'decayed' else ''}"
+                            f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if DECAYS[cfg.correction] else ''}"
                             f"-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
         runio.open_locked(self, self.run_dir, lambda: self._build(cfg, overwrite, _resuming))  # one process a folder
 
@@ -313,7 +319,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
             guards.check_metrics(f"behaviour-cloning step {self.bc_step}", metrics)
             return metrics
         info = {}
-        if cfg.goal_conditioned and cfg.correction == "decayed":
+        if cfg.goal_conditioned and DECAYS[cfg.correction]:
             batch.decay = segment_m(self.agent.log_prob, self.replay, batch, cfg.dh_c, cfg.dh_min)
             info = dict.fromkeys(decay.STAT_KEYS, math.nan) | decay.decay_stats(batch.decay, batch.relabelled, cfg.dh_c)
         self.step += 1
