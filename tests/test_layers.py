@@ -64,3 +64,23 @@ def test_dher_keeps_its_layers():
 
 def test_dher_has_no_import_circle():
     assert cycles("dher") == []
+
+
+def test_old_module_names_still_import_with_a_warning():
+    """Code written against the flat layout keeps working: the old name is the new module."""
+    import importlib
+    import warnings
+
+    import dher
+    from dher.online import train
+
+    for old, new in dher.MOVED.items():
+        sys.modules.pop(old, None)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            module = importlib.import_module(old)
+        assert module is importlib.import_module(new) and module.__spec__.name == new
+        assert any(issubclass(w.category, DeprecationWarning) and new in str(w.message) for w in caught), old
+    from dher.train import Trainer  # noqa: F401  (the form users wrote)
+
+    assert Trainer is train.Trainer
