@@ -120,7 +120,7 @@ class LoggingConfig:
 class TrainConfig(LoggingConfig, SelectorConfig, CorrectionConfig, TD3Config, ReplayConfig, RunConfig):
     """An online run's configuration, composed of its sections: the run (:class:`RunConfig`),
     replay (:class:`~dher.replay.her.ReplayConfig`), the learner (:class:`~dher.agents.td3.TD3Config`,
-    DDPG's parameters and TD3's), the correction (:class:`~dher.corrections.base.CorrectionConfig`),
+    DDPG's parameters and TD3's), the correction (:class:`~dher.corrections.config.CorrectionConfig`),
     the goal selector (:class:`~dher.replay.selectors.SelectorConfig`) and logging
     (:class:`LoggingConfig`).  Each section holds its own fields, docs (the CLI help) and checks;
     :func:`pick` gives a component its section.  Flags and ``config.json`` keys are the field
