@@ -26,8 +26,13 @@ def final_success(tmp_path, replay_strategy: str, seed: int = 0) -> float:
 
 
 def test_her_solves_point_env_and_beats_no_relabelling(tmp_path):
-    her = final_success(tmp_path, "future")
-    plain = final_success(tmp_path, "none")
+    # the two runs side by side, one process and one torch thread each (each is seeded alone, so
+    # this gives what one after the other gives, in half the wall clock on two idle cores)
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        her, plain = pool.map(final_success, [tmp_path, tmp_path], ["future", "none"])
     assert her >= 0.9, her
     assert plain <= her - 0.2, (her, plain)
 
