@@ -179,6 +179,16 @@ class DDPG:
     def q_value(self, obs: np.ndarray, g: np.ndarray, actions: np.ndarray) -> np.ndarray:
         return self.policy_critic(self.preprocess(obs, g), torch.as_tensor(actions, dtype=torch.float32)).numpy()
 
+    @torch.no_grad()
+    def target_value(self, obs: np.ndarray, g: np.ndarray, actions: np.ndarray, own: np.ndarray) -> np.ndarray:
+        """The target critic's ``Q'(s, g, a)`` (float64) at the given actions, and at the target
+        policy's ``mu'(s, g)`` on the rows where ``own`` is set (Decayed-HER's store timing reads
+        eta(e') at the stored next action)."""
+        x = self.preprocess(obs, g)
+        a = torch.as_tensor(actions)
+        a[torch.as_tensor(own)] = self.actor_target(x[torch.as_tensor(own)])
+        return self.critic_target(x, a).numpy().astype(np.float64)
+
     # ------------------------------------------------------------------ learning
     def target_q(self, next_x: torch.Tensor) -> torch.Tensor:
         """Q'(s', g, mu'(s', g)) from the target networks."""

@@ -33,7 +33,7 @@ class GoalAgent(Protocol):
     clip: tuple[float, float] | None  #: the range TD targets are clipped to (None: no clip)
     actor: nn.Module  #: mu(preprocess(s, g)) -> action; corrections run it over segments
     actor_target: nn.Module
-    critic_target: nn.Module  #: Q'(x, a); Decayed-HER's store timing reads eta from it
+    critic_target: nn.Module
 
     @property
     def policy_critic(self) -> nn.Module:
@@ -58,6 +58,9 @@ class GoalAgent(Protocol):
 
     def q_value(self, obs: np.ndarray, g: np.ndarray, actions: np.ndarray) -> np.ndarray:
         ...
+
+    def target_value(self, obs: np.ndarray, g: np.ndarray, actions: np.ndarray, own: np.ndarray) -> np.ndarray:
+        """The target critic at the given actions, or at the target policy's where ``own``."""
 
     def update(self, batch: Any) -> dict[str, float]:
         """One gradient step on a relabelled batch, honouring ``batch.weight`` and the target

@@ -164,12 +164,8 @@ class DecayedHER(Correction):
         lr = dh_log_ratio(ctx.agent.actor, buf, batch, c, ctx.agent.preprocess, c.dh_sigma * ctx.max_u,
                           ctx.random_eps, ctx.max_u)
         m = decay_from_log_ratio(lr, batch.relabelled, c.dh_c)
-        last = t + 1 >= buf.lengths[ep]
-        with torch.no_grad():
-            x2 = ctx.agent.preprocess(batch.next_obs, g)
-            a2 = torch.as_tensor(buf.actions[ep, np.minimum(t + 1, buf.horizon - 1)])
-            a2[torch.as_tensor(last)] = ctx.agent.actor_target(x2[torch.as_tensor(last)])
-            eta = ctx.agent.critic_target(x2, a2).numpy().astype(np.float64)
+        last = t + 1 >= buf.lengths[ep]  # no stored next action: the target policy's
+        eta = ctx.agent.target_value(batch.next_obs, g, buf.actions[ep, np.minimum(t + 1, buf.horizon - 1)], last)
         r_t = stored_reward(batch.reward.astype(np.float64), m.astype(np.float64), eta * batch.mask, ctx.gamma,
                             c.dh_frame, ctx.v_miss)
         kk = np.tile(np.arange(k), len(t) // k)
