@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["RunResult", "Policy", "learn", "learn_offline", "load", "evaluate"]
+__all__ = ["RunResult", "Policy", "learn", "resume", "learn_offline", "resume_offline", "load", "evaluate"]
 
 _factories = itertools.count()
 
@@ -56,6 +56,13 @@ def _env_id(env: Any) -> str:
             probe.close()
         return _register(env, limit)
     raise TypeError(f"env must be an env id, a gymnasium env or a factory of envs, got {type(env).__name__}")
+
+
+def _refuse_unknown(config: dict, cls: type, command: str) -> None:
+    """Keywords that are not fields of the config ``cls`` (``command --help`` lists them)."""
+    unknown = sorted(set(config) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:
+        raise TypeError(f"unknown config fields {unknown} ({command} --help lists them)")
 
 
 def _register(factory: Callable, limit: int | None) -> str:
@@ -129,10 +136,7 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
     from .online.train import Trainer
 
     env_id = _env_id(env)
-    fields = {f.name for f in dataclasses.fields(TrainConfig)}
-    unknown = sorted(set(config) - fields)
-    if unknown:
-        raise TypeError(f"unknown config fields {unknown} (dher train --help lists them)")
+    _refuse_unknown(config, TrainConfig, "dher train")
     where = {"run_dir": str(run_dir)} if run_dir else {}
     cfg = TrainConfig(**{"tensorboard": False, **config, "env_id": env_id, "progress": progress, **where})
     return _train(Trainer(cfg, overwrite=overwrite), on_epoch, on_start)
@@ -240,10 +244,7 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
     before the first step.  An interrupted run continues with :func:`resume_offline`."""
     from .offline.train import OfflineConfig, OfflineTrainer
 
-    fields = {f.name for f in dataclasses.fields(OfflineConfig)}
-    unknown = sorted(set(config) - fields)
-    if unknown:
-        raise TypeError(f"unknown config fields {unknown} (dher offline --help lists them)")
+    _refuse_unknown(config, OfflineConfig, "dher offline")
     cfg = OfflineConfig(**{"tensorboard": False, **config, "dataset": str(dataset), "algo": algo,
                            "progress": progress, **({"run_dir": str(run_dir)} if run_dir else {})})
     return _train_offline(OfflineTrainer(cfg, overwrite=overwrite), log, on_start)

@@ -64,7 +64,16 @@ class _Console:
 
     def interrupted(self, command: str) -> int:
         if self.run_dir:
-            print(f"\ninterrupted; resume with: dher {command} --resume {self.run_dir}", file=sys.stderr)
+            at = ""
+            if self.unit == "step":  # the logged rows are the checkpointed evaluations
+                from pathlib import Path
+
+                from .core.runio import read_csv
+
+                log = Path(self.run_dir) / "progress.csv"
+                rows = read_csv(log) if log.exists() else []
+                at = f" (the last checkpoint is at step {int(rows[-1]['step']) if rows else 0})"
+            print(f"\ninterrupted{at}; resume with: dher {command} --resume {self.run_dir}", file=sys.stderr)
         return 130
 
 

@@ -56,11 +56,18 @@ def decayed_target(y, m, toward: float):
     return m * y + (1.0 - m) * toward
 
 
-def decay_stats(m: np.ndarray, relabelled: np.ndarray, c: float) -> dict[str, float]:
-    """m(e)'s distribution over the relabelled rows: mean, share below 1e-3, share at the clip c
-    ({} when no row was relabelled)."""
-    x = np.asarray(m)[np.asarray(relabelled)]
+def weight_stats(name: str, w: np.ndarray, relabelled: np.ndarray, c: float) -> dict[str, float]:
+    """Distribution of a correction's per-row factor over the relabelled rows: ``NAME_mean``,
+    ``NAME_below_1e-3`` and ``NAME_at_clip`` (the share at the clip ``c``); {} when none was
+    relabelled.  BHER's weight and Decayed-HER's m both log it."""
+    x = np.asarray(w)[np.asarray(relabelled)]
     if len(x) == 0:
         return {}
-    return {"dh_m_mean": float(x.mean()), "dh_m_below_1e-3": float((x < 1e-3).mean()),
-            "dh_m_at_clip": float((x >= c * (1 - 1e-6)).mean())}
+    stats = {f"{name}_mean": float(x.mean()), f"{name}_below_1e-3": float((x < 1e-3).mean())}
+    stats[f"{name}_at_clip"] = float((x >= c * (1 - 1e-6)).mean())
+    return stats
+
+
+def decay_stats(m: np.ndarray, relabelled: np.ndarray, c: float) -> dict[str, float]:
+    """m(e)'s distribution over the relabelled rows, under :data:`STAT_KEYS`."""
+    return weight_stats("dh_m", m, relabelled, c)

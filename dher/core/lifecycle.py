@@ -47,13 +47,12 @@ class RunLog:
 class RunLifecycle:
     """The parts of a trainer's life both trainers share.  A subclass sets :attr:`UNIT` (the log's
     clock: ``epoch`` or ``step``), :attr:`BUDGET` (the config field of its length), :attr:`RESUMABLE`
-    (the config fields a resume may change) and :attr:`COMMAND` (how a user resumes it), and has
+    (the config fields a resume may change), and has
     ``state_dict`` / ``load_state_dict``, ``history``, ``run_dir``, ``cfg`` and ``_plot``."""
 
     UNIT = "epoch"
     BUDGET = "epochs"
     RESUMABLE: tuple[str, ...] = ()
-    COMMAND = "dher train"
 
     @classmethod
     def refuse_changes(cls, overrides: dict) -> None:
@@ -92,7 +91,7 @@ class RunLifecycle:
     def saved(self) -> None:
         """Where the checkpoint on disk stands, for the divergence message (the trainer's counters)."""
 
-    def run(self, meta: dict, train, kept: str | None = None):
+    def run(self, meta: dict, train):
         """Start the run folder (``config.json``, ``run.json`` with ``meta``) and ``train()``; a
         divergence stops the run with ``diverged.json`` and names the checkpoint that is kept."""
         import dataclasses

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from ..replay.buffer import EpisodeBuffer
+from ..core.decay import weight_stats  # noqa: F401  (the corrections' name for it)
 from ..core.nets import require_bf16
 from ..replay.her import Batch
 
@@ -97,13 +98,3 @@ class Correction:
     def apply(self, batch: Batch, ctx: Context) -> dict[str, float]:
         """Change ``batch`` in place before the update (rewards, ``weight``, ``decay``); returns stats."""
         return {}
-
-
-def weight_stats(name: str, w: np.ndarray, relabelled: np.ndarray, c: float) -> dict[str, float]:
-    """Distribution of a correction's per-row factor over the relabelled rows."""
-    x = w[relabelled]
-    if len(x) == 0:
-        return {}
-    stats = {f"{name}_mean": float(x.mean()), f"{name}_below_1e-3": float((x < 1e-3).mean())}
-    stats[f"{name}_at_clip"] = float((x >= c * (1 - 1e-6)).mean())
-    return stats

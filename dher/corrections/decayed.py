@@ -108,7 +108,8 @@ class DecayedHER(Correction):
     @classmethod
     def label(cls, cfg: dict) -> str:
         """``DH``, with every reading that is not the default in brackets."""
-        cfg = {"dh_frame": FRAME_BEFORE_CHOICE, **cfg}  # a config written before the frame was a choice
+        cfg = dict(cfg)
+        cls.upgrade_config(cfg)  # a config written before the frame was a choice
         opts = [f"sigma {cfg['dh_sigma']:g}"] if cfg.get("dh_sigma", 0.2) != 0.2 else []
         opts += [cfg[k] for k, default in (("dh_frame", "literal"), ("dh_bootstrap", "compound"),
                                            ("dh_timing", "sample"), ("dh_density", "gaussian"), ("dh_reduce", "sum"),

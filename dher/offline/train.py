@@ -201,7 +201,7 @@ def _family(env_id: str) -> str | None:
 class OfflineTrainer(lifecycle.RunLifecycle):
     """One offline run, with the online trainer's life (:class:`~dher.core.lifecycle.RunLifecycle`)."""
 
-    UNIT, BUDGET, RESUMABLE, COMMAND = "step", "steps", RESUMABLE, "dher offline"
+    UNIT, BUDGET, RESUMABLE = "step", "steps", RESUMABLE
 
     def __init__(self, cfg: OfflineConfig, run_dir: Path | None = None, _resuming: bool = False,
                  overwrite: bool = False):

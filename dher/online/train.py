@@ -28,7 +28,7 @@ import torch
 from ..agents import REGISTRY as AGENTS
 from ..replay.buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
-from .config import TrainConfig, flag, pick
+from .config import TrainConfig, pick
 from ..core.fields import check_types
 from ..envs.goal import GoalEnvSpec, make_env, parse_reward_range
 from ..replay.her import HindsightSampler
@@ -122,7 +122,7 @@ class Trainer(lifecycle.RunLifecycle):
     divergence, resume, close) is :class:`~dher.core.lifecycle.RunLifecycle`'s, shared with the
     offline trainer."""
 
-    UNIT, BUDGET, RESUMABLE, COMMAND = "epoch", "epochs", RESUMABLE, "dher train"
+    UNIT, BUDGET, RESUMABLE = "epoch", "epochs", RESUMABLE
 
     def __init__(self, cfg: TrainConfig, run_dir: Path | None = None, overwrite: bool = False,
                  _resuming: bool = False, _evaluate_only: bool = False):
