@@ -215,7 +215,7 @@ def curves(runs: list[Path], out: Path, key: str | None = None) -> None:
         n = min(len(s) for s in series)
         arr = np.array([s[:n] for s in series])
         x = np.array(clocks[label][:n])
-        ax.plot(x, np.median(arr, 0), label=f"{label} ({len(series)} seeds{note})")
+        ax.plot(x, np.median(arr, 0), label=f"{label} ({_seeds(len(series))}{note})")
         ax.fill_between(x, np.percentile(arr, 25, 0), np.percentile(arr, 75, 0), alpha=0.2)
     ax.set(xlabel="epoch" if xk == "epoch" else "gradient step", ylabel=key.replace("_", " "),
            ylim=(-0.02, 1.02) if "success" in key else None)
@@ -356,6 +356,10 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
     return text
 
 
+def _seeds(n: int) -> str:
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
 #: The paper's Table 4 (final mean success rate over 6 seeds), keyed by task family.
 PAPER_TABLE4 = {
     "FetchPush": {"HER": 0.996, "ARCHER": 0.994, "FILTERED": 0.997, "BHER": 0.995, "DH": 0.996},
@@ -422,7 +426,7 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
             on_eval = n_eval[env][v]
             how = "" if not evals else (", evaluation" if on_eval == len(finals[env][v]) else
                                         f", {on_eval} by evaluation, the rest by the last epoch")
-            cells.append(f"{by[v]:.3f} / {100 * ratio:.1f}% ({len(finals[env][v])} seeds{how}"
+            cells.append(f"{by[v]:.3f} / {100 * ratio:.1f}% ({_seeds(len(finals[env][v]))}{how}"
                          + (f", {missing}" if missing else "") + ")")
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
     n_tasks = len(means)

@@ -71,7 +71,7 @@ manifest() {
     echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`$command\`. Every run: \`--set $GRID_SET\`."; echo
     status_all
     if [ -f "$OUT/machines.csv" ]; then
-      echo; echo "Where each run started or resumed (\`machines.csv\`): run, from epoch, CPU, native bf16, precision, torch threads, jobs at once:"; echo
+      echo; echo "The runs each call of the study queued (\`machines.csv\`): when, run, the epoch it stood at, CPU, native bf16, precision, torch threads, jobs at once. A queued run starts or resumes when a job slot frees, on that call's machine; a run queued again at the same epoch had not started."; echo
       echo "| queued (utc) | run | from epoch | CPU | native bf16 | precision | threads | jobs |"; echo "|---|---|---|---|---|---|---|---|"
       tail -n +2 "$OUT/machines.csv" | sed 's/"//g; s/,/ | /g; s/^/| /; s/$/ |/'
     fi; } > "$OUT/MANIFEST.md"

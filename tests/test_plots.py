@@ -58,8 +58,8 @@ def test_table4_ratios_and_averages(tmp_path):
     (tmp_path / "cmp" / "runs.json").write_text(json.dumps({"runs": [str(r) for r in runs[2:]]}))
     text = table4(expand_runs(runs[:2] + [tmp_path / "cmp"]), tmp_path / "t4.md")
     # Push: HER mean 0.5, DH 0.8 (best) -> 62.5 %, 100 %; Egg: HER 0.2 (best), DH 0.1 -> 100 %, 50 %
-    assert "| FetchPush-v4 | 0.500 / 62.5% (2 seeds) | 0.800 / 100.0% (1 seeds) |" in text
-    assert "| HandManipulateEggRotate-v1 | 0.200 / 100.0% (1 seeds) | 0.100 / 50.0% (1 seeds) |" in text
+    assert "| FetchPush-v4 | 0.500 / 62.5% (2 seeds) | 0.800 / 100.0% (1 seed) |" in text
+    assert "| HandManipulateEggRotate-v1 | 0.200 / 100.0% (1 seed) | 0.100 / 50.0% (1 seed) |" in text
     assert "| average success rate | 0.350 | 0.450 |" in text
     assert "| average relative ratio | 81.2% | 75.0% |" in text
     assert "| HandManipulateEggRotate-v1 | 0.136 | 0.011 | 0.119 | 0.113 | 0.174 |" in text
@@ -72,7 +72,7 @@ def test_table4_marks_incomplete_variants(tmp_path):
     for p, env in ((a, "FetchPush-v4"), (b, "FetchSlide-v4"), (c, "FetchSlide-v4")):
         (p / "config.json").write_text(json.dumps({**json.loads((p / "config.json").read_text()), "env_id": env}))
     text = table4([a, b, c], tmp_path / "t4.md")
-    assert "| FetchPush-v4 | 0.500 / 100.0% (1 seeds) | - |" in text
+    assert "| FetchPush-v4 | 0.500 / 100.0% (1 seed) | - |" in text
     assert "0.250 (1 of 2 tasks)" in text and "50.0% (1 of 2 tasks)" in text
 
 

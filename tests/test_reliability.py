@@ -320,7 +320,7 @@ def test_reports_mark_diverged_runs(tmp_path):
     text = table(runs, tmp_path / "t.md")
     assert "diverged (epoch 2, cycle 1)" in text and "1.000 +- 0.000 over 1" in text
     text4 = table4(runs, tmp_path / "t4.md")
-    assert "1 seeds, 1 diverged" in text4
+    assert "1 seed, 1 diverged" in text4
     off = tmp_path / "hopper-medium-brac-s0"
     off.mkdir()
     guards.mark(off, guards.DivergedError("q_loss is nan", "step 5"))
