@@ -6,7 +6,8 @@
 # changes nothing a run learns), each finished run evaluated on 100 episodes.  In the issue's order:
 #   1. HER and Decayed-HER (dher's default reading), seeds 0-2;
 #   2. ARCHER with two factors on seed 0 (archer: 2 / 1, archer_3: 3 / 1), Filtered-HER seeds 0-2,
-#      then the better ARCHER (ARCHER_BEST, once seed 0 has told) on seeds 1 and 2;
+#      then the better ARCHER on seeds 1 and 2: picked by scripts/pick_best.py from seed 0's two
+#      100-episode evaluations once both exist (recorded in OUT/archer_best.md), or given as ARCHER_BEST;
 #   3. HER and Decayed-HER, seeds 3 and 4.
 #   bash scripts/pickplace_study.sh             # run or resume what is left (days on 2 cores)
 #   STATUS=1 bash scripts/pickplace_study.sh    # only the manifest
@@ -19,16 +20,21 @@ main() {  # read whole before it runs (see study.sh)
 export ENV_ID=FetchPickAndPlace-v4 NAME=pickplace_study.sh EVAL_EPISODES=100
 export RUNS=${RUNS:-runs/table4-pickplace} OUT=${OUT:-results/table4/FetchPickAndPlace-v4}
 export GRID_SET="precision=fp32 env_procs=2 lean_env=true torch_threads=${THREADS:-1} diagnostic_pairs=20 diagnostic_horizon=-1"
-best=${ARCHER_BEST:-}
+cd "$(dirname "$0")/.."  # RUNS and OUT are relative to the checkout, as in study.sh
+here=scripts
+best=${ARCHER_BEST:-}  # unset: picked from seed 0's two evaluations once both exist, and recorded
+[ -n "$best" ] || best=$(python3 "$here/pick_best.py" "$OUT/runs" "$ENV_ID-archer-s0" "$ENV_ID-archer_3-s0" \
+  --record "$OUT/archer_best.md")
+case "$best" in ""|archer|archer_3) ;; *) echo "ARCHER_BEST is archer or archer_3, not '$best'" >&2; exit 2 ;; esac
 PARTS="her,dh|0 1 2
 archer,archer_3|0
 filtered|0 1 2
 ${best:+$best|1 2}
 her,dh|3 4"
 export PARTS
-bash "$(dirname "$0")/study.sh"
+bash "$here/study.sh"
 [ -n "${STATUS:-}" ] && exit 0
-bash "$(dirname "$0")/table4_report.sh" "$OUT" "$RUNS"
+bash "$here/table4_report.sh" "$OUT" "$RUNS"
 }
 main "$@"
 exit

@@ -82,3 +82,46 @@ def test_fingerprints_script_compares_to_the_last_bit(tmp_path, capsys):
     assert "2 of 2 cases identical" in out and "x: [1.0, 2.0] -> [1.0, 2.0000000000000004]" in out
     fp.show(a)
     assert "RECORDED_CPU = 'AVX2'" in capsys.readouterr().out
+
+
+def test_pick_best_takes_the_higher_evaluation_then_the_last_epochs_and_records_it(tmp_path, capsys):
+    import importlib.util
+    import json as _json
+
+    spec = importlib.util.spec_from_file_location("pick_best", ROOT / "scripts" / "pick_best.py")
+    pb = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pb)
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    a, b = "Env-v4-archer-s0", "Env-v4-archer_3-s0"
+
+    def write(name, success, last, diverged=False):
+        (runs / f"{name}.eval.json").write_text(_json.dumps(
+            {"episodes": 100, "success_rate": success, "nonfinite_episodes": 0, "diverged": diverged}))
+        rows = "".join(f"{e},{s}\n" for e, s in enumerate([0.0] * 3 + last, 1))
+        (runs / f"{name}.csv").write_text("epoch,test_success\n" + rows)
+
+    write(a, 0.80, [0.5] * 5)
+    assert pb.pick(runs, [a, b]) is None  # b not evaluated yet: no choice
+    write(b, 0.85, [0.1] * 5)
+    assert pb.pick(runs, [a, b])[0] == "archer_3"  # the evaluation decides first
+    write(b, 0.80, [0.4, 0.6, 0.6, 0.6, 0.8])  # tie on 0.80; last 5 epochs 0.60 against 0.50
+    rec = tmp_path / "best.md"
+    assert pb.main([str(runs), a, b, "--record", str(rec)]) == 0
+    assert capsys.readouterr().out == "archer_3\n"
+    text = rec.read_text()
+    assert "`archer_3`" in text and "| Env-v4-archer-s0 | 0.800 | 100 | 0.500 | no |" in text
+    assert "| Env-v4-archer_3-s0 | 0.800 | 100 | 0.600 | no |" in text
+    write(b, 0.80, [0.5] * 5)  # a tie on both: the first named
+    assert pb.pick(runs, [a, b])[0] == "archer" and pb.pick(runs, [b, a])[0] == "archer_3"
+    write(b, 0.99, [0.9] * 5, diverged=True)  # a diverged run never wins
+    assert pb.pick(runs, [a, b])[0] == "archer"
+
+
+def test_the_pickplace_study_refuses_an_unknown_archer_choice(tmp_path):
+    import os
+
+    env = {**os.environ, "ARCHER_BEST": "archer_9", "STATUS": "1", "RUNS": str(tmp_path / "r"), "OUT": str(tmp_path / "o")}
+    got = subprocess.run(["bash", str(ROOT / "scripts" / "pickplace_study.sh")], env=env, capture_output=True, text=True)
+    assert got.returncode == 2 and "ARCHER_BEST is archer or archer_3, not 'archer_9'" in got.stderr
+    assert not (tmp_path / "r").exists()  # refused before anything was written
