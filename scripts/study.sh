@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # A study that outlives sessions: `dher compare` runs of one env, in parts (variants x seeds each),
-# run or resumed seed by seed from one code snapshot, with a committed manifest of what ran, on
+# run or resumed from one code snapshot, JOBS runs at a time in the parts' order, with a committed manifest of what ran, on
 # which CPU and in which precision, and what is left.  Sourced by a study's own script, which sets
 #   ENV_ID  the env;  PARTS  one part per line, "variants|seeds" (e.g. "her,dh|0 1 2");
 #   RUNS    the local run folders (checkpoints, never committed);  OUT  the committed results;
@@ -34,10 +34,10 @@ source scripts/restore_runs.sh
 snapshot_code "$code" "$OUT"
 restore_runs "$OUT/runs" "$RUNS"
 dher_() { PYTHONPATH=$code .venv/bin/dher "$@"; }
-grid() {  # the compare arguments for variants $1 and seeds $2
+grid() {  # the compare arguments for variants $1 and seeds $2 (its report: local, one folder a call)
   # shellcheck disable=SC2086
   echo compare --env-id "$ENV_ID" --variants "$1" --seeds $2 --epochs "$epochs" --jobs "${JOBS:-2}" \
-    --runs-root "$RUNS" --out "$OUT/compare" --set $GRID_SET
+    --runs-root "$RUNS" --out "$RUNS/reports/${1//,/+}-s${2// /+}" --set $GRID_SET
 }
 parts() { echo "$PARTS" | sed '/^ *$/d'; }
 status_all() {  # the manifest's table rows, every part
@@ -50,7 +50,7 @@ status_all() {  # the manifest's table rows, every part
 }
 cpu() { lscpu | sed -n 's/^Model name: *//p' | head -1; }
 native_bf16() { if grep -qE 'amx_bf16|avx512_bf16' /proc/cpuinfo; then echo yes; else echo no; fi; }
-log_start() {  # one machines.csv row per run about to be (re)started: when, where, from which epoch
+log_start() {  # one machines.csv row each time a run starts or resumes: when, where, from which epoch
   local name=$1 from=0
   [ -f "$RUNS/$name/progress.csv" ] && from=$(($(wc -l < "$RUNS/$name/progress.csv") - 1))
   [ -f "$OUT/machines.csv" ] || echo "utc,run,from_epoch,cpu,native_bf16,precision,torch_threads,jobs" > "$OUT/machines.csv"
@@ -71,8 +71,8 @@ manifest() {
     echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`$command\`. Every run: \`--set $GRID_SET\`."; echo
     status_all
     if [ -f "$OUT/machines.csv" ]; then
-      echo; echo "The runs each call of the study queued (\`machines.csv\`): when, run, the epoch it stood at, CPU, native bf16, precision, torch threads, jobs at once. A queued run starts or resumes when a job slot frees, on that call's machine; a run queued again at the same epoch had not started."; echo
-      echo "| queued (utc) | run | from epoch | CPU | native bf16 | precision | threads | jobs |"; echo "|---|---|---|---|---|---|---|---|"
+      echo; echo "Where each run started or resumed (\`machines.csv\`: when, run, from epoch, CPU, native bf16, precision, torch threads, runs at once; until 2026-12-18T12:30Z a row was written when a call queued the run, so a run queued again at the same epoch had not started):"; echo
+      echo "| utc | run | from epoch | CPU | native bf16 | precision | threads | jobs |"; echo "|---|---|---|---|---|---|---|---|"
       tail -n +2 "$OUT/machines.csv" | sed 's/"//g; s/,/ | /g; s/^/| /; s/$/ |/'
     fi; } > "$OUT/MANIFEST.md"
   finished_runs | while read -r name; do
@@ -100,25 +100,23 @@ pending_of() {  # the runs of variants $1 and seeds $2 not done, as "variant see
     done
 }
 if [ -z "${TABLES:-}" ]; then
+  # One queue of the pending runs, the parts in order and each part seed-major, JOBS at a time,
+  # each run its own compare call: no core waits for the slowest run of a seed or a part, and a
+  # done run (restored log, no checkpoint), which a grid call would train afresh, is never in one.
+  # The manifest is refreshed whenever a run ends (its evaluation then runs on the freed core).
+  queue=()
   while IFS='|' read -r v s; do
-    todo=$(pending_of "$v" "$s")
-    [ -z "$todo" ] && continue
-    vs=$(echo "$todo" | cut -d' ' -f1 | awk '!x[$0]++' | paste -sd, -)
-    ss=$(echo "$todo" | cut -d' ' -f2 | awk '!x[$0]++' | paste -sd' ' -)
-    while read -r variant seed; do log_start "${ENV_ID//\//-}-$variant-s$seed"; done <<< "$todo"
-    if [ "$(echo "$todo" | wc -l)" -eq $(( $(echo "$vs" | tr ',' '\n' | wc -l) * $(echo "$ss" | wc -w) )) ]; then
-      # a whole grid: one compare call, so that the pool keeps both cores busy across seeds
-      # shellcheck disable=SC2046
-      dher_ $(grid "$vs" "$ss") || true
-    else  # done runs among them (restored logs, no checkpoint): seed by seed, the pending ones only
-      for seed in $ss; do
-        # shellcheck disable=SC2046
-        dher_ $(grid "$(echo "$todo" | awk -v s="$seed" '$2 == s {print $1}' | paste -sd, -)" "$seed") || true
-        manifest
-      done
-    fi
-    manifest
+    while read -r variant seed; do [ -n "$variant" ] && queue+=("$variant $seed"); done < <(pending_of "$v" "$s")
   done < <(parts)
+  for item in ${queue[@]+"${queue[@]}"}; do
+    while [ "$(jobs -rp | wc -l)" -ge "${JOBS:-2}" ]; do wait -n || true; manifest; done
+    read -r variant seed <<< "$item"
+    log_start "${ENV_ID//\//-}-$variant-s$seed"
+    # shellcheck disable=SC2046
+    dher_ $(JOBS=1 grid "$variant" "$seed") &
+  done
+  while [ -n "$(jobs -rp)" ]; do wait -n || true; manifest; done
+  manifest
 fi
 }
 main "$@"

@@ -56,9 +56,15 @@ def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(
     assert rows[0].startswith("utc,run,from_epoch,cpu") and len(rows) == 3 and ",fp32,1,2" in rows[1]
     ev = json.loads((out / "runs" / "dher-PointGoal-v0-dh-s0.eval.json").read_text())
     assert ev["episodes"] == 5 and 0.0 <= ev["success_rate"] <= 1.0
+    import shutil
+
+    log = (out / "runs" / "dher-PointGoal-v0-her-s0.csv").read_text()
+    shutil.rmtree(tmp_path / "runs" / "dher-PointGoal-v0-her-s0")  # a lost folder: its committed log is restored
     again = subprocess.run(["bash", str(ROOT / "scripts" / "study.sh")], env=env, check=True, capture_output=True,
                            text=True)
     assert "finished" not in again.stdout and len((out / "machines.csv").read_text().splitlines()) == 3
+    assert (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "progress.csv").read_text() == log  # not trained again
+    assert not (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "checkpoint.pt").exists()
     subprocess.run(["bash", str(ROOT / "scripts" / "table4_report.sh"), str(out), str(tmp_path / "runs")],
                    check=True, capture_output=True)
     seeds = (out / "seeds.md").read_text()
