@@ -165,8 +165,40 @@ def test_overwrite_removes_the_runs_event_files_but_not_a_users_files_in_tb(tmp_
     assert list((run / "tb").glob(runio.TB_EVENTS))
     (run / "tb" / "notes.txt").write_text("mine")
     t = Trainer(TrainConfig(**TINY, epochs=1), run, overwrite=True)
+    assert list((run / "tb").glob(runio.TB_EVENTS))  # built, not started: nothing is removed yet
+    t.train()
     t.close()
     assert (run / "tb" / "notes.txt").read_text() == "mine" and not list((run / "tb").glob(runio.TB_EVENTS))
+
+
+def test_an_overwrite_that_cannot_start_leaves_the_old_run_whole(tmp_path, capsys):
+    """--overwrite removes the old run's files only once the new run has been built and starts: a
+    typo in the env id, a buffer below one episode or a dataset that does not load is refused with
+    the old run's files as they were."""
+    run = tiny_run(tmp_path / "run")
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file() and p.name != runio.LOCK}
+    flags = ["--n-workers", "1", "--n-cycles", "1", "--n-batches", "2", "--batch-size", "16", "--hidden", "16",
+             "--layers", "1", "--n-test-rollouts", "1", "--torch-threads", "1", "--progress", "false",
+             "--tensorboard", "false", "--epochs", "1", "--run-dir", str(run), "--overwrite"]
+    assert "unknown env id 'dher/PointGoal-v9'" in one_error_line(["train", "--env-id", "dher/PointGoal-v9", *flags],
+                                                                  capsys)
+    assert "below one episode" in one_error_line(["train", "--env-id", "dher/PointGoal-v0", "--buffer-size", "5",
+                                                  *flags], capsys)
+    assert "point-mixd.hdf5" in one_error_line(["offline", "--dataset", str(tmp_path / "point-mixd.hdf5"),
+                                                "--algo", "bc", "--steps", "2", "--run-dir", str(run), "--overwrite"],
+                                               capsys)
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file() and p.name != runio.LOCK} == before
+    Trainer.resume(run, progress=False).close()  # still a run that resumes
+
+
+def test_an_overwrite_by_the_other_kind_of_run_leaves_none_of_its_files(tmp_path):
+    """An online run over an offline one's folder: the offline run's final.json goes with the rest."""
+    off = tiny_offline_run(tmp_path)
+    assert (off / "final.json").exists()
+    t = Trainer(TrainConfig(**TINY, epochs=1), off, overwrite=True)
+    t.train()
+    t.close()
+    assert not (off / "final.json").exists() and json.loads((off / "config.json").read_text())["env_id"] == TINY["env_id"]
 
 
 def test_an_edited_config_or_a_foreign_checkpoint_is_refused(tmp_path, finished, capsys):

@@ -44,6 +44,12 @@ class RunLog:
         self.close()
 
 
+#: Files a run directory holds, online or offline; ``overwrite`` replaces exactly these (a folder
+#: that held the other kind of run keeps none of its files either).
+RUN_FILES = ("config.json", "run.json", "progress.csv", "curve.png", runio.CHECKPOINT, "final.json", guards.MARKER,
+             "tb")
+
+
 class RunLifecycle:
     """The parts of a trainer's life both trainers share.  A subclass sets :attr:`UNIT` (the log's
     clock: ``epoch`` or ``step``), :attr:`BUDGET` (the config field of its length), :attr:`RESUMABLE`
@@ -91,11 +97,20 @@ class RunLifecycle:
     def saved(self) -> None:
         """Where the checkpoint on disk stands, for the divergence message (the trainer's counters)."""
 
+    def claim(self, overwrite: bool, resume_hint: str) -> None:
+        """A new run's folder: refuse one that holds a run unless ``overwrite``, and remember what
+        it holds, which :meth:`run` removes when the new run starts (never before it is built)."""
+        self._replaces = runio.claim_run_dir(self.run_dir, overwrite, RUN_FILES, resume_hint)
+
     def run(self, meta: dict, train):
-        """Start the run folder (``config.json``, ``run.json`` with ``meta``) and ``train()``; a
-        divergence stops the run with ``diverged.json`` and names the checkpoint that is kept."""
+        """Start the run folder (``config.json``, ``run.json`` with ``meta``; the files of a run it
+        replaces are removed first) and ``train()``; a divergence stops the run with
+        ``diverged.json`` and names the checkpoint that is kept."""
         import dataclasses
 
+        if getattr(self, "_replaces", None):
+            runio.remove_run_files(self.run_dir, self._replaces)
+            self._replaces = []
         runio.start_run_dir(self.run_dir, dataclasses.asdict(self.cfg), meta)
         try:
             return train()

@@ -276,16 +276,24 @@ def dumps(obj: Any, **kw: Any) -> str:
     return json.dumps(strict(obj), allow_nan=False, default=str, **kw)
 
 
-def prepare_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resume_hint: str) -> None:
-    """Refuse a run directory that already holds a run, unless ``overwrite`` (which removes the
-    run's files and nothing else).  The caller holds the directory's :class:`RunLock`."""
+def claim_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resume_hint: str) -> list[str]:
+    """The run files ``run_dir`` already holds, which a new run will replace: refused unless
+    ``overwrite``.  Nothing is removed here (:func:`remove_run_files` does it once the new run has
+    been built and starts), so that a new run that cannot be built (a typo in its env id, a
+    dataset that does not load) leaves the old one whole.  The caller holds the directory's
+    :class:`RunLock`."""
     run_dir = Path(run_dir)  # a path that cannot be a folder was refused by the run's RunLock
     held = [f for f in files if (run_dir / f).exists()]
     if held and not overwrite:
         raise FileExistsError(f"{run_dir} already holds a run ({', '.join(held)}); continue it with "
                               f"'{resume_hint} {run_dir}', pass --overwrite to replace it, or pick another --run-dir")
+    return held
+
+
+def remove_run_files(run_dir: Path, held: list[str]) -> None:
+    """Remove a replaced run's files (:func:`claim_run_dir`) and nothing else."""
     for f in held:
-        p = run_dir / f
+        p = Path(run_dir) / f
         if p.is_dir():  # tb/: only the event files a run writes, never a user's own files beside them
             for q in sorted(p.rglob(TB_EVENTS), reverse=True):
                 if q.is_file():
@@ -293,7 +301,7 @@ def prepare_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resu
             for d in sorted((d for d in p.rglob("*") if d.is_dir()), key=lambda d: len(d.parts), reverse=True) + [p]:
                 with contextlib.suppress(OSError):
                     d.rmdir()  # only if empty
-        else:
+        elif p.exists():
             p.unlink()
 
 

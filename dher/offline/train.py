@@ -155,9 +155,6 @@ RENAMED = {"dh_clip": "dh_c"}
 AUTO_BEFORE = {"env_id": "", "max_episode_steps": 0, "torch_threads": 0, "run_dir": ""}
 #: Config fields a resumed run may change (they do not alter what is learnt).
 RESUMABLE = ("steps", "progress", "tensorboard")
-#: Files an offline run directory holds; ``overwrite`` removes exactly these.
-RUN_FILES = ("config.json", "run.json", "progress.csv", "curve.png", runio.CHECKPOINT, "final.json", guards.MARKER,
-             "tb")
 
 
 #: Divergence guard of the offline learners: a mean Q beyond this magnitude stops the run.
@@ -215,7 +212,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
 
     def _build(self, cfg: OfflineConfig, overwrite: bool, _resuming: bool) -> None:
         if not _resuming:
-            runio.prepare_run_dir(self.run_dir, overwrite, RUN_FILES, "dher offline --resume")
+            self.claim(overwrite, "dher offline --resume")
         self.threads, self.threads_why = runio.run_threads(self.run_dir, cfg.torch_threads, _resuming)
         self.rng = runio.seed_run(cfg.seed, self.threads)
         ds = load(cfg.dataset)

@@ -40,8 +40,6 @@ from ..core import guards, lifecycle, runio
 from ..replay import selectors
 from ..core.guards import DivergedError
 
-#: Files a run directory holds; ``overwrite`` removes exactly these.
-RUN_FILES = ("config.json", "run.json", "progress.csv", "curve.png", runio.CHECKPOINT, guards.MARKER, "tb")
 #: Config fields of earlier versions that no longer exist; a config.json holding one still loads.
 #: bher_clip: the loss-weight clip of the former BHER variant (replaced by the published rule).
 RETIRED = ("bher_clip",)
@@ -136,7 +134,7 @@ class Trainer(lifecycle.RunLifecycle):
         """The run's parts, in order: its folder and random streams, the envs, then (closing the
         envs on any error) the replay, the correction and the learner, and the counters."""
         if not _resuming:
-            runio.prepare_run_dir(self.run_dir, overwrite, RUN_FILES, "dher train --resume")
+            self.claim(overwrite, "dher train --resume")
         self.threads, self.threads_why = runio.run_threads(self.run_dir, cfg.torch_threads, _resuming)
         self.rng = runio.seed_run(cfg.seed, self.threads)
         self._build_envs(cfg)
