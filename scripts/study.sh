@@ -71,7 +71,7 @@ manifest() {
     echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`$command\`. Every run: \`--set $GRID_SET\`."; echo
     status_all
     if [ -f "$OUT/machines.csv" ]; then
-      echo; echo "Where each run started or resumed (\`machines.csv\`: when, run, from epoch, CPU, native bf16, precision, torch threads, runs at once; until 2026-12-18T12:30Z a row was written when a call queued the run, so a run queued again at the same epoch had not started):"; echo
+      echo; echo "Where each run started or resumed (\`machines.csv\`: when, run, from epoch, CPU, native bf16, precision, torch threads, runs at once; until 2026-12-18T12:26Z a row was written when a call queued the run, so a run queued again at the same epoch had not started):"; echo
       echo "| utc | run | from epoch | CPU | native bf16 | precision | threads | jobs |"; echo "|---|---|---|---|---|---|---|---|"
       tail -n +2 "$OUT/machines.csv" | sed 's/"//g; s/,/ | /g; s/^/| /; s/$/ |/'
     fi; } > "$OUT/MANIFEST.md"
