@@ -293,6 +293,9 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     before = (Path(runs[0]) / "final.json").stat().st_mtime
     execute(cfgs[:1], run_one, jobs=1, log=lambda *_: None)
     assert (Path(runs[0]) / "final.json").stat().st_mtime == before
+    # a longer budget resumes it, and its final score is the new last step's
+    execute([{**cfgs[0], "steps": 15}], run_one, jobs=1, log=lambda *_: None)
+    assert json.loads((Path(runs[0]) / "final.json").read_text())["step"] == 15
 
 
 def test_offline_cli_runs_resumes_and_reports_errors(point_data, tmp_path, capsys):
@@ -305,7 +308,12 @@ def test_offline_cli_runs_resumes_and_reports_errors(point_data, tmp_path, capsy
     assert main(args) == 0
     assert json.loads((run / "final.json").read_text())["step"] == 10
     assert list((run / "tb").glob("events.out.tfevents.*"))
-    (run / "final.json").unlink()
+    assert main(["offline", "--resume", str(run), "--steps", "15"]) == 0
+    assert json.loads((run / "final.json").read_text())["step"] == 15  # the step-10 score is replaced
+    before = (run / "final.json").read_bytes()
+    assert main(["offline", "--resume", str(run), "--steps", "15"]) == 0  # nothing to train: kept as it is
+    assert (run / "final.json").read_bytes() == before
+    (run / "final.json").unlink()  # killed between the last checkpoint and final.json: written on resume
     assert main(["offline", "--resume", str(run), "--steps", "15"]) == 0
     assert json.loads((run / "final.json").read_text())["step"] == 15
     assert main(["offline", "--dataset", str(tmp_path / "missing.hdf5"), "--run-dir", str(tmp_path / "x")]) == 2

@@ -447,6 +447,14 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         if env is not None:
             env.close()
 
+    def final_is_current(self) -> bool:
+        """Whether ``final.json`` scores the policy of the step the run stands at (a run resumed
+        with more steps, or killed before writing it, needs a new one)."""
+        try:
+            return json.loads((self.run_dir / "final.json").read_text()).get("step") == self.step
+        except (OSError, ValueError, AttributeError):
+            return False
+
     def train(self, log=print) -> list[dict]:
         """Train to ``cfg.steps`` and write ``final.json``.  Raises
         :class:`~dher.core.guards.DivergedError` (after writing ``diverged.json``, and no
@@ -468,7 +476,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
                 self._loop(bar, run_log)
         finally:
             bar.close()
-        if self.history and not (self.run_dir / "final.json").exists():
+        if self.history and not self.final_is_current():
             final = {"step": self.step, "episodes": cfg.final_episodes, **self.evaluate(cfg.final_episodes),
                      "behaviour_return_mean": float(np.mean(self.behaviour_returns)),
                      "references": self.references()}
