@@ -709,3 +709,42 @@ def test_an_offline_checkpoint_in_an_online_run_is_one_line(tmp_path, finished, 
     shutil.copy(off / runio.CHECKPOINT, run / runio.CHECKPOINT)
     line = one_error_line(["train", "--resume", str(run)], capsys)
     assert "is an offline run's (it names a dataset)" in line
+
+
+def test_an_offline_resume_on_other_data_is_refused(tmp_path, capsys):
+    """A run records its data's fingerprint (run.json, checkpoint); a resume whose dataset file now
+    holds other data is refused with both fingerprints named, and the same data resumes."""
+    from dher.offline.datasets import fingerprint, load
+
+    run = tiny_offline_run(tmp_path)
+    data = tmp_path / "point.hdf5"
+    recorded = json.loads((run / "run.json").read_text())["dataset"]
+    assert recorded == fingerprint(load(data)) and recorded["episodes"] == 20
+    assert recorded["transitions"] == sum(len(t) for t in load(data).trajectories)
+    before = (run / "progress.csv").read_bytes()
+    point_dataset(data, episodes=30, seed=7)  # same path, other data
+    line = one_error_line(["offline", "--resume", str(run), "--steps", "4"], capsys)
+    assert f"{data} is not the data {run} was trained on (20 episodes" in line and "30, " in line
+    assert (run / "progress.csv").read_bytes() == before
+    assert json.loads((run / "run.json").read_text())["dataset"] == recorded  # the record of the data stays
+    point_dataset(data, episodes=20, seed=0)  # the same data again, written anew
+    OfflineTrainer.resume(run, steps=4, progress=False).close()
+
+
+def test_the_fingerprint_sees_every_array_and_only_the_data():
+    from dher.offline.datasets import Dataset, Trajectory, fingerprint
+
+    def ds(obs_last=1.0, ag=None, meta=None):
+        t = Trajectory(observations=np.array([[0.0], [obs_last]], np.float32), actions=np.zeros((1, 1), np.float32),
+                       rewards=np.zeros(1, np.float32), terminations=np.zeros(1, bool), truncations=np.ones(1, bool),
+                       achieved_goals=ag)
+        return Dataset([t], meta or {})
+
+    base = fingerprint(ds())
+    assert base["episodes"] == 1 and base["transitions"] == 1 and len(base["sha256"]) == 64
+    assert fingerprint(ds(meta={"note": "other metadata"})) == base  # the data, not its description
+    assert fingerprint(ds(obs_last=2.0))["sha256"] != base["sha256"]
+    assert fingerprint(ds(ag=np.zeros((2, 1), np.float32)))["sha256"] != base["sha256"]
+    t = ds().trajectories[0]
+    t.observations = t.observations.astype(np.float64)  # same values, another dtype
+    assert fingerprint(Dataset([t]))["sha256"] != base["sha256"]

@@ -364,6 +364,23 @@ def dataset_name(path: str | Path) -> str:
     return p.stem
 
 
+def fingerprint(ds: Dataset) -> dict:
+    """What a run records of its data, to refuse a resume on other data: episodes, transitions
+    and a SHA-256 over every array of every episode (its dtype, shape and bytes, in order)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for t in ds.trajectories:
+        for arr in (t.observations, t.actions, t.rewards, t.terminations, t.truncations, t.achieved_goals):
+            if arr is None:
+                h.update(b"none")
+                continue
+            arr = np.ascontiguousarray(arr)
+            h.update(f"{arr.dtype.str}{arr.shape}".encode())
+            h.update(memoryview(arr).cast("B"))
+    return {"episodes": len(ds.trajectories), "transitions": int(ds.n_steps), "sha256": h.hexdigest()}
+
+
 def load(path: str | Path) -> Dataset:
     """A dataset from a D4RL ``.hdf5`` file, a Minari folder, or a Minari dataset id under
     ``MINARI_DATASETS_PATH``."""

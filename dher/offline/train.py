@@ -37,7 +37,7 @@ from ..core.fields import check_finite_fields, check_types, choice, doc, pick, r
 from ..core.guards import DivergedError
 from .agents import REGISTRY as LEARNERS
 from .agents import OfflineAgentConfig, make_agent
-from .datasets import dataset_name, env_spec_of, load
+from .datasets import dataset_name, env_spec_of, fingerprint, load
 from .replay import DatasetGoalReplay, OfflineReplay, goal_distance, segment_m
 from .scores import D4RL_REF, normalized_score
 
@@ -217,6 +217,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         self.rng = runio.seed_run(cfg.seed, self.threads)
         ds = load(cfg.dataset)
         self.meta = ds.metadata
+        self.data_fingerprint = fingerprint(ds)  # a resume on other data is refused (resume)
         spec = env_spec_of(self.meta, "eval_env_spec") or env_spec_of(self.meta)
         own = spec["id"] if spec else str(self.meta.get("env_id", ""))
         if cfg.env_id and own and cfg.env_id != own:
@@ -379,7 +380,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
     def state_dict(self) -> dict:
         return {"config": dataclasses.asdict(self.cfg), "agent": self.agent.state_dict(), "step": self.step,
                 "bc_step": self.bc_step, "history": self.history, "rng": self.rng.bit_generator.state,
-                "torch_rng": torch.get_rng_state()}
+                "torch_rng": torch.get_rng_state(), "dataset": self.data_fingerprint}
 
     def load_state_dict(self, state: dict) -> None:
         self.agent.load_state_dict(state["agent"])
@@ -437,6 +438,14 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         cfg = OfflineConfig(**{**saved, **overrides})
         cls.refuse_short_budget(cfg, int(state["step"]), run_dir)
         trainer = cls(cfg, run_dir, _resuming=True)
+        was = state.get("dataset")  # None: a checkpoint from before datasets were fingerprinted
+        if was is not None and was != trainer.data_fingerprint:
+            now = trainer.data_fingerprint
+            trainer.close()
+            raise runio.RunDirError(
+                f"{cfg.dataset} is not the data {run_dir} was trained on ({was['episodes']} episodes, "
+                f"{was['transitions']} transitions, sha256 {was['sha256'][:12]} then; {now['episodes']}, "
+                f"{now['transitions']}, {now['sha256'][:12]} now): restore that file, or start a new run on this one")
         trainer.continued(state, "its config")
         trainer.saved()  # the checkpoint it resumed from
         return trainer
@@ -459,7 +468,8 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         """Train to ``cfg.steps`` and write ``final.json``.  Raises
         :class:`~dher.core.guards.DivergedError` (after writing ``diverged.json``, and no
         ``final.json``) when a number stops being finite; the last checkpoint is kept."""
-        meta = {"env_id": self.env_id, "dataset_metadata": self.meta, "references": self.references(),
+        meta = {"env_id": self.env_id, "dataset_metadata": self.meta, "dataset": self.data_fingerprint,
+                "references": self.references(),
                 "torch_threads": self.threads, "torch_threads_why": self.threads_why}
         return self.run(meta, lambda: self._train(log))
 
