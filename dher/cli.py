@@ -134,7 +134,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
     if args.rebuild_from:
         paths = rebuild(cfg.env, args.rebuild_from, cfg.out_dir, cfg.dataset_steps, cfg.seed, fmt=cfg.format)
     else:
-        paths = generate(cfg)
+        paths = generate(cfg, overwrite=args.overwrite)
     print(json.dumps({k: str(v) for k, v in paths.items()}))
     return 0
 
@@ -185,6 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_args(gen, GenerateConfig)
     gen.add_argument("--rebuild-from", metavar="DIR",
                      help="roll the datasets from a generation's policies.pt and replay_actions.npz (no SAC)")
+    gen.add_argument("--overwrite", action="store_true",
+                     help="replace a generation already in OUT_DIR/<env>/ (its policies.pt; default: refuse)")
     gen.set_defaults(func=cmd_generate)
     from .offline.train import OfflineConfig
 

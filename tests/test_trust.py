@@ -748,3 +748,60 @@ def test_the_fingerprint_sees_every_array_and_only_the_data():
     t = ds().trajectories[0]
     t.observations = t.observations.astype(np.float64)  # same values, another dtype
     assert fingerprint(Dataset([t]))["sha256"] != base["sha256"]
+
+
+def test_a_file_written_atomically_is_whole_or_the_old_one(tmp_path):
+    """runio.atomic_write (config.json, run.json, progress.csv, a generation's files): a write that
+    fails half-way leaves the old file as it was and no temporary file."""
+    path = tmp_path / "f.json"
+    runio.write_json(path, {"a": 1})
+
+    def half(fh):
+        fh.write('{"a": 2, ')
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError, match="No space left"):
+        runio.atomic_write(path, half)
+    assert json.loads(path.read_text()) == {"a": 1} and [p.name for p in tmp_path.iterdir()] == ["f.json"]
+
+
+def test_a_minari_dataset_rewritten_and_interrupted_half_way_stays_whole(tmp_path, monkeypatch):
+    """A regeneration of a Minari folder that stops at its 50th episode (an error here; a kill meets
+    the same renames) leaves the previous dataset loading as it was, and no temporary file."""
+    import h5py
+
+    from dher.offline.datasets import fingerprint, load
+    from dher.offline.generate import point_goal_dataset
+
+    folder = point_goal_dataset(tmp_path / "ds", episodes=80, seed=0)
+    before = fingerprint(load(folder))
+    real = h5py.Group.create_group
+    calls = {"n": 0}
+
+    def create_group(self, name, *a, **kw):
+        calls["n"] += 1
+        if calls["n"] == 50 * 3:  # three groups an episode: the episode, its observations, its infos
+            raise KeyboardInterrupt
+        return real(self, name, *a, **kw)
+
+    monkeypatch.setattr(h5py.Group, "create_group", create_group)
+    with pytest.raises(KeyboardInterrupt):
+        point_goal_dataset(tmp_path / "ds", episodes=120, seed=1)
+    monkeypatch.undo()
+    assert fingerprint(load(folder)) == before
+    assert sorted(p.name for p in (folder / "data").iterdir()) == ["main_data.hdf5", "metadata.json"]
+    point_goal_dataset(tmp_path / "ds", episodes=120, seed=1)  # uninterrupted, it replaces the old one
+    assert fingerprint(load(folder))["episodes"] == 120
+
+
+def test_generate_refuses_to_replace_a_generation_unless_told(tmp_path, capsys):
+    """A folder holding a generation's policies.pt (hours of SAC) is refused before any SAC step."""
+    out = tmp_path / "gen"
+    (out / "hopper").mkdir(parents=True)
+    (out / "hopper" / "policies.pt").write_bytes(b"a generation")
+    line = one_error_line(["generate", "--env", "hopper", "--out-dir", str(out), "--total-steps", "10",  # tiny,
+                           "--start-steps", "5", "--eval-every", "5", "--eval-episodes", "1",  # were it not refused
+                           "--dataset-steps", "20"], capsys)
+    assert f"{out / 'hopper'} already holds a generation" in line and "--overwrite" in line
+    assert (out / "hopper" / "policies.pt").read_bytes() == b"a generation"
+    assert sorted(p.name for p in (out / "hopper").iterdir()) == ["policies.pt"]

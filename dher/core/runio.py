@@ -17,7 +17,7 @@ import os
 import platform
 import sys
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, Callable
 
 import torch
 
@@ -426,22 +426,39 @@ def run_threads(run_dir: Path, requested: int | None, resuming: bool) -> tuple[i
     return resolve_threads(requested)
 
 
+def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> None:
+    """``write(fh)`` into a temporary file beside ``path``, synced to disk, then renamed over it:
+    a kill, a full disk or a power loss leaves the old file or the new one, never part of one."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, mode, **({} if "b" in mode else {"newline": ""})) as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
 def write_json(path: Path, obj: Any) -> None:
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(dumps(obj, indent=2))
-    os.replace(tmp, path)
+    text = dumps(obj, indent=2)
+    atomic_write(path, lambda fh: fh.write(text))
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
     if not rows:
         return
-    tmp = Path(str(path) + ".tmp")
     fields = list(dict.fromkeys(k for row in rows for k in row))  # rows may differ (e.g. a resumed older run)
-    with open(tmp, "w", newline="") as fh:
+
+    def write(fh):
         w = csv.DictWriter(fh, fieldnames=fields, restval="")
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, path)
+
+    atomic_write(path, write)
 
 
 #: Metric names of earlier offline logs and the names both trainers use today (one vocabulary:

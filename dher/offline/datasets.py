@@ -215,51 +215,60 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
     """
     import gymnasium as gym
 
+    from ..core.runio import atomic_write
+
     folder = Path(folder)
     data_dir = folder / "data"
     data_dir.mkdir(parents=True, exist_ok=True)
-    with _open(data_dir / "main_data.hdf5", "w") as f:
-        for i, t in enumerate(trajs):
-            g = f.create_group(f"episode_{i}")
-            g.attrs["id"] = i
-            g.attrs["total_steps"] = len(t)
-            for key in MINARI_REQUIRED:
-                if key == "observations" and t.achieved_goals is not None:  # a goal env's dict observations
-                    sub = g.create_group("observations")
-                    sub.create_dataset("observation", data=t.observations[:, :-t.goal_dim], compression="gzip")
-                    sub.create_dataset("desired_goal", data=t.observations[:, -t.goal_dim:], compression="gzip")
-                    sub.create_dataset("achieved_goal", data=t.achieved_goals, compression="gzip")
-                    continue
-                g.create_dataset(key, data=getattr(t, key), compression="gzip")
-            g.create_group("infos")
-    meta = {"total_episodes": len(trajs), "total_steps": int(sum(len(t) for t in trajs)), "data_format": "hdf5",
-            "minari_version": MINARI_VERSION, "num_episodes_average_score": 100, **(metadata or {})}
-    env_id = env_id or meta.get("env_id")
-    if env_id and "env_spec" not in meta:
-        from ..envs.goal import POINT_ENV_ID  # noqa: F401  registers dher's own envs
+    main, main_tmp = data_dir / "main_data.hdf5", data_dir / "main_data.hdf5.tmp"
+    # both files are written beside and renamed over the old ones: a kill leaves a whole dataset
+    try:
+        with _open(main_tmp, "w") as f:
+            for i, t in enumerate(trajs):
+                g = f.create_group(f"episode_{i}")
+                g.attrs["id"] = i
+                g.attrs["total_steps"] = len(t)
+                for key in MINARI_REQUIRED:
+                    if key == "observations" and t.achieved_goals is not None:  # a goal env's dict observations
+                        sub = g.create_group("observations")
+                        sub.create_dataset("observation", data=t.observations[:, :-t.goal_dim], compression="gzip")
+                        sub.create_dataset("desired_goal", data=t.observations[:, -t.goal_dim:], compression="gzip")
+                        sub.create_dataset("achieved_goal", data=t.achieved_goals, compression="gzip")
+                        continue
+                    g.create_dataset(key, data=getattr(t, key), compression="gzip")
+                g.create_group("infos")
+        meta = {"total_episodes": len(trajs), "total_steps": int(sum(len(t) for t in trajs)), "data_format": "hdf5",
+                "minari_version": MINARI_VERSION, "num_episodes_average_score": 100, **(metadata or {})}
+        env_id = env_id or meta.get("env_id")
+        if env_id and "env_spec" not in meta:
+            from ..envs.goal import POINT_ENV_ID  # noqa: F401  registers dher's own envs
 
-        try:
-            env = gym.make(env_id)
-        except gym.error.Error as exc:
-            raise DatasetError(f"{folder}: cannot make {env_id!r} to describe it: {exc}") from exc
-        meta["env_spec"] = env.spec.to_json()
-        space = env.observation_space
-        if isinstance(space, gym.spaces.Dict) and trajs[0].achieved_goals is None:
-            # episodes without achieved goals are held flattened, [observation, desired_goal]: declared so
-            lo = np.concatenate([space["observation"].low, space["desired_goal"].low]).astype(np.float32)
-            hi = np.concatenate([space["observation"].high, space["desired_goal"].high]).astype(np.float32)
-            space = gym.spaces.Box(lo, hi, dtype=np.float32)
-        meta["observation_space"] = _space_json(space)
-        meta["action_space"] = _space_json(env.action_space)
-        env.close()
-    else:
-        od, ad = trajs[0].observations.shape[1], trajs[0].actions.shape[1]
-        meta.setdefault("observation_space", _space_json(gym.spaces.Box(-np.inf, np.inf, (od,), np.float32)))
-        meta.setdefault("action_space", _space_json(gym.spaces.Box(-1.0, 1.0, (ad,), np.float32)))
-    meta.setdefault("dataset_id", folder.name)
-    meta.setdefault("algorithm_name", "dher")
-    meta["dataset_size"] = round((data_dir / "main_data.hdf5").stat().st_size / 1e6, 1)
-    (data_dir / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))
+            try:
+                env = gym.make(env_id)
+            except gym.error.Error as exc:
+                raise DatasetError(f"{folder}: cannot make {env_id!r} to describe it: {exc}") from exc
+            meta["env_spec"] = env.spec.to_json()
+            space = env.observation_space
+            if isinstance(space, gym.spaces.Dict) and trajs[0].achieved_goals is None:
+                # episodes without achieved goals are held flattened, [observation, desired_goal]: declared so
+                lo = np.concatenate([space["observation"].low, space["desired_goal"].low]).astype(np.float32)
+                hi = np.concatenate([space["observation"].high, space["desired_goal"].high]).astype(np.float32)
+                space = gym.spaces.Box(lo, hi, dtype=np.float32)
+            meta["observation_space"] = _space_json(space)
+            meta["action_space"] = _space_json(env.action_space)
+            env.close()
+        else:
+            od, ad = trajs[0].observations.shape[1], trajs[0].actions.shape[1]
+            meta.setdefault("observation_space", _space_json(gym.spaces.Box(-np.inf, np.inf, (od,), np.float32)))
+            meta.setdefault("action_space", _space_json(gym.spaces.Box(-1.0, 1.0, (ad,), np.float32)))
+        meta.setdefault("dataset_id", folder.name)
+        meta.setdefault("algorithm_name", "dher")
+        meta["dataset_size"] = round(main_tmp.stat().st_size / 1e6, 1)
+        main_tmp.replace(main)
+        text = json.dumps(meta, indent=2, default=str)
+        atomic_write(data_dir / "metadata.json", lambda fh: fh.write(text))
+    finally:
+        main_tmp.unlink(missing_ok=True)  # only left by an error: the old dataset stays
 
 
 def _minari_data_dir(folder: Path) -> Path:

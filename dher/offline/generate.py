@@ -40,7 +40,7 @@ import numpy as np
 import torch
 
 from ..core.fields import check_finite_fields, choice, doc, pick, require, sections_of
-from ..core.runio import safe_load, versions
+from ..core.runio import atomic_torch_save, atomic_write, safe_load, versions
 from .datasets import read_d4rl, write_d4rl
 from .sac import SAC, SACConfig
 
@@ -213,10 +213,15 @@ def write_datasets(env_name: str, policies: dict, replay_act: np.ndarray, replay
     return paths
 
 
-def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
+def generate(cfg: GenerateConfig, log=print, overwrite: bool = False) -> dict[str, Path]:
+    """SAC to an expert, then the five datasets by the D4RL recipe, in ``OUT_DIR/<env>/``.  A folder
+    that holds a generation (``policies.pt``, hours of SAC) is refused unless ``overwrite``."""
     if cfg.env not in ENV_IDS:
         raise ValueError(f"unknown env {cfg.env!r}; choose from {sorted(ENV_IDS)}")
     out = Path(cfg.out_dir) / cfg.env
+    if (out / "policies.pt").exists() and not overwrite:
+        raise FileExistsError(f"{out} already holds a generation ({out / 'policies.pt'}); rebuild its datasets with "
+                              f"--rebuild-from {out}, pass --overwrite to replace it, or pick another --out-dir")
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -261,8 +266,10 @@ def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
                 "act_dim": ad, "max_u": max_u, "medium_step": medium_step, "expert_step": expert_step,
                 "medium_eval_return": medium_eval, "expert_eval_return": expert_eval, "hidden": cfg.hidden,
                 "layers": cfg.layers}
-    torch.save(policies, out / "policies.pt")
-    np.savez_compressed(out / "replay_actions.npz", actions=replay["actions"][:medium_step], seed=cfg.seed)
+    # written beside and renamed over: an interrupted generation never leaves half a file
+    atomic_torch_save(policies, out / "policies.pt")
+    atomic_write(out / "replay_actions.npz", lambda fh: np.savez_compressed(
+        fh, actions=replay["actions"][:medium_step], seed=cfg.seed), mode="wb")
     base_meta = {"recipe": "D4RL (Fu et al. 2020) regenerated locally; NOT the D4RL files", "env_id": ENV_IDS[cfg.env],
                  "seed": cfg.seed, "versions": versions(), "config": asdict(cfg), "medium_return_threshold": threshold}
     paths = write_datasets(cfg.env, policies, replay["actions"][:medium_step], cfg.seed, cfg.dataset_steps, cfg.seed,
@@ -276,11 +283,10 @@ def generate(cfg: GenerateConfig, log=print) -> dict[str, Path]:
     if not np.allclose(rebuilt["observations"], replay["observations"][:medium_step], atol=1e-4):
         log("warning: re-simulating the recorded actions does not reproduce the SAC run's observations; "
             "medium-replay was written from the re-simulation")
-    (out / "generation.json").write_text(json.dumps({**base_meta, "evals": evals, "medium_step": medium_step,
-                                                     "medium_eval_return": medium_eval, "expert_step": expert_step,
-                                                     "expert_eval_return": expert_eval,
-                                                     "train_minutes": (time.time() - t0) / 60}, indent=2,
-                                                    default=str))
+    text = json.dumps({**base_meta, "evals": evals, "medium_step": medium_step, "medium_eval_return": medium_eval,
+                       "expert_step": expert_step, "expert_eval_return": expert_eval,
+                       "train_minutes": (time.time() - t0) / 60}, indent=2, default=str)
+    atomic_write(out / "generation.json", lambda fh: fh.write(text))
     return paths
 
 
