@@ -240,6 +240,44 @@ def test_the_env_module_of_a_run_is_named_before_it_is_imported(tmp_path, capsys
     capsys.readouterr()
     assert main(["evaluate", str(run), "--episodes", "1"]) == 0
     assert "dher: importing 'trust_envmod', the env module" in capsys.readouterr().err
+    # the module: of a MODULE:ID env id is code the folder names too
+    run2 = tmp_path / "run2"
+    tiny_run(run2, env_id="trust_envmod:dher/PointGoal-v0")
+    capsys.readouterr()
+    assert main(["evaluate", str(run2), "--episodes", "1"]) == 0
+    assert "dher: importing 'trust_envmod', the env module" in capsys.readouterr().err
+
+
+def test_a_datasets_env_id_never_imports_a_module_the_user_did_not_name(tmp_path, capsys, monkeypatch):
+    """A Minari dataset whose env_spec id is MODULE:ID is refused before the module is imported;
+    --env-id MODULE:ID names it, and then it is imported; a module that is not there is one line."""
+    from dher.offline.generate import point_goal_dataset
+
+    mod = tmp_path / "mods" / "trust_datamod.py"
+    mod.parent.mkdir()
+    marker = tmp_path / "ran"
+    mod.write_text(f"import pathlib\npathlib.Path({str(marker)!r}).touch()\nimport dher.envs.goal\n")
+    monkeypatch.syspath_prepend(str(mod.parent))
+    folder = point_goal_dataset(tmp_path / "ds", episodes=20, seed=0)
+    meta_path = folder / "data" / "metadata.json"
+    meta = json.loads(meta_path.read_text())
+    spec = json.loads(meta["env_spec"])
+    meta["env_spec"] = json.dumps({**spec, "id": "trust_datamod:dher/PointGoal-v0"})
+    meta_path.write_text(json.dumps(meta))
+    flags = ["--algo", "bc", "--steps", "2", "--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "1",
+             "--pi-hidden", "8", "--torch-threads", "1", "--progress", "false", "--tensorboard", "false"]
+    line = one_error_line(["offline", "--dataset", str(folder), *flags, "--run-dir", str(tmp_path / "a")], capsys)
+    assert "names a module to import ('trust_datamod'); pass --env-id trust_datamod:dher/PointGoal-v0" in line
+    assert not marker.exists()
+    assert main(["offline", "--dataset", str(folder), *flags, "--env-id", "trust_datamod:dher/PointGoal-v0",
+                 "--run-dir", str(tmp_path / "b")]) == 0
+    assert marker.exists()
+    spec_missing = {**spec, "id": "trust_nosuchmod:dher/PointGoal-v0"}
+    meta["env_spec"] = json.dumps(spec_missing)
+    meta_path.write_text(json.dumps(meta))
+    line = one_error_line(["offline", "--dataset", str(folder), *flags, "--env-id", "trust_nosuchmod:dher/PointGoal-v0",
+                           "--run-dir", str(tmp_path / "c")], capsys)
+    assert "cannot make env 'trust_nosuchmod:dher/PointGoal-v0'" in line and "trust_nosuchmod" in line
 
 
 def test_a_lock_of_this_process_is_shared_and_a_failed_start_leaves_no_folder(tmp_path):

@@ -32,12 +32,12 @@ import numpy as np
 import torch
 
 from ..core import decay, guards, lifecycle, runio
-from ..envs.goal import SUCCESS_KEYS
+from ..envs.goal import SUCCESS_KEYS, split_env_id
 from ..core.fields import check_finite_fields, check_types, choice, doc, pick, require, sections_of
 from ..core.guards import DivergedError
 from .agents import REGISTRY as LEARNERS
 from .agents import OfflineAgentConfig, make_agent
-from .datasets import dataset_name, env_spec_of, fingerprint, load
+from .datasets import DatasetError, dataset_name, env_spec_of, fingerprint, load
 from .replay import DatasetGoalReplay, OfflineReplay, goal_distance, segment_m
 from .scores import D4RL_REF, normalized_score
 
@@ -183,7 +183,7 @@ def make_offline_env(env_id: str, max_episode_steps: int | None = None, kwargs: 
     _envs._register_optional_suites(env_id)
     try:
         env = gym.make(env_id, max_episode_steps=max_episode_steps or None, **(kwargs or {}))
-    except gym.error.Error as exc:
+    except (gym.error.Error, ImportError) as exc:  # ImportError: the module of a 'module:Id' is not installed
         raise ValueError(f"cannot make env {env_id!r}: {exc}") from exc
     if isinstance(env.observation_space, gym.spaces.Dict):
         env = _FlattenGoal(env)
@@ -223,6 +223,10 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         if cfg.env_id and own and cfg.env_id != own:
             raise ValueError(f"--env-id {cfg.env_id} does not match the dataset's env {own} ({cfg.dataset}); "
                              "leave --env-id out to use the dataset's")
+        module = split_env_id(own)[0] if own else None
+        if module and not cfg.env_id:  # a file's metadata never imports code the user did not name
+            raise DatasetError(f"{cfg.dataset}: its env id {own!r} names a module to import ({module!r}); "
+                               f"pass --env-id {own} to import it")
         self.env_id = cfg.env_id or own
         if not self.env_id:
             raise ValueError(f"{cfg.dataset}: no env_id in the metadata; pass --env-id")

@@ -30,7 +30,7 @@ from ..replay.buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
 from .config import TrainConfig, pick
 from ..core.fields import check_types
-from ..envs.goal import GoalEnvSpec, make_env, parse_reward_range
+from ..envs.goal import GoalEnvSpec, make_env, parse_reward_range, split_env_id
 from ..replay.her import HindsightSampler
 from ..core.protocols import GoalAgent
 from .rollout import explore, run_episodes
@@ -440,8 +440,9 @@ class Trainer(lifecycle.RunLifecycle):
                 raise runio.RunDirError(f"{ckpt} does not record the config it was trained with")
             runio.refuse_config_mismatch(dataclasses.asdict(config_from_dict(trained, ckpt)), dataclasses.asdict(cfg),
                                          RESUMABLE, ckpt, cfg_path)
-        if cfg.env_module:
-            print(f"dher: importing {cfg.env_module!r}, the env module {cfg_path} names", file=sys.stderr, flush=True)
+        for module in dict.fromkeys(filter(None, (cfg.env_module, split_env_id(cfg.env_id)[0]))):
+            # a run folder's config names code to import: say so before it runs
+            print(f"dher: importing {module!r}, the env module {cfg_path} names", file=sys.stderr, flush=True)
         cfg = dataclasses.replace(cfg, **overrides)
         cls.refuse_short_budget(cfg, int(state["epoch"]) if state else 0, run_dir)
         trainer = cls(cfg, run_dir, _resuming=True, _evaluate_only=_evaluate_only)
