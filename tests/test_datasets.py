@@ -108,6 +108,12 @@ def test_malformed_d4rl_files(tmp_path):
     p.write_text("not hdf5 at all")
     with pytest.raises(DatasetError, match="not a readable HDF5 file"):
         read_d4rl(p)
+    for n in (0, 1):  # no row, or one row whose next observation is unknown: not one transition
+        write_raw(p, **good_arrays(n))
+        with pytest.raises(DatasetError, match=rf"x\.hdf5: no complete transition \({n} rows"):
+            load(p)
+    write_raw(p, **good_arrays(2))  # two rows: one transition
+    assert [len(t) for t in load(p).trajectories] == [1]
 
 
 def test_malformed_minari_folders(tmp_path):
@@ -134,3 +140,31 @@ def test_malformed_minari_folders(tmp_path):
     (tmp_path / "m" / "data" / "metadata.json").write_text(json.dumps(meta))
     with pytest.raises(DatasetError, match="says 5 episodes"):
         read_minari(tmp_path / "m")
+    write_minari(tmp_path / "m", trajs())
+    with h5py.File(tmp_path / "m" / "data" / "main_data.hdf5", "a") as f:
+        f.move("episode_2", "episode_a")
+    with pytest.raises(DatasetError, match=r"main_data\.hdf5: groups \['episode_a'\] are not named episode_<number>"):
+        read_minari(tmp_path / "m")
+    write_minari(tmp_path / "m", trajs())
+    with h5py.File(tmp_path / "m" / "data" / "main_data.hdf5", "a") as f:
+        del f["episode_1/observations"]
+        f["episode_1"].create_dataset("observations", data=np.zeros((3, 3), np.float32))  # 3 dims, episode_0 has 2
+    with pytest.raises(DatasetError, match="episode_1: 'observations' have 3 dims, episode_0's have 2"):
+        read_minari(tmp_path / "m")
+    write_minari(tmp_path / "m", trajs())
+    with h5py.File(tmp_path / "m" / "data" / "main_data.hdf5", "a") as f:
+        del f["episode_0/observations"]
+        f["episode_0"].create_dataset("observations", data=np.zeros((4, 2, 2), np.float32))  # an image
+    with pytest.raises(DatasetError, match=r"episode_0: 'observations' has shape \(4, 2, 2\); only flat"):
+        read_minari(tmp_path / "m")
+    one_dim = [Trajectory(t.observations[:, 0], t.actions[:, 0], t.rewards, t.terminations, t.truncations)
+               for t in trajs()]
+    write_minari(tmp_path / "m1", [Trajectory(t.observations[:, None], t.actions[:, None], t.rewards,
+                                              t.terminations, t.truncations) for t in one_dim])
+    with h5py.File(tmp_path / "m1" / "data" / "main_data.hdf5", "a") as f:  # stored 1-D, as a 1-dim Box is
+        for i, t in enumerate(one_dim):
+            del f[f"episode_{i}/observations"]
+            f[f"episode_{i}"].create_dataset("observations", data=t.observations)
+    got = read_minari(tmp_path / "m1").trajectories
+    assert [t.observations.shape for t in got] == [(4, 1), (3, 1), (5, 1)]
+    assert np.array_equal(got[2].observations[:, 0], one_dim[2].observations)

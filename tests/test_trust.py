@@ -843,3 +843,17 @@ def test_generate_refuses_to_replace_a_generation_unless_told(tmp_path, capsys):
     assert f"{out / 'hopper'} already holds a generation" in line and "--overwrite" in line
     assert (out / "hopper" / "policies.pt").read_bytes() == b"a generation"
     assert sorted(p.name for p in (out / "hopper").iterdir()) == ["policies.pt"]
+
+
+def test_a_buffer_below_one_cycle_is_refused_before_the_run_folder_is_written(tmp_path, capsys):
+    run = tmp_path / "r"  # the point env's T is 20: 40 transitions hold 2 episodes, a cycle collects 3
+    line = one_error_line(["train", "--env-id", "dher/PointGoal-v0", "--n-workers", "1", "--rollouts-per-worker", "3",
+                           "--buffer-size", "40", "--epochs", "1", "--torch-threads", "1", "--progress", "false",
+                           "--run-dir", str(run)], capsys)
+    assert "--buffer-size 40 holds 2 episodes of 20 steps, below the 3 a cycle collects" in line
+    assert "at least 60" in line
+    assert not run.exists()  # refused while the run was built: no config.json to block the next command
+    assert main(["train", "--env-id", "dher/PointGoal-v0", "--n-workers", "1", "--rollouts-per-worker", "3",
+                 "--buffer-size", "60", "--epochs", "1", "--n-cycles", "1", "--n-batches", "2", "--batch-size", "16",
+                 "--hidden", "16", "--layers", "1", "--n-test-rollouts", "1", "--torch-threads", "1",
+                 "--progress", "false", "--tensorboard", "false", "--run-dir", str(run)]) == 0

@@ -329,7 +329,11 @@ def read_minari(folder: str | Path) -> Dataset:
             meta["env_id"] = spec["id"]
     trajs = []
     with _open(data_path) as f:
-        names = sorted((k for k in f.keys() if k.startswith("episode_")), key=lambda k: int(k.split("_")[1]))
+        names = [k for k in f.keys() if k.startswith("episode_")]
+        bad = [k for k in names if not k[len("episode_"):].isdigit()]
+        if bad:
+            raise DatasetError(f"{data_path}: groups {bad[:3]} are not named episode_<number>")
+        names.sort(key=lambda k: int(k[len("episode_"):]))
         if not names:
             raise DatasetError(f"{data_path}: no episode_* groups")
         for name in names:
@@ -337,8 +341,15 @@ def read_minari(folder: str | Path) -> Dataset:
             flat, ag, gd = _read_obs(f[name], where)
             arrs = {"observations": flat, **({"achieved_goals": ag} if ag is not None else {}),
                     **{k: _read(f[name], k, where) for k in MINARI_REQUIRED if k != "observations"}}
-            if arrs["actions"].ndim == 1:
-                arrs["actions"] = arrs["actions"][:, None]
+            for k in ("observations", "actions"):  # one value a step: a 1-dim Box
+                if arrs[k].ndim == 1:
+                    arrs[k] = arrs[k][:, None]
+                if arrs[k].ndim != 2:
+                    raise DatasetError(f"{where}: {k!r} has shape {arrs[k].shape}; only flat (Box or goal-dict) "
+                                       "observations and actions are supported")
+                if trajs and arrs[k].shape[1] != getattr(trajs[0], k).shape[1]:
+                    raise DatasetError(f"{where}: {k!r} have {arrs[k].shape[1]} dims, {names[0]}'s have "
+                                       f"{getattr(trajs[0], k).shape[1]}")
             t_len = len(arrs["actions"])
             if len(arrs["observations"]) != t_len + 1:
                 raise DatasetError(f"{where}: {len(arrs['observations'])} observations for {t_len} actions "
@@ -406,4 +417,8 @@ def load(path: str | Path) -> Dataset:
                            f"{minari_root()} (MINARI_DATASETS_PATH)")
     data = read_d4rl(path)
     meta = data.pop("metadata")  # type: ignore[arg-type]
-    return Dataset(d4rl_to_trajectories(data), dict(meta))
+    trajs = d4rl_to_trajectories(data)
+    if not trajs:
+        raise DatasetError(f"{path}: no complete transition ({len(data['observations'])} rows; the last row's next "
+                           "observation is unknown without 'next_observations')")
+    return Dataset(trajs, dict(meta))

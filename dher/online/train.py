@@ -188,6 +188,11 @@ class Trainer(lifecycle.RunLifecycle):
         runio.refuse_if_too_big(need + nets, what)
         self.buffer = EpisodeBuffer(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                     state_dim=self.state_io.size if self.state_io else 0)
+        per_cycle = cfg.n_workers * cfg.rollouts_per_worker
+        if not self.evaluate_only and self.buffer.max_episodes < per_cycle:
+            raise ValueError(f"--buffer-size {cfg.buffer_size} holds {self.buffer.max_episodes} episodes of "
+                             f"{spec.horizon} steps, below the {per_cycle} a cycle collects (--n-workers x "
+                             f"--rollouts-per-worker): at least {per_cycle * spec.horizon}")
         strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
         self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
         self.selector = selectors.make(cfg)
