@@ -5,7 +5,8 @@
 #   REBUILD=1 bash scripts/generate_datasets.sh       # from the shipped policies and actions: minutes
 # Env vars: ENVS (default "hopper halfcheetah walker2d"), SAC_STEPS (60000 for hopper and halfcheetah,
 # 150000 for walker2d, whose 60k-step "expert" scored below its "medium"), DATASET_STEPS (50000),
-# OUT (datasets), SHIPPED (results/datasets: policies.pt, replay_actions.npz, generation.json).
+# OUT (datasets), SHIPPED (results/datasets: policies.pt, replay_actions.npz, generation.json),
+# OVERWRITE=1 (replace a generation already in OUT/<env>/: dher generate refuses one by default).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
@@ -17,7 +18,8 @@ for env in ${ENVS:-hopper halfcheetah walker2d}; do
   else
     default_steps=60000; [ "$env" = walker2d ] && default_steps=150000
     OMP_NUM_THREADS=1 .venv/bin/dher generate --env "$env" --total-steps "${SAC_STEPS:-$default_steps}" --start-steps 5000 \
-      --eval-every 5000 --eval-episodes 3 --dataset-steps "${DATASET_STEPS:-50000}" --out-dir "$out"
+      --eval-every 5000 --eval-episodes 3 --dataset-steps "${DATASET_STEPS:-50000}" --out-dir "$out" \
+      ${OVERWRITE:+--overwrite}
     mkdir -p "$shipped/$env"
     cp "$out/$env/policies.pt" "$out/$env/replay_actions.npz" "$out/$env/generation.json" "$shipped/$env/"
   fi
