@@ -59,6 +59,7 @@ class RunLifecycle:
     UNIT = "epoch"
     BUDGET = "epochs"
     RESUMABLE: tuple[str, ...] = ()
+    _replaces: tuple[str, ...] = ()  # the files of the run a new one replaces (claim), removed by run
 
     @classmethod
     def refuse_changes(cls, overrides: dict) -> None:
@@ -100,7 +101,7 @@ class RunLifecycle:
     def claim(self, overwrite: bool, resume_hint: str) -> None:
         """A new run's folder: refuse one that holds a run unless ``overwrite``, and remember what
         it holds, which :meth:`run` removes when the new run starts (never before it is built)."""
-        self._replaces = runio.claim_run_dir(self.run_dir, overwrite, RUN_FILES, resume_hint)
+        self._replaces = tuple(runio.claim_run_dir(self.run_dir, overwrite, RUN_FILES, resume_hint))
 
     def run(self, meta: dict, train):
         """Start the run folder (``config.json``, ``run.json`` with ``meta``; the files of a run it
@@ -108,9 +109,8 @@ class RunLifecycle:
         ``diverged.json`` and names the checkpoint that is kept."""
         import dataclasses
 
-        if getattr(self, "_replaces", None):
-            runio.remove_run_files(self.run_dir, self._replaces)
-            self._replaces = []
+        runio.remove_run_files(self.run_dir, self._replaces)
+        self._replaces = ()
         runio.start_run_dir(self.run_dir, dataclasses.asdict(self.cfg), meta)
         try:
             return train()

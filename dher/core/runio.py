@@ -28,30 +28,38 @@ class RunDirError(ValueError):
     """A run directory or one of its files cannot be used; the message names the file."""
 
 
-def atomic_torch_save(obj: Any, path: Path) -> None:
-    """Write ``obj`` to ``path`` atomically.  On any failure (a full disk, a read-only folder) the
-    temporary file is removed, the previous file is left as it was, and :class:`RunDirError`
-    says which file could not be written and why."""
+def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> None:
+    """``write(fh)`` into a temporary file beside ``path``, synced to disk, then renamed over it:
+    a kill, a full disk or a power loss leaves the old file or the new one, never part of one."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     try:
-        with open(tmp, "wb") as fh:
-            torch.save(obj, fh)
+        with open(tmp, mode, **({} if "b" in mode else {"newline": ""})) as fh:
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException as exc:
+    except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()
-        if isinstance(exc, OSError):
-            kept = "; the previous checkpoint is kept" if path.exists() else ""
-            raise RunDirError(f"cannot write {path}: {exc.strerror or exc}{kept}") from exc
         raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
+    dir_fd = os.open(path.parent, os.O_RDONLY)  # the rename itself, on disk
     try:
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
+
+
+def atomic_torch_save(obj: Any, path: Path) -> None:
+    """Write ``obj`` to ``path`` atomically (:func:`atomic_write`).  On any failure (a full disk, a
+    read-only folder) the temporary file is removed, the previous file is left as it was, and
+    :class:`RunDirError` says which file could not be written and why."""
+    path = Path(path)
+    try:
+        atomic_write(path, lambda fh: torch.save(obj, fh), "wb")
+    except OSError as exc:
+        kept = "; the previous checkpoint is kept" if path.exists() else ""
+        raise RunDirError(f"cannot write {path}: {exc.strerror or exc}{kept}") from exc
 
 
 def _numpy_globals() -> list:
@@ -290,7 +298,7 @@ def claim_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resume
     return held
 
 
-def remove_run_files(run_dir: Path, held: list[str]) -> None:
+def remove_run_files(run_dir: Path, held: tuple[str, ...] | list[str]) -> None:
     """Remove a replaced run's files (:func:`claim_run_dir`) and nothing else."""
     for f in held:
         p = Path(run_dir) / f
@@ -424,23 +432,6 @@ def run_threads(run_dir: Path, requested: int | None, resuming: bool) -> tuple[i
         except (OSError, ValueError):
             pass
     return resolve_threads(requested)
-
-
-def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> None:
-    """``write(fh)`` into a temporary file beside ``path``, synced to disk, then renamed over it:
-    a kill, a full disk or a power loss leaves the old file or the new one, never part of one."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, mode, **({} if "b" in mode else {"newline": ""})) as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
 
 
 def write_json(path: Path, obj: Any) -> None:
