@@ -47,15 +47,7 @@ def _env_id(env: Any) -> str:
         if spec.kwargs:
             return _register(lambda: gym.make(spec.id, **spec.kwargs), spec.max_episode_steps)
         return spec.id
-    if callable(env):
-        probe = env()
-        try:
-            limit = probe.spec.max_episode_steps if probe.spec is not None else None
-            limit = limit or getattr(probe, "_max_episode_steps", None)
-        finally:
-            probe.close()
-        return _register(env, limit)
-    raise TypeError(f"env must be an env id, a gymnasium env or a factory of envs, got {type(env).__name__}")
+    return _register(*_factory_of(env))
 
 
 def _refuse_unknown(config: dict, cls: type, command: str) -> None:
@@ -65,12 +57,78 @@ def _refuse_unknown(config: dict, cls: type, command: str) -> None:
         raise TypeError(f"unknown config fields {unknown} ({command} --help lists them)")
 
 
-def _register(factory: Callable, limit: int | None) -> str:
+#: The prefix of the ids dher registers for an env given as a factory or an instance with kwargs;
+#: such an id exists only in the process that registered it (:func:`_bind` brings it back).
+API_PREFIX = "dher-api/"
+
+
+def _register(factory: Callable, limit: int | None, env_id: str | None = None) -> str:
+    """Register ``factory`` under ``env_id`` or a new id, unique across processes: a run folder
+    naming it can never be rebuilt, in another process, with an env that merely took its number."""
+    import uuid
+
     import gymnasium as gym
 
-    env_id = f"dher-api/env{next(_factories)}-v0"
+    env_id = env_id or f"{API_PREFIX}env{next(_factories)}-{uuid.uuid4().hex[:8]}-v0"
+    gym.registry.pop(env_id, None)  # _bind: the run's own id, now for the env the user gives
     gym.register(env_id, entry_point=lambda **_: factory(), max_episode_steps=limit)
     return env_id
+
+
+def _factory_of(env: Any) -> tuple[Callable, int | None]:
+    """A factory of new copies of ``env`` (an id, an instance made by gymnasium.make, or a
+    factory) and its time limit."""
+    import gymnasium as gym
+
+    if isinstance(env, str):
+        factory = lambda: gym.make(env)  # noqa: E731
+    elif isinstance(env, gym.Env):
+        spec = env.spec
+        if spec is None or spec.id is None:
+            raise ValueError("pass an env made by gymnasium.make, a registered id, or a factory")
+        factory = lambda: gym.make(spec.id, **spec.kwargs)  # noqa: E731
+    elif callable(env):
+        factory = env
+    else:
+        raise TypeError(f"env must be an env id, a gymnasium env or a factory of envs, got {type(env).__name__}")
+    probe = factory()
+    try:
+        limit = probe.spec.max_episode_steps if probe.spec is not None else None
+        limit = limit or getattr(probe, "_max_episode_steps", None)
+    finally:
+        probe.close()
+    return factory, limit
+
+
+def _bind(run_dir: str | Path, env: Any) -> None:
+    """Make the env a run folder names buildable here.  A run trained on a factory or an instance
+    (an id under :data:`API_PREFIX`) needs ``env`` again in a new process; one trained on a
+    registered id needs nothing, and ``env`` is refused there (the folder's id is what it ran)."""
+    import json
+
+    import gymnasium as gym
+
+    try:
+        cfg = json.loads((Path(run_dir) / "config.json").read_text())
+        recorded = str(cfg.get("env_id", "")) if isinstance(cfg, dict) else ""
+    except (OSError, ValueError):
+        recorded = ""  # the trainer gives the error that names the file
+    if env is None:
+        if recorded.startswith(API_PREFIX) and recorded not in gym.registry:
+            raise ValueError(f"{run_dir} was trained on an env given to dher.learn as a factory or an instance "
+                             f"({recorded} exists only in the process that trained it): pass it again, "
+                             "env=..., to load, evaluate or resume")
+        return
+    if not recorded.startswith(API_PREFIX):
+        raise ValueError(f"{run_dir} was trained on {recorded!r}, which dher makes itself: leave env out")
+    factory, limit = _factory_of(env)
+    try:
+        horizon = json.loads((Path(run_dir) / "run.json").read_text()).get("horizon")
+    except (OSError, ValueError):
+        horizon = None
+    if horizon is not None and limit != horizon:
+        raise ValueError(f"the env given has a time limit of {limit} steps; {run_dir} was trained with T = {horizon}")
+    _register(factory, limit, recorded)
 
 
 @dataclasses.dataclass
@@ -142,13 +200,15 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
     return _train(Trainer(cfg, overwrite=overwrite), on_epoch, on_start)
 
 
-def resume(run_dir: str | Path, *, on_epoch: Callable[[dict], None] | None = None,
+def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], None] | None = None,
            on_start: Callable[..., None] | None = None, **changes: Any) -> RunResult:
     """Continue an online run from its last checkpoint, under the config it was trained with;
     ``changes`` may set only the fields that do not alter what is learnt (``epochs``, never below
-    the epochs done, ``progress``, ``tensorboard``, ``env_procs``, ``lean_env``)."""
+    the epochs done, ``progress``, ``tensorboard``, ``env_procs``, ``lean_env``).  ``env``: the env
+    again, for a run trained on a factory or an instance in another process."""
     from .online.train import Trainer
 
+    _bind(run_dir, env)
     return _train(Trainer.resume(run_dir, **changes), on_epoch, on_start)
 
 
@@ -165,10 +225,12 @@ def _train(trainer, on_epoch, on_start) -> RunResult:
     return RunResult(history, success, trainer.run_dir, policy, trainer.cfg)
 
 
-def load(run_dir: str | Path) -> Policy:
-    """The policy of a run's last checkpoint (online), without its replay buffer."""
+def load(run_dir: str | Path, env: Any = None) -> Policy:
+    """The policy of a run's last checkpoint (online), without its replay buffer.  ``env``: the env
+    again, for a run trained on a factory or an instance in another process."""
     from .online.train import Trainer
 
+    _bind(run_dir, env)
     trainer = Trainer.for_evaluation(run_dir)
     try:
         return _policy_of(trainer)
@@ -187,10 +249,11 @@ def _refuse_nonfinite(agent, where: str) -> None:
         raise DivergedError("the checkpoint's network weights are not finite, so it has no score", where)
 
 
-def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345) -> dict:
+def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: Any = None) -> dict:
     """``dher evaluate``: success rate and mean return of a run's last checkpoint (online or
     offline) over ``episodes`` seeded episodes, as the dict the CLI prints.  Raises ValueError for
-    a bad input and :class:`~dher.core.guards.DivergedError` for a checkpoint with non-finite weights."""
+    a bad input and :class:`~dher.core.guards.DivergedError` for a checkpoint with non-finite weights.
+    ``env``: the env again, for an online run trained on a factory or an instance in another process."""
     import json
 
     from .core import guards, runio
@@ -219,6 +282,7 @@ def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345) -> dic
                 "diverged": bool(guards.diverged(run_dir))}
     from .online.train import Trainer
 
+    _bind(run_dir, env)
     trainer = Trainer.for_evaluation(run_dir)
     try:
         if trainer.epoch == 0:

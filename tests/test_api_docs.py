@@ -62,3 +62,52 @@ def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
     with pytest.raises(TypeError, match="env must be"):
         dher.learn(3)
     assert gym  # noqa
+
+
+FACTORY_RUN = """
+import sys, dher
+from dher.envs.goal import PointGoalEnv
+from gymnasium.wrappers import TimeLimit
+mode, run = sys.argv[1], sys.argv[2]
+def other():  # another factory, made first in this process: it must never stand in for the run's env
+    return TimeLimit(PointGoalEnv(step_size=0.05), max_episode_steps=50)
+def same():
+    return TimeLimit(PointGoalEnv(), max_episode_steps=20)
+TINY = dict(epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1, n_test_rollouts=1, n_workers=1,
+            torch_threads=1, progress=False)
+if mode == "train":
+    dher.learn(same, run_dir=run, **TINY)
+else:
+    dher.learn(other, run_dir=run + "-other", **TINY)
+    try:
+        dher.evaluate(run, episodes=1)
+    except ValueError as exc:
+        print("refused:", exc)
+    try:
+        dher.evaluate(run, episodes=1, env=other)
+    except ValueError as exc:
+        print("refused:", exc)
+    print("evaluated:", dher.evaluate(run, episodes=2, env=same)["episodes"])
+    print("loaded:", dher.load(run, env=same).predict({"observation": [0.0] * 4, "desired_goal": [0.5, 0.5]}).shape)
+    print("resumed:", len(dher.resume(run, env=same, epochs=2).history))
+"""
+
+
+def test_a_run_trained_on_a_factory_is_rebuilt_in_a_new_process_only_from_the_env_given(tmp_path):
+    """A factory's run names an id that exists only in the process that trained it: in a new
+    process load / evaluate / resume need the env again (env=); without it, or with an env of
+    another time limit, one clear error, and never another factory's env in its place."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "factory_run.py"
+    script.write_text(FACTORY_RUN)
+    run = str(tmp_path / "run")
+    subprocess.run([sys.executable, str(script), "train", run], check=True, capture_output=True, cwd=tmp_path)
+    got = subprocess.run([sys.executable, str(script), "reload", run], check=True, capture_output=True, text=True,
+                         cwd=tmp_path)
+    lines = got.stdout.splitlines()
+    assert lines[0].startswith(f"refused: {run} was trained on an env given to dher.learn as a factory")
+    assert "pass it again, env=..., to load, evaluate or resume" in lines[0]
+    assert lines[1] == f"refused: the env given has a time limit of 50 steps; {run} was trained with T = 20"
+    assert lines[2:] == ["evaluated: 2", "loaded: (2,)", "resumed: 2"]
