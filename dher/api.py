@@ -6,7 +6,7 @@ and ``predict`` out.
     result = dher.learn("dher/PointGoal-v0", correction="decayed", epochs=5, n_cycles=10, n_workers=1)
     result.success                    # the last epoch's test success rate
     result.history[-1]["q_mean"]      # every column of progress.csv, epoch by epoch
-    action = result.predict(obs)      # obs: the env's goal dict (observation, achieved_goal, desired_goal)
+    action, _ = result.predict(obs)   # obs: the env's goal dict (observation, achieved_goal, desired_goal)
 
     policy = dher.load(result.run_dir)       # a finished run, later: predict with its policy
     dher.evaluate(result.run_dir, episodes=100)
@@ -141,7 +141,11 @@ class Policy:
     low: np.ndarray | None = None  # the env's box where dher rescaled it, else None
     high: np.ndarray | None = None
 
-    def predict(self, observation: dict, deterministic: bool = True) -> np.ndarray:
+    def predict(self, observation: dict, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        """``(action, None)``, as Stable-Baselines3's ``predict`` returns ``(action, state)``: the
+        policies here keep no recurrent state (``state`` and ``episode_start`` are accepted and
+        unused)."""
         if not deterministic:
             raise ValueError("dher's policies are deterministic (DDPG / TD3): exploration noise is for training")
         obs = np.asarray(observation["observation"], np.float32)
@@ -150,7 +154,7 @@ class Policy:
         a = np.asarray(self.agent.act(obs[None] if single else obs, goal[None] if single else goal))
         if self.low is not None:
             a = self.low + (a + 1.0) * 0.5 * (self.high - self.low)
-        return a[0] if single else a
+        return (a[0] if single else a), None
 
 
 def _policy_of(trainer) -> Policy:
@@ -178,8 +182,13 @@ class RunResult:
     def agent(self):
         return self.policy.agent
 
-    def predict(self, observation: dict, deterministic: bool = True) -> np.ndarray:
-        return self.policy.predict(observation, deterministic)
+    def predict(self, observation: dict, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        """The trained policy's ``(action, None)`` (:meth:`Policy.predict`); online runs only."""
+        if self.policy is None:
+            raise NotImplementedError("an offline run's result has no predict here: dher.evaluate(result.run_dir) "
+                                      "scores its policy on the dataset's env")
+        return self.policy.predict(observation, state, episode_start, deterministic)
 
 
 def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = False, progress: bool = True,

@@ -40,12 +40,12 @@ def test_learn_result_and_predict_in_the_envs_box(tmp_path):
     finally:
         sys.path.remove(str(tmp_path))
     obs = {"observation": np.zeros(4), "desired_goal": np.array([0.5, 0.5])}
-    a = r.predict(obs)
-    assert a.shape == (2,) and np.all((a >= 0.0) & (a <= 1.0))  # the env's [0, 1] box, not the actor's [-1, 1]
-    batch = r.predict({"observation": np.zeros((3, 4)), "desired_goal": np.zeros((3, 2))})
+    a, state = r.predict(obs)
+    assert state is None and a.shape == (2,) and np.all((a >= 0.0) & (a <= 1.0))  # the env's [0, 1] box, not the actor's [-1, 1]
+    batch, _ = r.predict({"observation": np.zeros((3, 4)), "desired_goal": np.zeros((3, 2))})
     assert batch.shape == (3, 2)
     assert r.success == r.history[-1]["test_success"] and json.loads((r.run_dir / "config.json").read_text())
-    assert np.allclose(dher.load(r.run_dir).predict(obs), a)
+    assert np.allclose(dher.load(r.run_dir).predict(obs)[0], a)
 
 
 def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
@@ -88,7 +88,7 @@ else:
     except ValueError as exc:
         print("refused:", exc)
     print("evaluated:", dher.evaluate(run, episodes=2, env=same)["episodes"])
-    print("loaded:", dher.load(run, env=same).predict({"observation": [0.0] * 4, "desired_goal": [0.5, 0.5]}).shape)
+    print("loaded:", dher.load(run, env=same).predict({"observation": [0.0] * 4, "desired_goal": [0.5, 0.5]})[0].shape)
     print("resumed:", len(dher.resume(run, env=same, epochs=2).history))
 """
 
@@ -111,3 +111,16 @@ def test_a_run_trained_on_a_factory_is_rebuilt_in_a_new_process_only_from_the_en
     assert "pass it again, env=..., to load, evaluate or resume" in lines[0]
     assert lines[1] == f"refused: the env given has a time limit of 50 steps; {run} was trained with T = 20"
     assert lines[2:] == ["evaluated: 2", "loaded: (2,)", "resumed: 2"]
+
+
+def test_an_offline_result_says_it_has_no_predict(tmp_path):
+    import pytest
+
+    import dher
+    from dher.offline.generate import point_dataset
+
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    r = dher.learn_offline(data, algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1, pi_hidden=8,
+                           torch_threads=1, progress=False, run_dir=tmp_path / "off")
+    with pytest.raises(NotImplementedError, match="offline run's result has no predict here: dher.evaluate"):
+        r.predict({"observation": [0.0] * 4, "desired_goal": [0.0, 0.0]})
