@@ -315,11 +315,18 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
     ``success`` is the final evaluation's (NaN for an env that reports none).  ``log(line)``
     receives the trainer's lines (None: silent); ``on_start(run_dir, config, step)`` is called once
     before the first step.  An interrupted run continues with :func:`resume_offline`."""
+    from .offline.agents import REGISTRY as LEARNERS
     from .offline.train import OfflineConfig, OfflineTrainer
 
     _refuse_unknown(config, OfflineConfig, "dher offline")
     cfg = OfflineConfig(**{"tensorboard": False, **config, "dataset": str(dataset), "algo": algo,
                            "progress": progress, **({"run_dir": str(run_dir)} if run_dir else {})})
+    cfg.validate()
+    if LEARNERS[cfg.algo].clones_first and cfg.bc_steps > cfg.steps:  # what the CLI's plan line says
+        import warnings
+
+        warnings.warn(f"learn_offline: {cfg.plan()}; the cloning (bc_steps) is longer than steps: pass "
+                      "bc_steps=... for a shorter run", UserWarning, stacklevel=2)
     return _train_offline(OfflineTrainer(cfg, overwrite=overwrite), log, on_start)
 
 

@@ -124,3 +124,28 @@ def test_an_offline_result_says_it_has_no_predict(tmp_path):
                            torch_threads=1, progress=False, run_dir=tmp_path / "off")
     with pytest.raises(NotImplementedError, match="offline run's result has no predict here: dher.evaluate"):
         r.predict({"observation": [0.0] * 4, "desired_goal": [0.0, 0.0]})
+
+
+def test_learn_offline_warns_when_the_cloning_outlasts_the_steps(tmp_path):
+    """BRAC clones the behaviour for bc_steps on top of steps (300,000 by default): a short run
+    asked for from Python says so before it starts (the warning is raised as an error here, so
+    nothing trains), and a run whose cloning is shorter than its steps is not warned about."""
+    import warnings
+
+    import pytest
+
+    import dher
+    from dher.offline.generate import point_dataset
+
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="learn_offline")
+        with pytest.raises(UserWarning, match="learn_offline: 300,000 steps of behaviour cloning, then 100 steps of "
+                                              "brac .*: 300,100 gradient steps in all; the cloning"):
+            dher.learn_offline(data, steps=100, warm_start=50, run_dir=tmp_path / "a", progress=False)
+    assert not (tmp_path / "a").exists()
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        r = dher.learn_offline(data, steps=4, bc_steps=2, warm_start=2, eval_every=4, eval_episodes=1, final_episodes=1,
+                               pi_hidden=8, q_hidden=8, torch_threads=1, run_dir=tmp_path / "b", progress=False)
+    assert r.history[-1]["step"] == 4 and not [w for w in seen if "learn_offline" in str(w.message)]
