@@ -52,9 +52,14 @@ def _env_id(env: Any) -> str:
 
 def _refuse_unknown(config: dict, cls: type, command: str) -> None:
     """Keywords that are not fields of the config ``cls`` (``command --help`` lists them)."""
-    unknown = sorted(set(config) - {f.name for f in dataclasses.fields(cls)})
+    import difflib
+
+    fields = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(config) - set(fields))
     if unknown:
-        raise TypeError(f"unknown config fields {unknown} ({command} --help lists them)")
+        close = [m for u in unknown for m in difflib.get_close_matches(u, fields, n=1, cutoff=0.75)]
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise TypeError(f"unknown config fields {unknown} ({command} --help lists them){hint}")
 
 
 #: The prefix of the ids dher registers for an env given as a factory or an instance with kwargs;
@@ -202,6 +207,8 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
     from .online.config import TrainConfig
     from .online.train import Trainer
 
+    if "env_id" in config:
+        raise TypeError("learn takes the env as its first argument (an id, a factory or a gymnasium env), not env_id=")
     env_id = _env_id(env)
     _refuse_unknown(config, TrainConfig, "dher train")
     where = {"run_dir": str(run_dir)} if run_dir else {}
@@ -217,8 +224,23 @@ def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], N
     again, for a run trained on a factory or an instance in another process."""
     from .online.train import Trainer
 
+    if _is_offline(run_dir):
+        raise ValueError(f"{run_dir} is an offline run: dher.resume_offline(run_dir, steps=...) continues it")
     _bind(run_dir, env)
     return _train(Trainer.resume(run_dir, **changes), on_epoch, on_start)
+
+
+def _is_offline(run_dir: str | Path) -> bool:
+    """Whether a run folder's config.json is an offline run's (False when it cannot be read: the
+    trainer then gives the error that names the file)."""
+    import json
+
+    from .core import runio
+
+    try:
+        return runio.is_offline_config(json.loads((Path(run_dir) / "config.json").read_text()))
+    except (OSError, ValueError):
+        return False
 
 
 def _train(trainer, on_epoch, on_start) -> RunResult:
@@ -263,19 +285,13 @@ def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: A
     offline) over ``episodes`` seeded episodes, as the dict the CLI prints.  Raises ValueError for
     a bad input and :class:`~dher.core.guards.DivergedError` for a checkpoint with non-finite weights.
     ``env``: the env again, for an online run trained on a factory or an instance in another process."""
-    import json
-
-    from .core import guards, runio
+    from .core import guards
 
     if not 1 <= episodes <= MAX_EVAL_EPISODES:
         raise ValueError(f"--episodes must be an integer in [1, {MAX_EVAL_EPISODES}], got {episodes}")
     if seed < 0:
         raise ValueError(f"--seed must be an integer >= 0, got {seed}")
-    try:
-        offline = runio.is_offline_config(json.loads((Path(run_dir) / "config.json").read_text()))
-    except (OSError, ValueError):
-        offline = False  # the online path gives the error that names the file
-    if offline:
+    if _is_offline(run_dir):
         from .offline.train import OfflineTrainer
 
         trainer = OfflineTrainer.resume(run_dir, progress=False, tensorboard=False)
@@ -336,6 +352,8 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
     (``changes``: only the fields that do not alter what is learnt, e.g. ``steps``)."""
     from .offline.train import OfflineTrainer
 
+    if not _is_offline(run_dir) and (Path(run_dir) / "config.json").exists():
+        raise ValueError(f"{run_dir} is an online run: dher.resume(run_dir, epochs=...) continues it")
     return _train_offline(OfflineTrainer.resume(run_dir, **changes), log, on_start)
 
 

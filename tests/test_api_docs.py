@@ -55,8 +55,12 @@ def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
     import dher
     from dher.envs.goal import PointGoalEnv
 
-    with pytest.raises(TypeError, match="unknown config fields \\['epoch'\\]"):
+    with pytest.raises(TypeError, match="unknown config fields \\['epoch'\\] .*; did you mean epochs\\?"):
         dher.learn("dher/PointGoal-v0", epoch=3)
+    with pytest.raises(TypeError, match="unknown config fields \\['total_timesteps'\\] \\(dher train --help lists them\\)$"):
+        dher.learn("dher/PointGoal-v0", total_timesteps=3)
+    with pytest.raises(TypeError, match="learn takes the env as its first argument .* not env_id="):
+        dher.learn("dher/PointGoal-v0", env_id="FetchPush-v4")
     with pytest.raises(ValueError, match="pass an env made by gymnasium.make"):
         dher.learn(PointGoalEnv())
     with pytest.raises(TypeError, match="env must be"):
@@ -124,6 +128,12 @@ def test_an_offline_result_says_it_has_no_predict(tmp_path):
                            torch_threads=1, progress=False, run_dir=tmp_path / "off")
     with pytest.raises(NotImplementedError, match="offline run's result has no predict here: dher.evaluate"):
         r.predict({"observation": [0.0] * 4, "desired_goal": [0.0, 0.0]})
+    with pytest.raises(ValueError, match="is an offline run: dher.resume_offline\\(run_dir, steps=...\\) continues it"):
+        dher.resume(r.run_dir, epochs=2)
+    online = dher.learn("dher/PointGoal-v0", epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1,
+                        n_test_rollouts=1, n_workers=1, torch_threads=1, progress=False, run_dir=tmp_path / "on")
+    with pytest.raises(ValueError, match="is an online run: dher.resume\\(run_dir, epochs=...\\) continues it"):
+        dher.resume_offline(online.run_dir, steps=4)
 
 
 def test_learn_offline_warns_when_the_cloning_outlasts_the_steps(tmp_path):
