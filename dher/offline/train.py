@@ -75,7 +75,7 @@ class OfflineRunConfig:
     seed: int = doc("seed of networks and sampling", 0)
     torch_threads: Optional[int] = doc("torch intra-op threads; auto: the cores divided by the runs sharing them "
                                        "(the number used is in run.json)", None)
-    run_dir: Optional[str] = doc("run directory; auto: runs/offline/<dataset>-<algo>-s<seed>", None)
+    run_dir: Optional[str] = doc("run directory; auto: runs/offline/<dataset>-<algo>-s<seed>-<date>-<time>", None)
     progress: bool = doc("show a progress bar", True)
     tensorboard: bool = doc("write TensorBoard event files (run_dir/tb)", True)
 
