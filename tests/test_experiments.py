@@ -2,6 +2,8 @@
 
 import json
 
+from dher.core import runio
+
 import pytest
 
 from dher.cli import main
@@ -33,6 +35,13 @@ def test_compare_command_writes_table_and_reuses_runs(tmp_path, capsys):
     assert main(args) == 0  # a second call finds the runs finished and trains nothing more
     assert (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "progress.csv").read_text() == first
     assert json.loads((tmp_path / "out" / "runs.json").read_text())["runs"]
+    # a log without its checkpoint (restored from a commit) cannot resume: it is kept and tabulated, never retrained
+    (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "checkpoint.pt").unlink()
+    assert main([*args[:8], "2", *args[9:]]) == 0  # --epochs 2: the other run resumes to 2, this one stays
+    assert (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "progress.csv").read_text() == first
+    assert not (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "checkpoint.pt").exists()
+    assert len(runio.read_csv(tmp_path / "runs" / "dher-PointGoal-v0-dh-s0" / "progress.csv")) == 2
+    assert "| DDPG + HER | 1 | 1 |" in (tmp_path / "out" / "table.md").read_text()
 
 
 def test_bad_override_is_a_clear_error(tmp_path):

@@ -18,7 +18,8 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -
 
     A run with a checkpoint is resumed with its budget field (``epochs`` / ``steps``) from
     ``cfg_dict``; one without (new, or killed before its first checkpoint: nothing learnt to keep)
-    starts afresh; a diverged run is left as it is (resuming would diverge at the same place
+    starts afresh, unless it holds a log (restored without its checkpoint), which is kept as it is and
+    tabulated from; a diverged run is left as it is (resuming would diverge at the same place
     again) and its ``diverged.json`` makes the tables print it as diverged."""
     import contextlib
     import io
@@ -28,6 +29,14 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -
 
     run_dir = Path(cfg_dict["run_dir"])
     if guards.diverged(run_dir):
+        return str(run_dir)
+    if not (run_dir / CHECKPOINT).exists() and (run_dir / "progress.csv").exists():
+        # a log without its checkpoint (a log restored from a commit; a run writes its checkpoint
+        # before each row): it cannot resume, and training afresh would replace the log it keeps
+        import sys
+
+        print(f"dher: kept {run_dir} as it is: its log has no checkpoint to resume from (remove the folder to train "
+              "it afresh)", file=sys.stderr, flush=True)
         return str(run_dir)
     if (run_dir / CHECKPOINT).exists():
         trainer = trainer_cls.resume(run_dir, **{budget: cfg_dict[budget]}, progress=False)
