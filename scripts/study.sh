@@ -102,8 +102,9 @@ pending_of() {  # the runs of variants $1 and seeds $2 not done, as "variant see
 if [ -z "${TABLES:-}" ]; then
   # One queue of the pending runs, the parts in order and each part seed-major, JOBS at a time,
   # each run its own compare call: no core waits for the slowest run of a seed or a part, and a
-  # done run (restored log, no checkpoint), which a grid call would train afresh, is never in one.
-  # The manifest is refreshed whenever a run ends (its evaluation then runs on the freed core).
+  # done run (restored log, no checkpoint), which a grid call of an older code snapshot would train
+  # afresh, is never in one. The manifest is refreshed whenever a run ends (its evaluation then
+  # runs on the freed core), so the drain below leaves nothing to refresh.
   queue=()
   while IFS='|' read -r v s; do
     while read -r variant seed; do [ -n "$variant" ] && queue+=("$variant $seed"); done < <(pending_of "$v" "$s")
@@ -116,7 +117,6 @@ if [ -z "${TABLES:-}" ]; then
     dher_ $(JOBS=1 grid "$variant" "$seed") &
   done
   while [ -n "$(jobs -rp)" ]; do wait -n || true; manifest; done
-  manifest
 fi
 }
 main "$@"
