@@ -45,6 +45,20 @@ def test_d4rl_round_trip(tmp_path):
     assert ds.n_steps == 9 and len(ds.trajectories) == 3
 
 
+def test_d4rl_write_failure_keeps_old_file_and_leaves_no_tmp(tmp_path):
+    path = tmp_path / "d.hdf5"
+    t = trajs()
+    write_d4rl(path, trajectories_to_d4rl(t), {"policy": "sac"})
+    before = path.read_bytes()
+    bad = dict(trajectories_to_d4rl(t))
+    bad["broken"] = np.array([object()], dtype=object)  # h5py cannot store an object array
+    with pytest.raises(TypeError):
+        write_d4rl(path, bad, {"policy": "other"})
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.hdf5"]
+    assert read_d4rl(path)["metadata"]["policy"] == "sac"
+
+
 def test_minari_round_trip(tmp_path):
     t = trajs()
     write_minari(tmp_path / "m", t, {"dataset_id": "test/point-v0"})
