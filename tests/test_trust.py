@@ -291,6 +291,28 @@ def test_a_lock_of_this_process_is_shared_and_a_failed_start_leaves_no_folder(tm
     assert not (tmp_path / "y").exists()
 
 
+def test_two_runs_started_in_the_same_second_get_two_default_folders(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(time, "strftime", lambda fmt: "20261218-120000")  # one second for all
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    cfg = dict(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1,
+               pi_hidden=8, progress=False, tensorboard=False, torch_threads=1)
+    dirs = []
+    for _ in range(2):
+        tr = OfflineTrainer(OfflineConfig(**cfg))
+        tr.train(log=lambda *_: None)
+        tr.close()
+        dirs.append(tr.run_dir)
+    assert [str(d) for d in dirs] == ["runs/offline/point-bc-s0-20261218-120000",
+                                      "runs/offline/point-bc-s0-20261218-120000-2"]
+    assert all((d / "final.json").exists() for d in dirs)
+    online = [Trainer(TrainConfig(**TINY, epochs=1)) for _ in range(2)]
+    for t in online:
+        t.close()
+    assert [t.run_dir.name for t in online] == ["dher-PointGoal-v0-s0-20261218-120000",
+                                                "dher-PointGoal-v0-s0-20261218-120000-2"]
+
+
 def _die_on_seed_1(cfg):
     if cfg["seed"] == 1:
         os.kill(os.getpid(), signal.SIGKILL)

@@ -16,6 +16,7 @@ import math
 import os
 import platform
 import sys
+import time
 from pathlib import Path
 from typing import IO, Any, Callable
 
@@ -396,6 +397,18 @@ class RunLock:
                 for folder in self.created:  # deepest first; stops at the first that is not empty
                     folder.rmdir()
         held[0].close()
+
+
+def timestamped_dir(stem: str | Path) -> Path:
+    """A new run's default folder: ``stem`` with the local time appended, and ``-2``, ``-3``, ...
+    after it when that folder exists already (two runs started in the same second get two folders,
+    where the second was refused before)."""
+    base = f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    path, n = Path(base), 1
+    while path.exists():
+        n += 1
+        path = Path(f"{base}-{n}")
+    return path
 
 
 def open_locked(owner: Any, run_dir: Path, build) -> None:

@@ -205,9 +205,9 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         cfg.validate()
         self.cfg = cfg
         # the default folder has the time in its name (as online), so the same command twice makes two runs
-        self.run_dir = Path(run_dir or cfg.run_dir or f"runs/offline/{dataset_name(cfg.dataset)}-{cfg.algo}"
-                            f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if DECAYS[cfg.correction] else ''}"
-                            f"-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
+        self.run_dir = Path(run_dir or cfg.run_dir or runio.timestamped_dir(
+            f"runs/offline/{dataset_name(cfg.dataset)}-{cfg.algo}"
+            f"{'-gc' if cfg.goal_conditioned else ''}{'-dh' if DECAYS[cfg.correction] else ''}-s{cfg.seed}"))
         runio.open_locked(self, self.run_dir, lambda: self._build(cfg, overwrite, _resuming))  # one process a folder
 
     def _build(self, cfg: OfflineConfig, overwrite: bool, _resuming: bool) -> None:

@@ -111,7 +111,7 @@ def _logged_epochs(run_dir: Path) -> int:
 
 def default_run_dir(cfg: TrainConfig) -> Path:
     name = cfg.env_id.replace("/", "-")
-    return Path("runs") / f"{name}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    return runio.timestamped_dir(Path("runs") / f"{name}-s{cfg.seed}")
 
 
 class Trainer(lifecycle.RunLifecycle):
