@@ -44,9 +44,10 @@ def _env_id(env: Any) -> str:
         if spec is None or spec.id is None:
             raise ValueError("dher needs several copies of the env (one per rollout): pass an env made by "
                              "gymnasium.make, a registered id, or a factory (a function that returns a new env)")
-        if spec.kwargs:
-            return _register(lambda: gym.make(spec.id, **spec.kwargs), spec.max_episode_steps)
-        return spec.id
+        if spec == gym.registry.get(spec.id):
+            return spec.id
+        # made with kwargs, another max_episode_steps or wrappers: its own spec makes the copies
+        return _register(*_factory_of(env))
     return _register(*_factory_of(env))
 
 
@@ -91,12 +92,19 @@ def _factory_of(env: Any) -> tuple[Callable, int | None]:
         spec = env.spec
         if spec is None or spec.id is None:
             raise ValueError("pass an env made by gymnasium.make, a registered id, or a factory")
-        factory = lambda: gym.make(spec.id, **spec.kwargs)  # noqa: E731
+        # the whole spec: its kwargs and the time limit it was made with (max_episode_steps=...)
+        factory = lambda: gym.make(spec)  # noqa: E731
     elif callable(env):
         factory = env
     else:
         raise TypeError(f"env must be an env id, a gymnasium env or a factory of envs, got {type(env).__name__}")
-    probe = factory()
+    try:
+        probe = factory()
+    except Exception as exc:  # noqa: BLE001 - e.g. a wrapper that records no arguments in the spec
+        if not isinstance(env, gym.Env):
+            raise
+        raise ValueError(f"dher cannot make copies of this env from its spec ({type(exc).__name__}: {exc}); "
+                         "pass a factory instead, a function that returns a new env") from exc
     try:
         limit = probe.spec.max_episode_steps if probe.spec is not None else None
         limit = limit or getattr(probe, "_max_episode_steps", None)

@@ -4,6 +4,8 @@ folder (so a block that stops working fails here)."""
 import re
 from pathlib import Path
 
+import gymnasium as gym
+
 DOC = Path(__file__).resolve().parents[1] / "docs" / "api.md"
 
 
@@ -66,6 +68,47 @@ def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
     with pytest.raises(TypeError, match="env must be"):
         dher.learn(3)
     assert gym  # noqa
+
+
+def test_an_instance_trains_with_its_own_time_limit_and_kwargs(tmp_path):
+    import json
+
+    import gymnasium as gym
+
+    import dher
+
+    tiny = dict(epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1, n_test_rollouts=1,
+                n_workers=1, torch_threads=1, progress=False)
+    cases = [(gym.make("dher/PointGoal-v0", max_episode_steps=7), 7, 0.2, False),  # no kwargs: the limit alone
+             (gym.make("dher/PointGoal-v0", max_episode_steps=9, step_size=0.05), 9, 0.05, False),
+             (gym.wrappers.RescaleAction(gym.make("dher/PointGoal-v0"), -0.5, 0.5), 20, 0.2, True)]
+    for i, (env, horizon, step, clipped) in enumerate(cases):
+        r = dher.learn(env, run_dir=tmp_path / f"run{i}", **tiny)
+        assert json.loads((r.run_dir / "run.json").read_text())["horizon"] == horizon  # not the id's 20
+        made = gym.make(json.loads((r.run_dir / "config.json").read_text())["env_id"])
+        assert made.spec.max_episode_steps == horizon and made.unwrapped.step_size == step
+        assert ("RescaleAction" in str(made)) == clipped  # the user's wrapper is kept
+        made.close()
+    plain = gym.make("dher/PointGoal-v0")
+    assert dher.learn(plain, run_dir=tmp_path / "plain", **tiny).run_dir.joinpath("config.json").read_text().count(
+        '"env_id": "dher/PointGoal-v0"') == 1  # as registered: the id itself, nothing registered
+
+
+class _Unrecorded(gym.Wrapper):
+    """A wrapper that records no constructor arguments, so gymnasium cannot remake it from the spec."""
+
+    def __init__(self, env, scale):
+        super().__init__(env)
+        self.scale = scale
+
+
+def test_an_instance_that_cannot_be_remade_from_its_spec_asks_for_a_factory():
+    import pytest
+
+    import dher
+
+    with pytest.raises(ValueError, match="cannot make copies of this env from its spec .*pass a factory"):
+        dher.learn(_Unrecorded(gym.make("dher/PointGoal-v0"), 2.0), epochs=1)
 
 
 FACTORY_RUN = """
