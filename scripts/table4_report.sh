@@ -2,7 +2,8 @@
 # The results page of a Table 4 study (scripts/study.sh) from its finished runs: the row of Table 4
 # beside the paper's (each seed scored by its 100-episode evaluation), one row per seed (final
 # evaluation, last 5 epochs, first epochs at 0.5 and 0.9, mean Q, value gap), differences from HER
-# paired by seed with 95 % t intervals, and Figure 4's curves (median, 25th-75th percentile).
+# paired by seed with 95 % t intervals, Figure 4's curves (median, 25th-75th percentile), the value
+# gap's curves and Decayed-HER's m.
 #   bash scripts/table4_report.sh results/table4/FetchPickAndPlace-v4 runs/table4-pickplace
 # It reads the run folders under RUNS that OUT/MANIFEST.md marks done (restored from OUT/runs/ when
 # their folders are gone); it trains nothing.
@@ -25,4 +26,8 @@ for key in test_success diag_gap q_mean; do
   plots paired "${finished[@]}" --key "$key" --out "$out/paired_$key.md" || echo "no paired $key table (no HER run to pair with yet?)"
 done
 plots curves "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
-echo "wrote $out: table4.md seeds.md paired_*.md curves.png diag_gap.png (${#finished[@]} finished runs)"
+# Decayed-HER's weight m over training: the share of sampled rows whose m is below 1e-3 (their
+# literal-frame target is about 0, a reached goal's value) and the mean m; only DH runs log them
+plots curves "${finished[@]}" --key dh_m_below_1e-3 --out "$out/dh_m_below.png" 2>/dev/null || true
+plots curves "${finished[@]}" --key dh_m_mean --out "$out/dh_m_mean.png" 2>/dev/null || true
+echo "wrote $out: table4.md seeds.md paired_*.md curves.png diag_gap.png dh_m_*.png (${#finished[@]} finished runs)"
