@@ -349,7 +349,8 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
             continue
         mean, lo, hi = paired_interval(d)
         lines.append(f"| {label} | {len(seeds)}{note} | {np.mean([base[s] for s in seeds]):.3f} | "
-                     f"{np.mean([vals[s] for s in seeds]):.3f} | {mean:+.3f} [{lo:+.3f}, {hi:+.3f}] | "
+                     f"{np.mean([vals[s] for s in seeds]):.3f} | {mean:+.3f} "
+                     f"{f'[{lo:+.3f}, {hi:+.3f}]' if len(d) > 1 else '(one pair: no interval)'} | "
                      f"{sum(x < 0 for x in d)} of {len(d)} | " + ", ".join(f"{x:+.2f}" for x in d) + " |")
     text = "\n".join(lines) + "\n"
     out.write_text(text)

@@ -145,6 +145,8 @@ def test_paired_differences_by_seed(tmp_path):
     assert "| DDPG + ARCHER | 0 | - | - | no seed in common |" in text
     mean, lo, hi = paired_interval([1.0])
     assert mean == 1.0 and math.isnan(lo) and math.isnan(hi)
+    one = paired([runs[0], runs[3]], tmp_path / "one.md", key="test_success", last=2)
+    assert "| DDPG + DH | 1 | 2.000 | 0.500 | -1.500 (one pair: no interval) | 1 of 1 | -1.50 |" in one
     with pytest.raises(ValueError, match=r"no run labelled 'DDPG \+ TD3'"):
         paired(runs, tmp_path / "q.md", key="test_success", baseline="DDPG + TD3")
 
