@@ -132,3 +132,29 @@ def test_the_pickplace_study_refuses_an_unknown_archer_choice(tmp_path):
     got = subprocess.run(["bash", str(ROOT / "scripts" / "pickplace_study.sh")], env=env, capture_output=True, text=True)
     assert got.returncode == 2 and "ARCHER_BEST is archer or archer_3, not 'archer_9'" in got.stderr
     assert not (tmp_path / "r").exists()  # refused before anything was written
+
+
+def test_dh_m_anatomy_reads_a_run_without_touching_it(tmp_path):
+    """scripts/dh_m_anatomy.py on a short DH run of the point env: every reading's m is a share in
+    [0, 1], BHER's scale keeps m at its cap on this env, the literal frame never lowers a target on
+    {-1, 0} rewards (its lift (1 - m)(-y) >= 0), and the run's files are left byte for byte."""
+    import importlib.util
+
+    import dher
+
+    run = tmp_path / "dh"
+    dher.learn("dher/PointGoal-v0", correction="decayed", run_dir=run, epochs=1, n_cycles=2, n_batches=3,
+               batch_size=16, hidden=16, layers=1, n_test_rollouts=1, n_workers=1, torch_threads=1, progress=False)
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+    spec = importlib.util.spec_from_file_location("dh_m_anatomy", ROOT / "scripts" / "dh_m_anatomy.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    res = mod.anatomy(run, batches=3, seed=0)
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before
+    assert res["rows"] == 3 * 16 and 0.5 < res["relabelled"] < 1.0  # future_p 0.8 of 48 rows
+    for name, s in res["readings"].items():
+        assert 0.0 < s["mean"] <= 0.99 + 1e-6 and 0.0 <= s["below_1e-3"] <= 1.0 and 0.0 <= s["at_c"] <= 1.0, name
+    assert res["readings"]["scaled (BHER's 0.002)"]["at_c"] > 0.9
+    assert res["lift_relabelled"] >= 0.0
+    text = mod.report([res], 3, 0)
+    assert text.count("| dh | 48 (") == 4 and "gaussian, mean reduction" in text
