@@ -46,8 +46,7 @@ def _env_id(env: Any) -> str:
                              "gymnasium.make, a registered id, or a factory (a function that returns a new env)")
         if spec == gym.registry.get(spec.id):
             return spec.id
-        # made with kwargs, another max_episode_steps or wrappers: its own spec makes the copies
-        return _register(*_factory_of(env))
+    # a factory, or an instance made with kwargs, another max_episode_steps or wrappers (its own spec makes the copies)
     return _register(*_factory_of(env))
 
 

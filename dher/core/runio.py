@@ -29,16 +29,21 @@ class RunDirError(ValueError):
     """A run directory or one of its files cannot be used; the message names the file."""
 
 
-def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> None:
-    """``write(fh)`` into a temporary file beside ``path``, synced to disk, then renamed over it:
-    a kill, a full disk or a power loss leaves the old file or the new one, never part of one."""
+@contextlib.contextmanager
+def atomic_replace(path: Path):
+    """Yield a temporary path beside ``path`` to write; when the block ends, the file there is
+    synced to disk and renamed over ``path``, then the folder is synced: a kill, a full disk or a
+    power loss leaves the old file or the new one, never part of one.  On any error the
+    temporary file is removed and ``path`` is left as it was."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     try:
-        with open(tmp, mode, **({} if "b" in mode else {"newline": ""})) as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -49,6 +54,13 @@ def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> No
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
+
+
+def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> None:
+    """``write(fh)`` into a file that replaces ``path`` atomically (:func:`atomic_replace`)."""
+    with atomic_replace(path) as tmp:
+        with open(tmp, mode, **({} if "b" in mode else {"newline": ""})) as fh:
+            write(fh)
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:

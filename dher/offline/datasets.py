@@ -26,9 +26,7 @@ non-HDF5 file) raises :class:`DatasetError` naming the file and the problem.
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -106,29 +104,14 @@ def write_d4rl(path: str | Path, data: dict[str, np.ndarray], metadata: dict | N
     """Write flat arrays in the D4RL layout (gzip), metadata as attributes of group ``metadata``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with _open(tmp, "w") as f:
-            for key, arr in data.items():
-                f.create_dataset(key, data=np.asarray(arr), compression="gzip")
-            meta = f.create_group("metadata")
-            for key, value in (metadata or {}).items():
-                meta.attrs[key] = value if isinstance(value, (int, float, str)) else json.dumps(value)
-        fd = os.open(tmp, os.O_RDONLY)  # the bytes on disk before the rename makes them the file
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:  # a bad array, a full disk, a kill: the old file stays, no .tmp is left
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+    from ..core.runio import atomic_replace  # lazily: runio brings torch
+
+    with atomic_replace(path) as tmp, _open(tmp, "w") as f:  # a failed write keeps the old file, leaves no .tmp
+        for key, arr in data.items():
+            f.create_dataset(key, data=np.asarray(arr), compression="gzip")
+        meta = f.create_group("metadata")
+        for key, value in (metadata or {}).items():
+            meta.attrs[key] = value if isinstance(value, (int, float, str)) else json.dumps(value)
 
 
 def read_d4rl(path: str | Path) -> dict[str, np.ndarray]:
