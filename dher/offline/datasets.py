@@ -215,14 +215,13 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
     """
     import gymnasium as gym
 
-    from ..core.runio import atomic_write
+    from ..core.runio import atomic_replace, atomic_write
 
     folder = Path(folder)
     data_dir = folder / "data"
     data_dir.mkdir(parents=True, exist_ok=True)
-    main, main_tmp = data_dir / "main_data.hdf5", data_dir / "main_data.hdf5.tmp"
     # both files are written beside and renamed over the old ones: a kill leaves a whole dataset
-    try:
+    with atomic_replace(data_dir / "main_data.hdf5") as main_tmp:
         with _open(main_tmp, "w") as f:
             for i, t in enumerate(trajs):
                 g = f.create_group(f"episode_{i}")
@@ -264,11 +263,8 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
         meta.setdefault("dataset_id", folder.name)
         meta.setdefault("algorithm_name", "dher")
         meta["dataset_size"] = round(main_tmp.stat().st_size / 1e6, 1)
-        main_tmp.replace(main)
-        text = json.dumps(meta, indent=2, default=str)
-        atomic_write(data_dir / "metadata.json", lambda fh: fh.write(text))
-    finally:
-        main_tmp.unlink(missing_ok=True)  # only left by an error: the old dataset stays
+    text = json.dumps(meta, indent=2, default=str)
+    atomic_write(data_dir / "metadata.json", lambda fh: fh.write(text))
 
 
 def _minari_data_dir(folder: Path) -> Path:
