@@ -44,10 +44,29 @@ def _env_id(env: Any) -> str:
         if spec is None or spec.id is None:
             raise ValueError("dher needs several copies of the env (one per rollout): pass an env made by "
                              "gymnasium.make, a registered id, or a factory (a function that returns a new env)")
-        if spec == gym.registry.get(spec.id):
+        if _as_registered(spec):
             return spec.id
     # a factory, or an instance made with kwargs, another max_episode_steps or wrappers (its own spec makes the copies)
     return _register(*_factory_of(env))
+
+
+def _as_registered(spec: Any) -> bool:
+    """Whether an instance's spec is its id's registered one (made by ``gymnasium.make(id)`` with
+    nothing changed): then the id alone makes its copies."""
+    import gymnasium as gym
+
+    try:
+        return bool(spec == gym.registry.get(spec.id))
+    except Exception:  # noqa: BLE001 - kwargs holding arrays compare element-wise: not provably the same
+        return False
+
+
+def _limit_of(env_id: str) -> int | None:
+    """The time limit registered for ``env_id`` (for a factory or an instance: the one it makes)."""
+    import gymnasium as gym
+
+    spec = gym.registry.get(env_id)
+    return spec.max_episode_steps if spec is not None else None
 
 
 def _refuse_unknown(config: dict, cls: type, command: str) -> None:
@@ -99,10 +118,10 @@ def _factory_of(env: Any) -> tuple[Callable, int | None]:
         raise TypeError(f"env must be an env id, a gymnasium env or a factory of envs, got {type(env).__name__}")
     try:
         probe = factory()
-    except Exception as exc:  # noqa: BLE001 - e.g. a wrapper that records no arguments in the spec
-        if not isinstance(env, gym.Env):
+    except ValueError as exc:  # gymnasium: a wrapper that records no arguments "cannot be recreated"
+        if not isinstance(env, gym.Env) or "recreated" not in str(exc):
             raise
-        raise ValueError(f"dher cannot make copies of this env from its spec ({type(exc).__name__}: {exc}); "
+        raise ValueError(f"dher cannot make copies of this env from its spec ({exc}); "
                          "pass a factory instead, a function that returns a new env") from exc
     try:
         limit = probe.spec.max_episode_steps if probe.spec is not None else None
@@ -132,6 +151,10 @@ def _bind(run_dir: str | Path, env: Any) -> None:
                              "env=..., to load, evaluate or resume")
         return
     if not recorded.startswith(API_PREFIX):
+        same = env == recorded if isinstance(env, str) else (
+            isinstance(env, gym.Env) and env.spec is not None and env.spec.id == recorded and _as_registered(env.spec))
+        if same:  # the env it was trained on, given again: nothing to bind
+            return
         raise ValueError(f"{run_dir} was trained on {recorded!r}, which dher makes itself: leave env out")
     factory, limit = _factory_of(env)
     try:
@@ -218,6 +241,12 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
         raise TypeError("learn takes the env as its first argument (an id, a factory or a gymnasium env), not env_id=")
     env_id = _env_id(env)
     _refuse_unknown(config, TrainConfig, "dher train")
+    # a factory's (or a changed instance's) copies carry their own time limit, which a longer T cannot undo
+    own = _limit_of(env_id) if env_id.startswith(API_PREFIX) else None
+    asked = config.get("max_episode_steps")
+    if own and asked and asked > own:
+        raise ValueError(f"the env given ends its episodes at {own} steps (its own time limit), so "
+                         f"max_episode_steps={asked} cannot hold: leave it out, or give an env with that limit")
     where = {"run_dir": str(run_dir)} if run_dir else {}
     cfg = TrainConfig(**{"tensorboard": False, **config, "env_id": env_id, "progress": progress, **where})
     return _train(Trainer(cfg, overwrite=overwrite), on_epoch, on_start)

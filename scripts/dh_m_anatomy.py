@@ -62,6 +62,9 @@ def anatomy(run: Path, batches: int, seed: int) -> dict:
         try:
             tr.rng = np.random.default_rng(seed)
             ctx, agent, cfg = tr.context, tr.agent, tr.cfg
+            if tr.ccfg.dh_timing == "store":
+                raise SystemExit(f"{run}: a store-timing run replays stored r~ as its rewards; m at sample time "
+                                 "and HER's target cannot be read from its batches")
             base = dataclasses.replace(tr.ccfg, dh_density="gaussian", dh_reduce="sum")
             sigma = base.dh_sigma * ctx.max_u
             acc: dict[str, list] = {k: [] for k in readings(base)}
@@ -79,7 +82,7 @@ def anatomy(run: Path, batches: int, seed: int) -> dict:
                 m = ms["gaussian (the run's)"]
                 seg_row, seg_ep, seg_step = segments(batch, base.dh_segment, ctx.buffer.lengths[batch.episode])
                 d_o, d_h = segment_distances(agent.actor, ctx.buffer, batch, seg_row, seg_ep, seg_step,
-                                             agent.preprocess)
+                                             agent.preprocess, base.dh_precision)
                 term = (d_o.astype(np.float64) - d_h) / (2.0 * sigma**2)
                 big_steps.append(np.abs(term) > -LOG_1E3)
                 for r in np.flatnonzero(rel & (m < 1e-3)):

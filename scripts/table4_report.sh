@@ -28,6 +28,9 @@ done
 plots curves "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
 # Decayed-HER's weight m over training: the share of sampled rows whose m is below 1e-3 (their
 # literal-frame target is about 0, a reached goal's value) and the mean m; only DH runs log them
-plots curves "${finished[@]}" --key dh_m_below_1e-3 --out "$out/dh_m_below.png" 2>/dev/null || true
-plots curves "${finished[@]}" --key dh_m_mean --out "$out/dh_m_mean.png" 2>/dev/null || true
-echo "wrote $out: table4.md seeds.md paired_*.md curves.png diag_gap.png dh_m_*.png (${#finished[@]} finished runs)"
+rm -f "$out/dh_m_below.png" "$out/dh_m_mean.png"  # none stale: only the finished runs' plots stand
+if grep -q dh_m_mean "${finished[@]/%//progress.csv}"; then
+  plots curves "${finished[@]}" --key dh_m_below_1e-3 --out "$out/dh_m_below.png"
+  plots curves "${finished[@]}" --key dh_m_mean --out "$out/dh_m_mean.png"
+fi
+echo "wrote $out: table4.md seeds.md paired_*.md curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"

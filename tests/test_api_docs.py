@@ -1,6 +1,7 @@
 """docs/api.md runs as written: its Python blocks, one after the other in one namespace, in a fresh
 folder (so a block that stops working fails here)."""
 
+import json
 import re
 from pathlib import Path
 
@@ -92,6 +93,38 @@ def test_an_instance_trains_with_its_own_time_limit_and_kwargs(tmp_path):
     plain = gym.make("dher/PointGoal-v0")
     assert dher.learn(plain, run_dir=tmp_path / "plain", **tiny).run_dir.joinpath("config.json").read_text().count(
         '"env_id": "dher/PointGoal-v0"') == 1  # as registered: the id itself, nothing registered
+
+
+def test_the_same_registered_instance_is_taken_again_and_a_longer_t_than_a_factorys_is_refused(tmp_path):
+    import dataclasses
+
+    import numpy as np
+    import pytest
+
+    import dher
+    from dher.api import _as_registered
+
+    tiny = dict(epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1, n_test_rollouts=1,
+                n_workers=1, torch_threads=1, progress=False)
+    env = gym.make("dher/PointGoalPositive-v0")  # registered with kwargs: the id itself is recorded
+    r = dher.learn(env, run_dir=tmp_path / "pos", **tiny)
+    assert dher.load(r.run_dir, env=env).predict({"observation": np.zeros(4), "desired_goal": np.zeros(2)})[0].shape == (2,)
+    assert dher.evaluate(r.run_dir, episodes=1, env="dher/PointGoalPositive-v0")["episodes"] == 1
+    with pytest.raises(ValueError, match="which dher makes itself: leave env out"):
+        dher.load(r.run_dir, env=gym.make("dher/PointGoal-v0"))
+    # a spec whose kwargs hold an array cannot be compared: taken as changed, copied from its spec
+    spec = dataclasses.replace(gym.registry["dher/PointGoal-v0"], kwargs={"step_size": np.array([0.2, 0.2])})
+    gym.register("arr/Point-v0", entry_point=spec.entry_point, kwargs={"step_size": np.array([0.2, 0.2])},
+                 max_episode_steps=20)
+    try:
+        assert not _as_registered(dataclasses.replace(spec, id="arr/Point-v0"))
+    finally:
+        gym.registry.pop("arr/Point-v0")
+    short = gym.make("dher/PointGoal-v0", max_episode_steps=7)
+    with pytest.raises(ValueError, match="ends its episodes at 7 steps .* max_episode_steps=20 cannot hold"):
+        dher.learn(short, max_episode_steps=20, **tiny)
+    assert json.loads((dher.learn(short, max_episode_steps=5, run_dir=tmp_path / "t5", **tiny).run_dir
+                       / "run.json").read_text())["horizon"] == 5  # a shorter T holds
 
 
 class _Unrecorded(gym.Wrapper):

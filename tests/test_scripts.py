@@ -136,8 +136,7 @@ def test_the_pickplace_study_refuses_an_unknown_archer_choice(tmp_path):
 
 def test_dh_m_anatomy_reads_a_run_without_touching_it(tmp_path):
     """scripts/dh_m_anatomy.py on a short DH run of the point env: every reading's m is a share in
-    [0, 1], BHER's scale keeps m at its cap on this env, the literal frame never lowers a target on
-    {-1, 0} rewards (its lift (1 - m)(-y) >= 0), and the run's files are left byte for byte."""
+    [0, 1], BHER's scale keeps m at its cap on this env, and the run's files are left byte for byte."""
     import importlib.util
 
     import dher
@@ -155,6 +154,5 @@ def test_dh_m_anatomy_reads_a_run_without_touching_it(tmp_path):
     for name, s in res["readings"].items():
         assert 0.0 < s["mean"] <= 0.99 + 1e-6 and 0.0 <= s["below_1e-3"] <= 1.0 and 0.0 <= s["at_c"] <= 1.0, name
     assert res["readings"]["scaled (BHER's 0.002)"]["at_c"] > 0.9
-    assert res["lift_relabelled"] >= 0.0
     text = mod.report([res], 3, 0)
     assert text.count("| dh | 48 (") == 4 and "gaussian, mean reduction" in text

@@ -293,7 +293,9 @@ def test_a_lock_of_this_process_is_shared_and_a_failed_start_leaves_no_folder(tm
 
 def test_two_runs_started_in_the_same_second_get_two_default_folders(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(time, "strftime", lambda fmt: "20261218-120000")  # one second for all
+    real = time.strftime
+    monkeypatch.setattr(time, "strftime", lambda fmt, *t: "20261218-120000" if fmt == "%Y%m%d-%H%M%S" and not t
+                        else real(fmt, *t))  # one second for all run folders
     data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
     cfg = dict(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1,
                pi_hidden=8, progress=False, tensorboard=False, torch_threads=1)
@@ -852,6 +854,25 @@ def test_a_minari_dataset_rewritten_and_interrupted_half_way_stays_whole(tmp_pat
     assert sorted(p.name for p in (folder / "data").iterdir()) == ["main_data.hdf5", "metadata.json"]
     point_goal_dataset(tmp_path / "ds", episodes=120, seed=1)  # uninterrupted, it replaces the old one
     assert fingerprint(load(folder))["episodes"] == 120
+
+
+def test_a_minari_rewrite_whose_metadata_cannot_be_written_leaves_the_old_dataset(tmp_path):
+    """Metadata JSON cannot hold (a key that is not a string) fails before either rename: the old
+    data and the old metadata stay together, and no temporary file is left."""
+    from dher.offline.datasets import Trajectory, fingerprint, load, write_minari
+
+    def trajs(n):
+        return [Trajectory(np.zeros((4, 3), np.float32) + i, np.zeros((3, 2), np.float32), np.zeros(3, np.float32),
+                           np.zeros(3, bool), np.r_[False, False, True]) for i in range(n)]
+
+    write_minari(tmp_path / "ds", trajs(2), {"dataset_id": "old"})
+    before = fingerprint(load(tmp_path / "ds"))
+    meta = (tmp_path / "ds" / "data" / "metadata.json").read_text()
+    with pytest.raises(TypeError):
+        write_minari(tmp_path / "ds", trajs(5), {"dataset_id": "new", ("not", "a string"): 1})
+    assert fingerprint(load(tmp_path / "ds")) == before
+    assert (tmp_path / "ds" / "data" / "metadata.json").read_text() == meta
+    assert sorted(p.name for p in (tmp_path / "ds" / "data").iterdir()) == ["main_data.hdf5", "metadata.json"]
 
 
 def test_generate_refuses_to_replace_a_generation_unless_told(tmp_path, capsys):

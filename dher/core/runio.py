@@ -413,8 +413,9 @@ class RunLock:
 
 def timestamped_dir(stem: str | Path) -> Path:
     """A new run's default folder: ``stem`` with the local time appended, and ``-2``, ``-3``, ...
-    after it when that folder exists already (two runs started in the same second get two folders,
-    where the second was refused before)."""
+    after it when that folder exists already: runs started one after the other in the same second get
+    two folders.  Two processes that pick a name at the very same moment may pick the same one; the
+    folder's lock then refuses the second, and nothing of the first is touched."""
     base = f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     path, n = Path(base), 1
     while path.exists():

@@ -220,7 +220,9 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
     folder = Path(folder)
     data_dir = folder / "data"
     data_dir.mkdir(parents=True, exist_ok=True)
-    # both files are written beside and renamed over the old ones: a kill leaves a whole dataset
+    # both files are written beside and renamed over the old ones, one right after the other: an
+    # error or a kill before the renames (a bad array, metadata JSON cannot hold, a full disk) leaves
+    # the old dataset whole
     with atomic_replace(data_dir / "main_data.hdf5") as main_tmp:
         with _open(main_tmp, "w") as f:
             for i, t in enumerate(trajs):
@@ -263,7 +265,7 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
         meta.setdefault("dataset_id", folder.name)
         meta.setdefault("algorithm_name", "dher")
         meta["dataset_size"] = round(main_tmp.stat().st_size / 1e6, 1)
-    text = json.dumps(meta, indent=2, default=str)
+        text = json.dumps(meta, indent=2, default=str)
     atomic_write(data_dir / "metadata.json", lambda fh: fh.write(text))
 
 
