@@ -457,6 +457,61 @@ def first_epoch_at(rows: list[dict], key: str, level: float) -> int | None:
     return next((int(r["epoch"]) for r in rows if key in r and r[key] >= level), None)
 
 
+def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 0.9), key: str = "test_success",
+                 baseline: str = "DDPG + HER") -> str:
+    """Markdown table of the sample-efficiency claim, seed by seed against ``baseline``: for each
+    level, the first epoch at which each run's ``key`` reaches it (:func:`first_epoch_at`), the
+    difference (label minus baseline) on the seeds where both reached it, with its mean and 95 % t
+    interval, and a sign count over all common seeds: earlier (the label reached it in fewer
+    epochs, or only the label did), later (more epochs, or only the baseline did), neither
+    reached it, or the same epoch.  Diverged or empty runs are left out."""
+    labels = labels_of(runs)
+    firsts: dict[str, dict[int, dict[float, int | None]]] = defaultdict(dict)
+    for run in runs:
+        rows = _rows(run)
+        if diverged(run) or not rows:
+            continue
+        seed = int(json.loads((run / "config.json").read_text())["seed"])
+        firsts[labels[run]][seed] = {lv: first_epoch_at(rows, key, lv) for lv in levels}
+    if baseline not in firsts:
+        raise ValueError(f"no run labelled {baseline!r} among {sorted(firsts)}")
+    base = firsts[baseline]
+    lines = [f"The first epoch each run's {key} reached a level, minus {baseline}'s on the same seed "
+             "(negative: fewer epochs). 'earlier' counts the seeds where the variant reached the level first or "
+             f"alone, 'later' those where {baseline} did; 'never' neither.\n",
+             f"| level | variant | seeds | both reached | difference (mean, 95 % t interval) | earlier / same / later / "
+             "never | per seed (variant vs baseline) |", "|---|---|---|---|---|---|---|"]
+
+    def show(e):
+        return "never" if e is None else str(e)
+
+    for lv in levels:
+        for label, by_seed in firsts.items():
+            if label == baseline:
+                continue
+            seeds = sorted(set(by_seed) & set(base))
+            if not seeds:
+                lines.append(f"| {lv:g} | {label} | 0 | - | no seed in common | - | - |")
+                continue
+            pairs = [(by_seed[s][lv], base[s][lv]) for s in seeds]
+            d = [v - b for v, b in pairs if v is not None and b is not None]
+            earlier = sum(1 for v, b in pairs if v is not None and (b is None or v < b))
+            later = sum(1 for v, b in pairs if b is not None and (v is None or v > b))
+            same = sum(1 for v, b in pairs if v is not None and v == b)
+            never = sum(1 for v, b in pairs if v is None and b is None)
+            if not d:
+                diff = "-"
+            else:
+                mean, lo, hi = paired_interval(d)
+                diff = f"{mean:+.1f} " + (f"[{lo:+.1f}, {hi:+.1f}]" if len(d) > 1 else "(one pair: no interval)")
+            per = ", ".join(f"s{s}: {show(v)} vs {show(b)}" for s, (v, b) in zip(seeds, pairs))
+            lines.append(f"| {lv:g} | {label} | {len(seeds)} | {len(d)} | {diff} | {earlier} / {same} / {later} / "
+                         f"{never} | {per} |")
+    text = "\n".join(lines) + "\n"
+    out.write_text(text)
+    return text
+
+
 def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: int = 5) -> str:
     """Markdown, one row per run, grouped by label (the per-seed page of a Table 4 row): the
     success rate of the final policy on a larger evaluation (``<evals>/<run name>.eval.json``, as
@@ -553,12 +608,14 @@ def main(argv: list[str] | None = None) -> None:
     import sys
 
     p = argparse.ArgumentParser(prog="dher plots", description=__doc__)
-    p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired", "seeds"])
+    p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired", "paired-first",
+                                    "seeds"])
     p.add_argument("runs", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--key", help="progress.csv column of curves / table (e.g. q_mean; default test_success, offline "
                    "runs: their score)")
-    p.add_argument("--baseline", default="DDPG + HER", help="paired: the label every other is set against")
+    p.add_argument("--baseline", default="DDPG + HER", help="paired, paired-first: the label every other is set "
+                   "against")
     p.add_argument("--evals", type=Path, help="seeds, table4: the folder of <run name>.eval.json files (dher evaluate's "
                    "output); table4 then scores each seed by its evaluation where there is one")
     p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
@@ -584,6 +641,8 @@ def main(argv: list[str] | None = None) -> None:
             print(table4(a.runs, a.out, key=a.key, evals=a.evals), end="")
         elif a.kind == "seeds":
             print(seeds_table(a.runs, a.out, a.evals), end="")
+        elif a.kind == "paired-first":
+            print(paired_first(a.runs, a.out, key=a.key, baseline=a.baseline), end="")
         elif a.kind == "figure2":
             figure2(a.runs, a.out)
         elif a.kind == "figure2-table":

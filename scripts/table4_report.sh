@@ -25,6 +25,8 @@ plots curves "${finished[@]}" --out "$out/curves.png"
 for key in test_success diag_gap q_mean; do
   plots paired "${finished[@]}" --key "$key" --out "$out/paired_$key.md" || echo "no paired $key table (no HER run to pair with yet?)"
 done
+# the sample-efficiency claim: first epochs at 0.5 and 0.9, paired by seed
+plots paired-first "${finished[@]}" --out "$out/paired_first_epoch.md" || echo "no paired first-epoch table (no HER run to pair with yet?)"
 plots curves "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
 # Decayed-HER's weight m over training: the share of sampled rows whose m is below 1e-3 (their
 # literal-frame target is about 0, a reached goal's value) and the mean m; only DH runs log them
@@ -33,4 +35,4 @@ if grep -q dh_m_mean "${finished[@]/%//progress.csv}"; then
   plots curves "${finished[@]}" --key dh_m_below_1e-3 --out "$out/dh_m_below.png"
   plots curves "${finished[@]}" --key dh_m_mean --out "$out/dh_m_mean.png"
 fi
-echo "wrote $out: table4.md seeds.md paired_*.md curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"
+echo "wrote $out: table4.md seeds.md paired_*.md (paired_first_epoch.md too) curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"

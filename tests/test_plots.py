@@ -151,6 +151,28 @@ def test_paired_differences_by_seed(tmp_path):
         paired(runs, tmp_path / "q.md", key="test_success", baseline="DDPG + TD3")
 
 
+def test_paired_first_epochs_by_seed(tmp_path):
+    from dher.plots import paired_first
+
+    def run(name, corr, seed, values):
+        return seeded_run(tmp_path / name, corr, seed, values)
+
+    runs = [run("h0", "her", 0, [0.1, 0.5, 0.9]), run("h1", "her", 1, [0.6, 0.7, 0.8]),
+            run("h2", "her", 2, [0.0, 0.0, 0.2]), run("h3", "her", 3, [0.0, 0.5, 0.5]),
+            run("d0", "decayed", 0, [0.5, 0.9, 0.9]), run("d1", "decayed", 1, [0.0, 0.0, 0.5]),
+            run("d2", "decayed", 2, [0.0, 0.0, 0.0]), run("d3", "decayed", 3, [0.0, 0.6, 0.9])]
+    text = paired_first(runs, tmp_path / "f.md")
+    # level 0.5: HER 2, 1, never, 2; DH 1, 3, never, 2. Both reached on seeds 0, 1, 3: -1, +2, 0;
+    # mean 1/3, sample std sqrt(((-4/3)^2 + (5/3)^2 + (1/3)^2) / 2) = sqrt(7/3) = 1.5275,
+    # t(2) = 4.303: half width 4.303 * 1.5275 / sqrt(3) = 3.795 -> [-3.5, +4.1]; earlier 1, same 1, later 1
+    assert ("| 0.5 | DDPG + DH | 4 | 3 | +0.3 [-3.5, +4.1] | 1 / 1 / 1 / 1 | "
+            "s0: 1 vs 2, s1: 3 vs 1, s2: never vs never, s3: 2 vs 2 |") in text
+    # level 0.9: HER 3, never, never, never; DH 2, never, never, 3: one pair (-1); seed 3 only DH: earlier
+    assert "| 0.9 | DDPG + DH | 4 | 1 | -1.0 (one pair: no interval) | 2 / 0 / 0 / 2 |" in text
+    with pytest.raises(ValueError, match="no run labelled 'DDPG \\+ TD3'"):
+        paired_first(runs, tmp_path / "g.md", baseline="DDPG + TD3")
+
+
 def test_paired_takes_seeds_from_a_run_summary(tmp_path):
     def run(name, corr, seed, values):
         return seeded_run(tmp_path / name, corr, seed, values)
