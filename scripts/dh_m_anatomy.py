@@ -68,7 +68,7 @@ def anatomy(run: Path, batches: int, seed: int) -> dict:
             base = dataclasses.replace(tr.ccfg, dh_density="gaussian", dh_reduce="sum")
             sigma = base.dh_sigma * ctx.max_u
             acc: dict[str, list] = {k: [] for k in readings(base)}
-            rel_all, single, held, big_steps, lift_all, lift_low, y_low = [], [], [], [], [], [], []
+            rel_all, single, held, big_steps, lift_all, lift_low, y_low, checked = [], [], [], [], [], [], [], []
             for _ in range(batches):
                 batch, _ = tr.sample_batch(cfg.batch_size * cfg.n_workers)
                 rel = batch.relabelled.copy()
@@ -80,6 +80,10 @@ def anatomy(run: Path, batches: int, seed: int) -> dict:
                     ms[name] = decay_from_log_ratio(lr, batch.relabelled, c.dh_c)
                     acc[name].append(ms[name][rel])
                 m = ms["gaussian (the run's)"]
+                own = tr.correction.apply(batch, ctx)  # a DH run's own m on this batch: the same numbers
+                if "dh_m_mean" in own and (tr.ccfg.dh_density, tr.ccfg.dh_reduce) == ("gaussian", "sum"):
+                    checked.append(abs(own["dh_m_mean"] - float(m[rel].mean())) < 1e-6)
+                batch.target = None  # HER's target below, not the hook apply set
                 seg_row, seg_ep, seg_step = segments(batch, base.dh_segment, ctx.buffer.lengths[batch.episode])
                 d_o, d_h = segment_distances(agent.actor, ctx.buffer, batch, seg_row, seg_ep, seg_step,
                                              agent.preprocess, base.dh_precision)
@@ -114,6 +118,9 @@ def anatomy(run: Path, batches: int, seed: int) -> dict:
     out["lift_relabelled"] = float(np.concatenate(lift_all).mean())
     out["lift_low"] = float(np.concatenate(lift_low).mean()) if out["low_rows"] else float("nan")
     out["y_low"] = float(np.concatenate(y_low).mean()) if out["low_rows"] else float("nan")
+    if checked and not all(checked):
+        raise SystemExit(f"{run}: m computed here differs from the run's own correction on the same batch")
+    out["checked_batches"] = len(checked)  # batches whose m matched the run's own DecayedHER.apply
     return out
 
 
@@ -133,6 +140,10 @@ def report(results: list[dict], batches: int, seed: int) -> str:
         lines.append(f"| {Path(r['run']).name} | {r['low_rows']} | {r['low_single_step']:.3f} | "
                      f"{r['low_top_step_share']:.3f} | {r['steps_beyond']:.3f} | {r['lift_relabelled']:+.3f} | "
                      f"{r['lift_low']:+.3f} ({r['y_low']:+.3f}) |")
+    checked = [f"{Path(r['run']).name} ({r['checked_batches']} batches)" for r in results if r["checked_batches"]]
+    if checked:
+        lines += ["", "The gaussian m computed here equals the run's own Decayed-HER correction's on every batch of "
+                  + ", ".join(checked) + "."]
     return "\n".join(lines) + "\n"
 
 

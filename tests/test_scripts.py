@@ -152,6 +152,7 @@ def test_dh_m_anatomy_reads_a_run_without_touching_it(tmp_path):
     res = mod.anatomy(run, batches=3, seed=0)
     assert {p.name: p.read_bytes() for p in run.iterdir()} == before
     assert res["rows"] == 3 * 16 and 0.5 < res["relabelled"] < 1.0  # future_p 0.8 of 48 rows
+    assert res["checked_batches"] == 3  # its m is the run's own DecayedHER's on every batch
     for name, s in res["readings"].items():
         assert 0.0 < s["mean"] <= 0.99 + 1e-6 and 0.0 <= s["below_1e-3"] <= 1.0 and 0.0 <= s["at_c"] <= 1.0, name
     assert res["readings"]["scaled (BHER's 0.002)"]["at_c"] > 0.9
