@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -58,6 +59,9 @@ def anatomy(run: Path, batches: int, seed: int) -> dict:
     from dher.online.train import Trainer
 
     with tempfile.TemporaryDirectory() as tmp:
+        size = (run / "checkpoint.pt").stat().st_size / 1e6 if (run / "checkpoint.pt").exists() else 0.0
+        print(f"{run}: copying and loading its checkpoint ({size:.0f} MB), then {batches} batches", file=sys.stderr,
+              flush=True)
         tr = Trainer.resume(copy_run(run, Path(tmp)), progress=False, tensorboard=False, env_procs=1)
         try:
             tr.rng = np.random.default_rng(seed)
