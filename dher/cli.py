@@ -7,6 +7,7 @@ import argparse
 import dataclasses
 import json
 import sys
+from pathlib import Path
 
 from .online.config import PRESETS, TrainConfig, add_config_args, config_from_args, flag
 from .envs.goal import GoalEnvError
@@ -127,8 +128,11 @@ def cmd_generate(args: argparse.Namespace) -> int:
     if cfg.env == "point":  # a Minari folder keeps the env's goal dicts whole (a D4RL file holds them flat)
         from .offline.generate import point_goal_dataset
 
-        path = (point_goal_dataset(f"{cfg.out_dir}/point/point-mixed", seed=cfg.seed) if cfg.format == "minari"
-                else point_dataset(f"{cfg.out_dir}/point/point-mixed.hdf5", seed=cfg.seed))
+        target = Path(f"{cfg.out_dir}/point/point-mixed" + ("" if cfg.format == "minari" else ".hdf5"))
+        if target.exists() and not args.overwrite:
+            raise ValueError(f"{target} exists: pass --overwrite to replace it, or another --out-dir")
+        path = (point_goal_dataset(target, seed=cfg.seed) if cfg.format == "minari"
+                else point_dataset(target, seed=cfg.seed))
         print(json.dumps({"mixed": str(path)}))
         return 0
     if args.rebuild_from:

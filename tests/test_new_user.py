@@ -224,6 +224,19 @@ def test_generate_writes_minari_folders_that_train_and_that_minari_opens(tmp_pat
     assert main(["generate", "--env", "point", "--format", "minari", "--out-dir", str(tmp_path / "ds")]) == 0
     folder = tmp_path / "ds" / "point" / "point-mixed"
     assert json.loads(capsys.readouterr().out)["mixed"] == str(folder)
+    before = (folder / "data" / "main_data.hdf5").read_bytes()
+    for fmt in ("minari", "d4rl"):  # an existing point dataset is replaced only with --overwrite
+        if fmt == "d4rl":
+            assert main(["generate", "--env", "point", "--out-dir", str(tmp_path / "ds")]) == 0
+            capsys.readouterr()
+        assert main(["generate", "--env", "point", "--format", fmt, "--seed", "3", "--out-dir",
+                     str(tmp_path / "ds")]) == 2
+        assert "exists: pass --overwrite to replace it" in capsys.readouterr().err
+    assert (folder / "data" / "main_data.hdf5").read_bytes() == before
+    assert main(["generate", "--env", "point", "--format", "minari", "--seed", "3", "--overwrite",
+                 "--out-dir", str(tmp_path / "ds")]) == 0
+    capsys.readouterr()
+    assert (folder / "data" / "main_data.hdf5").read_bytes() != before
     assert (folder / "data" / "main_data.hdf5").exists() and (folder / "data" / "metadata.json").exists()
     meta = json.loads((folder / "data" / "metadata.json").read_text())
     assert json.loads(meta["observation_space"])["type"] == "Dict"  # what dher/PointGoal-v0 really returns
