@@ -45,6 +45,24 @@ def test_d4rl_round_trip(tmp_path):
     assert ds.n_steps == 9 and len(ds.trajectories) == 3
 
 
+def test_d4rl_metadata_stored_as_datasets_is_read_like_d4rls_own_files(tmp_path):
+    path = tmp_path / "d4rl_like.hdf5"
+    write_d4rl(path, trajectories_to_d4rl(trajs()), {"policy": "sac"})
+    with h5py.File(path, "a") as f:  # D4RL's files keep their metadata as datasets, not attributes
+        f["metadata/env_id"] = "dher/PointGoal-v0"
+        f["metadata/algorithm"] = np.bytes_(b"SAC")
+        f["metadata/iteration"] = np.int64(1000)
+        f["metadata/policy/nonlinearity"] = b"relu"
+        f["metadata/policy/fc0/weight"] = np.zeros((4, 3), np.float32)  # an array: left out
+        f["metadata/policy_name"] = "not this"
+        f["metadata"].attrs["policy_name"] = "the attribute"
+    meta = read_d4rl(path)["metadata"]
+    assert meta["env_id"] == "dher/PointGoal-v0" and meta["algorithm"] == "SAC" and meta["iteration"] == 1000
+    assert type(meta["iteration"]) is int and meta["policy/nonlinearity"] == "relu" and meta["policy"] == "sac"
+    assert "policy/fc0/weight" not in meta and meta["policy_name"] == "the attribute"
+    assert load(path).metadata["env_id"] == "dher/PointGoal-v0"
+
+
 def test_d4rl_write_failure_keeps_old_file_and_leaves_no_tmp(tmp_path):
     path = tmp_path / "d.hdf5"
     t = trajs()

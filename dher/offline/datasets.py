@@ -114,6 +114,25 @@ def write_d4rl(path: str | Path, data: dict[str, np.ndarray], metadata: dict | N
             meta.attrs[key] = value if isinstance(value, (int, float, str)) else json.dumps(value)
 
 
+def _read_metadata(group) -> dict:
+    """``metadata``'s attributes (as dher writes them) and its scalar or string datasets (as D4RL's
+    own files store them, e.g. ``metadata/algorithm``; nested ones keyed by their path, e.g.
+    ``policy/nonlinearity``).  Array datasets (D4RL keeps the behaviour policy's weights there) are
+    left out; an attribute wins over a dataset of the same name."""
+    import h5py
+
+    meta = dict(group.attrs)
+
+    def take(name, obj):
+        if isinstance(obj, h5py.Dataset) and obj.shape == () and name not in meta:
+            value = obj[()]
+            value = value.decode() if isinstance(value, bytes) else value
+            meta[name] = value.item() if isinstance(value, np.generic) else value
+
+    group.visititems(take)
+    return meta
+
+
 def read_d4rl(path: str | Path) -> dict[str, np.ndarray]:
     """Read and validate a D4RL-layout file; returns its arrays and ``metadata`` (a dict)."""
     path = Path(path)
@@ -122,7 +141,7 @@ def read_d4rl(path: str | Path) -> dict[str, np.ndarray]:
         for opt in ("next_observations", "infos/qpos", "infos/qvel"):
             if opt in f:
                 data[opt] = _read(f, opt, path)
-        meta = dict(f["metadata"].attrs) if "metadata" in f else {}
+        meta = _read_metadata(f["metadata"]) if "metadata" in f else {}
     n = len(data["observations"])
     for key, arr in data.items():
         if len(arr) != n:
