@@ -378,7 +378,7 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
         import warnings
 
         warnings.warn(f"learn_offline: {cfg.plan()}; the cloning (bc_steps) is longer than steps: pass "
-                      "bc_steps=... for a shorter run", UserWarning, stacklevel=2)
+                      "bc_steps=... (dher offline --bc-steps) for a shorter run", UserWarning, stacklevel=2)
     return _train_offline(OfflineTrainer(cfg, overwrite=overwrite), log, on_start)
 
 

@@ -4,6 +4,7 @@ generated from the config dataclasses."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
@@ -66,16 +67,25 @@ class _Console:
     def interrupted(self, command: str) -> int:
         if self.run_dir:
             at = ""
-            if self.unit == "step":  # the logged rows are the checkpointed evaluations
-                from pathlib import Path
-
-                from .core.runio import read_csv
-
-                log = Path(self.run_dir) / "progress.csv"
-                rows = read_csv(log) if log.exists() else []
-                at = f" (the last checkpoint is at step {int(rows[-1]['step']) if rows else 0})"
+            if self.unit == "step":  # the checkpoint says how far it got, behaviour cloning included
+                at = f" ({_offline_checkpoint_note(Path(self.run_dir))})"
             print(f"\ninterrupted{at}; resume with: dher {command} --resume {self.run_dir}", file=sys.stderr)
         return 130
+
+
+def _offline_checkpoint_note(run_dir: Path) -> str:
+    """Where an interrupted offline run's checkpoint stands: its step, or the behaviour-cloning
+    step when only the cloning was checkpointed (its log, which holds evaluations only, says 0 then)."""
+    from .core.runio import CHECKPOINT, RunDirError, safe_load
+
+    try:
+        state = safe_load(run_dir / CHECKPOINT)
+    except (FileNotFoundError, RunDirError):
+        return "no checkpoint was written yet"
+    step, bc = int(state.get("step", 0)), int(state.get("bc_step", 0))
+    if not step and bc:
+        return f"the last checkpoint is at behaviour-cloning step {bc}"
+    return f"the last checkpoint is at step {step}"
 
 
 def _resume_changes(args: argparse.Namespace, cls: type, resumable: tuple[str, ...]) -> dict:
@@ -227,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
         return cmd_plots(argparse.Namespace(plots_args=argv[1:]))
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with _one_line_warnings():
+            return args.func(args)
     except DivergedError as exc:
         print(f"dher: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
@@ -238,6 +249,29 @@ def main(argv: list[str] | None = None) -> int:
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"dher: error: {where}{exc.strerror or _one_line(exc)}", file=sys.stderr)
         return 2
+
+
+@contextlib.contextmanager
+def _one_line_warnings():
+    """dher's own warnings as one ``dher: warning: ...`` line on stderr (Python's format adds the
+    source line and the file, which mean nothing to a command-line user); other packages' as usual."""
+    import warnings
+
+    package = str(Path(__file__).resolve().parent)
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if str(Path(filename).resolve()).startswith(package):
+            print(f"dher: warning: {_one_line(message) if isinstance(message, BaseException) else message}",
+                  file=sys.stderr, flush=True)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = shown
 
 
 def _one_line(exc: BaseException) -> str:

@@ -373,3 +373,40 @@ def test_the_offline_curve_plots_the_datasets_own_references_before_d4rls(tmp_pa
     tr.train(log=lambda *_: None)
     tr.close()
     assert "score_d4rl_ref" in tr.history[-1] and seen[-1] == "score_local_ref"  # this data's own references
+
+
+def test_a_quiet_offline_run_logs_its_progress_and_an_interrupt_names_what_was_kept(tmp_path, capsys, monkeypatch):
+    """With the progress bar off, dher offline prints a line per checkpoint (behaviour cloning, then
+    each evaluation), so a background run's log shows where it stands; its warnings are one line;
+    a Ctrl-C during the cloning names the cloning step its checkpoint holds (the log, evaluations
+    only, would say step 0)."""
+    from dher.cli import main
+    from dher.offline.generate import point_dataset
+    from dher.offline.train import OfflineTrainer
+
+    data = point_dataset(tmp_path / "p.hdf5", episodes=20, seed=0)
+    base = ["offline", "--dataset", str(data), "--algo", "brac", "--steps", "4", "--bc-steps", "6", "--warm-start", "2",
+            "--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "1", "--batch-size", "16",
+            "--progress", "false", "--tensorboard", "false"]
+    assert main(base + ["--run-dir", str(tmp_path / "a")]) == 0
+    got = capsys.readouterr()
+    out = got.out.splitlines()
+    # the cloning outlasts the steps: one line naming the flag, not Python's warning with its source line
+    assert "dher: warning: learn_offline: 6 steps of behaviour cloning" in got.err
+    assert "(dher offline --bc-steps)" in got.err and "UserWarning" not in got.err
+    assert [ln for ln in out if ln.startswith("behaviour cloning")] == [
+        f"behaviour cloning {k}/6 (checkpointed)" for k in (2, 4, 6)]
+    steps = [ln for ln in out if ln.startswith("step ")]
+    assert [ln.split()[1] for ln in steps] == ["2/4", "4/4"] and all("return_mean=" in ln for ln in steps)
+    real, calls = OfflineTrainer.update, {"n": 0}
+
+    def update(self):
+        calls["n"] += 1
+        if calls["n"] == 5:  # during the cloning, after its checkpoint at step 4
+            raise KeyboardInterrupt
+        return real(self)
+
+    monkeypatch.setattr(OfflineTrainer, "update", update)
+    assert main(base + ["--run-dir", str(tmp_path / "b")]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted (the last checkpoint is at behaviour-cloning step 4); resume with: dher offline --resume" in err

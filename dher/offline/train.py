@@ -487,7 +487,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         bar = tqdm(total=total, initial=done_now, disable=not cfg.progress, desc=self.run_dir.name, unit="step")
         try:
             with lifecycle.RunLog(self.run_dir, cfg.tensorboard, self.step, "step", self._plot) as run_log:
-                self._loop(bar, run_log)
+                self._loop(bar, run_log, log)
         finally:
             bar.close()
         if self.history and not self.final_is_current():
@@ -498,15 +498,19 @@ class OfflineTrainer(lifecycle.RunLifecycle):
             log(runio.dumps(final))
         return self.history
 
-    def _loop(self, bar, run_log: lifecycle.RunLog) -> None:
+    def _loop(self, bar, run_log: lifecycle.RunLog, log=lambda *_: None) -> None:
+        """The updates; a checkpoint every ``eval_every`` steps, and (progress bar off) a line to
+        ``log`` each time, so that a background run's log shows where it is."""
         cfg = self.cfg
         pre = self.agent.pretrain_steps
+        quiet = log if not cfg.progress else (lambda *_: None)
         t0, metrics = time.time(), {}
         while self.bc_step < pre:
             metrics = self.update()
             bar.update()
             if self.bc_step % cfg.eval_every == 0 or self.bc_step == pre:
                 self.save()  # behaviour cloning is not evaluated, but is never lost
+                quiet(f"behaviour cloning {self.bc_step}/{pre} (checkpointed)")
         while self.step < cfg.steps:
             metrics = self.update()
             bar.update()
@@ -515,6 +519,12 @@ class OfflineTrainer(lifecycle.RunLifecycle):
                        **{k: float(v) for k, v in metrics.items()}, "wall_s": time.time() - t0}
                 run_log.record(self.history, row, self.save)
                 bar.set_postfix(ret=f"{row['return_mean']:.1f}", refresh=False)
+                score = next((f" {k}={row[k]:.1f}" for k in ("score_dataset_ref", "score_local_ref", "score_d4rl_ref")
+                              if k in row), "")
+                ok = row.get("success", float("nan"))
+                success = f" success={ok:.3f}" if ok == ok else ""  # NaN: the env reports no success
+                quiet(f"step {self.step}/{cfg.steps} return_mean={row['return_mean']:.2f}{score}{success} "
+                      f"wall_s={row['wall_s']:.1f}")
 
     def _plot(self, rows: list[dict]) -> None:
         # the dataset's own references first (a Minari dataset's ref_min/max_score), then the locally
