@@ -318,7 +318,8 @@ def _refuse_nonfinite(agent, where: str) -> None:
 
 def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: Any = None) -> dict:
     """``dher evaluate``: success rate and mean return of a run's last checkpoint (online or
-    offline) over ``episodes`` seeded episodes, as the dict the CLI prints.  Raises ValueError for
+    offline) over ``episodes`` seeded episodes, as the dict the CLI prints (``success_rate`` and
+    ``mean_return`` for both kinds; an offline run's also has its scores, ``success`` and ``return_mean``).  Raises ValueError for
     a bad input and :class:`~dher.core.guards.DivergedError` for a checkpoint with non-finite weights.
     ``env``: the env again, for an online run trained on a factory or an instance in another process."""
     from .core import guards
@@ -339,8 +340,10 @@ def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: A
             res = trainer.evaluate(episodes)
         finally:
             trainer.close()
+        # success_rate and mean_return as an online run's evaluation names them, beside the offline names
+        same = {"success_rate": res.get("success", float("nan")), "mean_return": res.get("return_mean", float("nan"))}
         return {"run_dir": str(run_dir), "offline": True, "step": trainer.step, "episodes": episodes, **res,
-                "diverged": bool(guards.diverged(run_dir))}
+                **same, "diverged": bool(guards.diverged(run_dir))}
     from .online.train import Trainer
 
     _bind(run_dir, env)

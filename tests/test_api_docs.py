@@ -208,6 +208,10 @@ def test_an_offline_result_says_it_has_no_predict(tmp_path):
         dher.resume(r.run_dir, epochs=2)
     online = dher.learn("dher/PointGoal-v0", epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1,
                         n_test_rollouts=1, n_workers=1, torch_threads=1, progress=False, run_dir=tmp_path / "on")
+    # one evaluation dict for both kinds: success_rate and mean_return (offline: beside its own names)
+    off_ev, on_ev = dher.evaluate(r.run_dir, episodes=2), dher.evaluate(online.run_dir, episodes=2)
+    assert {"success_rate", "mean_return", "episodes", "diverged"} <= set(off_ev) & set(on_ev)
+    assert off_ev["success_rate"] == off_ev["success"] and off_ev["mean_return"] == off_ev["return_mean"]
     with pytest.raises(ValueError, match="is an online run: dher.resume\\(run_dir, epochs=...\\) continues it"):
         dher.resume_offline(online.run_dir, steps=4)
 

@@ -426,6 +426,8 @@ def test_evaluation_needs_no_replay_buffer_and_scores_the_same(finished):
 # Every subcommand, with what the reliability table (tests/test_reliability.py) does not hold:
 # (arguments, a fragment of the one line); {root}, {data}: the fixture's folder and point dataset.
 BAD_MORE = [
+    (['offline', '--dataset', '{root}/mini/data/main_data.hdf5', '--run-dir', '{root}/o'],
+     'main_data.hdf5 is the data file of a Minari folder: pass the folder'),
     (['offline', '--dataset', '{data}', '--relabel-p', '1.5', '--run-dir', '{root}/o'], '--relabel-p must be in [0, 1], got 1.5'),
     (['offline', '--dataset', '{data}', '--relabel-p', 'nan', '--run-dir', '{root}/o'], '--relabel-p must be a finite number, got nan'),
     (['offline', '--dataset', '{data}', '--window', '0', '--run-dir', '{root}/o'], '--window must be an integer >= 1, got 0'),
@@ -522,7 +524,7 @@ BAD_MORE = [
     (['offline-compare', '--envs', 'hopper', 'hopper'], "--envs names 'hopper' twice"),
     (['offline-compare', '--set', 'run_dir=x'], '--set run_dir=x: run_dir is set by --runs-root, not by --set'),
     (['offline', '--dataset', '{data}', '--env-id', 'Hopper-v5', '--run-dir', '{root}/o'], "Hopper-v5 does not match the dataset's env dher/PointGoal-v0"),
-    (['offline', '--resume', '{root}/nope'], 'no checkpoint in'),
+    (['offline', '--resume', '{root}/nope'], 'nope: no such run folder'),
     (['offline', '--resume', '{root}'], 'no checkpoint in'),
     (['generate', '--rebuild-from', '{root}/nope', '--env', 'hopper'], "is missing: rebuild needs a generation's policies.pt and rep"),
     (['train', '--resume', '{root}/nope'], 'is not a dher run directory (no config.json)'),
@@ -622,6 +624,9 @@ def bad_root(tmp_path_factory):
     (root / "corrupt" / "hopper").mkdir(parents=True)
     (root / "corrupt" / "hopper" / "hopper-medium.hdf5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 40)
     paths["corrupt"] = root / "corrupt"
+    (root / "mini" / "data").mkdir(parents=True)  # a Minari folder's data file, given instead of the folder
+    shutil.copy(data, root / "mini" / "data" / "main_data.hdf5")
+    (root / "mini" / "data" / "metadata.json").write_text("{}")
     return paths
 
 

@@ -432,6 +432,9 @@ def load(path: str | Path) -> Dataset:
     if not path.exists() and not path.suffix:
         raise DatasetError(f"{path}: no such file or folder, and no Minari dataset {str(path)!r} under "
                            f"{minari_root()} (MINARI_DATASETS_PATH)")
+    if path.name == "main_data.hdf5" and (path.parent / "metadata.json").exists():
+        raise DatasetError(f"{path} is the data file of a Minari folder: pass the folder, "
+                           f"{path.parent.parent if path.parent.name == 'data' else path.parent}")
     data = read_d4rl(path)
     meta = data.pop("metadata")  # type: ignore[arg-type]
     trajs = d4rl_to_trajectories(data)

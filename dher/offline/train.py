@@ -409,6 +409,8 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         """Continue a run from its checkpoint; only :data:`RESUMABLE` fields may change, and
         ``steps`` never below the steps done."""
         run_dir = Path(run_dir)
+        if not run_dir.is_dir():
+            raise FileNotFoundError(f"{run_dir}: no such run folder")
         cls.refuse_changes(overrides)
         state = runio.load_checkpoint(run_dir)
         known = {f.name for f in dataclasses.fields(OfflineConfig)}
