@@ -286,8 +286,8 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     m_mean = np.mean([x["dh_m_mean"] for x in last])
     raised = np.mean([x["dh_raised"] for x in last])
     assert f"| point-medium | offline Decayed-HER | {m_mean:.3f} |" in text and f"| {raised:.2f} |" in text
-    figure6(runs, "point", tmp_path / "fig6.png")
-    assert (tmp_path / "fig6.png").stat().st_size > 1000
+    assert figure6(runs, "point", tmp_path / "fig6.png") and (tmp_path / "fig6.png").stat().st_size > 1000
+    assert not figure6(runs, "hopper", tmp_path / "none.png") and not (tmp_path / "none.png").exists()
     assert "point-medium | 4000 | 200 |" in datasets_table(tmp_path / "datasets")
     # running the same plan again keeps the finished runs
     before = (Path(runs[0]) / "final.json").stat().st_mtime

@@ -588,6 +588,7 @@ REPORTS = [
     ("report", ["table7", "{good}"], "is an online run"),
     ("report", ["table7", "{root}/missing"], "no such folder"),
     ("report", ["figure6", "{good}", "--out", "{root}/f.png"], "is an online run"),
+    ("report", ["figure6", "{off}", "--env", "point", "--out", "{root}/f.png"], "no Figure 6"),
     ("report", ["datasets", "{root}/missing"], "no such folder"),
     ("report", ["table7", "{badname}"], "its name is not <env>-<subset>-<method>-s<seed>"),
     ("report", ["table7", "{garbage_cfg}"], "is not valid JSON"),

@@ -63,7 +63,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--methods", default="bcq,bear,brac,dh", help=f"comma-separated, from {', '.join(METHODS)}")
     from .pool import add_pool_args
 
-    add_pool_args(p, "runs/offline-compare", "table7.md and figure6.png", "<runs-root>/report")
+    add_pool_args(p, "runs/offline-compare", "table7.md and figure6_<env>.png", "<runs-root>/report")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -94,7 +94,9 @@ def main(args: argparse.Namespace) -> int:
     print(table7(runs, args.out / "table7.md"), end="")
     if "gc" in methods and any(m in methods for m in GOAL_METHODS if m != "gc"):
         for env in args.envs:
-            figure6(runs, env, args.out / f"figure6_{env}.png")
+            if not figure6(runs, env, args.out / f"figure6_{env}.png"):
+                print(f"no Figure 6 for {env}: it plots the medium, medium-replay and medium-expert subsets, "
+                      "and none of them ran")
     (args.out / "runs.json").write_text(dumps({"command": vars(args), "runs": [str(r) for r in runs]}, indent=2))
     print(f"wrote {args.out}")
     return 0

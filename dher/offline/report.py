@@ -192,9 +192,11 @@ def table7(runs, out: str | Path | None = None) -> str:
     return text
 
 
-def figure6(runs, env: str, out: str | Path) -> None:
+def figure6(runs, env: str, out: str | Path) -> bool:
     """Score per evaluation, goal-conditioned BRAC with (``dh``) and without (``gc``) DH, one panel
-    per subset, mean and min-max band over seeds."""
+    per subset (the paper's: medium, medium-replay, medium-expert), mean and min-max band over
+    seeds.  Returns whether a figure was written: False, and nothing written, when no run of those
+    subsets is among ``runs``."""
     import csv
 
     import matplotlib
@@ -213,7 +215,7 @@ def figure6(runs, env: str, out: str | Path) -> None:
             curves[(sub, method)].append(([int(float(x["step"])) for x in rows], [float(x[key]) for x in rows]))
     subs = [s for s in ("medium", "medium-replay", "medium-expert") if any(k[0] == s for k in curves)]
     if not subs:
-        return
+        return False
     fig, axes = plt.subplots(1, len(subs), figsize=(4.2 * len(subs), 3.4), squeeze=False)
     for ax, sub in zip(axes[0], subs):
         for method, label in GOAL_METHODS.items():
@@ -233,6 +235,7 @@ def figure6(runs, env: str, out: str | Path) -> None:
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
+    return True
 
 
 def main(argv=None) -> int:
@@ -261,8 +264,9 @@ def main(argv=None) -> int:
             print(datasets_table(a.root, a.out), end="")
         elif a.what == "table7":
             print(table7(a.runs, a.out), end="")
-        else:
-            figure6(a.runs, a.env, a.out)
+        elif not figure6(a.runs, a.env, a.out):
+            raise ValueError(f"no goal-conditioned run of {a.env}'s medium, medium-replay or medium-expert data "
+                             "among the runs: no Figure 6")
     except (ValueError, KeyError, OSError) as exc:
         text = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         where = f"{exc.filename}: " if isinstance(exc, OSError) and getattr(exc, "filename", None) else ""
