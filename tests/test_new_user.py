@@ -410,3 +410,13 @@ def test_a_quiet_offline_run_logs_its_progress_and_an_interrupt_names_what_was_k
     assert main(base + ["--run-dir", str(tmp_path / "b")]) == 130
     err = capsys.readouterr().err
     assert "interrupted (the last checkpoint is at behaviour-cloning step 4); resume with: dher offline --resume" in err
+
+
+def test_boolean_flags_show_that_they_take_true_or_false(capsys):
+    from dher.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["offline", "--help"])
+    text = capsys.readouterr().out
+    assert "--goal-conditioned {true,false}" in text and "--progress {true,false}" in text
+    assert "--steps STEPS" in text  # other fields keep their name as the metavar

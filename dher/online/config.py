@@ -17,7 +17,7 @@ from typing import Any, Optional
 
 from ..agents.td3 import TD3Config
 from ..corrections.config import CorrectionConfig
-from ..core.fields import AUTO, check_finite_fields, choice, doc, field_parser, flag, pick, require, sections_of
+from ..core.fields import AUTO, check_finite_fields, choice, doc, field_parser, field_type, flag, pick, require, sections_of
 from ..replay.her import ReplayConfig
 from ..replay.selectors import SelectorConfig
 
@@ -159,11 +159,13 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type = TrainConfig) ->
     """One ``--flag`` per dataclass field, its help taken from the field."""
     for f in dataclasses.fields(cls):
         typ = field_parser(f)
+        boolean = field_type(f)[0] == "bool"  # a value is required: --flag true / false
         parser.add_argument(
             "--" + f.name.replace("_", "-"),
             dest=f.name,
             type=typ,
             default=None,
+            metavar="{true,false}" if boolean else None,
             help=f"{f.metadata.get('help', '')} (default: {AUTO if f.default is None else f.default})",
         )
 
