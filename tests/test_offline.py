@@ -216,8 +216,10 @@ def test_other_learners_train_and_resume(point_data, tmp_path, algo):
     cut.train(log=lambda *_: None)
     resumed = OfflineTrainer.resume(tmp_path / "cut", steps=40)
     (tmp_path / "cut" / "final.json").unlink()
+    resumed.history[0]["wall_s"] = 1000.0  # as if the first part had taken 1000 s
     resumed.train(log=lambda *_: None)
     assert [r["step"] for r in resumed.history] == [20, 40]
+    assert 1000.0 < resumed.history[1]["wall_s"] < 1100.0  # the clock counts on over the resume
     # same seeds, same sampling: resuming gives the same run as running straight through
     for a, b in zip(straight.history, resumed.history):
         assert a["return_mean"] == pytest.approx(b["return_mean"], abs=1e-6)

@@ -506,7 +506,8 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         cfg = self.cfg
         pre = self.agent.pretrain_steps
         quiet = log if not cfg.progress else (lambda *_: None)
-        t0, metrics = time.time(), {}
+        # wall_s counts on from the last logged row: a resumed run's clock does not restart at 0
+        t0, metrics = time.time() - (float(self.history[-1].get("wall_s", 0.0)) if self.history else 0.0), {}
         while self.bc_step < pre:
             metrics = self.update()
             bar.update()
