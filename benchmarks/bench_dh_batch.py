@@ -13,7 +13,6 @@ is; nothing is trained into the run.
 from __future__ import annotations
 
 import argparse
-import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -27,16 +26,12 @@ def main() -> None:
     p.add_argument("--batches", type=int, default=10)
     a = p.parse_args()
     torch.set_num_threads(1)
+    from dher.core import runio
     from dher.corrections.segments import segments
     from dher.online.train import Trainer
 
     with tempfile.TemporaryDirectory() as tmp:
-        copy = Path(tmp) / a.run.name
-        copy.mkdir()
-        for name in ("config.json", "run.json", "progress.csv", "checkpoint.pt"):
-            if (a.run / name).exists():
-                shutil.copy2(a.run / name, copy / name)
-        tr = Trainer.resume(copy, progress=False, tensorboard=False, env_procs=1)
+        tr = Trainer.resume(runio.scratch_copy(a.run, Path(tmp)), progress=False, tensorboard=False, env_procs=1)
         try:
             ag, buf, c = tr.agent, tr.buffer, tr.ccfg
             bs = tr.cfg.batch_size * tr.cfg.n_workers

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -35,16 +34,6 @@ import torch
 LOG_1E3 = float(np.log(1e-3))
 
 
-def copy_run(run: Path, into: Path) -> Path:
-    """The files a resume reads, copied (the checkpoint included): the study's folder stays as it is."""
-    dst = into / run.name
-    dst.mkdir()
-    for name in ("config.json", "run.json", "progress.csv", "checkpoint.pt"):
-        if (run / name).exists():
-            shutil.copy2(run / name, dst / name)
-    return dst
-
-
 def readings(ccfg) -> dict[str, object]:
     return {"gaussian (the run's)": ccfg,
             "mixture": dataclasses.replace(ccfg, dh_density="mixture"),
@@ -53,6 +42,7 @@ def readings(ccfg) -> dict[str, object]:
 
 
 def anatomy(run: Path, batches: int, seed: int) -> dict:
+    from dher.core import runio
     from dher.core.decay import decay_from_log_ratio
     from dher.corrections.decayed import dh_log_ratio
     from dher.corrections.segments import segment_distances, segments
@@ -62,7 +52,7 @@ def anatomy(run: Path, batches: int, seed: int) -> dict:
         size = (run / "checkpoint.pt").stat().st_size / 1e6 if (run / "checkpoint.pt").exists() else 0.0
         print(f"{run}: copying and loading its checkpoint ({size:.0f} MB), then {batches} batches", file=sys.stderr,
               flush=True)
-        tr = Trainer.resume(copy_run(run, Path(tmp)), progress=False, tensorboard=False, env_procs=1)
+        tr = Trainer.resume(runio.scratch_copy(run, Path(tmp)), progress=False, tensorboard=False, env_procs=1)
         try:
             tr.rng = np.random.default_rng(seed)
             ctx, agent, cfg = tr.context, tr.agent, tr.cfg

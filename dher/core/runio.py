@@ -424,6 +424,21 @@ def timestamped_dir(stem: str | Path) -> Path:
     return path
 
 
+def scratch_copy(run_dir: Path, into: Path) -> Path:
+    """Copy the files a resume reads (config, run.json, log, checkpoint) of ``run_dir`` into a new
+    folder under ``into``: analyses and benchmarks open the copy, so the run's own files stay as
+    they are."""
+    run_dir = Path(run_dir)
+    dst = Path(into) / run_dir.name
+    dst.mkdir()
+    import shutil
+
+    for name in ("config.json", "run.json", "progress.csv", CHECKPOINT):
+        if (run_dir / name).exists():
+            shutil.copy2(run_dir / name, dst / name)
+    return dst
+
+
 def open_locked(owner: Any, run_dir: Path, build) -> None:
     """The start every trainer shares: take ``run_dir``'s :class:`RunLock` (held until
     ``owner.close()``), then ``build()`` the run; on any error ``owner.close()`` frees the lock and
