@@ -146,7 +146,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
         print(json.dumps({"mixed": str(path)}))
         return 0
     if args.rebuild_from:
-        paths = rebuild(cfg.env, args.rebuild_from, cfg.out_dir, cfg.dataset_steps, cfg.seed, fmt=cfg.format)
+        paths = rebuild(cfg.env, args.rebuild_from, cfg.out_dir, cfg.dataset_steps, cfg.seed, fmt=cfg.format,
+                        overwrite=args.overwrite)
     else:
         paths = generate(cfg, overwrite=args.overwrite)
     print(json.dumps({k: str(v) for k, v in paths.items()}))
@@ -200,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--rebuild-from", metavar="DIR",
                      help="roll the datasets from a generation's policies.pt and replay_actions.npz (no SAC)")
     gen.add_argument("--overwrite", action="store_true",
-                     help="replace a generation already in OUT_DIR/<env>/ (its policies.pt; default: refuse)")
+                     help="replace a generation or datasets already in OUT_DIR/<env>/ (default: refuse)")
     gen.set_defaults(func=cmd_generate)
     from .offline.train import OfflineConfig
 

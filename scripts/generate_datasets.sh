@@ -6,7 +6,7 @@
 # Env vars: ENVS (default "hopper halfcheetah walker2d"), SAC_STEPS (60000 for hopper and halfcheetah,
 # 150000 for walker2d, whose 60k-step "expert" scored below its "medium"), DATASET_STEPS (50000),
 # OUT (datasets), SHIPPED (results/datasets: policies.pt, replay_actions.npz, generation.json),
-# OVERWRITE=1 (replace a generation already in OUT/<env>/: dher generate refuses one by default).
+# OVERWRITE=1 (replace a generation or datasets already in OUT/<env>/: dher generate refuses them by default).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
@@ -14,7 +14,7 @@ out=${OUT:-datasets} shipped=${SHIPPED:-results/datasets}
 for env in ${ENVS:-hopper halfcheetah walker2d}; do
   if [ -n "${REBUILD:-}" ]; then
     OMP_NUM_THREADS=1 .venv/bin/dher generate --env "$env" --rebuild-from "$shipped/$env" \
-      --dataset-steps "${DATASET_STEPS:-50000}" --out-dir "$out"
+      --dataset-steps "${DATASET_STEPS:-50000}" --out-dir "$out" ${OVERWRITE:+--overwrite}
   else
     default_steps=60000; [ "$env" = walker2d ] && default_steps=150000
     OMP_NUM_THREADS=1 .venv/bin/dher generate --env "$env" --total-steps "${SAC_STEPS:-$default_steps}" --start-steps 5000 \

@@ -82,3 +82,21 @@ def test_point_dataset(tmp_path):
     assert ds.trajectories[0].observations.shape == (21, 6)  # position, velocity, goal
     m = ds.metadata
     assert m["local_random_return"] < m["mean_episode_return"] < m["local_expert_return"]
+
+
+def test_rebuild_refuses_datasets_already_there_before_rolling(tiny, tmp_path):
+    """A dataset in the target folder (rolled at another size, or put there by hand) is not
+    replaced without overwrite; the refusal comes before any rollout (no log line)."""
+    out, paths = tiny
+    target = tmp_path / "hopper" / "hopper-expert.hdf5"
+    target.parent.mkdir()
+    target.write_bytes(b"a user's file")
+    lines = []
+    with pytest.raises(FileExistsError, match="hopper-expert.hdf5.*--overwrite"):
+        rebuild("hopper", out / "hopper", tmp_path, dataset_steps=20, seed=0, log=lines.append)
+    assert lines == [] and target.read_bytes() == b"a user's file"
+    with pytest.raises(FileExistsError, match="already exist"):  # a fresh generation is refused the same way
+        generate(GenerateConfig(env="hopper", out_dir=str(tmp_path)), log=lines.append)
+    assert lines == [] and target.read_bytes() == b"a user's file"
+    again = rebuild("hopper", out / "hopper", tmp_path, dataset_steps=20, seed=0, log=lines.append, overwrite=True)
+    assert read_d4rl(again["expert"])["rewards"].shape == (20,)

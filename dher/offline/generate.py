@@ -201,7 +201,7 @@ def write_datasets(env_name: str, policies: dict, replay_act: np.ndarray, replay
                    "medium-replay": f"SAC replay buffer up to the medium policy (step {policies['medium_step']})",
                    "medium-expert": "medium then expert datasets, concatenated"}
     paths: dict[str, Path] = {}
-    for name in ("medium", "medium-replay", "medium-expert", "expert", "random"):
+    for name in DATASETS:
         data, rets = rolled[name]
         meta = {**base_meta, **local, "dataset": f"{env_name}-{name}", "policy": policy_text[name],
                 "samples": int(len(data["rewards"])), "episodes": len(rets),
@@ -221,7 +221,10 @@ def generate(cfg: GenerateConfig, log=print, overwrite: bool = False) -> dict[st
     out = Path(cfg.out_dir) / cfg.env
     if (out / "policies.pt").exists() and not overwrite:
         raise FileExistsError(f"{out} already holds a generation ({out / 'policies.pt'}); rebuild its datasets with "
-                              f"--rebuild-from {out}, pass --overwrite to replace it, or pick another --out-dir")
+                              f"--rebuild-from {out} --out-dir ANOTHER, pass --overwrite to replace it, or pick "
+                              "another --out-dir")
+    if not overwrite:
+        refuse_existing_datasets(cfg.env, cfg.out_dir, cfg.format)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -290,11 +293,32 @@ def generate(cfg: GenerateConfig, log=print, overwrite: bool = False) -> dict[st
     return paths
 
 
+DATASETS = ("medium", "medium-replay", "medium-expert", "expert", "random")
+
+
+def dataset_targets(env_name: str, out_dir: str | Path, fmt: str = "d4rl") -> list[Path]:
+    """Where the five datasets of ``env_name`` go in ``out_dir``: HDF5 files, or Minari folders."""
+    out = Path(out_dir) / env_name
+    return [out / (f"{env_name}-{name}" + ("" if fmt == "minari" else ".hdf5")) for name in DATASETS]
+
+
+def refuse_existing_datasets(env_name: str, out_dir: str | Path, fmt: str = "d4rl") -> None:
+    """A dataset already in ``out_dir`` is not replaced unless asked (it may have been rolled at
+    another size, or be a file the user put there)."""
+    there = [p for p in dataset_targets(env_name, out_dir, fmt) if p.exists()]
+    if there:
+        raise FileExistsError(f"{len(there)} of the datasets already exist (first: {there[0]}): pass --overwrite "
+                              "(overwrite=True) to replace them, or pick another --out-dir")
+
+
 def rebuild(env_name: str, source: str | Path, out_dir: str | Path, dataset_steps: int, seed: int = 0,
-            log=print, fmt: str = "d4rl") -> dict[str, Path]:
-    """The five datasets from shipped ``policies.pt`` and ``replay_actions.npz`` (minutes, no SAC)."""
+            log=print, fmt: str = "d4rl", overwrite: bool = False) -> dict[str, Path]:
+    """The five datasets from shipped ``policies.pt`` and ``replay_actions.npz`` (minutes, no SAC).
+    Datasets already in ``out_dir`` are refused, before any rollout, unless ``overwrite``."""
     if env_name not in ENV_IDS:
         raise ValueError(f"unknown env {env_name!r}; choose from {sorted(ENV_IDS)}")
+    if not overwrite:
+        refuse_existing_datasets(env_name, out_dir, fmt)
     source = Path(source)
     for f in ("policies.pt", "replay_actions.npz"):
         if not (source / f).exists():
