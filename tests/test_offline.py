@@ -282,7 +282,7 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     finals = [json.loads((Path(r) / "final.json").read_text()) for r in runs if r.endswith(("-dh-s0", "-dh-s1"))]
     mean = np.mean([f["score_local_ref"] for f in finals])
     std = np.std([f["score_local_ref"] for f in finals])
-    assert f"{mean:.1f} +- {std:.1f} (2)" in text and "NOT the D4RL files" in text
+    assert f"{mean:.1f} +- {std:.1f} (2)" in text and "built-in point env" in text and "NOT the D4RL" not in text
     # the DH runs' last m statistics, averaged over the two seeds
     last = [read_csv(Path(r) / "progress.csv")[-1] for r in runs if r.endswith(("-dh-s0", "-dh-s1"))]
     m_mean = np.mean([x["dh_m_mean"] for x in last])
@@ -365,3 +365,18 @@ def test_offline_and_online_share_one_metric_vocabulary(tmp_path):
     row = read_csv(path)[0]
     assert row == {"step": 10.0, "critic_loss": 1.5, "actor_loss": -2.0, "dh_m_mean": 0.25, "dh_m_at_clip": 0.5,
                    "dh_m_below_1e-3": 0.0}
+
+
+def test_the_data_note_follows_the_datasets_metadata():
+    """Table 7 and the datasets table say what the data is from its own metadata, never assume it."""
+    from dher.offline.report import NOT_D4RL, provenance
+
+    local = {"recipe": "D4RL (Fu et al. 2020) regenerated locally; NOT the D4RL files"}
+    d4rl = {"algorithm": "SAC", "iteration": 1000000}  # what a D4RL file's metadata looks like: no dher recipe
+    point = {"recipe": "built-in point env: random and noisy goal-directed actions"}
+    assert provenance([local, local]) == NOT_D4RL
+    assert "did not generate" in provenance([d4rl]) and "NOT the D4RL" not in provenance([d4rl])
+    assert "point env" in provenance([point]) and "NOT the D4RL" not in provenance([point])
+    mixed = provenance([local, d4rl, local])
+    assert mixed.startswith("Data: MIXED (2 local, 1 other of 3")
+    assert "no dataset metadata" in provenance([])
