@@ -8,7 +8,7 @@ and ``predict`` out.
     result.history[-1]["q_mean"]      # every column of progress.csv, epoch by epoch
     action, _ = result.predict(obs)   # obs: the env's goal dict (observation, achieved_goal, desired_goal)
 
-    policy = dher.load(result.run_dir)       # a finished run, later: predict with its policy
+    policy = dher.load(result.run_dir)       # a finished run (online or offline), later: predict with it
     dher.evaluate(result.run_dir, episodes=100)
 
 The env is a registered id (``"FetchPush-v4"``, ``"mypkg.envs:mine/Reach-v0"``), a factory (a
@@ -210,20 +210,23 @@ class RunResult:
     history: list[dict]
     success: float
     run_dir: Path
-    policy: Policy
+    policy: Any  # Policy (online) or dher.offline.policy.OfflinePolicy
     config: Any
 
     @property
     def agent(self):
         return self.policy.agent
 
-    def predict(self, observation: dict, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:
-        """The trained policy's ``(action, None)`` (:meth:`Policy.predict`); online runs only."""
-        if self.policy is None:
-            raise NotImplementedError("an offline run's result has no predict here: dher.evaluate(result.run_dir) "
-                                      "scores its policy on the dataset's env")
-        return self.policy.predict(observation, state, episode_start, deterministic)
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True, goal: Any = None) -> tuple[np.ndarray, None]:
+        """The trained policy's ``(action, None)``: :meth:`Policy.predict` for an online run,
+        :meth:`~dher.offline.policy.OfflinePolicy.predict` for an offline one (``goal``: a state to
+        reach, for an offline policy goal-conditioned on states)."""
+        if isinstance(self.policy, Policy):
+            if goal is not None:
+                raise ValueError("an online policy takes its goal in the observation dict's 'desired_goal'")
+            return self.policy.predict(observation, state, episode_start, deterministic)
+        return self.policy.predict(observation, state, episode_start, deterministic, goal=goal)
 
 
 def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = False, progress: bool = True,
@@ -292,11 +295,17 @@ def _train(trainer, on_epoch, on_start) -> RunResult:
     return RunResult(history, success, trainer.run_dir, policy, trainer.cfg)
 
 
-def load(run_dir: str | Path, env: Any = None) -> Policy:
-    """The policy of a run's last checkpoint (online), without its replay buffer.  ``env``: the env
-    again, for a run trained on a factory or an instance in another process."""
+def load(run_dir: str | Path, env: Any = None):
+    """The policy of a run's last checkpoint, without its replay buffer: a :class:`Policy` for an
+    online run, an :class:`~dher.offline.policy.OfflinePolicy` for an offline one (which reads the
+    run's dataset again, for the normalisation it was trained under).  ``env``: the env again, for
+    an online run trained on a factory or an instance in another process."""
     from .online.train import Trainer
 
+    if _is_offline(run_dir):
+        if env is not None:
+            raise ValueError(f"{run_dir} is an offline run: its env is its dataset's, leave env out")
+        return _load_offline(run_dir)
     _bind(run_dir, env)
     trainer = Trainer.for_evaluation(run_dir)
     try:
@@ -396,12 +405,28 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
     return _train_offline(OfflineTrainer.resume(run_dir, **changes), log, on_start)
 
 
+def _load_offline(run_dir: str | Path):
+    from .offline.policy import OfflinePolicy
+    from .offline.train import OfflineTrainer
+
+    trainer = OfflineTrainer.resume(run_dir, progress=False, tensorboard=False)
+    try:
+        if not trainer.step:
+            raise ValueError(f"{run_dir} has no trained step to load (only behaviour cloning, or nothing, ran)")
+        return OfflinePolicy.of(trainer)
+    finally:
+        trainer.close()
+
+
 def _train_offline(trainer, log, on_start) -> RunResult:
+    from .offline.policy import OfflinePolicy
+
     try:
         if on_start is not None:
             on_start(trainer.run_dir, trainer.cfg, trainer.step)
         history = trainer.train(log=log if log is not None else (lambda *_: None))
+        policy = OfflinePolicy.of(trainer)
     finally:
         trainer.close()
     success = float(history[-1].get("success", float("nan"))) if history else float("nan")
-    return RunResult(history, success, trainer.run_dir, None, trainer.cfg)  # type: ignore[arg-type]
+    return RunResult(history, success, trainer.run_dir, policy, trainer.cfg)

@@ -21,7 +21,8 @@ def test_every_block_of_the_api_docs_runs(tmp_path, monkeypatch, capsys):
     assert (tmp_path / "runs" / "api-point" / "progress.csv").exists()
     assert (tmp_path / "runs" / "api-offline" / "final.json").exists()
     lines = out.splitlines()
-    assert lines[-2] == "True" and lines[-1] == "300"  # the offline evaluation says it is one; resumed to 300
+    # the offline evaluation says it is one; its policy acts on the env's dict; resumed to 300
+    assert lines[-3:] == ["True", "(2,) (2,)", "300"]
     assert "[1, 2] 2" in lines  # on_epoch saw both epochs, the resumed run logs both
 
 
@@ -193,7 +194,76 @@ def test_a_run_trained_on_a_factory_is_rebuilt_in_a_new_process_only_from_the_en
     assert lines[2:] == ["evaluated: 2", "loaded: (2,)", "resumed: 2"]
 
 
-def test_an_offline_result_says_it_has_no_predict(tmp_path):
+def _rollouts(env_id: str, act, episodes: int, seed: int = 12345) -> list[float]:
+    """The returns of ``act(obs, k)`` on the offline evaluation env, from the seeds dher.evaluate uses."""
+    from dher.offline.train import make_offline_env
+
+    env, out = make_offline_env(env_id), []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + k)
+        done, ret = False, 0.0
+        while not done:
+            obs, r, term, trunc, _ = env.step(act(obs, k))
+            ret, done = ret + float(r), term or trunc
+        out.append(ret)
+    env.close()
+    return out
+
+
+def test_an_offline_policy_predicts_what_its_evaluation_does(tmp_path):
+    """dher.load (and the result's predict) of an offline run act as the run's own evaluation:
+    rolled from the same seeds, their returns are evaluate's, for each of the three inputs (a
+    plain observation, a goal env's dict, a state goal)."""
+    import numpy as np
+    import pytest
+
+    import dher
+    from dher.offline.generate import point_dataset, point_goal_dataset
+
+    small = dict(steps=30, eval_every=30, eval_episodes=1, final_episodes=1, pi_hidden=16, torch_threads=1,
+                 progress=False)
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    r = dher.learn_offline(data, algo="bc", run_dir=tmp_path / "off", **small)
+    ev = dher.evaluate(r.run_dir, episodes=3)
+    policy = dher.load(r.run_dir)
+    got = _rollouts("dher/PointGoal-v0", lambda o, k: policy.predict(o)[0], 3)
+    assert np.mean(got) == pytest.approx(ev["mean_return"], abs=1e-6)
+    obs = np.random.default_rng(0).normal(size=(5, 6)).astype(np.float32)  # a batch: one action a row
+    batch, state = r.predict(obs)
+    assert state is None and batch.shape == (5, 2)
+    np.testing.assert_allclose(batch[2], policy.predict(obs[2])[0], atol=1e-6)
+    with pytest.raises(ValueError, match="not goal-conditioned: leave goal out"):
+        policy.predict(obs[0], goal=obs[0])
+    with pytest.raises(ValueError, match="takes 6-dim observations, got 4"):
+        policy.predict(obs[0, :4])
+    # goal-conditioned on states: the evaluation's goal k is example_goal(its seed)
+    gc = dher.learn_offline(data, algo="bc", goal_conditioned=True, run_dir=tmp_path / "gc", **small)
+    ev = dher.evaluate(gc.run_dir, episodes=3)
+    gpol = dher.load(gc.run_dir)
+    got = _rollouts("dher/PointGoal-v0", lambda o, k: gpol.predict(o, goal=gpol.example_goal(12345 + k))[0], 3)
+    assert np.mean(got) == pytest.approx(ev["mean_return"], abs=1e-6)
+    with pytest.raises(ValueError, match="goal-conditioned on states: pass goal="):
+        gpol.predict(obs[0])
+    # the env's own goals (a Minari folder of goal dicts): the dict observation, or its flat form
+    folder = point_goal_dataset(tmp_path / "goals", episodes=20, seed=0)
+    ge = dher.learn_offline(folder, algo="bc", goal_conditioned=True, run_dir=tmp_path / "ge", **small)
+    ev = dher.evaluate(ge.run_dir, episodes=3)
+    epol = dher.load(ge.run_dir)
+    got = _rollouts("dher/PointGoal-v0", lambda o, k: epol.predict(o)[0], 3)
+    assert np.mean(got) == pytest.approx(ev["mean_return"], abs=1e-6)
+    d = {"observation": obs[0, :4], "achieved_goal": obs[0, :2], "desired_goal": obs[0, 4:]}
+    np.testing.assert_allclose(epol.predict(d)[0], epol.predict(obs[0])[0], atol=1e-6)
+    np.testing.assert_allclose(ge.predict(d)[0], epol.predict(d)[0], atol=1e-6)
+    with pytest.raises(ValueError, match="takes the env's own goal"):
+        epol.predict(d, goal=obs[0, 4:])
+    with pytest.raises(ValueError, match="only a policy goal-conditioned on states"):
+        epol.example_goal()
+    with pytest.raises(ValueError, match="is an offline run: its env is its dataset's"):
+        dher.load(ge.run_dir, env="dher/PointGoal-v0")
+
+
+
+def test_offline_and_online_runs_evaluate_alike_and_refuse_the_others_resume(tmp_path):
     import pytest
 
     import dher
@@ -202,8 +272,6 @@ def test_an_offline_result_says_it_has_no_predict(tmp_path):
     data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
     r = dher.learn_offline(data, algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1, pi_hidden=8,
                            torch_threads=1, progress=False, run_dir=tmp_path / "off")
-    with pytest.raises(NotImplementedError, match="offline run's result has no predict here: dher.evaluate"):
-        r.predict({"observation": [0.0] * 4, "desired_goal": [0.0, 0.0]})
     with pytest.raises(ValueError, match="is an offline run: dher.resume_offline\\(run_dir, steps=...\\) continues it"):
         dher.resume(r.run_dir, epochs=2)
     online = dher.learn("dher/PointGoal-v0", epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1,
