@@ -74,3 +74,37 @@ def test_status_is_a_manifest_of_planned_runs(tmp_path, capsys):
     assert compare(["0"]) == 0
     capsys.readouterr()
     assert [s for _, s in states()] == ["done (1 epochs)", "done (1 epochs)", "not started", "not started"]
+
+
+def test_offline_status_is_a_manifest_and_help_lists_the_presets(tmp_path, capsys):
+    """dher offline-compare --status says, for each planned run, done / at step k of n / not
+    started, and trains nothing; both comparisons' --help list every preset with what it sets."""
+    import dher
+    from dher.compare.offline import METHODS
+    from dher.compare.online import VARIANTS
+    from dher.offline.generate import point_dataset
+
+    data = point_dataset(tmp_path / "datasets" / "point" / "point-medium.hdf5", episodes=20, seed=0)
+
+    def states(steps):
+        assert main(["offline-compare", "--datasets-dir", str(tmp_path / "datasets"), "--envs", "point",
+                     "--subsets", "medium", "--methods", "bc", "--seeds", "0", "1", "--runs-root",
+                     str(tmp_path / "runs"), "--status", "--set", f"steps={steps}"]) == 0
+        rows = [line.strip("| ").split(" | ") for line in capsys.readouterr().out.splitlines()[2:]]
+        return [(run, state) for run, _, state in rows]
+
+    assert states(4) == [("point-medium-bc-s0", "not started"), ("point-medium-bc-s1", "not started")]
+    assert not (tmp_path / "runs").exists()
+    dher.learn_offline(data, algo="bc", steps=4, eval_every=2, eval_episodes=1, final_episodes=1, pi_hidden=8,
+                       torch_threads=1, progress=False, run_dir=tmp_path / "runs" / "point-medium-bc-s0")
+    assert states(4) == [("point-medium-bc-s0", "done (4 steps)"), ("point-medium-bc-s1", "not started")]
+    assert states(8)[0] == ("point-medium-bc-s0", "at step 4 of 8 (last evaluation)")
+    helps = {}
+    for cmd, presets in (("offline-compare", METHODS), ("compare", VARIANTS)):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        helps[cmd] = capsys.readouterr().out
+        assert all(f"\n  {name} " in helps[cmd] for name in presets), cmd
+    assert "\n  dh_floor  offline DH, m >= 1e-3: algo=brac goal_conditioned=True correction=decayed dh_min=0.001\n" \
+        in helps["offline-compare"]
+    assert "\n  archer_3            correction=archer archer_lambda_real=3.0\n" in helps["compare"]

@@ -56,11 +56,51 @@ def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[
     return cfgs
 
 
+def status(cfgs: list[dict]) -> str:
+    """A markdown manifest of planned offline runs: done (its final score is the last step's), at
+    step k of n, diverged, or not started."""
+    from ..core import guards
+    from ..core.runio import read_csv
+
+    lines = ["| run | seed | state |", "|---|---|---|"]
+    for c in cfgs:
+        run = Path(c["run_dir"])
+        rows = read_csv(run / "progress.csv") if (run / "progress.csv").exists() else []
+        step = int(rows[-1].get("step", 0)) if rows else 0
+        try:
+            final = json.loads((run / "final.json").read_text()).get("step")
+        except (OSError, ValueError, AttributeError):
+            final = None
+        div = guards.diverged(run)
+        if div:
+            state = f"diverged ({div.get('where', '?')})"
+        elif final is not None and final >= c["steps"]:
+            state = f"done ({final} steps)"
+        elif step or run.exists():
+            state = f"at step {step} of {c['steps']} (last evaluation)"
+        else:
+            state = "not started"
+        lines.append(f"| {run.name} | {c['seed']} | {state} |")
+    return "\n".join(lines) + "\n"
+
+
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--datasets-dir", type=Path, default=Path("datasets"))
-    p.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah", "walker2d"])
-    p.add_argument("--subsets", default=",".join(SUBSETS), help="comma-separated dataset subsets")
-    p.add_argument("--methods", default="bcq,bear,brac,dh", help=f"comma-separated, from {', '.join(METHODS)}")
+    from .pool import presets_text
+
+    p.description = __doc__
+    p.epilog = "methods (the config fields each sets):\n" + presets_text(METHODS, LABELS)
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.add_argument("--datasets-dir", type=Path, default=Path("datasets"),
+                   help="folder of <env>/<env>-<subset>.hdf5 files or Minari folders (dher generate writes them; "
+                        "default datasets)")
+    p.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah", "walker2d"],
+                   help="env folders under --datasets-dir (default hopper halfcheetah walker2d)")
+    p.add_argument("--subsets", default=",".join(SUBSETS),
+                   help=f"comma-separated dataset subsets (default {','.join(SUBSETS)})")
+    p.add_argument("--methods", default="bcq,bear,brac,dh",
+                   help="comma-separated, from the list below (default bcq,bear,brac,dh)")
+    p.add_argument("--status", action="store_true",
+                   help="print the planned runs and how far each is (a manifest), train nothing")
     from .pool import add_pool_args
 
     add_pool_args(p, "runs/offline-compare", "table7.md and figure6_<env>.png", "<runs-root>/report")
@@ -85,6 +125,9 @@ def main(args: argparse.Namespace) -> int:
             raise ValueError(f"{name!r} is not an env or subset name (a plain name, no path parts)")
     check_presets(overrides, METHODS, methods, "method")
     cfgs = plan(args.datasets_dir, args.envs, subsets, methods, args.seeds, overrides, args.runs_root)
+    if args.status:
+        print(status(cfgs), end="")
+        return 0
     check_planned(cfgs, lambda p: json.loads(p.read_text()), RESUMABLE)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     if len(runs) < len(cfgs):

@@ -83,9 +83,13 @@ def plan(env_id: str, variants: list[str], seeds: list[int], epochs: int, overri
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--env-id", required=True)
-    p.add_argument("--variants", default="her,dh", help=f"comma-separated, from {', '.join(VARIANTS)}")
-    p.add_argument("--epochs", type=int, default=50)
+    from .pool import presets_text
+
+    p.description, p.epilog = __doc__, "variants (the config fields each sets):\n" + presets_text(VARIANTS)
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.add_argument("--env-id", required=True, help="a registered goal env id, or MODULE:ID (imports MODULE)")
+    p.add_argument("--variants", default="her,dh", help="comma-separated, from the list below (default her,dh)")
+    p.add_argument("--epochs", type=int, default=50, help="epochs of every run (default 50)")
     p.add_argument("--status", action="store_true",
                    help="print the planned runs and how far each is (a manifest), train nothing")
     add_pool_args(p, "runs/compare", "table.md and curves.png", "<runs-root>/<env>-report")

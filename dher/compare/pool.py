@@ -193,13 +193,27 @@ def parse_set(items: list[str], cls: type, reserved: dict[str, str] | None = Non
     return out
 
 
+def presets_text(presets: dict[str, dict], labels: dict[str, str] | None = None) -> str:
+    """One line per preset of a comparison: its name (and label) and the config fields it sets."""
+    def fields(v: dict) -> str:
+        return " ".join(f"{k}={x}" for k, x in v.items()) or "(the defaults)"
+
+    width = max(map(len, presets))
+    return "\n".join(f"  {name:<{width}}  " + (f"{labels[name]}: " if labels and name in labels else "") + fields(v)
+                     for name, v in presets.items())
+
+
 def add_pool_args(p: argparse.ArgumentParser, runs_root: str, outputs: str, default_out: str) -> None:
     """The flags every comparison shares: seeds, overrides, the pool or Ray, where runs and tables go."""
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="config overrides for every run")
-    p.add_argument("--jobs", type=int, default=2, help="local runs at a time")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="the seeds of every preset (default 0 1 2)")
+    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
+                   help="config overrides for every run (a field a preset sets is refused)")
+    p.add_argument("--jobs", type=int, default=2,
+                   help="local runs at a time (default 2; the idle cores are shared among them)")
     p.add_argument("--ray", metavar="ADDRESS", help="run through Ray: 'local', 'auto' or a cluster address")
-    p.add_argument("--runs-root", type=Path, default=Path(runs_root))
+    p.add_argument("--runs-root", type=Path, default=Path(runs_root),
+                   help=f"folder of the run folders, one per preset and seed (default {runs_root}); "
+                        "the same command again resumes them")
     p.add_argument("--out", type=Path, help=f"folder for {outputs} (default {default_out}; committed results are "
                    "only written where --out says)")
 
