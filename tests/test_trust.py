@@ -881,6 +881,40 @@ def test_a_minari_rewrite_whose_metadata_cannot_be_written_leaves_the_old_datase
     assert sorted(p.name for p in (tmp_path / "ds" / "data").iterdir()) == ["main_data.hdf5", "metadata.json"]
 
 
+def test_a_minari_rewrite_killed_between_its_two_renames_is_refused_not_read(tmp_path, monkeypatch):
+    """A kill after the new main_data.hdf5 is renamed in but before metadata.json is leaves new data
+    beside old metadata (old reference returns, old recipe): reading it is refused, by the write id
+    both files carry, instead of scoring with the wrong metadata.  A metadata.json copied in from
+    another dataset is refused the same way; a folder written whole reads."""
+    from dher.core import runio
+    from dher.offline.datasets import DatasetError, Trajectory, load, write_minari
+
+    def trajs(n, v):
+        return [Trajectory(np.full((4, 3), v, np.float32), np.zeros((3, 2), np.float32), np.zeros(3, np.float32),
+                           np.zeros(3, bool), np.r_[False, False, True]) for _ in range(n)]
+
+    write_minari(tmp_path / "ds", trajs(2, 0.0), {"dataset_id": "old", "local_expert_return": 1.0})
+    write_minari(tmp_path / "other", trajs(2, 1.0), {"dataset_id": "other"})
+    assert len(load(tmp_path / "ds").trajectories) == 2 and len(load(tmp_path / "other").trajectories) == 2
+
+    def killed(path, write, mode="w"):
+        raise KeyboardInterrupt  # between the data's rename and the metadata's
+
+    monkeypatch.setattr(runio, "atomic_write", killed)
+    with pytest.raises(KeyboardInterrupt):
+        write_minari(tmp_path / "ds", trajs(2, 5.0), {"dataset_id": "new", "local_expert_return": 9.0})
+    monkeypatch.undo()
+    with pytest.raises(DatasetError, match="come from two different writes"):
+        load(tmp_path / "ds")
+    meta = tmp_path / "other" / "data" / "metadata.json"
+    meta.write_text((tmp_path / "ds" / "data" / "metadata.json").read_text())
+    with pytest.raises(DatasetError, match="come from two different writes"):
+        load(tmp_path / "other")
+    write_minari(tmp_path / "ds", trajs(2, 5.0), {"dataset_id": "new", "local_expert_return": 9.0})
+    ds = load(tmp_path / "ds")
+    assert ds.metadata["local_expert_return"] == 9.0 and float(ds.trajectories[0].observations[0, 0]) == 5.0
+
+
 def test_generate_refuses_to_replace_a_generation_unless_told(tmp_path, capsys):
     """A folder holding a generation's policies.pt (hours of SAC) is refused before any SAC step."""
     out = tmp_path / "gen"

@@ -225,6 +225,11 @@ def _space_json(space) -> str:
                        "low": space.low.tolist(), "high": space.high.tolist()})
 
 
+#: The key of the id that pairs a Minari folder's ``metadata.json`` with the ``main_data.hdf5`` of
+#: the same :func:`write_minari` (a metadata key and a file attribute; Minari's readers ignore both).
+WRITE_ID = "dher_write_id"
+
+
 def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | None = None,
                  env_id: str | None = None) -> None:
     """Write ``folder/data/{main_data.hdf5, metadata.json}`` in Minari's layout.
@@ -241,9 +246,14 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
     data_dir.mkdir(parents=True, exist_ok=True)
     # both files are written beside and renamed over the old ones, one right after the other: an
     # error or a kill before the renames (a bad array, metadata JSON cannot hold, a full disk) leaves
-    # the old dataset whole
+    # the old dataset whole.  A kill between the two renames would pair the new data with the old
+    # metadata: both carry one write id, and read_minari refuses a pair whose ids differ
+    import uuid
+
+    write_id = uuid.uuid4().hex
     with atomic_replace(data_dir / "main_data.hdf5") as main_tmp:
         with _open(main_tmp, "w") as f:
+            f.attrs[WRITE_ID] = write_id
             for i, t in enumerate(trajs):
                 g = f.create_group(f"episode_{i}")
                 g.attrs["id"] = i
@@ -281,6 +291,7 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
             od, ad = trajs[0].observations.shape[1], trajs[0].actions.shape[1]
             meta.setdefault("observation_space", _space_json(gym.spaces.Box(-np.inf, np.inf, (od,), np.float32)))
             meta.setdefault("action_space", _space_json(gym.spaces.Box(-1.0, 1.0, (ad,), np.float32)))
+        meta[WRITE_ID] = write_id
         meta.setdefault("dataset_id", folder.name)
         meta.setdefault("algorithm_name", "dher")
         meta["dataset_size"] = round(main_tmp.stat().st_size / 1e6, 1)
@@ -346,6 +357,10 @@ def read_minari(folder: str | Path) -> Dataset:
             meta["env_id"] = spec["id"]
     trajs = []
     with _open(data_path) as f:
+        if WRITE_ID in meta and str(f.attrs.get(WRITE_ID, "")) != str(meta[WRITE_ID]):
+            raise DatasetError(f"{data_dir}: metadata.json and main_data.hdf5 come from two different writes (one was "
+                               "interrupted between replacing the two files, or one file was copied in from another "
+                               "dataset): write the dataset again")
         names = [k for k in f.keys() if k.startswith("episode_")]
         bad = [k for k in names if not k[len("episode_"):].isdigit()]
         if bad:
