@@ -98,7 +98,7 @@ def test_offline_status_is_a_manifest_and_help_lists_the_presets(tmp_path, capsy
     dher.learn_offline(data, algo="bc", steps=4, eval_every=2, eval_episodes=1, final_episodes=1, pi_hidden=8,
                        torch_threads=1, progress=False, run_dir=tmp_path / "runs" / "point-medium-bc-s0")
     assert states(4) == [("point-medium-bc-s0", "done (4 steps)"), ("point-medium-bc-s1", "not started")]
-    assert states(8)[0] == ("point-medium-bc-s0", "at step 4 of 8 (last evaluation)")
+    assert states(8)[0] == ("point-medium-bc-s0", "at 4 of 8 steps")
     helps = {}
     for cmd, presets in (("offline-compare", METHODS), ("compare", VARIANTS)):
         with pytest.raises(SystemExit):

@@ -56,32 +56,27 @@ def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[
     return cfgs
 
 
-def status(cfgs: list[dict]) -> str:
-    """A markdown manifest of planned offline runs: done (its final score is the last step's), at
-    step k of n, diverged, or not started."""
-    from ..core import guards
+def _steps_done(c: dict, budget: str) -> tuple[int, bool]:
+    """An offline run's progress: the step of its last evaluation, and whether its final score is
+    of its last step (a run resumed to more steps has not finished until it writes a new one)."""
     from ..core.runio import read_csv
 
-    lines = ["| run | seed | state |", "|---|---|---|"]
-    for c in cfgs:
-        run = Path(c["run_dir"])
-        rows = read_csv(run / "progress.csv") if (run / "progress.csv").exists() else []
-        step = int(rows[-1].get("step", 0)) if rows else 0
-        try:
-            final = json.loads((run / "final.json").read_text()).get("step")
-        except (OSError, ValueError, AttributeError):
-            final = None
-        div = guards.diverged(run)
-        if div:
-            state = f"diverged ({div.get('where', '?')})"
-        elif final is not None and final >= c["steps"]:
-            state = f"done ({final} steps)"
-        elif step or run.exists():
-            state = f"at step {step} of {c['steps']} (last evaluation)"
-        else:
-            state = "not started"
-        lines.append(f"| {run.name} | {c['seed']} | {state} |")
-    return "\n".join(lines) + "\n"
+    run = Path(c["run_dir"])
+    rows = read_csv(run / "progress.csv") if (run / "progress.csv").exists() else []
+    try:
+        final = json.loads((run / "final.json").read_text()).get("step")
+    except (OSError, ValueError, AttributeError):
+        final = None
+    step = int(rows[-1].get("step", 0)) if rows else 0
+    return (final if final is not None else step), final is not None and final >= c[budget]
+
+
+def status(cfgs: list[dict]) -> str:
+    """A markdown manifest of planned offline runs (:func:`~dher.compare.pool.status`): done, at
+    step k of n (its last evaluation), diverged, or not started."""
+    from .pool import status as manifest
+
+    return manifest(cfgs, "steps", _steps_done)
 
 
 def add_args(p: argparse.ArgumentParser) -> None:

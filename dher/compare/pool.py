@@ -9,6 +9,7 @@ import dataclasses
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
+from typing import Callable
 
 from ..core.fields import field_parser
 
@@ -150,20 +151,28 @@ def check_lists(**lists: list) -> None:
             raise ValueError(f"--{name} names {seen[0]!r} twice")
 
 
-def status(cfgs: list[dict], budget: str = "epochs") -> str:
-    """A markdown manifest of planned runs: for each, done / at epoch k of n / diverged / not started."""
-    from ..core import guards
+def _rows_done(c: dict, budget: str) -> tuple[int, bool]:
+    """An online run's progress: its logged epochs, and whether they reach its budget."""
     from ..core.runio import read_csv
+
+    progress = Path(c["run_dir"]) / "progress.csv"
+    done = len(read_csv(progress)) if progress.exists() else 0
+    return done, done >= c[budget]
+
+
+def status(cfgs: list[dict], budget: str = "epochs", progress: Callable | None = None) -> str:
+    """A markdown manifest of planned runs: for each, done / at k of n / diverged / not started.
+    ``progress(cfg, budget) -> (units done, finished)``; by default the rows of ``progress.csv``."""
+    from ..core import guards
 
     lines = ["| run | seed | state |", "|---|---|---|"]
     for c in cfgs:
         run = Path(c["run_dir"])
-        progress = run / "progress.csv"
-        done = len(read_csv(progress)) if progress.exists() else 0
+        done, finished = (progress or _rows_done)(c, budget)
         div = guards.diverged(run)
         if div:
             state = f"diverged ({div.get('where', '?')})"
-        elif done >= c[budget]:
+        elif finished:
             state = f"done ({done} {budget})"
         elif done or run.exists():
             state = f"at {done} of {c[budget]} {budget}"
