@@ -230,3 +230,18 @@ def test_a_worker_that_cannot_start_is_a_clear_error():
     with pytest.raises(RuntimeError, match="an env worker did not start"):
         EnvGroup(local, (spec.obs_dim, spec.goal_dim, spec.act_dim), spec.success_key, 2, bad, n=2)
     assert not [p for p in mp.active_children() if p.is_alive()]
+
+
+def test_env_procs_for_a_factory_without_fork_is_a_clear_error(tmp_path, monkeypatch):
+    """Where processes can only be spawned (Windows), a worker starts without the env dher.learn
+    registered for a factory: that is refused in one sentence that names the way out, and no
+    worker process is left behind."""
+    import gymnasium as gym
+
+    import dher
+    import dher.envs.goal  # noqa: F401  registers dher/PointGoal-v0
+
+    monkeypatch.setattr(mp, "get_all_start_methods", lambda: ["spawn"])
+    with pytest.raises(ValueError, match="cannot start without fork on this platform .* set env_procs=1"):
+        dher.learn(lambda: gym.make("dher/PointGoal-v0"), run_dir=tmp_path / "r", **{**SMALL, "env_procs": 2})
+    assert not [p for p in mp.active_children() if p.is_alive()]

@@ -112,6 +112,14 @@ def _worker(conn, factory: EnvFactory, dims, state_dim: int, shm_name: str, succ
         conn.close()
 
 
+def _made_here(env_id: str) -> bool:
+    """Whether ``env_id`` was registered by dher.learn for a factory or an instance: it exists in
+    this process (and in forks of it) only."""
+    from ..api import API_PREFIX
+
+    return str(env_id).startswith(API_PREFIX)
+
+
 class EnvGroup:
     """``n`` envs (default ``len(local)``), the first ``ceil(n / procs)`` stepped here and the rest
     in ``procs - 1`` worker processes, which build them from ``factory``.
@@ -149,7 +157,13 @@ class EnvGroup:
             env.close()
         # fork (Linux): workers start at once and need no `if __name__ == "__main__"` guard in the
         # user's script; they never run torch, so torch's thread pools in this process do not matter
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        forks = "fork" in mp.get_all_start_methods()
+        if rest and not forks and _made_here(factory.env_id):
+            raise ValueError(f"--env-procs {procs}: worker processes cannot start without fork on this platform for "
+                             f"an env given to dher.learn as a factory or an instance ({factory.env_id} exists only "
+                             "in this process, and a spawned worker starts without it); set env_procs=1, or pass "
+                             "a registered env id")
+        ctx = mp.get_context("fork" if forks else "spawn")
         try:
             self._start(ctx, procs, rest, factory, dims, success_key)
         except BaseException:
