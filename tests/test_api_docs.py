@@ -194,40 +194,56 @@ def test_a_run_trained_on_a_factory_is_rebuilt_in_a_new_process_only_from_the_en
     assert lines[2:] == ["evaluated: 2", "loaded: (2,)", "resumed: 2"]
 
 
-def _rollouts(env_id: str, act, episodes: int, seed: int = 12345) -> list[float]:
-    """The returns of ``act(obs, k)`` on the offline evaluation env, from the seeds dher.evaluate uses."""
+def _rollouts(env_id: str, act, episodes: int, flat: bool, seed: int = 12345) -> None:
+    """Episodes of ``act(obs, k)`` from the seeds dher.evaluate uses, on the offline evaluation env
+    (``flat``: a goal env flattened to [observation, desired_goal]) or on the env itself (its dicts)."""
+    import gymnasium as gym
+
     from dher.offline.train import make_offline_env
 
-    env, out = make_offline_env(env_id), []
+    env = make_offline_env(env_id) if flat else gym.make(env_id)
     for k in range(episodes):
         obs, _ = env.reset(seed=seed + k)
-        done, ret = False, 0.0
+        done = False
         while not done:
-            obs, r, term, trunc, _ = env.step(act(obs, k))
-            ret, done = ret + float(r), term or trunc
-        out.append(ret)
+            obs, _, term, trunc, _ = env.step(act(obs, k))
+            done = term or trunc
     env.close()
-    return out
 
 
-def test_an_offline_policy_predicts_what_its_evaluation_does(tmp_path):
-    """dher.load (and the result's predict) of an offline run act as the run's own evaluation:
-    rolled from the same seeds, their returns are evaluate's, for each of the three inputs (a
-    plain observation, a goal env's dict, a state goal)."""
+def test_an_offline_policy_predicts_what_its_evaluation_does(tmp_path, monkeypatch):
+    """dher.load (and the result's predict) of an offline run feed the learner exactly the inputs
+    the run's own evaluation feeds it, step by step from the same seeds (so the same actions and
+    episodes), for each mode: not goal-conditioned, goal-conditioned on states, on the env's own
+    goals; from the env's dicts and from the flattened observations."""
     import numpy as np
     import pytest
 
     import dher
+    from dher.offline.agents import BehaviourClone
     from dher.offline.generate import point_dataset, point_goal_dataset
+
+    fed = []
+    act = BehaviourClone.act
+    monkeypatch.setattr(BehaviourClone, "act", lambda self, x: (fed.append(x.numpy().copy()), act(self, x))[1])
+
+    def same_inputs(run, policy_act, flat):
+        fed.clear()
+        dher.evaluate(run, episodes=2)
+        evaluation = list(fed)
+        fed.clear()
+        _rollouts("dher/PointGoal-v0", policy_act, 2, flat)
+        assert len(fed) == len(evaluation) == 40  # 2 episodes of T = 20
+        for a, b in zip(evaluation, fed):
+            np.testing.assert_allclose(a, b, atol=1e-6)
 
     small = dict(steps=30, eval_every=30, eval_episodes=1, final_episodes=1, pi_hidden=16, torch_threads=1,
                  progress=False)
     data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
     r = dher.learn_offline(data, algo="bc", run_dir=tmp_path / "off", **small)
-    ev = dher.evaluate(r.run_dir, episodes=3)
     policy = dher.load(r.run_dir)
-    got = _rollouts("dher/PointGoal-v0", lambda o, k: policy.predict(o)[0], 3)
-    assert np.mean(got) == pytest.approx(ev["mean_return"], abs=1e-6)
+    for flat in (True, False):
+        same_inputs(r.run_dir, lambda o, k: policy.predict(o)[0], flat)
     obs = np.random.default_rng(0).normal(size=(5, 6)).astype(np.float32)  # a batch: one action a row
     batch, state = r.predict(obs)
     assert state is None and batch.shape == (5, 2)
@@ -238,19 +254,20 @@ def test_an_offline_policy_predicts_what_its_evaluation_does(tmp_path):
         policy.predict(obs[0, :4])
     # goal-conditioned on states: the evaluation's goal k is example_goal(its seed)
     gc = dher.learn_offline(data, algo="bc", goal_conditioned=True, run_dir=tmp_path / "gc", **small)
-    ev = dher.evaluate(gc.run_dir, episodes=3)
     gpol = dher.load(gc.run_dir)
-    got = _rollouts("dher/PointGoal-v0", lambda o, k: gpol.predict(o, goal=gpol.example_goal(12345 + k))[0], 3)
-    assert np.mean(got) == pytest.approx(ev["mean_return"], abs=1e-6)
+    same_inputs(gc.run_dir, lambda o, k: gpol.predict(o, goal=gpol.example_goal(12345 + k))[0], False)
     with pytest.raises(ValueError, match="goal-conditioned on states: pass goal="):
         gpol.predict(obs[0])
+    with pytest.raises(ValueError, match="3 goals for 5 observations"):
+        gpol.predict(obs, goal=obs[:3])
+    with pytest.raises(ValueError, match="takes 6-dim goals"):
+        gpol.predict(obs[0], goal=1.0)
     # the env's own goals (a Minari folder of goal dicts): the dict observation, or its flat form
     folder = point_goal_dataset(tmp_path / "goals", episodes=20, seed=0)
     ge = dher.learn_offline(folder, algo="bc", goal_conditioned=True, run_dir=tmp_path / "ge", **small)
-    ev = dher.evaluate(ge.run_dir, episodes=3)
     epol = dher.load(ge.run_dir)
-    got = _rollouts("dher/PointGoal-v0", lambda o, k: epol.predict(o)[0], 3)
-    assert np.mean(got) == pytest.approx(ev["mean_return"], abs=1e-6)
+    for flat in (True, False):
+        same_inputs(ge.run_dir, lambda o, k: epol.predict(o)[0], flat)
     d = {"observation": obs[0, :4], "achieved_goal": obs[0, :2], "desired_goal": obs[0, 4:]}
     np.testing.assert_allclose(epol.predict(d)[0], epol.predict(obs[0])[0], atol=1e-6)
     np.testing.assert_allclose(ge.predict(d)[0], epol.predict(d)[0], atol=1e-6)
@@ -260,7 +277,6 @@ def test_an_offline_policy_predicts_what_its_evaluation_does(tmp_path):
         epol.example_goal()
     with pytest.raises(ValueError, match="is an offline run: its env is its dataset's"):
         dher.load(ge.run_dir, env="dher/PointGoal-v0")
-
 
 
 def test_offline_and_online_runs_evaluate_alike_and_refuse_the_others_resume(tmp_path):

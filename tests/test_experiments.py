@@ -99,6 +99,13 @@ def test_offline_status_is_a_manifest_and_help_lists_the_presets(tmp_path, capsy
                        torch_threads=1, progress=False, run_dir=tmp_path / "runs" / "point-medium-bc-s0")
     assert states(4) == [("point-medium-bc-s0", "done (4 steps)"), ("point-medium-bc-s1", "not started")]
     assert states(8)[0] == ("point-medium-bc-s0", "at 4 of 8 steps")
+    # resumed to 8 and evaluated at 6, its final score still step 4's: it stands at its last evaluation
+    rows = runio.read_csv(tmp_path / "runs" / "point-medium-bc-s0" / "progress.csv")
+    runio.write_csv(tmp_path / "runs" / "point-medium-bc-s0" / "progress.csv", [*rows, {**rows[-1], "step": 6}])
+    assert states(8)[0] == ("point-medium-bc-s0", "at 6 of 8 steps")
+    # a manifest needs no data: planned before the datasets are generated
+    data.unlink()
+    assert states(8) == [("point-medium-bc-s0", "at 6 of 8 steps"), ("point-medium-bc-s1", "not started")]
     helps = {}
     for cmd, presets in (("offline-compare", METHODS), ("compare", VARIANTS)):
         with pytest.raises(SystemExit):

@@ -380,3 +380,15 @@ def test_the_data_note_follows_the_datasets_metadata():
     mixed = provenance([local, d4rl, local])
     assert mixed.startswith("Data: MIXED (2 local, 1 other of 3")
     assert "no dataset metadata" in provenance([])
+
+
+def test_the_datasets_table_counts_minari_folders_too(tmp_path):
+    from dher.offline.datasets import load, write_minari
+    from dher.offline.generate import point_dataset
+    from dher.offline.report import datasets_table
+
+    p = point_dataset(tmp_path / "d" / "point" / "point-medium.hdf5", episodes=20, seed=0)
+    ds = load(p)
+    write_minari(tmp_path / "d" / "point" / "point-expert", ds.trajectories, ds.metadata)
+    text = datasets_table(tmp_path / "d")
+    assert "| point-medium | 400 | 20 |" in text and "| point-expert | 400 | 20 |" in text

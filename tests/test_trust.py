@@ -913,6 +913,17 @@ def test_a_minari_rewrite_killed_between_its_two_renames_is_refused_not_read(tmp
     write_minari(tmp_path / "ds", trajs(2, 5.0), {"dataset_id": "new", "local_expert_return": 9.0})
     ds = load(tmp_path / "ds")
     assert ds.metadata["local_expert_return"] == 9.0 and float(ds.trajectories[0].observations[0, 0]) == 5.0
+    # a folder written before the id (its metadata has none), rewritten and killed the same way
+    meta = tmp_path / "ds" / "data" / "metadata.json"
+    old = json.loads(meta.read_text())
+    del old["dher_write_id"]
+    meta.write_text(json.dumps(old))
+    monkeypatch.setattr(runio, "atomic_write", killed)
+    with pytest.raises(KeyboardInterrupt):
+        write_minari(tmp_path / "ds", trajs(2, 7.0), {"dataset_id": "newer"})
+    monkeypatch.undo()
+    with pytest.raises(DatasetError, match="come from two different writes"):
+        load(tmp_path / "ds")
 
 
 def test_generate_refuses_to_replace_a_generation_unless_told(tmp_path, capsys):

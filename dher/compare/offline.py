@@ -32,7 +32,9 @@ def run_one(cfg_dict: dict) -> str:
 
 
 def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[str], seeds: list[int],
-         overrides: dict, runs_root: Path) -> list[dict]:
+         overrides: dict, runs_root: Path, need_data: bool = True) -> list[dict]:
+    """The runs of a comparison, seed within method within subset within env; a missing dataset is
+    an error unless ``need_data`` is False (a manifest of what is planned needs no data)."""
     from ..offline.train import OfflineConfig
 
     unknown = [m for m in methods if m not in METHODS]
@@ -44,7 +46,7 @@ def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[
             path = datasets_dir / env / f"{env}-{sub}.hdf5"
             if not path.exists() and path.with_suffix("").is_dir():  # written with dher generate --format minari
                 path = path.with_suffix("")
-            if not path.exists():
+            if not path.exists() and need_data:
                 raise FileNotFoundError(f"{path} is missing (nor a Minari folder {path.with_suffix('')}): generate it "
                                         "with scripts/generate_datasets.sh")
             for m in methods:
@@ -68,7 +70,7 @@ def _steps_done(c: dict, budget: str) -> tuple[int, bool]:
     except (OSError, ValueError, AttributeError):
         final = None
     step = int(rows[-1].get("step", 0)) if rows else 0
-    return (final if final is not None else step), final is not None and final >= c[budget]
+    return max(step, final or 0), final is not None and final >= c[budget]
 
 
 def status(cfgs: list[dict]) -> str:
@@ -119,7 +121,8 @@ def main(args: argparse.Namespace) -> int:
         if not name or "/" in name or "\\" in name or name in (".", "..") or name.startswith("."):
             raise ValueError(f"{name!r} is not an env or subset name (a plain name, no path parts)")
     check_presets(overrides, METHODS, methods, "method")
-    cfgs = plan(args.datasets_dir, args.envs, subsets, methods, args.seeds, overrides, args.runs_root)
+    cfgs = plan(args.datasets_dir, args.envs, subsets, methods, args.seeds, overrides, args.runs_root,
+                need_data=not args.status)
     if args.status:
         print(status(cfgs), end="")
         return 0

@@ -357,7 +357,8 @@ def read_minari(folder: str | Path) -> Dataset:
             meta["env_id"] = spec["id"]
     trajs = []
     with _open(data_path) as f:
-        if WRITE_ID in meta and str(f.attrs.get(WRITE_ID, "")) != str(meta[WRITE_ID]):
+        # either side with an id: the other must carry the same (folders the minari package wrote have none)
+        if (WRITE_ID in meta or WRITE_ID in f.attrs) and str(f.attrs.get(WRITE_ID, "")) != str(meta.get(WRITE_ID, "")):
             raise DatasetError(f"{data_dir}: metadata.json and main_data.hdf5 come from two different writes (one was "
                                "interrupted between replacing the two files, or one file was copied in from another "
                                "dataset): write the dataset again")

@@ -3,13 +3,14 @@
 
 The policy acts on what the env gives, as the run's own evaluation does:
 
-- a plain env (``bc``, ``brac``, ``bcq``, ``bear`` on a D4RL file): the observation array;
-- a goal env (a Minari dataset with the env's goal dicts): its dict observation, whose
-  ``desired_goal`` is the goal (the flat ``[observation, desired_goal]`` the evaluation env gives
-  is taken too);
-- goal-conditioned on a plain env (``--goal-conditioned``, goals are states): the observation and
-  ``goal=``, a state to reach, in the env's own units (:meth:`OfflinePolicy.example_goal` draws
-  one of the evaluation's goals).
+- not goal-conditioned (``bc``, ``brac``, ``bcq``, ``bear``): the env's observation, an array or,
+  from a goal env, its dict, flattened to ``[observation, desired_goal]`` as the evaluation env
+  flattens it;
+- goal-conditioned on the env's own goals (a Minari dataset with the env's goal dicts): the
+  dict, whose ``desired_goal`` is the goal (or the same flattened array);
+- goal-conditioned on states (``--goal-conditioned`` on data without goals): the observation as
+  above and ``goal=``, a state to reach in the same flattened units
+  (:meth:`OfflinePolicy.example_goal` draws one of the evaluation's goals).
 
 It normalises its input with the statistics of the run's dataset (kept with the policy), and
 returns actions in the env's box.  BRAC and behaviour cloning act deterministically (the policy's
@@ -57,29 +58,26 @@ class OfflinePolicy:
     def _inputs(self, observation: Any, goal: Any) -> tuple[np.ndarray, bool]:
         od = self.obs_dim
         if isinstance(observation, dict):
-            if self.goals == "env" and goal is not None:
-                raise ValueError("this policy takes the env's own goal (the observation's desired_goal): leave goal out")
-            if "observation" not in observation:
-                raise ValueError(f"a dict observation needs an 'observation' key, got {sorted(observation)}")
-            obs = np.asarray(observation["observation"], np.float32)
+            missing = [k for k in ("observation", "desired_goal") if k not in observation]
+            if missing:
+                raise ValueError(f"a dict observation needs 'observation' and 'desired_goal' (a goal env's), "
+                                 f"missing {missing}")
+            o = np.asarray(observation["observation"], np.float32)
+            d = np.asarray(observation["desired_goal"], np.float32)
             if self.goals == "env":
-                if "desired_goal" not in observation:
-                    raise ValueError("this policy is conditioned on the env's goal: the observation needs its "
-                                     "'desired_goal'")
-                goal = observation["desired_goal"]
-            elif self.goals == "states" and goal is None and "desired_goal" in observation:
-                goal = observation["desired_goal"]
+                obs, env_goal = o, d
+            else:  # the evaluation env's flattening of a goal env: [observation, desired_goal]
+                obs, env_goal = np.concatenate([o, d], axis=-1), None
         else:
-            obs = np.asarray(observation, np.float32)
+            obs, env_goal = np.asarray(observation, np.float32), None
             if self.goals == "env":  # the flat [observation, desired_goal] of the evaluation env
                 gd = int(self.g_mean.shape[0])
-                if obs.shape[-1] != od + gd:
+                if obs.ndim == 0 or obs.shape[-1] != od + gd:
                     raise ValueError(f"this policy takes the env's goal dict, or a flat [observation, desired_goal] "
-                                     f"of {od} + {gd} values; got {obs.shape[-1]}")
-                if goal is not None:
-                    raise ValueError("this policy takes the env's own goal (the observation's desired_goal): "
-                                     "leave goal out")
-                obs, goal = obs[..., :od], obs[..., od:]
+                                     f"of {od} + {gd} values; got {obs.shape[-1] if obs.ndim else 'a scalar'}")
+                obs, env_goal = obs[..., :od], obs[..., od:]
+        if obs.ndim not in (1, 2):
+            raise ValueError(f"an observation is one {od}-dim vector or a batch of them, got shape {obs.shape}")
         single = obs.ndim == 1
         obs = obs[None] if single else obs
         if obs.shape[-1] != od:
@@ -88,14 +86,21 @@ class OfflinePolicy:
             if goal is not None:
                 raise ValueError(f"this {self.algo} policy is not goal-conditioned: leave goal out")
             return self._norm(obs), single
-        if goal is None:
-            raise ValueError("this policy is goal-conditioned on states: pass goal=... (a state to reach, in the env's "
-                             "units; policy.example_goal() draws one of the evaluation's goals)")
-        g = np.asarray(goal, np.float32)
-        g = np.broadcast_to(g[None] if g.ndim == 1 else g, (len(obs), g.shape[-1]))
-        want = od if self.goals == "states" else int(self.g_mean.shape[0])
-        if g.shape[-1] != want:
-            raise ValueError(f"the policy takes {want}-dim goals, got {g.shape[-1]}")
+        if self.goals == "env":
+            if goal is not None:
+                raise ValueError("this policy takes the env's own goal (the observation's desired_goal): leave goal out")
+            g, want = env_goal, int(self.g_mean.shape[0])
+        else:
+            if goal is None:
+                raise ValueError("this policy is goal-conditioned on states: pass goal=... (a state to reach, in the "
+                                 "observation's units; policy.example_goal() draws one of the evaluation's goals)")
+            g, want = np.asarray(goal, np.float32), od
+        g = g[None] if g.ndim == 1 else g
+        if g.ndim != 2 or g.shape[-1] != want:
+            raise ValueError(f"the policy takes {want}-dim goals (one, or one per observation), got shape {g.shape}")
+        if len(g) not in (1, len(obs)):
+            raise ValueError(f"{len(g)} goals for {len(obs)} observations: give one goal, or one per observation")
+        g = np.broadcast_to(g, (len(obs), want))
         g = self._norm(g) if self.goals == "states" else ((g - self.g_mean) / self.g_std).astype(np.float32)
         return np.concatenate([self._norm(obs), g], axis=1), single
 
@@ -104,7 +109,7 @@ class OfflinePolicy:
         """``(action, None)`` as Stable-Baselines3's ``predict``, for one observation or a batch
         (``state`` and ``episode_start`` are accepted and unused); ``goal``: a state to reach, for a
         policy goal-conditioned on states."""
-        if not deterministic:
+        if not deterministic:  # as SB3's deterministic=False would sample: refused, never silently ignored
             raise ValueError("predict gives the learner's evaluation action; deterministic=False has no meaning here")
         x, single = self._inputs(observation, goal)
         a = self.agent.act(torch.as_tensor(x)).numpy()

@@ -77,9 +77,11 @@ def _run_metas(runs) -> list[dict]:
 
 
 def datasets_table(root: str | Path, out: str | Path | None = None) -> str:
-    """Samples, episodes and returns of every ``<env>/<env>-<subset>.hdf5`` under ``root``."""
+    """Samples, episodes and returns of every ``<env>/<env>-<subset>.hdf5`` (or Minari folder
+    ``<env>/<env>-<subset>``) under ``root``."""
     rows, metas = [], []
-    for path in sorted(Path(root).glob("*/*.hdf5")):
+    found = [p for p in Path(root).glob("*/*") if p.suffix == ".hdf5" or (p / "data" / "metadata.json").exists()]
+    for path in sorted(found):  # D4RL files and Minari folders (dher generate --format minari)
         ds = load(path)
         m = ds.metadata
         metas.append(m)
@@ -208,7 +210,7 @@ def table7(runs, out: str | Path | None = None) -> str:
 
     for key, ref, title in (("score_local_ref", "local", "normalised with the locally measured random / expert returns"),
                             ("score_d4rl_ref", "d4rl", "normalised with D4RL's reference returns"
-                             + (" (for scale only)" if note == NOT_D4RL else ""))):
+                             + ("" if metas and all(_kind(m) == "other" for m in metas) else " (for scale only)"))):
         head = "| task | dataset | " + " | ".join(LABELS[m] for m in methods) + " |\n" + "|---" * (len(methods) + 2) \
             + "|\n"
         body = "\n".join(f"| {t} | {data_score(t, ref)} | " + " | ".join(cell(t, m, key) for m in methods) + " |"

@@ -159,7 +159,7 @@ class EnvGroup:
         # user's script; they never run torch, so torch's thread pools in this process do not matter
         forks = "fork" in mp.get_all_start_methods()
         if rest and not forks and _made_here(factory.env_id):
-            raise ValueError(f"--env-procs {procs}: worker processes cannot start without fork on this platform for "
+            raise ValueError("env_procs > 1: worker processes cannot start without fork on this platform for "
                              f"an env given to dher.learn as a factory or an instance ({factory.env_id} exists only "
                              "in this process, and a spawned worker starts without it); set env_procs=1, or pass "
                              "a registered env id")
