@@ -452,19 +452,28 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
     return text
 
 
-def first_epoch_at(rows: list[dict], key: str, level: float) -> int | None:
-    """The first epoch whose ``key`` reaches ``level`` (None if none does)."""
-    return next((int(r["epoch"]) for r in rows if key in r and r[key] >= level), None)
+def first_epoch_at(rows: list[dict], key: str, level: float, window: int = 1) -> int | None:
+    """The first epoch whose ``key`` reaches ``level`` (None if none does); with ``window`` k > 1,
+    the first epoch at which the mean of ``key`` over the k epochs ending there does (so from the
+    k-th logged epoch on): one lucky epoch of a noisy test no longer counts as reaching it."""
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    logged = [r for r in rows if key in r]
+    for i in range(window - 1, len(logged)):
+        if np.mean([r[key] for r in logged[i - window + 1:i + 1]]) >= level:
+            return int(logged[i]["epoch"])
+    return None
 
 
 def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 0.9), key: str = "test_success",
-                 baseline: str = "DDPG + HER") -> str:
+                 baseline: str = "DDPG + HER", window: int = 1) -> str:
     """Markdown table of the sample-efficiency claim, seed by seed against ``baseline``: for each
-    level, the first epoch at which each run's ``key`` reaches it (:func:`first_epoch_at`), the
-    difference (label minus baseline) on the seeds where both reached it, with its mean and 95 % t
-    interval, and a sign count over all common seeds: earlier (the label reached it in fewer
-    epochs, or only the label did), later (more epochs, or only the baseline did), neither
-    reached it, or the same epoch.  Diverged or empty runs are left out."""
+    level, the first epoch at which each run's ``key`` reaches it (:func:`first_epoch_at`, over a
+    moving mean of ``window`` epochs), the difference (label minus baseline) on the seeds where
+    both reached it, with its mean and 95 % t interval, and a sign count over all common seeds:
+    earlier (the label reached it in fewer epochs, or only the label did), later (more epochs,
+    or only the baseline did), neither reached it, or the same epoch.  Diverged or empty runs
+    are left out."""
     labels = labels_of(runs)
     firsts: dict[str, dict[int, dict[float, int | None]]] = defaultdict(dict)
     for run in runs:
@@ -472,11 +481,12 @@ def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 
         if diverged(run) or not rows:
             continue
         seed = int(json.loads((run / "config.json").read_text())["seed"])
-        firsts[labels[run]][seed] = {lv: first_epoch_at(rows, key, lv) for lv in levels}
+        firsts[labels[run]][seed] = {lv: first_epoch_at(rows, key, lv, window) for lv in levels}
     if baseline not in firsts:
         raise ValueError(f"no run labelled {baseline!r} among {sorted(firsts)}")
     base = firsts[baseline]
-    lines = [f"The first epoch each run's {key} reached a level, minus {baseline}'s on the same seed "
+    what = key if window == 1 else f"mean {key} over {window} epochs (the epoch ending them)"
+    lines = [f"The first epoch each run's {what} reached a level, minus {baseline}'s on the same seed "
              "(negative: fewer epochs). 'earlier' counts the seeds where the variant reached the level first or "
              f"alone, 'later' those where {baseline} did; 'never' neither.\n",
              f"| level | variant | seeds | both reached | difference (mean, 95 % t interval) | earlier / same / later / "
@@ -616,6 +626,8 @@ def main(argv: list[str] | None = None) -> None:
                    "runs: their score)")
     p.add_argument("--baseline", default="DDPG + HER", help="paired, paired-first: the label every other is set "
                    "against")
+    p.add_argument("--window", type=int, default=1, help="paired-first: the first epoch at which the mean over this "
+                   "many epochs ending there reaches the level (default 1: the epoch itself)")
     p.add_argument("--evals", type=Path, help="seeds, table4: the folder of <run name>.eval.json files (dher evaluate's "
                    "output); table4 then scores each seed by its evaluation where there is one")
     p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
@@ -642,7 +654,7 @@ def main(argv: list[str] | None = None) -> None:
         elif a.kind == "seeds":
             print(seeds_table(a.runs, a.out, a.evals), end="")
         elif a.kind == "paired-first":
-            print(paired_first(a.runs, a.out, key=a.key, baseline=a.baseline), end="")
+            print(paired_first(a.runs, a.out, key=a.key, baseline=a.baseline, window=a.window), end="")
         elif a.kind == "figure2":
             figure2(a.runs, a.out)
         elif a.kind == "figure2-table":

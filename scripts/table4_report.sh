@@ -27,6 +27,8 @@ for key in test_success diag_gap q_mean; do
 done
 # the sample-efficiency claim: first epochs at 0.5 and 0.9, paired by seed
 plots paired-first "${finished[@]}" --out "$out/paired_first_epoch.md" || echo "no paired first-epoch table (no HER run to pair with yet?)"
+# the same over a 3-epoch moving mean (30 test episodes): one lucky epoch of 10 no longer counts
+plots paired-first "${finished[@]}" --window 3 --out "$out/paired_first_epoch_w3.md" || true
 plots curves "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
 # Decayed-HER's weight m over training: the share of sampled rows whose m is below 1e-3 (their
 # literal-frame target is about 0, a reached goal's value) and the mean m; only DH runs log them
@@ -35,4 +37,4 @@ if grep -q dh_m_mean "${finished[@]/%//progress.csv}"; then
   plots curves "${finished[@]}" --key dh_m_below_1e-3 --out "$out/dh_m_below.png"
   plots curves "${finished[@]}" --key dh_m_mean --out "$out/dh_m_mean.png"
 fi
-echo "wrote $out: table4.md seeds.md paired_*.md (paired_first_epoch.md too) curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"
+echo "wrote $out: table4.md seeds.md paired_*.md (paired_first_epoch.md and _w3.md too) curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"

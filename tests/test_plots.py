@@ -171,6 +171,25 @@ def test_paired_first_epochs_by_seed(tmp_path):
     assert "| 0.9 | DDPG + DH | 4 | 1 | -1.0 (one pair: no interval) | 2 / 0 / 0 / 2 |" in text
     with pytest.raises(ValueError, match="no run labelled 'DDPG \\+ TD3'"):
         paired_first(runs, tmp_path / "g.md", baseline="DDPG + TD3")
+    # over a 2-epoch moving mean, level 0.5: HER means (0.3, 0.7), (0.65, 0.75), (0, 0.1), (0.25, 0.5) -> 3, 2,
+    # never, 3; DH (0.7, 0.9), (0, 0.25), (0, 0), (0.3, 0.75) -> 2, never, never, 3: pairs on seeds 0 and 3: -1, 0
+    two = paired_first(runs, tmp_path / "w.md", window=2)
+    assert "mean test_success over 2 epochs" in two
+    assert ("| 0.5 | DDPG + DH | 4 | 2 | -0.5 [-6.9, +5.9] | 1 / 1 / 1 / 1 | "
+            "s0: 2 vs 3, s1: never vs 2, s2: never vs never, s3: 3 vs 3 |") in two
+
+
+def test_first_epoch_over_a_moving_mean():
+    from dher.plots import first_epoch_at
+
+    rows = [{"epoch": e, "s": v} for e, v in enumerate([0.0, 1.0, 0.0, 0.6, 0.6, 0.9], start=1)]
+    assert first_epoch_at(rows, "s", 0.5) == 2  # one lucky epoch
+    assert first_epoch_at(rows, "s", 0.5, window=3) == 4  # means from epoch 3: 1/3, 1.6/3 = 0.533
+    assert first_epoch_at(rows, "s", 0.7, window=3) == 6  # 0.4, then 2.1/3 = 0.7
+    assert first_epoch_at(rows, "s", 0.8, window=3) is None
+    assert first_epoch_at(rows, "s", 0.0, window=7) is None  # fewer epochs than the window
+    with pytest.raises(ValueError, match="window must be >= 1"):
+        first_epoch_at(rows, "s", 0.5, window=0)
 
 
 def test_paired_takes_seeds_from_a_run_summary(tmp_path):

@@ -72,6 +72,7 @@ def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(
     assert "dher/PointGoal-v0" in (out / "table4.md").read_text() and (out / "curves.png").stat().st_size > 1000
     assert "DDPG + DH" in (out / "paired_test_success.md").read_text()
     assert "| 0.5 | DDPG + DH | 1 |" in (out / "paired_first_epoch.md").read_text()
+    assert "over 3 epochs" in (out / "paired_first_epoch_w3.md").read_text()
     assert (out / "dh_m_below.png").stat().st_size > 1000 and (out / "dh_m_mean.png").stat().st_size > 1000
 
 
