@@ -83,7 +83,7 @@ def _refuse_unknown(config: dict, cls: type, command: str) -> None:
 
 #: The prefix of the ids dher registers for an env given as a factory or an instance with kwargs;
 #: such an id exists only in the process that registered it (:func:`_bind` brings it back).
-API_PREFIX = "dher-api/"
+from .envs.goal import API_PREFIX  # noqa: E402  (defined with the envs, which the trainers may import)
 
 
 def _register(factory: Callable, limit: int | None, env_id: str | None = None) -> str:

@@ -28,6 +28,11 @@ import numpy as np
 
 RewardFn = Callable[[np.ndarray, np.ndarray, Any], np.ndarray]
 
+#: The prefix of the ids ``dher.learn`` registers for an env given as a factory or an instance
+#: changed from its registration: such an id exists only in the process that registered it (and
+#: in forks of it).
+API_PREFIX = "dher-api/"
+
 #: Horizons used when the env's spec has none (highway-env's parking counts time in seconds).
 DEFAULT_HORIZON = {"parking-v0": 100}
 

@@ -115,7 +115,7 @@ def _worker(conn, factory: EnvFactory, dims, state_dim: int, shm_name: str, succ
 def _made_here(env_id: str) -> bool:
     """Whether ``env_id`` was registered by dher.learn for a factory or an instance: it exists in
     this process (and in forks of it) only."""
-    from ..api import API_PREFIX
+    from ..envs.goal import API_PREFIX
 
     return str(env_id).startswith(API_PREFIX)
 
