@@ -323,3 +323,20 @@ def test_learn_offline_warns_when_the_cloning_outlasts_the_steps(tmp_path):
         r = dher.learn_offline(data, steps=4, bc_steps=2, warm_start=2, eval_every=4, eval_episodes=1, final_episodes=1,
                                pi_hidden=8, q_hidden=8, torch_threads=1, run_dir=tmp_path / "b", progress=False)
     assert r.history[-1]["step"] == 4 and not [w for w in seen if "learn_offline" in str(w.message)]
+
+
+def test_an_offline_run_whose_dataset_moved_says_it_reads_it_again(tmp_path):
+    import pytest
+
+    import dher
+    from dher.offline.datasets import DatasetError
+    from dher.offline.generate import point_dataset
+
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    r = dher.learn_offline(data, algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1, pi_hidden=8,
+                           torch_threads=1, progress=False, run_dir=tmp_path / "off")
+    data.rename(tmp_path / "moved.hdf5")
+    for call in (lambda: dher.load(r.run_dir), lambda: dher.evaluate(r.run_dir, episodes=1)):
+        with pytest.raises(DatasetError, match=r"point.hdf5: no such file \(.*was trained on this dataset: resuming, "
+                                               r"evaluating or loading the run reads it again"):
+            call()

@@ -443,7 +443,11 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         check_types(saved, OfflineConfig, str(run_dir / runio.CHECKPOINT))
         cfg = OfflineConfig(**{**saved, **overrides})
         cls.refuse_short_budget(cfg, int(state["step"]), run_dir)
-        trainer = cls(cfg, run_dir, _resuming=True)
+        try:
+            trainer = cls(cfg, run_dir, _resuming=True)
+        except DatasetError as exc:  # moved, deleted or damaged since the run trained on it
+            raise DatasetError(f"{exc} ({run_dir} was trained on this dataset: resuming, evaluating or loading the "
+                               "run reads it again, so restore it where it was)") from None
         was = state.get("dataset")  # None: a checkpoint from before datasets were fingerprinted
         if was is not None and was != trainer.data_fingerprint:
             now = trainer.data_fingerprint
