@@ -297,8 +297,9 @@ def _train(trainer, on_epoch, on_start) -> RunResult:
 
 def load(run_dir: str | Path, env: Any = None):
     """The policy of a run's last checkpoint, without its replay buffer: a :class:`Policy` for an
-    online run, an :class:`~dher.offline.policy.OfflinePolicy` for an offline one (which reads the
-    run's dataset again, for the normalisation it was trained under).  ``env``: the env again, for
+    online run, an :class:`~dher.offline.policy.OfflinePolicy` for an offline one (from the
+    checkpoint alone; one written before dher kept the policy's inputs there reads the run's
+    dataset again, for the normalisation it was trained under).  ``env``: the env again, for
     an online run trained on a factory or an instance in another process."""
     from .online.train import Trainer
 
@@ -406,9 +407,17 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
 
 
 def _load_offline(run_dir: str | Path):
+    from .core import runio
     from .offline.policy import OfflinePolicy
     from .offline.train import OfflineTrainer
 
+    state = runio.load_checkpoint(Path(run_dir))
+    policy = OfflinePolicy.from_checkpoint(state)
+    if policy is not None:  # the checkpoint alone: no dataset, no env, and no lock (a running run loads too)
+        if not state.get("step"):
+            raise ValueError(f"{run_dir} has no trained step to load (only behaviour cloning, or nothing, ran)")
+        return policy
+    # a checkpoint from before the policy's inputs were kept: its dataset gives them
     trainer = OfflineTrainer.resume(run_dir, progress=False, tensorboard=False)
     try:
         if not trainer.step:

@@ -325,18 +325,34 @@ def test_learn_offline_warns_when_the_cloning_outlasts_the_steps(tmp_path):
     assert r.history[-1]["step"] == 4 and not [w for w in seen if "learn_offline" in str(w.message)]
 
 
-def test_an_offline_run_whose_dataset_moved_says_it_reads_it_again(tmp_path):
+def test_an_offline_policy_loads_from_its_checkpoint_alone(tmp_path):
+    """dher.load of an offline run needs no dataset (the checkpoint keeps the policy's inputs);
+    evaluate, which scores with the dataset's reference returns, says the dataset is gone; an
+    older checkpoint without those inputs falls back to reading the dataset."""
+    import numpy as np
     import pytest
 
     import dher
+    from dher.core import runio
     from dher.offline.datasets import DatasetError
     from dher.offline.generate import point_dataset
 
     data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
     r = dher.learn_offline(data, algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1, pi_hidden=8,
                            torch_threads=1, progress=False, run_dir=tmp_path / "off")
+    obs = np.random.default_rng(0).normal(size=(4, 6)).astype(np.float32)
     data.rename(tmp_path / "moved.hdf5")
-    for call in (lambda: dher.load(r.run_dir), lambda: dher.evaluate(r.run_dir, episodes=1)):
-        with pytest.raises(DatasetError, match=r"point.hdf5: no such file \(.*was trained on this dataset: resuming, "
-                                               r"evaluating or loading the run reads it again"):
-            call()
+    # the policy needs only the checkpoint: it loads and acts as the trained one without the dataset
+    np.testing.assert_array_equal(dher.load(r.run_dir).predict(obs)[0], r.predict(obs)[0])
+    with pytest.raises(DatasetError, match=r"point.hdf5: no such file \(.*was trained on this dataset: resuming, "
+                                           r"evaluating or loading the run reads it again"):
+        dher.evaluate(r.run_dir, episodes=1)  # scores need the dataset's reference returns
+    # a checkpoint written before the policy's inputs were kept in it: load reads the dataset again
+    path = r.run_dir / runio.CHECKPOINT
+    state = runio.load_checkpoint(r.run_dir)
+    del state["policy_inputs"]
+    runio.atomic_torch_save(state, path)
+    with pytest.raises(DatasetError, match="was trained on this dataset"):
+        dher.load(r.run_dir)
+    (tmp_path / "moved.hdf5").rename(data)
+    np.testing.assert_allclose(dher.load(r.run_dir).predict(obs)[0], r.predict(obs)[0], atol=1e-6)

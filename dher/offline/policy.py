@@ -48,6 +48,39 @@ class OfflinePolicy:
             return cls(trainer.agent, trainer.cfg.algo, rep.mean, rep.std, "states", goal_pool=rep.goal_pool)
         return cls(trainer.agent, trainer.cfg.algo, rep.mean, rep.std, "none")
 
+    def inputs_state(self, x_dim: int, act_dim: int, max_u: float) -> dict:
+        """What acting needs besides the weights, as plain values and tensors (a checkpoint's
+        ``policy_inputs``): :meth:`from_checkpoint` rebuilds the policy from it, without the dataset."""
+        def t(a):
+            return None if a is None else torch.as_tensor(np.asarray(a, np.float32))
+
+        return {"algo": self.algo, "goals": self.goals, "mean": t(self.mean), "std": t(self.std),
+                "g_mean": t(self.g_mean), "g_std": t(self.g_std), "goal_pool": t(self.goal_pool),
+                "x_dim": int(x_dim), "act_dim": int(act_dim), "max_u": float(max_u)}
+
+    @classmethod
+    def from_checkpoint(cls, state: dict) -> "OfflinePolicy | None":
+        """The policy an offline checkpoint holds (its weights, and the inputs it was trained on);
+        None for a checkpoint written before they were kept (its dataset then gives them)."""
+        import dataclasses
+
+        from .agents import OfflineAgentConfig, make_agent
+
+        io = state.get("policy_inputs")
+        if not isinstance(io, dict):
+            return None
+        saved = state.get("config", {})
+        acfg = OfflineAgentConfig(**{f.name: saved[f.name] for f in dataclasses.fields(OfflineAgentConfig)
+                                     if f.name in saved})
+
+        def a(key):
+            return None if io.get(key) is None else np.asarray(io[key], np.float32)
+
+        mean = a("mean")
+        agent = make_agent(io["algo"], io["x_dim"], int(mean.shape[0]), io["act_dim"], io["max_u"], acfg)
+        agent.load_state_dict(state["agent"])
+        return cls(agent, io["algo"], mean, a("std"), io["goals"], a("g_mean"), a("g_std"), a("goal_pool"))
+
     @property
     def obs_dim(self) -> int:
         return int(self.mean.shape[0])

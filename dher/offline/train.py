@@ -262,6 +262,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
                                         cfg.goal_top_frac, cfg.goal_tol, cfg.goal_reward_weight)
         self.behaviour_returns = [t.ret for t in ds.trajectories]
         ad = self.env.action_space.shape[0]
+        self._act_dim = int(ad)
         self.max_u = float(self.env.action_space.high[0])
         acfg = pick(cfg, OfflineAgentConfig)  # the learner's section of the run config
         od = self.replay.obs_dim  # the state part (a goal env's desired goal is the goal, not the state)
@@ -382,9 +383,14 @@ class OfflineTrainer(lifecycle.RunLifecycle):
 
     # ------------------------------------------------------------------ run directory
     def state_dict(self) -> dict:
+        from .policy import OfflinePolicy
+
+        inputs = OfflinePolicy.of(self).inputs_state(self.replay.obs_dim + self.replay.goal_dim, self._act_dim,
+                                                     self.max_u)
         return {"config": dataclasses.asdict(self.cfg), "agent": self.agent.state_dict(), "step": self.step,
                 "bc_step": self.bc_step, "history": self.history, "rng": self.rng.bit_generator.state,
-                "torch_rng": torch.get_rng_state(), "dataset": self.data_fingerprint}
+                "torch_rng": torch.get_rng_state(), "dataset": self.data_fingerprint,
+                "policy_inputs": inputs}  # dher.load acts from the checkpoint alone, without the dataset
 
     def load_state_dict(self, state: dict) -> None:
         self.agent.load_state_dict(state["agent"])
