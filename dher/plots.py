@@ -460,7 +460,8 @@ def first_epoch_at(rows: list[dict], key: str, level: float, window: int = 1) ->
         raise ValueError(f"window must be >= 1, got {window}")
     logged = [r for r in rows if key in r]
     for i in range(window - 1, len(logged)):
-        if np.mean([r[key] for r in logged[i - window + 1:i + 1]]) >= level:
+        # the sum against level x window, with a rounding margin: 15 successes of 30 reach 0.5 in any order
+        if sum(r[key] for r in logged[i - window + 1:i + 1]) >= level * window - 1e-9:
             return int(logged[i]["epoch"])
     return None
 

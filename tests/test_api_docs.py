@@ -6,6 +6,7 @@ import re
 from pathlib import Path
 
 import gymnasium as gym
+import pytest
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "api.md"
 
@@ -344,8 +345,8 @@ def test_an_offline_policy_loads_from_its_checkpoint_alone(tmp_path):
     data.rename(tmp_path / "moved.hdf5")
     # the policy needs only the checkpoint: it loads and acts as the trained one without the dataset
     np.testing.assert_array_equal(dher.load(r.run_dir).predict(obs)[0], r.predict(obs)[0])
-    with pytest.raises(DatasetError, match=r"point.hdf5: no such file \(.*was trained on this dataset: resuming, "
-                                           r"evaluating or loading the run reads it again"):
+    with pytest.raises(DatasetError, match=r"point.hdf5: no such file \(.*was trained on this dataset: resuming "
+                                           r"or evaluating the run, or loading a policy from a checkpoint older"):
         dher.evaluate(r.run_dir, episodes=1)  # scores need the dataset's reference returns
     # a checkpoint written before the policy's inputs were kept in it: load reads the dataset again
     path = r.run_dir / runio.CHECKPOINT
@@ -356,3 +357,30 @@ def test_an_offline_policy_loads_from_its_checkpoint_alone(tmp_path):
         dher.load(r.run_dir)
     (tmp_path / "moved.hdf5").rename(data)
     np.testing.assert_allclose(dher.load(r.run_dir).predict(obs)[0], r.predict(obs)[0], atol=1e-6)
+
+
+@pytest.mark.parametrize("algo", ["brac", "bcq", "bear"])
+def test_every_offline_learner_loads_from_its_checkpoint_as_trained(tmp_path, algo):
+    """BRAC (with its cloned behaviour), BCQ and BEAR (sampled candidate actions) rebuilt from the
+    checkpoint alone act as the trained learner, on the env's own goals, under the same torch seed."""
+    import numpy as np
+    import torch
+
+    import dher
+    from dher.offline.generate import point_goal_dataset
+
+    folder = point_goal_dataset(tmp_path / "goals", episodes=10, seed=0)
+    r = dher.learn_offline(folder, algo=algo, goal_conditioned=True, steps=4, bc_steps=2, warm_start=2, eval_every=4,
+                           eval_episodes=1, final_episodes=1, pi_hidden=8, q_hidden=8, vae_hidden=8, torch_threads=1,
+                           progress=False, run_dir=tmp_path / algo)
+    loaded = dher.load(r.run_dir)
+    obs = {"observation": np.zeros((3, 4), np.float32), "achieved_goal": np.zeros((3, 2), np.float32),
+           "desired_goal": np.ones((3, 2), np.float32)}
+    torch.manual_seed(0)
+    want = r.predict(obs)[0]
+    torch.manual_seed(0)
+    np.testing.assert_array_equal(loaded.predict(obs)[0], want)
+    for part in type(loaded.agent)._parts:  # every network, weight by weight (optimisers aside)
+        net, again = getattr(r.policy.agent, part), getattr(loaded.agent, part)
+        if isinstance(net, torch.nn.Module):
+            assert all(torch.equal(x, y) for x, y in zip(net.state_dict().values(), again.state_dict().values())), part

@@ -188,6 +188,9 @@ def test_first_epoch_over_a_moving_mean():
     assert first_epoch_at(rows, "s", 0.7, window=3) == 6  # 0.4, then 2.1/3 = 0.7
     assert first_epoch_at(rows, "s", 0.8, window=3) is None
     assert first_epoch_at(rows, "s", 0.0, window=7) is None  # fewer epochs than the window
+    # a level reached exactly, whose float mean rounds below it (0.6 + 0.7 + 0.2 = 1.4999999999999998)
+    exact = [{"epoch": e, "s": v} for e, v in enumerate([0.6, 0.7, 0.2], start=1)]
+    assert first_epoch_at(exact, "s", 0.5, window=3) == 3
     with pytest.raises(ValueError, match="window must be >= 1"):
         first_epoch_at(rows, "s", 0.5, window=0)
 

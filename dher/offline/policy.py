@@ -69,9 +69,13 @@ class OfflinePolicy:
         io = state.get("policy_inputs")
         if not isinstance(io, dict):
             return None
-        saved = state.get("config", {})
-        acfg = OfflineAgentConfig(**{f.name: saved[f.name] for f in dataclasses.fields(OfflineAgentConfig)
-                                     if f.name in saved})
+        from .train import _stored
+
+        saved = _stored(state.get("config", {}))  # a renamed field under today's name
+        missing = [f.name for f in dataclasses.fields(OfflineAgentConfig) if f.name not in saved]
+        if missing:  # an acting field at its default would act otherwise, with no weight to say so
+            raise ValueError(f"the checkpoint's config lacks the learner's fields {missing}")
+        acfg = OfflineAgentConfig(**{f.name: saved[f.name] for f in dataclasses.fields(OfflineAgentConfig)})
 
         def a(key):
             return None if io.get(key) is None else np.asarray(io[key], np.float32)

@@ -451,9 +451,12 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         cls.refuse_short_budget(cfg, int(state["step"]), run_dir)
         try:
             trainer = cls(cfg, run_dir, _resuming=True)
-        except DatasetError as exc:  # moved, deleted or damaged since the run trained on it
-            raise DatasetError(f"{exc} ({run_dir} was trained on this dataset: resuming, evaluating or loading the "
-                               "run reads it again, so restore it where it was)") from None
+        except DatasetError as exc:
+            if Path(cfg.dataset).exists():  # there, but refused (damaged, a module to name): its own message
+                raise
+            raise DatasetError(f"{exc} ({run_dir} was trained on this dataset: resuming or evaluating the run, or "
+                               "loading a policy from a checkpoint older than dher keeping its inputs, reads it "
+                               "again)") from None
         was = state.get("dataset")  # None: a checkpoint from before datasets were fingerprinted
         if was is not None and was != trainer.data_fingerprint:
             now = trainer.data_fingerprint
