@@ -490,7 +490,7 @@ def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 
     lines = [f"The first epoch each run's {what} reached a level, minus {baseline}'s on the same seed "
              "(negative: fewer epochs). 'earlier' counts the seeds where the variant reached the level first or "
              f"alone, 'later' those where {baseline} did; 'never' neither.\n",
-             f"| level | variant | seeds | both reached | difference (mean, 95 % t interval) | earlier / same / later / "
+             "| level | variant | seeds | both reached | difference (mean, 95 % t interval) | earlier / same / later / "
              "never | per seed (variant vs baseline) |", "|---|---|---|---|---|---|---|"]
 
     def show(e):

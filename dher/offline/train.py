@@ -34,7 +34,6 @@ import torch
 from ..core import decay, guards, lifecycle, runio
 from ..envs.goal import SUCCESS_KEYS, split_env_id
 from ..core.fields import check_finite_fields, check_types, choice, doc, pick, require, sections_of
-from ..core.guards import DivergedError
 from .agents import REGISTRY as LEARNERS
 from .agents import OfflineAgentConfig, make_agent
 from .datasets import DatasetError, dataset_name, env_spec_of, fingerprint, load
