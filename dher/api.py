@@ -409,10 +409,11 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
 def _load_offline(run_dir: str | Path):
     from .core import runio
     from .offline.policy import OfflinePolicy
-    from .offline.train import OfflineTrainer
+    from .offline.train import OfflineTrainer, stored_config
 
     state = runio.load_checkpoint(Path(run_dir))
-    policy = OfflinePolicy.from_checkpoint(state)
+    saved = state.get("config")
+    policy = OfflinePolicy.from_checkpoint(state, stored_config(saved if isinstance(saved, dict) else {}))
     if policy is not None:  # the checkpoint alone: no dataset, no env, and no lock (a running run loads too)
         if not state.get("step"):
             raise ValueError(f"{run_dir} has no trained step to load (only behaviour cloning, or nothing, ran)")

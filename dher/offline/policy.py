@@ -59,9 +59,10 @@ class OfflinePolicy:
                 "x_dim": int(x_dim), "act_dim": int(act_dim), "max_u": float(max_u)}
 
     @classmethod
-    def from_checkpoint(cls, state: dict) -> "OfflinePolicy | None":
-        """The policy an offline checkpoint holds (its weights, and the inputs it was trained on);
-        None for a checkpoint written before they were kept (its dataset then gives them)."""
+    def from_checkpoint(cls, state: dict, saved: dict) -> "OfflinePolicy | None":
+        """The policy an offline checkpoint holds (its weights, and the inputs it was trained on),
+        with ``saved`` its config in today's field names (``dher.offline.train.stored_config``);
+        None for a checkpoint written before the inputs were kept (its dataset then gives them)."""
         import dataclasses
 
         from .agents import OfflineAgentConfig, make_agent
@@ -69,9 +70,6 @@ class OfflinePolicy:
         io = state.get("policy_inputs")
         if not isinstance(io, dict):
             return None
-        from .train import _stored
-
-        saved = _stored(state.get("config", {}))  # a renamed field under today's name
         missing = [f.name for f in dataclasses.fields(OfflineAgentConfig) if f.name not in saved]
         if missing:  # an acting field at its default would act otherwise, with no weight to say so
             raise ValueError(f"the checkpoint's config lacks the learner's fields {missing}")

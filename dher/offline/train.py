@@ -128,7 +128,7 @@ class OfflineConfig(OfflineAgentConfig, OfflineRunConfig):
         return " ".join(parts) + (f": {total:,} gradient steps in all" if total != self.steps else "")
 
 
-def _stored(cfg: dict) -> dict:
+def stored_config(cfg: dict) -> dict:
     """A stored offline config (a checkpoint's or ``config.json``) in today's fields: renamed keys,
     earlier "automatic" values, and ``goals`` for runs from before it (they learnt from state goals)."""
     out = {RENAMED.get(k, k): (None if AUTO_BEFORE.get(k, object()) == v else v) for k, v in cfg.items()}
@@ -421,7 +421,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         known = {f.name for f in dataclasses.fields(OfflineConfig)}
         saved = state.get("config", {})
         if isinstance(saved, dict):
-            saved = _stored(saved)
+            saved = stored_config(saved)
         if not isinstance(saved, dict) or set(saved) - known:
             raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT}: its config has unknown keys "
                                     f"{sorted(set(saved) - known) if isinstance(saved, dict) else saved!r}")
@@ -433,7 +433,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
                 raise runio.RunDirError(f"{cfg_path} is not valid JSON ({exc})") from exc
             if not isinstance(now, dict):
                 raise runio.RunDirError(f"{cfg_path} does not hold a config object")
-            now = _stored(now)
+            now = stored_config(now)
             if set(now) - known:
                 online = " (an online run: dher train --resume continues it)" if "env_id" in now and "dataset" not in now \
                     else ""
