@@ -307,12 +307,15 @@ def load(run_dir: str | Path, env: Any = None):
         if env is not None:
             raise ValueError(f"{run_dir} is an offline run: its env is its dataset's, leave env out")
         return _load_offline(run_dir)
+    from .core import runio
+
     _bind(run_dir, env)
-    trainer = Trainer.for_evaluation(run_dir)
-    try:
-        return _policy_of(trainer)
-    finally:
-        trainer.close()
+    with runio.live_view(Path(run_dir)) as (view, _):  # a run training now: its last checkpoint, from a copy
+        trainer = Trainer.for_evaluation(view)
+        try:
+            return _policy_of(trainer)
+        finally:
+            trainer.close()
 
 
 #: The most evaluation episodes one evaluation runs (a million Fetch episodes are hours).
@@ -329,35 +332,50 @@ def _refuse_nonfinite(agent, where: str) -> None:
 def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: Any = None) -> dict:
     """``dher evaluate``: success rate and mean return of a run's last checkpoint (online or
     offline) over ``episodes`` seeded episodes, as the dict the CLI prints (``success_rate`` and
-    ``mean_return`` for both kinds; an offline run's also has its scores, ``success`` and ``return_mean``).  Raises ValueError for
-    a bad input and :class:`~dher.core.guards.DivergedError` for a checkpoint with non-finite weights.
-    ``env``: the env again, for an online run trained on a factory or an instance in another process."""
+    ``mean_return`` for both kinds; an offline run's also has its scores, ``success`` and
+    ``return_mean``).  A run training in another process is evaluated at its last checkpoint, from a
+    scratch copy (``live`` is then True).  Raises ValueError for a bad input and
+    :class:`~dher.core.guards.DivergedError` for a checkpoint with non-finite weights.  ``env``: the
+    env again, for an online run trained on a factory or an instance in another process."""
     from .core import guards
 
     if not 1 <= episodes <= MAX_EVAL_EPISODES:
         raise ValueError(f"--episodes must be an integer in [1, {MAX_EVAL_EPISODES}], got {episodes}")
     if seed < 0:
         raise ValueError(f"--seed must be an integer >= 0, got {seed}")
-    if _is_offline(run_dir):
-        from .offline.train import OfflineTrainer
+    from .core import runio
 
-        trainer = OfflineTrainer.resume(run_dir, progress=False, tensorboard=False)
-        try:
-            if not trainer.history:
-                raise ValueError(f"{run_dir} has no evaluated step to evaluate")
-            _refuse_nonfinite(trainer.agent, f"the checkpoint of {run_dir} (step {trainer.step})")
-            trainer.cfg = dataclasses.replace(trainer.cfg, eval_seed=seed)
-            res = trainer.evaluate(episodes)
-        finally:
-            trainer.close()
-        # success_rate and mean_return as an online run's evaluation names them, beside the offline names
-        same = {"success_rate": res.get("success", float("nan")), "mean_return": res.get("return_mean", float("nan"))}
-        return {"run_dir": str(run_dir), "offline": True, "step": trainer.step, "episodes": episodes, **res,
-                **same, "diverged": bool(guards.diverged(run_dir))}
+    offline = _is_offline(run_dir)
+    if not offline:
+        _bind(run_dir, env)
+    # a run training now: its last checkpoint, from a scratch copy (the run is neither waited for nor touched)
+    with runio.live_view(Path(run_dir)) as (view, live):
+        out = _evaluate_offline(view, run_dir, episodes, seed) if offline else _evaluate_online(view, run_dir,
+                                                                                              episodes, seed)
+    return {**out, "live": live, "diverged": bool(guards.diverged(run_dir))}
+
+
+def _evaluate_offline(view: Path, run_dir, episodes: int, seed: int) -> dict:
+    from .offline.train import OfflineTrainer
+
+    trainer = OfflineTrainer.resume(view, progress=False, tensorboard=False)
+    try:
+        if not trainer.history:
+            raise ValueError(f"{run_dir} has no evaluated step to evaluate")
+        _refuse_nonfinite(trainer.agent, f"the checkpoint of {run_dir} (step {trainer.step})")
+        trainer.cfg = dataclasses.replace(trainer.cfg, eval_seed=seed)
+        res = trainer.evaluate(episodes)
+    finally:
+        trainer.close()
+    # success_rate and mean_return as an online run's evaluation names them, beside the offline names
+    same = {"success_rate": res.get("success", float("nan")), "mean_return": res.get("return_mean", float("nan"))}
+    return {"run_dir": str(run_dir), "offline": True, "step": trainer.step, "episodes": episodes, **res, **same}
+
+
+def _evaluate_online(view: Path, run_dir, episodes: int, seed: int) -> dict:
     from .online.train import Trainer
 
-    _bind(run_dir, env)
-    trainer = Trainer.for_evaluation(run_dir)
+    trainer = Trainer.for_evaluation(view)
     try:
         if trainer.epoch == 0:
             raise ValueError(f"{run_dir} has no finished epoch to evaluate")
@@ -367,8 +385,7 @@ def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: A
     finally:
         trainer.close()
     return {"run_dir": str(run_dir), "epoch": trainer.epoch, "episodes": episodes, "success_rate": succ,
-            "mean_return": ret, "nonfinite_episodes": trainer.last_nonfinite,
-            "diverged": bool(guards.diverged(run_dir))}
+            "mean_return": ret, "nonfinite_episodes": trainer.last_nonfinite}
 
 
 def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Path | None = None,

@@ -951,3 +951,38 @@ def test_a_buffer_below_one_cycle_is_refused_before_the_run_folder_is_written(tm
                  "--buffer-size", "60", "--epochs", "1", "--n-cycles", "1", "--n-batches", "2", "--batch-size", "16",
                  "--hidden", "16", "--layers", "1", "--n-test-rollouts", "1", "--torch-threads", "1",
                  "--progress", "false", "--tensorboard", "false", "--run-dir", str(run)]) == 0
+
+
+def test_a_run_training_elsewhere_is_evaluated_and_loaded_from_a_copy_untouched(tmp_path):
+    """While another process holds a run's lock (a run training there), dher evaluate and dher.load
+    read its last checkpoint from a scratch copy: the same numbers as when it is free, the run's
+    files unchanged, no copy left behind."""
+    import glob
+    import tempfile
+
+    import dher
+    from dher.core import runio
+
+    run = tmp_path / "r"
+    dher.learn("dher/PointGoal-v0", run_dir=run, epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16,
+               layers=1, n_test_rollouts=1, n_workers=1, torch_threads=1, progress=False)
+    free = dher.evaluate(run, episodes=3)
+    assert free["live"] is False and not runio.held_elsewhere(run)
+    obs = {"observation": np.zeros(4), "achieved_goal": np.zeros(2), "desired_goal": np.ones(2)}
+    want = dher.load(run).predict(obs)[0]
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file() and p.name != runio.LOCK}
+    holder = subprocess.Popen([sys.executable, "-c", "import fcntl, sys, time; f = open(sys.argv[1], 'a'); "
+                               "fcntl.flock(f, fcntl.LOCK_EX); print('held', flush=True); time.sleep(60)",
+                               str(run / runio.LOCK)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert runio.held_elsewhere(run)
+        live = dher.evaluate(run, episodes=3)
+        assert live["live"] is True and {k: v for k, v in live.items() if k != "live"} == \
+            {k: v for k, v in free.items() if k != "live"}
+        np.testing.assert_array_equal(dher.load(run).predict(obs)[0], want)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file() and p.name != runio.LOCK} == before
+    assert not glob.glob(str(Path(tempfile.gettempdir()) / "dher-live-*"))

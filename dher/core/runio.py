@@ -424,6 +424,41 @@ def timestamped_dir(stem: str | Path) -> Path:
     return path
 
 
+def held_elsewhere(run_dir: Path) -> bool:
+    """Whether another process holds ``run_dir``'s :class:`RunLock` (a run training there); asked
+    without waiting and without creating anything (this process's own lock counts as free)."""
+    import fcntl
+
+    run_dir = Path(run_dir)
+    if os.path.realpath(run_dir) in _HELD or not (run_dir / LOCK).is_file():
+        return False
+    try:
+        fh = open(run_dir / LOCK)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fh, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        fh.close()  # closing frees the probe's own shared lock at once
+    return False
+
+
+@contextlib.contextmanager
+def live_view(run_dir: Path):
+    """``run_dir`` itself, or, while another process trains there, a scratch copy of the files an
+    evaluation reads (its checkpoint is replaced atomically, so the copy is one whole checkpoint),
+    removed afterwards: evaluating or loading a running run never waits for it or touches it."""
+    import tempfile
+
+    if not held_elsewhere(run_dir):
+        yield Path(run_dir), False
+        return
+    with tempfile.TemporaryDirectory(prefix="dher-live-") as tmp:
+        yield scratch_copy(run_dir, Path(tmp)), True
+
+
 def scratch_copy(run_dir: Path, into: Path) -> Path:
     """Copy the files a resume reads (config, run.json, log, checkpoint) of ``run_dir`` into a new
     folder under ``into``: analyses and benchmarks open the copy, so the run's own files stay as
