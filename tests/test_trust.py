@@ -986,3 +986,22 @@ def test_a_run_training_elsewhere_is_evaluated_and_loaded_from_a_copy_untouched(
         holder.wait()
     assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file() and p.name != runio.LOCK} == before
     assert not glob.glob(str(Path(tempfile.gettempdir()) / "dher-live-*"))
+
+
+def test_a_lock_probe_of_a_moment_does_not_refuse_a_starting_run(tmp_path):
+    """held_elsewhere probes with a shared lock for microseconds; a run starting in that moment waits
+    it out (a lock held for good is still refused)."""
+    from dher.core import runio
+
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / runio.LOCK).write_text("")
+    probe = subprocess.Popen([sys.executable, "-c", "import fcntl, sys, time; f = open(sys.argv[1]); "
+                              "fcntl.flock(f, fcntl.LOCK_SH); print('held', flush=True); time.sleep(0.1)",
+                              str(run / runio.LOCK)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert probe.stdout.readline().strip() == "held"
+        lock = runio.RunLock(run)  # taken once the probe lets go
+        lock.release()
+    finally:
+        probe.wait()

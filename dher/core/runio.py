@@ -373,9 +373,14 @@ class RunLock:
             fh = open(run_dir / LOCK, "a+")
         except OSError as exc:
             raise RunDirError(f"cannot write {run_dir / LOCK}: {exc.strerror or exc}") from exc
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        for attempt in range(6):  # a moment's grace: held_elsewhere's probe holds a shared lock for microseconds
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError:
+                if attempt < 5:
+                    time.sleep(0.05)
+        else:
             fh.seek(0)
             holder = fh.read().strip() or "?"
             fh.close()
