@@ -27,6 +27,9 @@ from typing import Any, Callable
 
 import numpy as np
 
+# the prefix of the ids registered for an env given as a factory or an instance (:func:`_bind`)
+from .envs.goal import API_PREFIX
+
 __all__ = ["RunResult", "Policy", "learn", "resume", "learn_offline", "resume_offline", "load", "evaluate"]
 
 _factories = itertools.count()
@@ -79,11 +82,6 @@ def _refuse_unknown(config: dict, cls: type, command: str) -> None:
         close = [m for u in unknown for m in difflib.get_close_matches(u, fields, n=1, cutoff=0.75)]
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise TypeError(f"unknown config fields {unknown} ({command} --help lists them){hint}")
-
-
-#: The prefix of the ids dher registers for an env given as a factory or an instance with kwargs;
-#: such an id exists only in the process that registered it (:func:`_bind` brings it back).
-from .envs.goal import API_PREFIX  # noqa: E402  (defined with the envs, which the trainers may import)
 
 
 def _register(factory: Callable, limit: int | None, env_id: str | None = None) -> str:
