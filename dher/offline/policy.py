@@ -63,8 +63,6 @@ class OfflinePolicy:
         """The policy an offline checkpoint holds (its weights, and the inputs it was trained on),
         with ``saved`` its config in today's field names (``dher.offline.train.stored_config``);
         None for a checkpoint written before the inputs were kept (its dataset then gives them)."""
-        import dataclasses
-
         from .agents import OfflineAgentConfig, make_agent
 
         io = state.get("policy_inputs")
