@@ -184,7 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--overwrite", action="store_true", help="replace the run already in --run-dir (default: refuse)")
     add_config_args(t, TrainConfig)
     t.set_defaults(func=cmd_train)
-    e = sub.add_parser("evaluate", help="success rate of a trained run's last checkpoint")
+    e = sub.add_parser("evaluate", help="success rate of a trained run's last checkpoint (of a run training "
+                       "elsewhere: from a copy of it)")
     e.add_argument("run_dir")
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
