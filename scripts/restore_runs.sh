@@ -28,3 +28,30 @@ restore_runs() {
     fi
   done
 }
+# keep_partial DIR RUNS NAME: commit-sized copy of an unfinished run's log, DIR/partial/NAME.csv, so
+# the epochs a run has measured outlive its folder (folders and checkpoints may not survive into
+# the next session).  The copy follows the run while the local log and the kept one are the same
+# run (one a prefix of the other: a run grows, a resume rewrites its log from the checkpoint); a
+# local log that is another run (its folder was lost and it restarted) first moves the kept one
+# aside, to DIR/partial/NAME.lost-UTC.csv, which nothing overwrites.
+keep_partial() {
+  local dir=$1 runs=$2 name=$3 src dst n_src n_dst same=0
+  src=$runs/$name/progress.csv; dst=$dir/partial/$name.csv
+  [ -f "$src" ] || return 0
+  mkdir -p "$dir/partial"
+  if [ -f "$dst" ]; then
+    n_src=$(wc -l < "$src"); n_dst=$(wc -l < "$dst")
+    if [ "$n_src" -ge "$n_dst" ]; then
+      head -n "$n_dst" "$src" | cmp -s - "$dst" && same=1
+    elif [ "$n_src" -ge 2 ]; then  # shorter, with an epoch: a resume that rewrote its log
+      head -n "$n_src" "$dst" | cmp -s - "$src" && same=1
+    fi
+    if [ $same = 0 ]; then
+      local lost k=1 stamp
+      stamp=$(date -u +%Y%m%dT%H%M%SZ); lost=$dir/partial/$name.lost-$stamp.csv
+      while [ -e "$lost" ]; do k=$((k + 1)); lost=$dir/partial/$name.lost-$stamp-$k.csv; done
+      mv "$dst" "$lost"
+    fi
+  fi
+  cp "$src" "$dst.tmp" && mv "$dst.tmp" "$dst"
+}

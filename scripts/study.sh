@@ -84,6 +84,16 @@ manifest() {
         && mv "$OUT/runs/$name.eval.json.tmp" "$OUT/runs/$name.eval.json"
     fi
   done
+  # the unfinished runs' logs, kept under $OUT/runs/partial/ (restore_runs.sh, keep_partial); a run
+  # that has finished has its whole log above, and its partial copy goes
+  local done_now p name
+  done_now=" $(finished_runs | tr '\n' ' ') "
+  for p in "$RUNS"/*/progress.csv; do
+    [ -e "$p" ] || continue
+    name=$(basename "$(dirname "$p")")
+    if [[ $done_now == *" $name "* ]]; then rm -f "$OUT/runs/partial/$name.csv"
+    else keep_partial "$OUT/runs" "$RUNS" "$name"; fi
+  done
   return 0
 }
 manifest

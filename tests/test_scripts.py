@@ -36,6 +36,40 @@ def test_restore_runs_makes_missing_run_folders_and_keeps_present_ones(tmp_path)
     assert not (tmp_path / "none").exists()
 
 
+def keep(dir_, runs, name):
+    cmd = f'source "{ROOT}/scripts/restore_runs.sh"; keep_partial "{dir_}" "{runs}" {name}'
+    subprocess.run(["bash", "-c", cmd], check=True)
+
+
+def test_keep_partial_follows_a_run_and_sets_aside_the_log_of_a_lost_one(tmp_path):
+    out, runs = tmp_path / "out", tmp_path / "runs"
+    log = runs / "r" / "progress.csv"
+    log.parent.mkdir(parents=True)
+    kept = out / "partial" / "r.csv"
+    keep(out, runs, "none")  # no run folder: nothing kept
+    assert not (out / "partial").exists()
+    log.write_text("epoch,s\n1,0.1\n")
+    keep(out, runs, "r")
+    assert kept.read_text() == "epoch,s\n1,0.1\n"
+    log.write_text("epoch,s\n1,0.1\n2,0.3\n3,0.2\n")  # the run grows: the copy follows
+    keep(out, runs, "r")
+    assert kept.read_text() == "epoch,s\n1,0.1\n2,0.3\n3,0.2\n"
+    log.write_text("epoch,s\n1,0.1\n2,0.3\n")  # a resume rewrote the log from an earlier checkpoint: same run
+    keep(out, runs, "r")
+    assert kept.read_text() == "epoch,s\n1,0.1\n2,0.3\n" and len(list((out / "partial").iterdir())) == 1
+    log.write_text("epoch,s\n")  # the folder was lost and the run restarted: the old log is set aside
+    keep(out, runs, "r")
+    lost = sorted((out / "partial").glob("r.lost-*.csv"))
+    assert len(lost) == 1 and lost[0].read_text() == "epoch,s\n1,0.1\n2,0.3\n"
+    assert kept.read_text() == "epoch,s\n"
+    log.write_text("epoch,s\n1,0.4\n")  # the new run grows from its own start
+    keep(out, runs, "r")
+    assert kept.read_text() == "epoch,s\n1,0.4\n" and len(list((out / "partial").glob("r.lost-*.csv"))) == 1
+    log.write_text("epoch,s\n1,0.5\n2,0.1\n")  # another run again (one epoch in, other numbers)
+    keep(out, runs, "r")
+    assert len(list((out / "partial").glob("r.lost-*.csv"))) == 2 and kept.read_text() == log.read_text()
+
+
 def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(tmp_path):
     """scripts/study.sh end to end on the point env (2 variants, 1 seed, 1 short epoch), then
     scripts/table4_report.sh: manifest, machines, per-run logs and evaluations, the results page;
@@ -54,17 +88,23 @@ def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(
     assert (tmp_path / "runs" / "code" / "dher" / "__init__.py").exists()  # the snapshot it ran from
     rows = (out / "machines.csv").read_text().splitlines()
     assert rows[0].startswith("utc,run,from_epoch,cpu") and len(rows) == 3 and ",fp32,1,2" in rows[1]
+    # a finished run's whole log is committed, and no partial copy of it stays
+    assert not [p.name for p in (out / "runs").glob("partial/*.csv") if ".lost-" not in p.name]
     ev = json.loads((out / "runs" / "dher-PointGoal-v0-dh-s0.eval.json").read_text())
     assert ev["episodes"] == 5 and 0.0 <= ev["success_rate"] <= 1.0
     import shutil
 
     log = (out / "runs" / "dher-PointGoal-v0-her-s0.csv").read_text()
     shutil.rmtree(tmp_path / "runs" / "dher-PointGoal-v0-her-s0")  # a lost folder: its committed log is restored
+    unfinished = tmp_path / "runs" / "dher-PointGoal-v0-other-s7" / "progress.csv"  # a run not done: its log is kept
+    unfinished.parent.mkdir()
+    unfinished.write_text("epoch,test_success\n1,0.5\n")
     again = subprocess.run(["bash", str(ROOT / "scripts" / "study.sh")], env=env, check=True, capture_output=True,
                            text=True)
     assert "finished" not in again.stdout and len((out / "machines.csv").read_text().splitlines()) == 3
     assert (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "progress.csv").read_text() == log  # not trained again
     assert not (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "checkpoint.pt").exists()
+    assert (out / "runs" / "partial" / "dher-PointGoal-v0-other-s7.csv").read_text() == unfinished.read_text()
     subprocess.run(["bash", str(ROOT / "scripts" / "table4_report.sh"), str(out), str(tmp_path / "runs")],
                    check=True, capture_output=True)
     seeds = (out / "seeds.md").read_text()
