@@ -9,7 +9,8 @@
 #   finished run, written beside its committed log as NAME.eval.json.
 # Env vars a user sets: STATUS=1 (only the manifest), TABLES=1 (manifest and tables, no run),
 # ONLY_VARIANTS / ONLY_SEEDS (only these runs now; the manifest stays whole), JOBS (2), COMMIT (the
-# snapshot of a new study, default HEAD).
+# snapshot of a new study, default HEAD), PARTIAL_EVERY (600: seconds between copies of the unfinished
+# runs' logs into $OUT/runs/partial/; 0: only when a run ends).
 # A finished run's per-epoch log and config are committed under $OUT/runs/ and restored from there
 # when its folder is gone, so it is never run again; a run cut off before its end resumes from its
 # last checkpoint while its folder is there, else starts afresh (and machines.csv says so).
@@ -84,16 +85,22 @@ manifest() {
         && mv "$OUT/runs/$name.eval.json.tmp" "$OUT/runs/$name.eval.json"
     fi
   done
-  # the unfinished runs' logs, kept under $OUT/runs/partial/ (restore_runs.sh, keep_partial); a run
-  # that has finished has its whole log above, and its partial copy goes
+  keep_partials
+}
+keep_partials() {  # the unfinished runs' logs, kept under $OUT/runs/partial/ (restore_runs.sh,
+  # keep_partial); a run that has finished has its whole log in $OUT/runs/, and its partial copy goes.
+  # Called by manifest and every PARTIAL_EVERY seconds while runs train; one caller at a time.
   local done_now p name
   done_now=" $(finished_runs | tr '\n' ' ') "
-  for p in "$RUNS"/*/progress.csv; do
-    [ -e "$p" ] || continue
-    name=$(basename "$(dirname "$p")")
-    if [[ $done_now == *" $name "* ]]; then rm -f "$OUT/runs/partial/$name.csv"
-    else keep_partial "$OUT/runs" "$RUNS" "$name"; fi
-  done
+  (
+    flock 8
+    for p in "$RUNS"/*/progress.csv; do
+      [ -e "$p" ] || continue
+      name=$(basename "$(dirname "$p")")
+      if [[ $done_now == *" $name "* ]]; then rm -f "$OUT/runs/partial/$name.csv"
+      else keep_partial "$OUT/runs" "$RUNS" "$name"; fi
+    done
+  ) 8> "$RUNS/.partial.lock"
   return 0
 }
 manifest
@@ -119,14 +126,24 @@ if [ -z "${TABLES:-}" ]; then
   while IFS='|' read -r v s; do
     while read -r variant seed; do [ -n "$variant" ] && queue+=("$variant $seed"); done < <(pending_of "$v" "$s")
   done < <(parts)
+  # between the runs' ends, their logs are kept every PARTIAL_EVERY seconds (600; 0: only at ends), so
+  # a session cut off mid-run leaves its epochs in $OUT/runs/partial/; the ticker holds no study lock
+  ticker=
+  if [ "${PARTIAL_EVERY:-600}" -gt 0 ] && [ ${#queue[@]} -gt 0 ]; then
+    ( while sleep "${PARTIAL_EVERY:-600}"; do keep_partials; done ) 9>&- &
+    ticker=$!
+    trap 'kill "$ticker" 2> /dev/null || true' EXIT
+  fi
+  training() { jobs -rp | { if [ -n "$ticker" ]; then grep -vxF "$ticker"; else cat; fi; } | wc -l; }
   for item in ${queue[@]+"${queue[@]}"}; do
-    while [ "$(jobs -rp | wc -l)" -ge "${JOBS:-2}" ]; do wait -n || true; manifest; done
+    while [ "$(training)" -ge "${JOBS:-2}" ]; do wait -n || true; manifest; done
     read -r variant seed <<< "$item"
     log_start "${ENV_ID//\//-}-$variant-s$seed"
     # shellcheck disable=SC2046
     dher_ $(JOBS=1 grid "$variant" "$seed") &
   done
-  while [ -n "$(jobs -rp)" ]; do wait -n || true; manifest; done
+  while [ "$(training)" -gt 0 ]; do wait -n || true; manifest; done
+  if [ -n "$ticker" ]; then kill "$ticker" 2> /dev/null || true; fi
 fi
 }
 main "$@"
