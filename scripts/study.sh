@@ -130,10 +130,12 @@ if [ -z "${TABLES:-}" ]; then
   # a session cut off mid-run leaves its epochs in $OUT/runs/partial/; the ticker holds no study lock
   ticker=
   if [ "${PARTIAL_EVERY:-600}" -gt 0 ] && [ ${#queue[@]} -gt 0 ]; then
-    ( while sleep "${PARTIAL_EVERY:-600}"; do keep_partials; done ) 9>&- &
+    # its output goes to a file: a sleep it leaves behind must not hold the study's stdout open
+    ( while sleep "${PARTIAL_EVERY:-600}"; do keep_partials; done ) 9>&- > /dev/null 2>> "$RUNS/.partial.log" &
     ticker=$!
-    trap 'kill "$ticker" 2> /dev/null || true' EXIT
+    trap 'stop_ticker' EXIT
   fi
+  stop_ticker() { pkill -P "$ticker" 2> /dev/null || true; kill "$ticker" 2> /dev/null || true; }
   training() { jobs -rp | { if [ -n "$ticker" ]; then grep -vxF "$ticker"; else cat; fi; } | wc -l; }
   for item in ${queue[@]+"${queue[@]}"}; do
     while [ "$(training)" -ge "${JOBS:-2}" ]; do wait -n || true; manifest; done
@@ -143,7 +145,7 @@ if [ -z "${TABLES:-}" ]; then
     dher_ $(JOBS=1 grid "$variant" "$seed") &
   done
   while [ "$(training)" -gt 0 ]; do wait -n || true; manifest; done
-  if [ -n "$ticker" ]; then kill "$ticker" 2> /dev/null || true; fi
+  if [ -n "$ticker" ]; then stop_ticker; fi
 fi
 }
 main "$@"

@@ -81,7 +81,8 @@ def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(
            "OUT": str(tmp_path / "out"), "PARTS": "her,dh|0", "EPOCHS": "1", "EVAL_EPISODES": "5",
            "GRID_SET": "n_workers=1 n_cycles=1 n_batches=2 batch_size=16 hidden=16 layers=1 n_test_rollouts=2 "
                        "torch_threads=1 diagnostic_pairs=2"}
-    subprocess.run(["bash", str(ROOT / "scripts" / "study.sh")], env=env, check=True, capture_output=True)
+    # the ticker that keeps unfinished logs (PARTIAL_EVERY, 600 s) must not hold the output open after the end
+    subprocess.run(["bash", str(ROOT / "scripts" / "study.sh")], env=env, check=True, capture_output=True, timeout=300)
     out = tmp_path / "out"
     manifest = (out / "MANIFEST.md").read_text()
     assert manifest.count("| done (1 epochs) |") == 2 and "(code at commit " in manifest
