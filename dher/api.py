@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -254,17 +254,24 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
 
 
 def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], None] | None = None,
-           on_start: Callable[..., None] | None = None, **changes: Any) -> RunResult:
+           on_start: Callable[..., None] | None = None, env_module: str | Sequence[str] = (),
+           **changes: Any) -> RunResult:
     """Continue an online run from its last checkpoint, under the config it was trained with;
     ``changes`` may set only the fields that do not alter what is learnt (``epochs``, never below
     the epochs done, ``progress``, ``tensorboard``, ``env_procs``, ``lean_env``).  ``env``: the env
-    again, for a run trained on a factory or an instance in another process."""
+    again, for a run trained on a factory or an instance in another process.  ``env_module``: the
+    env module the run's config names, if any and not imported yet (a folder's config can name
+    code; dher imports only what you name)."""
     from .online.train import Trainer
 
     if _is_offline(run_dir):
         raise ValueError(f"{run_dir} is an offline run: dher.resume_offline(run_dir, steps=...) continues it")
     _bind(run_dir, env)
-    return _train(Trainer.resume(run_dir, **changes), on_epoch, on_start)
+    return _train(Trainer.resume(run_dir, env_modules=_names(env_module), **changes), on_epoch, on_start)
+
+
+def _names(env_module: str | Sequence[str]) -> tuple[str, ...]:
+    return (env_module,) if isinstance(env_module, str) else tuple(env_module)
 
 
 def _is_offline(run_dir: str | Path) -> bool:
@@ -293,12 +300,13 @@ def _train(trainer, on_epoch, on_start) -> RunResult:
     return RunResult(history, success, trainer.run_dir, policy, trainer.cfg)
 
 
-def load(run_dir: str | Path, env: Any = None):
+def load(run_dir: str | Path, env: Any = None, env_module: str | Sequence[str] = ()):
     """The policy of a run's last checkpoint, without its replay buffer: a :class:`Policy` for an
     online run, an :class:`~dher.offline.policy.OfflinePolicy` for an offline one (from the
     checkpoint alone; one written before dher kept the policy's inputs there reads the run's
     dataset again, for the normalisation it was trained under).  ``env``: the env again, for
-    an online run trained on a factory or an instance in another process."""
+    an online run trained on a factory or an instance in another process; ``env_module``: the env
+    module its config names, as for :func:`resume`."""
     from .online.train import Trainer
 
     if _is_offline(run_dir):
@@ -309,7 +317,7 @@ def load(run_dir: str | Path, env: Any = None):
 
     _bind(run_dir, env)
     with runio.live_view(Path(run_dir)) as (view, _):  # a run training now: its last checkpoint, from a copy
-        trainer = Trainer.for_evaluation(view)
+        trainer = Trainer.for_evaluation(view, _names(env_module))
         try:
             return _policy_of(trainer)
         finally:
@@ -327,14 +335,16 @@ def _refuse_nonfinite(agent, where: str) -> None:
         raise DivergedError("the checkpoint's network weights are not finite, so it has no score", where)
 
 
-def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: Any = None) -> dict:
+def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: Any = None,
+             env_module: str | Sequence[str] = ()) -> dict:
     """``dher evaluate``: success rate and mean return of a run's last checkpoint (online or
     offline) over ``episodes`` seeded episodes, as the dict the CLI prints (``success_rate`` and
     ``mean_return`` for both kinds; an offline run's also has its scores, ``success`` and
     ``return_mean``).  A run training in another process is evaluated at its last checkpoint, from a
     scratch copy (``live`` is then True).  Raises ValueError for a bad input and
     :class:`~dher.core.guards.DivergedError` for a checkpoint with non-finite weights.  ``env``: the
-    env again, for an online run trained on a factory or an instance in another process."""
+    env again, for an online run trained on a factory or an instance in another process;
+    ``env_module``: the env module its config names, as for :func:`resume`."""
     from .core import guards
 
     if not 1 <= episodes <= MAX_EVAL_EPISODES:
@@ -349,7 +359,7 @@ def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: A
     # a run training now: its last checkpoint, from a scratch copy (the run is neither waited for nor touched)
     with runio.live_view(Path(run_dir)) as (view, live):
         out = _evaluate_offline(view, run_dir, episodes, seed) if offline else _evaluate_online(view, run_dir,
-                                                                                              episodes, seed)
+                                                                                              episodes, seed, env_module)
     return {**out, "live": live, "diverged": bool(guards.diverged(run_dir))}
 
 
@@ -370,10 +380,10 @@ def _evaluate_offline(view: Path, run_dir, episodes: int, seed: int) -> dict:
     return {"run_dir": str(run_dir), "offline": True, "step": trainer.step, "episodes": episodes, **res, **same}
 
 
-def _evaluate_online(view: Path, run_dir, episodes: int, seed: int) -> dict:
+def _evaluate_online(view: Path, run_dir, episodes: int, seed: int, env_module: str | Sequence[str] = ()) -> dict:
     from .online.train import Trainer
 
-    trainer = Trainer.for_evaluation(view)
+    trainer = Trainer.for_evaluation(view, _names(env_module))
     try:
         if trainer.epoch == 0:
             raise ValueError(f"{run_dir} has no finished epoch to evaluate")

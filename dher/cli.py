@@ -102,8 +102,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     console = _Console("epoch", args.resume)
     try:
         if args.resume:
+            # with --resume, --env-module names the module the run's config names (dher imports no
+            # module a folder names unless you name it too); it changes nothing in the config
+            named, args.env_module = args.env_module, None
             result = api.resume(args.resume, on_epoch=console.on_epoch, on_start=console.on_start,
-                                **_resume_changes(args, TrainConfig, RESUMABLE))
+                                env_module=named or (), **_resume_changes(args, TrainConfig, RESUMABLE))
         else:
             cfg = config_from_args(args, TrainConfig)
             config = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("env_id", "run_dir", "progress")}
@@ -124,7 +127,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .api import evaluate
     from .core.runio import dumps
 
-    print(dumps(evaluate(args.run_dir, args.episodes, args.seed)))
+    print(dumps(evaluate(args.run_dir, args.episodes, args.seed, env_module=args.env_module or ())))
     return 0
 
 
@@ -189,6 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("run_dir")
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
+    e.add_argument("--env-module", action="append", metavar="MODULE",
+                   help="import this env module, which the run's config names (a folder's config can name code: "
+                        "dher imports none you do not name); repeat for two")
     e.set_defaults(func=cmd_evaluate)
     from .compare import online as experiments
 

@@ -230,22 +230,56 @@ def test_resume_without_the_checkpoint_of_a_logged_run_is_refused(tmp_path, fini
     assert "logs 2 epochs but its checkpoint.pt is gone" in one_error_line(["train", "--resume", str(run)], capsys)
 
 
-def test_the_env_module_of_a_run_is_named_before_it_is_imported(tmp_path, capsys, monkeypatch):
+def test_a_run_folder_imports_no_env_module_the_user_did_not_name(tmp_path, capsys, monkeypatch):
+    """A folder one is sent can name any module in its config.json; evaluate, load and resume
+    refuse to import one not imported yet unless the caller names it (--env-module), and then say
+    so before it runs."""
+    import sys
+
+    import dher
+
     mod = tmp_path / "mods" / "trust_envmod.py"
     mod.parent.mkdir()
-    mod.write_text("import dher.envs.goal  # registers nothing new; importing it is what is announced\n")
+    marker = tmp_path / "ran"
+    mod.write_text(f"import pathlib\npathlib.Path({str(marker)!r}).touch()\nimport dher.envs.goal\n")
     monkeypatch.syspath_prepend(str(mod.parent))
     run = tmp_path / "run"
     tiny_run(run, env_module="trust_envmod")
+    assert marker.exists()  # the run's own training imported it
+
+    def received():  # the folder as another process sees it: the module not imported there
+        marker.unlink(missing_ok=True)
+        monkeypatch.delitem(sys.modules, "trust_envmod", raising=False)
+
+    received()
     capsys.readouterr()
-    assert main(["evaluate", str(run), "--episodes", "1"]) == 0
-    assert "dher: importing 'trust_envmod', the env module" in capsys.readouterr().err
+    err = one_error_line(["evaluate", str(run), "--episodes", "1"], capsys)
+    assert "names the env module 'trust_envmod'; importing it runs its code" in err and "--env-module trust_envmod" in err
+    assert "Traceback" not in err and not marker.exists()
+    assert "names the env module" in one_error_line(["train", "--resume", str(run), "--epochs", "2"], capsys)
+    assert not marker.exists()
+    assert "names the env module" in one_error_line(["train", "--resume", str(run), "--epochs", "2", "--env-module",
+                                                    "json"], capsys)  # another module named: still refused
+    with pytest.raises(runio.RunDirError, match="names the env module 'trust_envmod'"):
+        dher.load(run)
+    assert not marker.exists()
+    # named: imported, and announced before it runs
+    assert main(["evaluate", str(run), "--episodes", "1", "--env-module", "trust_envmod"]) == 0
+    assert "dher: importing 'trust_envmod', the env module" in capsys.readouterr().err and marker.exists()
+    dher.load(run)  # imported already in this process: nothing more to name
+    received()
+    assert dher.load(run, env_module="trust_envmod").predict is not None and marker.exists()
+    received()
+    assert main(["train", "--resume", str(run), "--epochs", "2", "--env-module", "trust_envmod", "--progress",
+                 "false"]) == 0
+    assert marker.exists() and json.loads((run / "config.json").read_text())["env_module"] == "trust_envmod"
     # the module: of a MODULE:ID env id is code the folder names too
     run2 = tmp_path / "run2"
     tiny_run(run2, env_id="trust_envmod:dher/PointGoal-v0")
-    capsys.readouterr()
-    assert main(["evaluate", str(run2), "--episodes", "1"]) == 0
-    assert "dher: importing 'trust_envmod', the env module" in capsys.readouterr().err
+    received()
+    assert "names the env module 'trust_envmod'" in one_error_line(["evaluate", str(run2), "--episodes", "1"], capsys)
+    assert not marker.exists()
+    assert dher.evaluate(run2, episodes=1, env_module="trust_envmod")["episodes"] == 1 and marker.exists()
 
 
 def test_a_datasets_env_id_never_imports_a_module_the_user_did_not_name(tmp_path, capsys, monkeypatch):

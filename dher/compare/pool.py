@@ -14,6 +14,13 @@ from typing import Callable
 from ..core.fields import field_parser
 
 
+def _modules_named(cfg_dict: dict) -> tuple[str, ...]:
+    """The env modules a comparison's config names (``env_module``, the module of a ``MODULE:ID``)."""
+    from ..envs.goal import split_env_id
+
+    return tuple(filter(None, (cfg_dict.get("env_module"), split_env_id(str(cfg_dict.get("env_id", "")))[0])))
+
+
 def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -> str:
     """Train (or resume) one run of a comparison, online or offline; returns its directory.
 
@@ -40,7 +47,9 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -
               "it afresh)", file=sys.stderr, flush=True)
         return str(run_dir)
     if (run_dir / CHECKPOINT).exists():
-        trainer = trainer_cls.resume(run_dir, **{budget: cfg_dict[budget]}, progress=False)
+        # an online run's env modules are the comparison's own (its command names them): trusted
+        named = {"env_modules": _modules_named(cfg_dict)} if "env_module" in cfg_dict else {}
+        trainer = trainer_cls.resume(run_dir, **{budget: cfg_dict[budget]}, progress=False, **named)
     else:
         trainer = trainer_cls(cfg_cls(**cfg_dict), run_dir, overwrite=True)
     try:

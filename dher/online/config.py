@@ -31,7 +31,8 @@ class RunConfig:
 
     env_id: str = doc("Gymnasium id of a goal env (e.g. FetchPush-v4, PointMaze_UMaze-v3, parking-v0, "
                       "dher/PointGoal-v0, or MODULE:ID for an env that MODULE registers)", "FetchPush-v4")
-    env_module: Optional[str] = doc("a module to import first, which registers your own goal env (e.g. mypkg.envs)",
+    env_module: Optional[str] = doc("a module to import first, which registers your own goal env (e.g. mypkg.envs); with "
+                                    "--resume, the module the run names, which dher imports only when named",
                                     None)
     success_key: str = doc("info key of the success flag; auto: is_success, else success, else success is "
                            "logged as missing (never as 0)", "auto")

@@ -21,6 +21,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -112,6 +113,23 @@ def _logged_epochs(run_dir: Path) -> int:
 def default_run_dir(cfg: TrainConfig) -> Path:
     name = cfg.env_id.replace("/", "-")
     return runio.timestamped_dir(Path("runs") / f"{name}-s{cfg.seed}")
+
+
+def trusted_modules(cfg: TrainConfig, cfg_path: Path, named: Sequence[str]) -> None:
+    """Refuse a run folder's config that names an env module (``env_module``, or the module of a
+    ``MODULE:ID`` env id) the caller did not name: importing it runs its code, and a folder one
+    was sent must not run code by being evaluated.  A module already imported (the caller's own
+    env) needs no naming; a named one is announced before it is imported."""
+    if isinstance(named, str):
+        named = (named,)
+    for module in dict.fromkeys(filter(None, (cfg.env_module, split_env_id(cfg.env_id)[0]))):
+        if module in sys.modules:
+            continue
+        if module not in named:
+            raise runio.RunDirError(
+                f"{cfg_path} names the env module {module!r}; importing it runs its code, so dher imports it only "
+                f"when you name it: --env-module {module} (Python: env_module={module!r}), or import it first")
+        print(f"dher: importing {module!r}, the env module {cfg_path} names", file=sys.stderr, flush=True)
 
 
 class Trainer(lifecycle.RunLifecycle):
@@ -413,18 +431,20 @@ class Trainer(lifecycle.RunLifecycle):
         self.history = list(state["history"])
 
     @classmethod
-    def for_evaluation(cls, run_dir: str | Path) -> "Trainer":
+    def for_evaluation(cls, run_dir: str | Path, env_modules: Sequence[str] = ()) -> "Trainer":
         """A run's last checkpoint, ready for :meth:`evaluate`: the policy and normalisers loaded,
         the replay buffer neither allocated nor read (a 2 GB buffer costs an evaluation nothing)."""
-        return cls.resume(run_dir, progress=False, tensorboard=False, _evaluate_only=True)
+        return cls.resume(run_dir, progress=False, tensorboard=False, _evaluate_only=True, env_modules=env_modules)
 
     @classmethod
-    def resume(cls, run_dir: str | Path, _evaluate_only: bool = False, **overrides) -> "Trainer":
+    def resume(cls, run_dir: str | Path, _evaluate_only: bool = False, env_modules: Sequence[str] = (),
+               **overrides) -> "Trainer":
         """Rebuild a run from its directory and load its last checkpoint.
 
         ``overrides`` may change only :data:`RESUMABLE` fields, which do not alter what is learnt
         (``epochs`` to train longer, never below the epochs done; ``progress``; ``tensorboard``;
-        ``env_procs`` and ``lean_env``, bit-identical to the defaults).
+        ``env_procs`` and ``lean_env``, bit-identical to the defaults).  ``env_modules``: the env
+        modules the caller names, which a run folder's config may then import (:func:`trusted_modules`).
         """
         run_dir = Path(run_dir)
         cfg_path = run_dir / "config.json"
@@ -445,9 +465,7 @@ class Trainer(lifecycle.RunLifecycle):
                 raise runio.RunDirError(f"{ckpt} does not record the config it was trained with")
             runio.refuse_config_mismatch(dataclasses.asdict(config_from_dict(trained, ckpt)), dataclasses.asdict(cfg),
                                          RESUMABLE, ckpt, cfg_path)
-        for module in dict.fromkeys(filter(None, (cfg.env_module, split_env_id(cfg.env_id)[0]))):
-            # a run folder's config names code to import: say so before it runs
-            print(f"dher: importing {module!r}, the env module {cfg_path} names", file=sys.stderr, flush=True)
+        trusted_modules(cfg, cfg_path, env_modules)
         cfg = dataclasses.replace(cfg, **overrides)
         cls.refuse_short_budget(cfg, int(state["epoch"]) if state else 0, run_dir)
         trainer = cls(cfg, run_dir, _resuming=True, _evaluate_only=_evaluate_only)
