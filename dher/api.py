@@ -266,8 +266,20 @@ def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], N
 
     if _is_offline(run_dir):
         raise ValueError(f"{run_dir} is an offline run: dher.resume_offline(run_dir, steps=...) continues it")
+    _refuse_diverged(run_dir)
     _bind(run_dir, env)
     return _train(Trainer.resume(run_dir, env_modules=_names(env_module), **changes), on_epoch, on_start)
+
+
+def _refuse_diverged(run_dir: str | Path) -> None:
+    """A diverged run stays diverged: resuming it would train past the place it diverged (the
+    range guard's checkpoint is of the epoch that tripped it) and could end as a clean run."""
+    from .core import guards
+
+    record = guards.diverged(Path(run_dir))
+    if record:
+        raise ValueError(f"{run_dir} diverged ({record.get('where', '?')}: {record.get('what', '?')}) and is kept "
+                         "as diverged, never resumed: start it afresh with --overwrite (Python: overwrite=True)")
 
 
 def _names(env_module: str | Sequence[str]) -> tuple[str, ...]:
@@ -428,6 +440,7 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
 
     if not _is_offline(run_dir) and (Path(run_dir) / "config.json").exists():
         raise ValueError(f"{run_dir} is an online run: dher.resume(run_dir, epochs=...) continues it")
+    _refuse_diverged(run_dir)
     return _train_offline(OfflineTrainer.resume(run_dir, **changes), log, on_start)
 
 

@@ -425,6 +425,16 @@ def test_q_range_excess_by_hand_and_a_runaway_critic_stops_the_run(tmp_path, cap
     assert code == 3 and "outside the values the rewards allow" in err, err
     rows = runio.read_csv(tmp_path / "b" / "progress.csv")
     assert rows[-1]["q_range_excess"] > 0.5 and json.loads((tmp_path / "b" / "diverged.json").read_text())["diverged"]
+    # the checkpoint holds the epoch that tripped the guard (it is checked after its checkpoint), and says so
+    assert f"the checkpoint of epoch {len(rows)}, the epoch that tripped the guard, is kept" in err, err
+    # a diverged run stays diverged: resuming it (it could pass the guard and end clean) is refused
+    line = one_error_line(["train", "--resume", str(tmp_path / "b"), "--epochs", "9"], capsys)
+    assert "diverged (epoch" in line and "never resumed: start it afresh with --overwrite" in line
+    import dher
+
+    with pytest.raises(ValueError, match="kept as diverged, never resumed"):
+        dher.resume(tmp_path / "b", epochs=9)
+    assert (tmp_path / "b" / "diverged.json").exists() and len(runio.read_csv(tmp_path / "b" / "progress.csv")) == len(rows)
 
 
 def test_brac_diverging_after_its_cloning_says_the_cloning_checkpoint_is_kept(tmp_path):
@@ -441,6 +451,10 @@ def test_brac_diverging_after_its_cloning_says_the_cloning_checkpoint_is_kept(tm
         t.train(log=lambda *_: None)
     t.close()
     assert runio.load_checkpoint(tmp_path / "brac")["bc_step"] == 2
+    import dher
+
+    with pytest.raises(ValueError, match="diverged .* kept as diverged, never resumed"):
+        dher.resume_offline(tmp_path / "brac", steps=8)
 
 
 def test_evaluation_needs_no_replay_buffer_and_scores_the_same(finished):

@@ -18,7 +18,7 @@ from . import guards, runio
 
 class RunLog:
     """What both trainers do with each evaluation row, in this order: append it to the history,
-    checkpoint (``save``), clear a stale divergence marker, rewrite ``progress.csv``, redraw
+    checkpoint (``save``), rewrite ``progress.csv``, redraw
     ``curve.png`` and log it to TensorBoard (purging, on resume, events after the checkpoint at
     step ``start``).  A context manager: TensorBoard is closed however the loop ends."""
 
@@ -29,7 +29,6 @@ class RunLog:
     def record(self, history: list[dict], row: dict, save) -> None:
         history.append(row)
         save()
-        guards.clear(self.run_dir)
         runio.write_csv(self.run_dir / "progress.csv", history)
         self.plot(history)
         self.tb.log(row, row[self.step_key])

@@ -370,6 +370,7 @@ class Trainer(lifecycle.RunLifecycle):
         recent = [r.get("q_range_excess", 0.0) for r in self.history[-n:]] if n else []
         if n and len(recent) == n and all(x > tol for x in recent):
             q = self.history[-1]["q_mean"]
+            self._q_tripped = self.epoch  # checked after its checkpoint: that checkpoint is the one kept
             raise DivergedError(f"mean Q {q:.4g} has been outside the values the rewards allow "
                                 f"[{self.agent.v_miss:.4g}, {self.agent.v_hit:.4g}] by more than "
                                 f"{tol:g} of their range for {n} epochs", f"epoch {self.epoch}",
@@ -473,6 +474,12 @@ class Trainer(lifecycle.RunLifecycle):
 
     def saved(self) -> None:
         self._saved_epoch = self.epoch
+
+    def kept_note(self) -> str | None:
+        tripped = getattr(self, "_q_tripped", None)
+        if tripped is not None and tripped == self._saved_epoch:
+            return f"the checkpoint of epoch {tripped}, the epoch that tripped the guard, is kept"
+        return None
 
     def last_saved(self) -> int:
         return self._saved_epoch
