@@ -186,6 +186,22 @@ def _rows(run: Path) -> list[dict]:
     return read_csv(p) if p.exists() else []
 
 
+def unfinished(run: Path, rows: list[dict]) -> str | None:
+    """``"epoch k of N"`` (``"step k of N"`` offline) for a run whose log ends before its budget
+    (``epochs`` / ``steps`` of its config): still training, or cut off.  Its last row is no final
+    score, and a level it has not reached yet is not "never": the tables leave such a run out and
+    say so.  None for a finished run (or one with no log, or a config without a budget)."""
+    if not rows or run.suffix == ".json":
+        return None
+    clock = x_key(rows)
+    cfg = json.loads((run / "config.json").read_text())
+    budget = cfg.get("epochs" if clock == "epoch" else "steps")
+    done = rows[-1].get(clock)
+    if budget is None or done is None or int(done) >= int(budget):
+        return None
+    return f"{clock} {int(done)} of {int(budget)}"
+
+
 def curves(runs: list[Path], out: Path, key: str | None = None) -> None:
     """Median and quartiles over the seeds of each label.  Diverged runs are left out of the
     curves (their last epochs are not scores) and counted in the legend."""
@@ -252,6 +268,10 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
         if key not in rows[-1]:  # a column this run does not log (e.g. DH's m for HER)
             cells[label].append("-")
             continue
+        short = unfinished(run, rows)
+        if short:
+            cells[label].append(f"unfinished ({short})")
+            continue
         finals[label].append(float(rows[-1][key]))
         tails[label].append(tail_mean(rows, key, last))
         epochs[label].append(int(rows[-1][x_key(rows)]))
@@ -263,13 +283,13 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
         if all(c == "-" for c in per_seed):
             continue  # the label does not log this column
         n_bad = len(per_seed) - len(vals)
-        seeds = f"{len(per_seed)}" + (f" ({n_bad} diverged or empty)" if n_bad else "")
+        seeds = f"{len(per_seed)}" + (f" ({n_bad} diverged, empty or unfinished)" if n_bad else "")
         if vals:
             mean = f"{np.mean(vals):.3f} +- {np.std(vals):.3f}" + (f" over {len(vals)}" if n_bad else "")
             tail = f"{np.mean(t):.3f} +- {np.std(t):.3f}"
             ep = str(min(epochs[label]))
         else:
-            mean = tail = "diverged"
+            mean = tail = "no finished run"
             ep = "-"
         lines.append(f"| {label} | {seeds} | {ep} | {mean} | " + ", ".join(per_seed) + f" | {tail} |")
     text = "\n".join(lines) + "\n"
@@ -317,7 +337,7 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
     both have, the 95 % t interval of that mean, and on how many seeds the label is below.  Runs of
     one seed share the env's random stream, so pairing by seed removes the seed's own difficulty
     (on RiskyLine one seed's gaps are twice the others' for every variant).  Diverged or empty
-    runs are left out and counted.  A ``.json`` path among ``runs`` is a run-summary file
+    runs, and unfinished ones (:func:`unfinished`), are left out and counted.  A ``.json`` path among ``runs`` is a run-summary file
     (:func:`summary_tails`): its seeds' tail means are used as they are."""
     tails: dict[str, dict[int, float]] = defaultdict(dict)
     left_out: dict[str, int] = defaultdict(int)
@@ -327,7 +347,7 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
     labels = labels_of(runs)
     for run in [r for r in runs if r.suffix != ".json"]:
         label, rows = labels[run], _rows(run)
-        if diverged(run) or not rows or key not in rows[-1]:
+        if diverged(run) or not rows or key not in rows[-1] or unfinished(run, rows):
             left_out[label] += 1
             continue
         seed = int(json.loads((run / "config.json").read_text())["seed"])
@@ -383,6 +403,22 @@ def expand_runs(paths: list[Path]) -> list[Path]:
     return out
 
 
+def evaluation_of(evals: Path | None, run: Path, rows: list[dict]) -> dict | None:
+    """``evals/<run name>.eval.json`` (what ``dher evaluate`` printed) when there, checked against
+    the run: the folder it names and the epoch it scored (where it says) must be the run's name and
+    the epoch its log ends at, or it scored another policy (the run trained on after it, or another
+    run of that name), which is refused."""
+    ev = evals / f"{run.name}.eval.json" if evals else None
+    if ev is None or not ev.exists():
+        return None
+    got = json.loads(ev.read_text())
+    epoch, last = got.get("epoch"), (int(rows[-1]["epoch"]) if rows and "epoch" in rows[-1] else None)
+    if Path(str(got.get("run_dir", run.name))).name != run.name or (None not in (epoch, last) and epoch != last):
+        raise ValueError(f"{ev} scored {got.get('run_dir')!r} at epoch {epoch}, but {run} logs {last} epochs: it "
+                         f"evaluated another policy; evaluate the run again (dher evaluate {run} > {ev})")
+    return got
+
+
 def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path | None = None) -> str:
     """Paper Table 4: per task (env id) and variant, the final ``key`` averaged over seeds and its
     ratio to the best variant's on that task; then each variant's average success rate and average
@@ -392,6 +428,12 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
     n_div: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     n_empty: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # no epoch yet: not diverged
     n_eval: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # seeds scored by their evaluation
+    n_short: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # unfinished: no final score yet
+    by_env: dict[str, list[Path]] = defaultdict(list)
+    for run in runs:
+        by_env[json.loads((run / "config.json").read_text())["env_id"]].append(run)
+    for group in by_env.values():
+        labels_of(group)  # the seeds of a variant on a task share their settings, or nothing is averaged
     for run in runs:
         env = json.loads((run / "config.json").read_text())["env_id"]
         label = label_of(run)
@@ -399,14 +441,14 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
             variants.append(label)
         div = diverged(run)
         rows = [] if div else _rows(run)
-        if not rows:
-            (n_div if div else n_empty)[env][label] += 1
+        if not rows or unfinished(run, rows):
+            (n_div if div else n_empty if not rows else n_short)[env][label] += 1
             finals[env].setdefault(label, [])
             continue
-        ev = evals / f"{run.name}.eval.json" if evals else None
-        if ev is not None and ev.exists():  # the final policy on the larger evaluation
+        ev = evaluation_of(evals, run, rows)
+        if ev is not None:  # the final policy on the larger evaluation
             n_eval[env][label] += 1
-            finals[env][label].append(float(json.loads(ev.read_text())["success_rate"]))
+            finals[env][label].append(float(ev["success_rate"]))
         else:
             finals[env][label].append(float(rows[-1][key]))
     means = {env: {v: float(np.mean(vals)) for v, vals in by.items() if vals} for env, by in finals.items()}
@@ -416,9 +458,9 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
         best = max(by.values()) if by else float("nan")
         cells = []
         for v in variants:
-            bad, empty = n_div[env][v], n_empty[env][v]
-            missing = ", ".join(x for x in (f"{bad} diverged" if bad else "", f"{empty} with no epoch" if empty else "")
-                                if x)
+            bad, empty, short = n_div[env][v], n_empty[env][v], n_short[env][v]
+            missing = ", ".join(x for x in (f"{bad} diverged" if bad else "", f"{empty} with no epoch" if empty else "",
+                                            f"{short} unfinished" if short else "") if x)
             if v not in by:
                 cells.append(f"no score ({missing})" if missing else "-")
                 continue
@@ -440,6 +482,9 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
                                                       for v in variants) + " |")
     lines.append("| average relative ratio | " + " | ".join(f"{100 * np.mean(ratios[v]):.1f}%{note(len(ratios[v]))}"
                                                         for v in variants) + " |")
+    cfgs = [json.loads((r / "config.json").read_text()) for r in runs]
+    budget = {f: sorted({str(c.get(f, "?")) for c in cfgs}) for f in ("epochs", "n_workers")}
+    lines += ["", f"These runs: {', '.join(budget['epochs'])} epochs, {', '.join(budget['n_workers'])} workers."]
     paper = [(env, fam) for env in means for fam in PAPER_TABLE4 if env.startswith(fam)]
     if paper:
         names = ["HER", "ARCHER", "FILTERED", "BHER", "DH"]
@@ -473,13 +518,15 @@ def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 
     moving mean of ``window`` epochs), the difference (label minus baseline) on the seeds where
     both reached it, with its mean and 95 % t interval, and a sign count over all common seeds:
     earlier (the label reached it in fewer epochs, or only the label did), later (more epochs,
-    or only the baseline did), neither reached it, or the same epoch.  Diverged or empty runs
-    are left out."""
+    or only the baseline did), neither reached it, or the same epoch.  Diverged, empty or
+    unfinished runs are left out, and counted."""
     labels = labels_of(runs)
     firsts: dict[str, dict[int, dict[float, int | None]]] = defaultdict(dict)
+    left_out: dict[str, int] = defaultdict(int)
     for run in runs:
         rows = _rows(run)
-        if diverged(run) or not rows:
+        if diverged(run) or not rows or unfinished(run, rows):  # an unfinished run's "never" is not yet known
+            left_out[labels[run]] += 1
             continue
         seed = int(json.loads((run / "config.json").read_text())["seed"])
         firsts[labels[run]][seed] = {lv: first_epoch_at(rows, key, lv, window) for lv in levels}
@@ -516,7 +563,9 @@ def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 
                 mean, lo, hi = paired_interval(d)
                 diff = f"{mean:+.1f} " + (f"[{lo:+.1f}, {hi:+.1f}]" if len(d) > 1 else "(one pair: no interval)")
             per = ", ".join(f"s{s}: {show(v)} vs {show(b)}" for s, (v, b) in zip(seeds, pairs))
-            lines.append(f"| {lv:g} | {label} | {len(seeds)} | {len(d)} | {diff} | {earlier} / {same} / {later} / "
+            out_of = sum(left_out[x] for x in (label, baseline))
+            note = f" ({out_of} diverged, empty or unfinished left out)" if out_of else ""
+            lines.append(f"| {lv:g} | {label} | {len(seeds)}{note} | {len(d)} | {diff} | {earlier} / {same} / {later} / "
                          f"{never} | {per} |")
     text = "\n".join(lines) + "\n"
     out.write_text(text)
@@ -541,8 +590,11 @@ def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: in
         if div or not rows:
             lines.append(f"| {label} | {seed} | - | {'diverged' if div else 'no epoch'} | - | - | - | - | - |")
             continue
-        ev = (evals / f"{run.name}.eval.json") if evals else None
-        final = json.loads(ev.read_text()) if ev is not None and ev.exists() else None
+        short = unfinished(run, rows)
+        if short:
+            lines.append(f"| {label} | {seed} | {int(rows[-1]['epoch'])} | unfinished ({short}) | - | - | - | - | - |")
+            continue
+        final = evaluation_of(evals, run, rows)
         cells = {"final": final["success_rate"] if final else float("nan"),
                  "episodes": final["episodes"] if final else 0,
                  "tail": tail_mean(rows, "test_success", last),

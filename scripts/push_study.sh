@@ -90,8 +90,8 @@ for seed in $seeds; do
   fi
 done
 # the tables, by the work tree's plots (they read logs, they change no run): per key, one over the
-# finished runs' folders (a run still going, or cut off, would make the paired tables refuse its
-# shorter log), and one of each variant against HER seed by seed, with any run-summary files of
+# finished runs' folders (the tables leave a run still going, or cut off, out and say so: its last
+# row is no final score), and one of each variant against HER seed by seed, with any run-summary files of
 # runs whose logs are gone (seed0/summary.json here)
 summaries=("$out"/*/summary.json)
 [ -e "${summaries[0]}" ] || summaries=()

@@ -65,6 +65,11 @@ finished_runs() {  # the runs MANIFEST.md marks done whose per-epoch logs are in
     if [ -f "$RUNS/$name/progress.csv" ]; then echo "$name"; fi
   done
 }
+eval_stale() {  # whether evaluation $1 scored another epoch than log $2 ends at
+  .venv/bin/python -c 'import csv, json, sys
+ev = json.load(open(sys.argv[1])); rows = list(csv.DictReader(open(sys.argv[2])))
+sys.exit(0 if rows and str(ev.get("epoch")) != rows[-1]["epoch"] else 1)' "$1" "$2"
+}
 command="bash scripts/$NAME"
 for v in EPOCHS JOBS; do [ -n "${!v:-}" ] && command="$v=\"${!v}\" $command"; done
 manifest() {
@@ -80,7 +85,9 @@ manifest() {
     cp "$RUNS/$name/progress.csv" "$OUT/runs/$name.csv"
     [ -f "$RUNS/$name/config.json" ] && cp "$RUNS/$name/config.json" "$OUT/runs/$name.json"
     [ -f "$RUNS/$name/run.json" ] && cp "$RUNS/$name/run.json" "$OUT/runs/$name.run.json"
-    if [ "${EVAL_EPISODES:-0}" -gt 0 ] && [ ! -f "$OUT/runs/$name.eval.json" ] && [ -f "$RUNS/$name/checkpoint.pt" ]; then
+    # evaluated once, and again if the kept evaluation scored another epoch than the log's last
+    if [ "${EVAL_EPISODES:-0}" -gt 0 ] && [ -f "$RUNS/$name/checkpoint.pt" ] \
+       && { [ ! -f "$OUT/runs/$name.eval.json" ] || eval_stale "$OUT/runs/$name.eval.json" "$RUNS/$name/progress.csv"; }; then
       dher_ evaluate "$RUNS/$name" --episodes "$EVAL_EPISODES" > "$OUT/runs/$name.eval.json.tmp" \
         && mv "$OUT/runs/$name.eval.json.tmp" "$OUT/runs/$name.eval.json"
     fi

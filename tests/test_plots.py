@@ -247,3 +247,57 @@ def test_seeds_table_by_hand(tmp_path):
     assert "| DDPG + HER | 1 | 5 | - | 0.200 | - | - | -5.00 | +4.00 |" in text
     # means: final over the one evaluated seed; first epochs over the seeds that reached them
     assert "| DDPG + HER | 2 | 0.970 | 0.410 | 2.0 (1 of 2) | 4.0 (1 of 2) | -4.00 | +3.00 |" in text
+
+
+def test_unfinished_runs_and_stale_evaluations_are_never_final_scores(tmp_path):
+    """A run whose log ends before its budget (still training, or cut off) has no final score and
+    no "never reached" yet: every table leaves it out and says so; an evaluation that scored
+    another epoch than the log's last is refused; table4 refuses seeds of one variant with other
+    settings."""
+    from dher.plots import paired_first, seeds_table
+
+    def run(name, corr, seed, succ, epochs=5, **extra):
+        r = seeded_run(tmp_path / name, corr, seed, succ)
+        cfg = json.loads((r / "config.json").read_text())
+        (r / "config.json").write_text(json.dumps({**cfg, "env_id": "FetchPush-v4", "epochs": epochs, **extra}))
+        return r
+
+    h0 = run("h0", "her", 0, [0.2, 0.6, 0.4, 0.9, 1.0])
+    h1 = run("h1", "her", 1, [0.0, 0.1, 0.2, 0.3, 0.4])
+    d0 = run("d0", "decayed", 0, [0.0, 0.0, 0.0])  # epoch 3 of 5: still training
+    d1 = run("d1", "decayed", 1, [0.1, 0.3, 0.5, 0.5, 0.6])
+    runs = [h0, h1, d0, d1]
+    t = table(runs, tmp_path / "t.md")
+    assert "unfinished (epoch 3 of 5)" in t
+    # DH's mean is d1's alone: final 0.6, last-5 mean (0.1 + 0.3 + 0.5 + 0.5 + 0.6) / 5 = 0.4
+    assert "| DDPG + DH | 2 (1 diverged, empty or unfinished) | 5 | 0.600 +- 0.000 over 1 |" in t
+    p = paired(runs, tmp_path / "p.md", "test_success")
+    # seed 1 only: 0.4 - (0.0 + 0.1 + 0.2 + 0.3 + 0.4) / 5 = +0.2
+    assert "| DDPG + DH | 1 (1 left out) | 0.200 | 0.400 | +0.200 (one pair: no interval) |" in p
+    f = paired_first(runs, tmp_path / "f.md")
+    # d0 has not reached 0.5 *yet*: not counted as never; on seed 1 DH reached 0.5 at epoch 3, HER never
+    assert "| 0.5 | DDPG + DH | 1 (1 diverged, empty or unfinished left out) | 0 | - | 1 / 0 / 0 / 0 | s1: 3 vs never |" in f
+    t4 = table4(runs, tmp_path / "t4.md")
+    # DH's task mean is d1's last epoch alone (0.6), HER's (1.0 + 0.4) / 2 = 0.7: DH's ratio 0.6 / 0.7
+    assert "0.600 / 85.7% (1 seed, 1 unfinished)" in t4 and "These runs: 5 epochs" in t4
+    s = seeds_table(runs, tmp_path / "s.md")
+    assert "| DDPG + DH | 0 | 3 | unfinished (epoch 3 of 5) |" in s
+    # an evaluation of another epoch (the run trained on after it) is refused; the log's last epoch is taken
+    evals = tmp_path / "evals"
+    evals.mkdir()
+    (evals / "h0.eval.json").write_text(json.dumps({"run_dir": "runs/h0", "epoch": 3, "success_rate": 0.5,
+                                                    "episodes": 100}))
+    with pytest.raises(ValueError, match="scored 'runs/h0' at epoch 3, but .*h0 logs 5 epochs"):
+        table4(runs, tmp_path / "t4.md", evals=evals)
+    with pytest.raises(ValueError, match="evaluated another policy"):
+        seeds_table(runs, tmp_path / "s.md", evals)
+    (evals / "h0.eval.json").write_text(json.dumps({"run_dir": "elsewhere/h1", "epoch": 5, "success_rate": 0.5}))
+    with pytest.raises(ValueError, match="scored 'elsewhere/h1'"):
+        table4(runs, tmp_path / "t4.md", evals=evals)
+    (evals / "h0.eval.json").write_text(json.dumps({"run_dir": "runs/h0", "epoch": 5, "success_rate": 0.98,
+                                                    "episodes": 100}))
+    assert "0.980 (100 episodes)" in seeds_table(runs, tmp_path / "s.md", evals)
+    # seeds of one variant with other settings are not averaged into one cell
+    odd = run("h2", "her", 2, [0.5] * 5, lr_actor=0.01)
+    with pytest.raises(ValueError, match="differ in lr_actor"):
+        table4([*runs, odd], tmp_path / "t4.md")

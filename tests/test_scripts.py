@@ -97,6 +97,8 @@ def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(
 
     log = (out / "runs" / "dher-PointGoal-v0-her-s0.csv").read_text()
     shutil.rmtree(tmp_path / "runs" / "dher-PointGoal-v0-her-s0")  # a lost folder: its committed log is restored
+    stale = out / "runs" / "dher-PointGoal-v0-dh-s0.eval.json"  # an evaluation of another epoch: evaluated again
+    stale.write_text(json.dumps({**ev, "epoch": 9, "success_rate": 7.0}))
     unfinished = tmp_path / "runs" / "dher-PointGoal-v0-other-s7" / "progress.csv"  # a run not done: its log is kept
     unfinished.parent.mkdir()
     unfinished.write_text("epoch,test_success\n1,0.5\n")
@@ -106,6 +108,8 @@ def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(
     assert (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "progress.csv").read_text() == log  # not trained again
     assert not (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "checkpoint.pt").exists()
     assert (out / "runs" / "partial" / "dher-PointGoal-v0-other-s7.csv").read_text() == unfinished.read_text()
+    again_ev = json.loads(stale.read_text())
+    assert again_ev["epoch"] == 1 and again_ev["success_rate"] <= 1.0
     subprocess.run(["bash", str(ROOT / "scripts" / "table4_report.sh"), str(out), str(tmp_path / "runs")],
                    check=True, capture_output=True)
     seeds = (out / "seeds.md").read_text()
