@@ -298,6 +298,21 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     # a longer budget resumes it, and its final score is the new last step's
     execute([{**cfgs[0], "steps": 15}], run_one, jobs=1, log=lambda *_: None)
     assert json.loads((Path(runs[0]) / "final.json").read_text())["step"] == 15
+    # Table 7 never averages seeds of other settings (gc seed 0 now has 15 steps, seed 1 10) ...
+    with pytest.raises(ValueError, match="are seeds of point-medium gc but differ in steps \\(15 and 10\\)"):
+        table7(runs)
+    dh = [r for r in runs if "-dh-" in r]
+    assert "(2)" in table7(dh)
+    # ... nor a final.json of another step than the budget's (a resume to more steps, cut off) ...
+    cfg_path = Path(dh[1]) / "config.json"
+    cfg_path.write_text(json.dumps({**json.loads(cfg_path.read_text()), "steps": 20}))
+    with pytest.raises(ValueError, match="scores step 10, but .* is configured for 20 steps: it is no final score"):
+        table7(dh)
+    cfg_path.write_text(json.dumps({**json.loads(cfg_path.read_text()), "steps": 10}))
+    # ... and a diverged run that kept an older final.json is counted once, as diverged
+    (Path(dh[1]) / "diverged.json").write_text(json.dumps({"diverged": True, "what": "q is nan", "where": "step 9"}))
+    one = json.loads((Path(dh[0]) / "final.json").read_text())["score_local_ref"]
+    assert f"{one:.1f} +- 0.0 (1, 1 diverged)" in table7(dh)
 
 
 def test_offline_cli_runs_resumes_and_reports_errors(point_data, tmp_path, capsys):

@@ -136,14 +136,42 @@ def _parse(run: Path) -> tuple[str, str, str, int]:
     return env, sub, method, int(seed)
 
 
+#: Config fields the seeds of one (task, method) cell may differ in: the seed and where and how a
+#: run was kept and shown.  Any other difference (a budget, a learning rate, another dataset file)
+#: is another setting, which a cell never averages.
+CELL_MAY_DIFFER = ("seed", "run_dir", "progress", "tensorboard", "torch_threads")
+
+
 def collect_finals(runs) -> dict:
-    """``{(env-subset, method): [final.json, ...]}`` of finished runs."""
-    out = defaultdict(list)
+    """``{(env-subset, method): [final.json, ...]}`` of finished runs: a ``final.json`` that scores
+    the step the run's budget ends at (one from before a resume to more steps, or of a run cut off,
+    scores another policy and is refused), of a run that did not diverge (a diverged run has no
+    score: :func:`collect_diverged` counts it).  Seeds of one cell with other settings are refused."""
+    from ..core.guards import diverged
+
+    out, first = defaultdict(list), {}
     for r in map(Path, runs):
         f = r / "final.json"
-        if f.exists():
-            env, sub, method, _ = _parse(r)
-            out[(f"{env}-{sub}", method)].append(json.loads(f.read_text()))
+        if not f.exists() or diverged(r):
+            continue
+        env, sub, method, _ = _parse(r)
+        final = json.loads(f.read_text())
+        cfg_path = r / "config.json"
+        if cfg_path.exists():
+            cfg = json.loads(cfg_path.read_text())
+            if "steps" in cfg and "step" in final and int(final["step"]) != int(cfg["steps"]):
+                raise ValueError(f"{f} scores step {final['step']}, but {r} is configured for {cfg['steps']} steps: "
+                                 f"it is no final score; resume the run (dher offline --resume {r})")
+            key = (f"{env}-{sub}", method)
+            if key in first:
+                other_run, other = first[key]
+                diff = sorted(k for k in set(cfg) | set(other) if k not in CELL_MAY_DIFFER and cfg.get(k) != other.get(k))
+                if diff:
+                    raise ValueError(f"{other_run} and {r} are seeds of {key[0]} {key[1]} but differ in {diff[0]} "
+                                     f"({other.get(diff[0])!r} and {cfg.get(diff[0])!r}): report them separately")
+            else:
+                first[key] = (r, cfg)
+        out[(f"{env}-{sub}", method)].append(final)
     return out
 
 
