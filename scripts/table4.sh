@@ -11,6 +11,12 @@ cd "$(dirname "$0")/.."
 bash scripts/install.sh
 out=${OUT:-results/table4}
 envs=${ENVS:-FetchPush-v4 FetchSlide-v4 FetchPickAndPlace-v4 HandManipulateBlockRotateXYZ-v1 HandManipulateEggRotate-v1 HandManipulatePenRotate-v1}
+for env in $envs; do  # a study's committed folder (its MANIFEST.md) is never a grid's output: refused before any run
+  if [ -f "$out/$env/MANIFEST.md" ]; then
+    echo "table4.sh: $out/$env holds a study's results ($(sed -n 's/.*Command: `\([^`]*\)`.*/\1/p' "$out/$env/MANIFEST.md" | head -1)); its curves and tables would be replaced: set OUT to another folder" >&2
+    exit 2
+  fi
+done
 for env in $envs; do
   .venv/bin/dher compare --env-id "$env" --variants "${VARIANTS:-her,archer,filtered,bher,dh}" \
     --seeds ${SEEDS:-0 1 2 3 4 5} --epochs "${EPOCHS:-50}" --jobs "${JOBS:-2}" ${RAY:+--ray "$RAY"} \

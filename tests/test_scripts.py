@@ -204,3 +204,16 @@ def test_dh_m_anatomy_reads_a_run_without_touching_it(tmp_path):
     assert res["readings"]["scaled (BHER's 0.002)"]["at_c"] > 0.9
     text = mod.report([res], 3, 0)
     assert text.count("| dh | 48 (") == 4 and "gaussian, mean reduction" in text
+
+
+def test_table4_refuses_to_write_over_a_studys_folder(tmp_path):
+    study = tmp_path / "out" / "FetchPickAndPlace-v4"
+    study.mkdir(parents=True)
+    (study / "MANIFEST.md").write_text("# Manifest\n\nUpdated x. Command: `bash scripts/pickplace_study.sh`. Every run\n")
+    (study / "curves.png").write_bytes(b"kept")
+    import os
+
+    env = {**os.environ, "ENVS": "FetchPickAndPlace-v4", "OUT": str(tmp_path / "out"), "RUNS": str(tmp_path / "runs")}
+    out = subprocess.run(["bash", str(ROOT / "scripts" / "table4.sh")], env=env, capture_output=True, text=True)
+    assert out.returncode == 2 and "holds a study's results (bash scripts/pickplace_study.sh)" in out.stderr
+    assert (study / "curves.png").read_bytes() == b"kept" and not (tmp_path / "runs").exists()
