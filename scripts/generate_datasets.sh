@@ -24,4 +24,13 @@ for env in ${ENVS:-hopper halfcheetah walker2d}; do
     cp "$out/$env/policies.pt" "$out/$env/replay_actions.npz" "$out/$env/generation.json" "$shipped/$env/"
   fi
 done
-.venv/bin/python -m dher.offline.report datasets "$out" --out "$shipped/table5.md"
+# the table of every dataset in OUT; it replaces the committed one only if it lists every dataset that
+# one does (generating one env into a fresh OUT must not drop the others' rows): else it goes to OUT
+.venv/bin/python -m dher.offline.report datasets "$out" --out "$out/table5.md"
+names() { { grep -o '^| [A-Za-z0-9_-]* | [0-9]' "$1" || true; } | cut -d' ' -f2 | sort -u; }
+if [ -f "$shipped/table5.md" ] && [ -n "$(comm -23 <(names "$shipped/table5.md") <(names "$out/table5.md"))" ]; then
+  echo "generate_datasets.sh: $out lacks datasets $shipped/table5.md lists ($(comm -23 <(names "$shipped/table5.md") \
+    <(names "$out/table5.md") | tr '\n' ' ')); the table of $out is in $out/table5.md, $shipped/table5.md is kept" >&2
+else
+  cp "$out/table5.md" "$shipped/table5.md"
+fi

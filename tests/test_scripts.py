@@ -217,3 +217,29 @@ def test_table4_refuses_to_write_over_a_studys_folder(tmp_path):
     out = subprocess.run(["bash", str(ROOT / "scripts" / "table4.sh")], env=env, capture_output=True, text=True)
     assert out.returncode == 2 and "holds a study's results (bash scripts/pickplace_study.sh)" in out.stderr
     assert (study / "curves.png").read_bytes() == b"kept" and not (tmp_path / "runs").exists()
+
+
+def test_generate_datasets_keeps_the_committed_table_when_datasets_are_missing(tmp_path):
+    """The datasets table replaces the committed one only when it lists every dataset that one
+    does: generating one env into a fresh folder does not drop the other envs' rows."""
+    import os
+
+    from dher.offline.generate import point_dataset
+
+    (tmp_path / "data" / "point").mkdir(parents=True)
+    point_dataset(tmp_path / "data" / "point" / "point-medium.hdf5", episodes=10, seed=0)
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    committed = "| dataset | samples |\n|---|---|\n| hopper-medium | 50000 | 50 |\n| point-medium | 1 | 1 |\n"
+    (shipped / "table5.md").write_text(committed)
+    env = {**os.environ, "ENVS": " ", "OUT": str(tmp_path / "data"), "SHIPPED": str(shipped)}  # no env generated
+    out = subprocess.run(["bash", str(ROOT / "scripts" / "generate_datasets.sh")], env=env, capture_output=True,
+                         text=True)
+    assert out.returncode == 0, out.stderr
+    assert "lacks datasets" in out.stderr and "hopper-medium" in out.stderr
+    assert (shipped / "table5.md").read_text() == committed and "| point-medium | " in (tmp_path / "data" / "table5.md").read_text()
+    (shipped / "table5.md").write_text("| dataset | samples |\n|---|---|\n| point-medium | 1 | 1 |\n")
+    out = subprocess.run(["bash", str(ROOT / "scripts" / "generate_datasets.sh")], env=env, capture_output=True,
+                         text=True)
+    assert out.returncode == 0 and "lacks" not in out.stderr
+    assert (shipped / "table5.md").read_text() == (tmp_path / "data" / "table5.md").read_text()
