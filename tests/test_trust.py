@@ -1053,3 +1053,38 @@ def test_a_lock_probe_of_a_moment_does_not_refuse_a_starting_run(tmp_path):
         lock.release()
     finally:
         probe.wait()
+
+
+def test_a_sigterm_to_a_comparison_ends_its_runs_processes_too(tmp_path):
+    """Orphaned runs would train on, holding their folders' locks, and a rerun would be refused."""
+    (tmp_path / "sigmod.py").write_text(textwrap.dedent("""
+        import os, sys, time
+        from dher.compare.pool import execute
+
+        def fn(cfg):
+            open(cfg["pidfile"], "w").write(str(os.getpid()))
+            time.sleep(60)
+            return cfg["run_dir"]
+
+        if __name__ == "__main__":
+            execute([{"run_dir": "a", "pidfile": sys.argv[1]}], fn, jobs=1, log=print)
+    """))
+    pidfile = tmp_path / "child.pid"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    parent = subprocess.Popen([sys.executable, str(tmp_path / "sigmod.py"), str(pidfile)], env=env, cwd=tmp_path)
+    deadline = time.time() + 30
+    while not (pidfile.exists() and pidfile.read_text()) and time.time() < deadline:
+        time.sleep(0.1)
+    child = int(pidfile.read_text())
+    parent.send_signal(signal.SIGTERM)
+    assert parent.wait(timeout=30) == 128 + signal.SIGTERM
+    deadline = time.time() + 10
+    while time.time() < deadline:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(child, signal.SIGKILL)
+        raise AssertionError("the run's process outlived the comparison")

@@ -97,6 +97,7 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
     saved = {k: os.environ.get(k) for k in (JOBS_ENV, BUSY_ENV)}
     os.environ[JOBS_ENV] = str(jobs)
     os.environ[BUSY_ENV] = saved[BUSY_ENV] or str(busy_cores())
+    before = _end_runs_on_sigterm()
     try:
         done: dict[int, str] = {}
         # each run in a process of its own, jobs at a time: a run whose process is killed is reported
@@ -113,12 +114,36 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
                     continue
                 log(f"finished {len(done)}/{len(cfgs)}: {done[i]}")
     finally:
+        if before is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, before)
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
     return [done[i] for i in sorted(done)]
+
+
+def _end_runs_on_sigterm():
+    """While the pool runs: a SIGTERM to this process (a scheduler's, a ``kill``) ends its runs'
+    processes too, which would otherwise train on, orphaned, holding their run folders' locks (a
+    kill at any moment loses nothing of a run: it resumes from its last checkpoint).  Returns the
+    handler it replaced (None off the main thread, where no handler can be set)."""
+    import multiprocessing
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def end(signum, frame):
+        for child in multiprocessing.active_children():
+            child.terminate()
+        raise SystemExit(128 + signum)
+
+    return signal.signal(signal.SIGTERM, end)
 
 
 def _in_own_process(fn, cfg: dict) -> str:
