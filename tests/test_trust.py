@@ -130,6 +130,31 @@ def test_a_second_process_on_a_run_dir_is_refused_until_the_first_dies(tmp_path)
     assert (run / "progress.csv").exists()
 
 
+def test_a_resume_takes_the_lock_before_it_reads_the_checkpoint(tmp_path, monkeypatch):
+    """A run ending its last epoch elsewhere: the resume is refused before it reads a checkpoint
+    (which it could read a step behind, then write that step's log back)."""
+    run = tiny_run(tmp_path / "run")
+    off = tiny_offline_run(tmp_path)
+    read = []
+    real = runio.load_checkpoint
+    monkeypatch.setattr(runio, "load_checkpoint", lambda *a, **k: read.append(a) or real(*a, **k))
+    for folder in (run, off):
+        holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+            import time
+            from dher.core.runio import RunLock
+            RunLock({str(folder)!r}); print("held", flush=True); time.sleep(60)""")], stdout=subprocess.PIPE, text=True)
+        try:
+            assert holder.stdout.readline().strip() == "held"
+            with pytest.raises(runio.RunDirError, match="in use by another dher process"):
+                (Trainer if folder == run else OfflineTrainer).resume(folder)
+        finally:
+            holder.send_signal(signal.SIGKILL)
+            holder.wait()
+    assert read == []
+    Trainer.resume(run, epochs=1).close()  # free again: it resumes, and the lock is the trainer's alone
+    assert read and not runio.held_elsewhere(run)
+
+
 def test_a_kill_right_after_the_last_checkpoint_leaves_a_log_resume_rebuilds(tmp_path):
     """The run is killed (SIGKILL) the moment its last epoch's checkpoint has replaced the old one,
     before progress.csv and curve.png are written; resuming trains nothing and writes both."""

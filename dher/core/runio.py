@@ -479,6 +479,21 @@ def scratch_copy(run_dir: Path, into: Path) -> Path:
     return dst
 
 
+@contextlib.contextmanager
+def locked_if_there(run_dir: str | Path):
+    """Hold ``run_dir``'s :class:`RunLock` for the block when the folder holds a run (a resume reads
+    its checkpoint under it; the trainer it builds takes its own share); a folder that is missing
+    or holds no run is left to the block's own error, and gets no lock file."""
+    run_dir = Path(run_dir)
+    there = run_dir.is_dir() and any((run_dir / f).exists() for f in ("config.json", CHECKPOINT))
+    lock = RunLock(run_dir) if there else None
+    try:
+        yield
+    finally:
+        if lock is not None:
+            lock.release()
+
+
 def open_locked(owner: Any, run_dir: Path, build) -> None:
     """The start every trainer shares: take ``run_dir``'s :class:`RunLock` (held until
     ``owner.close()``), then ``build()`` the run; on any error ``owner.close()`` frees the lock and

@@ -411,6 +411,12 @@ class OfflineTrainer(lifecycle.RunLifecycle):
 
     @classmethod
     def resume(cls, run_dir: str | Path, **overrides) -> "OfflineTrainer":
+        """:meth:`_resume` under the run's lock, taken before the checkpoint is read."""
+        with runio.locked_if_there(run_dir):
+            return cls._resume(run_dir, **overrides)
+
+    @classmethod
+    def _resume(cls, run_dir: str | Path, **overrides) -> "OfflineTrainer":
         """Continue a run from its checkpoint; only :data:`RESUMABLE` fields may change, and
         ``steps`` never below the steps done."""
         run_dir = Path(run_dir)

@@ -440,6 +440,15 @@ class Trainer(lifecycle.RunLifecycle):
     @classmethod
     def resume(cls, run_dir: str | Path, _evaluate_only: bool = False, env_modules: Sequence[str] = (),
                **overrides) -> "Trainer":
+        """Rebuild a run from its directory and load its last checkpoint, under the run's lock from
+        before the checkpoint is read (a run ending its last epoch elsewhere cannot be read half-way
+        and then written back an epoch): :meth:`_resume`."""
+        with runio.locked_if_there(run_dir):
+            return cls._resume(run_dir, _evaluate_only, env_modules, **overrides)
+
+    @classmethod
+    def _resume(cls, run_dir: str | Path, _evaluate_only: bool = False, env_modules: Sequence[str] = (),
+                **overrides) -> "Trainer":
         """Rebuild a run from its directory and load its last checkpoint.
 
         ``overrides`` may change only :data:`RESUMABLE` fields, which do not alter what is learnt
