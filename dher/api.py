@@ -82,6 +82,17 @@ def _refuse_unknown(config: dict, cls: type, command: str) -> None:
         close = [m for u in unknown for m in difflib.get_close_matches(u, fields, n=1, cutoff=0.75)]
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise TypeError(f"unknown config fields {unknown} ({command} --help lists them){hint}")
+    # a value of the wrong type would be written into config.json, where the run's own resume and
+    # evaluation then refuse it (epochs=1.0): refused here; numpy scalars count as the Python ones
+    from .core.fields import check_types
+
+    for k, v in config.items():
+        if isinstance(v, np.generic):
+            config[k] = v.item()
+    try:
+        check_types(config, cls, "")
+    except ValueError as exc:
+        raise TypeError(f"{exc} (a config field of {command})") from None
 
 
 def _register(factory: Callable, limit: int | None, env_id: str | None = None) -> str:

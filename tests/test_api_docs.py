@@ -64,6 +64,13 @@ def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
         dher.learn("dher/PointGoal-v0", epoch=3)
     with pytest.raises(TypeError, match="unknown config fields \\['total_timesteps'\\] \\(dher train --help lists them\\)$"):
         dher.learn("dher/PointGoal-v0", total_timesteps=3)
+    # a value of the wrong type is refused before it reaches config.json (where the run's own resume would refuse it)
+    with pytest.raises(TypeError, match="epochs is 1.0, not an int \\(a config field of dher train\\)"):
+        dher.learn("dher/PointGoal-v0", epochs=1.0)
+    with pytest.raises(TypeError, match="epochs is '2', not an int"):
+        dher.learn("dher/PointGoal-v0", epochs="2")
+    with pytest.raises(TypeError, match="steps is 5.0, not an int \\(a config field of dher offline\\)"):
+        dher.learn_offline("no-such.hdf5", steps=5.0)
     with pytest.raises(TypeError, match="learn takes the env as its first argument .* not env_id="):
         dher.learn("dher/PointGoal-v0", env_id="FetchPush-v4")
     with pytest.raises(ValueError, match="pass an env made by gymnasium.make"):
