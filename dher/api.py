@@ -192,13 +192,33 @@ class Policy:
         unused)."""
         if not deterministic:
             raise ValueError("dher's policies are deterministic (DDPG / TD3): exploration noise is for training")
-        obs = np.asarray(observation["observation"], np.float32)
-        goal = np.asarray(observation["desired_goal"], np.float32)
+        obs, goal = _goal_inputs(observation, self.agent.obs_dim, self.agent.goal_dim)
         single = obs.ndim == 1
         a = np.asarray(self.agent.act(obs[None] if single else obs, goal[None] if single else goal))
         if self.low is not None:
             a = self.low + (a + 1.0) * 0.5 * (self.high - self.low)
         return (a[0] if single else a), None
+
+
+def _goal_inputs(observation: Any, obs_dim: int, goal_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """A goal env's observation dict (one, or a batch) as float32 arrays, checked: a flat array, a
+    dict without ``desired_goal`` or arrays of other sizes are one clear error each."""
+    from collections.abc import Mapping
+
+    want = f"a goal env's observation dict, {{'observation': ({obs_dim},), 'desired_goal': ({goal_dim},)}} (or a batch)"
+    if not isinstance(observation, Mapping):
+        raise ValueError(f"predict takes {want}, not {type(observation).__name__}"
+                         + (f" of shape {np.shape(observation)}" if hasattr(observation, "shape") else ""))
+    missing = [k for k in ("observation", "desired_goal") if k not in observation]
+    if missing:
+        raise ValueError(f"predict takes {want}: the dict has no {', '.join(map(repr, missing))} "
+                         f"(its keys: {sorted(map(str, observation))})")
+    obs = np.asarray(observation["observation"], np.float32)
+    goal = np.asarray(observation["desired_goal"], np.float32)
+    if obs.ndim not in (1, 2) or obs.shape[-1] != obs_dim or goal.ndim != obs.ndim or goal.shape[-1] != goal_dim \
+            or (obs.ndim == 2 and len(obs) != len(goal)):
+        raise ValueError(f"predict takes {want}: got 'observation' {obs.shape} and 'desired_goal' {goal.shape}")
+    return obs, goal
 
 
 def _policy_of(trainer) -> Policy:

@@ -49,6 +49,18 @@ def test_learn_result_and_predict_in_the_envs_box(tmp_path):
     assert state is None and a.shape == (2,) and np.all((a >= 0.0) & (a <= 1.0))  # the env's [0, 1] box, not the actor's [-1, 1]
     batch, _ = r.predict({"observation": np.zeros((3, 4)), "desired_goal": np.zeros((3, 2))})
     assert batch.shape == (3, 2)
+    import pytest
+
+    # what a user used to flat observations passes: one clear error each, naming the dict it takes
+    with pytest.raises(ValueError, match=r"predict takes a goal env's observation dict, \{'observation': \(4,\), "
+                                         r"'desired_goal': \(2,\)\} \(or a batch\), not ndarray of shape \(6,\)"):
+        r.predict(np.zeros(6))
+    with pytest.raises(ValueError, match=r"the dict has no 'desired_goal' \(its keys: \['observation'\]\)"):
+        r.predict({"observation": np.zeros(4)})
+    with pytest.raises(ValueError, match=r"got 'observation' \(5,\) and 'desired_goal' \(2,\)"):
+        r.predict({"observation": np.zeros(5), "desired_goal": np.zeros(2)})
+    with pytest.raises(ValueError, match=r"got 'observation' \(3, 4\) and 'desired_goal' \(2, 2\)"):
+        r.predict({"observation": np.zeros((3, 4)), "desired_goal": np.zeros((2, 2))})
     assert r.success == r.history[-1]["test_success"] and json.loads((r.run_dir / "config.json").read_text())
     assert np.allclose(dher.load(r.run_dir).predict(obs)[0], a)
 
