@@ -16,10 +16,32 @@ from .core.guards import EXIT_DIVERGED, DivergedError
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (``dher: error: ...``) instead of usage plus message."""
+    """argparse with a one-line error (``dher: error: ...``) instead of usage plus message, and no
+    abbreviated flags (``--epoch`` is not ``--epochs``: a typo is an error, never a guess)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(2, f"dher: error: {message} (see '{self.prog} --help')\n")
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace:
+    """``parse_args``, with an unknown flag named against its own subcommand's flags: the closest
+    one suggested and that subcommand's ``--help`` named."""
+    import difflib
+
+    args, extra = parser.parse_known_args(argv)
+    if not extra:
+        return args
+    sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+    own = sub.choices.get(args.command) if sub is not None else None
+    own = own or parser
+    flags = [o for a in own._actions for o in a.option_strings if o.startswith("--")]
+    close = [m for x in extra if x.startswith("--") for m in difflib.get_close_matches(x.split("=")[0], flags, n=1)]
+    hint = f"; did you mean {', '.join(dict.fromkeys(close))}?" if close else ""
+    own.exit(2, f"dher: error: unrecognized arguments: {' '.join(extra)}{hint} (see '{own.prog} --help')\n")
 
 
 def _explicit(args: argparse.Namespace, cls: type) -> list[str]:
@@ -243,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["plots"]:  # its own parser, flags and --help (argparse cannot forward "--help")
         return cmd_plots(argparse.Namespace(plots_args=argv[1:]))
-    args = build_parser().parse_args(argv)
+    args = _parse(build_parser(), argv)
     try:
         with _one_line_warnings():
             return args.func(args)

@@ -35,3 +35,22 @@ def test_train_then_evaluate(tmp_path):
     assert ev.returncode == 0, ev.stderr
     res = json.loads(ev.stdout.strip().splitlines()[-1])
     assert res["episodes"] == 5 and 0.0 <= res["success_rate"] <= 1.0 and res["epoch"] == 1
+
+
+def test_a_mistyped_or_abbreviated_flag_is_named_against_its_subcommand(tmp_path, capsys):
+    from dher.cli import main
+
+    for argv, want in [
+        (["train", "--preset", "point", "--n-cylces", "2"], "unrecognized arguments: --n-cylces 2; did you mean "
+                                                              "--n-cycles? (see 'dher train --help')"),
+        (["train", "--preset", "point", "--epoch", "1"], "did you mean --epochs? (see 'dher train --help')"),  # no guess
+        (["evaluate", str(tmp_path), "--episode", "3"], "did you mean --episodes? (see 'dher evaluate --help')"),
+        (["offline", "--steps", "3", "--zzz", "1"], "unrecognized arguments: --zzz 1 (see 'dher offline --help')"),
+    ]:
+        try:
+            code = main(argv)
+        except SystemExit as exc:
+            code = exc.code
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith("dher: error: ") and want in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "run").exists() and list(tmp_path.iterdir()) == []
