@@ -74,6 +74,13 @@ def test_status_is_a_manifest_of_planned_runs(tmp_path, capsys):
     assert compare(["0"]) == 0
     capsys.readouterr()
     assert [s for _, s in states()] == ["done (1 epochs)", "done (1 epochs)", "not started", "not started"]
+    # a command with other settings than the runs were started with: the manifest says so (the run refuses it)
+    other = {**TINY, "n_cycles": TINY["n_cycles"] + 1, "batch_size": TINY["batch_size"] + 1, "hidden": 7, "gamma": 0.5}
+    assert main(["compare", "--env-id", "dher/PointGoal-v0", "--variants", "her", "--seeds", "0", "--epochs", "1",
+                 "--runs-root", str(tmp_path / "runs"), "--status", "--set", *[f"{k}={v}" for k, v in other.items()]]) == 0
+    state = capsys.readouterr().out.splitlines()[2].split(" | ")[2]
+    assert state.startswith("started with other settings: ") and state.endswith(" and 1 more |"), state
+    assert f"n_cycles={TINY['n_cycles']} (this command: {TINY['n_cycles'] + 1})" in state
 
 
 def test_offline_status_is_a_manifest_and_help_lists_the_presets(tmp_path, capsys):
@@ -89,8 +96,11 @@ def test_offline_status_is_a_manifest_and_help_lists_the_presets(tmp_path, capsy
     def states(steps):
         assert main(["offline-compare", "--datasets-dir", str(tmp_path / "datasets"), "--envs", "point",
                      "--subsets", "medium", "--methods", "bc", "--seeds", "0", "1", "--runs-root",
-                     str(tmp_path / "runs"), "--status", "--set", f"steps={steps}"]) == 0
-        rows = [line.strip("| ").split(" | ") for line in capsys.readouterr().out.splitlines()[2:]]
+                     str(tmp_path / "runs"), "--status", "--set", f"steps={steps}", "eval_every=2", "eval_episodes=1", "final_episodes=1",
+                     "pi_hidden=8", "torch_threads=1"]) == 0
+        out = capsys.readouterr().out
+        states.note = out.split("\n\n", 1)[1] if "\n\n" in out else ""
+        rows = [line.strip("| ").split(" | ") for line in out.split("\n\n")[0].splitlines()[2:]]
         return [(run, state) for run, _, state in rows]
 
     assert states(4) == [("point-medium-bc-s0", "not started"), ("point-medium-bc-s1", "not started")]
@@ -106,6 +116,7 @@ def test_offline_status_is_a_manifest_and_help_lists_the_presets(tmp_path, capsy
     # a manifest needs no data: planned before the datasets are generated
     data.unlink()
     assert states(8) == [("point-medium-bc-s0", "at 6 of 8 steps"), ("point-medium-bc-s1", "not started")]
+    assert f"Datasets missing, so these runs cannot start: {data} (`dher generate --env ENV" in states.note
     helps = {}
     for cmd, presets in (("offline-compare", METHODS), ("compare", VARIANTS)):
         with pytest.raises(SystemExit):

@@ -76,9 +76,16 @@ def _steps_done(c: dict, budget: str) -> tuple[int, bool]:
 def status(cfgs: list[dict]) -> str:
     """A markdown manifest of planned offline runs (:func:`~dher.compare.pool.status`): done, at
     step k of n (its last evaluation), diverged, or not started."""
-    from .pool import status as manifest
+    from ..offline.train import RESUMABLE
+    from .pool import planned_mismatch, status as manifest
 
-    return manifest(cfgs, "steps", _steps_done)
+    text = manifest(cfgs, "steps", _steps_done,
+                    mismatch=lambda c: planned_mismatch(c, lambda p: json.loads(p.read_text()), RESUMABLE))
+    missing = sorted({c["dataset"] for c in cfgs if c.get("dataset") and not Path(c["dataset"]).exists()})
+    if missing:
+        text += (f"\nDatasets missing, so these runs cannot start: {', '.join(missing)} (`dher generate --env ENV "
+                 "--out-dir DIR` writes an env's datasets; scripts/generate_datasets.sh all of them)\n")
+    return text
 
 
 def add_args(p: argparse.ArgumentParser) -> None:

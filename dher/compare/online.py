@@ -109,7 +109,10 @@ def main(args: argparse.Namespace) -> int:
     check_presets(overrides, VARIANTS, variants, "variant")
     cfgs = plan(args.env_id, variants, args.seeds, args.epochs, overrides, args.runs_root)
     if args.status:
-        print(status(cfgs), end="")
+        from .pool import planned_mismatch
+
+        print(status(cfgs, mismatch=lambda c: planned_mismatch(c, lambda p: dataclasses.asdict(config_from_json(p)),
+                                                               RESUMABLE)), end="")
         return 0
     check_planned(cfgs, lambda p: dataclasses.asdict(config_from_json(p)), RESUMABLE)
     from ..envs.goal import make_env

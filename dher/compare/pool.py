@@ -156,15 +156,24 @@ def check_planned(cfgs: list[dict], load_config, keep: tuple[str, ...]) -> None:
     settings (a changed ``--set``): it would go on with the old ones.  ``load_config(path)`` reads
     a run's ``config.json`` as a dict; fields in ``keep`` may differ (the budget, progress, ...)."""
     for c in cfgs:
-        path = Path(c["run_dir"]) / "config.json"
-        if not path.exists():
-            continue
-        old = load_config(path)
-        diff = [k for k in c if k not in keep and k != "run_dir" and old.get(k, c[k]) != c[k]]
-        if diff:
-            shown = ", ".join(f"{k}={old[k]!r} (this command: {c[k]!r})" for k in diff[:3])
+        shown = planned_mismatch(c, load_config, keep)
+        if shown:
             raise ValueError(f"{c['run_dir']} was started with {shown}: resuming it would go on with those; rerun "
                              "with the settings it was started with, or give another --runs-root")
+
+
+def planned_mismatch(c: dict, load_config, keep: tuple[str, ...]) -> str | None:
+    """How the run folder of planned run ``c`` was started otherwise (``n_cycles=2 (this command:
+    50), ... and 3 more``), or None when it was not started or matches (see :func:`check_planned`)."""
+    path = Path(c["run_dir"]) / "config.json"
+    if not path.exists():
+        return None
+    old = load_config(path)
+    diff = [k for k in c if k not in keep and k != "run_dir" and old.get(k, c[k]) != c[k]]
+    if not diff:
+        return None
+    more = f" and {len(diff) - 3} more" if len(diff) > 3 else ""
+    return ", ".join(f"{k}={old[k]!r} (this command: {c[k]!r})" for k in diff[:3]) + more
 
 
 def check_presets(overrides: dict, presets: dict[str, dict], chosen: list[str], kind: str) -> None:
@@ -194,9 +203,12 @@ def _rows_done(c: dict, budget: str) -> tuple[int, bool]:
     return done, done >= c[budget]
 
 
-def status(cfgs: list[dict], budget: str = "epochs", progress: Callable | None = None) -> str:
-    """A markdown manifest of planned runs: for each, done / at k of n / diverged / not started.
-    ``progress(cfg, budget) -> (units done, finished)``; by default the rows of ``progress.csv``."""
+def status(cfgs: list[dict], budget: str = "epochs", progress: Callable | None = None,
+           mismatch: Callable[[dict], str | None] | None = None) -> str:
+    """A markdown manifest of planned runs: for each, done / at k of n / diverged / not started, or
+    started with other settings than this command's (``mismatch(cfg)``: how, or None), which the
+    command itself would refuse.  ``progress(cfg, budget) -> (units done, finished)``; by default
+    the rows of ``progress.csv``."""
     from ..core import guards
 
     lines = ["| run | seed | state |", "|---|---|---|"]
@@ -204,7 +216,10 @@ def status(cfgs: list[dict], budget: str = "epochs", progress: Callable | None =
         run = Path(c["run_dir"])
         done, finished = (progress or _rows_done)(c, budget)
         div = guards.diverged(run)
-        if div:
+        other = mismatch(c) if mismatch is not None else None
+        if other:
+            state = f"started with other settings: {other}"
+        elif div:
             state = f"diverged ({div.get('where', '?')})"
         elif finished:
             state = f"done ({done} {budget})"
