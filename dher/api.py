@@ -296,7 +296,8 @@ def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], N
     from .online.train import Trainer
 
     if _is_offline(run_dir):
-        raise ValueError(f"{run_dir} is an offline run: dher.resume_offline(run_dir, steps=...) continues it")
+        raise ValueError(f"{run_dir} is an offline run: dher.resume_offline(run_dir, steps=...) continues it "
+                         f"(dher offline --resume {run_dir})")
     _refuse_diverged(run_dir)
     _bind(run_dir, env)
     return _train(Trainer.resume(run_dir, env_modules=_names(env_module), **changes), on_epoch, on_start)
@@ -470,7 +471,8 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
     from .offline.train import OfflineTrainer
 
     if not _is_offline(run_dir) and (Path(run_dir) / "config.json").exists():
-        raise ValueError(f"{run_dir} is an online run: dher.resume(run_dir, epochs=...) continues it")
+        raise ValueError(f"{run_dir} is an online run: dher.resume(run_dir, epochs=...) continues it "
+                         f"(dher train --resume {run_dir})")
     _refuse_diverged(run_dir)
     return _train_offline(OfflineTrainer.resume(run_dir, **changes), log, on_start)
 

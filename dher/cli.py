@@ -204,15 +204,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="dher", description="Goal-conditioned RL with hindsight-bias corrections.")
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train an agent (flags override the preset and the paper defaults)")
-    t.add_argument("--preset", choices=sorted(PRESETS), help="named settings: paper (default values), demo, point")
+    t.add_argument("--preset", choices=sorted(PRESETS),
+                   help="named settings: " + ", ".join(sorted(PRESETS)) + " (paper: the default values)")
     t.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
     t.add_argument("--overwrite", action="store_true", help="replace the run already in --run-dir (default: refuse)")
     add_config_args(t, TrainConfig)
     t.set_defaults(func=cmd_train)
     e = sub.add_parser("evaluate", help="success rate of a trained run's last checkpoint (of a run training "
                        "elsewhere: from a copy of it)")
-    e.add_argument("run_dir")
-    e.add_argument("--episodes", type=int, default=100)
+    e.add_argument("run_dir", help="a run folder (online or offline)")
+    e.add_argument("--episodes", type=int, default=100, help="evaluation episodes (default 100)")
     e.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
     e.add_argument("--env-module", action="append", metavar="MODULE",
                    help="import this env module, which the run's config names (a folder's config can name code: "

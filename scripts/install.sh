@@ -12,7 +12,9 @@ want=$(cat requirements.txt pyproject.toml | sha1sum | cut -c1-12)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip install -q --upgrade pip
   # torch first, alone, so that the CPU build is what satisfies every later requirement
-  .venv/bin/python -m pip install -q torch==2.13.0
+  # (on a machine whose pip finds torch on PyPI alone, that is a CUDA build of several GB: set
+  # TORCH_INDEX=https://download.pytorch.org/whl/cpu for the CPU one)
+  .venv/bin/python -m pip install -q torch==2.13.0 ${TORCH_INDEX:+--index-url "$TORCH_INDEX"}
   .venv/bin/python -m pip install -q -r requirements.txt
   .venv/bin/python -m pip install -q --no-deps -e .
   echo "$want" > "$stamp"

@@ -307,7 +307,8 @@ def claim_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resume
     held = [f for f in files if (run_dir / f).exists()]
     if held and not overwrite:
         raise FileExistsError(f"{run_dir} already holds a run ({', '.join(held)}); continue it with "
-                              f"'{resume_hint} {run_dir}', pass --overwrite to replace it, or pick another --run-dir")
+                              f"'{resume_hint} {run_dir}', pass --overwrite to replace it, or pick another --run-dir "
+                              "(Python: dher.resume / dher.resume_offline, overwrite=True, another run_dir)")
     return held
 
 

@@ -459,7 +459,8 @@ class Trainer(lifecycle.RunLifecycle):
         run_dir = Path(run_dir)
         cfg_path = run_dir / "config.json"
         if not cfg_path.exists():
-            raise FileNotFoundError(f"{run_dir} is not a dher run directory (no config.json)")
+            raise FileNotFoundError(f"{run_dir} does not exist" if not run_dir.exists() else
+                                    f"{run_dir} is not a dher run directory (no config.json)")
         cls.refuse_changes(overrides)
         cfg = config_from_json(cfg_path)
         ckpt = run_dir / runio.CHECKPOINT
