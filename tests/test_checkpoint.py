@@ -98,3 +98,34 @@ def test_csv_rows_with_different_columns(tmp_path):
     rows = read_csv(tmp_path / "p.csv")
     assert rows[1] == {"step": 2.0, "a": 1.5, "b": 3.0}
     assert rows[0]["a"] == 0.5 and math.isnan(rows[0]["b"])
+
+
+def test_run_json_keeps_every_start_and_resume_with_its_code(tmp_path, monkeypatch):
+    import json
+
+    run = tmp_path / "r"
+    t = Trainer(TrainConfig(**SMALL, epochs=1), run)
+    t.train()
+    t.close()
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["code"] == runio.code_fingerprint() and len(meta["code"]) == 16
+    assert [s["code"] for s in meta["sessions"]] == [meta["code"]] and meta["sessions"][0]["versions"]["dher"]
+    # a resume on other code (here: another fingerprint) is added, the start is kept
+    monkeypatch.setattr(runio, "_CODE", ["0123456789abcdef"])
+    t = Trainer.resume(run, epochs=2)
+    t.train()
+    t.close()
+    meta = json.loads((run / "run.json").read_text())
+    first = meta["sessions"][0]["code"]
+    assert [s["code"] for s in meta["sessions"]] == [first, "0123456789abcdef"] and first != "0123456789abcdef"
+    assert meta["code"] == "0123456789abcdef"
+    # a run.json written before sessions were kept: its versions become the first session
+    (run / "run.json").write_text(json.dumps({**{k: v for k, v in meta.items() if k not in ("sessions", "code")}}))
+    t = Trainer.resume(run, epochs=3)
+    t.train()
+    t.close()
+    sessions = json.loads((run / "run.json").read_text())["sessions"]
+    assert sessions[0]["utc"] is None and sessions[0]["code"] is None and len(sessions) == 2
+    # a fingerprint covers every source file of the package, by path and content
+    monkeypatch.setattr(runio, "_CODE", [])
+    assert runio.code_fingerprint() == first

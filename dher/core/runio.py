@@ -603,15 +603,43 @@ def plot_curve(path: Path, rows: list[dict], title: str, x: str = "epoch", panel
     os.replace(tmp, path)
 
 
+_CODE: list[str] = []
+
+
+def code_fingerprint() -> str:
+    """SHA-256 (first 16 hex digits) over the dher package's own source files, by relative path
+    and content: two runs with the same fingerprint ran the same code, whether it came from a git
+    checkout, a study's code snapshot or an installed wheel (the version number alone says little:
+    it changes at releases, not at commits).  Computed once a process."""
+    if not _CODE:
+        import hashlib
+
+        root = Path(__file__).resolve().parents[1]
+        h = hashlib.sha256()
+        for f in sorted(root.rglob("*.py")):
+            h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
+        _CODE.append(h.hexdigest()[:16])
+    return _CODE[0]
+
+
 def start_run_dir(run_dir: Path, config: dict, meta: dict) -> None:
     """Create a run directory and write its ``config.json`` and ``run.json`` (both trainers, at
-    every start and resume, so that both say what the run is now)."""
+    every start and resume, so that both say what the run is now).  ``run.json``'s ``sessions``
+    keeps every start and resume with its code fingerprint and versions, so a run that trained
+    part-way on other code says so (a resume no longer erases what it started on)."""
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise RunDirError(f"cannot create run directory {run_dir}: {exc.strerror or exc}") from exc
+    now = {"utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "code": code_fingerprint(),
+           "versions": versions()}
+    sessions: list = []
+    with contextlib.suppress(OSError, ValueError, AttributeError, TypeError):
+        old = json.loads((run_dir / "run.json").read_text())
+        sessions = list(old.get("sessions") or [{"utc": None, "code": old.get("code"), "versions": old["versions"]}])
     write_json(run_dir / "config.json", config)
-    write_json(run_dir / "run.json", {"versions": versions(), **meta})
+    write_json(run_dir / "run.json", {"versions": now["versions"], "code": now["code"], **meta,
+                                      "sessions": [*sessions, now]})
 
 
 class TensorBoard:
