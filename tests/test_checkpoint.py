@@ -129,3 +129,18 @@ def test_run_json_keeps_every_start_and_resume_with_its_code(tmp_path, monkeypat
     # a fingerprint covers every source file of the package, by path and content
     monkeypatch.setattr(runio, "_CODE", [])
     assert runio.code_fingerprint() == first
+
+
+def test_a_resume_removes_the_temporary_files_a_kill_left(tmp_path):
+    run = tmp_path / "r"
+    t = Trainer(TrainConfig(**SMALL, epochs=1), run)
+    t.train()
+    t.close()
+    left = [run / "checkpoint.pt.tmp", run / "progress.csv.tmp", run / "curve.png.tmp.png"]
+    for p in left:  # what a kill in the middle of the writes leaves
+        p.write_bytes(b"part")
+    (run / "mine.tmp").write_text("a user's file")
+    t = Trainer.resume(run, epochs=2)
+    t.train()
+    t.close()
+    assert not any(p.exists() for p in left) and (run / "mine.tmp").exists()

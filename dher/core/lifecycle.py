@@ -11,6 +11,8 @@ resume may change, its parts to close."""
 
 from __future__ import annotations
 
+import contextlib
+
 from pathlib import Path
 
 from . import guards, runio
@@ -110,6 +112,11 @@ class RunLifecycle:
 
         runio.remove_run_files(self.run_dir, self._replaces)
         self._replaces = ()
+        # a kill mid-write leaves a run file's temporary copy (a checkpoint's is the size of the
+        # replay buffer); under the run's lock no write is under way, so any left is stale
+        for name in (*(f + ".tmp" for f in RUN_FILES), "curve.png.tmp.png"):
+            with contextlib.suppress(OSError):
+                (self.run_dir / name).unlink()
         runio.start_run_dir(self.run_dir, dataclasses.asdict(self.cfg), meta)
         try:
             return train()
