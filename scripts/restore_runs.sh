@@ -4,13 +4,27 @@
 # applied if there (a change proven not to alter any number; the study's README says which).
 snapshot_code() {
   local code=$1 out=$2 commit
-  [ -d "$code/dher" ] && return 0
+  if [ -d "$code/dher" ]; then  # made already: it must carry the patch there is now, or none if none
+    local want=none have
+    [ -f "$out/snapshot.patch" ] && want=$(sha256sum < "$out/snapshot.patch" | cut -c1-16)
+    have=$(cat "$code/PATCH" 2>/dev/null || echo none)
+    if [ "$have" != "$want" ]; then
+      echo "the code snapshot $code was made with patch $have, but $out/snapshot.patch is now $want: remove $code to rebuild it (only while no run of the study is half-way)" >&2
+      return 1
+    fi
+    return 0
+  fi
   commit=$(sed -n 's/^# Manifest: .*(code at commit \([0-9a-f]*\)).*/\1/p' "$out/MANIFEST.md" 2>/dev/null || true)
   commit=${commit:-${COMMIT:-$(git rev-parse HEAD)}}
   mkdir -p "$code"
   git archive "$commit" dher | tar -x -C "$code"
   echo "$commit" > "$code/COMMIT"
-  if [ -f "$out/snapshot.patch" ]; then patch -s -p1 -d "$code" < "$out/snapshot.patch"; fi
+  if [ -f "$out/snapshot.patch" ]; then
+    patch -s -p1 -d "$code" < "$out/snapshot.patch"
+    sha256sum < "$out/snapshot.patch" | cut -c1-16 > "$code/PATCH"
+  else
+    echo none > "$code/PATCH"
+  fi
 }
 # restore_runs DIR RUNS [GLOB]: for each committed run log
 # DIR/NAME.csv (matching GLOB, default *.csv) whose run folder RUNS/NAME has no progress.csv,
@@ -25,6 +39,7 @@ restore_runs() {
       mkdir -p "$runs/$name"
       cp "$csv" "$runs/$name/progress.csv"
       if [ -f "$dir/$name.json" ]; then cp "$dir/$name.json" "$runs/$name/config.json"; fi
+      if [ -f "$dir/$name.run.json" ]; then cp "$dir/$name.run.json" "$runs/$name/run.json"; fi
     fi
   done
 }

@@ -16,6 +16,7 @@ def test_restore_runs_makes_missing_run_folders_and_keeps_present_ones(tmp_path)
     logs.mkdir()
     (logs / "a.csv").write_text("epoch\n1\n")
     (logs / "a.json").write_text('{"seed": 0}')
+    (logs / "a.run.json").write_text('{"horizon": 50}')
     (logs / "b.csv").write_text("epoch\n1\n2\n")  # no config kept
     (logs / "other.txt").write_text("x")
     (runs / "c").mkdir(parents=True)
@@ -24,6 +25,8 @@ def test_restore_runs_makes_missing_run_folders_and_keeps_present_ones(tmp_path)
     restore(logs, runs)
     assert (runs / "a" / "progress.csv").read_text() == "epoch\n1\n"
     assert (runs / "a" / "config.json").read_text() == '{"seed": 0}'
+    assert (runs / "a" / "run.json").read_text() == '{"horizon": 50}'
+    assert not (runs / "b" / "run.json").exists()
     assert (runs / "b" / "progress.csv").exists() and not (runs / "b" / "config.json").exists()
     assert (runs / "c" / "progress.csv").read_text() == "epoch\n1\n2\n3\n"
     assert sorted(p.name for p in runs.iterdir()) == ["a", "b", "c"]
@@ -243,3 +246,18 @@ def test_generate_datasets_keeps_the_committed_table_when_datasets_are_missing(t
                          text=True)
     assert out.returncode == 0 and "lacks" not in out.stderr
     assert (shipped / "table5.md").read_text() == (tmp_path / "data" / "table5.md").read_text()
+
+
+def test_a_code_snapshot_must_carry_the_patch_its_study_names(tmp_path):
+    code, out = tmp_path / "code", tmp_path / "out"
+    (code / "dher").mkdir(parents=True)
+    out.mkdir()
+
+    def snapshot():
+        cmd = f'source "{ROOT}/scripts/restore_runs.sh"; snapshot_code "{code}" "{out}"'
+        return subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, cwd=ROOT)
+
+    assert snapshot().returncode == 0  # made before patches were recorded, and no patch: as it was
+    (out / "snapshot.patch").write_text("--- a/dher/x.py\n+++ b/dher/x.py\n")
+    got = snapshot()  # a patch named after the snapshot was made: the snapshot does not carry it
+    assert got.returncode == 1 and "was made with patch none, but" in got.stderr and "remove" in got.stderr
