@@ -126,3 +126,25 @@ def test_offline_status_is_a_manifest_and_help_lists_the_presets(tmp_path, capsy
     assert "\n  dh_floor  offline DH, m >= 1e-3: algo=brac goal_conditioned=True correction=decayed dh_min=0.001\n" \
         in helps["offline-compare"]
     assert "\n  archer_3            correction=archer archer_lambda_real=3.0\n" in helps["compare"]
+
+
+def test_an_interrupted_comparison_says_so_in_its_own_report(tmp_path, monkeypatch, capsys):
+    import json
+
+    from dher.compare import online
+
+    real = online.execute
+
+    def one_killed(cfgs, fn, jobs=1, ray=None):  # the second run's process was killed
+        return real(cfgs[:1], fn, jobs, ray)
+
+    monkeypatch.setattr(online, "execute", one_killed)
+    assert main(["compare", "--env-id", "dher/PointGoal-v0", "--variants", "her", "--seeds", "0", "1", "--epochs", "1",
+                 "--runs-root", str(tmp_path / "runs"), "--out", str(tmp_path / "out"),
+                 "--set", *[f"{k}={v}" for k, v in TINY.items()]]) == 0
+    text = (tmp_path / "out" / "table.md").read_text()
+    assert text.startswith("Partial: 1 of 2 runs were interrupted (dher-PointGoal-v0-her-s1); this table has the "
+                           "finished ones.")
+    assert json.loads((tmp_path / "out" / "runs.json").read_text())["interrupted"] == [
+        str(tmp_path / "runs" / "dher-PointGoal-v0-her-s1")]
+    assert "| DDPG + HER | 1 |" in text

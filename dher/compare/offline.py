@@ -135,16 +135,24 @@ def main(args: argparse.Namespace) -> int:
         return 0
     check_planned(cfgs, lambda p: json.loads(p.read_text()), RESUMABLE)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
-    if len(runs) < len(cfgs):
-        print(f"{len(cfgs) - len(runs)} of {len(cfgs)} runs interrupted: the table below has the finished ones")
+    missing = [c["run_dir"] for c in cfgs if Path(c["run_dir"]) not in runs]
+    note = ""
+    if missing:  # the report says it is partial, in its own files: a table read later must not pass for whole
+        note = (f"Partial: {len(missing)} of {len(cfgs)} runs were interrupted ({', '.join(Path(m).name for m in missing)}); "
+                "this table has the finished ones. Run the same command again to finish them.\n\n")
+        print(note.strip())
     args.out = args.out or args.runs_root / "report"
     args.out.mkdir(parents=True, exist_ok=True)
-    print(table7(runs, args.out / "table7.md"), end="")
+    text = table7(runs, args.out / "table7.md")
+    if note:
+        (args.out / "table7.md").write_text(note + text)
+    print(text, end="")
     if "gc" in methods and any(m in methods for m in GOAL_METHODS if m != "gc"):
         for env in args.envs:
             if not figure6(runs, env, args.out / f"figure6_{env}.png"):
                 print(f"no Figure 6 for {env}: it plots the medium, medium-replay and medium-expert subsets, "
                       "and none of them ran")
-    (args.out / "runs.json").write_text(dumps({"command": vars(args), "runs": [str(r) for r in runs]}, indent=2))
+    (args.out / "runs.json").write_text(dumps({"command": vars(args), "runs": [str(r) for r in runs],
+                                               "interrupted": missing}, indent=2))
     print(f"wrote {args.out}")
     return 0

@@ -120,12 +120,20 @@ def main(args: argparse.Namespace) -> int:
     env, _ = make_env(args.env_id, env_module=overrides.get("env_module"))  # a bad env id: one line, no folder
     env.close()
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
-    if len(runs) < len(cfgs):
-        print(f"{len(cfgs) - len(runs)} of {len(cfgs)} runs interrupted: the table below has the finished ones")
+    missing = [c["run_dir"] for c in cfgs if Path(c["run_dir"]) not in runs]
+    note = ""
+    if missing:  # the report says it is partial, in its own files: a table read later must not pass for whole
+        note = (f"Partial: {len(missing)} of {len(cfgs)} runs were interrupted ({', '.join(Path(m).name for m in missing)}); "
+                "this table has the finished ones. Run the same command again to finish them.\n\n")
+        print(note.strip())
     out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"
     out.mkdir(parents=True, exist_ok=True)
-    print(table(runs, out / "table.md"), end="")
+    text = table(runs, out / "table.md")
+    if note:
+        (out / "table.md").write_text(note + text)
+    print(text, end="")
     curves(runs, out / "curves.png")
-    (out / "runs.json").write_text(dumps({"command": vars(args), "runs": [str(r) for r in runs]}, indent=2))
+    (out / "runs.json").write_text(dumps({"command": vars(args), "runs": [str(r) for r in runs],
+                                          "interrupted": missing}, indent=2))
     print(f"wrote {out}/table.md, curves.png, runs.json")
     return 0
