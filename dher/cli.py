@@ -163,6 +163,11 @@ def cmd_generate(args: argparse.Namespace) -> int:
     if cfg.env == "point":  # a Minari folder keeps the env's goal dicts whole (a D4RL file holds them flat)
         from .offline.generate import point_goal_dataset
 
+        unused = [k for k in _explicit(args, GenerateConfig) if k not in ("env", "out_dir", "seed", "format")]
+        if unused:
+            raise ValueError(f"--env point makes its one dataset directly (200 episodes, no SAC): "
+                             f"{', '.join(map(flag, unused))} do{'es' if len(unused) == 1 else ''} not apply to it")
+
         target = Path(f"{cfg.out_dir}/point/point-mixed" + ("" if cfg.format == "minari" else ".hdf5"))
         if target.exists() and not args.overwrite:
             raise ValueError(f"{target} exists: pass --overwrite to replace it, or another --out-dir")

@@ -560,6 +560,7 @@ BAD_MORE = [
     (['generate', '--env', 'hopper', '--start-steps', '-1', '--out-dir', '{root}/g'], '--start-steps must be an integer >= 0, got -1'),
     (['generate', '--env', 'hopper', '--eval-every', '0', '--out-dir', '{root}/g'], '--eval-every must be an integer >= 1, got 0'),
     (['generate', '--env', 'hopper', '--eval-episodes', '0', '--out-dir', '{root}/g'], '--eval-episodes must be an integer >= 1, got 0'),
+    (['generate', '--env', 'point', '--dataset-steps', '100', '--out-dir', '{root}/g'], '--env point makes its one dataset directly (200 episodes, no SAC): --dataset-steps does not apply to it'),
     (['generate', '--env', 'hopper', '--medium-return', 'nan', '--out-dir', '{root}/g'], '--medium-return must be a finite number, got nan'),
     (['generate', '--env', 'hopper', '--dataset-steps', '0', '--out-dir', '{root}/g'], '--dataset-steps must be an integer >= 1, got 0'),
     (['generate', '--env', 'hopper', '--seed', '-1', '--out-dir', '{root}/g'], '--seed must be an integer >= 0, got -1'),
