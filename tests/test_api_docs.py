@@ -403,3 +403,19 @@ def test_every_offline_learner_loads_from_its_checkpoint_as_trained(tmp_path, al
         net, again = getattr(r.policy.agent, part), getattr(loaded.agent, part)
         if isinstance(net, torch.nn.Module):
             assert all(torch.equal(x, y) for x, y in zip(net.state_dict().values(), again.state_dict().values())), part
+
+
+def test_the_readme_python_block_runs_as_written(tmp_path, monkeypatch, capsys):
+    readme = DOC.parents[1] / "README.md"
+    block = re.search(r"## From Python\n\n```python\n(.*?)```", readme.read_text(), re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    exec(compile(block, "README.md From Python", "exec"), {})
+    assert (tmp_path / "runs" / "readme-point" / "checkpoint.pt").exists()
+    assert len(runio_rows(tmp_path / "runs" / "readme-point")) == 3  # resumed to 3 epochs
+    assert (tmp_path / "runs" / "readme-offline" / "final.json").exists()
+
+
+def runio_rows(run):
+    from dher.core import runio
+
+    return runio.read_csv(run / "progress.csv")
