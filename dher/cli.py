@@ -250,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     oc = sub.add_parser("offline-compare", help="offline methods x datasets x seeds, then Table 7 and Figure 6")
     off_exp.add_args(oc)
     oc.set_defaults(func=off_exp.main)
-    pl = sub.add_parser("plots", help="tables and figures of online runs (python -m dher.plots: its --help)",
+    pl = sub.add_parser("plots", help="tables and figures of runs (dher plots --help)",
                         add_help=False)
     pl.add_argument("plots_args", nargs=argparse.REMAINDER)
     pl.set_defaults(func=cmd_plots)

@@ -1,11 +1,20 @@
-"""Figures from run directories: ``python -m dher.plots figure2 RUN_TD3 RUN_TD3_DH --out FILE``
-(paper Figure 2: value estimate against Monte-Carlo return per epoch, seeds of one label
-averaged in one panel; ``figure2-table`` writes the final values and gaps as markdown) and
-``python -m dher.plots curves RUN... --out FILE`` (test success rate, median and quartiles over
-runs with the same label), ``python -m dher.plots table RUN... --out FILE`` (final success rate,
-mean and standard deviation over seeds, as markdown) and ``python -m dher.plots table4 DIR... --out
-FILE`` (paper Table 4 over several tasks: each variant's final mean success rate and its ratio to
-the best variant on that task; DIR is a ``dher compare`` output folder or a run directory)."""
+"""Tables and figures from run directories (``dher plots KIND RUN... --out FILE``, or
+``python -m dher.plots``); a RUN is a run folder or a ``dher compare`` output folder (its runs).
+
+- ``curves``: a logged column (``--key``; default test success, offline runs their score) per
+  epoch, median and quartiles over the seeds of each label (Figure 4's layout);
+- ``table``: the final value, mean and standard deviation over seeds, and the last-5 mean;
+- ``table4``: the paper's Table 4 over several tasks, each variant's final mean success and its
+  ratio to the best on that task (``--evals``: score each seed by its 100-episode evaluation);
+- ``seeds``: per seed, final success, last 5 epochs, first epochs at 0.5 and 0.9, Q and the gap;
+- ``paired`` / ``paired-first``: each label against ``--baseline`` seed by seed, with 95 % t
+  intervals (the last-5 mean; the first epoch at 0.5 and 0.9, over a ``--window`` moving mean);
+- ``figure2`` / ``figure2-table``: the paper's Figure 2, value estimate against Monte-Carlo
+  return per epoch, and its final values and gaps.
+
+An unfinished or diverged run is never a final score: each table leaves it out and says so.
+Offline runs: ``curves`` and ``table`` here; Table 7 and Figure 6 are ``python -m
+dher.offline.report``."""
 
 from __future__ import annotations
 
@@ -670,11 +679,12 @@ def check_runs(runs: list[Path], keys: tuple[str, ...] = ()) -> None:
 def main(argv: list[str] | None = None) -> None:
     import sys
 
-    p = argparse.ArgumentParser(prog="dher plots", description=__doc__)
+    p = argparse.ArgumentParser(prog="dher plots", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired", "paired-first",
                                     "seeds"])
-    p.add_argument("runs", nargs="+", type=Path)
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("runs", nargs="+", type=Path, help="run folders or dher compare output folders")
+    p.add_argument("--out", type=Path, required=True, help="the file to write (a .md table or a .png figure)")
     p.add_argument("--key", help="progress.csv column of curves / table (e.g. q_mean; default test_success, offline "
                    "runs: their score)")
     p.add_argument("--baseline", default="DDPG + HER", help="paired, paired-first: the label every other is set "

@@ -167,7 +167,8 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type = TrainConfig) ->
             type=typ,
             default=None,
             metavar="{true,false}" if boolean else None,
-            help=f"{f.metadata.get('help', '')} (default: {AUTO if f.default is None else f.default})",
+            help=f"{f.metadata.get('help', '')} ("
+                 + ("no default" if f.default == "" else f"default: {AUTO if f.default is None else f.default}") + ")",
         )
 
 
