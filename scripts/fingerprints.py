@@ -26,8 +26,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def record(out: Path, names: list[str] | None) -> None:
     sys.path.insert(0, str(ROOT))
-    import torch
-
     from tests.test_regression import CASES
 
     names = names or list(CASES)
@@ -40,8 +38,10 @@ def record(out: Path, names: list[str] | None) -> None:
             warnings.simplefilter("ignore")
             got[name] = CASES[name]()
         print(f"[{i}/{len(names)}] {name}: {got[name]}", flush=True)
-    out.write_text(json.dumps({"cpu": torch.backends.cpu.get_cpu_capability(), "cases": got}, indent=1))
-    print(f"wrote {out} ({len(got)} cases, CPU {torch.backends.cpu.get_cpu_capability()})")
+    from tests.test_regression import cpu_kind
+
+    out.write_text(json.dumps({"cpu": cpu_kind(), "cases": got}, indent=1))
+    print(f"wrote {out} ({len(got)} cases, CPU {cpu_kind()})")
 
 
 def compare(a: Path, b: Path) -> int:

@@ -3,11 +3,13 @@ the numbers recorded before the refactor of issue 11 (one interface for correcti
 learners), recorded at commit b000345.  Each run's fingerprint: the sum of the actor's (offline:
 every network's) weights, the critic's, and the last logged Q, loss and success or return.
 
-On a CPU of the kind they were recorded on (torch's capability 'AVX512') the numbers must be
-equal to the last bit; elsewhere matrix kernels round differently and the differences grow
-through training, so a relative 1e-5 is allowed there (on an AVX2 CPU FetchReach's last critic
-loss differs by 2.3e-6 relative; a change of behaviour moves these numbers by far more).
-Cases added later name their CPU kind in ``RECORDED_ON``.  ``scripts/fingerprints.py`` records,
+On a CPU of the kind they were recorded on (:func:`cpu_kind`: torch's capability and the CPU's
+vendor, 'AVX512 GenuineIntel') the numbers must be equal to the last bit; elsewhere matrix
+kernels round differently and the differences grow through training, so a relative 1e-5 is
+allowed there (on an AVX2 CPU FetchReach's last critic loss differs by 2.3e-6 relative; on an AMD
+EPYC with AVX512, measured 2026-12-20, ddpg-her's actor sum was -6.963331997 against the recorded
+-6.963331854, 2e-8 relative; a change of behaviour moves these numbers by far more).  Cases added
+later name their CPU kind in ``RECORDED_ON``.  ``scripts/fingerprints.py`` records,
 compares and prints these numbers (a refactor records them before and after, on one machine,
 and compares them to the last bit).
 
@@ -23,7 +25,18 @@ import tempfile
 import pytest
 import torch
 
-RECORDED_CPU = 'AVX512'
+def cpu_kind() -> str:
+    """torch's CPU capability and the CPU's vendor (``/proc/cpuinfo``'s ``vendor_id``): two CPUs
+    with one capability but of two vendors run other kernels (AMD's AVX512 rounds otherwise than
+    Intel's)."""
+    vendor = ""
+    with contextlib.suppress(OSError):
+        with open("/proc/cpuinfo") as fh:
+            vendor = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("vendor_id")), "")
+    return f"{torch.backends.cpu.get_cpu_capability()} {vendor}".strip()
+
+
+RECORDED_CPU = 'AVX512 GenuineIntel'
 RECORDED = {
     'ddpg-her': [-6.963331853825366, 4.619090489853988, -0.30960026383399963, 0.31070614606142044, 0.0],
     'ddpg-archer': [-6.96669674347504, 4.822267438648851, -0.30933402106165886, 0.801675334572792, 0.0],
@@ -53,7 +66,7 @@ RECORDED = {
     'off-gc-dh-penalty': [-356.0825406406694, -20.0, -1.329925537109375],
 }
 #: The CPU kind each fingerprint was recorded on, where it is not RECORDED_CPU.
-RECORDED_ON = {name: 'AVX2' for name in ('ddpg-dh-once', 'ddpg-dh-once-shifted', 'ddpg-dh-store', 'td3-her',
+RECORDED_ON = {name: 'AVX2 AuthenticAMD' for name in ('ddpg-dh-once', 'ddpg-dh-once-shifted', 'ddpg-dh-store', 'td3-her',
                                          'ddpg-bher-multiply', 'off-gc-dh-penalty')}
 
 def online(**kw):
@@ -116,7 +129,7 @@ CASES = {
 @pytest.mark.parametrize("name", list(RECORDED))
 def test_results_are_unchanged(name):
     got = CASES[name]()
-    if torch.backends.cpu.get_cpu_capability() == RECORDED_ON.get(name, RECORDED_CPU):
+    if cpu_kind() == RECORDED_ON.get(name, RECORDED_CPU):
         assert got == RECORDED[name]
     else:
         assert got == pytest.approx(RECORDED[name], rel=1e-5, abs=1e-8)
