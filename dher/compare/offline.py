@@ -111,7 +111,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from .pool import execute, parse_set
+    from .pool import execute, interrupted, parse_set
     from ..core.runio import dumps
     from ..offline.report import figure6, table7
     from ..offline.train import OfflineConfig
@@ -135,11 +135,8 @@ def main(args: argparse.Namespace) -> int:
         return 0
     check_planned(cfgs, lambda p: json.loads(p.read_text()), RESUMABLE)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
-    missing = [c["run_dir"] for c in cfgs if Path(c["run_dir"]) not in runs]
-    note = ""
-    if missing:  # the report says it is partial, in its own files: a table read later must not pass for whole
-        note = (f"Partial: {len(missing)} of {len(cfgs)} runs were interrupted ({', '.join(Path(m).name for m in missing)}); "
-                "this table has the finished ones. Run the same command again to finish them.\n\n")
+    missing, note = interrupted(cfgs, runs)  # a partial report says so in its own files too
+    if note:
         print(note.strip())
     args.out = args.out or args.runs_root / "report"
     args.out.mkdir(parents=True, exist_ok=True)

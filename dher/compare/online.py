@@ -19,7 +19,7 @@ import dataclasses
 from pathlib import Path
 
 from ..online.config import TrainConfig
-from .pool import add_pool_args, execute, parse_set, run_or_resume, status
+from .pool import add_pool_args, execute, interrupted, parse_set, run_or_resume, status
 
 __all__ = ["VARIANTS", "add_args", "add_pool_args", "execute", "main", "parse_set", "plan", "run_one", "status"]
 
@@ -120,11 +120,8 @@ def main(args: argparse.Namespace) -> int:
     env, _ = make_env(args.env_id, env_module=overrides.get("env_module"))  # a bad env id: one line, no folder
     env.close()
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
-    missing = [c["run_dir"] for c in cfgs if Path(c["run_dir"]) not in runs]
-    note = ""
-    if missing:  # the report says it is partial, in its own files: a table read later must not pass for whole
-        note = (f"Partial: {len(missing)} of {len(cfgs)} runs were interrupted ({', '.join(Path(m).name for m in missing)}); "
-                "this table has the finished ones. Run the same command again to finish them.\n\n")
+    missing, note = interrupted(cfgs, runs)  # a partial report says so in its own files too
+    if note:
         print(note.strip())
     out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"
     out.mkdir(parents=True, exist_ok=True)

@@ -14,13 +14,6 @@ from typing import Callable
 from ..core.fields import field_parser
 
 
-def _modules_named(cfg_dict: dict) -> tuple[str, ...]:
-    """The env modules a comparison's config names (``env_module``, the module of a ``MODULE:ID``)."""
-    from ..envs.goal import split_env_id
-
-    return tuple(filter(None, (cfg_dict.get("env_module"), split_env_id(str(cfg_dict.get("env_id", "")))[0])))
-
-
 def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -> str:
     """Train (or resume) one run of a comparison, online or offline; returns its directory.
 
@@ -48,7 +41,10 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -
         return str(run_dir)
     if (run_dir / CHECKPOINT).exists():
         # an online run's env modules are the comparison's own (its command names them): trusted
-        named = {"env_modules": _modules_named(cfg_dict)} if "env_module" in cfg_dict else {}
+        from ..envs.goal import env_modules
+
+        named = {"env_modules": env_modules(cfg_dict["env_module"], cfg_dict.get("env_id", ""))} \
+            if "env_module" in cfg_dict else {}
         trainer = trainer_cls.resume(run_dir, **{budget: cfg_dict[budget]}, progress=False, **named)
     else:
         trainer = trainer_cls(cfg_cls(**cfg_dict), run_dir, overwrite=True)
@@ -124,6 +120,17 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
             else:
                 os.environ[k] = v
     return [done[i] for i in sorted(done)]
+
+
+def interrupted(cfgs: list[dict], runs: list[Path]) -> tuple[list[str], str]:
+    """The planned runs that did not finish (their processes were killed), and the note a report
+    then opens with (empty when all finished), so that a table read later never passes for whole."""
+    missing = [c["run_dir"] for c in cfgs if Path(c["run_dir"]) not in runs]
+    if not missing:
+        return missing, ""
+    return missing, (f"Partial: {len(missing)} of {len(cfgs)} runs were interrupted "
+                     f"({', '.join(Path(m).name for m in missing)}); this table has the finished ones. "
+                     "Run the same command again to finish them.\n\n")
 
 
 def _end_runs_on_sigterm():

@@ -278,6 +278,12 @@ def split_env_id(env_id: str) -> tuple[str | None, str]:
     return None, env_id
 
 
+def env_modules(env_module: str | None, env_id: str) -> tuple[str, ...]:
+    """The modules a config makes dher import: its ``env_module`` and the module of a
+    ``MODULE:ID`` env id (each once, in that order)."""
+    return tuple(dict.fromkeys(filter(None, (env_module, split_env_id(str(env_id))[0]))))
+
+
 def reward_range(env_id: str, reward_fn: RewardFn, goals: np.ndarray) -> tuple[tuple[float, float], bool]:
     """Measure ``(miss, hit)`` from ``compute_reward`` on the env's own goals.
 

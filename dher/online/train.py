@@ -31,7 +31,7 @@ from ..replay.buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
 from .config import TrainConfig, pick
 from ..core.fields import check_types
-from ..envs.goal import GoalEnvSpec, make_env, parse_reward_range, split_env_id
+from ..envs.goal import GoalEnvSpec, env_modules, make_env, parse_reward_range
 from ..replay.her import HindsightSampler
 from ..core.protocols import GoalAgent
 from .rollout import explore, run_episodes
@@ -122,7 +122,7 @@ def trusted_modules(cfg: TrainConfig, cfg_path: Path, named: Sequence[str]) -> N
     env) needs no naming; a named one is announced before it is imported."""
     if isinstance(named, str):
         named = (named,)
-    for module in dict.fromkeys(filter(None, (cfg.env_module, split_env_id(cfg.env_id)[0]))):
+    for module in env_modules(cfg.env_module, cfg.env_id):
         if module in sys.modules:
             continue
         if module not in named:
