@@ -1114,3 +1114,17 @@ def test_a_sigterm_to_a_comparison_ends_its_runs_processes_too(tmp_path):
     else:
         os.kill(child, signal.SIGKILL)
         raise AssertionError("the run's process outlived the comparison")
+
+
+def test_scratch_copies_of_killed_evaluations_are_swept(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    left = tmp_path / f"dher-live-{dead.pid}-abc"  # an evaluation killed half-way: its copy stays
+    (left / "run").mkdir(parents=True)
+    (left / "run" / "checkpoint.pt").write_bytes(b"x" * 1000)
+    mine = tmp_path / f"dher-live-{os.getpid()}-def"  # a live process's copy: kept
+    mine.mkdir()
+    other = tmp_path / "dher-live-notapid"  # not one of dher's names: kept
+    other.mkdir()
+    assert runio.sweep_live_copies(tmp_path) == [left]
+    assert not left.exists() and mine.exists() and other.exists()

@@ -461,8 +461,30 @@ def live_view(run_dir: Path):
     if not held_elsewhere(run_dir):
         yield Path(run_dir), False
         return
-    with tempfile.TemporaryDirectory(prefix="dher-live-") as tmp:
+    sweep_live_copies(Path(tempfile.gettempdir()))
+    with tempfile.TemporaryDirectory(prefix=f"dher-live-{os.getpid()}-") as tmp:
         yield scratch_copy(run_dir, Path(tmp)), True
+
+
+def sweep_live_copies(root: Path) -> list[Path]:
+    """Remove the scratch copies (``dher-live-PID-*`` under ``root``) of evaluations whose process
+    is gone: one killed half-way leaves a whole checkpoint behind (about 1 GB for a full Fetch
+    buffer).  A copy whose process lives, or whose name names none, is kept.  Returns the removed."""
+    import shutil
+
+    gone = []
+    for p in root.glob("dher-live-*-*"):
+        pid = p.name.split("-")[2]
+        if not pid.isdigit() or not p.is_dir():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(p, ignore_errors=True)
+            gone.append(p)
+        except OSError:  # another user's live process
+            pass
+    return gone
 
 
 def scratch_copy(run_dir: Path, into: Path) -> Path:
