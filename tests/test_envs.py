@@ -43,6 +43,13 @@ def test_point_env_spec_and_reward():
 def test_unknown_env_id_suggests():
     with pytest.raises(GoalEnvError, match="unknown env id 'FetchPsh-v4'.*FetchPush-v4"):
         make_env("FetchPsh-v4")
+    # no env dher would refuse as not a goal env (Gymnasium's locomotion, and its old versions) is suggested
+    for typo in ("Hoper-v5", "Nope-v0"):
+        with pytest.raises(GoalEnvError) as err:
+            make_env(typo)
+        assert "Hopper" not in str(err.value) and "Did you mean" not in str(err.value)
+    with pytest.raises(GoalEnvError, match="Did you mean parking-v0"):
+        make_env("parkin-v0")
 
 
 def test_non_goal_env():

@@ -397,7 +397,11 @@ def _resolve_id(env_id: str, env_module: str) -> str:
         import_env_module(module)
     _register_optional_suites(name)
     if name not in gym.registry:
-        close = difflib.get_close_matches(name, list(gym.registry), n=3, cutoff=0.6)
+        # Gymnasium's own envs (classic control, MuJoCo locomotion, ...) and the old locomotion versions
+        # gymnasium-robotics registers are no goal envs: never suggested
+        goalish = [e for e, spec in gym.registry.items() if not (isinstance(spec.entry_point, str) and spec.entry_point
+                   .startswith(("gymnasium.envs.", "gymnasium_robotics.envs.mujoco.")))]
+        close = difflib.get_close_matches(name, goalish, n=3, cutoff=0.6)
         hint = f" Did you mean {', '.join(close)}?" if close else ""
         raise GoalEnvError(f"unknown env id {name!r}.{hint} (a goal env of your own: --env-module MODULE "
                            "that registers it, or MODULE:ID)")
