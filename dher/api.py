@@ -209,12 +209,9 @@ def _goal_inputs(observation: Any, obs_dim: int, goal_dim: int) -> tuple[np.ndar
     if not isinstance(observation, Mapping):
         raise ValueError(f"predict takes {want}, not {type(observation).__name__}"
                          + (f" of shape {np.shape(observation)}" if hasattr(observation, "shape") else ""))
-    missing = [k for k in ("observation", "desired_goal") if k not in observation]
-    if missing:
-        raise ValueError(f"predict takes {want}: the dict has no {', '.join(map(repr, missing))} "
-                         f"(its keys: {sorted(map(str, observation))})")
-    obs = np.asarray(observation["observation"], np.float32)
-    goal = np.asarray(observation["desired_goal"], np.float32)
+    from .envs.goal import goal_dict_arrays
+
+    obs, goal = goal_dict_arrays(observation, f"predict takes {want}")
     if obs.ndim not in (1, 2) or obs.shape[-1] != obs_dim or goal.ndim != obs.ndim or goal.shape[-1] != goal_dim \
             or (obs.ndim == 2 and len(obs) != len(goal)):
         raise ValueError(f"predict takes {want}: got 'observation' {obs.shape} and 'desired_goal' {goal.shape}")

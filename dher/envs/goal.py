@@ -278,6 +278,15 @@ def split_env_id(env_id: str) -> tuple[str | None, str]:
     return None, env_id
 
 
+def goal_dict_arrays(observation, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """A goal env's observation dict's ``observation`` and ``desired_goal`` as float32 arrays; a
+    dict without one of them is refused, ``what`` (what the caller takes) saying what it should be."""
+    missing = [k for k in ("observation", "desired_goal") if k not in observation]
+    if missing:
+        raise ValueError(f"{what}: the dict has no {', '.join(map(repr, missing))} (its keys: {sorted(map(str, observation))})")
+    return np.asarray(observation["observation"], np.float32), np.asarray(observation["desired_goal"], np.float32)
+
+
 def env_modules(env_module: str | None, env_id: str) -> tuple[str, ...]:
     """The modules a config makes dher import: its ``env_module`` and the module of a
     ``MODULE:ID`` env id (each once, in that order)."""

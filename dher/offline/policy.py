@@ -91,12 +91,10 @@ class OfflinePolicy:
     def _inputs(self, observation: Any, goal: Any) -> tuple[np.ndarray, bool]:
         od = self.obs_dim
         if isinstance(observation, dict):
-            missing = [k for k in ("observation", "desired_goal") if k not in observation]
-            if missing:
-                raise ValueError(f"a dict observation needs 'observation' and 'desired_goal' (a goal env's), "
-                                 f"missing {missing}")
-            o = np.asarray(observation["observation"], np.float32)
-            d = np.asarray(observation["desired_goal"], np.float32)
+            from ..envs.goal import goal_dict_arrays
+
+            o, d = goal_dict_arrays(observation, "a dict observation is a goal env's, with 'observation' and "
+                                                 "'desired_goal'")
             if self.goals == "env":
                 obs, env_goal = o, d
             else:  # the evaluation env's flattening of a goal env: [observation, desired_goal]
