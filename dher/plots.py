@@ -9,6 +9,9 @@
 - ``seeds``: per seed, final success, last 5 epochs, first epochs at 0.5 and 0.9, Q and the gap;
 - ``paired`` / ``paired-first``: each label against ``--baseline`` seed by seed, with 95 % t
   intervals (the last-5 mean; the first epoch at 0.5 and 0.9, over a ``--window`` moving mean);
+- ``verdicts``: each claim (higher final success, fewer epochs to 0.5 and 0.9) against
+  ``--baseline`` (and ``--also-baseline``) judged supported / not supported / open by a fixed
+  rule, pending until a variant has its ``--planned`` pairs;
 - ``figure2`` / ``figure2-table``: the paper's Figure 2, value estimate against Monte-Carlo
   return per epoch, and its final values and gaps.
 
@@ -340,6 +343,56 @@ def summary_tails(path: Path, key: str, last: int) -> list[tuple[str, int, float
     return out
 
 
+def _seed(run: Path) -> int:
+    return int(json.loads((run / "config.json").read_text())["seed"])
+
+
+def per_seed(runs: list[Path], measure, labels: dict[Path, str] | None = None) -> tuple[dict, dict[str, int]]:
+    """``{label: {seed: measure(run, rows)}}`` over the finished runs, and per label how many runs
+    were left out: diverged, empty or unfinished ones (an unfinished run's "never" is not yet
+    known), and those whose ``measure`` is None (it cannot be measured on them)."""
+    labels = labels or labels_of(runs)
+    got: dict[str, dict[int, object]] = defaultdict(dict)
+    left_out: dict[str, int] = defaultdict(int)
+    for run in runs:
+        rows = _rows(run)
+        value = None if diverged(run) or not rows or unfinished(run, rows) else measure(run, rows)
+        if value is None:
+            left_out[labels[run]] += 1
+        else:
+            got[labels[run]][_seed(run)] = value
+    return got, left_out
+
+
+def seed_tails(runs: list[Path], key: str, last: int) -> tuple[dict[str, dict[int, float]], dict[str, int]]:
+    """Per label and seed, the mean ``key`` over the last ``last`` epochs (:func:`per_seed`; a
+    ``.json`` path among ``runs`` is a run-summary file, :func:`summary_tails`, whose seeds count
+    as they are)."""
+    folders = [r for r in runs if r.suffix != ".json"]
+    tails, left_out = per_seed(folders, lambda run, rows: tail_mean(rows, key, last) if key in rows[-1] else None,
+                               labels_of(runs))
+    for path in [r for r in runs if r.suffix == ".json"]:
+        for label, seed, value in summary_tails(path, key, last):
+            tails[label][seed] = value
+    return tails, left_out
+
+
+def seed_firsts(runs: list[Path], key: str, levels: tuple[float, ...], window: int) -> tuple[dict, dict[str, int]]:
+    """Per label and seed, ``{level: first epoch at it or None}`` (:func:`first_epoch_at`)."""
+    return per_seed(runs, lambda run, rows: {lv: first_epoch_at(rows, key, lv, window) for lv in levels})
+
+
+def sign_count(pairs: list[tuple[int | None, int | None]]) -> tuple[int, int, int, int]:
+    """Of (variant, baseline) first epochs (None: never reached): how many seeds the variant was
+    earlier (fewer epochs, or it alone reached the level), the same, later (more epochs, or only
+    the baseline reached it), and never (neither did)."""
+    earlier = sum(1 for v, b in pairs if v is not None and (b is None or v < b))
+    later = sum(1 for v, b in pairs if b is not None and (v is None or v > b))
+    same = sum(1 for v, b in pairs if v is not None and v == b)
+    never = sum(1 for v, b in pairs if v is None and b is None)
+    return earlier, same, later, never
+
+
 def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", last: int = 5) -> str:
     """Markdown table of each label against ``baseline``, seed by seed: the difference (label minus
     baseline) of each seed's mean ``key`` over its last ``last`` epochs, its mean over the seeds
@@ -348,19 +401,7 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
     (on RiskyLine one seed's gaps are twice the others' for every variant).  Diverged or empty
     runs, and unfinished ones (:func:`unfinished`), are left out and counted.  A ``.json`` path among ``runs`` is a run-summary file
     (:func:`summary_tails`): its seeds' tail means are used as they are."""
-    tails: dict[str, dict[int, float]] = defaultdict(dict)
-    left_out: dict[str, int] = defaultdict(int)
-    for path in [r for r in runs if r.suffix == ".json"]:
-        for label, seed, value in summary_tails(path, key, last):
-            tails[label][seed] = value
-    labels = labels_of(runs)
-    for run in [r for r in runs if r.suffix != ".json"]:
-        label, rows = labels[run], _rows(run)
-        if diverged(run) or not rows or key not in rows[-1] or unfinished(run, rows):
-            left_out[label] += 1
-            continue
-        seed = int(json.loads((run / "config.json").read_text())["seed"])
-        tails[label][seed] = tail_mean(rows, key, last)
+    tails, left_out = seed_tails(runs, key, last)
     if baseline not in tails:
         raise ValueError(f"no run labelled {baseline!r} among {sorted(tails)}")
     base = tails[baseline]
@@ -529,16 +570,7 @@ def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 
     earlier (the label reached it in fewer epochs, or only the label did), later (more epochs,
     or only the baseline did), neither reached it, or the same epoch.  Diverged, empty or
     unfinished runs are left out, and counted."""
-    labels = labels_of(runs)
-    firsts: dict[str, dict[int, dict[float, int | None]]] = defaultdict(dict)
-    left_out: dict[str, int] = defaultdict(int)
-    for run in runs:
-        rows = _rows(run)
-        if diverged(run) or not rows or unfinished(run, rows):  # an unfinished run's "never" is not yet known
-            left_out[labels[run]] += 1
-            continue
-        seed = int(json.loads((run / "config.json").read_text())["seed"])
-        firsts[labels[run]][seed] = {lv: first_epoch_at(rows, key, lv, window) for lv in levels}
+    firsts, left_out = seed_firsts(runs, key, levels, window)
     if baseline not in firsts:
         raise ValueError(f"no run labelled {baseline!r} among {sorted(firsts)}")
     base = firsts[baseline]
@@ -562,10 +594,7 @@ def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 
                 continue
             pairs = [(by_seed[s][lv], base[s][lv]) for s in seeds]
             d = [v - b for v, b in pairs if v is not None and b is not None]
-            earlier = sum(1 for v, b in pairs if v is not None and (b is None or v < b))
-            later = sum(1 for v, b in pairs if b is not None and (v is None or v > b))
-            same = sum(1 for v, b in pairs if v is not None and v == b)
-            never = sum(1 for v, b in pairs if v is None and b is None)
+            earlier, same, later, never = sign_count(pairs)
             if not d:
                 diff = "-"
             else:
@@ -576,6 +605,113 @@ def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 
             note = f" ({out_of} diverged, empty or unfinished left out)" if out_of else ""
             lines.append(f"| {lv:g} | {label} | {len(seeds)}{note} | {len(d)} | {diff} | {earlier} / {same} / {later} / "
                          f"{never} | {per} |")
+    text = "\n".join(lines) + "\n"
+    out.write_text(text)
+    return text
+
+
+def _final_verdict(d: list[float], evals: list[float]) -> tuple[str, str]:
+    """(verdict, why) of "the variant's final success is above the baseline's" from the paired
+    last-epochs differences ``d`` and the paired evaluation differences ``evals``."""
+    if len(d) < 2:
+        return "open", "fewer than 2 pairs: no interval"
+    mean, lo, hi = paired_interval(d)
+    if hi < 0:
+        return "not supported", "the interval lies below 0"
+    if lo <= 0:
+        return "open", "the interval holds 0"
+    if not evals:
+        return "open", "the interval lies above 0, but no pair has both evaluations"
+    if np.mean(evals) <= 0:
+        return "open", f"the interval lies above 0, but the evaluations differ by {np.mean(evals):+.3f}"
+    return "supported", "the interval lies above 0 and the evaluations agree"
+
+
+def _speed_verdict(pairs: list[tuple[int | None, int | None]], min_both: int = 3) -> tuple[str, str]:
+    """(verdict, why) of "the variant reaches the level in fewer epochs": the t interval of the
+    differences when at least ``min_both`` pairs both reach it, else the sign count, where every
+    seed on one side decides and anything else is open."""
+    d = [v - b for v, b in pairs if v is not None and b is not None]
+    if len(d) >= min_both:
+        mean, lo, hi = paired_interval(d)
+        if hi < 0:
+            return "supported", "the interval of the differences lies below 0"
+        if lo > 0:
+            return "not supported", "the interval of the differences lies above 0"
+        return "open", "the interval of the differences holds 0"
+    earlier, _same, later, _never = sign_count(pairs)
+    why = f"fewer than {min_both} pairs reach it: sign count"
+    if earlier == len(pairs):
+        return "supported", f"{why}, earlier on every seed"
+    if later == len(pairs):
+        return "not supported", f"{why}, later on every seed"
+    return "open", f"{why}, {earlier} earlier and {later} later of {len(pairs)}"
+
+
+def verdicts(runs: list[Path], out: Path, baselines: tuple[str, ...] = ("DDPG + HER",), evals: Path | None = None,
+             planned: dict[str, int] | None = None, default_planned: int = 3, last: int = 5,
+             levels: tuple[float, ...] = (0.5, 0.9), window: int = 3, key: str = "test_success") -> str:
+    """Markdown: each variant's claims against each baseline, judged by a rule fixed before the
+    runs are in.  Final success (the variant above the baseline): the 95 % t interval of the
+    seed-paired differences of the last-``last``-epoch means, wholly above 0 with the paired
+    100-episode evaluations (``evals``, :func:`evaluation_of`) agreeing in sign, is *supported*;
+    wholly below 0 is *not supported*; otherwise *open*.  Sample efficiency (fewer epochs to each
+    level of a ``window``-epoch moving mean): the interval of the differences where at least 3
+    pairs both reach the level, else the sign count, every seed on one side or open.  A variant
+    with fewer pairs than it is planned to have (``planned[label]``, else ``default_planned``) is
+    *pending*, with what its pairs say so far; unfinished and diverged runs are left out.  Every
+    variant but the first baseline is judged against each baseline (so ``("DDPG + HER", "DDPG +
+    DH")`` asks whether ARCHER beats both)."""
+    planned = planned or {}
+    tails, left_out = seed_tails(runs, key, last)
+    firsts, _ = seed_firsts(runs, key, levels, window)
+    labels = labels_of(runs)
+    scored: dict[str, dict[int, float]] = defaultdict(dict)
+    for run in runs:
+        rows = _rows(run)
+        if evals is None or diverged(run) or not rows or unfinished(run, rows):
+            continue
+        ev = evaluation_of(evals, run, rows)
+        if ev is not None:
+            scored[labels[run]][_seed(run)] = float(ev["success_rate"])
+    lines = [f"Claims judged by the rule fixed before the runs (`dher.plots.verdicts`): final success from the 95 % t "
+             f"interval of the seed-paired differences of the last-{last}-epoch means, with the paired evaluations "
+             f"agreeing in sign; fewer epochs to a level of the {window}-epoch moving mean of {key} from the "
+             "interval of the differences where 3 pairs reach it, else the sign count (every seed on one side). "
+             "A variant with fewer pairs than planned is pending.\n",
+             "| variant | against | claim | pairs | difference (mean, 95 % t interval) | verdict | why |",
+             "|---|---|---|---|---|---|---|"]
+    for base in baselines:
+        if base not in tails:
+            raise ValueError(f"no finished run labelled {base!r} among {sorted(tails) or 'none'}")
+        for label in tails:
+            if label in (base, baselines[0]):  # the first baseline is judged against no other
+                continue
+            seeds = sorted(set(tails[label]) & set(tails[base]))
+            need = planned.get(label, default_planned)
+            note = f" ({left_out[label]} left out)" if left_out[label] else ""
+
+            def row(claim, n, diff, verdict, why):
+                if n < need:
+                    verdict, why = f"pending ({n} of {need} pairs)", f"so far {verdict}: {why}"
+                lines.append(f"| {label} | {base} | {claim} | {n}{note} | {diff} | {verdict} | {why} |")
+
+            d = [tails[label][s] - tails[base][s] for s in seeds]
+            ev = [scored[label][s] - scored[base][s] for s in seeds if s in scored[label] and s in scored[base]]
+            mean, lo, hi = paired_interval(d) if d else (float("nan"),) * 3
+            diff = "-" if not d else f"{mean:+.3f}" + (f" [{lo:+.3f}, {hi:+.3f}]" if len(d) > 1 else "")
+            if ev:
+                diff += f"; evaluations {np.mean(ev):+.3f} ({len(ev)} pair{'s' if len(ev) > 1 else ''})"
+            row("higher final success", len(seeds), diff, *_final_verdict(d, ev))
+            fseeds = sorted(set(firsts.get(label, {})) & set(firsts.get(base, {})))
+            for lv in levels:
+                pairs = [(firsts[label][s][lv], firsts[base][s][lv]) for s in fseeds]
+                both = [v - b for v, b in pairs if v is not None and b is not None]
+                m, lo2, hi2 = paired_interval(both) if both else (float("nan"),) * 3
+                fd = "-" if not both else f"{m:+.1f}" + (f" [{lo2:+.1f}, {hi2:+.1f}]" if len(both) > 1 else "")
+                e, sm, la, nv = sign_count(pairs)
+                row(f"fewer epochs to {lv:g}", len(pairs), f"{fd} ({len(both)} both reached; earlier / same / later / "
+                    f"never {e} / {sm} / {la} / {nv})", *_speed_verdict(pairs))
     text = "\n".join(lines) + "\n"
     out.write_text(text)
     return text
@@ -676,22 +812,41 @@ def check_runs(runs: list[Path], keys: tuple[str, ...] = ()) -> None:
             raise ValueError(f"no run logs the column {key!r} (logged: {', '.join(sorted(logged))})")
 
 
+def parse_planned(items: list[str]) -> tuple[int, dict[str, int]]:
+    """``--planned`` items: a bare N sets every variant's planned pairs, ``LABEL=N`` one variant's."""
+    default, per_label = 3, {}
+    for item in items:
+        label, sep, n = item.rpartition("=")
+        if not n.strip().isdigit() or int(n) < 1 or (sep and not label.strip()):
+            raise ValueError(f"--planned {item!r}: give N or LABEL=N, N an integer >= 1")
+        if sep:
+            per_label[label.strip()] = int(n)
+        else:
+            default = int(n)
+    return default, per_label
+
+
 def main(argv: list[str] | None = None) -> None:
     import sys
 
     p = argparse.ArgumentParser(prog="dher plots", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired", "paired-first",
-                                    "seeds"])
+                                    "seeds", "verdicts"])
     p.add_argument("runs", nargs="+", type=Path, help="run folders or dher compare output folders")
     p.add_argument("--out", type=Path, required=True, help="the file to write (a .md table or a .png figure)")
     p.add_argument("--key", help="progress.csv column of curves / table (e.g. q_mean; default test_success, offline "
                    "runs: their score)")
     p.add_argument("--baseline", default="DDPG + HER", help="paired, paired-first: the label every other is set "
                    "against")
-    p.add_argument("--window", type=int, default=1, help="paired-first: the first epoch at which the mean over this "
+    p.add_argument("--also-baseline", action="append", default=[], metavar="LABEL",
+                   help="verdicts: another label to judge every other against (repeat for more)")
+    p.add_argument("--planned", action="append", default=[], metavar="N or LABEL=N",
+                   help="verdicts: the pairs a variant's verdict needs (N: every variant's, default 3; LABEL=N: "
+                   "one variant's); with fewer it is pending")
+    p.add_argument("--window", type=int, default=1, help="paired-first, verdicts: the first epoch at which the mean over this "
                    "many epochs ending there reaches the level (default 1: the epoch itself)")
-    p.add_argument("--evals", type=Path, help="seeds, table4: the folder of <run name>.eval.json files (dher evaluate's "
+    p.add_argument("--evals", type=Path, help="seeds, table4, verdicts: the folder of <run name>.eval.json files (dher evaluate's "
                    "output); table4 then scores each seed by its evaluation where there is one")
     p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
     a = p.parse_args(argv)
@@ -718,6 +873,10 @@ def main(argv: list[str] | None = None) -> None:
             print(seeds_table(a.runs, a.out, a.evals), end="")
         elif a.kind == "paired-first":
             print(paired_first(a.runs, a.out, key=a.key, baseline=a.baseline, window=a.window), end="")
+        elif a.kind == "verdicts":
+            default, per_label = parse_planned(a.planned)
+            print(verdicts(a.runs, a.out, baselines=(a.baseline, *a.also_baseline), evals=a.evals, planned=per_label,
+                           default_planned=default, window=a.window, key=a.key), end="")
         elif a.kind == "figure2":
             figure2(a.runs, a.out)
         elif a.kind == "figure2-table":

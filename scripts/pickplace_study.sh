@@ -34,7 +34,8 @@ her,dh|3 4"
 export PARTS
 bash "$here/study.sh"
 [ -n "${STATUS:-}" ] && exit 0
-bash "$here/table4_report.sh" "$OUT" "$RUNS"
+# the issue's claims: DH above HER (5 pairs), ARCHER above both HER and DH (3 pairs), Filtered-HER (3)
+PLANNED=$'3\nDDPG + DH=5' ALSO_BASELINE="DDPG + DH" bash "$here/table4_report.sh" "$OUT" "$RUNS"
 }
 main "$@"
 exit

@@ -3,7 +3,7 @@
 # beside the paper's (each seed scored by its 100-episode evaluation), one row per seed (final
 # evaluation, last 5 epochs, first epochs at 0.5 and 0.9, mean Q, value gap), differences from HER
 # paired by seed with 95 % t intervals, Figure 4's curves (median, 25th-75th percentile), the value
-# gap's curves and Decayed-HER's m.
+# gap's curves, Decayed-HER's m, and the claims judged by the rule fixed before the runs (verdicts.md).
 #   bash scripts/table4_report.sh results/table4/FetchPickAndPlace-v4 runs/table4-pickplace
 # It reads the run folders under RUNS that OUT/MANIFEST.md marks done (restored from OUT/runs/ when
 # their folders are gone); it trains nothing.
@@ -29,6 +29,14 @@ done
 plots paired-first "${finished[@]}" --out "$out/paired_first_epoch.md" || echo "no paired first-epoch table (no HER run to pair with yet?)"
 # the same over a 3-epoch moving mean (30 test episodes): one lucky epoch of 10 no longer counts
 plots paired-first "${finished[@]}" --window 3 --out "$out/paired_first_epoch_w3.md" || true
+# the claims, judged by the rule fixed before the runs (dher.plots.verdicts): PLANNED holds a line per
+# --planned item (N, or LABEL=N: the pairs a variant's verdict needs), ALSO_BASELINE a line per label
+# that every variant is judged against besides HER's (e.g. DDPG + DH: does ARCHER beat both?)
+extra=()
+while IFS= read -r item; do [ -n "$item" ] && extra+=(--planned "$item"); done <<< "${PLANNED:-}"
+while IFS= read -r item; do [ -n "$item" ] && extra+=(--also-baseline "$item"); done <<< "${ALSO_BASELINE:-}"
+plots verdicts "${finished[@]}" --evals "$out/runs" --window 3 "${extra[@]}" --out "$out/verdicts.md" \
+  || echo "no verdicts (no HER run, or no run of an ALSO_BASELINE label, finished yet?)"
 plots curves "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
 # Decayed-HER's weight m over training: the share of sampled rows whose m is below 1e-3 (their
 # literal-frame target is about 0, a reached goal's value) and the mean m; only DH runs log them
@@ -37,4 +45,4 @@ if grep -q dh_m_mean "${finished[@]/%//progress.csv}"; then
   plots curves "${finished[@]}" --key dh_m_below_1e-3 --out "$out/dh_m_below.png"
   plots curves "${finished[@]}" --key dh_m_mean --out "$out/dh_m_mean.png"
 fi
-echo "wrote $out: table4.md seeds.md paired_*.md (paired_first_epoch.md and _w3.md too) curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"
+echo "wrote $out: table4.md seeds.md verdicts.md paired_*.md (paired_first_epoch.md and _w3.md too) curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"

@@ -301,3 +301,89 @@ def test_unfinished_runs_and_stale_evaluations_are_never_final_scores(tmp_path):
     odd = run("h2", "her", 2, [0.5] * 5, lr_actor=0.01)
     with pytest.raises(ValueError, match="differ in lr_actor"):
         table4([*runs, odd], tmp_path / "t4.md")
+
+
+def test_verdict_rules_by_hand():
+    from dher.plots import _final_verdict, _speed_verdict
+
+    # last-5 differences +0.2, +0.3, +0.4: mean 0.3, sample std 0.1, t(2) = 4.303, half width 0.248: [0.052, 0.548]
+    assert _final_verdict([0.2, 0.3, 0.4], [0.2, 0.2, 0.5])[0] == "supported"
+    verdict, why = _final_verdict([0.2, 0.3, 0.4], [-0.1])  # the evaluations disagree in sign
+    assert verdict == "open" and "evaluations differ by -0.100" in why
+    assert _final_verdict([0.2, 0.3, 0.4], []) == ("open", "the interval lies above 0, but no pair has both evaluations")
+    # +0.1, -0.1, +0.3: mean 0.1, std 0.2, half width 0.497
+    assert _final_verdict([0.1, -0.1, 0.3], [0.5]) == ("open", "the interval holds 0")
+    assert _final_verdict([-0.2, -0.3, -0.4], [0.5]) == ("not supported", "the interval lies below 0")
+    assert _final_verdict([0.5], [0.5]) == ("open", "fewer than 2 pairs: no interval")
+    # 3 pairs reach the level: differences -10, -8, -6: mean -8, std 2, half width 4.97 -> [-12.97, -3.03]
+    assert _speed_verdict([(10, 20), (12, 20), (15, 21)])[0] == "supported"
+    assert _speed_verdict([(10, 20), (30, 20), (15, 21)])[0] == "open"  # -10, +10, -6
+    # +5, +10, +6: mean 7, std 2.646, half width 6.57 -> [0.43, 13.57]
+    assert _speed_verdict([(25, 20), (30, 20), (27, 21)])[0] == "not supported"
+    # fewer than 3 pairs reach it: the sign count, every seed on one side or open
+    assert _speed_verdict([(None, 20), (None, 30), (40, 30)]) == (
+        "not supported", "fewer than 3 pairs reach it: sign count, later on every seed")
+    assert _speed_verdict([(5, None), (None, None)]) == (
+        "open", "fewer than 3 pairs reach it: sign count, 1 earlier and 0 later of 2")
+    assert _speed_verdict([(5, None), (9, 10)])[0] == "supported"
+
+
+def test_verdicts_table_by_hand(tmp_path):
+    from dher.plots import main, verdicts
+
+    evals = tmp_path / "evals"
+    evals.mkdir()
+
+    def run(name, corr, seed, values, score=None):
+        r = seeded_run(tmp_path / name, corr, seed, values)
+        if score is not None:
+            (evals / f"{name}.eval.json").write_text(json.dumps(
+                {"run_dir": str(r), "epoch": len(values), "episodes": 100, "success_rate": score}))
+        return r
+
+    # last-2 means HER 0.3, 0.4, 0.2 (never 0.5); DH 0.5, 0.7, 0.6 (first at 0.5: epochs 2, 2, 1): +0.2, +0.3, +0.4
+    # -> +0.300 [+0.052, +0.548]; evaluations +0.2, +0.2, +0.5 -> +0.300. ARCHER 0.1, 0.2, 0.05 (never 0.5):
+    # -0.2, -0.2, -0.15 -> mean -0.183, std 0.0289, half width 0.0717 -> [-0.255, -0.112]
+    runs = [run("h0", "her", 0, [0.0, 0.2, 0.4], 0.3), run("h1", "her", 1, [0.0, 0.4, 0.4], 0.4),
+            run("h2", "her", 2, [0.0, 0.2, 0.2], 0.2),
+            run("d0", "decayed", 0, [0.1, 0.5, 0.5], 0.5), run("d1", "decayed", 1, [0.0, 0.6, 0.8], 0.6),
+            run("d2", "decayed", 2, [0.5, 0.6, 0.6], 0.7),
+            run("a0", "archer", 0, [0.0, 0.1, 0.1]), run("a1", "archer", 1, [0.0, 0.2, 0.2]),
+            run("a2", "archer", 2, [0.0, 0.0, 0.1])]
+    text = verdicts(runs, tmp_path / "v.md", baselines=("DDPG + HER", "DDPG + DH"), evals=evals, last=2,
+                    levels=(0.5,), window=1)
+    assert ("| DDPG + DH | DDPG + HER | higher final success | 3 | +0.300 [+0.052, +0.548]; evaluations +0.300 "
+            "(3 pairs) | supported | the interval lies above 0 and the evaluations agree |") in text
+    assert ("| DDPG + DH | DDPG + HER | fewer epochs to 0.5 | 3 | - (0 both reached; earlier / same / later / never "
+            "3 / 0 / 0 / 0) | supported | fewer than 3 pairs reach it: sign count, earlier on every seed |") in text
+    assert ("| DDPG + ARCHER | DDPG + HER | higher final success | 3 | -0.183 [-0.255, -0.112] | not supported | "
+            "the interval lies below 0 |") in text
+    assert "| DDPG + ARCHER | DDPG + HER | fewer epochs to 0.5 | 3 | - (0 both reached; earlier / same / later / " \
+           "never 0 / 0 / 0 / 3) | open | fewer than 3 pairs reach it: sign count, 0 earlier and 0 later of 3 |" in text
+    # against the second baseline: ARCHER - DH -0.4, -0.5, -0.55; HER is judged against none
+    assert "| DDPG + ARCHER | DDPG + DH | higher final success | 3 | -0.483 [" in text
+    assert "| DDPG + HER | DDPG + DH |" not in text
+    # planned 5 pairs for DH: pending, with what the 3 pairs say so far
+    text = verdicts(runs, tmp_path / "v.md", evals=evals, planned={"DDPG + DH": 5}, last=2, levels=(0.5,), window=1)
+    assert ("| DDPG + DH | DDPG + HER | higher final success | 3 | +0.300 [+0.052, +0.548]; evaluations +0.300 "
+            "(3 pairs) | pending (3 of 5 pairs) | so far supported: the interval lies above 0 and the evaluations "
+            "agree |") in text
+    assert "| DDPG + ARCHER | DDPG + HER | higher final success | 3 | -0.183 [-0.255, -0.112] | not supported |" in text
+    # an unfinished DH run is left out: 2 pairs, pending
+    cfg = json.loads((runs[5] / "config.json").read_text())
+    (runs[5] / "config.json").write_text(json.dumps({**cfg, "epochs": 10}))
+    text = verdicts(runs, tmp_path / "v.md", evals=evals, last=2, levels=(0.5,), window=1)
+    assert "| DDPG + DH | DDPG + HER | higher final success | 2 (1 left out) |" in text
+    assert "pending (2 of 3 pairs)" in text
+    with pytest.raises(ValueError, match="no finished run labelled 'DDPG \\+ TD3'"):
+        verdicts(runs, tmp_path / "v.md", baselines=("DDPG + TD3",))
+    with pytest.raises(SystemExit):
+        main(["verdicts", *map(str, runs), "--planned", "DDPG + DH=0", "--out", str(tmp_path / "w.md")])
+    main(["verdicts", *map(str, runs), "--planned", "4", "--planned", "DDPG + DH=2", "--evals", str(evals),
+          "--out", str(tmp_path / "w.md")])
+    got = (tmp_path / "w.md").read_text()
+    # every epoch's mean (last 5 of 3): ARCHER - HER -2/15, -2/15, -1/10, all below 0; DH planned 2: no longer pending
+    assert "| DDPG + ARCHER | DDPG + HER | higher final success | 3 | -0.122 [" in got
+    assert "pending (3 of 4 pairs) | so far not supported: the interval lies below 0 |" in got
+    assert "| DDPG + DH | DDPG + HER | higher final success | 2 (1 left out) | +0.183 [-0.028, +0.395]; evaluations " \
+           "+0.200 (2 pairs) | open | the interval holds 0 |" in got

@@ -114,7 +114,10 @@ def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(
     again_ev = json.loads(stale.read_text())
     assert again_ev["epoch"] == 1 and again_ev["success_rate"] <= 1.0
     subprocess.run(["bash", str(ROOT / "scripts" / "table4_report.sh"), str(out), str(tmp_path / "runs")],
-                   check=True, capture_output=True)
+                   check=True, capture_output=True, env={**os.environ, "PLANNED": "4\nDDPG + DH=1"})
+    verdicts = (out / "verdicts.md").read_text()  # PLANNED's lines: every variant 4 pairs, DH 1 (so not pending)
+    assert "| DDPG + DH | DDPG + HER | higher final success | 1 |" in verdicts and "pending (" not in verdicts
+    assert "| open | fewer than 2 pairs: no interval |" in verdicts
     seeds = (out / "seeds.md").read_text()
     assert "| DDPG + HER | 0 | 1 | " in seeds and "(5 episodes)" in seeds
     assert "dher/PointGoal-v0" in (out / "table4.md").read_text() and (out / "curves.png").stat().st_size > 1000
