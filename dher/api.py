@@ -288,8 +288,9 @@ def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], N
     ``changes`` may set only the fields that do not alter what is learnt (``epochs``, never below
     the epochs done, ``progress``, ``tensorboard``, ``env_procs``, ``lean_env``).  ``env``: the env
     again, for a run trained on a factory or an instance in another process.  ``env_module``: the
-    env module the run's config names, if any and not imported yet (a folder's config can name
-    code; dher imports only what you name)."""
+    env modules to import first: the one the run's config names, if any and not imported yet (a
+    folder's config can name code; dher imports only what you name), or the module that
+    registers the run's env id, for a run whose env was registered by an import of yours."""
     from .online.train import Trainer
 
     if _is_offline(run_dir):

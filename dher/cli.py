@@ -125,7 +125,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     try:
         if args.resume:
             # with --resume, --env-module names the module the run's config names (dher imports no
-            # module a folder names unless you name it too); it changes nothing in the config
+            # module a folder names unless you name it too) or one that registers its env id; it
+            # changes nothing in the config
             named, args.env_module = args.env_module, None
             result = api.resume(args.resume, on_epoch=console.on_epoch, on_start=console.on_start,
                                 env_module=named or (), **_resume_changes(args, TrainConfig, RESUMABLE))
@@ -219,10 +220,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "elsewhere: from a copy of it)")
     e.add_argument("run_dir", help="a run folder (online or offline)")
     e.add_argument("--episodes", type=int, default=100, help="evaluation episodes (default 100)")
-    e.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
+    e.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes (default 12345)")
     e.add_argument("--env-module", action="append", metavar="MODULE",
-                   help="import this env module, which the run's config names (a folder's config can name code: "
-                        "dher imports none you do not name); repeat for two")
+                   help="import this env module: the one the run's config names (a folder's config can name code: "
+                        "dher imports none you do not name), or the one that registers the run's env id; repeat "
+                        "for two")
     e.set_defaults(func=cmd_evaluate)
     from .compare import online as experiments
 

@@ -307,6 +307,47 @@ def test_a_run_folder_imports_no_env_module_the_user_did_not_name(tmp_path, caps
     assert dher.evaluate(run2, episodes=1, env_module="trust_envmod")["episodes"] == 1 and marker.exists()
 
 
+def test_a_run_on_an_env_the_users_module_registers_evaluates_and_resumes_with_that_module(tmp_path, capsys,
+                                                                                          monkeypatch):
+    """``import mypkg.envs`` then an id it registers: the config records only the id, so in
+    another process --env-module / env_module= is how the id is found again, and it is imported
+    though the config does not name it."""
+    import sys
+
+    import gymnasium as gym
+
+    import dher
+
+    mod = tmp_path / "mods" / "trust_ownenvs.py"
+    mod.parent.mkdir()
+    mod.write_text("import gymnasium as gym\nif 'trustown/Point-v0' not in gym.registry:\n"
+                   "    gym.register('trustown/Point-v0', entry_point='dher.envs.goal:PointGoalEnv', "
+                   "max_episode_steps=20)\n")
+    monkeypatch.syspath_prepend(str(mod.parent))
+    __import__("trust_ownenvs")
+    run = tiny_run(tmp_path / "run", env_id="trustown/Point-v0")
+    assert json.loads((run / "config.json").read_text()).get("env_module") is None
+
+    def received():  # another process: neither the module nor its registration
+        monkeypatch.delitem(sys.modules, "trust_ownenvs", raising=False)
+        gym.registry.pop("trustown/Point-v0", None)
+
+    received()
+    capsys.readouterr()
+    err = one_error_line(["evaluate", str(run), "--episodes", "1"], capsys)
+    assert "unknown env id 'trustown/Point-v0'" in err and "--env-module MODULE" in err
+    assert main(["evaluate", str(run), "--episodes", "1", "--env-module", "trust_ownenvs"]) == 0
+    received()
+    assert main(["train", "--resume", str(run), "--epochs", "2", "--env-module", "trust_ownenvs", "--progress",
+                 "false"]) == 0
+    assert len(runio.read_csv(run / "progress.csv")) == 2
+    received()
+    assert dher.load(run, env_module="trust_ownenvs").predict is not None
+    received()
+    assert "cannot import env module 'no_such_mod_q'" in one_error_line(
+        ["evaluate", str(run), "--episodes", "1", "--env-module", "no_such_mod_q"], capsys)
+    gym.registry.pop("trustown/Point-v0", None)
+
 def test_a_datasets_env_id_never_imports_a_module_the_user_did_not_name(tmp_path, capsys, monkeypatch):
     """A Minari dataset whose env_spec id is MODULE:ID is refused before the module is imported;
     --env-id MODULE:ID names it, and then it is imported; a module that is not there is one line."""

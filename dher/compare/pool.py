@@ -270,7 +270,8 @@ def presets_text(presets: dict[str, dict], labels: dict[str, str] | None = None)
 
 def add_pool_args(p: argparse.ArgumentParser, runs_root: str, outputs: str, default_out: str) -> None:
     """The flags every comparison shares: seeds, overrides, the pool or Ray, where runs and tables go."""
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="the seeds of every preset (default 0 1 2)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2],
+                   help="the seeds each variant (method) runs with (default 0 1 2)")
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                    help="config overrides for every run (a field a preset sets is refused)")
     p.add_argument("--jobs", type=int, default=2,

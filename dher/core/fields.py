@@ -10,8 +10,9 @@ from dataclasses import field
 from typing import Any
 
 
-def doc(text: str, default: Any) -> Any:
-    return field(default=default, metadata={"help": text})
+def doc(text: str, default: Any, unset: str = "auto") -> Any:
+    """A config field with its help text; ``unset``: how the help names a default of None."""
+    return field(default=default, metadata={"help": text, "unset": unset})
 
 
 def flag(name: str) -> str:

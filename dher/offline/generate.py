@@ -73,7 +73,9 @@ class GenerateRunConfig:
     eval_every: int = doc("steps between deterministic evaluations", 5_000)
     eval_episodes: int = doc("episodes per evaluation", 5)
     medium_return: Optional[float] = doc("return that makes the medium policy; auto: a third of the expert's", None)
-    dataset_steps: int = doc("samples in each of medium, expert and random (D4RL: 1e6)", 1_000_000)
+    dataset_steps: int = doc("samples in each of medium, expert and random (D4RL: 1e6); medium-expert is medium "
+                             "and expert concatenated (twice as many), medium-replay the SAC run's replay up to the "
+                             "medium policy (its own size)", 1_000_000)
     seed: int = doc("seed of SAC, the envs and the rollouts", 0)
     out_dir: str = doc("datasets are written to OUT_DIR/<env>/", "datasets")
     format: str = doc("d4rl: one HDF5 file per dataset (OUT_DIR/<env>/<env>-<subset>.hdf5); minari: one Minari "

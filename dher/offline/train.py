@@ -49,7 +49,7 @@ class OfflineRunConfig:
                        "MINARI_DATASETS_PATH", "")
     env_id: Optional[str] = doc("env to evaluate in; auto: the dataset's (Minari env_spec / eval_env_spec, or "
                                 "the metadata's env_id); a different id is an error", None)
-    goal_conditioned: bool = doc("learn a goal-conditioned policy, goals = states of high-return trajectories", False)
+    goal_conditioned: bool = doc("learn a goal-conditioned policy (its goals: --goals)", False)
     goals: str = doc("goal-conditioned: whose goals; states: states of high-return trajectories (the paper's recipe "
                      "for datasets without goals); dataset: a goal env's own desired goals, relabelled with its "
                      "achieved goals and rewarded by its compute_reward, success from its info (as online); auto: "

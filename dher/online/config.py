@@ -32,8 +32,8 @@ class RunConfig:
     env_id: str = doc("Gymnasium id of a goal env (e.g. FetchPush-v4, PointMaze_UMaze-v3, parking-v0, "
                       "dher/PointGoal-v0, or MODULE:ID for an env that MODULE registers)", "FetchPush-v4")
     env_module: Optional[str] = doc("a module to import first, which registers your own goal env (e.g. mypkg.envs); with "
-                                    "--resume, the module the run names, which dher imports only when named",
-                                    None)
+                                    "--resume, the module the run names, which dher imports only when named, or "
+                                    "the one that registers its env id", None, unset="none")
     success_key: str = doc("info key of the success flag; auto: is_success, else success, else success is "
                            "logged as missing (never as 0)", "auto")
     reward_range: str = doc("per-step reward range MISS,HIT of compute_reward (e.g. -1,0), which sets the target "
@@ -168,7 +168,7 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type = TrainConfig) ->
             default=None,
             metavar="{true,false}" if boolean else None,
             help=f"{f.metadata.get('help', '')} ("
-                 + ("no default" if f.default == "" else f"default: {AUTO if f.default is None else f.default}") + ")",
+                 + ("no default" if f.default == "" else f"default: {f.metadata.get('unset', AUTO) if f.default is None else f.default}") + ")",
         )
 
 

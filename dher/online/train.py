@@ -31,7 +31,7 @@ from ..replay.buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
 from .config import TrainConfig, pick
 from ..core.fields import check_types
-from ..envs.goal import GoalEnvSpec, env_modules, make_env, parse_reward_range
+from ..envs.goal import GoalEnvSpec, env_modules, import_env_module, make_env, parse_reward_range
 from ..replay.her import HindsightSampler
 from ..core.protocols import GoalAgent
 from .rollout import explore, run_episodes
@@ -119,7 +119,9 @@ def trusted_modules(cfg: TrainConfig, cfg_path: Path, named: Sequence[str]) -> N
     """Refuse a run folder's config that names an env module (``env_module``, or the module of a
     ``MODULE:ID`` env id) the caller did not name: importing it runs its code, and a folder one
     was sent must not run code by being evaluated.  A module already imported (the caller's own
-    env) needs no naming; a named one is announced before it is imported."""
+    env) needs no naming; a named one is announced before it is imported.  Every module the caller
+    names is imported, also one the config does not name: a run trained on an env the caller's
+    module registers (``import mypkg.envs``, then the id) records only the id."""
     if isinstance(named, str):
         named = (named,)
     for module in env_modules(cfg.env_module, cfg.env_id):
@@ -130,6 +132,9 @@ def trusted_modules(cfg: TrainConfig, cfg_path: Path, named: Sequence[str]) -> N
                 f"{cfg_path} names the env module {module!r}; importing it runs its code, so dher imports it only "
                 f"when you name it: --env-module {module} (Python: env_module={module!r}), or import it first")
         print(f"dher: importing {module!r}, the env module {cfg_path} names", file=sys.stderr, flush=True)
+    for module in named:
+        if module not in sys.modules:
+            import_env_module(module)
 
 
 class Trainer(lifecycle.RunLifecycle):
