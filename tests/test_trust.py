@@ -1169,3 +1169,30 @@ def test_scratch_copies_of_killed_evaluations_are_swept(tmp_path):
     other.mkdir()
     assert runio.sweep_live_copies(tmp_path) == [left]
     assert not left.exists() and mine.exists() and other.exists()
+
+
+def test_an_offline_run_stopped_before_its_first_checkpoint_resumes_from_step_0(tmp_path, capsys):
+    """Interrupted (or failed) before its first checkpoint, an offline run holds config.json and
+    no checkpoint: --resume, which the interrupt message names, starts it from step 0 under that
+    config, as online; a run whose log holds evaluations but whose checkpoint is gone is refused."""
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    run = tmp_path / "off"
+    cfg = OfflineConfig(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1,
+                        pi_hidden=8, run_dir=str(run), progress=False, tensorboard=False, torch_threads=1)
+    tr = OfflineTrainer(cfg)
+
+    def interrupt(*_):
+        raise KeyboardInterrupt
+
+    tr.agent.update = interrupt  # interrupted in its first step, before any checkpoint
+    with pytest.raises(KeyboardInterrupt):
+        tr.train(log=lambda *_: None)
+    tr.close()
+    assert (run / "config.json").exists() and not (run / runio.CHECKPOINT).exists()
+    assert "already holds a run" in one_error_line(["offline", "--dataset", str(data), "--run-dir", str(run)], capsys)
+    assert main(["offline", "--resume", str(run), "--steps", "4"]) == 0
+    assert json.loads((run / "final.json").read_text())["step"] == 4 and (run / runio.CHECKPOINT).exists()
+    assert json.loads((run / "config.json").read_text())["steps"] == 4
+    (run / runio.CHECKPOINT).unlink()
+    assert "logs 2 evaluations but its checkpoint.pt is gone" in one_error_line(["offline", "--resume", str(run)],
+                                                                               capsys)

@@ -128,6 +128,28 @@ class OfflineConfig(OfflineAgentConfig, OfflineRunConfig):
         return " ".join(parts) + (f": {total:,} gradient steps in all" if total != self.steps else "")
 
 
+def _config_json(cfg_path: Path) -> dict:
+    """A run's ``config.json`` as a complete config dict, or RunDirError: not JSON, not an
+    object, unknown keys (an online run's, said so), wrong types."""
+    known = {f.name for f in dataclasses.fields(OfflineConfig)}
+    try:
+        now = json.loads(cfg_path.read_text())
+    except ValueError as exc:
+        raise runio.RunDirError(f"{cfg_path} is not valid JSON ({exc})") from exc
+    if not isinstance(now, dict):
+        raise runio.RunDirError(f"{cfg_path} does not hold a config object")
+    now = stored_config(now)
+    if set(now) - known:
+        online = " (an online run: dher train --resume continues it)" if "env_id" in now and "dataset" not in now \
+            else ""
+        raise runio.RunDirError(f"{cfg_path} has unknown keys {sorted(set(now) - known)}{online}")
+    check_types(now, OfflineConfig, str(cfg_path))
+    try:
+        return dataclasses.asdict(OfflineConfig(**now))
+    except TypeError as exc:
+        raise runio.RunDirError(f"{cfg_path}: {exc}") from exc
+
+
 def stored_config(cfg: dict) -> dict:
     """A stored offline config (a checkpoint's or ``config.json``) in today's fields: renamed keys,
     earlier "automatic" values, and ``goals`` for runs from before it (they learnt from state goals)."""
@@ -423,6 +445,9 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         if not run_dir.is_dir():
             raise FileNotFoundError(f"{run_dir}: no such run folder")
         cls.refuse_changes(overrides)
+        cfg_path = run_dir / "config.json"
+        if not (run_dir / runio.CHECKPOINT).exists() and cfg_path.exists():
+            return cls._restart(run_dir, _config_json(cfg_path), overrides)
         state = runio.load_checkpoint(run_dir)
         known = {f.name for f in dataclasses.fields(OfflineConfig)}
         saved = state.get("config", {})
@@ -431,26 +456,9 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         if not isinstance(saved, dict) or set(saved) - known:
             raise runio.RunDirError(f"{run_dir / runio.CHECKPOINT}: its config has unknown keys "
                                     f"{sorted(set(saved) - known) if isinstance(saved, dict) else saved!r}")
-        cfg_path = run_dir / "config.json"
         if cfg_path.exists():  # an edited config.json is refused, never silently overwritten
-            try:
-                now = json.loads(cfg_path.read_text())
-            except ValueError as exc:
-                raise runio.RunDirError(f"{cfg_path} is not valid JSON ({exc})") from exc
-            if not isinstance(now, dict):
-                raise runio.RunDirError(f"{cfg_path} does not hold a config object")
-            now = stored_config(now)
-            if set(now) - known:
-                online = " (an online run: dher train --resume continues it)" if "env_id" in now and "dataset" not in now \
-                    else ""
-                raise runio.RunDirError(f"{cfg_path} has unknown keys {sorted(set(now) - known)}{online}")
-            check_types(now, OfflineConfig, str(cfg_path))
-            try:
-                now = dataclasses.asdict(OfflineConfig(**now))
-            except TypeError as exc:
-                raise runio.RunDirError(f"{cfg_path}: {exc}") from exc
-            runio.refuse_config_mismatch(dataclasses.asdict(OfflineConfig(**saved)), now, RESUMABLE,
-                                         run_dir / runio.CHECKPOINT, cfg_path)
+            runio.refuse_config_mismatch(dataclasses.asdict(OfflineConfig(**saved)), _config_json(cfg_path),
+                                         RESUMABLE, run_dir / runio.CHECKPOINT, cfg_path)
         check_types(saved, OfflineConfig, str(run_dir / runio.CHECKPOINT))
         cfg = OfflineConfig(**{**saved, **overrides})
         cls.refuse_short_budget(cfg, int(state["step"]), run_dir)
@@ -473,6 +481,17 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         trainer.continued(state, "its config")
         trainer.saved()  # the checkpoint it resumed from
         return trainer
+
+    @classmethod
+    def _restart(cls, run_dir: Path, cfg: dict, overrides: dict) -> "OfflineTrainer":
+        """A run stopped before its first checkpoint (interrupted, or failed in its first steps)
+        starts again from step 0 under its ``config.json``, as an online run does; one whose log
+        holds evaluations has lost its checkpoint, and is refused."""
+        logged = runio.read_csv(run_dir / "progress.csv") if (run_dir / "progress.csv").exists() else []
+        if logged:
+            raise runio.RunDirError(f"{run_dir} logs {len(logged)} evaluations but its {runio.CHECKPOINT} is gone: "
+                                    "resuming would restart it from step 0; start it afresh with --overwrite")
+        return cls(OfflineConfig(**{**cfg, **overrides}), run_dir, _resuming=True)
 
     def close_parts(self) -> None:
         """Close the evaluation env (:meth:`close` also frees the lock)."""
