@@ -148,6 +148,44 @@ def test_malformed_d4rl_files(tmp_path):
     assert [len(t) for t in load(p).trajectories] == [1]
 
 
+def test_per_step_columns_of_shape_n_by_1_are_read_and_bad_flags_or_widths_refused(tmp_path):
+    """Rewards and flags stored (N, 1), as some converters write them, read as (N,); other
+    shapes, a flag other than 0 / 1 and next_observations of another width are one line each."""
+    p = tmp_path / "x.hdf5"
+    arrays = good_arrays(6)
+    arrays["rewards"] = np.arange(6, dtype=np.float32)[:, None]
+    arrays["terminals"] = np.array([0, 0, 1, 0, 0, 0], np.float32)[:, None]
+    arrays["timeouts"] = np.zeros((6, 1), np.int64)
+    write_raw(p, **arrays)
+    got = read_d4rl(p)
+    assert got["rewards"].tolist() == [0, 1, 2, 3, 4, 5] and got["terminals"].tolist() == [0, 0, 1, 0, 0, 0]
+    # one episode of 3 steps ending at the terminal, then 2 steps whose last next observation is unknown
+    assert [t.rewards.tolist() for t in load(p).trajectories] == [[0, 1, 2], [3, 4]]
+    for key, value, message in [("rewards", np.zeros((6, 2), np.float32), r"'rewards' has shape \(6, 2\); one value "
+                                 r"a step, shape \(N,\) or \(N, 1\)"),
+                                ("terminals", np.array([0, 0.5, 0, 0, 0, 1], np.float32),
+                                 r"'terminals' holds 0\.5 at row 1; a flag is 0 or 1"),
+                                ("timeouts", np.array([0, 2, 0, 0, 0, 0]), "'timeouts' holds 2 at row 1"),
+                                ("next_observations", np.zeros((6, 3), np.float32),
+                                 r"'next_observations' has shape \(6, 3\), 'observations' \(6, 2\); they must match")]:
+        write_raw(p, **{**good_arrays(6), key: value})
+        with pytest.raises(DatasetError, match=message):
+            read_d4rl(p)
+    write_minari(tmp_path / "m", trajs())
+    with h5py.File(tmp_path / "m" / "data" / "main_data.hdf5", "a") as f:
+        t = f["episode_1/terminations"][()]
+        del f["episode_1/terminations"], f["episode_0/rewards"]
+        f["episode_1"].create_dataset("terminations", data=t.astype(np.float32)[:, None])
+        f["episode_0"].create_dataset("rewards", data=trajs()[0].rewards[:, None])
+    got = read_minari(tmp_path / "m").trajectories
+    assert_same(got[:2], trajs()[:2])
+    with h5py.File(tmp_path / "m" / "data" / "main_data.hdf5", "a") as f:
+        del f["episode_2/truncations"]
+        f["episode_2"].create_dataset("truncations", data=np.full(4, 0.5, np.float32))
+    with pytest.raises(DatasetError, match=r"episode_2: 'truncations' holds 0\.5 at row 0"):
+        read_minari(tmp_path / "m")
+
+
 def test_malformed_minari_folders(tmp_path):
     with pytest.raises(DatasetError, match="not a Minari dataset folder"):
         read_minari(tmp_path / "nothing")

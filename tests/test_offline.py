@@ -407,3 +407,32 @@ def test_the_datasets_table_counts_minari_folders_too(tmp_path):
     write_minari(tmp_path / "d" / "point" / "point-expert", ds.trajectories, ds.metadata)
     text = datasets_table(tmp_path / "d")
     assert "| point-medium | 400 | 20 |" in text and "| point-expert | 400 | 20 |" in text
+
+
+def test_a_dataset_off_the_envs_action_scale_is_refused_and_n_by_1_rewards_train(point_data, tmp_path):
+    """Actions 10x outside the env's box are refused before training, naming the dimension and the
+    box (the policy can only act inside it; a likelihood clamps them to its edge); rewards and
+    terminals stored (N, 1) train as (N,) (they used to fail in the first update)."""
+    import shutil
+
+    import h5py
+
+    scaled, column = tmp_path / "scaled.hdf5", tmp_path / "column.hdf5"
+    for p in (scaled, column):
+        shutil.copy(point_data, p)
+    with h5py.File(scaled, "a") as f:
+        a = f["actions"][()]
+        del f["actions"]
+        f.create_dataset("actions", data=10.0 * a)
+    with pytest.raises(ValueError, match=r"scaled\.hdf5: actions of dimension 0 span \[-\d+(\.\d+)?, \d+(\.\d+)?\], "
+                                         r"outside dher/PointGoal-v0's action space \[-1, 1\]"):
+        OfflineTrainer(_cfg(scaled, tmp_path, algo="bc"))
+    with h5py.File(column, "a") as f:
+        for key in ("rewards", "terminals"):
+            v = f[key][()]
+            del f[key]
+            f.create_dataset(key, data=v[:, None])
+    tr = OfflineTrainer(_cfg(column, tmp_path, algo="bcq", steps=4, warm_start=2, eval_every=4, eval_episodes=1,
+                             final_episodes=1))
+    tr.train(log=lambda *_: None)
+    assert tr.step == 4 and np.isfinite(tr.history[-1]["return_mean"])

@@ -99,6 +99,27 @@ def _check_finite(arr: np.ndarray, key: str, path: Path) -> None:
         raise DatasetError(f"{path}: {key!r} holds NaN or inf (first at row {bad})")
 
 
+def _per_step(arr: np.ndarray, key: str, where: Path) -> np.ndarray:
+    """One value a step: shape (N,), or (N, 1) as some converters write it (flattened)."""
+    if arr.ndim == 2 and arr.shape[1] == 1:
+        arr = arr[:, 0]
+    if arr.ndim != 1:
+        raise DatasetError(f"{where}: {key!r} has shape {arr.shape}; one value a step, shape (N,) or (N, 1), is "
+                           "expected")
+    return arr
+
+
+def _flags(arr: np.ndarray, key: str, where: Path) -> np.ndarray:
+    """A per-step flag as bool; a value other than 0 and 1 (e.g. a float 0.5) is refused, not read as True."""
+    arr = _per_step(arr, key, where)
+    if arr.dtype != bool:
+        bad = np.flatnonzero((arr != 0) & (arr != 1))
+        if len(bad):
+            raise DatasetError(f"{where}: {key!r} holds {arr[bad[0]].item()!r} at row {int(bad[0])}; a flag is 0 or 1 "
+                               "(or true / false)")
+    return arr.astype(bool)
+
+
 # --------------------------------------------------------------------------- D4RL
 def write_d4rl(path: str | Path, data: dict[str, np.ndarray], metadata: dict | None = None) -> None:
     """Write flat arrays in the D4RL layout (gzip), metadata as attributes of group ``metadata``."""
@@ -149,8 +170,13 @@ def read_d4rl(path: str | Path) -> dict[str, np.ndarray]:
         _check_finite(arr, key, path)
     if data["observations"].ndim != 2 or data["actions"].ndim != 2:
         raise DatasetError(f"{path}: 'observations' and 'actions' must be 2-D arrays")
-    data["terminals"] = data["terminals"].astype(bool)
-    data["timeouts"] = data["timeouts"].astype(bool)
+    nxt = data.get("next_observations")
+    if nxt is not None and nxt.shape[1:] != data["observations"].shape[1:]:
+        raise DatasetError(f"{path}: 'next_observations' has shape {nxt.shape}, 'observations' "
+                           f"{data['observations'].shape}; they must match")
+    data["rewards"] = _per_step(data["rewards"], "rewards", path)
+    data["terminals"] = _flags(data["terminals"], "terminals", path)
+    data["timeouts"] = _flags(data["timeouts"], "timeouts", path)
     data["metadata"] = meta  # type: ignore[assignment]
     return data
 
@@ -388,6 +414,7 @@ def read_minari(folder: str | Path) -> Dataset:
                 raise DatasetError(f"{where}: {len(arrs['observations'])} observations for {t_len} actions "
                                    "(expected T+1)")
             for k in ("rewards", "terminations", "truncations"):
+                arrs[k] = _per_step(arrs[k], k, where) if k == "rewards" else _flags(arrs[k], k, where)
                 if len(arrs[k]) != t_len:
                     raise DatasetError(f"{where}: {k!r} has {len(arrs[k])} rows, 'actions' has {t_len}")
             for k, v in arrs.items():

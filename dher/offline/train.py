@@ -128,6 +128,22 @@ class OfflineConfig(OfflineAgentConfig, OfflineRunConfig):
         return " ".join(parts) + (f": {total:,} gradient steps in all" if total != self.steps else "")
 
 
+def refuse_actions_outside(trajs, space, name: str, env_id: str, slack: float = 0.01) -> None:
+    """Refuse a dataset whose actions leave the env's action box by more than ``slack`` of its
+    width: recorded at another action scale, they would be clamped to the box's edge wherever a
+    likelihood reads them (behaviour cloning's fit then collapses onto the edge)."""
+    lo, hi = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
+    a_min = np.min([t.actions.min(axis=0) for t in trajs], axis=0)
+    a_max = np.max([t.actions.max(axis=0) for t in trajs], axis=0)
+    tol = slack * (hi - lo)
+    bad = np.flatnonzero((a_min < lo - tol) | (a_max > hi + tol))
+    if len(bad):
+        d = int(bad[0])
+        raise ValueError(f"{name}: actions of dimension {d} span [{a_min[d]:.3g}, {a_max[d]:.3g}], outside {env_id}'s "
+                         f"action space [{lo[d]:.3g}, {hi[d]:.3g}]: the data were recorded at another action scale "
+                         "(rescale them into the space), and the policy can only take actions inside it")
+
+
 def _config_json(cfg_path: Path) -> dict:
     """A run's ``config.json`` as a complete config dict, or RunDirError: not JSON, not an
     object, unknown keys (an online run's, said so), wrong types."""
@@ -262,6 +278,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         if self.env.action_space.shape[0] != ad_data:
             raise ValueError(f"{cfg.dataset}: actions have {ad_data} dims but {self.env_id} takes "
                              f"{self.env.action_space.shape[0]}")
+        refuse_actions_outside(ds.trajectories, self.env.action_space, f"{cfg.dataset}", self.env_id)
         n = sum(len(t.actions) for t in ds.trajectories)
         if n < cfg.batch_size:
             import sys
