@@ -50,7 +50,8 @@ def _env_id(env: Any) -> str:
         if _as_registered(spec):
             return spec.id
     # a factory, or an instance made with kwargs, another max_episode_steps or wrappers (its own spec makes the copies)
-    return _register(*_factory_of(env))
+    factory, limit, made = _factory_of(env)
+    return _register(factory, limit, made=made)
 
 
 def _as_registered(spec: Any) -> bool:
@@ -95,22 +96,31 @@ def _refuse_unknown(config: dict, cls: type, command: str) -> None:
         raise TypeError(f"{exc} (a config field of {command})") from None
 
 
-def _register(factory: Callable, limit: int | None, env_id: str | None = None) -> str:
+def _register(factory: Callable, limit: int | None, env_id: str | None = None, made: dict | None = None) -> str:
     """Register ``factory`` under ``env_id`` or a new id, unique across processes: a run folder
-    naming it can never be rebuilt, in another process, with an env that merely took its number."""
+    naming it can never be rebuilt, in another process, with an env that merely took its number.
+    ``made``: what it was made from (:data:`~dher.envs.goal.ENV_ORIGINS`, recorded in ``run.json``)."""
     import uuid
 
     import gymnasium as gym
 
+    from .envs.goal import ENV_ORIGINS
+
     env_id = env_id or f"{API_PREFIX}env{next(_factories)}-{uuid.uuid4().hex[:8]}-v0"
     gym.registry.pop(env_id, None)  # _bind: the run's own id, now for the env the user gives
     gym.register(env_id, entry_point=lambda **_: factory(), max_episode_steps=limit)
+    if made is not None:
+        ENV_ORIGINS[env_id] = made
     return env_id
 
 
-def _factory_of(env: Any) -> tuple[Callable, int | None]:
+def _factory_of(env: Any) -> tuple[Callable, int | None, dict]:
     """A factory of new copies of ``env`` (an id, an instance made by gymnasium.make, or a
-    factory) and its time limit."""
+    factory), its time limit, and what it was made from: ``{"id", "kwargs", "max_episode_steps"}``
+    of an instance or an id (kwargs as JSON writes them), ``{"factory": module.name}`` of a
+    factory, with ``dims`` (observation, goal, action) of a goal env."""
+    import json
+
     import gymnasium as gym
 
     if isinstance(env, str):
@@ -135,9 +145,37 @@ def _factory_of(env: Any) -> tuple[Callable, int | None]:
     try:
         limit = probe.spec.max_episode_steps if probe.spec is not None else None
         limit = limit or getattr(probe, "_max_episode_steps", None)
+        space = probe.observation_space
+        keys = ("observation", "desired_goal")
+        dims = ([int(np.prod(space[k].shape)) for k in keys] + [int(np.prod(probe.action_space.shape))]
+                if isinstance(space, gym.spaces.Dict) and all(k in space.spaces for k in keys) else None)
     finally:
         probe.close()
-    return factory, limit
+    if callable(env) and not isinstance(env, gym.Env):
+        made: dict = {"factory": f"{getattr(env, '__module__', '?')}.{getattr(env, '__qualname__', type(env).__name__)}"}
+    else:
+        spec = gym.spec(env) if isinstance(env, str) else env.spec
+        kwargs = {k: v for k, v in (spec.kwargs or {}).items() if k != "render_mode"}  # rendering changes no result
+        made = {"id": spec.id, "kwargs": json.loads(json.dumps(kwargs, default=repr)), "max_episode_steps": limit}
+    return factory, limit, {**made, "dims": dims}
+
+
+def _check_made_from(run_dir: str | Path, made: dict, recorded: dict) -> None:
+    """Refuse an env given again to load, evaluate or resume that is not the one the run was
+    trained on, as far as ``run.json`` says: other observation, goal or action sizes, or an
+    instance of another id, kwargs or time limit (a factory's code cannot be compared)."""
+    was = recorded.get("env_made_from") or {}
+    dims = [recorded.get(k) for k in ("obs_dim", "goal_dim", "act_dim")]
+    if made.get("dims") is not None and None not in dims and made["dims"] != dims:
+        raise ValueError(f"the env given has observation, goal and action sizes {made['dims']}; {run_dir} was trained "
+                         f"on an env with {dims}: pass the env it was trained on")
+    if "id" in was and "id" in made:
+        keys = ("id", "kwargs", "max_episode_steps")
+        if any(was.get(k) != made.get(k) for k in keys):
+            def show(d):
+                return f"{d.get('id')} with kwargs {d.get('kwargs')} and T = {d.get('max_episode_steps')}"
+            raise ValueError(f"the env given is {show(made)}; {run_dir} was trained on {show(was)}: pass that env "
+                             "(gymnasium.make with the same arguments)")
 
 
 def _bind(run_dir: str | Path, env: Any) -> None:
@@ -165,14 +203,17 @@ def _bind(run_dir: str | Path, env: Any) -> None:
         if same:  # the env it was trained on, given again: nothing to bind
             return
         raise ValueError(f"{run_dir} was trained on {recorded!r}, which dher makes itself: leave env out")
-    factory, limit = _factory_of(env)
+    factory, limit, made = _factory_of(env)
     try:
-        horizon = json.loads((Path(run_dir) / "run.json").read_text()).get("horizon")
+        meta = json.loads((Path(run_dir) / "run.json").read_text())
+        meta = meta if isinstance(meta, dict) else {}
     except (OSError, ValueError):
-        horizon = None
+        meta = {}
+    horizon = meta.get("horizon")
     if horizon is not None and limit != horizon:
         raise ValueError(f"the env given has a time limit of {limit} steps; {run_dir} was trained with T = {horizon}")
-    _register(factory, limit, recorded)
+    _check_made_from(run_dir, made, meta)
+    _register(factory, limit, recorded, made)
 
 
 @dataclasses.dataclass
@@ -271,7 +312,8 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
     env_id = _env_id(env)
     _refuse_unknown(config, TrainConfig, "dher train")
     # a factory's (or a changed instance's) copies carry their own time limit, which a longer T cannot undo
-    own = _limit_of(env_id) if env_id.startswith(API_PREFIX) else None
+    own = _limit_of(env_id) if env_id.startswith(API_PREFIX) else getattr(getattr(env, "spec", None),
+                                                                          "max_episode_steps", None)
     asked = config.get("max_episode_steps")
     if own and asked and asked > own:
         raise ValueError(f"the env given ends its episodes at {own} steps (its own time limit), so "

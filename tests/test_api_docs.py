@@ -419,3 +419,31 @@ def runio_rows(run):
     from dher.core import runio
 
     return runio.read_csv(run / "progress.csv")
+
+
+def test_the_env_given_again_must_be_the_one_the_run_was_trained_on(tmp_path):
+    """run.json records what an instance given to dher.learn was made from (id, kwargs, T) and the
+    sizes of its spaces; load / evaluate / resume refuse an env given again that differs (another
+    kwarg would silently score another task; other sizes used to blame the checkpoint)."""
+    import json
+
+    import dher
+
+    tiny = dict(epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1, n_test_rollouts=1,
+                n_workers=1, torch_threads=1, progress=False)
+    run = tmp_path / "run"
+    dher.learn(gym.make("dher/PointGoal-v0", step_size=0.1), run_dir=run, **tiny)
+    made = json.loads((run / "run.json").read_text())["env_made_from"]
+    assert made == {"id": "dher/PointGoal-v0", "kwargs": {"step_size": 0.1}, "max_episode_steps": 20,
+                    "dims": [4, 2, 2]}
+    with pytest.raises(ValueError, match=r"the env given is dher/PointGoal-v0 with kwargs \{'step_size': 0.3\} and "
+                                         r"T = 20; .* was trained on dher/PointGoal-v0 with kwargs \{'step_size': 0.1\}"):
+        dher.evaluate(run, episodes=1, env=gym.make("dher/PointGoal-v0", step_size=0.3))
+    with pytest.raises(ValueError, match=r"the env given has observation, goal and action sizes \[\d+, \d+, \d+\]; "
+                                         r".* was trained on an env with \[4, 2, 2\]"):
+        dher.load(run, env=gym.make("dher/RiskyLine-v0"))
+    assert dher.evaluate(run, episodes=2, env=gym.make("dher/PointGoal-v0", step_size=0.1))["episodes"] == 2
+    assert len(dher.resume(run, env=gym.make("dher/PointGoal-v0", step_size=0.1), epochs=2).history) == 2
+    # an instance's own time limit bounds T, as a factory's does (it used to run longer episodes)
+    with pytest.raises(ValueError, match="ends its episodes at 20 steps .* max_episode_steps=50 cannot hold"):
+        dher.learn(gym.make("dher/PointGoal-v0"), run_dir=tmp_path / "long", max_episode_steps=50, **tiny)

@@ -33,6 +33,11 @@ RewardFn = Callable[[np.ndarray, np.ndarray, Any], np.ndarray]
 #: in forks of it).
 API_PREFIX = "dher-api/"
 
+#: What each id under :data:`API_PREFIX` was made from in this process (``dher.learn``'s env: an
+#: instance's id, kwargs and time limit, or a factory's name), which ``run.json`` records as
+#: ``env_made_from`` so that the env given again to load, evaluate or resume can be checked.
+ENV_ORIGINS: dict[str, dict] = {}
+
 #: Horizons used when the env's spec has none (highway-env's parking counts time in seconds).
 DEFAULT_HORIZON = {"parking-v0": 100}
 

@@ -31,7 +31,7 @@ from ..replay.buffer import EpisodeBuffer
 from .diagnostic import StateIO, value_bias
 from .config import TrainConfig, pick
 from ..core.fields import check_types
-from ..envs.goal import GoalEnvSpec, env_modules, import_env_module, make_env, parse_reward_range
+from ..envs.goal import ENV_ORIGINS, GoalEnvSpec, env_modules, import_env_module, make_env, parse_reward_range
 from ..replay.her import HindsightSampler
 from ..core.protocols import GoalAgent
 from .rollout import explore, run_episodes
@@ -511,6 +511,8 @@ class Trainer(lifecycle.RunLifecycle):
                 "success_key": sp.success_key, "reward_range": list(sp.reward_range), "sparse_reward": sp.sparse,
                 "target_clip": list(self.agent.clip) if self.agent.clip else None,
                 "torch_threads": self.threads, "torch_threads_why": self.threads_why}
+        if self.cfg.env_id in ENV_ORIGINS:  # an env dher.learn was given as an instance or a factory
+            meta["env_made_from"] = ENV_ORIGINS[self.cfg.env_id]
         return meta
 
     def train(self, on_epoch=None) -> list[dict]:
