@@ -61,6 +61,8 @@ def test_learn_result_and_predict_in_the_envs_box(tmp_path):
         r.predict({"observation": np.zeros(5), "desired_goal": np.zeros(2)})
     with pytest.raises(ValueError, match=r"got 'observation' \(3, 4\) and 'desired_goal' \(2, 2\)"):
         r.predict({"observation": np.zeros((3, 4)), "desired_goal": np.zeros((2, 2))})
+    with pytest.raises(ValueError, match=r"predict takes .*: its 'desired_goal' holds NaN or inf"):
+        r.predict({"observation": np.zeros(4), "desired_goal": np.array([0.5, np.nan])})  # used to answer NaN
     assert r.success == r.history[-1]["test_success"] and json.loads((r.run_dir / "config.json").read_text())
     assert np.allclose(dher.load(r.run_dir).predict(obs)[0], a)
 
@@ -272,6 +274,8 @@ def test_an_offline_policy_predicts_what_its_evaluation_does(tmp_path, monkeypat
         policy.predict(obs[0], goal=obs[0])
     with pytest.raises(ValueError, match="takes 6-dim observations, got 4"):
         policy.predict(obs[0, :4])
+    with pytest.raises(ValueError, match="the observation holds NaN or inf"):
+        policy.predict(np.where(np.arange(6) == 3, np.nan, obs[0]))
     # goal-conditioned on states: the evaluation's goal k is example_goal(its seed)
     gc = dher.learn_offline(data, algo="bc", goal_conditioned=True, run_dir=tmp_path / "gc", **small)
     gpol = dher.load(gc.run_dir)

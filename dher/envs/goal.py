@@ -285,11 +285,16 @@ def split_env_id(env_id: str) -> tuple[str | None, str]:
 
 def goal_dict_arrays(observation, what: str) -> tuple[np.ndarray, np.ndarray]:
     """A goal env's observation dict's ``observation`` and ``desired_goal`` as float32 arrays; a
-    dict without one of them is refused, ``what`` (what the caller takes) saying what it should be."""
+    dict without one of them, or with a NaN or an infinity in one (the policy would answer NaN
+    actions), is refused, ``what`` (what the caller takes) saying what it should be."""
     missing = [k for k in ("observation", "desired_goal") if k not in observation]
     if missing:
         raise ValueError(f"{what}: the dict has no {', '.join(map(repr, missing))} (its keys: {sorted(map(str, observation))})")
-    return np.asarray(observation["observation"], np.float32), np.asarray(observation["desired_goal"], np.float32)
+    out = np.asarray(observation["observation"], np.float32), np.asarray(observation["desired_goal"], np.float32)
+    for key, arr in zip(("observation", "desired_goal"), out):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{what}: its {key!r} holds NaN or inf")
+    return out
 
 
 def env_modules(env_module: str | None, env_id: str) -> tuple[str, ...]:

@@ -109,6 +109,8 @@ class OfflinePolicy:
                 obs, env_goal = obs[..., :od], obs[..., od:]
         if obs.ndim not in (1, 2):
             raise ValueError(f"an observation is one {od}-dim vector or a batch of them, got shape {obs.shape}")
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("the observation holds NaN or inf (the policy would answer NaN actions)")
         single = obs.ndim == 1
         obs = obs[None] if single else obs
         if obs.shape[-1] != od:
