@@ -7,9 +7,9 @@
 Runs go through a local process pool (``--jobs``, default 2 for this machine's 2 cores) or,
 with ``--ray ADDRESS`` (``auto`` for a running cluster, ``local`` for one on this machine),
 through Ray tasks, one per run, so that the same command scales out to a cluster.  Ray is an
-optional dependency (``pip install 'dher[cluster]'``, which pins the Ray version tested here).  Every run is an ordinary run directory: an
-interrupted comparison is resumed by running the same command again (finished runs are kept,
-unfinished ones continue from their last checkpoint).
+optional dependency (``pip install 'dher[cluster]'``, which pins the Ray version tested here).
+Every run is an ordinary run directory: an interrupted comparison is resumed by running the same
+command again (finished runs are kept, unfinished ones continue from their last checkpoint).
 """
 
 from __future__ import annotations

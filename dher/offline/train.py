@@ -278,7 +278,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         if self.env.action_space.shape[0] != ad_data:
             raise ValueError(f"{cfg.dataset}: actions have {ad_data} dims but {self.env_id} takes "
                              f"{self.env.action_space.shape[0]}")
-        refuse_actions_outside(ds.trajectories, self.env.action_space, f"{cfg.dataset}", self.env_id)
+        refuse_actions_outside(ds.trajectories, self.env.action_space, cfg.dataset, self.env_id)
         n = sum(len(t.actions) for t in ds.trajectories)
         if n < cfg.batch_size:
             import sys
