@@ -837,7 +837,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", type=Path, required=True, help="the file to write (a .md table or a .png figure)")
     p.add_argument("--key", help="progress.csv column of curves / table (e.g. q_mean; default test_success, offline "
                    "runs: their score)")
-    p.add_argument("--baseline", default="DDPG + HER", help="paired, paired-first: the label every other is set "
+    p.add_argument("--baseline", default="DDPG + HER", help="paired, paired-first, verdicts: the label every other is set "
                    "against")
     p.add_argument("--also-baseline", action="append", default=[], metavar="LABEL",
                    help="verdicts: another label to judge every other against (repeat for more)")
