@@ -148,3 +148,53 @@ def test_an_interrupted_comparison_says_so_in_its_own_report(tmp_path, monkeypat
     assert json.loads((tmp_path / "out" / "runs.json").read_text())["interrupted"] == [
         str(tmp_path / "runs" / "dher-PointGoal-v0-her-s1")]
     assert "| DDPG + HER | 1 |" in text
+
+
+def test_ray_connection_errors_are_one_line_and_an_unanswering_head_is_not_waited_for(monkeypatch):
+    """--ray auto without a cluster, an address nothing answers at (Ray itself retries it without
+    end), a malformed address and a head Ray cannot join: one line each, naming --ray."""
+    import socket
+    import sys
+    import types
+
+    from dher.compare.pool import execute
+
+    asked = []
+
+    def init(address=None, **_):
+        asked.append(address)
+        raise ConnectionError("Could not find any running Ray instance. Please specify the one to connect to by "
+                              "setting `--address` flag or `RAY_ADDRESS` environment variable.")
+
+    monkeypatch.setitem(sys.modules, "ray", types.SimpleNamespace(init=init))
+    with pytest.raises(ValueError, match=r"--ray auto: no running Ray cluster on this machine .*or use --ray local"):
+        execute([], None, ray_address="auto")
+    with socket.socket() as s:  # a port nothing listens at once it is closed
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(ValueError, match=rf"--ray 127\.0\.0\.1:{port}: nothing answers there .*ray start --head"):
+        execute([], None, ray_address=f"127.0.0.1:{port}")
+    with pytest.raises(ValueError, match="--ray myhead: give 'local', 'auto' or the head's HOST:PORT"):
+        execute([], None, ray_address="myhead")
+    assert asked == ["auto"]  # neither of the last two reached Ray
+    with socket.socket() as srv:  # a head that answers, which Ray then fails to join
+        srv.bind(("127.0.0.1", 0))
+        srv.listen()
+        addr = f"127.0.0.1:{srv.getsockname()[1]}"
+        with pytest.raises(ValueError, match=rf"--ray ray://{addr}: Ray could not connect \(Could not find any"):
+            execute([], None, ray_address=f"ray://{addr}")
+    assert asked == ["auto", f"ray://{addr}"]
+
+
+def test_a_comparison_says_which_runs_are_done_already(capsys):
+    from dher.compare.pool import announce_done
+
+    cfgs = [{"run_dir": "a", "epochs": 2}, {"run_dir": "b", "epochs": 2}, {"run_dir": "c", "epochs": 2}]
+    logged = {"a": 2, "b": 1, "c": 0}
+    announce_done(cfgs, "epochs", lambda c, budget: (logged[c["run_dir"]], logged[c["run_dir"]] >= c[budget]))
+    assert capsys.readouterr().out == "1 of 3 runs are done already and kept as they are; training the other 2\n"
+    logged.update(b=2, c=3)
+    announce_done(cfgs, "epochs", lambda c, budget: (logged[c["run_dir"]], logged[c["run_dir"]] >= c[budget]))
+    assert capsys.readouterr().out == "3 of 3 runs are done already and kept as they are; nothing to train\n"
+    announce_done(cfgs[1:], "epochs", lambda c, budget: (0, False))
+    assert capsys.readouterr().out == ""

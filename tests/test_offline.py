@@ -283,6 +283,7 @@ def test_offline_compare_plans_runs_and_tabulates(point_data, tmp_path):
     mean = np.mean([f["score_local_ref"] for f in finals])
     std = np.std([f["score_local_ref"] for f in finals])
     assert f"{mean:.1f} +- {std:.1f} (2)" in text and "built-in point env" in text and "NOT the D4RL" not in text
+    assert "the paper's Table 7" not in text  # no row of the paper's for this task: no empty section
     # the DH runs' last m statistics, averaged over the two seeds
     last = [read_csv(Path(r) / "progress.csv")[-1] for r in runs if r.endswith(("-dh-s0", "-dh-s1"))]
     m_mean = np.mean([x["dh_m_mean"] for x in last])

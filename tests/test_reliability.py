@@ -325,7 +325,8 @@ def test_reports_mark_diverged_runs(tmp_path):
     off.mkdir()
     guards.mark(off, guards.DivergedError("q_loss is nan", "step 5"))
     t7 = table7([off])
-    assert "diverged (1)" in t7
+    assert "diverged (1)" in t7 and "the paper's Table 7 (D4RL's files, 1e6 steps), for reference" in t7
+    assert "| hopper-medium | " in t7.split("for reference")[1]
 
 
 # --------------------------------------------------------------------------- files

@@ -116,7 +116,7 @@ def main(args: argparse.Namespace) -> int:
     from ..offline.report import figure6, table7
     from ..offline.train import OfflineConfig
 
-    from .pool import check_lists, check_planned, check_presets
+    from .pool import announce_done, check_lists, check_planned, check_presets
     from ..offline.train import RESUMABLE
 
     reserved = {"dataset": "--datasets-dir, --envs and --subsets", "seed": "--seeds", "run_dir": "--runs-root"}
@@ -134,6 +134,7 @@ def main(args: argparse.Namespace) -> int:
         print(status(cfgs), end="")
         return 0
     check_planned(cfgs, lambda p: json.loads(p.read_text()), RESUMABLE)
+    announce_done(cfgs, "steps", _steps_done)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     missing, note = interrupted(cfgs, runs)  # a partial report says so in its own files too
     if note:

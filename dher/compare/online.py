@@ -99,7 +99,7 @@ def main(args: argparse.Namespace) -> int:
     from ..plots import curves, table
     from ..core.runio import dumps
 
-    from .pool import check_lists, check_planned, check_presets
+    from .pool import announce_done, check_lists, check_planned, check_presets
     from ..online.train import RESUMABLE, config_from_json
 
     reserved = {"epochs": "--epochs", "seed": "--seeds", "run_dir": "--runs-root", "env_id": "--env-id"}
@@ -119,6 +119,7 @@ def main(args: argparse.Namespace) -> int:
 
     env, _ = make_env(args.env_id, env_module=overrides.get("env_module"))  # a bad env id: one line, no folder
     env.close()
+    announce_done(cfgs, "epochs")
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     missing, note = interrupted(cfgs, runs)  # a partial report says so in its own files too
     if note:

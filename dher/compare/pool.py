@@ -59,6 +59,41 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -
     return str(run_dir)
 
 
+def _ray_init(ray, address: str, timeout: float = 10.0) -> None:
+    """Start (``local``) or join (``auto``: the cluster on this machine; ``HOST:PORT`` or
+    ``ray://HOST:PORT``: its head) a Ray cluster, or one ValueError saying what to do: a head
+    that does not answer within ``timeout`` seconds is refused before Ray, which would retry
+    it without end."""
+    import socket
+
+    if address not in ("local", "auto"):
+        host, _, port = address.removeprefix("ray://").rpartition(":")
+        if not host or not port.isdigit():
+            raise ValueError(f"--ray {address}: give 'local', 'auto' or the head's HOST:PORT (ray://HOST:PORT for "
+                             "Ray Client)")
+        try:
+            socket.create_connection((host, int(port)), timeout=timeout).close()
+        except OSError as exc:
+            raise ValueError(f"--ray {address}: nothing answers there ({exc.strerror or exc}); is the cluster's head "
+                             "running (`ray start --head` prints its address)?") from None
+    try:
+        ray.init(address=None if address == "local" else address, ignore_reinit_error=True, log_to_driver=False)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if address == "auto":
+            raise ValueError("--ray auto: no running Ray cluster on this machine (start one with `ray start --head`, "
+                             "or use --ray local for one of this command's own)") from None
+        raise ValueError(f"--ray {address}: Ray could not connect ({first})") from None
+
+
+def announce_done(cfgs: list[dict], budget: str, progress: Callable | None = None, log=print) -> None:
+    """Say how many planned runs are done already (they are kept as they are, and only tabulated)."""
+    done = sum(1 for c in cfgs if (progress or _rows_done)(c, budget)[1])
+    if done:
+        log(f"{done} of {len(cfgs)} runs are done already and kept as they are; "
+            f"{'nothing to train' if done == len(cfgs) else f'training the other {len(cfgs) - done}'}")
+
+
 def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None, log=print) -> list[str]:
     """Run ``fn(cfg) -> run_dir`` (a module-level function: it goes to other processes, e.g.
     :func:`dher.compare.online.run_one`) on every config, ``jobs`` local processes at a time or one
@@ -72,8 +107,7 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
             raise ValueError("--ray needs Ray, which is not installed: pip install 'ray==2.61.0' "
                              "(or pip install 'dher[cluster]')") from exc
 
-        ray.init(address=None if ray_address == "local" else ray_address, ignore_reinit_error=True,
-                 log_to_driver=False)
+        _ray_init(ray, ray_address)
         task = ray.remote(num_cpus=1)(fn)
         # one CPU per task: a run that left its threads to dher gets one
         refs = [task.remote({**c, "torch_threads": c.get("torch_threads") or 1}) for c in cfgs]

@@ -260,8 +260,9 @@ def table7(runs, out: str | Path | None = None) -> str:
                                   for (t, m), v in sorted(m_rows.items())))
     paper = "\n".join(f"| {t} | " + " | ".join(f"{v:.1f}" for v in PAPER_TABLE7[t]) + " |" for t in tasks
                       if t in PAPER_TABLE7)
-    parts.append("### the paper's Table 7 (D4RL's files, 1e6 steps), for reference\n\n| task | BCQ | BEAR | BRAC | "
-                 f"offline Decayed-HER |\n|---|---|---|---|---|\n{paper}")
+    if paper:  # none for tasks the paper did not run (a user's own dataset)
+        parts.append("### the paper's Table 7 (D4RL's files, 1e6 steps), for reference\n\n| task | BCQ | BEAR | BRAC | "
+                     f"offline Decayed-HER |\n|---|---|---|---|---|\n{paper}")
     text = "\n\n".join(parts) + "\n"
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
