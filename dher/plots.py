@@ -91,8 +91,9 @@ SAME_LABEL_MAY_DIFFER = ("seed", "run_dir", "progress", "tensorboard", "torch_th
 def labels_of(runs: list[Path]) -> dict[Path, str]:
     """Each run's label: :func:`label_of`, prefixed by its env when the runs span several envs, so
     that runs of different envs never share a line.  Runs sharing a label must share their settings
-    (other than :data:`SAME_LABEL_MAY_DIFFER`): seeds of one setting are averaged, different settings
-    are refused, naming the field, never averaged silently."""
+    (other than :data:`SAME_LABEL_MAY_DIFFER`, and notes: keys starting with ``_``, such as a
+    reconstructed run's ``_note``): seeds of one setting are averaged, different settings are
+    refused, naming the field, never averaged silently."""
     from .offline.datasets import dataset_name
 
     cfgs = {r: json.loads((r / "config.json").read_text()) for r in runs if r.suffix != ".json"}
@@ -109,7 +110,8 @@ def labels_of(runs: list[Path]) -> dict[Path, str]:
         out[run] = label
         if label in first:
             other_run, other = first[label]
-            diff = sorted(k for k in set(cfg) | set(other) if k not in SAME_LABEL_MAY_DIFFER and cfg.get(k) != other.get(k))
+            diff = sorted(k for k in set(cfg) | set(other)
+                          if k not in SAME_LABEL_MAY_DIFFER and not k.startswith("_") and cfg.get(k) != other.get(k))
             if diff:
                 k = diff[0]
                 raise ValueError(f"{other_run} and {run} share the label {label!r} but differ in {k} "

@@ -12,7 +12,9 @@
 #   CORRECTIONS=decayed TAG=-literal SEEDS="0 1 2" bash scripts/figure2.sh 10 --dh-frame literal
 # Each finished run's log and config are committed in OUT (td3-*.csv, td3-*.json); a run found
 # there with EPOCHS epochs is restored into RUNS (run folders do not outlive a session) and not
-# run again, and the figure shows every run of OUT.
+# run again, and the figure shows every run of OUT.  A run found with other settings than the
+# command's (scripts/same_settings.py: another frame, other pairs) is refused, not counted; one
+# with fewer epochs goes on from its checkpoint, where its folder has one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
@@ -33,12 +35,29 @@ for seed in ${SEEDS:-0}; do
   for corr in ${CORRECTIONS:-her decayed}; do
     name="td3-$corr${TAG:-}$suffix"
     run="$runs/$name"
+    flags=(--env-id parking-v0 --algo td3 --correction "$corr" --epochs "$epochs" --n-cycles 10 --n-workers 1
+           --diagnostic-pairs "$pairs" --diagnostic-horizon "$horizon" --seed "$seed" --run-dir "$run" --progress false "$@")
+    # a run made before (committed, or a folder of RUNS) counts only if this command would make it the same way
+    for made in "$out/$name.json" "$run/config.json"; do
+      [ -f "$made" ] || continue
+      if ! other=$(.venv/bin/python scripts/same_settings.py "$made" -- "${flags[@]}"); then
+        echo "$name: $made was made with other settings than this command's: $other; give the flags it was made" \
+             "with, or another TAG (or OUT and RUNS)" >&2
+        exit 2
+      fi
+    done
     if [ "$(rows "$out/$name.csv")" -ge "$epochs" ] && [ -f "$out/$name.json" ]; then
       echo "$name: done (committed in $out)"; continue
     fi
-    .venv/bin/dher train --env-id parking-v0 --algo td3 --correction "$corr" --epochs "$epochs" --n-cycles 10 \
-      --n-workers 1 --diagnostic-pairs "$pairs" --diagnostic-horizon "$horizon" --seed "$seed" --run-dir "$run" \
-      --progress false "$@"
+    if [ -f "$run/checkpoint.pt" ]; then  # a longer budget, or a run cut off: it goes on from its checkpoint
+      .venv/bin/dher train --resume "$run" --epochs "$epochs" --progress false
+    elif [ -f "$run/progress.csv" ]; then
+      echo "$name: $run logs $(rows "$run/progress.csv") epochs and has no checkpoint to go on from (restored from" \
+           "$out, whose runs keep no checkpoint): remove $run and $out/$name.csv, .json to run it afresh" >&2
+      exit 2
+    else
+      .venv/bin/dher train "${flags[@]}"
+    fi
     cp "$run/progress.csv" "$out/$name.csv"
     cp "$run/config.json" "$out/$name.json"
   done

@@ -5,30 +5,41 @@
 #   REBUILD=1 bash scripts/generate_datasets.sh       # from the shipped policies and actions: minutes
 # Env vars: ENVS (default "hopper halfcheetah walker2d"), SAC_STEPS (60000 for hopper and halfcheetah,
 # 150000 for walker2d, whose 60k-step "expert" scored below its "medium"), DATASET_STEPS (50000),
-# OUT (datasets), SHIPPED (results/datasets: policies.pt, replay_actions.npz, generation.json),
-# OVERWRITE=1 (replace a generation or datasets already in OUT/<env>/: dher generate refuses them by default).
+# START_STEPS and EVAL_EVERY (SAC's random steps and evaluation interval: 5000, or a fifth / all of a
+# smaller SAC_STEPS), OUT (datasets), SHIPPED (results/datasets: policies.pt, replay_actions.npz,
+# generation.json, table5.md), OVERWRITE=1 (replace a generation or datasets already in OUT/<env>/:
+# dher generate refuses them by default).  SHIPPED is written only by the documented budget (none of
+# SAC_STEPS, DATASET_STEPS, START_STEPS, EVAL_EVERY set) or with SHIP=1; SHIP=0 never writes it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 out=${OUT:-datasets} shipped=${SHIPPED:-results/datasets}
+custom=${SAC_STEPS:-}${DATASET_STEPS:-}${START_STEPS:-}${EVAL_EVERY:-}
+ship=${SHIP:-$([ -z "$custom" ] && echo 1 || echo 0)}  # a small trial never replaces the committed files
 for env in ${ENVS:-hopper halfcheetah walker2d}; do
   if [ -n "${REBUILD:-}" ]; then
     OMP_NUM_THREADS=1 .venv/bin/dher generate --env "$env" --rebuild-from "$shipped/$env" \
       --dataset-steps "${DATASET_STEPS:-50000}" --out-dir "$out" ${OVERWRITE:+--overwrite}
   else
     default_steps=60000; [ "$env" = walker2d ] && default_steps=150000
-    OMP_NUM_THREADS=1 .venv/bin/dher generate --env "$env" --total-steps "${SAC_STEPS:-$default_steps}" --start-steps 5000 \
-      --eval-every 5000 --eval-episodes 3 --dataset-steps "${DATASET_STEPS:-50000}" --out-dir "$out" \
-      ${OVERWRITE:+--overwrite}
-    mkdir -p "$shipped/$env"
-    cp "$out/$env/policies.pt" "$out/$env/replay_actions.npz" "$out/$env/generation.json" "$shipped/$env/"
+    steps=${SAC_STEPS:-$default_steps}
+    OMP_NUM_THREADS=1 .venv/bin/dher generate --env "$env" --total-steps "$steps" \
+      --start-steps "${START_STEPS:-$(( steps < 5000 ? steps / 5 : 5000 ))}" \
+      --eval-every "${EVAL_EVERY:-$(( steps < 5000 ? steps : 5000 ))}" --eval-episodes 3 \
+      --dataset-steps "${DATASET_STEPS:-50000}" --out-dir "$out" ${OVERWRITE:+--overwrite}
+    if [ "$ship" = 1 ]; then
+      mkdir -p "$shipped/$env"
+      cp "$out/$env/policies.pt" "$out/$env/replay_actions.npz" "$out/$env/generation.json" "$shipped/$env/"
+    fi
   fi
 done
 # the table of every dataset in OUT; it replaces the committed one only if it lists every dataset that
 # one does (generating one env into a fresh OUT must not drop the others' rows): else it goes to OUT
 .venv/bin/python -m dher.offline.report datasets "$out" --out "$out/table5.md"
 names() { { grep -o '^| [A-Za-z0-9_-]* | [0-9]' "$1" || true; } | cut -d' ' -f2 | sort -u; }
-if [ -f "$shipped/table5.md" ] && [ -n "$(comm -23 <(names "$shipped/table5.md") <(names "$out/table5.md"))" ]; then
+if [ "$ship" != 1 ]; then
+  echo "generate_datasets.sh: a budget of its own (or SHIP=0): the table is in $out/table5.md, $shipped is left as it is"
+elif [ -f "$shipped/table5.md" ] && [ -n "$(comm -23 <(names "$shipped/table5.md") <(names "$out/table5.md"))" ]; then
   echo "generate_datasets.sh: $out lacks datasets $shipped/table5.md lists ($(comm -23 <(names "$shipped/table5.md") \
     <(names "$out/table5.md") | tr '\n' ' ')); the table of $out is in $out/table5.md, $shipped/table5.md is kept" >&2
 else

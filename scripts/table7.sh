@@ -2,7 +2,10 @@
 # Table 7 and Figure 6 on the generated datasets (NOT D4RL's files), at a budget set by env vars:
 #   bash scripts/table7.sh                       # hopper, 3 seeds, 5000 steps: about 90 min on 2 cores
 #   ENVS="hopper halfcheetah walker2d" STEPS=500000 BC_STEPS=300000 FINAL=100 bash scripts/table7.sh  # BRAC's budget
-# SUBSETS (default medium,medium-replay,medium-expert), METHODS, SEEDS, JOBS, RUNS, OUT as named below.
+# Env vars: ENVS (hopper), SUBSETS (medium,medium-replay,medium-expert), METHODS (bcq,bear,brac,gc,dh), SEEDS (0 1 2),
+# JOBS (2), DATASETS (datasets), RUNS (runs/table7), OUT (results/offline: the committed page; set it for a trial),
+# STEPS (5000), BC_STEPS (2000), WARM (1000), EVERY (1000), EVAL (5), FINAL (20), VAE (256), and SET: more
+# FIELD=VALUE overrides for every run (e.g. SET="pi_hidden=64 q_hidden=64").
 # Needs the datasets: bash scripts/generate_datasets.sh (or REBUILD=1 for the shipped policies).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,4 +14,4 @@ bash scripts/install.sh
   --subsets "${SUBSETS:-medium,medium-replay,medium-expert}" --methods "${METHODS:-bcq,bear,brac,gc,dh}" --seeds ${SEEDS:-0 1 2} --jobs "${JOBS:-2}" \
   --runs-root "${RUNS:-runs/table7}" --out "${OUT:-results/offline}" \
   --set steps="${STEPS:-5000}" bc_steps="${BC_STEPS:-2000}" warm_start="${WARM:-1000}" eval_every="${EVERY:-1000}" \
-        eval_episodes="${EVAL:-5}" final_episodes="${FINAL:-20}" vae_hidden="${VAE:-256}"
+        eval_episodes="${EVAL:-5}" final_episodes="${FINAL:-20}" vae_hidden="${VAE:-256}" ${SET:-}

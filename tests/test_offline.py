@@ -437,3 +437,27 @@ def test_a_dataset_off_the_envs_action_scale_is_refused_and_n_by_1_rewards_train
                              final_episodes=1))
     tr.train(log=lambda *_: None)
     assert tr.step == 4 and np.isfinite(tr.history[-1]["return_mean"])
+
+
+def test_a_reference_without_a_finite_expert_return_scores_nothing_and_the_report_says_so(point_data, tmp_path):
+    """A tiny generated dataset whose expert rollouts hold no complete episode measures its local
+    expert return as NaN: no local score is made from it, and Table 7 shows '-' (it used to crash
+    after every run had trained, blaming a missing D4RL reference)."""
+    import shutil
+
+    import h5py
+
+    from dher.offline.report import table7
+
+    data = tmp_path / "point-noexpert.hdf5"
+    shutil.copy(point_data, data)
+    with h5py.File(data, "a") as f:
+        f["metadata"].attrs["local_random_return"] = -20.0
+        f["metadata"].attrs["local_expert_return"] = float("nan")
+    tr = OfflineTrainer(_cfg(data, tmp_path, algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1))
+    assert tr.references()["local"] is None
+    tr.train(log=lambda *_: None)
+    final = json.loads((tmp_path / "run" / "final.json").read_text())
+    assert "score_local_ref" not in final and final["references"]["local"] is None
+    text = table7([str(tmp_path / "run")])
+    assert "| point-noexpert | - | - |" in text  # the data and the run: no local score

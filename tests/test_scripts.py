@@ -249,6 +249,14 @@ def test_generate_datasets_keeps_the_committed_table_when_datasets_are_missing(t
                          text=True)
     assert out.returncode == 0 and "lacks" not in out.stderr
     assert (shipped / "table5.md").read_text() == (tmp_path / "data" / "table5.md").read_text()
+    # a budget of one's own (a small trial) never replaces the committed table (nor, from scratch, the policies)
+    small = "| dataset | samples |\n|---|---|\n| point-medium | 7 | 7 |\n"
+    (shipped / "table5.md").write_text(small)
+    for extra in ({"DATASET_STEPS": "300"}, {"SHIP": "0"}):
+        out = subprocess.run(["bash", str(ROOT / "scripts" / "generate_datasets.sh")], env={**env, **extra},
+                             capture_output=True, text=True)
+        assert out.returncode == 0 and f"{shipped} is left as it is" in out.stdout
+        assert (shipped / "table5.md").read_text() == small
 
 
 def test_a_code_snapshot_must_carry_the_patch_its_study_names(tmp_path):
@@ -264,3 +272,48 @@ def test_a_code_snapshot_must_carry_the_patch_its_study_names(tmp_path):
     (out / "snapshot.patch").write_text("--- a/dher/x.py\n+++ b/dher/x.py\n")
     got = snapshot()  # a patch named after the snapshot was made: the snapshot does not carry it
     assert got.returncode == 1 and "was made with patch none, but" in got.stderr and "remove" in got.stderr
+
+
+def test_figure2_counts_a_run_only_under_its_own_settings_and_extends_it_from_its_checkpoint(tmp_path):
+    """scripts/figure2.sh at a tiny budget: a longer budget goes on from the checkpoint (the first
+    epoch's row unchanged); a run made with other settings (committed or in RUNS) is refused, not
+    counted as done; a restored run with fewer epochs and no checkpoint is refused with what to do."""
+    import os
+
+    env = {**os.environ, "OUT": str(tmp_path / "out"), "RUNS": str(tmp_path / "runs"), "CORRECTIONS": "her",
+           "PAIRS": "2", "PLOT": "0"}
+    tiny = ["--n-cycles", "1", "--n-batches", "2", "--batch-size", "16", "--hidden", "16", "--layers", "1",
+            "--n-test-rollouts", "1", "--torch-threads", "1"]
+
+    def figure2(epochs, *extra):
+        return subprocess.run(["bash", str(ROOT / "scripts" / "figure2.sh"), str(epochs), *tiny, *extra], env=env,
+                              capture_output=True, text=True, timeout=600)
+
+    assert figure2(1).returncode == 0
+    log = tmp_path / "out" / "td3-her.csv"
+    first = log.read_text().splitlines()[1]
+    done = figure2(1)
+    assert done.returncode == 0 and "td3-her: done" in done.stdout
+    assert figure2(2).returncode == 0  # resumed to 2 epochs: the first row is the one it had
+    # (a column the second epoch logs first widens the table: the first row gains an empty cell)
+    assert log.read_text().splitlines()[1].rstrip(",") == first.rstrip(",") and len(log.read_text().splitlines()) == 3
+    other = figure2(2, "--dh-frame", "shifted")
+    assert other.returncode == 2 and "was made with other settings than this command's: dh_frame='literal' " \
+        "(this command: 'shifted')" in other.stderr
+    (tmp_path / "runs" / "td3-her" / "checkpoint.pt").unlink()
+    stuck = figure2(3)
+    assert stuck.returncode == 2 and "logs 2 epochs and has no checkpoint to go on from" in stuck.stderr
+
+
+def test_same_settings_reads_committed_configs_with_notes(tmp_path):
+    import json
+
+    cfg = tmp_path / "td3-decayed.json"
+    cfg.write_text(json.dumps({"env_id": "parking-v0", "algo": "td3", "correction": "decayed", "dh_frame": "shifted",
+                               "_note": "reconstructed", "torch_threads": None}))
+    flags = ["--env-id", "parking-v0", "--algo", "td3", "--correction", "decayed", "--torch-threads", "1"]
+    run = [".venv/bin/python", str(ROOT / "scripts" / "same_settings.py"), str(cfg), "--"]
+    same = subprocess.run([*run, *flags, "--dh-frame", "shifted"], capture_output=True, text=True, cwd=ROOT)
+    assert same.returncode == 0 and same.stdout == ""  # the note and the threads are not settings
+    other = subprocess.run([*run, *flags], capture_output=True, text=True, cwd=ROOT)
+    assert other.returncode == 1 and other.stdout.strip() == "dh_frame='shifted' (this command: 'literal')"

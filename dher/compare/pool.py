@@ -207,9 +207,12 @@ def planned_mismatch(c: dict, load_config, keep: tuple[str, ...]) -> str | None:
     """How the run folder of planned run ``c`` was started otherwise (``n_cycles=2 (this command:
     50), ... and 3 more``), or None when it was not started or matches (see :func:`check_planned`)."""
     path = Path(c["run_dir"]) / "config.json"
-    if not path.exists():
-        return None
-    old = load_config(path)
+    return config_mismatch(c, load_config(path), keep) if path.exists() else None
+
+
+def config_mismatch(c: dict, old: dict, keep: tuple[str, ...]) -> str | None:
+    """How the config ``old`` differs from the planned ``c`` (fields in ``keep`` and the run folder
+    aside), as :func:`planned_mismatch` shows it, or None."""
     diff = [k for k in c if k not in keep and k != "run_dir" and old.get(k, c[k]) != c[k]]
     if not diff:
         return None

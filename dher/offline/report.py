@@ -233,8 +233,9 @@ def table7(runs, out: str | Path | None = None) -> str:
         if f is None:
             return "-"
         r = f["references"][ref]
-        return f"{float(normalized_score(f['behaviour_return_mean'], random_return=r[0], expert_return=r[1])):.1f}" \
-            if r else "-"
+        if not r or None in r or r[0] == r[1]:  # no reference (a dataset with no complete expert episode)
+            return "-"
+        return f"{float(normalized_score(f['behaviour_return_mean'], random_return=r[0], expert_return=r[1])):.1f}"
 
     for key, ref, title in (("score_local_ref", "local", "normalised with the locally measured random / expert returns"),
                             ("score_d4rl_ref", "d4rl", "normalised with D4RL's reference returns"

@@ -326,10 +326,13 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         dataset's own (Minari's ``ref_min_score`` / ``ref_max_score``)."""
         fam = _family(self.env_id)
         out = {"d4rl": list(D4RL_REF[fam]) if fam else None}
-        lr, le = self.meta.get("local_random_return"), self.meta.get("local_expert_return")
-        out["local"] = [float(lr), float(le)] if lr is not None and le is not None else None
-        rmin, rmax = self.meta.get("ref_min_score"), self.meta.get("ref_max_score")
-        out["dataset"] = [float(rmin), float(rmax)] if rmin is not None and rmax is not None else None
+        def pair(lo, hi):
+            """Both ends, finite and apart, or None (a dataset with no complete expert episode measures NaN)."""
+            ok = lo is not None and hi is not None and math.isfinite(float(lo)) and math.isfinite(float(hi))
+            return [float(lo), float(hi)] if ok and float(lo) != float(hi) else None
+
+        out["local"] = pair(self.meta.get("local_random_return"), self.meta.get("local_expert_return"))
+        out["dataset"] = pair(self.meta.get("ref_min_score"), self.meta.get("ref_max_score"))
         return out
 
     def scores(self, returns) -> dict:
