@@ -363,7 +363,7 @@ def test_the_offline_curve_plots_the_datasets_own_references_before_d4rls(tmp_pa
     from dher.offline.train import OfflineConfig, OfflineTrainer
 
     src = P(__file__).resolve().parents[1] / "results" / "datasets" / "hopper"
-    paths = rebuild("hopper", src, tmp_path / "ds", dataset_steps=300, log=lambda *_: None)
+    paths = rebuild("hopper", src, tmp_path / "ds", dataset_steps=1500, log=lambda *_: None)
     seen = []
     monkeypatch.setattr(runio, "plot_curve", lambda path, rows, title, **kw: seen.append(kw["panels"][0][0]))
     cfg = OfflineConfig(dataset=str(paths["medium"]), algo="bc", steps=2, eval_every=2, eval_episodes=1,
@@ -372,6 +372,7 @@ def test_the_offline_curve_plots_the_datasets_own_references_before_d4rls(tmp_pa
     tr = OfflineTrainer(cfg)
     tr.train(log=lambda *_: None)
     tr.close()
+    assert tr.references()["local"] is not None  # 1500 samples hold a complete expert episode (300 did not)
     assert "score_d4rl_ref" in tr.history[-1] and seen[-1] == "score_local_ref"  # this data's own references
 
 
