@@ -429,6 +429,11 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
     return text
 
 
+def _percent(ratio: float) -> str:
+    """A ratio to the best as a percentage; '-' where it is undefined (the best scored 0)."""
+    return "-" if ratio != ratio else f"{100 * ratio:.1f}%"
+
+
 def _seeds(n: int) -> str:
     return f"{n} seed" if n == 1 else f"{n} seeds"
 
@@ -521,7 +526,7 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
             on_eval = n_eval[env][v]
             how = "" if not evals else (", evaluation" if on_eval == len(finals[env][v]) else
                                         f", {on_eval} by evaluation, the rest by the last epoch")
-            cells.append(f"{by[v]:.3f} / {100 * ratio:.1f}% ({_seeds(len(finals[env][v]))}{how}"
+            cells.append(f"{by[v]:.3f} / {_percent(ratio)} ({_seeds(len(finals[env][v]))}{how}"
                          + (f", {missing}" if missing else "") + ")")
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
     n_tasks = len(means)
@@ -532,8 +537,8 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
     succ = {v: [means[e][v] for e in means if v in means[e]] for v in variants}
     lines.append("| average success rate | " + " | ".join(f"{np.mean(succ[v]):.3f}{note(len(succ[v]))}"
                                                       for v in variants) + " |")
-    lines.append("| average relative ratio | " + " | ".join(f"{100 * np.mean(ratios[v]):.1f}%{note(len(ratios[v]))}"
-                                                        for v in variants) + " |")
+    lines.append("| average relative ratio | " + " | ".join(
+        f"{_percent(np.mean(ratios[v]) if ratios[v] else float('nan'))}{note(len(ratios[v]))}" for v in variants) + " |")
     cfgs = [json.loads((r / "config.json").read_text()) for r in runs]
     budget = {f: sorted({str(c.get(f, "?")) for c in cfgs}) for f in ("epochs", "n_workers")}
     lines += ["", f"These runs: {', '.join(budget['epochs'])} epochs, {', '.join(budget['n_workers'])} workers."]

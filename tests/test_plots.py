@@ -63,6 +63,11 @@ def test_table4_ratios_and_averages(tmp_path):
     assert "| average success rate | 0.350 | 0.450 |" in text
     assert "| average relative ratio | 81.2% | 75.0% |" in text
     assert "| HandManipulateEggRotate-v1 | 0.136 | 0.011 | 0.119 | 0.113 | 0.174 |" in text
+    # a task where every variant scores 0 has no ratio to its best: '-', not nan%
+    zero = table4([run("z1", "FetchSlide-v4", "her", 0.0), run("z2", "FetchSlide-v4", "decayed", 0.0)],
+                  tmp_path / "t0.md")
+    assert "| FetchSlide-v4 | 0.000 / - (1 seed) | 0.000 / - (1 seed) |" in zero
+    assert "| average relative ratio | - | - |" in zero and "nan" not in zero
 
 
 def test_table4_marks_incomplete_variants(tmp_path):
