@@ -152,7 +152,7 @@ def figure2(runs: list[Path], out: Path) -> None:
     fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 3.6), sharey=True, squeeze=False)
     for ax, (label, (ep, q, ret)) in zip(axes[0], groups.items()):
         for arr, name in ((q, "value estimate Q(s, g, a)"), (ret, "Monte-Carlo return")):
-            line, = ax.plot(ep, arr.mean(0), label=name)
+            line, = ax.plot(ep, arr.mean(0), label=name, marker="o" if len(ep) == 1 else None)  # one epoch: a dot
             if len(arr) > 1:
                 ax.fill_between(ep, arr.min(0), arr.max(0), color=line.get_color(), alpha=0.2)
         seeds = f" ({len(q)} seeds)" if len(q) > 1 else ""
@@ -245,7 +245,8 @@ def curves(runs: list[Path], out: Path, key: str | None = None) -> None:
         n = min(len(s) for s in series)
         arr = np.array([s[:n] for s in series])
         x = np.array(clocks[label][:n])
-        ax.plot(x, np.median(arr, 0), label=f"{label} ({_seeds(len(series))}{note})")
+        ax.plot(x, np.median(arr, 0), label=f"{label} ({_seeds(len(series))}{note})",
+                marker="o" if len(x) == 1 else None)  # one epoch: a dot, not an invisible line
         ax.fill_between(x, np.percentile(arr, 25, 0), np.percentile(arr, 75, 0), alpha=0.2)
     ax.set(xlabel="epoch" if xk == "epoch" else "gradient step", ylabel=key.replace("_", " "),
            ylim=(-0.02, 1.02) if "success" in key else None)

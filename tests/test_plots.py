@@ -392,3 +392,22 @@ def test_verdicts_table_by_hand(tmp_path):
     assert "pending (3 of 4 pairs) | so far not supported: the interval lies below 0 |" in got
     assert "| DDPG + DH | DDPG + HER | higher final success | 2 (1 left out) | +0.183 [-0.028, +0.395]; evaluations " \
            "+0.200 (2 pairs) | open | the interval holds 0 |" in got
+
+
+def test_a_one_epoch_run_is_drawn_as_dots(tmp_path, monkeypatch):
+    """One epoch is one point: without a marker matplotlib draws nothing (the figure came out blank)."""
+    import matplotlib.figure
+
+    markers = []
+
+    def record(fig, *args, **kwargs):
+        markers.extend(line.get_marker() for ax in fig.axes for line in ax.get_lines() if line.get_xdata().size)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", record)
+    one = fake_run(tmp_path / "one", "her", [0.5], diag=True)
+    figure2([one], tmp_path / "f2.png")
+    curves([one], tmp_path / "c.png")
+    assert markers == ["o", "o", "o"]  # Q and the return, then the curve
+    markers.clear()
+    curves([fake_run(tmp_path / "two", "her", [0.5, 0.6])], tmp_path / "c2.png")
+    assert markers == ["None"]
