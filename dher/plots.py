@@ -673,15 +673,11 @@ def verdicts(runs: list[Path], out: Path, baselines: tuple[str, ...] = ("DDPG + 
     planned = planned or {}
     tails, left_out = seed_tails(runs, key, last)
     firsts, _ = seed_firsts(runs, key, levels, window)
-    labels = labels_of(runs)
-    scored: dict[str, dict[int, float]] = defaultdict(dict)
-    for run in runs:
-        rows = _rows(run)
-        if evals is None or diverged(run) or not rows or unfinished(run, rows):
-            continue
+    def evaluated(run, rows):  # the 100-episode evaluation's success, where there is one
         ev = evaluation_of(evals, run, rows)
-        if ev is not None:
-            scored[labels[run]][_seed(run)] = float(ev["success_rate"])
+        return None if ev is None else float(ev["success_rate"])
+
+    scored = per_seed(runs, evaluated)[0] if evals is not None else defaultdict(dict)
     lines = [f"Claims judged by the rule fixed before the runs (`dher.plots.verdicts`): final success from the 95 % t "
              f"interval of the seed-paired differences of the last-{last}-epoch means, with the paired evaluations "
              f"agreeing in sign; fewer epochs to a level of the {window}-epoch moving mean of {key} from the "
