@@ -320,7 +320,19 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
                          f"max_episode_steps={asked} cannot hold: leave it out, or give an env with that limit")
     where = {"run_dir": str(run_dir)} if run_dir else {}
     cfg = TrainConfig(**{"tensorboard": False, **config, "env_id": env_id, "progress": progress, **where})
+    _validate(cfg, TrainConfig)
     return _train(Trainer(cfg, overwrite=overwrite), on_epoch, on_start)
+
+
+def _validate(cfg: Any, cls: type) -> None:
+    """``cfg.validate()``, its error naming the keywords the caller wrote (``epochs``), not the
+    flags of the CLI (``--epochs``), which validates before it calls the API."""
+    from .core.fields import python_names
+
+    try:
+        cfg.validate()
+    except ValueError as exc:
+        raise ValueError(python_names(str(exc), cls)) from None
 
 
 def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], None] | None = None,
@@ -495,7 +507,7 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
     _refuse_unknown(config, OfflineConfig, "dher offline")
     cfg = OfflineConfig(**{"tensorboard": False, **config, "dataset": str(dataset), "algo": algo,
                            "progress": progress, **({"run_dir": str(run_dir)} if run_dir else {})})
-    cfg.validate()
+    _validate(cfg, OfflineConfig)
     if LEARNERS[cfg.algo].clones_first and cfg.bc_steps > cfg.steps:  # what the CLI's plan line says
         import warnings
 

@@ -141,7 +141,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         last = result.history[-1]
         succ = last["test_success"]
         succ = f"{succ:.3f}" if succ == succ else "missing (the env reports no success; see --success-key)"
-        print(f"final test success rate {succ} after {last['epoch']} epochs "
+        print(f"final test success rate {succ} after {last['epoch']} epoch{'s' * (last['epoch'] != 1)} "
               f"({last['env_steps']} env steps, {last['wall_s'] / 60:.1f} min); results in {result.run_dir}")
     return 0
 

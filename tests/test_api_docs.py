@@ -85,6 +85,13 @@ def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
         dher.learn("dher/PointGoal-v0", epochs="2")
     with pytest.raises(TypeError, match="steps is 5.0, not an int \\(a config field of dher offline\\)"):
         dher.learn_offline("no-such.hdf5", steps=5.0)
+    # a value out of range is named by the keyword written, not by the CLI's flag
+    with pytest.raises(ValueError, match="^epochs must be an integer >= 1, got 0$"):
+        dher.learn("dher/PointGoal-v0", epochs=0)
+    with pytest.raises(ValueError, match="^dh_bootstrap once needs a learner with a decayed head: algo ddpg, not td3$"):
+        dher.learn("dher/PointGoal-v0", correction="decayed", dh_bootstrap="once", algo="td3")
+    with pytest.raises(ValueError, match="^steps must be an integer >= 1, got 0$"):
+        dher.learn_offline("no-such.hdf5", steps=0)
     with pytest.raises(TypeError, match="learn takes the env as its first argument .* not env_id="):
         dher.learn("dher/PointGoal-v0", env_id="FetchPush-v4")
     with pytest.raises(ValueError, match="pass an env made by gymnasium.make"):

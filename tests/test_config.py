@@ -144,3 +144,15 @@ def test_a_run_with_gamma_zero_keeps_it_on_resume(tmp_path):
 def test_td3_parameters_must_be_finite():
     with pytest.raises(ValueError, match="--policy-noise must be a finite number"):
         TD3Config(policy_noise=float("inf")).validate()
+
+
+def test_python_names_writes_a_fields_flag_as_its_keyword_and_leaves_the_rest():
+    from dher.core.fields import python_names
+    from dher.online.config import TrainConfig
+
+    assert python_names("--lr-actor must be > 0, got 0", TrainConfig) == "lr_actor must be > 0, got 0"
+    assert python_names("--dh-timing store has no --dh-bootstrap once", TrainConfig) == \
+        "dh_timing store has no dh_bootstrap once"
+    # not a field (a flag of the command alone), inside a word, or a range: unchanged
+    assert python_names("--overwrite and --resume; a--epochs; 1--2", TrainConfig) == \
+        "--overwrite and --resume; a--epochs; 1--2"

@@ -20,6 +20,21 @@ def flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
+def python_names(message: str, cls: type) -> str:
+    """``message`` with each flag of a field of the config dataclass ``cls`` written as the field's
+    keyword (``--lr-actor`` -> ``lr_actor``): a config's checks name flags, which a caller of the
+    Python API did not write."""
+    import re
+
+    names = {f.name for f in dataclasses.fields(cls)}
+
+    def keyword(m: re.Match) -> str:
+        name = m.group(1).replace("-", "_")
+        return name if name in names else m.group(0)
+
+    return re.sub(r"(?<![\w-])--([a-z][a-z0-9]*(?:-[a-z0-9]+)*)", keyword, message)
+
+
 def require(cfg: Any, name: str, ok: bool, allowed: str) -> None:
     """Raise ``ValueError('--name must be <allowed>, got <value>')`` unless ``ok``."""
     if not ok:
