@@ -20,6 +20,7 @@ are the paper's.  ``learn_offline`` does the same for an offline learner on a da
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 from pathlib import Path
@@ -320,19 +321,23 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
                          f"max_episode_steps={asked} cannot hold: leave it out, or give an env with that limit")
     where = {"run_dir": str(run_dir)} if run_dir else {}
     cfg = TrainConfig(**{"tensorboard": False, **config, "env_id": env_id, "progress": progress, **where})
-    _validate(cfg, TrainConfig)
+    with _keywords(TrainConfig):
+        cfg.validate()
     return _train(Trainer(cfg, overwrite=overwrite), on_epoch, on_start)
 
 
-def _validate(cfg: Any, cls: type) -> None:
-    """``cfg.validate()``, its error naming the keywords the caller wrote (``epochs``), not the
-    flags of the CLI (``--epochs``), which validates before it calls the API."""
-    from .core.fields import python_names
+@contextlib.contextmanager
+def _keywords(cls: type):
+    """A config error raised inside names the keywords a Python caller wrote (``epochs``), not
+    the CLI's flags (``--epochs``); unchanged when the CLI is the caller."""
+    from .core.fields import CLI_CALLER, python_names
 
     try:
-        cfg.validate()
+        yield
     except ValueError as exc:
-        raise ValueError(python_names(str(exc), cls)) from None
+        if not CLI_CALLER.get() and exc.args and isinstance(exc.args[0], str):
+            exc.args = (python_names(exc.args[0], cls), *exc.args[1:])
+        raise
 
 
 def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], None] | None = None,
@@ -352,7 +357,11 @@ def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], N
                          f"(dher offline --resume {run_dir})")
     _refuse_diverged(run_dir)
     _bind(run_dir, env)
-    return _train(Trainer.resume(run_dir, env_modules=_names(env_module), **changes), on_epoch, on_start)
+    from .online.config import TrainConfig
+
+    with _keywords(TrainConfig):
+        trainer = Trainer.resume(run_dir, env_modules=_names(env_module), **changes)
+    return _train(trainer, on_epoch, on_start)
 
 
 def _refuse_diverged(run_dir: str | Path) -> None:
@@ -507,7 +516,8 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
     _refuse_unknown(config, OfflineConfig, "dher offline")
     cfg = OfflineConfig(**{"tensorboard": False, **config, "dataset": str(dataset), "algo": algo,
                            "progress": progress, **({"run_dir": str(run_dir)} if run_dir else {})})
-    _validate(cfg, OfflineConfig)
+    with _keywords(OfflineConfig):
+        cfg.validate()
     if LEARNERS[cfg.algo].clones_first and cfg.bc_steps > cfg.steps:  # what the CLI's plan line says
         import warnings
 
@@ -526,7 +536,11 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
         raise ValueError(f"{run_dir} is an online run: dher.resume(run_dir, epochs=...) continues it "
                          f"(dher train --resume {run_dir})")
     _refuse_diverged(run_dir)
-    return _train_offline(OfflineTrainer.resume(run_dir, **changes), log, on_start)
+    from .offline.train import OfflineConfig
+
+    with _keywords(OfflineConfig):
+        trainer = OfflineTrainer.resume(run_dir, **changes)
+    return _train_offline(trainer, log, on_start)
 
 
 def _load_offline(run_dir: str | Path):

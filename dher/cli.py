@@ -12,6 +12,7 @@ from pathlib import Path
 
 from .online.config import PRESETS, TrainConfig, add_config_args, config_from_args, flag
 from .envs.goal import GoalEnvError
+from .core.fields import CLI_CALLER
 from .core.guards import EXIT_DIVERGED, DivergedError
 
 
@@ -274,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["plots"]:  # its own parser, flags and --help (argparse cannot forward "--help")
         return cmd_plots(argparse.Namespace(plots_args=argv[1:]))
     args = _parse(build_parser(), argv)
+    caller = CLI_CALLER.set(True)  # the API's config errors name flags here
     try:
         with _one_line_warnings():
             return args.func(args)
@@ -287,6 +289,8 @@ def main(argv: list[str] | None = None) -> int:
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"dher: error: {where}{exc.strerror or _one_line(exc)}", file=sys.stderr)
         return 2
+    finally:
+        CLI_CALLER.reset(caller)
 
 
 @contextlib.contextmanager

@@ -119,7 +119,7 @@ BAD = [
     (["offline", "--dataset", "{data}", "--algo", "bc", "--run-dir", "/sys/dher-test-off"], "cannot create run"),
     (["generate", "--env", "point", "--out-dir", "/sys/dher-test-gen"], "/sys/dher-test-gen"),
     (["train", "--resume", "{good}", "--batch-size", "999", "--lr-actor", "0.5"], "--batch-size, --lr-actor cannot"),
-    (["train", "--resume", "{good}", "--epochs", "1"], "below the 2 epochs"),
+    (["train", "--resume", "{good}", "--epochs", "1"], "--epochs 1 is below the 2 epochs"),
     (["train", "--resume", "{good}", "--overwrite"], "exclude each other"),
     (["train", "--resume", "{good}", "--preset", "point"], "--preset"),
     (["train", "--resume", "{trunc}"], "cannot be read"),
@@ -147,7 +147,7 @@ BAD = [
     (["offline", "--dataset", "{data}", "--algo", "bc", "--run-dir", "{off}"], "already holds a run"),
     (["offline", "--resume", "{off_trunc}"], "cannot be read"),
     (["offline", "--resume", "{off}", "--alpha", "0.5"], "--alpha cannot be changed"),
-    (["offline", "--resume", "{off}", "--steps", "1"], "below the 4 steps"),
+    (["offline", "--resume", "{off}", "--steps", "1"], "--steps 1 is below the 4 steps"),
     (["generate", "--total-steps", "-5"], "--total-steps must be an integer >= 1"),
     (["generate", "--env", "cartpole"], "--env must be one of"),
 ]
@@ -166,6 +166,18 @@ def test_bad_input_is_one_clear_line(runs, argv, fragment, capsys):
     assert len(lines) == 1, err
     assert lines[0].startswith("dher: error: ") and "Traceback" not in err
     assert fragment in lines[0], lines[0]
+
+
+def test_a_python_resume_names_keywords_where_the_cli_names_flags(runs):
+    import dher
+
+    with pytest.raises(ValueError, match="^epochs 1 is below the 2 epochs"):
+        dher.resume(runs["good"], epochs=1)
+    with pytest.raises(ValueError, match=r"keeps its config; batch_size, lr_actor cannot change on resume "
+                                         r"\(allowed: epochs, progress, tensorboard, env_procs, lean_env\)"):
+        dher.resume(runs["good"], batch_size=999, lr_actor=0.5)
+    with pytest.raises(ValueError, match="^steps 1 is below the 4 steps"):
+        dher.resume_offline(runs["off"], steps=1)
 
 
 def test_ray_missing_is_a_clear_error(runs, capsys):

@@ -5,6 +5,7 @@ composed config."""
 from __future__ import annotations
 
 import argparse
+import contextvars
 import dataclasses
 from dataclasses import field
 from typing import Any
@@ -18,6 +19,10 @@ def doc(text: str, default: Any, unset: str = "auto") -> Any:
 def flag(name: str) -> str:
     """The command-line flag of a config field: ``lr_actor`` -> ``--lr-actor``."""
     return "--" + name.replace("_", "-")
+
+
+# True while the command line calls the API (dher.cli.main): its errors keep naming flags there
+CLI_CALLER: contextvars.ContextVar[bool] = contextvars.ContextVar("dher_cli_caller", default=False)
 
 
 def python_names(message: str, cls: type) -> str:
