@@ -3,10 +3,12 @@
 # ray==2.61.0 (the project's .venv, which the studies use, is left alone): the slow Ray test, then
 # `dher compare` and `dher offline-compare` through `--ray local` on the built-in point env at a tiny
 # budget, the same commands again (nothing trained), with a larger budget (every run resumed), and
-# the refusals of `--ray auto` without a cluster and of an address nothing answers at.
+# the refusals of `--ray auto` without a cluster, of an address nothing answers at and of one that
+# answers but is no Ray head (an HTTP server: Ray alone retries it without end), then a head of its own
+# (`ray start --head`) joined by address.
 #   bash scripts/ray_check.sh                    # VENV=/tmp/dher-ray-venv (made if missing), OUT=/tmp/dher-ray-check
 #   VENV=/path/to/venv bash scripts/ray_check.sh # an existing venv with ray installed
-# Prints what each step did; results/ray/check.txt is its output of 2026-12-20.
+# Prints what each step did; results/ray/check.txt is its output of 2026-12-20 (eighth session).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
@@ -55,3 +57,14 @@ echo "== offline-compare --ray local on the point dataset"
   --set steps=20 bc_steps=5 warm_start=5 eval_every=10 eval_episodes=2 final_episodes=2 torch_threads=1 2>&1 \
   | quiet | grep -e finished -e '^| point'
 for r in "$out"/offruns/*/; do echo "  $(basename "$r"): final step $("$py" -c "import json,sys; print(json.load(open(sys.argv[1]))['step'])" "$r/final.json")"; done
+echo "== an address that answers but is no Ray head (an HTTP server), then a real head (ray start --head)"
+"$py" -m http.server 8399 --bind 127.0.0.1 >/dev/null 2>&1 & web=$!
+sleep 1
+start=$(date +%s)
+compare --epochs 4 --ray 127.0.0.1:8399 | tail -1 || true
+echo "  refused after $(($(date +%s) - start)) s"
+kill "$web"
+"$venv/bin/ray" start --head --port 6398 --num-cpus 2 --include-dashboard false >/dev/null 2>&1
+compare --epochs 4 --ray 127.0.0.1:6398 | tail -2
+rows
+"$venv/bin/ray" stop >/dev/null 2>&1

@@ -84,11 +84,17 @@ def test_resume_errors(tmp_path):
         Trainer.resume(run)
 
 
-def test_impossible_configs():
-    for bad in (dict(epochs=0), dict(gamma=1.0), dict(replay_strategy="nearest"), dict(random_eps=2.0),
-                dict(batch_size=0), dict(replay_k=-1.0)):
-        with pytest.raises(ValueError):
-            dataclasses.replace(TrainConfig(), **bad).validate()
+@pytest.mark.parametrize("bad,message", [
+    (dict(epochs=0), r"--epochs must be an integer >= 1, got 0"),
+    (dict(gamma=1.0), r"--gamma must be in \[0, 1\) or auto"),
+    (dict(replay_strategy="nearest"), r"--replay-strategy must be one of .*, got 'nearest'"),
+    (dict(random_eps=2.0), r"--random-eps must be in \[0, 1\], got 2.0"),
+    (dict(batch_size=0), r"--batch-size must be an integer >= 1, got 0"),
+    (dict(replay_k=-1.0), r"--replay-k must be >= 0, got -1.0"),
+])
+def test_impossible_configs(bad, message):
+    with pytest.raises(ValueError, match=f"^{message}"):
+        dataclasses.replace(TrainConfig(), **bad).validate()
 
 
 def test_csv_rows_with_different_columns(tmp_path):

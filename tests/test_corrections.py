@@ -51,6 +51,12 @@ def test_segments_to_goal_and_step():
     b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
     r, e, s = C.segments(b, "to_goal")
     assert r.tolist() == [0, 0, 1, 1] and s.tolist() == [1, 2, 0, 1] and e.tolist() == [0, 0, 0, 0]
+    # a goal from a step at or before t (row 1: t = 2, j = 1) has no steps leading to it: step t alone
+    past = rows(buf, t=[1, 2], j=[3, 1])
+    r, e, s = C.segments(past, "to_goal")
+    assert r.tolist() == [0, 0, 1] and s.tolist() == [1, 2, 2]
+    # step 2 under g_h = ag[1] = 1: mu_o = 0.5, mu_h = -1, a = 1: d_o - d_h = 0.25 - 4 = -3.75
+    np.testing.assert_allclose(C.segment_distance_gap(line_actor, buf, past, "to_goal", identity_pre), [-0.5, -3.75])
     r, e, s = C.segments(b, "step")
     assert r.tolist() == [0, 1] and s.tolist() == [1, 0]
     r, e, s = C.segments(b, "episode", buf.lengths[b.episode])  # every stored step of the episode: 0, 1, 2
@@ -76,6 +82,31 @@ def test_m_and_decayed_target_on_three_step_example():
     np.testing.assert_allclose(y.numpy(), [-7.682363, 0.99 * -3.7 + 0.01 * -10.0, -3.7], rtol=1e-5)
 
 
+@pytest.mark.parametrize("frame", ["literal", "shifted"])
+def test_decayed_her_apply_wires_m_and_the_frame_into_the_target(frame):
+    """The three-step example through DecayedHER.apply: m = e^-1, 0.99 (its cap) and 1 (the real
+    row); the literal frame decays toward 0 and may lift a target, the shifted one decays toward
+    v_miss = -10 and never lifts one above HER's."""
+    from types import SimpleNamespace
+
+    buf = line_buffer(g_o=2.5)
+    b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
+    cfg = C.CorrectionConfig(correction="decayed", dh_frame=frame, dh_sigma=0.5)
+    ctx = C.Context(agent=SimpleNamespace(actor=line_actor, preprocess=identity_pre), buffer=buf, max_u=1.0,
+                    random_eps=0.3, reward_fn=None, reward_hit=0.0, resample=None, gamma=0.9, v_miss=-10.0)
+    stats = C.make(cfg).apply(b, ctx)
+    assert stats["dh_m_mean"] == pytest.approx((math.exp(-1) + 0.99) / 2)  # 0.678940, over the relabelled rows
+    e1 = math.exp(-1)
+    y = torch.tensor([-3.7, -3.7, -3.7])
+    low = torch.tensor([-12.0, -12.0, -12.0])  # below v_miss (no clip): the convex combination would lift it
+    if frame == "literal":
+        np.testing.assert_allclose(b.target(y).numpy(), [e1 * -3.7, 0.99 * -3.7, -3.7], rtol=1e-6)  # -1.361153, -3.663
+        np.testing.assert_allclose(b.target(low).numpy(), [e1 * -12, 0.99 * -12, -12], rtol=1e-6)  # lifted toward 0
+    else:
+        np.testing.assert_allclose(b.target(y).numpy(), [-7.682363, -3.763, -3.7], rtol=1e-6)
+        np.testing.assert_allclose(b.target(low).numpy(), [-12.0, -12.0, -12.0])  # never above HER's
+
+
 def test_mixture_density_bounds_a_random_action():
     # point env: max_u 1, sigma 0.2, random_eps 0.3, A = 2, so
     # pi(a) = 0.7 * exp(-d / 0.08) / (2 pi 0.04) + 0.3 / 4 = 2.7852 exp(-d / 0.08) + 0.075, d = ||a - mu||^2.
@@ -97,20 +128,21 @@ def test_mixture_density_bounds_a_random_action():
 
 def test_dh_log_ratio_density_and_reduction_on_three_step_example():
     buf = line_buffer(g_o=2.5)
-    b = rows(buf, t=[1, 0, 2], j=[3, 2, 3], relabelled=[True, True, False])
-    # row 0 (steps 1, 2): d_o = (0.25, 0.25), d_h = (1, 0); row 1 (steps 0, 1): d_o = (2.25, 0.25), d_h = (1, 0)
+    b = rows(buf, t=[1, 0, 2, 2], j=[3, 2, 3, 3], relabelled=[True, True, False, True])
+    # row 0 (steps 1, 2): d_o = (0.25, 0.25), d_h = (1, 0); row 1 (steps 0, 1): d_o = (2.25, 0.25), d_h = (1, 0);
+    # row 3 (step 2 alone, a segment of one step, so its mean is its sum): d_o = 0.25, d_h = 0
     def lr(density, reduce, eps=0.3):
         cfg = C.CorrectionConfig(correction="decayed", dh_density=density, dh_reduce=reduce)
         return C.dh_log_ratio(line_actor, buf, b, cfg, identity_pre, sigma=0.5, random_eps=eps, max_u=4.0)
 
-    np.testing.assert_allclose(lr("gaussian", "sum"), [-1.0, 3.0, 0.0])  # (0.25 - 1 + 0.25 - 0) / 0.5, ...
-    np.testing.assert_allclose(lr("gaussian", "mean"), [-0.5, 1.5, 0.0])
+    np.testing.assert_allclose(lr("gaussian", "sum"), [-1.0, 3.0, 0.0, 0.5])  # (0.25 - 1 + 0.25 - 0) / 0.5, ...
+    np.testing.assert_allclose(lr("gaussian", "mean"), [-0.5, 1.5, 0.0, 0.5])
     # mixture, sigma 0.5, eps 0.3, max_u 4, A = 1: pi(d) = 0.7 * 0.797885 exp(-2 d) + 0.3 / 8
     #   row 0: ln(0.113087 / 0.376259) + ln(0.596020 / 0.376259) = -1.202117 + 0.459995
-    #   row 1: ln(0.113087 / 0.043426) + 0.459995 = 0.950707 + 0.459995
-    np.testing.assert_allclose(lr("mixture", "sum"), [-0.742122, 1.410703, 0.0], rtol=1e-5)
-    np.testing.assert_allclose(lr("mixture", "mean"), [-0.371061, 0.705351, 0.0], rtol=1e-5)
-    np.testing.assert_allclose(lr("mixture", "sum", eps=0.0), [-1.0, 3.0, 0.0], rtol=1e-6)
+    #   row 1: ln(0.113087 / 0.043426) + 0.459995 = 0.950707 + 0.459995; row 3: 0.459995
+    np.testing.assert_allclose(lr("mixture", "sum"), [-0.742122, 1.410703, 0.0, 0.459995], rtol=1e-5)
+    np.testing.assert_allclose(lr("mixture", "mean"), [-0.371061, 0.705351, 0.0, 0.459995], rtol=1e-5)
+    np.testing.assert_allclose(lr("mixture", "sum", eps=0.0), [-1.0, 3.0, 0.0, 0.5], rtol=1e-6)
     with pytest.raises(ValueError, match="--dh-density"):
         C.CorrectionConfig(correction="decayed", dh_density="laplace").validate()
     with pytest.raises(ValueError, match="--dh-reduce"):
@@ -172,6 +204,19 @@ def test_bher_apply_on_the_line_episode():
 def test_archer_scales():
     r = C.archer_rewards(np.array([-1.0, 0.0, -1.0, 0.0]), np.array([True, True, False, False]), 2.0, 1.0)
     np.testing.assert_array_equal(r, [-1.0, 0.0, -2.0, 0.0])
+    # both factors act: hindsight rows x 0.5, real rows x 2
+    r = C.archer_rewards(np.array([-1.0, 0.0, -1.0, 0.0]), np.array([True, True, False, False]), 2.0, 0.5)
+    np.testing.assert_array_equal(r, [-0.5, 0.0, -2.0, 0.0])
+
+
+@pytest.mark.parametrize("real,hindsight,low,high,expected", [
+    (2.0, 0.5, -1.0, 0.0, (-2.0, 0.0)),   # the real factor widens the miss end
+    (0.5, 3.0, -1.0, 0.0, (-3.0, 0.0)),   # the hindsight factor does, when it is the larger
+    (2.0, 0.5, 0.0, 1.0, (0.0, 2.0)),     # {0, 1} rewards: the hit end widens
+])
+def test_archer_reward_range_by_hand(real, hindsight, low, high, expected):
+    arch = C.make(C.CorrectionConfig(correction="archer", archer_lambda_real=real, archer_lambda_hindsight=hindsight))
+    assert arch.reward_range(low, high) == expected
 
 
 def test_archer_widens_clip_range():
@@ -262,22 +307,43 @@ def test_fast_log_ratio_equals_naive():
                                           C.decay_factor(fast, b.relabelled, 0.2, 0.99))
 
 
+_ONE_EPOCH: dict = {}
+
+
+def _one_epoch(tmp_path, correction, algo):
+    """One tiny epoch on the point env (the same seed for every correction); HER's is kept per
+    learner, as every other correction's run is set against it."""
+    key = (correction, algo)
+    if key not in _ONE_EPOCH or correction != "her":
+        cfg = TrainConfig(env_id="dher/PointGoal-v0", correction=correction, algo=algo, epochs=1, n_cycles=2,
+                          n_workers=1, n_batches=5, batch_size=64, hidden=32, n_test_rollouts=2, progress=False,
+                          tensorboard=False, torch_threads=1)
+        t = Trainer(cfg, tmp_path / f"{correction}-{algo}")
+        hist = t.train()
+        critic = sum(float(p.detach().double().sum()) for p in t.agent.critic.parameters())
+        t.close()
+        _ONE_EPOCH[key] = hist, critic
+    return _ONE_EPOCH[key]
+
+
 @pytest.mark.parametrize("algo", list(agents.REGISTRY))
 @pytest.mark.parametrize("correction", C.CORRECTIONS)
 def test_every_correction_trains_one_epoch(tmp_path, correction, algo):
-    cfg = TrainConfig(env_id="dher/PointGoal-v0", correction=correction, algo=algo, epochs=1, n_cycles=2, n_workers=1,
-                      n_batches=5, batch_size=64, hidden=32, n_test_rollouts=2, progress=False, tensorboard=False,
-                      torch_threads=1)
-    t = Trainer(cfg, tmp_path / correction)
-    hist = t.train()
+    """Each correction trains, and acts: its critic ends elsewhere than HER's of the same seed, and
+    its statistics are not at the values that would mean it did nothing."""
+    hist, critic = _one_epoch(tmp_path, correction, algo)
     assert len(hist) == 1 and np.isfinite(hist[0]["critic_loss"])
-    if correction == "decayed":
-        assert 0.0 < hist[0]["dh_m_mean"] <= 0.99
-        assert 0.0 <= hist[0]["dh_m_at_clip"] <= 1.0 and 0.0 <= hist[0]["dh_m_below_1e-3"] <= 1.0
-    if correction == "bher":
-        assert 0.0 <= hist[0]["bher_w_mean"] <= 10.0 and hist[0]["bher_projection"] > 0.0  # public clip [0, 10]
-    if correction == "filtered":
-        assert 0.0 <= hist[0]["filtered_rejected"] <= 1.0
+    if correction == "her":
+        return
+    _, her_critic = _one_epoch(tmp_path, "her", algo)
+    assert critic != her_critic, f"{correction} trained the critic HER trains"
+    row = hist[0]
+    if correction == "decayed":  # some rows decayed (m below its cap), none of them to nothing on average
+        assert row["dh_m_at_clip"] < 1.0 and 0.0 < row["dh_m_mean"] < 0.99
+    if correction == "bher":  # the weights moved the real rows' rewards (r_bias 0.002 moves them little: 1.0003 here)
+        assert row["bher_projection"] != pytest.approx(1.0) and row["bher_w_mean"] != pytest.approx(1.0)
+    if correction == "filtered":  # the point env's first episodes hold goals achieved before the action
+        assert 0.0 < row["filtered_rejected"] < 1.0
 
 
 def test_dh_with_the_mixture_density_and_mean_trains(tmp_path):

@@ -140,6 +140,18 @@ def test_once_bootstrap_learner(toy_batch):
     for _ in range(20):
         agent.update(b)
     assert agent.critic_dh(x, agent.actor(x)).mean().item() != before
+    # the actor climbs the head, not the HER critic: its gradient is that of the loss
+    # -Q_dh(x, mu) + action_l2 * mean((mu / max_u)^2), and not that of the same loss under the HER critic
+    def grads(net):
+        pi = agent.actor(x)
+        loss = -net(x, pi).mean() + agent.cfg.action_l2 * pi.pow(2).mean()
+        return torch.autograd.grad(loss, list(agent.actor.parameters()))
+
+    head, her = grads(agent.critic_dh), grads(agent.critic)
+    agent.actor_backward(x)
+    for p, h, q in zip(agent.actor.parameters(), head, her):
+        torch.testing.assert_close(p.grad, h)
+        assert not torch.allclose(p.grad, q)
     state = agent.state_dict()
     other = DDPGOnce(3, 2, 2, max_u=1.0, gamma=0.9)
     other.load_state_dict(state)
@@ -179,6 +191,8 @@ def test_stored_reward_by_hand():
     got = stored_reward(r, m, eta, 0.9, "shifted", -10.0) + 0.9 * eta
     np.testing.assert_allclose(got, m * (r + 0.9 * eta) + (1 - m) * -10.0)
     np.testing.assert_allclose(stored_reward(r, m, eta, 0.9, "literal", -10.0) + 0.9 * eta, m * (r + 0.9 * eta))
+    # shifted, by hand: r_miss = -10 * 0.1 = -1; 0.5 * 0 - 0.9 * 0.5 * 7 - 1 = -4.15; 0.99 * 1 - 0.9 * 0.01 * 8 - 1 = -0.082
+    np.testing.assert_allclose(stored_reward(r, m, eta, 0.9, "shifted", -10.0), [-4.15, -0.082], rtol=1e-12)
 
 
 def test_store_timing_trains_resumes_exactly_and_the_text_preset(tmp_path):

@@ -157,9 +157,11 @@ def test_ray_connection_errors_are_one_line_and_an_unanswering_head_is_not_waite
     import sys
     import types
 
+    from dher.compare import pool
     from dher.compare.pool import execute
 
-    asked = []
+    asked, probed = [], []
+    monkeypatch.setattr(pool, "_probe_head", probed.append)  # its own test is below
 
     def init(address=None, **_):
         asked.append(address)
@@ -183,7 +185,24 @@ def test_ray_connection_errors_are_one_line_and_an_unanswering_head_is_not_waite
         addr = f"127.0.0.1:{srv.getsockname()[1]}"
         with pytest.raises(ValueError, match=rf"--ray ray://{addr}: Ray could not connect \(Could not find any"):
             execute([], None, ray_address=f"ray://{addr}")
-    assert asked == ["auto", f"ray://{addr}"]
+    assert asked == ["auto", f"ray://{addr}"] and probed == [f"ray://{addr}"]
+
+
+def test_a_head_that_answers_but_lets_no_driver_join_is_not_waited_for():
+    """The probe joins the head in a child process: one that does not end in time (a port that
+    answers but is no Ray head, which Ray retries without end) or that fails is one line."""
+    import time
+
+    from dher.compare.pool import _probe_head
+
+    start = time.monotonic()
+    with pytest.raises(ValueError, match=r"^--ray h:8265: something answers there, but no Ray head let a driver "
+                                         r"join within 1 s; is it the head's address .*6379 by default"):
+        _probe_head("h:8265", timeout=1, code="import time; time.sleep(60)")
+    assert time.monotonic() - start < 10
+    with pytest.raises(ValueError, match=r"^--ray h:1: Ray could not connect \(ConnectionError: no head at h:1\)$"):
+        _probe_head("h:1", timeout=20, code="import sys; raise ConnectionError('no head at ' + sys.argv[1])")
+    _probe_head("h:2", timeout=20, code="import sys; assert sys.argv[1] == 'h:2'")  # joined: nothing to say
 
 
 def test_a_comparison_says_which_runs_are_done_already(capsys):

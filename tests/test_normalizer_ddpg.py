@@ -74,6 +74,34 @@ def test_actor_loss_has_action_penalty_and_critic_untouched_by_it(toy_batch):
     assert m["actor_loss"] == pytest.approx(expected, rel=1e-5)
     for p, q in zip(agent.critic.parameters(), critic_before):
         assert torch.equal(p, q)  # lr 0: only the critic loss could have moved it
+    # the actor's loss leaves gradients in the actor alone: none reach the critic it goes through
+    for p in agent.critic.parameters():
+        p.grad = None
+    agent.actor_backward(x)
+    assert all(p.grad is None for p in agent.critic.parameters())
+    assert all(p.grad is not None and torch.any(p.grad != 0) for p in agent.actor.parameters())
+    assert all(p.requires_grad for p in agent.critic.parameters())  # unfrozen again for its own step
+
+
+@pytest.mark.parametrize("algo,critics", [("ddpg", 1), ("td3", 2)])
+def test_a_batch_weight_scales_each_rows_critic_loss(toy_batch, algo, critics):
+    """Critic 0 everywhere and target critic -3: y = -1 + 0.9 * -3 = -3.7 on every row, each row's
+    squared error 13.69; weights 0.5 on half the rows and 1 on the rest: 13.69 * 0.75 = 10.2675 a
+    critic (TD3 sums its two critics' losses)."""
+    from dher.agents import TD3
+
+    agent = (DDPG if algo == "ddpg" else TD3)(3, 2, 2, max_u=1.0, gamma=0.9)
+    with torch.no_grad():
+        for net, bias in [(agent.critic, 0.0), (agent.critic_target, -3.0)] + \
+                [(n, b) for n, b in [(getattr(agent, "critic2", None), 0.0), (getattr(agent, "critic2_target", None), -3.0)]
+                 if n is not None]:
+            net.mlp.net[-1].weight.zero_()
+            net.mlp.net[-1].bias.fill_(bias)
+    batch = toy_batch(reward=-1.0)
+    batch.weight = np.array([0.5] * 4 + [1.0] * 4, np.float32)
+    m = agent.update(batch)
+    assert m["target_mean"] == pytest.approx(-3.7, rel=1e-6)
+    assert m["critic_loss"] == pytest.approx(critics * 10.2675, rel=1e-5)
 
 
 def test_polyak_update():

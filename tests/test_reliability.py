@@ -196,8 +196,8 @@ def test_ray_missing_is_a_clear_error(runs, capsys):
 def test_failed_commands_leave_runs_untouched(runs):
     good = runs["good"]
     before = {p.name: p.read_bytes() for p in good.iterdir() if p.is_file()}
-    main(["train", "--preset", "point", "--run-dir", str(good)])
-    main(["train", "--resume", str(good), "--epochs", "1"])
+    assert main(["train", "--preset", "point", "--run-dir", str(good)]) == 2  # holds a run
+    assert main(["train", "--resume", str(good), "--epochs", "1"]) == 2  # below its 2 epochs
     assert {p.name: p.read_bytes() for p in good.iterdir() if p.is_file()} == before
 
 

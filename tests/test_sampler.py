@@ -67,6 +67,26 @@ def test_future_covers_whole_range():
         assert got == set(range(t + 1, 5)), (t, got)
 
 
+def test_future_and_episode_goals_are_uniform():
+    """Reference HER's draws, as frequencies: t uniform over the episode's 4 steps; a future goal
+    uniform over the steps t + 1 .. 4 that follow t (P = 1 / (4 - t)); an episode goal uniform over
+    the steps 1 .. 4 (P = 1/4) whatever t. 20,000 draws: each frequency within 0.03 (its standard
+    deviation is at most 0.008)."""
+    buf = make_buffer(1, 4)
+    n = 20_000
+    b = HindsightSampler(exact_reward, "future", k=1e9).sample(buf, n, np.random.default_rng(5))
+    np.testing.assert_allclose(np.bincount(b.t, minlength=4) / n, [0.25] * 4, atol=0.03)
+    for t in range(4):
+        j = b.g[b.t == t, 1].astype(int)
+        freq = np.bincount(j, minlength=5)[1:] / len(j)
+        expected = [0.0] * t + [1 / (4 - t)] * (4 - t)  # j = 1 .. 4
+        np.testing.assert_allclose(freq, expected, atol=0.03, err_msg=f"t = {t}")
+    b = HindsightSampler(exact_reward, "episode", k=1e9).sample(buf, n, np.random.default_rng(6))
+    for t in (0, 3):
+        j = b.g[b.t == t, 1].astype(int)
+        np.testing.assert_allclose(np.bincount(j, minlength=5)[1:] / len(j), [0.25] * 4, atol=0.03)
+
+
 def test_final_is_last_achieved_goal():
     buf = make_buffer(4, 6, lengths=[6, 3, 1, 5])
     b = HindsightSampler(exact_reward, "final", k=1e9).sample(buf, 500, np.random.default_rng(1))

@@ -57,6 +57,18 @@ def tiny_offline_run(tmp_path, name="off"):
     return tmp_path / name
 
 
+def acts_in(policy, env_id):
+    """The loaded policy acts on a fresh episode of ``env_id``: one action in its box."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+    env.close()
+    box = env.action_space
+    return action.shape == box.shape and bool(np.all((action >= box.low) & (action <= box.high)))
+
+
 def one_error_line(argv, capsys):
     code = main(argv)
     err = capsys.readouterr().err
@@ -293,7 +305,7 @@ def test_a_run_folder_imports_no_env_module_the_user_did_not_name(tmp_path, caps
     assert "dher: importing 'trust_envmod', the env module" in capsys.readouterr().err and marker.exists()
     dher.load(run)  # imported already in this process: nothing more to name
     received()
-    assert dher.load(run, env_module="trust_envmod").predict is not None and marker.exists()
+    assert acts_in(dher.load(run, env_module="trust_envmod"), TINY["env_id"]) and marker.exists()
     received()
     assert main(["train", "--resume", str(run), "--epochs", "2", "--env-module", "trust_envmod", "--progress",
                  "false"]) == 0
@@ -342,7 +354,7 @@ def test_a_run_on_an_env_the_users_module_registers_evaluates_and_resumes_with_t
                  "false"]) == 0
     assert len(runio.read_csv(run / "progress.csv")) == 2
     received()
-    assert dher.load(run, env_module="trust_ownenvs").predict is not None
+    assert acts_in(dher.load(run, env_module="trust_ownenvs"), "trustown/Point-v0")
     received()
     assert "cannot import env module 'no_such_mod_q'" in one_error_line(
         ["evaluate", str(run), "--episodes", "1", "--env-module", "no_such_mod_q"], capsys)

@@ -59,11 +59,37 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -
     return str(run_dir)
 
 
-def _ray_init(ray, address: str, timeout: float = 10.0) -> None:
+# a driver's first connection to a head, in a process of its own: Ray retries a port that answers
+# but is no Ray head (the dashboard's 8265, say) without end, so it is tried where it can be stopped
+RAY_PROBE = ("import sys, ray\n"
+             "ray.init(address=sys.argv[1], log_to_driver=False, logging_level='ERROR')\n"
+             "ray.shutdown()\n")
+RAY_CONNECT_TIMEOUT = 60.0  # seconds the probe may take: a head that answers joins within a few
+
+
+def _probe_head(address: str, timeout: float = RAY_CONNECT_TIMEOUT, code: str = RAY_PROBE) -> None:
+    """Join the head at ``address`` once in a child process (``code``, given the address) and
+    leave; one ValueError naming ``--ray`` if that fails or does not end within ``timeout`` s."""
+    import subprocess
+    import sys
+
+    try:
+        done = subprocess.run([sys.executable, "-c", code, address], capture_output=True, text=True,
+                              timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise ValueError(f"--ray {address}: something answers there, but no Ray head let a driver join within "
+                         f"{timeout:g} s; is it the head's address (`ray start --head` prints it; the GCS port "
+                         "is 6379 by default, Ray Client's ray://HOST:10001)?") from None
+    if done.returncode:
+        lines = [ln.strip() for ln in done.stderr.splitlines() if ln.strip()]
+        raise ValueError(f"--ray {address}: Ray could not connect ({lines[-1] if lines else done.returncode})")
+
+
+def _ray_init(ray, address: str, timeout: float = 10.0, probe: Callable[[str], None] | None = None) -> None:
     """Start (``local``) or join (``auto``: the cluster on this machine; ``HOST:PORT`` or
     ``ray://HOST:PORT``: its head) a Ray cluster, or one ValueError saying what to do: a head
     that does not answer within ``timeout`` seconds is refused before Ray, which would retry
-    it without end."""
+    it without end, and so is one that answers but lets no driver join (``probe``)."""
     import socket
 
     if address not in ("local", "auto"):
@@ -76,6 +102,7 @@ def _ray_init(ray, address: str, timeout: float = 10.0) -> None:
         except OSError as exc:
             raise ValueError(f"--ray {address}: nothing answers there ({exc.strerror or exc}); is the cluster's head "
                              "running (`ray start --head` prints its address)?") from None
+        (probe or _probe_head)(address)
     try:
         ray.init(address=None if address == "local" else address, ignore_reinit_error=True, log_to_driver=False)
     except (ConnectionError, RuntimeError, ValueError) as exc:
