@@ -238,6 +238,42 @@ def test_filtered_rejects_goals_achieved_before_the_action():
     assert C.filtered_rejects(b, reward_fn).tolist() == [True, False, False]
 
 
+@pytest.mark.parametrize("hit", [0.0, 1.0])
+def test_filtered_resamples_the_rejected_rows_alone(hit):
+    """Rows 0 (t = 1, g_h = ag[1]) and 3 (t = 2, g_h = ag[2]) hold goals achieved before the action;
+    row 1 (g_h = ag[2] from t = 0) does not, row 2 is real: 2 of 3 relabelled rows rejected. Their
+    replacements (t = 0, g_h = 3) are kept; replacements rejected again for every round fall back
+    to the row's own goal, with its reward. ``hit``: the reward of a reached goal ({-1, 0} or {0, 1})."""
+    from types import SimpleNamespace
+
+    buf = line_buffer(g_o=2.5)
+
+    def reward_fn(a, g, info=None):  # reached within 0.25
+        return (np.abs(a - g).sum(-1) <= 0.25).astype(np.float32) - (1.0 - hit)
+
+    def run(replacement_t, replacement_j):
+        b = rows(buf, t=[1, 0, 1, 2], j=[1, 2, 2, 2], relabelled=[True, True, False, True])
+        asked = []
+
+        def resample(n):
+            asked.append(n)
+            return rows(buf, t=[replacement_t] * n, j=[replacement_j] * n)
+
+        ctx = SimpleNamespace(reward_fn=reward_fn, reward_hit=hit, resample=resample)
+        stats = C.make(C.CorrectionConfig(correction="filtered", filtered_max_rounds=2)).resample(b, ctx)
+        assert stats["filtered_rejected"] == pytest.approx(2 / 3)
+        return b, asked
+
+    b, asked = run(0, 3)  # accepted at once
+    assert asked == [2] and b.t.tolist() == [0, 0, 1, 0] and b.g[:, 0].tolist() == [3.0, 2.0, 2.5, 3.0]
+    assert b.relabelled.tolist() == [True, True, False, True]
+    b, asked = run(1, 1)  # rejected in both rounds: the replacement rows keep their own goal
+    assert asked == [2, 2] and b.t.tolist() == [1, 0, 1, 1] and b.g[:, 0].tolist() == [2.5, 2.0, 2.5, 2.5]
+    assert b.relabelled.tolist() == [False, True, False, False] and b.goal_index.tolist() == [-1, 2, -1, -1]
+    # their reward for the own goal 2.5 from next_ag = ag[2] = 2: missed
+    assert b.reward[[0, 3]].tolist() == [hit - 1.0, hit - 1.0]
+
+
 def test_filtered_trainer_falls_back_to_own_goal():
     """Episodes where nothing moves: every hindsight goal is already achieved, so all rows end up
     with their own goal after the resampling rounds."""

@@ -58,6 +58,55 @@ def test_cher_vectorised_greedy_equals_loop(seed):
     assert cher_select(goals, prox, 12, 0.7).tolist() == greedy_loop(goals, prox, 12, 0.7)
 
 
+def test_cher_groups_its_candidates_and_grows_lambda_per_batch(toy_batch):
+    """A batch of 5 with keep 2 and 4 candidates a group: ceil(5 / 2) = 3 groups, 12 candidates asked
+    for, 2 rows from each of the first two groups and 1 from the third; lambda_0 (1 + 1e-4)^n after n
+    batches (2 * 1.0001^3 = 2.00060006)."""
+    from types import SimpleNamespace
+
+    asked = []
+
+    def sample(buffer, n, rng, episodes=None):
+        asked.append(n)
+        b = toy_batch(b=n)
+        b.t = np.arange(n)  # which candidate a row was
+        return b
+
+    sel = selectors.CHERSelector(candidates=4, keep=2, lambda0=2.0)
+    assert sel.lam == 2.0
+    out = sel.sample(SimpleNamespace(sample=sample), None, 5, np.random.default_rng(0))
+    assert asked == [12] and len(out.t) == 5
+    assert set(out.t[:2]) <= {0, 1, 2, 3} and set(out.t[2:4]) <= {4, 5, 6, 7} and set(out.t[4:]) <= {8, 9, 10, 11}
+    assert len(set(out.t[:2].tolist())) == 2 and len(set(out.t[2:4].tolist())) == 2
+    sel.sample(SimpleNamespace(sample=sample), None, 5, np.random.default_rng(0))
+    sel.sample(SimpleNamespace(sample=sample), None, 5, np.random.default_rng(0))
+    assert sel.lam == pytest.approx(2.00060006, rel=1e-12)
+    restored = selectors.CHERSelector(candidates=4, keep=2, lambda0=2.0)
+    restored.load_state_dict(sel.state_dict())
+    assert restored.lam == sel.lam
+
+
+def test_mep_gives_episodes_added_since_its_fit_the_mean_priority():
+    """Priorities fitted on 3 episodes (0.2, 0.3, 0.5), 5 stored now: the two new ones get the mean
+    1/3, so the draws are in proportion 0.2 : 0.3 : 0.5 : 1/3 : 1/3 = 0.12, 0.18, 0.30, 0.20, 0.20."""
+    from types import SimpleNamespace
+
+    got = {}
+
+    def sample(buffer, n, rng, episodes=None):
+        got["episodes"] = episodes
+        return None
+
+    mep = MEPSelector()
+    mep.probs = np.array([0.2, 0.3, 0.5])
+    mep.sample(SimpleNamespace(sample=sample), SimpleNamespace(size=5), 40_000, np.random.default_rng(0))
+    freq = np.bincount(got["episodes"], minlength=5) / 40_000
+    np.testing.assert_allclose(freq, [0.12, 0.18, 0.30, 0.20, 0.20], atol=0.01)
+    mep.probs = None  # before its first fit: the sampler's own uniform choice
+    mep.sample(SimpleNamespace(sample=sample), SimpleNamespace(size=5), 10, np.random.default_rng(0))
+    assert got["episodes"] is None
+
+
 def test_rank_probabilities_by_hand():
     # ranks of -log p = (3, 1, 2) are (3, 1, 2); temperature 0.99 -> exponent 1
     np.testing.assert_allclose(rank_probabilities(np.array([3.0, 1.0, 2.0]), 0.99), [3 / 6, 1 / 6, 2 / 6])
