@@ -107,6 +107,28 @@ def test_mep_gives_episodes_added_since_its_fit_the_mean_priority():
     assert got["episodes"] is None
 
 
+def test_mep_gives_episodes_written_over_fitted_ones_the_mean_priority():
+    """A full ring of 5 slots fitted when 10 episodes had been added (priorities 0.1, 0.1, 0.2,
+    0.3, 0.3); 2 added since, into slots 0 and 1 (the next slot is 2): theirs are the mean 0.2, not
+    the overwritten episodes' 0.1, so the draws are 0.2 : 0.2 : 0.2 : 0.3 : 0.3 = 1/6, 1/6, 1/6, 1/4, 1/4."""
+    from types import SimpleNamespace
+
+    mep = MEPSelector()
+    mep.probs, mep.fitted_at = np.array([0.1, 0.1, 0.2, 0.3, 0.3]), 10
+    ring = SimpleNamespace(size=5, max_episodes=5, ptr=2, episodes_added=12)
+    np.testing.assert_allclose(mep.priorities(ring), [1 / 6, 1 / 6, 1 / 6, 0.25, 0.25], rtol=1e-12)
+    # nothing added since the fit: the fitted priorities; more added than the ring holds: all the mean
+    np.testing.assert_allclose(mep.priorities(SimpleNamespace(size=5, max_episodes=5, ptr=0, episodes_added=10)),
+                               [0.1, 0.1, 0.2, 0.3, 0.3], rtol=1e-12)
+    np.testing.assert_allclose(mep.priorities(SimpleNamespace(size=5, max_episodes=5, ptr=3, episodes_added=18)),
+                               [0.2] * 5, rtol=1e-12)
+    other = MEPSelector()
+    other.load_state_dict(mep.state_dict())
+    assert other.fitted_at == 10
+    other.load_state_dict({"probs": mep.probs})  # a checkpoint from before fitted_at: slots beyond the fit only
+    assert other.fitted_at is None
+
+
 def test_rank_probabilities_by_hand():
     # ranks of -log p = (3, 1, 2) are (3, 1, 2); temperature 0.99 -> exponent 1
     np.testing.assert_allclose(rank_probabilities(np.array([3.0, 1.0, 2.0]), 0.99), [3 / 6, 1 / 6, 2 / 6])

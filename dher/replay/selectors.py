@@ -16,13 +16,13 @@ Any selector combines with any correction, so the paper's CHER_DH and MEP_DH are
   best of a few randomly drawn candidates; here the graph is symmetric and every greedy step is
   exact over all remaining candidates.  Both change which goals are kept, not the objective.
 - ``mep`` (Zhao et al. 2019, maximum-entropy prioritisation): a 3-component Bayesian Gaussian
-  mixture is fitted to whole achieved-goal trajectories (refitted by :meth:`update`, once per
-  epoch, on at most ``mep_fit_max`` episodes); episodes are ranked by ``-log p`` (rarest last,
+  mixture is fitted to whole achieved-goal trajectories (refitted by ``on_epoch``, once per
+  epoch, on at most ``fit_max`` episodes); episodes are ranked by ``-log p`` (rarest last,
   rank 1..N) and drawn with probability proportional to ``rank ** (1 / (temperature + 0.01))``.
-  Deviations, written down here: diagonal covariances (full ones on 150-dim trajectories are
-  costly and ill-conditioned with few episodes); priorities belong to buffer slots, so an
-  episode that overwrote a slot since the last fit carries the old slot's priority until the
-  next refit, and slots filled since then get the mean priority.
+  Every episode stored since the last fit gets the mean priority until the next refit, also one
+  written over a fitted episode once the buffer has wrapped round (its slot's priority was the
+  old episode's).  Deviation, written down here: diagonal covariances (full ones on 150-dim
+  trajectories are costly and ill-conditioned with few episodes).
 """
 
 from __future__ import annotations
@@ -163,6 +163,7 @@ class MEPSelector(Selector):
     def __init__(self, temperature: float = 1.0, components: int = 3, fit_max: int = 2000, seed: int = 0):
         self.temperature, self.components, self.fit_max, self.seed = temperature, components, fit_max, seed
         self.probs: np.ndarray | None = None
+        self.fitted_at: int | None = None  # the buffer's episodes_added when probs were fitted
 
     @staticmethod
     def trajectories(buffer: EpisodeBuffer, idx: np.ndarray) -> np.ndarray:
@@ -174,6 +175,7 @@ class MEPSelector(Selector):
         from sklearn.mixture import BayesianGaussianMixture
 
         n = buffer.size
+        self.fitted_at = buffer.episodes_added
         if n < self.components + 1:
             self.probs = None
             return
@@ -187,17 +189,28 @@ class MEPSelector(Selector):
     def sample(self, sampler, buffer: EpisodeBuffer, batch_size: int, rng: np.random.Generator) -> Batch:
         episodes = None
         if self.probs is not None:
-            probs = self.probs
-            if len(probs) < buffer.size:  # episodes added since the last fit get the mean priority
-                probs = np.concatenate([probs, np.full(buffer.size - len(probs), 1.0 / len(probs))])
-            episodes = rng.choice(buffer.size, size=batch_size, p=probs[: buffer.size] / probs[: buffer.size].sum())
+            episodes = rng.choice(buffer.size, size=batch_size, p=self.priorities(buffer))
         return sampler.sample(buffer, batch_size, rng, episodes=episodes)
 
+    def priorities(self, buffer: EpisodeBuffer) -> np.ndarray:
+        """The fitted probabilities over the stored episodes, where every episode stored since the
+        fit gets the mean priority: those in slots beyond the fitted ones, and, once the buffer
+        has wrapped round, those written over a fitted episode (whose priority was the old one's)."""
+        mean = 1.0 / len(self.probs)
+        probs = np.full(buffer.size, mean)
+        kept = min(len(self.probs), buffer.size)
+        probs[:kept] = self.probs[:kept]
+        if self.fitted_at is not None:
+            new = min(buffer.episodes_added - self.fitted_at, buffer.size)
+            probs[(buffer.ptr - 1 - np.arange(new)) % buffer.max_episodes] = mean
+        return probs / probs.sum()
+
     def state_dict(self) -> dict:
-        return {"probs": self.probs}
+        return {"probs": self.probs, "fitted_at": self.fitted_at}
 
     def load_state_dict(self, state: dict) -> None:
         self.probs = state["probs"]
+        self.fitted_at = state.get("fitted_at")  # a checkpoint from before it was kept: slots beyond the fit only
 
 
 #: Every goal selector by its ``--selector`` name (None: the hindsight sampler as it is).
