@@ -150,3 +150,24 @@ def test_a_resume_removes_the_temporary_files_a_kill_left(tmp_path):
     t.train()
     t.close()
     assert not any(p.exists() for p in left) and (run / "mine.tmp").exists()
+
+
+@pytest.mark.parametrize("per_worker,episodes", [(True, 3 * 600 // 20), (False, 600 // 20)])
+def test_the_buffer_holds_buffer_size_per_virtual_worker(tmp_path, per_worker, episodes):
+    """The reference's workers each keep a buffer of |R|: 3 virtual workers with buffer_size 600
+    on the point env (T = 20) hold 90 episodes; shared by all, 30."""
+    t = Trainer(TrainConfig(env_id="dher/PointGoal-v0", n_workers=3, buffer_size=600, buffer_per_worker=per_worker,
+                            progress=False, tensorboard=False, torch_threads=1), tmp_path / "r")
+    assert t.buffer.max_episodes == episodes
+    t.close()
+
+
+def test_a_config_from_before_buffer_per_worker_reads_as_what_ran():
+    """Runs from before the field kept one buffer of buffer_size for all workers: false with
+    several workers; with one worker the two are the same capacity, read as today's default."""
+    from dher.online.train import config_from_dict
+
+    base = {k: v for k, v in dataclasses.asdict(TrainConfig()).items() if k != "buffer_per_worker"}
+    assert config_from_dict({**base, "n_workers": 5}, "c.json").buffer_per_worker is False
+    assert config_from_dict({**base, "n_workers": 1}, "c.json").buffer_per_worker is True
+    assert config_from_dict({**base, "n_workers": 5, "buffer_per_worker": True}, "c.json").buffer_per_worker is True

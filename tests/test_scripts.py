@@ -310,10 +310,18 @@ def test_same_settings_reads_committed_configs_with_notes(tmp_path):
 
     cfg = tmp_path / "td3-decayed.json"
     cfg.write_text(json.dumps({"env_id": "parking-v0", "algo": "td3", "correction": "decayed", "dh_frame": "shifted",
-                               "_note": "reconstructed", "torch_threads": None}))
-    flags = ["--env-id", "parking-v0", "--algo", "td3", "--correction", "decayed", "--torch-threads", "1"]
+                               "n_workers": 1, "_note": "reconstructed", "torch_threads": None}))
+    flags = ["--env-id", "parking-v0", "--algo", "td3", "--correction", "decayed", "--torch-threads", "1",
+             "--n-workers", "1"]
     run = [".venv/bin/python", str(ROOT / "scripts" / "same_settings.py"), str(cfg), "--"]
     same = subprocess.run([*run, *flags, "--dh-frame", "shifted"], capture_output=True, text=True, cwd=ROOT)
     assert same.returncode == 0 and same.stdout == ""  # the note and the threads are not settings
     other = subprocess.run([*run, *flags], capture_output=True, text=True, cwd=ROOT)
     assert other.returncode == 1 and other.stdout.strip() == "dh_frame='shifted' (this command: 'literal')"
+    # a config from before buffer_per_worker with several workers kept one buffer for all: not today's default
+    cfg.write_text(json.dumps({"env_id": "parking-v0", "algo": "td3", "correction": "decayed", "dh_frame": "shifted",
+                               "n_workers": 2}))
+    two = [*flags[:-1], "2", "--dh-frame", "shifted"]
+    shared = subprocess.run([*run, *two], capture_output=True, text=True, cwd=ROOT)
+    assert shared.returncode == 1 and shared.stdout.strip() == "buffer_per_worker=False (this command: True)"
+    assert subprocess.run([*run, *two, "--buffer-per-worker", "false"], capture_output=True, cwd=ROOT).returncode == 0

@@ -1073,6 +1073,12 @@ def test_a_buffer_below_one_cycle_is_refused_before_the_run_folder_is_written(tm
                            "--run-dir", str(run)], capsys)
     assert "--buffer-size 40 holds 2 episodes of 20 steps, below the 3 a cycle collects" in line
     assert "at least 60" in line
+    # per worker (the default): 2 workers x 40 hold 4 episodes, a cycle collects 2 x 3; each needs 60
+    line = one_error_line(["train", "--env-id", "dher/PointGoal-v0", "--n-workers", "2", "--rollouts-per-worker", "3",
+                           "--buffer-size", "40", "--epochs", "1", "--torch-threads", "1", "--progress", "false",
+                           "--run-dir", str(run)], capsys)
+    assert "--buffer-size 40 x --n-workers holds 4 episodes of 20 steps, below the 6 a cycle collects" in line
+    assert line.endswith("at least 60")
     assert not run.exists()  # refused while the run was built: no config.json to block the next command
     assert main(["train", "--env-id", "dher/PointGoal-v0", "--n-workers", "1", "--rollouts-per-worker", "3",
                  "--buffer-size", "60", "--epochs", "1", "--n-cycles", "1", "--n-batches", "2", "--batch-size", "16",

@@ -63,6 +63,13 @@ def _one_torch_thread() -> None:
 _size = runio.size_text
 
 
+def replay_capacity(cfg: TrainConfig) -> int:
+    """Transitions the replay buffer holds: ``buffer_size`` for each virtual worker (the
+    reference's workers each keep one of their own; one buffer W times as large, sampled
+    uniformly, holds what theirs hold together), or for all of them (``buffer_per_worker`` false)."""
+    return cfg.buffer_size * (cfg.n_workers if cfg.buffer_per_worker else 1)
+
+
 def config_from_json(path: Path) -> TrainConfig:
     """The config of a run directory; a damaged or foreign ``config.json`` is a clear error."""
     try:
@@ -86,6 +93,9 @@ def config_from_dict(data, path) -> TrainConfig:
                 data[key] = None
     if "correction" not in data and "name" in data:  # never written; a guard for hand-made configs
         data["correction"] = data.pop("name")
+    if "buffer_per_worker" not in data:  # written before the field: one buffer of buffer_size for all
+        # workers, which is the per-worker capacity when there is one worker
+        data["buffer_per_worker"] = data.get("n_workers") == 1
     if data.get("correction") in corrections.REGISTRY:  # the correction brings its own fields up to date
         corrections.REGISTRY[data["correction"]].upgrade_config(data)
     unknown = sorted(set(data) - known)
@@ -198,7 +208,7 @@ class Trainer(lifecycle.RunLifecycle):
         """The replay buffer (refused when it and the networks would not fit in memory), the
         hindsight sampler and the goal selector."""
         spec = self.spec
-        size = spec.horizon if self.evaluate_only else cfg.buffer_size  # evaluating needs no replay
+        size = spec.horizon if self.evaluate_only else replay_capacity(cfg)  # evaluating needs no replay
         need = EpisodeBuffer.estimate_bytes(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                             self.state_io.size if self.state_io else 0)
         od, gd, ad, h = spec.obs_dim, spec.goal_dim, spec.act_dim, cfg.hidden
@@ -206,16 +216,19 @@ class Trainer(lifecycle.RunLifecycle):
                   + runio.mlp_params([od + gd + ad] + [h] * cfg.layers + [1]))
         batch = cfg.batch_size * cfg.n_workers
         nets = runio.training_bytes(params, batch, max(h, od + gd + ad), cfg.layers + 1)
-        what = (f"--buffer-size {cfg.buffer_size} ({_size(need)} for {cfg.env_id}, T={spec.horizon}) with "
+        what = (f"--buffer-size {cfg.buffer_size}{' x --n-workers' if size > cfg.buffer_size else ''} "
+                f"({_size(need)} for {cfg.env_id}, T={spec.horizon}) with "
                 f"--hidden {h} x --layers {cfg.layers} and batches of {batch} (--batch-size x --n-workers)")
         runio.refuse_if_too_big(need + nets, what)
         self.buffer = EpisodeBuffer(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                     state_dim=self.state_io.size if self.state_io else 0)
         per_cycle = cfg.n_workers * cfg.rollouts_per_worker
         if not self.evaluate_only and self.buffer.max_episodes < per_cycle:
-            raise ValueError(f"--buffer-size {cfg.buffer_size} holds {self.buffer.max_episodes} episodes of "
+            scope = " x --n-workers" if size > cfg.buffer_size else ""
+            least = -(-per_cycle * spec.horizon // (size // cfg.buffer_size))
+            raise ValueError(f"--buffer-size {cfg.buffer_size}{scope} holds {self.buffer.max_episodes} episodes of "
                              f"{spec.horizon} steps, below the {per_cycle} a cycle collects (--n-workers x "
-                             f"--rollouts-per-worker): at least {per_cycle * spec.horizon}")
+                             f"--rollouts-per-worker): at least {least}")
         strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
         self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
         self.selector = selectors.make(cfg)

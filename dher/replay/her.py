@@ -36,6 +36,10 @@ class ReplayConfig:
     """The replay section of a run: capacity and hindsight relabelling (paper Table 3)."""
 
     buffer_size: int = doc("replay capacity in transitions, |R| (paper: 1e6)", 1_000_000)
+    buffer_per_worker: bool = doc("|R| is each virtual worker's, as in the reference, whose workers each keep "
+                                  "a buffer of their own: one buffer of buffer_size x n_workers transitions; "
+                                  "false: one buffer of buffer_size shared by all workers (dher's runs before "
+                                  "2026-12-20 with n_workers > 1)", True)
     replay_strategy: str = doc("hindsight goal strategy: future, final, episode, random, none", "future")
     replay_k: float = doc("relabel ratio k: a share 1 - 1/(1+k) of each batch is relabelled", 4.0)
 
