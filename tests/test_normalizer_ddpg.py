@@ -123,3 +123,33 @@ def test_preprocess_clips_and_normalises():
     # obs mean (1, 2), std (1, 2); 1e6 is clipped to 200 -> (200-2)/2 = 99 -> clipped to 5
     # goal std floored to 0.01 -> (1 - 1) / 0.01 = 0
     np.testing.assert_allclose(x, [[0.0, 5.0, 0.0]])
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "once"])
+def test_glorot_init_is_the_reference_layers_and_torch_init_is_left_as_built(algo):
+    """net_init glorot: every linear layer of actor and critics has zero biases and weights inside
+    the Glorot bound sqrt(6 / (fan_in + fan_out)) (3 x 256 on 5 inputs: 0.1072 for a hidden layer),
+    with the uniform's standard deviation bound / sqrt(3); torch: the layers as built (their
+    biases are not zero)."""
+    import math
+
+    from dher.agents import TD3, DDPGOnce, TD3Config
+
+    cls = {"ddpg": DDPG, "td3": TD3, "once": DDPGOnce}[algo]
+    cfg_cls = TD3Config if algo == "td3" else DDPGConfig
+    agent = cls(3, 2, 2, max_u=1.0, gamma=0.9, cfg=cfg_cls(net_init="glorot"))
+    nets = [agent.actor, agent.critic, getattr(agent, "critic2", None), getattr(agent, "critic_dh", None)]
+    layers = [m for n in nets if n is not None for m in n.modules() if isinstance(m, torch.nn.Linear)]
+    assert len(layers) == 4 * (2 if algo == "ddpg" else 3)
+    for m in layers:
+        fan_out, fan_in = m.weight.shape
+        bound = math.sqrt(6.0 / (fan_in + fan_out))
+        assert torch.all(m.bias == 0) and float(m.weight.detach().abs().max()) <= bound
+        if fan_in == fan_out == 256:  # 65,536 draws: their std within 2 % of the uniform's
+            assert float(m.weight.detach().std()) == pytest.approx(bound / math.sqrt(3), rel=0.02)
+    # the target nets start as copies of the initialised ones
+    assert torch.equal(agent.critic_target.mlp.net[0].weight, agent.critic.mlp.net[0].weight)
+    torch_agent = cls(3, 2, 2, max_u=1.0, gamma=0.9, cfg=cfg_cls())
+    assert all(torch.any(m.bias != 0) for m in torch_agent.actor.modules() if isinstance(m, torch.nn.Linear))
+    with pytest.raises(ValueError, match="--net-init must be one of torch, glorot, got 'xavier'"):
+        DDPGConfig(net_init="xavier").validate()

@@ -27,14 +27,15 @@ import torch
 from torch import nn
 
 from ..core.fields import check_finite_fields, choice, doc, require
-from ..core.nets import MLP, PRECISIONS, polyak_update, require_bf16
+from ..core.nets import MLP, NET_INITS, PRECISIONS, initialise, polyak_update, require_bf16
 from ..core.normalizer import Normalizer
 
 
 class Actor(nn.Module):
-    def __init__(self, inp: int, act_dim: int, hidden: int, layers: int, max_u: float, bf16: bool = False):
+    def __init__(self, inp: int, act_dim: int, hidden: int, layers: int, max_u: float, bf16: bool = False,
+                 init: str = "torch"):
         super().__init__()
-        self.mlp = MLP(inp, act_dim, hidden, layers, bf16)
+        self.mlp = initialise(MLP(inp, act_dim, hidden, layers, bf16), init)
         self.max_u = max_u
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -42,9 +43,10 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    def __init__(self, inp: int, act_dim: int, hidden: int, layers: int, max_u: float, bf16: bool = False):
+    def __init__(self, inp: int, act_dim: int, hidden: int, layers: int, max_u: float, bf16: bool = False,
+                 init: str = "torch"):
         super().__init__()
-        self.mlp = MLP(inp + act_dim, 1, hidden, layers, bf16)
+        self.mlp = initialise(MLP(inp + act_dim, 1, hidden, layers, bf16), init)
         self.max_u = max_u
 
     def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
@@ -71,6 +73,9 @@ class DDPGConfig:
                             "([-1/(1-gamma), 0] for the {-1, 0} rewards of Fetch and Hand)", True)
     precision: str = doc("network arithmetic: fp32, or bf16 (hidden layers in bfloat16, fp32 master weights "
                          "and output layer; several times faster on CPUs with AMX)", "fp32")
+    net_init: str = doc("initial weights of actor and critics: torch (PyTorch's default: weights and biases "
+                        "uniform in +-1/sqrt(fan_in)) or glorot (the reference HER's TensorFlow layers: "
+                        "Glorot-uniform weights, zero biases)", "torch")
 
     def validate(self) -> None:
         check_finite_fields(self, DDPGConfig)
@@ -83,6 +88,7 @@ class DDPGConfig:
         require(self, "polyak", 0.0 <= self.polyak <= 1.0, "in [0, 1]")
         require(self, "random_eps", 0.0 <= self.random_eps <= 1.0, "in [0, 1]")
         choice(self, "precision", PRECISIONS)
+        choice(self, "net_init", NET_INITS)
 
 
 def ddpg_target(
@@ -122,8 +128,8 @@ class DDPG:
         self.v_hit = high / (1.0 - gamma)  # value of reaching it at every step
         self.clip = (self.v_miss, self.v_hit) if cfg.clip_return else None
         inp, bf16 = obs_dim + goal_dim, cfg.precision == "bf16"
-        self.actor = Actor(inp, act_dim, cfg.hidden, cfg.layers, max_u, bf16)
-        self.critic = Critic(inp, act_dim, cfg.hidden, cfg.layers, max_u, bf16)
+        self.actor = Actor(inp, act_dim, cfg.hidden, cfg.layers, max_u, bf16, cfg.net_init)
+        self.critic = Critic(inp, act_dim, cfg.hidden, cfg.layers, max_u, bf16, cfg.net_init)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         # fused Adam: the same update rule in one kernel per step (about 2x cheaper here)

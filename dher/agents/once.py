@@ -26,7 +26,8 @@ class DDPGOnce(DDPG):
     def __init__(self, obs_dim, goal_dim, act_dim, max_u, gamma, cfg: DDPGConfig | None = None, **kw):
         super().__init__(obs_dim, goal_dim, act_dim, max_u, gamma, cfg, **kw)
         c = self.cfg
-        self.critic_dh = Critic(obs_dim + goal_dim, act_dim, c.hidden, c.layers, max_u, c.precision == "bf16")
+        self.critic_dh = Critic(obs_dim + goal_dim, act_dim, c.hidden, c.layers, max_u, c.precision == "bf16",
+                                c.net_init)
         self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *self.critic_dh.parameters()],
                                            lr=c.lr_critic, fused=True)
 

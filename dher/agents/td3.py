@@ -9,7 +9,10 @@ Changes from :class:`~dher.agents.ddpg.DDPG`:
 
 Kept from the HER frame: normalisers, target clipping to [-1/(1-gamma), 0], the action L2
 penalty and Polyak averaging of all target nets once per cycle (``update_target``), where the
-TD3 paper averages after every actor step; corrections (weights, decay) apply to both critics.
+TD3 paper averages after every actor step; the actor's step takes its gradient through the critic
+as it was before that update's critic step (DDPG's order here, as the reference HER computes both
+gradients before applying either), where the TD3 paper's delayed actor uses the critic just
+updated; corrections (weights, decay) apply to both critics.
 """
 
 from __future__ import annotations
@@ -43,7 +46,8 @@ class TD3(DDPG):
     def __init__(self, obs_dim, goal_dim, act_dim, max_u, gamma, cfg: TD3Config | None = None, **kw):
         cfg = cfg or TD3Config()
         super().__init__(obs_dim, goal_dim, act_dim, max_u, gamma, cfg, **kw)
-        self.critic2 = Critic(obs_dim + goal_dim, act_dim, cfg.hidden, cfg.layers, max_u, cfg.precision == "bf16")
+        self.critic2 = Critic(obs_dim + goal_dim, act_dim, cfg.hidden, cfg.layers, max_u, cfg.precision == "bf16",
+                              cfg.net_init)
         self.critic2_target = copy.deepcopy(self.critic2).requires_grad_(False)
         self.critic_opt = torch.optim.Adam([*self.critic.parameters(), *self.critic2.parameters()],
                                            lr=cfg.lr_critic, fused=True)

@@ -71,6 +71,25 @@ def mlp(inp: int, out: int, hidden: int, layers: int) -> nn.Sequential:
     return nn.Sequential(*mods)
 
 
+#: Initial weights of the learners' networks: ``torch``, PyTorch's default for a linear layer
+#: (weights and biases uniform in +-1/sqrt(fan_in)); ``glorot``, the reference HER's TensorFlow
+#: layers (Glorot-uniform weights, +-sqrt(6 / (fan_in + fan_out)), and zero biases).
+NET_INITS = ("torch", "glorot")
+
+
+def initialise(net: nn.Module, init: str) -> nn.Module:
+    """Re-initialise every linear layer of ``net`` by ``init`` (one of :data:`NET_INITS`; ``torch``
+    keeps what the layers were built with)."""
+    if init not in NET_INITS:
+        raise ValueError(f"--net-init must be one of {', '.join(NET_INITS)}, got {init!r}")
+    if init == "glorot":
+        for m in net.modules():
+            if isinstance(m, nn.Linear):
+                nn.init.xavier_uniform_(m.weight)
+                nn.init.zeros_(m.bias)
+    return net
+
+
 #: Rows per block of :meth:`MLP._infer` (1024 rows of a 256-wide layer: 1 MiB of activations).
 INFER_ROWS = 1024
 

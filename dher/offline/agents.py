@@ -40,6 +40,12 @@ BEAR (Kumar et al. 2019, "Stabilizing Off-Policy Q-Learning via Bootstrapping Er
 Reduction"): a tanh-Gaussian actor constrained by the sampled MMD (Laplacian kernel) to the
 VAE's actions, a Lagrange multiplier keeping MMD below ``epsilon``; the target is the soft
 clipped double-Q value maximised over 10 actions drawn from the actor.
+
+BCQ and BEAR are the peers of Table 7's BRAC columns, so they share BRAC's sizes and step sizes
+here (``q_hidden`` 300 x 300 critics, ``lr_q`` for critics, VAE and BCQ's perturbation, ``lr_pi``
+for BEAR's actor, one MMD kernel width ``mmd_sigma``) rather than each paper's own (BCQ's code:
+400 x 300 critics and actor; BEAR's: its own learning rates and a kernel width per task). Their
+mechanisms (above) are each paper's.
 """
 
 from __future__ import annotations
@@ -86,8 +92,8 @@ def mmd_laplacian(a: torch.Tensor, b: torch.Tensor, sigma: float) -> torch.Tenso
 
 @dataclass
 class OfflineAgentConfig:
-    """The learner section of an offline run: every offline learner's parameters (each paper's
-    defaults, cited in the module docstring)."""
+    """The learner section of an offline run: every offline learner's parameters (BRAC's paper's
+    defaults; BCQ and BEAR share BRAC's sizes and step sizes, as the module docstring says)."""
 
     algo: str = doc("bc, brac, bcq or bear", "brac")
     gamma: float = doc("discount", 0.99)

@@ -225,7 +225,7 @@ def table7(runs, out: str | Path | None = None) -> str:
 
     metas = _run_metas(runs)
     note = provenance(metas) if metas else "Data: no finished run, so no dataset metadata to say what the data is."
-    parts = [note, "Final (not best) normalised score, mean +- std over seeds (number of seeds); 'dataset' is "
+    parts = [note, "Final (not best) normalised score, mean +- std (population, ddof 0) over seeds (number of seeds); 'dataset' is "
              "the mean episode return of the data itself; "
              f"final evaluation of {finals[next(iter(finals))][0]['episodes'] if finals else '?'} seeded episodes."]
     def data_score(t, ref):
