@@ -14,10 +14,10 @@ from dher.online.config import PRESETS, TrainConfig
 from dher.online.train import Trainer
 
 
-def final_success(tmp_path, replay_strategy: str, seed: int = 0) -> float:
+def final_success(tmp_path, replay_strategy: str, seed: int = 0, **overrides) -> float:
     cfg = TrainConfig(**{**PRESETS["point"], "epochs": 20, "hidden": 64, "replay_strategy": replay_strategy,
-                         "seed": seed, "progress": False, "tensorboard": False, "torch_threads": 1})
-    trainer = Trainer(cfg, tmp_path / replay_strategy)
+                         "seed": seed, "progress": False, "tensorboard": False, "torch_threads": 1, **overrides})
+    trainer = Trainer(cfg, tmp_path / "-".join([replay_strategy, *map(str, overrides.values())]))
     with contextlib.redirect_stdout(io.StringIO()):
         trainer.train()
     success, _ = trainer.evaluate(100)
@@ -46,3 +46,25 @@ def test_her_solves_fetch_reach(tmp_path):
         trainer.train()
     success, _ = trainer.evaluate(50)
     assert success >= 0.9, success
+
+
+# Every correction, TD3 and both goal selectors learn the point env at the HER test's budget.
+# Measured when written (2026-12-20, seed 0, 100 evaluation episodes; 8.4 min for the 7 beside a
+# study on 2 cores): each case's comment.  A no-relabelling run scores 0.65 here (above).
+LEARNERS = [
+    dict(algo="td3"),  # 0.98
+    dict(correction="archer"),  # 1.00
+    dict(correction="filtered"),  # 0.97
+    dict(correction="bher"),  # 0.98
+    dict(correction="decayed"),  # 1.00, the default reading (literal frame)
+    dict(selector="cher"),  # 0.99
+    dict(selector="mep"),  # 0.99
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("overrides", LEARNERS, ids=["-".join(o.values()) for o in LEARNERS])
+def test_each_learner_correction_and_selector_solves_point_env(tmp_path, overrides):
+    success = final_success(tmp_path, "future", **overrides)
+    print(f"{overrides}: {success:.2f}")
+    assert success >= 0.8, (overrides, success)
