@@ -63,11 +63,11 @@ def _one_torch_thread() -> None:
 _size = runio.size_text
 
 
-def replay_capacity(cfg: TrainConfig) -> int:
-    """Transitions the replay buffer holds: ``buffer_size`` for each virtual worker (the
-    reference's workers each keep one of their own; one buffer W times as large, sampled
-    uniformly, holds what theirs hold together), or for all of them (``buffer_per_worker`` false)."""
-    return cfg.buffer_size * (cfg.n_workers if cfg.buffer_per_worker else 1)
+def replay_shares(cfg: TrainConfig) -> int:
+    """How many times ``buffer_size`` the replay buffer holds: once for each virtual worker (the
+    reference's workers each keep a buffer of their own; one buffer W times as large, sampled
+    uniformly, holds what theirs hold together), or once for all (``buffer_per_worker`` false)."""
+    return cfg.n_workers if cfg.buffer_per_worker else 1
 
 
 def config_from_json(path: Path) -> TrainConfig:
@@ -208,7 +208,8 @@ class Trainer(lifecycle.RunLifecycle):
         """The replay buffer (refused when it and the networks would not fit in memory), the
         hindsight sampler and the goal selector."""
         spec = self.spec
-        size = spec.horizon if self.evaluate_only else replay_capacity(cfg)  # evaluating needs no replay
+        shares = replay_shares(cfg)
+        size = spec.horizon if self.evaluate_only else cfg.buffer_size * shares  # evaluating needs no replay
         need = EpisodeBuffer.estimate_bytes(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                             self.state_io.size if self.state_io else 0)
         od, gd, ad, h = spec.obs_dim, spec.goal_dim, spec.act_dim, cfg.hidden
@@ -216,16 +217,15 @@ class Trainer(lifecycle.RunLifecycle):
                   + runio.mlp_params([od + gd + ad] + [h] * cfg.layers + [1]))
         batch = cfg.batch_size * cfg.n_workers
         nets = runio.training_bytes(params, batch, max(h, od + gd + ad), cfg.layers + 1)
-        what = (f"--buffer-size {cfg.buffer_size}{' x --n-workers' if size > cfg.buffer_size else ''} "
-                f"({_size(need)} for {cfg.env_id}, T={spec.horizon}) with "
+        scope = " x --n-workers" if shares > 1 else ""
+        what = (f"--buffer-size {cfg.buffer_size}{scope} ({_size(need)} for {cfg.env_id}, T={spec.horizon}) with "
                 f"--hidden {h} x --layers {cfg.layers} and batches of {batch} (--batch-size x --n-workers)")
         runio.refuse_if_too_big(need + nets, what)
         self.buffer = EpisodeBuffer(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
                                     state_dim=self.state_io.size if self.state_io else 0)
         per_cycle = cfg.n_workers * cfg.rollouts_per_worker
         if not self.evaluate_only and self.buffer.max_episodes < per_cycle:
-            scope = " x --n-workers" if size > cfg.buffer_size else ""
-            least = -(-per_cycle * spec.horizon // (size // cfg.buffer_size))
+            least = -(-per_cycle * spec.horizon // shares)  # each share holds its workers' episodes
             raise ValueError(f"--buffer-size {cfg.buffer_size}{scope} holds {self.buffer.max_episodes} episodes of "
                              f"{spec.horizon} steps, below the {per_cycle} a cycle collects (--n-workers x "
                              f"--rollouts-per-worker): at least {least}")
