@@ -45,4 +45,7 @@ if grep -q dh_m_mean "${finished[@]/%//progress.csv}"; then
   plots curves "${finished[@]}" --key dh_m_below_1e-3 --out "$out/dh_m_below.png"
   plots curves "${finished[@]}" --key dh_m_mean --out "$out/dh_m_mean.png"
 fi
-echo "wrote $out: table4.md seeds.md verdicts.md paired_*.md (paired_first_epoch.md and _w3.md too) curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"
+# the unfinished runs' logs against HER's of the same seed over the same epochs (logs, not results)
+rm -f "$out/midrun.md"
+if compgen -G "$out/runs/partial/*.csv" > /dev/null; then python3 scripts/midrun.py "$out" --out "$out/midrun.md" > /dev/null; fi
+echo "wrote $out: table4.md seeds.md verdicts.md paired_*.md (paired_first_epoch.md and _w3.md too), midrun.md while a run is unfinished, curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"

@@ -3,6 +3,8 @@
 import subprocess
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -325,3 +327,31 @@ def test_same_settings_reads_committed_configs_with_notes(tmp_path):
     shared = subprocess.run([*run, *two], capture_output=True, text=True, cwd=ROOT)
     assert shared.returncode == 1 and shared.stdout.strip() == "buffer_per_worker=False (this command: True)"
     assert subprocess.run([*run, *two, "--buffer-per-worker", "false"], capture_output=True, cwd=ROOT).returncode == 0
+
+
+def test_midrun_sets_an_unfinished_run_against_its_baseline_over_the_epochs_both_have(tmp_path, capsys):
+    """scripts/midrun.py on hand-made logs: a DH run at epoch 3 against a HER run of 4 epochs is
+    compared over epochs 1-3 only (means by hand: 0.2 against 0.4; last 2: 0.25 against 0.6; gap
+    2.5 against 0.75), a run with no baseline log says so, and a set-aside log is skipped."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("midrun", ROOT / "scripts" / "midrun.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    part = tmp_path / "runs" / "partial"
+    part.mkdir(parents=True)
+    head = "epoch,test_success,diag_gap,dh_m_below_1e-3\n"
+    (part / "Env-v4-dh-s1.csv").write_text(head + "1,0.1,1,0.5\n2,0.2,2,0.4\n3,0.3,3,0.05\n")
+    (tmp_path / "runs" / "Env-v4-her-s1.csv").write_text("epoch,test_success,diag_gap\n1,0.0,0.5\n2,0.4,0.5\n3,0.8,1.0\n4,1.0,9\n")
+    (part / "Env-v4-dh-s2.csv").write_text(head + "1,0.1,1,0.5\n")
+    (part / "Env-v4-dh-s3.lost-20261220T1200Z.csv").write_text(head + "1,0.9,1,0.5\n")
+    out = tmp_path / "midrun.md"
+    assert mod.main([str(tmp_path), "--last", "2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert out.read_text() == text
+    assert "| Env-v4-dh-s1 | 3 | 0.200 | 0.400 | 0.25 | 0.60 | +2.5 | +0.8 | 0.050 |" in text
+    assert "| Env-v4-dh-s2 | 1 | no her log of seed 2 |" in text
+    assert "s3" not in text
+    assert mod.compare([], [], 5)["epochs"] == 0
+    with pytest.raises(SystemExit):
+        mod.main([str(tmp_path / "nowhere")])
