@@ -355,3 +355,32 @@ def test_midrun_sets_an_unfinished_run_against_its_baseline_over_the_epochs_both
     assert mod.compare([], [], 5)["epochs"] == 0
     with pytest.raises(SystemExit):
         mod.main([str(tmp_path / "nowhere")])
+
+
+def test_gap_by_success_groups_epochs_by_their_success_not_their_number(tmp_path, capsys):
+    """scripts/gap_by_success.py on a hand-made log: past the first 2 epochs, the epochs at success
+    0.0 and 0.2 fall in [0, 0.5] (mean gaps by hand: (4 + 6) / 2 = 5, original (20 + 30) / 2 = 25)
+    and the one at 0.9 in (0.5, 1]; an unfinished run is named so, and bad edges are refused."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("gap_by_success", ROOT / "scripts" / "gap_by_success.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    runs = tmp_path / "runs"
+    (runs / "partial").mkdir(parents=True)
+    head = "epoch,test_success,diag_gap,diag_gap_original,diag_gap_hindsight,diag_q,diag_return\n"
+    (runs / "E-v4-her-s0.csv").write_text(head + "1,0.9,99,99,99,99,99\n2,0.0,99,99,99,99,99\n"
+                                          "3,0.0,4,20,1,-3,-7\n4,0.2,6,30,2,-4,-10\n5,0.9,1,,0.5,-3,-4\n")
+    (runs / "partial" / "E-v4-dh-s0.csv").write_text(head + "1,0.1,1,1,1,1,1\n2,0.1,1,1,1,1,1\n3,0.6,2,3,1,-2,-4\n")
+    (runs / "E-v4-bc-s0.csv").write_text("epoch,test_success\n1,0.5\n")  # no diagnostic: no rows
+    out = tmp_path / "g.md"
+    assert mod.main([str(tmp_path), "--edges", "0.5", "--skip", "2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert out.read_text() == text
+    assert "| E-v4-her-s0 | [0, 0.5] | 2 | +5.0 | +25.0 | +1.5 | -3.5 | -8.5 |" in text
+    assert "| E-v4-her-s0 | (0.5, 1] | 1 | +1.0 | - | +0.5 | -3.0 | -4.0 |" in text
+    assert "| E-v4-dh-s0 (unfinished, 3 epochs) | (0.5, 1] | 1 | +2.0 |" in text
+    assert "E-v4-dh-s0 (unfinished, 3 epochs) | [0" not in text and "bc" not in text
+    for bad in ("0.5,0.2", "1.2", "x"):
+        with pytest.raises(SystemExit):
+            mod.main([str(tmp_path), "--edges", bad])
