@@ -47,8 +47,8 @@ if grep -q dh_m_mean "${finished[@]/%//progress.csv}"; then
 fi
 # the value-bias diagnostic at the same test success, not the same epoch (a failing policy is
 # overestimated on its own goals whatever its correction): finished and unfinished runs' logs
-python3 scripts/gap_by_success.py "$out" --out "$out/gap_by_success.md" > /dev/null
+python3 scripts/study_logs.py gap-by-success "$out" --out "$out/gap_by_success.md" > /dev/null
 # the unfinished runs' logs against HER's of the same seed over the same epochs (logs, not results)
 rm -f "$out/midrun.md"
-if compgen -G "$out/runs/partial/*.csv" > /dev/null; then python3 scripts/midrun.py "$out" --out "$out/midrun.md" > /dev/null; fi
+if compgen -G "$out/runs/partial/*.csv" > /dev/null; then python3 scripts/study_logs.py midrun "$out" --out "$out/midrun.md" > /dev/null; fi
 echo "wrote $out: table4.md seeds.md verdicts.md paired_*.md (paired_first_epoch.md and _w3.md too), midrun.md while a run is unfinished, gap_by_success.md, curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"

@@ -330,12 +330,13 @@ def test_same_settings_reads_committed_configs_with_notes(tmp_path):
 
 
 def test_midrun_sets_an_unfinished_run_against_its_baseline_over_the_epochs_both_have(tmp_path, capsys):
-    """scripts/midrun.py on hand-made logs: a DH run at epoch 3 against a HER run of 4 epochs is
+    """scripts/study_logs.py midrun on hand-made logs: a DH run at epoch 3 against a HER run of 4 epochs is
     compared over epochs 1-3 only (means by hand: 0.2 against 0.4; last 2: 0.25 against 0.6; gap
-    2.5 against 0.75), a run with no baseline log says so, and a set-aside log is skipped."""
+    2.5 against 0.75; HER's finished log, not a stale partial copy), a run with no baseline log says
+    so, and a set-aside log is skipped."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("midrun", ROOT / "scripts" / "midrun.py")
+    spec = importlib.util.spec_from_file_location("study_logs", ROOT / "scripts" / "study_logs.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     part = tmp_path / "runs" / "partial"
@@ -345,8 +346,9 @@ def test_midrun_sets_an_unfinished_run_against_its_baseline_over_the_epochs_both
     (tmp_path / "runs" / "Env-v4-her-s1.csv").write_text("epoch,test_success,diag_gap\n1,0.0,0.5\n2,0.4,0.5\n3,0.8,1.0\n4,1.0,9\n")
     (part / "Env-v4-dh-s2.csv").write_text(head + "1,0.1,1,0.5\n")
     (part / "Env-v4-dh-s3.lost-20261220T1200Z.csv").write_text(head + "1,0.9,1,0.5\n")
+    (part / "Env-v4-her-s1.csv").write_text("epoch,test_success,diag_gap\n1,0.9,9\n2,0.9,9\n3,0.9,9\n")  # stale
     out = tmp_path / "midrun.md"
-    assert mod.main([str(tmp_path), "--last", "2", "--out", str(out)]) == 0
+    assert mod.main(["midrun", str(tmp_path), "--last", "2", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert out.read_text() == text
     assert "| Env-v4-dh-s1 | 3 | 0.200 | 0.400 | 0.25 | 0.60 | +2.5 | +0.8 | 0.050 |" in text
@@ -354,16 +356,16 @@ def test_midrun_sets_an_unfinished_run_against_its_baseline_over_the_epochs_both
     assert "s3" not in text
     assert mod.compare([], [], 5)["epochs"] == 0
     with pytest.raises(SystemExit):
-        mod.main([str(tmp_path / "nowhere")])
+        mod.main(["midrun", str(tmp_path / "nowhere")])
 
 
 def test_gap_by_success_groups_epochs_by_their_success_not_their_number(tmp_path, capsys):
-    """scripts/gap_by_success.py on a hand-made log: past the first 2 epochs, the epochs at success
+    """scripts/study_logs.py gap-by-success on a hand-made log: past the first 2 epochs, the epochs at success
     0.0 and 0.2 fall in [0, 0.5] (mean gaps by hand: (4 + 6) / 2 = 5, original (20 + 30) / 2 = 25)
     and the one at 0.9 in (0.5, 1]; an unfinished run is named so, and bad edges are refused."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("gap_by_success", ROOT / "scripts" / "gap_by_success.py")
+    spec = importlib.util.spec_from_file_location("study_logs", ROOT / "scripts" / "study_logs.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     runs = tmp_path / "runs"
@@ -374,7 +376,7 @@ def test_gap_by_success_groups_epochs_by_their_success_not_their_number(tmp_path
     (runs / "partial" / "E-v4-dh-s0.csv").write_text(head + "1,0.1,1,1,1,1,1\n2,0.1,1,1,1,1,1\n3,0.6,2,3,1,-2,-4\n")
     (runs / "E-v4-bc-s0.csv").write_text("epoch,test_success\n1,0.5\n")  # no diagnostic: no rows
     out = tmp_path / "g.md"
-    assert mod.main([str(tmp_path), "--edges", "0.5", "--skip", "2", "--out", str(out)]) == 0
+    assert mod.main(["gap-by-success", str(tmp_path), "--edges", "0.5", "--skip", "2", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert out.read_text() == text
     assert "| E-v4-her-s0 | [0, 0.5] | 2 | +5.0 | +25.0 | +1.5 | -3.5 | -8.5 |" in text
@@ -383,4 +385,4 @@ def test_gap_by_success_groups_epochs_by_their_success_not_their_number(tmp_path
     assert "E-v4-dh-s0 (unfinished, 3 epochs) | [0" not in text and "bc" not in text
     for bad in ("0.5,0.2", "1.2", "x"):
         with pytest.raises(SystemExit):
-            mod.main([str(tmp_path), "--edges", bad])
+            mod.main(["gap-by-success", str(tmp_path), "--edges", bad])
