@@ -92,11 +92,12 @@ def compare(run: list[dict], base: list[dict], last: int) -> dict:
 
 
 def midrun(out_dir: Path, baseline: str = "her", last: int = 5) -> str:
+    entries = logs(out_dir)
     found: dict[str, Path] = {}
-    for name, path, _ in logs(out_dir):  # finished logs come first: one wins over a stale partial one
+    for name, path, _ in entries:  # finished logs come first: one wins over a stale partial one
         found.setdefault(name, path)
     rows = []
-    for name, path, finished in logs(out_dir):
+    for name, path, finished in entries:
         m = NAME.match(name)
         if finished or not m or m["variant"] == baseline:
             continue

@@ -8,6 +8,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def script(name: str):
+    """``scripts/NAME.py`` loaded as a module (the scripts are not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def restore(dir_, runs, glob=""):
     cmd = f'source "{ROOT}/scripts/restore_runs.sh"; restore_runs "{dir_}" "{runs}" {glob}'
     subprocess.run(["bash", "-c", cmd], check=True)
@@ -130,12 +140,9 @@ def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(
 
 
 def test_fingerprints_script_compares_to_the_last_bit(tmp_path, capsys):
-    import importlib.util
     import json as _json
 
-    spec = importlib.util.spec_from_file_location("fingerprints", ROOT / "scripts" / "fingerprints.py")
-    fp = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(fp)
+    fp = script("fingerprints")
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     a.write_text(_json.dumps({"cpu": "AVX2", "cases": {"x": [1.0, 2.0], "y": [3.0]}}))
     b.write_text(_json.dumps({"cpu": "AVX2", "cases": {"x": [1.0, 2.0000000000000004], "y": [3.0]}}))
@@ -147,12 +154,9 @@ def test_fingerprints_script_compares_to_the_last_bit(tmp_path, capsys):
 
 
 def test_pick_best_takes_the_higher_evaluation_then_the_last_epochs_and_records_it(tmp_path, capsys):
-    import importlib.util
     import json as _json
 
-    spec = importlib.util.spec_from_file_location("pick_best", ROOT / "scripts" / "pick_best.py")
-    pb = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(pb)
+    pb = script("pick_best")
     runs = tmp_path / "runs"
     runs.mkdir()
     a, b = "Env-v4-archer-s0", "Env-v4-archer_3-s0"
@@ -192,17 +196,13 @@ def test_the_pickplace_study_refuses_an_unknown_archer_choice(tmp_path):
 def test_dh_m_anatomy_reads_a_run_without_touching_it(tmp_path):
     """scripts/dh_m_anatomy.py on a short DH run of the point env: every reading's m is a share in
     [0, 1], BHER's scale keeps m at its cap on this env, and the run's files are left byte for byte."""
-    import importlib.util
-
     import dher
 
     run = tmp_path / "dh"
     dher.learn("dher/PointGoal-v0", correction="decayed", run_dir=run, epochs=1, n_cycles=2, n_batches=3,
                batch_size=16, hidden=16, layers=1, n_test_rollouts=1, n_workers=1, torch_threads=1, progress=False)
     before = {p.name: p.read_bytes() for p in run.iterdir()}
-    spec = importlib.util.spec_from_file_location("dh_m_anatomy", ROOT / "scripts" / "dh_m_anatomy.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = script("dh_m_anatomy")
     res = mod.anatomy(run, batches=3, seed=0)
     assert {p.name: p.read_bytes() for p in run.iterdir()} == before
     assert res["rows"] == 3 * 16 and 0.5 < res["relabelled"] < 1.0  # future_p 0.8 of 48 rows
@@ -334,11 +334,7 @@ def test_midrun_sets_an_unfinished_run_against_its_baseline_over_the_epochs_both
     compared over epochs 1-3 only (means by hand: 0.2 against 0.4; last 2: 0.25 against 0.6; gap
     2.5 against 0.75; HER's finished log, not a stale partial copy), a run with no baseline log says
     so, and a set-aside log is skipped."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("study_logs", ROOT / "scripts" / "study_logs.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = script("study_logs")
     part = tmp_path / "runs" / "partial"
     part.mkdir(parents=True)
     head = "epoch,test_success,diag_gap,dh_m_below_1e-3\n"
@@ -363,11 +359,7 @@ def test_gap_by_success_groups_epochs_by_their_success_not_their_number(tmp_path
     """scripts/study_logs.py gap-by-success on a hand-made log: past the first 2 epochs, the epochs at success
     0.0 and 0.2 fall in [0, 0.5] (mean gaps by hand: (4 + 6) / 2 = 5, original (20 + 30) / 2 = 25)
     and the one at 0.9 in (0.5, 1]; an unfinished run is named so, and bad edges are refused."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("study_logs", ROOT / "scripts" / "study_logs.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = script("study_logs")
     runs = tmp_path / "runs"
     (runs / "partial").mkdir(parents=True)
     head = "epoch,test_success,diag_gap,diag_gap_original,diag_gap_hindsight,diag_q,diag_return\n"
