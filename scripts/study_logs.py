@@ -24,6 +24,12 @@ for the edges given, the first ``skip`` epochs (the critic's warm-up) left out. 
 the epochs in it and their mean ``diag_gap``, ``diag_gap_original`` (the replayed pairs that kept
 their own goal), ``diag_gap_hindsight`` (the relabelled ones), ``diag_q`` and ``diag_return``.
 
+A log of an ARCHER run (variant ``archer...``) written before dher logged ``diag_q_critic`` has its
+Q on the critic's scale (ARCHER multiplies the real rows' rewards by its factor), so its ``diag_q``,
+``diag_gap`` and ``diag_gap_original`` do not compare with the env's returns: those cells are
+marked "(c)" and a note says so; its ``diag_gap_hindsight`` (relabelled rows, factor 1) is in the
+env's units (``docs/decisions.md``, "Value-bias diagnostic").
+
 Each prints a markdown table, also written to ``--out`` when given.
 """
 
@@ -38,6 +44,10 @@ from pathlib import Path
 
 NAME = re.compile(r"^(?P<env>.+)-(?P<variant>[^-]+)-s(?P<seed>\d+)$")
 DIAG = ("diag_gap", "diag_gap_original", "diag_gap_hindsight", "diag_q", "diag_return")
+SCALED = ("diag_gap", "diag_gap_original", "diag_q")  # on an old ARCHER log's critic scale
+CRITIC_NOTE = ("(c): on the critic's scale, not the env's: an ARCHER log written before dher logged "
+               "`diag_q_critic` compares Q of rewards multiplied by its factor with the env's returns; its "
+               "relabelled-goal gap is in the env's units (`docs/decisions.md`, \"Value-bias diagnostic\").")
 
 
 def read_log(path: Path) -> list[dict]:
@@ -67,11 +77,18 @@ def logs(out_dir: Path) -> list[tuple[str, Path, bool]]:
     return done + part
 
 
-def markdown(caption: str, header: list[str], rows: list[list[str]], empty: str) -> str:
+def critic_scaled(name: str, log: list[dict]) -> bool:
+    """An ARCHER run's log whose Q is on the critic's scale (written before ``diag_q_critic``)."""
+    m = NAME.match(name)
+    return bool(m and log and m["variant"].startswith("archer") and "diag_gap" in log[0]
+                and "diag_q_critic" not in log[0])
+
+
+def markdown(caption: str, header: list[str], rows: list[list[str]], empty: str, note: str = "") -> str:
     rows = rows or [[empty] + [""] * (len(header) - 1)]
     lines = [caption + "\n", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + (f"\n{note}\n" if note else "")
 
 
 # --- midrun ---------------------------------------------------------------------------------------
@@ -96,24 +113,27 @@ def midrun(out_dir: Path, baseline: str = "her", last: int = 5) -> str:
     found: dict[str, Path] = {}
     for name, path, _ in entries:  # finished logs come first: one wins over a stale partial one
         found.setdefault(name, path)
-    rows = []
+    rows, scaled = [], False
     for name, path, finished in entries:
         m = NAME.match(name)
         if finished or not m or m["variant"] == baseline:
             continue
         run = read_log(path)
+        mark = " (c)" if critic_scaled(name, run) else ""
+        scaled |= bool(mark)
         base_path = found.get(f"{m['env']}-{baseline}-s{m['seed']}")
         if base_path is None:
             rows.append([name, str(len(run)), f"no {baseline} log of seed {m['seed']}"] + [""] * 6)
             continue
         c = compare(run, read_log(base_path), last)
         rows.append([name, str(c["epochs"]), fmt(c["success"], ".3f"), fmt(c["base_success"], ".3f"),
-                     fmt(c["tail"], ".2f"), fmt(c["base_tail"], ".2f"), fmt(c["gap"]), fmt(c["base_gap"]),
+                     fmt(c["tail"], ".2f"), fmt(c["base_tail"], ".2f"), fmt(c["gap"]) + mark, fmt(c["base_gap"]),
                      fmt(c["m_below"], ".3f")])
     return markdown(f"Unfinished runs against {baseline} of the same seed over the epochs both have logged "
                     "(logs, not results; `scripts/study_logs.py midrun`).",
                     ["run", "epochs", "mean test success", baseline, f"last {last}", baseline,
-                     f"Q - return, last {last}", baseline, "m < 1e-3 (last epoch)"], rows, "no unfinished run")
+                     f"Q - return, last {last}", baseline, "m < 1e-3 (last epoch)"], rows, "no unfinished run",
+                    CRITIC_NOTE if scaled else "")
 
 
 # --- gap-by-success -------------------------------------------------------------------------------
@@ -139,22 +159,25 @@ def by_band(rows: list[dict], edges: list[float], skip: int) -> list[dict]:
 
 
 def gap_by_success(out_dir: Path, edges: list[float], skip: int) -> str:
-    rows = []
+    rows, scaled = [], False
     for name, path, finished in logs(out_dir):
         log = read_log(path)
         if not log or "diag_gap" not in log[0]:
             continue
         label = name if finished else f"{name} (unfinished, {len(log)} epochs)"
+        old = critic_scaled(name, log)
+        scaled |= old
         for b in by_band(log, edges, skip):
             if b["epochs"]:
                 lo, hi = b["band"]
                 band = f"{'[' if lo == 0.0 else '('}{lo:g}, {hi:g}]"
-                rows.append([label, band, str(b["epochs"])] + [fmt(b[k]) for k in DIAG])
+                rows.append([label, band, str(b["epochs"])]
+                            + [fmt(b[k]) + (" (c)" if old and k in SCALED else "") for k in DIAG])
     return markdown(f"The value-bias diagnostic within bands of test success, epochs after the first {skip} "
                     "(`scripts/study_logs.py gap-by-success`; Q - return over the replayed pairs, the pairs with "
                     "their own goal, the relabelled pairs).",
                     ["run", "test success", "epochs", "Q - return", "original goals", "relabelled goals", "Q",
-                     "return"], rows, "no run logs the diagnostic")
+                     "return"], rows, "no run logs the diagnostic", CRITIC_NOTE if scaled else "")
 
 
 def edges_of(text: str) -> list[float]:

@@ -87,7 +87,53 @@ def test_rollout_horizon():
     assert -(1 - 0.98**50) / 0.02 == pytest.approx(-31.79, abs=0.01)
 
 
-@pytest.mark.parametrize("env_id, extra", [("dher/PointGoal-v0", {}), ("FetchReach-v4", {"max_episode_steps": 10})])
+TINY = dict(env_id="dher/PointGoal-v0", epochs=1, n_cycles=2, n_workers=1, n_batches=5, hidden=32,
+            progress=False, tensorboard=False, torch_threads=1)
+
+
+def test_archers_q_is_read_in_the_envs_reward_units(tmp_path):
+    """ARCHER's critic learns rewards x lambda_real on real rows and x lambda_hindsight on relabelled
+    ones; the diagnostic divides each pair's Q by its row's factor.  With Q fixed at -4 for every
+    pair, an original-goal pair reads -4 / 2 = -2 and a relabelled one -4 / 1 = -4, against the
+    same returns that a plain reading of the same pairs sees."""
+    from dher.corrections.base import Correction
+    from dher.online.diagnostic import value_bias
+
+    t = Trainer(TrainConfig(**TINY, correction="archer", diagnostic_pairs=2), tmp_path / "a")
+    t.train()
+    t.agent.q_value = lambda o, g, a: np.full(len(o), -4.0)
+    archer = value_bias(t, 40, np.random.default_rng(7))
+    t.correction = Correction(t.ccfg)  # the same pairs and returns, Q read as the critic gives it
+    plain = value_bias(t, 40, np.random.default_rng(7))
+    t.close()
+    assert "diag_q_critic" not in plain and archer["diag_q_critic"] == -4.0 and plain["diag_q"] == -4.0
+    assert archer["diag_return"] == plain["diag_return"]
+    assert archer["diag_gap_hindsight"] == pytest.approx(plain["diag_gap_hindsight"])
+    assert archer["diag_gap_original"] == pytest.approx(plain["diag_gap_original"] + 2.0)
+    assert archer["diag_gap"] == pytest.approx(archer["diag_q"] - archer["diag_return"])
+    assert -4.0 < archer["diag_q"] < -2.0  # a mixture of both kinds of pair
+
+
+def test_the_diagnostics_pairs_are_drawn_as_the_updates_draw_theirs(tmp_path):
+    """Filtered-HER's rejected goals are resampled in the diagnostic's pairs too, CHER's step count
+    is left as it was, and the run's own generator is not touched."""
+    from dher.corrections.filtered import filtered_rejects
+
+    t = Trainer(TrainConfig(**TINY, correction="filtered", selector="cher", diagnostic_pairs=2), tmp_path / "f")
+    t.train()
+    steps, state = t.selector.steps, t.rng.bit_generator.state
+    rng = np.random.default_rng(3)
+    plain = t.sampler.sample(t.buffer, 400, np.random.default_rng(3))
+    assert filtered_rejects(plain, t.spec.reward_fn, t.reward_hit).any()  # the plain sampler has some
+    batch = t.diagnostic_batch(400, rng)
+    t.close()
+    assert not filtered_rejects(batch, t.spec.reward_fn, t.reward_hit).any()
+    assert t.selector.steps == steps and t.rng.bit_generator.state == state
+    np.testing.assert_array_equal(batch.reward, t.spec.reward_fn(batch.next_ag, batch.g, None))
+
+
+@pytest.mark.parametrize("env_id, extra", [("dher/PointGoal-v0", {}), ("FetchReach-v4", {"max_episode_steps": 10}),
+                                           ("dher/PointGoal-v0", {"correction": "filtered", "selector": "cher"})])
 def test_measuring_does_not_change_what_a_run_learns(tmp_path, env_id, extra):
     """The diagnostic restores simulator states and rolls policies out on the run's own env, with
     pairs drawn from its own generator: a run with it must learn exactly what it learns without."""

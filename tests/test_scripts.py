@@ -378,3 +378,28 @@ def test_gap_by_success_groups_epochs_by_their_success_not_their_number(tmp_path
     for bad in ("0.5,0.2", "1.2", "x"):
         with pytest.raises(SystemExit):
             mod.main(["gap-by-success", str(tmp_path), "--edges", bad])
+    assert "(c)" not in text
+
+
+def test_an_old_archer_logs_critic_scale_cells_are_marked(tmp_path, capsys):
+    """An ARCHER log written before dher logged diag_q_critic has Q on its critic's scale: gap-by-success marks its
+    Q, gap and original-goal gap (not the relabelled-goal gap or the return), midrun its gap, each with a note;
+    an ARCHER log with diag_q_critic (the env's units) is not marked."""
+    mod = script("study_logs")
+    runs = tmp_path / "runs"
+    (runs / "partial").mkdir(parents=True)
+    head = "epoch,test_success,diag_gap,diag_gap_original,diag_gap_hindsight,diag_q,diag_return"
+    (runs / "E-v4-her-s0.csv").write_text(head + "\n1,0.1,2,3,1,-5,-7\n")
+    (runs / "partial" / "E-v4-archer_3-s0.csv").write_text(head + "\n1,0.1,2,3,1,-5,-7\n")
+    (runs / "partial" / "E-v4-archer-s1.csv").write_text(head + ",diag_q_critic\n1,0.1,2,3,1,-5,-7,-9\n")
+    (runs / "E-v4-her-s1.csv").write_text(head + "\n1,0.1,2,3,1,-5,-7\n")
+    mod.main(["gap-by-success", str(tmp_path), "--skip", "0"])
+    text = capsys.readouterr().out
+    assert "| E-v4-archer_3-s0 (unfinished, 1 epochs) | [0, 0.2] | 1 | +2.0 (c) | +3.0 (c) | +1.0 | -5.0 (c) | -7.0 |" in text
+    assert "| E-v4-archer-s1 (unfinished, 1 epochs) | [0, 0.2] | 1 | +2.0 | +3.0 | +1.0 | -5.0 | -7.0 |" in text
+    assert "| E-v4-her-s0 | [0, 0.2] | 1 | +2.0 | +3.0 |" in text and "(c): on the critic's scale" in text
+    mod.main(["midrun", str(tmp_path)])
+    text = capsys.readouterr().out
+    assert "| E-v4-archer_3-s0 | 1 | 0.100 | 0.100 | 0.10 | 0.10 | +2.0 (c) | +2.0 | - |" in text
+    assert "| E-v4-archer-s1 | 1 | 0.100 | 0.100 | 0.10 | 0.10 | +2.0 | +2.0 | - |" in text
+    assert "(c): on the critic's scale" in text

@@ -102,6 +102,9 @@ class CorrectionHooks(Protocol):
     def reward_range(self, low: float, high: float) -> tuple[float, float]:
         ...
 
+    def reward_scale(self, batch: Any) -> np.ndarray | None:
+        """Each row's fixed factor on the env's reward (ARCHER's), or None."""
+
     def on_store(self, slots: np.ndarray, ctx: Any) -> None:
         ...
 

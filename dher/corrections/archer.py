@@ -14,7 +14,6 @@ def archer_rewards(reward: np.ndarray, relabelled: np.ndarray, lambda_real: floa
     return np.where(relabelled, lambda_hindsight * reward, lambda_real * reward).astype(np.float32)
 
 
-
 class ARCHER(Correction):
     @classmethod
     def label(cls, cfg: dict) -> str:
@@ -27,6 +26,10 @@ class ARCHER(Correction):
     def reward_range(self, low: float, high: float) -> tuple[float, float]:
         lams = self._factors()
         return min(lam * low for lam in lams), max(lam * high for lam in lams)
+
+    def reward_scale(self, batch: Batch) -> np.ndarray:
+        lam_real, lam_hindsight = self._factors()
+        return np.where(batch.relabelled, lam_hindsight, lam_real)
 
     def apply(self, batch: Batch, ctx: Context) -> dict[str, float]:
         batch.reward = archer_rewards(batch.reward, batch.relabelled, *self._factors())

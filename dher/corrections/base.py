@@ -81,6 +81,13 @@ class Correction:
         """The per-step reward range after the correction (the target clip follows it)."""
         return low, high
 
+    def reward_scale(self, batch: Batch) -> np.ndarray | None:
+        """Each row's fixed factor on the env's reward, where the correction multiplies rewards by
+        constants (ARCHER), so that its critic learns values on that scale; None: the env's own
+        scale.  The value-bias diagnostic divides Q by it to compare Q with the env's returns.
+        (BHER's weights are not such a factor: they are its correction of the value.)"""
+        return None
+
     def on_store(self, slots: np.ndarray, ctx: Context) -> None:
         """Called when new episodes were written to the buffer slots ``slots``."""
 

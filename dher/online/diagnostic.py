@@ -1,7 +1,8 @@
 """Value-bias diagnostic (paper section 3.2, Figure 2): the critic's Q against the true return.
 
-Every epoch, (s, a, g) pairs are drawn from the replay buffer with the training sampler (so
-hindsight goals appear as often as in the updates).  For each pair the simulator is put back
+Every epoch, (s, a, g) pairs are drawn from the replay buffer as the updates draw theirs: the
+HER sampler, the goal selector if any, the correction's resampling (so hindsight goals appear as
+often as in the updates, and Filtered-HER's rejected goals not at all).  For each pair the simulator is put back
 into the exact state it had at s (MuJoCo state of the Gymnasium-Robotics envs, the ego vehicle
 and time of highway-env's parking, the point envs' state), the stored action a is executed,
 then the current deterministic policy with goal g, for ``horizon`` steps (:func:`rollout_horizon`:
@@ -129,10 +130,17 @@ def rollout_horizon(setting: int, episode_length: int, gamma: float, tol: float 
 
 
 def value_bias(trainer, n_pairs: int, rng: np.random.Generator) -> dict[str, float]:
-    """Mean Q, mean Monte-Carlo return and their gap over ``n_pairs`` replayed (s, a, g)."""
+    """Mean Q, mean Monte-Carlo return and their gap over ``n_pairs`` replayed (s, a, g).
+
+    Q is read in the env's reward units: a correction that multiplies the rewards by a fixed
+    factor (ARCHER: real rows by lambda_real, relabelled ones by lambda_hindsight) has a critic
+    on that scale, so each pair's Q is divided by its row's factor (``reward_scale``), and the
+    critic's own mean is logged as ``diag_q_critic``."""
     buf, io = trainer.buffer, trainer.state_io
-    batch = trainer.sampler.sample(buf, n_pairs, rng)
-    q = trainer.agent.q_value(batch.obs, batch.g, batch.actions)
+    batch = trainer.diagnostic_batch(n_pairs, rng)
+    critic = trainer.agent.q_value(batch.obs, batch.g, batch.actions)
+    scale = trainer.correction.reward_scale(batch)
+    q = critic if scale is None else critic / scale
     states = buf.states[batch.episode, batch.t]
     horizon = rollout_horizon(trainer.cfg.diagnostic_horizon, trainer.spec.horizon, trainer.gamma)
     rets = np.array([
@@ -142,6 +150,8 @@ def value_bias(trainer, n_pairs: int, rng: np.random.Generator) -> dict[str, flo
     ])
     rel = batch.relabelled
     out = {"diag_q": float(q.mean()), "diag_return": float(rets.mean()), "diag_gap": float((q - rets).mean())}
+    if scale is not None:
+        out["diag_q_critic"] = float(critic.mean())
     u = io.env.unwrapped
     if hasattr(u, "exact_q"):  # an env that knows its optimal values (dher/RiskyLine-v0)
         exact = np.array([u.exact_q(states[i], batch.actions[i], batch.g[i], trainer.gamma) for i in range(n_pairs)])

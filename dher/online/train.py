@@ -331,12 +331,28 @@ class Trainer(lifecycle.RunLifecycle):
     def sample_batch(self, batch_size: int):
         """A relabelled batch (through the goal selector, if any, then the correction's
         resampling) and the correction's sampling stats."""
-        if self.selector is None:
-            batch = self.sampler.sample(self.buffer, batch_size, self.rng)
-        else:
-            batch = self.selector.sample(self.sampler, self.buffer, batch_size, self.rng)
+        batch = self._draw(batch_size, self.rng)
         self.check_rewards(batch.reward)
         return batch, self.correction.resample(batch, self.context)
+
+    def _draw(self, n: int, rng: np.random.Generator):
+        if self.selector is None:
+            return self.sampler.sample(self.buffer, n, rng)
+        return self.selector.sample(self.sampler, self.buffer, n, rng)
+
+    def diagnostic_batch(self, n: int, rng: np.random.Generator):
+        """``n`` replayed pairs drawn as the updates draw theirs (the goal selector, then the
+        correction's resampling, e.g. Filtered-HER's), from the generator ``rng`` alone, leaving the
+        run as it was: the selector's state (CHER's step count) is put back, and the correction
+        resamples with a context bound to ``rng``."""
+        kept = self.selector.state_dict() if self.selector is not None else None
+        batch = self._draw(n, rng)
+        if kept is not None:
+            self.selector.load_state_dict(kept)
+        ctx = dataclasses.replace(self.context, rng=rng,
+                                  resample=lambda k: self.sampler.sample(self.buffer, k, rng))
+        self.correction.resample(batch, ctx)
+        return batch
 
     def check_rewards(self, reward: np.ndarray) -> None:
         """A relabelled reward outside the reward range in use is an error, never a silent clip."""
