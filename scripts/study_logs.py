@@ -3,6 +3,7 @@ run's result is its 100-episode evaluation at its end).
 
     python3 scripts/study_logs.py midrun OUT [--baseline her] [--last 5] [--out OUT/midrun.md]
     python3 scripts/study_logs.py gap-by-success OUT [--edges 0.2,0.5,0.8] [--skip 5] [--out OUT/gap_by_success.md]
+    python3 scripts/study_logs.py critic-note OUT   # the note under tables of finished runs' Q, or nothing
 
 OUT is a study's results folder: the finished runs' logs are ``OUT/runs/NAME.csv`` and the
 unfinished ones' ``OUT/runs/partial/NAME.csv`` (kept by the study while a run trains; a log set
@@ -28,7 +29,9 @@ A log of an ARCHER run (variant ``archer...``) written before dher logged ``diag
 Q on the critic's scale (ARCHER multiplies the real rows' rewards by its factor), so its ``diag_q``,
 ``diag_gap`` and ``diag_gap_original`` do not compare with the env's returns: those cells are
 marked "(c)" and a note says so; its ``diag_gap_hindsight`` (relabelled rows, factor 1) is in the
-env's units (``docs/decisions.md``, "Value-bias diagnostic").
+env's units (``docs/decisions.md``, "Value-bias diagnostic").  ``critic-note`` prints the note for
+tables of the finished runs' Q and gaps made elsewhere (``scripts/table4_report.sh``), naming those
+runs, or nothing when there are none.
 
 Each prints a markdown table, also written to ``--out`` when given.
 """
@@ -180,6 +183,12 @@ def gap_by_success(out_dir: Path, edges: list[float], skip: int) -> str:
                      "return"], rows, "no run logs the diagnostic", CRITIC_NOTE if scaled else "")
 
 
+def critic_note(out_dir: Path) -> str:
+    """The note naming the finished runs whose logs are on ARCHER's critic scale, or ''."""
+    names = [name for name, path, finished in logs(out_dir) if finished and critic_scaled(name, read_log(path))]
+    return f"Note, for {', '.join(names)}: {CRITIC_NOTE[len('(c): '):]}\n" if names else ""
+
+
 def edges_of(text: str) -> list[float]:
     try:
         edges = [float(x) for x in text.split(",") if x.strip()]
@@ -200,7 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     gap.add_argument("--edges", type=edges_of, default=[0.2, 0.5, 0.8],
                      help="inner band edges of test success (default 0.2,0.5,0.8)")
     gap.add_argument("--skip", type=int, default=5, help="leave out the first epochs (default 5)")
-    for p in (mid, gap):
+    note = sub.add_parser("critic-note", help="the note naming finished runs whose Q is on ARCHER's critic scale")
+    for p in (mid, gap, note):
         p.add_argument("out_dir", type=Path, help="the study's results folder (its runs/ and runs/partial/)")
         p.add_argument("--out", type=Path, help="also write the table here")
     args = ap.parse_args(argv)
@@ -210,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.last < 1:
             ap.error("--last must be >= 1")
         text = midrun(args.out_dir, args.baseline, args.last)
+    elif args.table == "critic-note":
+        text = critic_note(args.out_dir)
     else:
         if args.skip < 0:
             ap.error("--skip must be >= 0")

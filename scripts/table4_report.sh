@@ -27,12 +27,8 @@ for key in test_success diag_gap diag_gap_hindsight q_mean; do
 done
 # ARCHER's critic learns rewards times its factors: its q_mean is on that scale, and a log written
 # before dher logged diag_q_critic has its diag_gap on it too (docs/decisions.md, "Value-bias diagnostic")
-scaled=()
-for run in "${finished[@]}"; do
-  case $(basename "$run") in *-archer*-s[0-9]*) head -1 "$run/progress.csv" | grep -q diag_q_critic || scaled+=("$(basename "$run")") ;; esac
-done
-if [ ${#scaled[@]} -gt 0 ]; then
-  note="Note: ${scaled[*]} logged Q on ARCHER's critic scale (real rows' rewards times its factor): their mean Q, value gap and original-goal gap do not compare with the env's returns or with other variants; their relabelled-goal gap (diag_gap_hindsight, factor 1) does (docs/decisions.md, \"Value-bias diagnostic\")."
+note=$(python3 scripts/study_logs.py critic-note "$out")
+if [ -n "$note" ]; then
   for f in seeds.md paired_diag_gap.md paired_q_mean.md; do [ -f "$out/$f" ] && printf '\n%s\n' "$note" >> "$out/$f"; done
 fi
 # the sample-efficiency claim: first epochs at 0.5 and 0.9, paired by seed

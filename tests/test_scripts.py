@@ -403,3 +403,10 @@ def test_an_old_archer_logs_critic_scale_cells_are_marked(tmp_path, capsys):
     assert "| E-v4-archer_3-s0 | 1 | 0.100 | 0.100 | 0.10 | 0.10 | +2.0 (c) | +2.0 | - |" in text
     assert "| E-v4-archer-s1 | 1 | 0.100 | 0.100 | 0.10 | 0.10 | +2.0 | +2.0 | - |" in text
     assert "(c): on the critic's scale" in text
+    (runs / "E-v4-archer-s2.csv").write_text(head + "\n1,0.1,2,3,1,-5,-7\n")  # finished, old: named in the note
+    (runs / "E-v4-archer-s3.csv").write_text(head + ",diag_q_critic\n1,0.1,2,3,1,-5,-7,-9\n")  # finished, new
+    mod.main(["critic-note", str(tmp_path)])
+    assert capsys.readouterr().out.startswith("Note, for E-v4-archer-s2: on the critic's scale")
+    (runs / "E-v4-archer-s2.csv").unlink()
+    mod.main(["critic-note", str(tmp_path)])
+    assert capsys.readouterr().out == ""
