@@ -100,6 +100,10 @@ def test_links_planted_in_a_received_run_folder_are_never_written_through(tmp_pa
     err = one_error_line(["evaluate", str(run), "--episodes", "1"], capsys)
     assert "run.lock is not a plain file" in err and precious.read_text() == "precious notes\n"
     (run / runio.LOCK).unlink()
+    os.link(precious, run / runio.LOCK)  # a hard link: a plain file, and the same one as the notes
+    err = one_error_line(["evaluate", str(run), "--episodes", "1"], capsys)
+    assert "run.lock is a hard link" in err and precious.read_text() == "precious notes\n"
+    (run / runio.LOCK).unlink()
     for name in ("progress.csv.tmp", "curve.png.tmp.png", "checkpoint.pt.tmp"):
         (run / name).symlink_to(precious)
     # a log one epoch longer than the checkpoint makes the resume repair (rewrite) progress.csv
@@ -1137,6 +1141,36 @@ def test_generate_refuses_to_replace_a_generation_unless_told(tmp_path, capsys):
     assert f"{out / 'hopper'} already holds a generation" in line and "--overwrite" in line
     assert (out / "hopper" / "policies.pt").read_bytes() == b"a generation"
     assert sorted(p.name for p in (out / "hopper").iterdir()) == ["policies.pt"]
+
+
+def test_a_second_generate_into_a_folder_being_generated_is_refused_at_once(tmp_path, capsys):
+    """Two ``dher generate`` into one folder both passed its checks, and the later one's datasets
+    replaced the earlier one's: the folder is locked for the generation, so the second is refused
+    with one line before anything is checked or written, and no lock file is left among the datasets."""
+    out = tmp_path / "gen"
+    (out / "hopper").mkdir(parents=True)
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import fcntl, os, sys, time
+        fd = os.open({str(out / 'hopper')!r}, os.O_RDONLY)
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        print("held", flush=True)
+        time.sleep(60)
+        """)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        argv = ["generate", "--env", "hopper", "--out-dir", str(out), "--total-steps", "10", "--start-steps", "5",
+                "--eval-every", "5", "--eval-episodes", "1", "--dataset-steps", "20"]
+        line = one_error_line(argv, capsys)
+        assert f"{out / 'hopper'} is in use by another dher generate" in line and "--out-dir" in line
+        assert list((out / "hopper").iterdir()) == []
+    finally:
+        holder.kill()
+        holder.wait()
+    from dher.offline.generate import _folder_held
+
+    with _folder_held(tmp_path / "new" / "hopper"):  # the lock's own folders go again when nothing filled them
+        assert (tmp_path / "new" / "hopper").is_dir()
+    assert not (tmp_path / "new").exists()
 
 
 def test_a_buffer_below_one_cycle_is_refused_before_the_run_folder_is_written(tmp_path, capsys):

@@ -393,9 +393,13 @@ class RunLock:
                               "it refuses to: remove it")  # folder's link could point at any file
         try:
             fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
-            fh = os.fdopen(fd, "r+")
         except OSError as exc:
             raise RunDirError(f"cannot write {lock}: {exc.strerror or exc}") from exc
+        if os.fstat(fd).st_nlink > 1:  # a hard link: the same file under another name, which the pid would overwrite
+            os.close(fd)
+            raise RunDirError(f"{lock} is a hard link to another file (it has other names); dher writes its pid "
+                              "there, so it refuses to: remove it")
+        fh = os.fdopen(fd, "r+")
         for attempt in range(6):  # a moment's grace: held_elsewhere's probe holds a shared lock for microseconds
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)

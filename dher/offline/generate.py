@@ -29,7 +29,9 @@ Sizes are parameters; D4RL used 1e6 samples per dataset and 1e6 SAC steps.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import time
 from dataclasses import asdict, dataclass
 from typing import Optional
@@ -40,7 +42,7 @@ import numpy as np
 import torch
 
 from ..core.fields import check_finite_fields, choice, doc, pick, require, sections_of
-from ..core.runio import atomic_torch_save, atomic_write, safe_load, versions
+from ..core.runio import RunDirError, atomic_torch_save, atomic_write, safe_load, versions
 from .datasets import read_d4rl, write_d4rl
 from .sac import SAC, SACConfig
 
@@ -215,11 +217,46 @@ def write_datasets(env_name: str, policies: dict, replay_act: np.ndarray, replay
     return paths
 
 
+@contextlib.contextmanager
+def _folder_held(out: Path):
+    """``out`` locked for one generation or rebuild: a second ``dher generate`` into the same
+    folder is refused at once, before its checks, instead of both passing them and the later one's
+    datasets replacing the earlier one's hours of work.  The lock is ``flock`` on the folder itself
+    (no lock file among the datasets), freed by the kernel when the process ends, however it ends;
+    a folder it made and nothing filled is removed again."""
+    import fcntl
+
+    made = [p for p in (out, *out.parents) if not p.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(out, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError as exc:
+        raise RunDirError(f"cannot create {out}: {exc.strerror or exc}") from exc
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise RunDirError(f"{out} is in use by another dher generate (it holds the folder's lock); wait for "
+                              "it to end or pick another --out-dir") from None
+        yield
+    finally:
+        os.close(fd)
+        with contextlib.suppress(OSError):
+            for folder in made:  # deepest first; stops at the first that is not empty
+                folder.rmdir()
+
+
 def generate(cfg: GenerateConfig, log=print, overwrite: bool = False) -> dict[str, Path]:
     """SAC to an expert, then the five datasets by the D4RL recipe, in ``OUT_DIR/<env>/``.  A folder
-    that holds a generation (``policies.pt``, hours of SAC) is refused unless ``overwrite``."""
+    that holds a generation (``policies.pt``, hours of SAC) is refused unless ``overwrite``; one
+    another generation is writing is refused."""
     if cfg.env not in ENV_IDS:
         raise ValueError(f"unknown env {cfg.env!r}; choose from {sorted(ENV_IDS)}")
+    with _folder_held(Path(cfg.out_dir) / cfg.env):
+        return _generate(cfg, log, overwrite)
+
+
+def _generate(cfg: GenerateConfig, log, overwrite: bool) -> dict[str, Path]:
     out = Path(cfg.out_dir) / cfg.env
     if (out / "policies.pt").exists() and not overwrite:
         raise FileExistsError(f"{out} already holds a generation ({out / 'policies.pt'}); rebuild its datasets with "
@@ -316,9 +353,16 @@ def refuse_existing_datasets(env_name: str, out_dir: str | Path, fmt: str = "d4r
 def rebuild(env_name: str, source: str | Path, out_dir: str | Path, dataset_steps: int, seed: int = 0,
             log=print, fmt: str = "d4rl", overwrite: bool = False) -> dict[str, Path]:
     """The five datasets from shipped ``policies.pt`` and ``replay_actions.npz`` (minutes, no SAC).
-    Datasets already in ``out_dir`` are refused, before any rollout, unless ``overwrite``."""
+    Datasets already in ``out_dir`` are refused, before any rollout, unless ``overwrite``; so is a
+    folder another generation is writing."""
     if env_name not in ENV_IDS:
         raise ValueError(f"unknown env {env_name!r}; choose from {sorted(ENV_IDS)}")
+    with _folder_held(Path(out_dir) / env_name):
+        return _rebuild(env_name, source, out_dir, dataset_steps, seed, log, fmt, overwrite)
+
+
+def _rebuild(env_name: str, source: str | Path, out_dir: str | Path, dataset_steps: int, seed: int, log, fmt: str,
+             overwrite: bool) -> dict[str, Path]:
     if not overwrite:
         refuse_existing_datasets(env_name, out_dir, fmt)
     source = Path(source)
