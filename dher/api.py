@@ -469,6 +469,7 @@ def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: A
 
 
 def _evaluate_offline(view: Path, run_dir, episodes: int, seed: int, env_module: str | Sequence[str] = ()) -> dict:
+    from .core import runio
     from .offline.train import OfflineTrainer
 
     trainer = OfflineTrainer.resume(view, _names(env_module), progress=False, tensorboard=False)
@@ -482,10 +483,12 @@ def _evaluate_offline(view: Path, run_dir, episodes: int, seed: int, env_module:
         trainer.close()
     # success_rate and mean_return as an online run's evaluation names them, beside the offline names
     same = {"success_rate": res.get("success", float("nan")), "mean_return": res.get("return_mean", float("nan"))}
-    return {"run_dir": str(run_dir), "offline": True, "step": trainer.step, "episodes": episodes, **res, **same}
+    return {"run_dir": str(run_dir), "offline": True, "step": trainer.step, "episodes": episodes, **res, **same,
+            "log_sha256": runio.log_digest(view)}
 
 
 def _evaluate_online(view: Path, run_dir, episodes: int, seed: int, env_module: str | Sequence[str] = ()) -> dict:
+    from .core import runio
     from .online.train import Trainer
 
     trainer = Trainer.for_evaluation(view, _names(env_module))
@@ -498,7 +501,7 @@ def _evaluate_online(view: Path, run_dir, episodes: int, seed: int, env_module: 
     finally:
         trainer.close()
     return {"run_dir": str(run_dir), "epoch": trainer.epoch, "episodes": episodes, "success_rate": succ,
-            "mean_return": ret, "nonfinite_episodes": trainer.last_nonfinite}
+            "mean_return": ret, "nonfinite_episodes": trainer.last_nonfinite, "log_sha256": runio.log_digest(view)}
 
 
 def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Path | None = None,

@@ -32,7 +32,7 @@ import numpy as np
 
 from .core.guards import diverged
 from .core.runio import is_offline_config as is_offline  # an offline run's config names its dataset
-from .core.runio import read_csv
+from .core.runio import log_digest, read_csv
 
 
 def _plt():
@@ -512,8 +512,9 @@ def expand_runs(paths: list[Path]) -> list[Path]:
 def evaluation_of(evals: Path | None, run: Path, rows: list[dict]) -> dict | None:
     """``evals/<run name>.eval.json`` (what ``dher evaluate`` printed) when there, checked against
     the run: the folder it names and the epoch it scored (where it says) must be the run's name and
-    the epoch its log ends at, or it scored another policy (the run trained on after it, or another
-    run of that name), which is refused."""
+    the epoch its log ends at, and the fingerprint of the log it saw (``log_sha256``, where it has
+    one) the run's log's now, or it scored another policy (the run trained on after it, another run
+    of that name, or the folder trained again over the same epochs), which is refused."""
     ev = evals / f"{run.name}.eval.json" if evals else None
     if ev is None or not ev.exists():
         return None
@@ -522,6 +523,11 @@ def evaluation_of(evals: Path | None, run: Path, rows: list[dict]) -> dict | Non
     if Path(str(got.get("run_dir", run.name))).name != run.name or (None not in (epoch, last) and epoch != last):
         raise ValueError(f"{ev} scored {got.get('run_dir')!r} at epoch {epoch}, but {run} logs {last} epochs: it "
                          f"evaluated another policy; evaluate the run again (dher evaluate {run} > {ev})")
+    seen, now = got.get("log_sha256"), log_digest(run)
+    if None not in (seen, now) and seen != now:
+        raise ValueError(f"{ev} scored {got.get('run_dir')!r} when its log read otherwise than {run / 'progress.csv'} "
+                         f"does now (the folder trained again since): it evaluated another policy; evaluate the run "
+                         f"again (dher evaluate {run} > {ev})")
     return got
 
 

@@ -327,6 +327,11 @@ def test_offline_and_online_runs_evaluate_alike_and_refuse_the_others_resume(tmp
     off_ev, on_ev = dher.evaluate(r.run_dir, episodes=2), dher.evaluate(online.run_dir, episodes=2)
     assert {"success_rate", "mean_return", "episodes", "diverged"} <= set(off_ev) & set(on_ev)
     assert off_ev["success_rate"] == off_ev["success"] and off_ev["mean_return"] == off_ev["return_mean"]
+    # each names the log it scored, so a table can tell an evaluation of an earlier training of the folder
+    from dher.core.runio import log_digest
+
+    assert off_ev["log_sha256"] == log_digest(r.run_dir) and on_ev["log_sha256"] == log_digest(online.run_dir)
+    assert len(on_ev["log_sha256"]) == 64 and on_ev["log_sha256"] != off_ev["log_sha256"]
     with pytest.raises(ValueError, match="is an online run: dher.resume\\(run_dir, epochs=...\\) continues it"):
         dher.resume_offline(online.run_dir, steps=4)
 

@@ -345,6 +345,20 @@ def test_unfinished_runs_and_stale_evaluations_are_never_final_scores(tmp_path):
     (evals / "h0.eval.json").write_text(json.dumps({"run_dir": "runs/h0", "epoch": 5, "success_rate": 0.98,
                                                     "episodes": 100}))
     assert "0.980 (100 episodes)" in seeds_table(runs, tmp_path / "s.md", evals)
+    # an evaluation that saw this very log is taken; one that saw another log of the same length (the
+    # folder trained again, over the same epochs, with another setting) scored another policy
+    h0 = next(r for r in runs if r.name == "h0")
+    seen = runio.log_digest(h0)
+    (evals / "h0.eval.json").write_text(json.dumps({"run_dir": "runs/h0", "epoch": 5, "success_rate": 0.98,
+                                                    "episodes": 100, "log_sha256": seen}))
+    assert "0.980 (100 episodes)" in seeds_table(runs, tmp_path / "s.md", evals)
+    rows = runio.read_csv(h0 / "progress.csv")
+    runio.write_csv(h0 / "progress.csv", rows)  # the same rows written again: the same log
+    assert runio.log_digest(h0) == seen
+    runio.write_csv(h0 / "progress.csv", [{**r, "test_success": 1.0 - r["test_success"]} for r in rows])
+    with pytest.raises(ValueError, match="when its log read otherwise .* trained again since"):
+        seeds_table(runs, tmp_path / "s.md", evals)
+    runio.write_csv(h0 / "progress.csv", rows)
     # seeds of one variant with other settings are not averaged into one cell
     odd = run("h2", "her", 2, [0.5] * 5, lr_actor=0.01)
     with pytest.raises(ValueError, match="differ in lr_actor"):

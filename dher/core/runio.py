@@ -616,6 +616,20 @@ def read_csv(path: Path) -> list[dict]:
                 for row in csv.DictReader(fh)]
 
 
+def log_digest(run_dir: Path) -> str | None:
+    """A fingerprint of a run's logged rows (``progress.csv`` as :func:`read_csv` reads it, so a
+    rewrite of the same rows keeps it): an evaluation records it, and a table that finds the run's
+    log changed since (the folder trained again, with another setting or seed, over the same
+    epochs) knows the evaluation scored another policy.  None when there is no log."""
+    import hashlib
+
+    path = Path(run_dir) / "progress.csv"
+    if not path.is_file():
+        return None
+    rows = [{k: repr(v) for k, v in sorted(row.items())} for row in read_csv(path)]
+    return hashlib.sha256(json.dumps(rows).encode()).hexdigest()
+
+
 #: The online curve: test and exploring success, and the mean Q, per epoch.
 ONLINE_PANELS = (("success rate", (("test_success", "test"), ("train_success", "train (exploring)")), (-0.02, 1.02)),
                  ("mean Q on replay batches", (("q_mean", None),), None))
