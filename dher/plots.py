@@ -113,15 +113,36 @@ def labels_of(runs: list[Path]) -> dict[Path, str]:
         out[run] = label
         if label in first:
             other_run, other = first[label]
-            diff = sorted(k for k in set(cfg) | set(other)
-                          if k not in SAME_LABEL_MAY_DIFFER and not k.startswith("_") and cfg.get(k) != other.get(k))
+            ran, ran_other = _as_ran(cfg, run), _as_ran(other, other_run)
+            diff = sorted(k for k in set(ran) | set(ran_other)
+                          if k not in SAME_LABEL_MAY_DIFFER and not k.startswith("_") and ran.get(k) != ran_other.get(k))
             if diff:
                 k = diff[0]
                 raise ValueError(f"{other_run} and {run} share the label {label!r} but differ in {k} "
-                                 f"({other.get(k)!r} and {cfg.get(k)!r}): report them separately")
+                                 f"({ran_other.get(k)!r} and {ran.get(k)!r}): report them separately")
         else:
             first[label] = (run, cfg)
     return out
+
+
+def _as_ran(raw: dict, run: Path) -> dict:
+    """A stored config as the run ran it: read as a resume reads it (fields added since filled with
+    what an earlier version did, the rest with their defaults), so that a seed written before a
+    field existed and one written after compare on what they did, not on the field's absence.  A
+    config that does not read (a hand-made one) is compared as written."""
+    raw = {k: v for k, v in raw.items() if not k.startswith("_")}
+    import dataclasses
+
+    try:
+        if is_offline(raw):
+            from .offline.train import OfflineConfig, stored_config
+
+            return dataclasses.asdict(OfflineConfig(**stored_config(dict(raw))))
+        from .online.train import config_from_dict
+
+        return dataclasses.asdict(config_from_dict(dict(raw), run / "config.json"))
+    except (TypeError, ValueError):
+        return raw
 
 
 def _diag_groups(runs: list[Path]) -> tuple[dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]], dict[str, int]]:
@@ -534,18 +555,22 @@ def evaluation_of(evals: Path | None, run: Path, rows: list[dict]) -> dict | Non
 def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path | None = None) -> str:
     """Paper Table 4: per task (env id) and variant, the final ``key`` averaged over seeds and its
     ratio to the best variant's on that task; then each variant's average success rate and average
-    ratio over the tasks it has, and the paper's numbers for the same tasks."""
+    ratio over the tasks it has, and the paper's numbers for the same tasks.  Seeds of one variant
+    with different budgets are read at the shortest one's last epoch (the cell says how many were
+    cut; a cut seed is scored by its log there, not by its evaluation of the later policy)."""
     finals: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     variants: list[str] = []
     n_div: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     n_empty: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # no epoch yet: not diverged
     n_eval: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # seeds scored by their evaluation
     n_short: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # unfinished: no final score yet
+    n_cut: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # cut to a shorter seed's budget
     by_env: dict[str, list[Path]] = defaultdict(list)
     for run in runs:
         by_env[json.loads((run / "config.json").read_text())["env_id"]].append(run)
-    for group in by_env.values():
-        labels_of(group)  # the seeds of a variant on a task share their settings, or nothing is averaged
+    ends: dict[str, dict[str, int]] = {}
+    for env, group in by_env.items():  # the seeds of a variant on a task share their settings, or nothing is
+        ends[env] = shortest_budgets(group, labels_of(group))  # averaged; and are read at one budget
     for run in runs:
         env = json.loads((run / "config.json").read_text())["env_id"]
         label = label_of(run)
@@ -557,12 +582,14 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
             (n_div if div else n_empty if not rows else n_short)[env][label] += 1
             finals[env].setdefault(label, [])
             continue
-        ev = evaluation_of(evals, run, rows)
+        kept = cut_to(rows, ends[env].get(label))
+        ev = evaluation_of(evals, run, rows) if len(kept) == len(rows) else None  # a cut run's scored a later policy
+        n_cut[env][label] += len(kept) < len(rows)
         if ev is not None:  # the final policy on the larger evaluation
             n_eval[env][label] += 1
             finals[env][label].append(float(ev["success_rate"]))
         else:
-            finals[env][label].append(float(rows[-1][key]))
+            finals[env][label].append(float(kept[-1][key]))
     means = {env: {v: float(np.mean(vals)) for v, vals in by.items() if vals} for env, by in finals.items()}
     lines = ["| task | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
     ratios: dict[str, list[float]] = defaultdict(list)
@@ -571,8 +598,9 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
         cells = []
         for v in variants:
             bad, empty, short = n_div[env][v], n_empty[env][v], n_short[env][v]
+            cut = f"{n_cut[env][v]} cut at epoch {ends[env][v]}, the shortest seed's end" if n_cut[env][v] else ""
             missing = ", ".join(x for x in (f"{bad} diverged" if bad else "", f"{empty} with no epoch" if empty else "",
-                                            f"{short} unfinished" if short else "") if x)
+                                            f"{short} unfinished" if short else "", cut) if x)
             if v not in by:
                 cells.append(f"no score ({missing})" if missing else "-")
                 continue
@@ -783,8 +811,11 @@ def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: in
     ``dher evaluate`` writes it; '-' without one), the last ``last`` epochs' mean test success (10
     episodes each), the first epochs at which test success reached 0.5 and 0.9, the last epoch's
     mean Q, and the value-bias diagnostic's gap Q - return over the last ``last`` epochs.  Then,
-    per label, the means over its seeds."""
+    per label, the means over its seeds.  Seeds of one label with different budgets are read at the
+    shortest one's last epoch (:func:`shortest_budgets`): the longer ones are cut there, said in
+    their row, and their evaluation, which scored the later policy, is left out."""
     labels = labels_of(runs)
+    ends = shortest_budgets(runs, labels)  # the seeds of one label are read at one budget
     head = ["| variant | seed | epochs | final success (evaluation) | last 5 epochs | first epoch >= 0.5 | "
             "first epoch >= 0.9 | final mean Q | gap Q - return (last 5) |", "|---|---|---|---|---|---|---|---|---|"]
     lines, summary = list(head), defaultdict(lambda: defaultdict(list))
@@ -799,7 +830,10 @@ def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: in
         if short:
             lines.append(f"| {label} | {seed} | {int(rows[-1]['epoch'])} | unfinished ({short}) | - | - | - | - | - |")
             continue
-        final = evaluation_of(evals, run, rows)
+        kept = cut_to(rows, ends.get(label))
+        cut = f" (cut from {int(rows[-1]['epoch'])})" if len(kept) < len(rows) else ""
+        final = evaluation_of(evals, run, rows) if not cut else None  # a cut run's scored its later policy
+        rows = kept
         cells = {"final": final["success_rate"] if final else float("nan"),
                  "episodes": final["episodes"] if final else 0,
                  "tail": tail_mean(rows, "test_success", last),
@@ -811,7 +845,7 @@ def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: in
         def num(v, fmt="{:.3f}"):
             return "-" if v is None or v != v else fmt.format(v)
 
-        lines.append(f"| {label} | {seed} | {int(rows[-1]['epoch'])} | "
+        lines.append(f"| {label} | {seed} | {int(rows[-1]['epoch'])}{cut} | "
                      + (f"{cells['final']:.3f} ({cells['episodes']} episodes)" if final else "-")
                      + f" | {num(cells['tail'])} | {num(cells['at05'], '{}')} | {num(cells['at09'], '{}')} | "
                      f"{num(cells['q'], '{:.2f}')} | {num(cells['gap'], '{:+.2f}')} |")

@@ -43,7 +43,7 @@ def test_seeds_of_different_budgets_are_compared_at_the_shortest(tmp_path):
     a, b = seeded_run(tmp_path / "a", "her", 0, [0.1, 0.2]), seeded_run(tmp_path / "b", "her", 1, [0.3, 0.4, 0.8, 0.9])
     for run, n in ((a, 2), (b, 4)):
         cfg = json.loads((run / "config.json").read_text())
-        (run / "config.json").write_text(json.dumps({**cfg, "epochs": n}))
+        (run / "config.json").write_text(json.dumps({**cfg, "epochs": n, "env_id": "FetchPush-v4"}))
     text = table([a, b], tmp_path / "t.md", last=2)
     assert "| DDPG + HER | 2 | 2 (longer runs cut here) | 0.300 +- 0.100 | 0.20, 0.40 | 0.250 +- 0.100 |" in text
     from dher.plots import cut_to, per_seed
@@ -56,6 +56,17 @@ def test_seeds_of_different_budgets_are_compared_at_the_shortest(tmp_path):
     ev.mkdir()
     (ev / "b.eval.json").write_text(json.dumps({"run_dir": str(b), "epoch": 4, "success_rate": 0.9}))
     verdicts([a, b], tmp_path / "v.md", evals=ev)
+    # table4 and the per-seed page read them at epoch 2 too: finals 0.2 and 0.4 (mean 0.3), not 0.2 and
+    # b's evaluation of its epoch-4 policy (0.9); b's row says it was cut, and shows no evaluation
+    t4 = table4([a, b], tmp_path / "t4.md", evals=ev)
+    assert ("| 0.300 / 100.0% (2 seeds, 0 by evaluation, the rest by the last epoch, 1 cut at epoch 2, the shortest "
+            "seed's end) |") in t4
+    from dher.plots import seeds_table
+
+    s = seeds_table([a, b], tmp_path / "s.md", evals=ev)
+    # b at epoch 2: last-2 mean (0.3 + 0.4) / 2 = 0.35 (the table's window is 5: both epochs), first 0.5: never
+    assert "| DDPG + HER | 1 | 2 (cut from 4) | - | 0.350 | - | - |" in s
+    assert "| DDPG + HER | 0 | 2 | - | 0.150 | - | - |" in s
 
 
 def test_a_run_that_never_measured_success_is_left_out_of_first_epochs(tmp_path):
@@ -363,6 +374,29 @@ def test_unfinished_runs_and_stale_evaluations_are_never_final_scores(tmp_path):
     odd = run("h2", "her", 2, [0.5] * 5, lr_actor=0.01)
     with pytest.raises(ValueError, match="differ in lr_actor"):
         table4([*runs, odd], tmp_path / "t4.md")
+
+
+def test_seeds_written_before_a_field_existed_compare_on_what_they_ran(tmp_path):
+    """A seed whose config predates a field (no ``cher_graph``) and one written after share a label:
+    they are compared as a resume reads them.  A HER seed then matches (the field means nothing
+    there); an old CHER seed ran the symmetric graph, so it differs from a new (directed) one."""
+    from dher.plots import labels_of
+
+    def run(name, seed, drop=(), **cfg):
+        r = seeded_run(tmp_path / name, "her", seed, [0.1, 0.2])
+        raw = {**json.loads((r / "config.json").read_text()), **cfg}
+        (r / "config.json").write_text(json.dumps({k: v for k, v in raw.items() if k not in drop}))
+        return r
+
+    new_fields = ("cher_graph", "mep_score_stored", "filtered_resample", "diagnostic_draw", "norm_prior_count")
+    old, new = run("old", 0, drop=new_fields), run("new", 1, cher_graph="directed")
+    assert "cher_graph" not in json.loads((old / "config.json").read_text())
+    labels = labels_of([old, new])
+    assert labels[old] == labels[new]
+    c_old = run("c_old", 0, drop=new_fields, selector="cher")
+    c_new = run("c_new", 1, selector="cher", cher_graph="directed")
+    with pytest.raises(ValueError, match="differ in cher_graph \\('symmetric' and 'directed'\\)"):
+        labels_of([c_old, c_new])
 
 
 def test_verdict_rules_by_hand():
