@@ -149,6 +149,16 @@ class HindsightSampler:
         self.k = k
         self.relabel_prob = 1.0 - 1.0 / (1.0 + k)
 
+    def _draw_goals(self, buffer: EpisodeBuffer, ep: np.ndarray, t: np.ndarray,
+                    rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Where the hindsight goals of transitions ``(ep, t)`` come from, by the sampler's strategy:
+        (goal episode, goal index into its achieved goals).  ``random``: a transition's next
+        achieved goal anywhere in the buffer; otherwise a step of the transition's own episode."""
+        if self.strategy == "random":
+            other, u = sample_transitions(buffer, len(ep), rng)
+            return other, u + 1
+        return ep.copy(), hindsight_goal_index(self.strategy, t, buffer.lengths[ep], rng)
+
     def regoal(self, buffer: EpisodeBuffer, batch: Batch, rows: np.ndarray, rng: np.random.Generator) -> None:
         """Draw a new hindsight goal, by the sampler's strategy, for ``rows`` of ``batch`` (in place),
         each keeping its transition (episode and step); their rewards are recomputed.  A row that was
@@ -156,13 +166,8 @@ class HindsightSampler:
         rows = np.asarray(rows, np.int64)
         if len(rows) == 0:
             return
-        ep, t = batch.episode[rows], batch.t[rows]
-        if self.strategy == "random":
-            other, u = sample_transitions(buffer, len(rows), rng)
-            batch.goal_episode[rows], batch.goal_index[rows] = other, u + 1
-        else:
-            batch.goal_episode[rows] = ep
-            batch.goal_index[rows] = hindsight_goal_index(self.strategy, t, buffer.lengths[ep], rng)
+        batch.goal_episode[rows], batch.goal_index[rows] = self._draw_goals(buffer, batch.episode[rows],
+                                                                            batch.t[rows], rng)
         batch.g[rows] = buffer.ag[batch.goal_episode[rows], batch.goal_index[rows]]
         batch.relabelled[rows] = True
         batch.reward[rows] = np.asarray(self.reward_fn(batch.next_ag[rows], batch.g[rows], None), dtype=np.float32)
@@ -175,18 +180,12 @@ class HindsightSampler:
         episodes: np.ndarray | None = None,
     ) -> Batch:
         ep, t = sample_transitions(buffer, batch_size, rng, episodes)
-        lengths = buffer.lengths[ep]
         g_orig = buffer.g[ep, t]
         relabel = rng.random(batch_size) < self.relabel_prob
         goal_index = np.full(batch_size, -1, np.int64)
         goal_episode = ep.copy()
         rows = np.flatnonzero(relabel)
-        if self.strategy == "random":
-            other, u = sample_transitions(buffer, len(rows), rng)
-            goal_episode[rows] = other
-            goal_index[rows] = u + 1
-        else:
-            goal_index[rows] = hindsight_goal_index(self.strategy, t[rows], lengths[rows], rng)
+        goal_episode[rows], goal_index[rows] = self._draw_goals(buffer, ep[rows], t[rows], rng)
         g = g_orig.copy()
         g[rows] = buffer.ag[goal_episode[rows], goal_index[rows]]
         next_ag = buffer.ag[ep, t + 1]
