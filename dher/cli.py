@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from .online.config import PRESETS, TrainConfig, add_config_args, config_from_args, flag
-from .envs.goal import GoalEnvError
+from .envs.goal import GoalEnvError, user_origin
 from .core.fields import CLI_CALLER
 from .core.guards import EXIT_DIVERGED, DivergedError
 
@@ -289,8 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     except DivergedError as exc:
         print(f"dher: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
-    except (GoalEnvError, ValueError, FileNotFoundError, FileExistsError) as exc:
-        print(f"dher: error: {_one_line(exc)}", file=sys.stderr)
+    except (GoalEnvError, ValueError, FileNotFoundError, FileExistsError) as exc:  # with where, when a user's
+        print(f"dher: error: {_one_line(exc)}{user_origin(exc)}", file=sys.stderr)  # own code raised it
         return 2
     except OSError as exc:  # a read-only folder, a full disk, a path through a file
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""

@@ -193,3 +193,49 @@ def test_auto_threads_never_oversubscribe(monkeypatch, tmp_path):
     monkeypatch.setattr(runio.os, "getloadavg", lambda: (5.0, 0.0, 0.0))
     assert runio.auto_threads()[0] == 1
     assert runio.resolve_threads(3) == (3, "set by torch_threads")
+
+
+def test_a_users_broken_module_or_env_is_one_line_naming_where(tmp_path, monkeypatch, capsys):
+    """A module that fails while it is imported (an exception, a syntax error), an env whose reset
+    returns a dict without a goal key, or whose step raises: one ``dher: error:`` line (exit 2) that
+    names the module or env, what dher was doing and the user's file and line, not a traceback."""
+    (tmp_path / "boom_mod.py").write_text('raise RuntimeError("boom in my module")\n')
+    (tmp_path / "syntax_mod.py").write_text("def f(:\n    pass\n")
+    (tmp_path / "broken_envs.py").write_text(textwrap.dedent('''
+        import gymnasium as gym
+        import numpy as np
+        from dher.envs.goal import PointGoalEnv
+
+        class NoAchieved(PointGoalEnv):
+            def reset(self, **kw):
+                obs, info = super().reset(**kw)
+                return {"observation": obs["observation"], "desired_goal": obs["desired_goal"]}, info
+
+        class StepFails(PointGoalEnv):
+            def step(self, action):
+                raise ValueError("my env step failed")
+
+        for name, cls in (("NoAchieved", NoAchieved), ("StepFails", StepFails)):
+            if f"broken/{name}-v0" not in gym.registry:
+                gym.register(f"broken/{name}-v0", entry_point=cls, max_episode_steps=20)
+    '''))
+    monkeypatch.syspath_prepend(str(tmp_path))
+
+    def error(env_id):
+        code = main(["train", "--env-id", env_id, "--epochs", "1", *TINY, "--run-dir", str(tmp_path / "r")])
+        lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+        assert code == 2 and len(lines) == 1 and lines[0].startswith("dher: error: "), lines
+        assert not (tmp_path / "r").exists()
+        return lines[0]
+
+    line = error("boom_mod:x/Y-v0")
+    assert "env module 'boom_mod' failed while it was imported: RuntimeError: boom in my module" in line
+    assert line.endswith(f"(raised at {tmp_path / 'boom_mod.py'}:1)")
+    assert "SyntaxError: invalid syntax" in error("syntax_mod:x/Y-v0")
+    line = error("broken_envs:broken/NoAchieved-v0")
+    assert "broken/NoAchieved-v0: resetting and stepping the env for a few random steps failed" in line
+    assert "achieved_goal" in line
+    line = error("broken_envs:broken/StepFails-v0")
+    assert "ValueError: my env step failed (raised at " in line and "broken_envs.py:" in line
+    line = error("no_such_mod_zz:x/Y-v0")  # a module not found says where modules are looked up
+    assert "No module named 'no_such_mod_zz' (modules are looked up in the current folder" in line

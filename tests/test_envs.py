@@ -47,8 +47,8 @@ def test_unknown_env_id_suggests():
     for typo in ("Hoper-v5", "Nope-v0"):
         with pytest.raises(GoalEnvError) as err:
             make_env(typo)
-        assert "Hopper" not in str(err.value) and "Did you mean" not in str(err.value)
-    with pytest.raises(GoalEnvError, match="Did you mean parking-v0"):
+        assert "Hopper" not in str(err.value) and "did you mean" not in str(err.value)
+    with pytest.raises(GoalEnvError, match="; did you mean parking-v0"):
         make_env("parkin-v0")
 
 

@@ -19,6 +19,7 @@ per row; the vectorisation check of :func:`make_env` catches the upstream behavi
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -48,6 +49,27 @@ POINT_POSITIVE_ENV_ID = "dher/PointGoalPositive-v0"
 
 class GoalEnvError(ValueError):
     """An env cannot be used for goal-conditioned learning; the message says why."""
+
+
+def user_origin(exc: BaseException) -> str:
+    """Where in the user's own code (a file neither in dher nor in the installed packages or the
+    standard library) ``exc`` was raised, as `` (raised at FILE:LINE)``; "" when it was not."""
+    import os
+    import sys
+    import traceback
+
+    if isinstance(exc, SyntaxError) and exc.filename:
+        frames = [(exc.filename, exc.lineno)]
+    else:
+        frames = [(f.filename, f.lineno) for f in traceback.extract_tb(exc.__traceback__)]
+    ours = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    installed = tuple(os.path.abspath(p) for p in {sys.prefix, sys.base_prefix, sys.exec_prefix})
+    for filename, line in reversed(frames):
+        path = os.path.abspath(filename)
+        if filename.startswith("<") or path.startswith(ours) or path.startswith(installed):
+            continue
+        return f" (raised at {filename}:{line})"
+    return ""
 
 
 @dataclass(frozen=True)
@@ -253,8 +275,14 @@ def import_env_module(module: str) -> None:
         sys.path.insert(0, here)
     try:
         _import_quietly(module)
-    except ImportError as exc:
-        raise GoalEnvError(f"cannot import env module {module!r}: {exc}") from exc
+    except ModuleNotFoundError as exc:
+        if exc.name and module.split(".")[0] == exc.name.split(".")[0] and module.startswith(exc.name):
+            raise GoalEnvError(f"cannot import env module {module!r}: {exc} (modules are looked up in the current "
+                               f"folder, {here}, and on PYTHONPATH)") from exc
+        raise GoalEnvError(f"cannot import env module {module!r}: {exc}{user_origin(exc)}") from exc
+    except Exception as exc:  # the module itself fails: a bug of the user's, said with where it is
+        raise GoalEnvError(f"env module {module!r} failed while it was imported: {type(exc).__name__}: "
+                           f"{' '.join(str(exc).split())}{user_origin(exc)}") from exc
 
 
 def _register_optional_suites(env_id: str) -> None:
@@ -409,9 +437,12 @@ def make_env(
     """
     env_id = _resolve_id(env_id, env_module)
     horizon = _horizon(env_id, max_episode_steps)
-    env = _checked_goal_env(_build(env_id, horizon, lean), env_id)
+    with _env_calls(env_id, "making the env"):
+        built = _build(env_id, horizon, lean)
+    env = _checked_goal_env(built, env_id)
     reward_fn = hand_reward_fn(env.unwrapped) if env_id.startswith("HandManipulate") else _env_reward_fn(env.unwrapped)
-    goal_arr, infos = _probe(env, seed)
+    with _env_calls(env_id, "resetting and stepping the env for a few random steps"):
+        goal_arr, infos = _probe(env, seed)
     _check_vectorised(env_id, reward_fn, goal_arr, np.random.default_rng(0))
     rrange, sparse = reward_range(env_id, reward_fn, goal_arr)
     key = _success_key(env_id, success_key, infos)
@@ -447,8 +478,8 @@ def _resolve_id(env_id: str, env_module: str) -> str:
         goalish = [e for e, spec in gym.registry.items() if not (isinstance(spec.entry_point, str) and spec.entry_point
                    .startswith(("gymnasium.envs.", "gymnasium_robotics.envs.mujoco.")))]
         close = difflib.get_close_matches(name, goalish, n=3, cutoff=0.6)
-        hint = f" Did you mean {', '.join(close)}?" if close else ""
-        raise GoalEnvError(f"unknown env id {name!r}.{hint} (a goal env of your own: --env-module MODULE "
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise GoalEnvError(f"unknown env id {name!r}{hint} (a goal env of your own: --env-module MODULE "
                            "that registers it, or MODULE:ID)")
     return name
 
@@ -502,6 +533,20 @@ def _checked_goal_env(env: gym.Env, env_id: str) -> gym.Env:
     if not callable(getattr(env.unwrapped, "compute_reward", None)):
         refuse(f"{env_id} has no compute_reward(achieved_goal, desired_goal, info)")
     return env
+
+
+@contextlib.contextmanager
+def _env_calls(env_id: str, doing: str):
+    """An env's own failure while dher makes or probes it (its constructor, ``reset`` or ``step``
+    raising, or gymnasium's checks of what they return) as one :class:`GoalEnvError` naming the
+    env, what dher was doing and where the error was raised; dher's own errors pass unchanged."""
+    try:
+        yield
+    except GoalEnvError:
+        raise
+    except Exception as exc:
+        raise GoalEnvError(f"{env_id}: {doing} failed: {type(exc).__name__}: {' '.join(str(exc).split())}"
+                           f"{user_origin(exc)}") from exc
 
 
 def _probe(env: gym.Env, seed: int | None) -> tuple[np.ndarray, list[dict]]:
