@@ -885,7 +885,10 @@ def check_runs(runs: list[Path], keys: tuple[str, ...] = ()) -> None:
         try:
             cfg = json.loads((run / "config.json").read_text())
         except FileNotFoundError:
-            raise ValueError(f"{run} is not a dher run folder (no config.json)") from None
+            inside = sorted(d.name for d in run.iterdir() if (d / "config.json").is_file())
+            hint = (f"; it holds run folders ({', '.join(inside[:3])}{', ...' if len(inside) > 3 else ''}): pass "
+                    f"them ({run}/*) or a dher compare report folder") if inside else ""
+            raise ValueError(f"{run} is not a dher run folder (no config.json){hint}") from None
         except ValueError as exc:
             raise ValueError(f"{run / 'config.json'} is not valid JSON ({exc})") from None
         if not isinstance(cfg, dict):
@@ -920,6 +923,11 @@ def parse_planned(items: list[str]) -> tuple[int, dict[str, int]]:
     return default, per_label
 
 
+#: The kinds that draw a figure, and the files they can write (the rest write markdown tables).
+FIGURES = ("figure2", "curves")
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+
+
 def main(argv: list[str] | None = None) -> None:
     import sys
 
@@ -928,7 +936,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("kind", choices=["figure2", "figure2-table", "curves", "table", "table4", "paired", "paired-first",
                                     "seeds", "verdicts"])
     p.add_argument("runs", nargs="+", type=Path, help="run folders or dher compare output folders")
-    p.add_argument("--out", type=Path, required=True, help="the file to write (a .md table or a .png figure)")
+    p.add_argument("--out", type=Path, required=True, help="the file to write: a .md table, or for figure2 and "
+                   "curves a .png, .pdf or .svg figure")
     p.add_argument("--key", help="progress.csv column of curves / table (e.g. q_mean; default test_success, offline "
                    "runs: their score)")
     p.add_argument("--baseline", default="DDPG + HER", help="paired, paired-first, verdicts: the label every other is set "
@@ -945,6 +954,13 @@ def main(argv: list[str] | None = None) -> None:
     p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
     a = p.parse_args(argv)
     try:
+        figure = a.kind in FIGURES
+        if a.out.suffix.lower() not in (FIGURE_SUFFIXES if figure else (".md",)):
+            raise ValueError(f"--out {a.out}: {a.kind} draws a figure, so --out ends in "
+                             f"{', '.join(FIGURE_SUFFIXES)}" if figure else
+                             f"--out {a.out}: {a.kind} writes a markdown table, so --out ends in .md")
+        if a.out.parent.exists() and not a.out.parent.is_dir():
+            raise ValueError(f"--out {a.out}: {a.out.parent} is a file, not a folder")
         if not a.out.parent.is_dir():
             raise ValueError(f"--out {a.out}: the folder {a.out.parent} does not exist")
         if not os.access(a.out.parent, os.W_OK):

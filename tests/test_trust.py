@@ -706,7 +706,7 @@ BAD_MORE = [
     (['evaluate', '{root}/o', '--seed', '-1'], '--seed must be an integer >= 0, got -1'),
     (['evaluate'], 'the following arguments are required: run_dir'),
     (['evaluate', '{root}/x', '--episodes', 'x'], "argument --episodes: invalid int value: 'x'"),
-    (['compare', '--env-id', 'NoEnv-v0', '--runs-root', '{root}/c'], "unknown env id 'NoEnv-v0'. (a goal env of your own: --env-mo"),
+    (['compare', '--env-id', 'NoEnv-v0', '--runs-root', '{root}/c'], "unknown env id 'NoEnv-v0' (a goal env of your own: --env-mo"),
     (['compare', '--env-id', 'CartPole-v1', '--runs-root', '{root}/c'], 'CartPole-v1 is not a goal env: its observation must be a dic'),
     (['compare', '--env-id', 'dher/PointGoal-v0', '--epochs', '0', '--runs-root', '{root}/c'], '--epochs must be an integer >= 1, got 0'),
     (['compare', '--env-id', 'dher/PointGoal-v0', '--seeds', '-1', '--runs-root', '{root}/c'], '--seed must be an integer >= 0, got -1'),
@@ -777,12 +777,16 @@ REPORTS = [
     ("plots", ["table", "{data}"], "not a folder"),
     ("plots", ["table", "{root}"], "is not a dher run folder (no config.json)"),
     ("plots", ["table", "{good}", "--key", "nokey"], "no run logs the column 'nokey'"),
-    ("plots", ["curves", "{good}", "--key", "nokey"], "no run logs the column 'nokey'"),
+    ("plots", ["curves", "{good}", "--key", "nokey", "--out", "{root}/c.png"], "no run logs the column 'nokey'"),
+    ("plots", ["curves", "{good}", "--out", "{root}/c.md"], "curves draws a figure, so --out ends in .png, .pdf"),
+    ("plots", ["table", "{good}", "--out", "{root}/t.png"], "table writes a markdown table, so --out ends in .md"),
+    ("plots", ["table", "{good}", "--out", "{data}/t.md"], "point.hdf5 is a file, not a folder"),
+    ("plots", ["table", "{runs_root}"], "(no config.json); it holds run folders (good): pass them"),
     ("plots", ["curves", "{good}", "--out", "{root}/nodir/x.png"], "the folder"),
     ("plots", ["table", "{garbage_csv}"], "cannot be read"),
     ("plots", ["table", "{garbage_cfg}"], "is not valid JSON"),
     ("plots", ["table", "{list_cfg}"], "does not hold a config object"),
-    ("plots", ["figure2", "{good}"], "no run logs the column 'diag_q'"),
+    ("plots", ["figure2", "{good}", "--out", "{root}/f.png"], "no run logs the column 'diag_q'"),
     ("plots", ["figure2-table", "{good}"], "no run logs the column 'diag_q'"),
     ("plots", ["table", "{loop}"], "no such folder"),
     ("plots", ["table", "{good}", "{off}"], "online and offline runs in one report"),
@@ -812,7 +816,9 @@ def bad_root(tmp_path_factory):
                                       tensorboard=False, torch_threads=1))
     tr.train(log=lambda *_: None)
     tr.close()
-    paths = {"root": root, "good": good, "data": data, "off": off}
+    paths = {"root": root, "good": good, "data": data, "off": off, "runs_root": root / "runs_root"}
+    (root / "runs_root").mkdir()  # a folder of run folders (dher compare's --runs-root), given as one
+    shutil.copytree(good, root / "runs_root" / "good")
     for name, cfg, csv_text in (("garbage_csv", None, "epoch,test_success\n1,abc\n"),
                                 ("garbage_cfg", "{not json", None), ("list_cfg", "[1, 2]", None)):
         d = root / name
