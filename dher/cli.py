@@ -201,6 +201,10 @@ def cmd_offline(args: argparse.Namespace) -> int:
                                env_module=args.resume_env_module or (),
                                **_resume_changes(args, OfflineConfig, RESUMABLE))
         else:
+            if getattr(args, "dataset", None):  # a missing dataset is said before the other settings
+                from .offline.datasets import locate
+
+                locate(args.dataset)
             cfg = config_from_args(args, OfflineConfig)
             config = {k: v for k, v in dataclasses.asdict(cfg).items()
                       if k not in ("dataset", "algo", "run_dir", "progress")}

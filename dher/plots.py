@@ -409,11 +409,50 @@ def _seed(run: Path) -> int:
     return int(json.loads((run / "config.json").read_text())["seed"])
 
 
+#: The fields that set how much a run learns from (its budget): runs compared seed by seed across
+#: variants must share them, or a difference measures the budget as much as the variant.
+BUDGET_FIELDS = ("epochs", "n_cycles", "n_batches", "batch_size", "n_workers", "rollouts_per_worker", "buffer_size",
+                 "buffer_per_worker", "n_test_rollouts")
+
+
+def budget_differences(runs: list[Path]) -> dict[str, list[str]]:
+    """Of :data:`BUDGET_FIELDS`, those in which ``runs`` differ, with the values seen."""
+    seen: dict[str, set[str]] = defaultdict(set)
+    for run in runs:
+        if run.suffix == ".json":
+            continue
+        ran = _as_ran(json.loads((run / "config.json").read_text()), run)
+        for k in BUDGET_FIELDS:
+            seen[k].add(str(ran.get(k)))
+    return {k: sorted(v, key=lambda x: (len(x), x)) for k, v in seen.items() if len(v) > 1}
+
+
+def refuse_other_budgets(runs: list[Path], labels: dict[Path, str]) -> None:
+    """Seed-paired measures compare variants at one budget: variants whose runs differ in a budget
+    field (:data:`BUDGET_FIELDS`, epochs included) are refused, naming the field; seeds of one
+    variant may differ in epochs (they are cut to the shortest, :func:`shortest_budgets`)."""
+    by_label: dict[str, list[Path]] = defaultdict(list)
+    for run in runs:
+        if run.suffix != ".json":
+            by_label[labels[run]].append(run)
+    if len(by_label) < 2:
+        return
+    firsts = {label: group[0] for label, group in by_label.items()}
+    diff = budget_differences(list(firsts.values()))
+    if diff:
+        k = next(iter(diff))
+        which = {label: _as_ran(json.loads((r / "config.json").read_text()), r).get(k) for label, r in firsts.items()}
+        shown = ", ".join(f"{label}: {v}" for label, v in which.items())
+        raise ValueError(f"the variants differ in {k} ({shown}): a seed-paired difference would measure the budget "
+                         "as much as the variant; compare runs of one budget")
+
+
 def per_seed(runs: list[Path], measure, labels: dict[Path, str] | None = None) -> tuple[dict, dict[str, int]]:
     """``{label: {seed: measure(run, rows)}}`` over the finished runs, and per label how many runs
     were left out: diverged, empty or unfinished ones (an unfinished run's "never" is not yet
     known), and those whose ``measure`` is None (it cannot be measured on them)."""
     labels = labels or labels_of(runs)
+    refuse_other_budgets(runs, labels)
     ends = shortest_budgets(runs, labels)  # seeds of one label are measured at one budget
     got: dict[str, dict[int, object]] = defaultdict(dict)
     left_out: dict[str, int] = defaultdict(int)
@@ -625,6 +664,11 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
     cfgs = [json.loads((r / "config.json").read_text()) for r in runs]
     budget = {f: sorted({str(c.get(f, "?")) for c in cfgs}) for f in ("epochs", "n_workers")}
     lines += ["", f"These runs: {', '.join(budget['epochs'])} epochs, {', '.join(budget['n_workers'])} workers."]
+    other = {k: v for k, v in budget_differences(runs).items() if k not in ("epochs", "n_workers")}
+    if other or len(budget["epochs"]) > 1 or len(budget["n_workers"]) > 1:
+        what = "; ".join(f"{k} {', '.join(v)}" for k, v in budget_differences(runs).items())
+        lines += ["", f"**Not one budget**: the runs differ in {what}; their ratios compare budgets as well as "
+                  "variants."]
     paper = [(env, fam) for env in means for fam in PAPER_TABLE4 if env.startswith(fam)]
     if paper:
         names = ["HER", "ARCHER", "FILTERED", "BHER", "DH"]

@@ -502,3 +502,28 @@ def test_a_one_epoch_run_is_drawn_as_dots(tmp_path, monkeypatch):
     markers.clear()
     curves([fake_run(tmp_path / "two", "her", [0.5, 0.6])], tmp_path / "c2.png")
     assert markers == ["None"]
+
+
+def test_variants_of_other_budgets_are_never_paired_and_table4_says_so(tmp_path):
+    """HER at 1 cycle an epoch and DH at 5: a seed-paired difference would measure the budget as much
+    as the variant, so paired, paired-first and verdicts refuse it naming the field; table4 shows
+    the row and says, under it, that the runs are not of one budget."""
+    from dher.plots import paired_first, verdicts
+
+    def run(name, corr, **cfg):
+        r = seeded_run(tmp_path / name, corr, 0, [0.1, 0.4])
+        raw = json.loads((r / "config.json").read_text())
+        (r / "config.json").write_text(json.dumps({**raw, "env_id": "FetchPush-v4", **cfg}))
+        return r
+
+    her, dh = run("h", "her", n_cycles=1), run("d", "decayed", n_cycles=5)
+    for measure in (lambda: paired([her, dh], tmp_path / "p.md", key="test_success"),
+                    lambda: paired_first([her, dh], tmp_path / "f.md"),
+                    lambda: verdicts([her, dh], tmp_path / "v.md")):
+        with pytest.raises(ValueError, match="the variants differ in n_cycles \\(DDPG \\+ HER: 1, DDPG \\+ DH: 5\\)"):
+            measure()
+    t4 = table4([her, dh], tmp_path / "t4.md")
+    assert "**Not one budget**: the runs differ in n_cycles 1, 5;" in t4
+    same = run("d5", "decayed", n_cycles=1)
+    assert "| DDPG + DH | 1 |" in paired([her, same], tmp_path / "p.md", key="test_success")
+    assert "Not one budget" not in table4([her, same], tmp_path / "t4.md")

@@ -702,7 +702,7 @@ BAD_MORE = [
     (['generate', '--env', 'hopper', '--init-alpha', 'nan', '--out-dir', '{root}/g'], '--init-alpha must be a finite number, got nan'),
     (['evaluate', '{root}/nope'], '/nope does not exist'),
     (['evaluate', '{root}'], ' is not a dher run directory (no config.json)'),
-    (['evaluate', '{data}'], 'is not a dher run directory (no config.json)'),
+    (['evaluate', '{data}'], 'point.hdf5 is a file, not a run folder'),
     (['evaluate', '{root}/o', '--seed', '-1'], '--seed must be an integer >= 0, got -1'),
     (['evaluate'], 'the following arguments are required: run_dir'),
     (['evaluate', '{root}/x', '--episodes', 'x'], "argument --episodes: invalid int value: 'x'"),
@@ -769,6 +769,10 @@ BAD_MORE = [
     (['train', '--dh-precision', 'x'], "--dh-precision must be one of fp32, bf16, got 'x'"),
     (['train', '--overlap', 'maybe'], "argument --overlap: expected true or false, got 'maybe'"),
     (['train', '--nope'], 'unrecognized arguments: --nope'),
+    (['offline', '--dataset', '{root}/nope.hdf5', '--steps', '10'], "nope.hdf5: no such file"),  # before --steps
+    (['compare', '--env-id', 'dher/PointGoal-v0', '--variants', 'her', '--seeds', '0', '--set', 'n_cycles',
+      '--status', '--runs-root', '{root}/c'], "--set n_cycles: give FIELD=VALUE (e.g. --set n_cycles=10)"),
+    (['train', '--resume', '{data}'], "point.hdf5 is a file, not a run folder"),
 ]
 
 # the report tools: (tool, arguments, fragment); --out {root}/report.md is added where none is given
@@ -1193,6 +1197,10 @@ def test_a_buffer_below_one_cycle_is_refused_before_the_run_folder_is_written(tm
     assert "--buffer-size 40 x --n-workers holds 4 episodes of 20 steps, below the 6 a cycle collects" in line
     assert line.endswith("at least 60")
     assert not run.exists()  # refused while the run was built: no config.json to block the next command
+    line = one_error_line(["train", "--env-id", "dher/PointGoal-v0", "--n-workers", "1", "--buffer-size", "5",
+                           "--epochs", "1", "--torch-threads", "1", "--progress", "false", "--run-dir", str(run)], capsys)
+    assert "--buffer-size 5 holds 0 episodes of 20 steps, below the 2 a cycle collects" in line  # not below one
+    assert not run.exists()  # episode without naming the flag
     assert main(["train", "--env-id", "dher/PointGoal-v0", "--n-workers", "1", "--rollouts-per-worker", "3",
                  "--buffer-size", "60", "--epochs", "1", "--n-cycles", "1", "--n-batches", "2", "--batch-size", "16",
                  "--hidden", "16", "--layers", "1", "--n-test-rollouts", "1", "--torch-threads", "1",

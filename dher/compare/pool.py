@@ -309,8 +309,10 @@ def parse_set(items: list[str], cls: type, reserved: dict[str, str] | None = Non
     fields = {f.name: f for f in dataclasses.fields(cls)}
     out = {}
     for item in items:
-        key, _, value = item.partition("=")
+        key, eq, value = item.partition("=")
         key = key.replace("-", "_")
+        if not eq:
+            raise ValueError(f"--set {item}: give FIELD=VALUE (e.g. --set {key or 'n_cycles'}=10)")
         if key not in fields:
             raise ValueError(f"--set {item}: no config field {key!r}")
         if reserved and key in reserved:

@@ -590,7 +590,7 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     fields = list(dict.fromkeys(k for row in rows for k in row))  # rows may differ (e.g. a resumed older run)
 
     def write(fh):
-        w = csv.DictWriter(fh, fieldnames=fields, restval="")
+        w = csv.DictWriter(fh, fieldnames=fields, restval="", lineterminator="\n")  # Unix lines, not the csv default CRLF
         w.writeheader()
         w.writerows(rows)
 

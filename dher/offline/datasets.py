@@ -461,20 +461,32 @@ def fingerprint(ds: Dataset) -> dict:
     return {"episodes": len(ds.trajectories), "transitions": int(ds.n_steps), "sha256": h.hexdigest()}
 
 
-def load(path: str | Path) -> Dataset:
-    """A dataset from a D4RL ``.hdf5`` file, a Minari folder, or a Minari dataset id under
-    ``MINARI_DATASETS_PATH``."""
+def locate(path: str | Path) -> Path:
+    """Where a dataset argument points: a Minari folder, a Minari dataset id's folder under
+    ``MINARI_DATASETS_PATH``, or a file (read as D4RL HDF5); :class:`DatasetError` when there is
+    none, before anything is read (so a missing dataset is said before any other setting)."""
     path = Path(path)
     if path.is_dir():
-        return read_minari(path)
+        return path
     if not path.exists() and not path.suffix and (path.is_absolute() or ".." in path.parts):
         raise DatasetError(f"{path}: no such file or folder (and not a Minari dataset id: an id has no '..' "
                            "and is not an absolute path)")
     if not path.exists() and not path.suffix and (minari_root() / path).is_dir():
-        return read_minari(minari_root() / path)
+        return minari_root() / path
     if not path.exists() and not path.suffix:
         raise DatasetError(f"{path}: no such file or folder, and no Minari dataset {str(path)!r} under "
                            f"{minari_root()} (MINARI_DATASETS_PATH)")
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file")
+    return path
+
+
+def load(path: str | Path) -> Dataset:
+    """A dataset from a D4RL ``.hdf5`` file, a Minari folder, or a Minari dataset id under
+    ``MINARI_DATASETS_PATH``."""
+    path = locate(path)
+    if path.is_dir():
+        return read_minari(path)
     if path.name == "main_data.hdf5" and (path.parent / "metadata.json").exists():
         raise DatasetError(f"{path} is the data file of a Minari folder: pass the folder, "
                            f"{path.parent.parent if path.parent.name == 'data' else path.parent}")

@@ -212,14 +212,14 @@ class Trainer(lifecycle.RunLifecycle):
         what = (f"--buffer-size {cfg.buffer_size}{scope} ({_size(need)} for {cfg.env_id}, T={spec.horizon}) with "
                 f"--hidden {h} x --layers {cfg.layers} and batches of {batch} (--batch-size x --n-workers)")
         runio.refuse_if_too_big(need + nets, what)
-        self.buffer = EpisodeBuffer(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
-                                    state_dim=self.state_io.size if self.state_io else 0)
         per_cycle = cfg.n_workers * cfg.rollouts_per_worker
-        if not self.evaluate_only and self.buffer.max_episodes < per_cycle:
-            least = -(-per_cycle * spec.horizon // shares)  # each share holds its workers' episodes
-            raise ValueError(f"--buffer-size {cfg.buffer_size}{scope} holds {self.buffer.max_episodes} episodes of "
+        if not self.evaluate_only and size // spec.horizon < per_cycle:  # before the buffer, whose own check
+            least = -(-per_cycle * spec.horizon // shares)  # names no flag; each share holds its workers' episodes
+            raise ValueError(f"--buffer-size {cfg.buffer_size}{scope} holds {size // spec.horizon} episodes of "
                              f"{spec.horizon} steps, below the {per_cycle} a cycle collects (--n-workers x "
                              f"--rollouts-per-worker): at least {least}")
+        self.buffer = EpisodeBuffer(size, spec.horizon, spec.obs_dim, spec.goal_dim, spec.act_dim,
+                                    state_dim=self.state_io.size if self.state_io else 0)
         strategy, k = (cfg.replay_strategy, cfg.replay_k) if cfg.replay_strategy != "none" else ("future", 0.0)
         self.sampler = HindsightSampler(spec.reward_fn, strategy, k)
         self.selector = selectors.make(cfg)
@@ -492,6 +492,7 @@ class Trainer(lifecycle.RunLifecycle):
         cfg_path = run_dir / "config.json"
         if not cfg_path.exists():
             raise FileNotFoundError(f"{run_dir} does not exist" if not run_dir.exists() else
+                                    f"{run_dir} is a file, not a run folder" if not run_dir.is_dir() else
                                     f"{run_dir} is not a dher run directory (no config.json)")
         cls.refuse_changes(overrides)
         cfg = config_from_json(cfg_path)
