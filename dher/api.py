@@ -516,10 +516,7 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
     from .offline.agents import REGISTRY as LEARNERS
     from .offline.train import OfflineConfig, OfflineTrainer
 
-    from .offline.datasets import locate
-
     _refuse_unknown(config, OfflineConfig, "dher offline")
-    locate(dataset)  # a missing dataset first: the other settings may be right once it is found
     cfg = OfflineConfig(**{"tensorboard": False, **config, "dataset": str(dataset), "algo": algo,
                            "progress": progress, **({"run_dir": str(run_dir)} if run_dir else {})})
     with _keywords(OfflineConfig):

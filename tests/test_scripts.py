@@ -410,3 +410,35 @@ def test_an_old_archer_logs_critic_scale_cells_are_marked(tmp_path, capsys):
     (runs / "E-v4-archer-s2.csv").unlink()
     mod.main(["critic-note", str(tmp_path)])
     assert capsys.readouterr().out == ""
+
+
+def test_filtered_share_measures_each_reading_on_a_runs_buffer(tmp_path):
+    """scripts/filtered_share.py on a point-env run's buffer: plain HER keeps about 20 % of its rows on
+    their own goals (k = 4), Filtered-HER's rule under the row and goal readings keeps more (its
+    fallbacks), and the random reading rejects fewer goals than the future readings (a goal from
+    another episode is rarely where the object already is)."""
+    import sys
+
+    from dher.online.config import TrainConfig
+    from dher.online.train import Trainer
+
+    run = tmp_path / "run"
+    t = Trainer(TrainConfig(env_id="dher/PointGoal-v0", epochs=2, n_cycles=2, n_batches=2, batch_size=16, hidden=16,
+                            layers=1, n_workers=1, n_test_rollouts=1, torch_threads=1, progress=False,
+                            tensorboard=False), run)
+    t.train()
+    t.close()
+    out = tmp_path / "share.md"
+    got = subprocess.run([sys.executable, str(ROOT / "scripts" / "filtered_share.py"), str(run), "--batches", "20",
+                          "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert got.returncode == 0, got.stderr
+    rows = {ln.split("|")[1].strip(): [c.strip() for c in ln.split("|")[2:6]] for ln in out.read_text().splitlines()
+            if ln.startswith("| ") and not ln.startswith("| reading")}
+    assert set(rows) == {"HER (no rule)", "row", "goal", "random"} and rows["HER (no rule)"][0] == "-"
+    her_original = float(rows["HER (no rule)"][1])
+    assert abs(her_original - 0.2) < 0.05  # 20 batches of 256 rows: the binomial sd is 0.006
+    assert float(rows["row"][1]) > her_original and float(rows["goal"][1]) > her_original
+    assert float(rows["random"][0]) < float(rows["row"][0])
+    bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "filtered_share.py"), str(tmp_path)],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and bad.stderr.startswith("filtered_share: error: ")

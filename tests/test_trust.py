@@ -253,7 +253,7 @@ def test_an_overwrite_that_cannot_start_leaves_the_old_run_whole(tmp_path, capsy
              "--tensorboard", "false", "--epochs", "1", "--run-dir", str(run), "--overwrite"]
     assert "unknown env id 'dher/PointGoal-v9'" in one_error_line(["train", "--env-id", "dher/PointGoal-v9", *flags],
                                                                   capsys)
-    assert "below one episode" in one_error_line(["train", "--env-id", "dher/PointGoal-v0", "--buffer-size", "5",
+    assert "--buffer-size 5 holds 0 episodes" in one_error_line(["train", "--env-id", "dher/PointGoal-v0", "--buffer-size", "5",
                                                   *flags], capsys)
     assert "point-mixd.hdf5" in one_error_line(["offline", "--dataset", str(tmp_path / "point-mixd.hdf5"),
                                                 "--algo", "bc", "--steps", "2", "--run-dir", str(run), "--overwrite"],
