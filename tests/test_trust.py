@@ -773,6 +773,7 @@ BAD_MORE = [
     (['compare', '--env-id', 'dher/PointGoal-v0', '--variants', 'her', '--seeds', '0', '--set', 'n_cycles',
       '--status', '--runs-root', '{root}/c'], "--set n_cycles: give FIELD=VALUE (e.g. --set n_cycles=10)"),
     (['train', '--resume', '{data}'], "point.hdf5 is a file, not a run folder"),
+    (['compare', '--env-id', 'CartPole-v1', '--status', '--runs-root', '{root}/c'], 'CartPole-v1 is not a goal env'),
 ]
 
 # the report tools: (tool, arguments, fragment); --out {root}/report.md is added where none is given

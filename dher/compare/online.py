@@ -111,6 +111,10 @@ def main(args: argparse.Namespace) -> int:
     check_lists(variants=variants, seeds=args.seeds)
     check_presets(overrides, VARIANTS, variants, "variant")
     cfgs = plan(args.env_id, variants, args.seeds, args.epochs, overrides, args.runs_root)
+    from ..envs.goal import make_env
+
+    env, _ = make_env(args.env_id, env_module=overrides.get("env_module"))  # a bad env id: one line, no folder,
+    env.close()  # and no plan of runs that could never start
     if args.status:
         from .pool import planned_mismatch
 
@@ -118,10 +122,6 @@ def main(args: argparse.Namespace) -> int:
                                                                RESUMABLE)), end="")
         return 0
     check_planned(cfgs, lambda p: dataclasses.asdict(config_from_json(p)), RESUMABLE)
-    from ..envs.goal import make_env
-
-    env, _ = make_env(args.env_id, env_module=overrides.get("env_module"))  # a bad env id: one line, no folder
-    env.close()
     announce_done(cfgs, "epochs")
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     missing, note = interrupted(cfgs, runs)  # a partial report says so in its own files too
