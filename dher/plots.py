@@ -114,6 +114,8 @@ def labels_of(runs: list[Path]) -> dict[Path, str]:
         if label in first:
             other_run, other = first[label]
             ran, ran_other = _as_ran(cfg, run), _as_ran(other, other_run)
+            if (ran is cfg) != (ran_other is other):  # one reads, one does not: compare both as written
+                ran, ran_other = cfg, other
             diff = sorted(k for k in set(ran) | set(ran_other)
                           if k not in SAME_LABEL_MAY_DIFFER and not k.startswith("_") and ran.get(k) != ran_other.get(k))
             if diff:
@@ -130,17 +132,18 @@ def _as_ran(raw: dict, run: Path) -> dict:
     what an earlier version did, the rest with their defaults), so that a seed written before a
     field existed and one written after compare on what they did, not on the field's absence.  A
     config that does not read (a hand-made one) is compared as written."""
-    raw = {k: v for k, v in raw.items() if not k.startswith("_")}
+    kept = {k: v for k, v in raw.items() if not k.startswith("_")}
     import dataclasses
 
     try:
-        if is_offline(raw):
+        if is_offline(kept):
             from .offline.train import OfflineConfig, stored_config
 
-            return dataclasses.asdict(OfflineConfig(**stored_config(dict(raw))))
-        from .online.train import config_from_dict
+            return dataclasses.asdict(OfflineConfig(**stored_config(dict(kept))))
+        from .online.train import RETIRED, config_from_dict
 
-        return dataclasses.asdict(config_from_dict(dict(raw), run / "config.json"))
+        ran = dataclasses.asdict(config_from_dict(dict(kept), run / "config.json"))
+        return {**ran, **{k: kept[k] for k in RETIRED if k in kept}}  # a retired field still tells runs apart
     except (TypeError, ValueError):
         return raw
 
@@ -429,8 +432,9 @@ def budget_differences(runs: list[Path]) -> dict[str, list[str]]:
 
 def refuse_other_budgets(runs: list[Path], labels: dict[Path, str]) -> None:
     """Seed-paired measures compare variants at one budget: variants whose runs differ in a budget
-    field (:data:`BUDGET_FIELDS`, epochs included) are refused, naming the field; seeds of one
-    variant may differ in epochs (they are cut to the shortest, :func:`shortest_budgets`)."""
+    field (:data:`BUDGET_FIELDS`) are refused, naming the field.  Epochs are compared where each
+    variant is read, its shortest finished seed's end (its longer seeds are cut there,
+    :func:`shortest_budgets`); the other fields are one per variant already (:func:`labels_of`)."""
     by_label: dict[str, list[Path]] = defaultdict(list)
     for run in runs:
         if run.suffix != ".json":
@@ -438,13 +442,17 @@ def refuse_other_budgets(runs: list[Path], labels: dict[Path, str]) -> None:
     if len(by_label) < 2:
         return
     firsts = {label: group[0] for label, group in by_label.items()}
-    diff = budget_differences(list(firsts.values()))
+    diff = {k: v for k, v in budget_differences(list(firsts.values())).items() if k != "epochs"}
     if diff:
         k = next(iter(diff))
         which = {label: _as_ran(json.loads((r / "config.json").read_text()), r).get(k) for label, r in firsts.items()}
-        shown = ", ".join(f"{label}: {v}" for label, v in which.items())
-        raise ValueError(f"the variants differ in {k} ({shown}): a seed-paired difference would measure the budget "
-                         "as much as the variant; compare runs of one budget")
+    else:
+        k, which = "epochs", shortest_budgets(runs, labels)  # the epoch each variant is read at
+        if len(set(which.values())) < 2:
+            return
+    shown = ", ".join(f"{label}: {v}" for label, v in which.items())
+    raise ValueError(f"the variants differ in {k} ({shown}): a seed-paired difference would measure the budget "
+                     "as much as the variant; compare runs of one budget")
 
 
 def per_seed(runs: list[Path], measure, labels: dict[Path, str] | None = None) -> tuple[dict, dict[str, int]]:
@@ -664,11 +672,15 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
     cfgs = [json.loads((r / "config.json").read_text()) for r in runs]
     budget = {f: sorted({str(c.get(f, "?")) for c in cfgs}) for f in ("epochs", "n_workers")}
     lines += ["", f"These runs: {', '.join(budget['epochs'])} epochs, {', '.join(budget['n_workers'])} workers."]
-    other = {k: v for k, v in budget_differences(runs).items() if k not in ("epochs", "n_workers")}
-    if other or len(budget["epochs"]) > 1 or len(budget["n_workers"]) > 1:
-        what = "; ".join(f"{k} {', '.join(v)}" for k, v in budget_differences(runs).items())
-        lines += ["", f"**Not one budget**: the runs differ in {what}; their ratios compare budgets as well as "
-                  "variants."]
+    for env, group in by_env.items():  # ratios are within a task: each task's variants at one budget?
+        diff = {k: v for k, v in budget_differences(group).items() if k != "epochs"}
+        read_at = sorted(set(ends[env].values()))  # the epoch each variant is read at (its seeds cut there)
+        if len(read_at) > 1:
+            diff = {"epochs (each variant's shortest seed)": [str(e) for e in read_at], **diff}
+        if diff:
+            what = "; ".join(f"{k} {', '.join(v)}" for k, v in diff.items())
+            lines += ["", f"**Not one budget** on {env}: its variants differ in {what}; their ratios compare "
+                      "budgets as well as variants."]
     paper = [(env, fam) for env in means for fam in PAPER_TABLE4 if env.startswith(fam)]
     if paper:
         names = ["HER", "ARCHER", "FILTERED", "BHER", "DH"]

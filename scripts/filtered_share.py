@@ -1,15 +1,15 @@
 """What Filtered-HER's readings do to the batches drawn from one replay buffer, measured.
 
 Loads the replay buffer of an online run's checkpoint (any correction's: only its stored episodes
-are read), draws batches from it as the run's HER sampler would (``future``, k = 4: 80 % of rows
-relabelled), and applies Filtered-HER's rule under each reading of what a rejected row redraws;
+are read), draws batches from it as the run's HER sampler would (``future`` with the run's k, 4 by default:
+80 % of rows relabelled), and applies Filtered-HER's rule under each reading of what a rejected row redraws;
 per reading it prints, over ``--batches`` batches of ``--batch-size`` rows:
 
 - ``rejected``: the share of relabelled rows the rule rejects in the first round (what a run logs
   as ``filtered_rejected``);
 - ``original goals``: the share of the final batch's rows that carry their episode's own goal
-  (relabelled rows rejected in every round fall back to it; HER's share is 1 - 0.8 = 0.2 in
-  expectation);
+  (relabelled rows rejected in every round fall back to it; HER's share is 1 / (1 + k), 0.2 at
+  k = 4, in expectation);
 - ``reached``: the share of rows whose reward is the env's reward for a reached goal;
 - ``moving``: the share of rows whose achieved goal moves in their transition.
 
@@ -25,6 +25,7 @@ A checkpoint being trained on is read as it is on disk (it is replaced atomicall
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -38,7 +39,7 @@ from dher.core import runio  # noqa: E402
 from dher.corrections.base import Context  # noqa: E402
 from dher.corrections.config import CorrectionConfig  # noqa: E402
 from dher.corrections.filtered import Filtered  # noqa: E402
-from dher.envs.goal import make_env  # noqa: E402
+from dher.envs.goal import make_env, parse_reward_range  # noqa: E402
 from dher.replay.buffer import EpisodeBuffer  # noqa: E402
 from dher.replay.her import HindsightSampler  # noqa: E402
 
@@ -51,8 +52,12 @@ def load_buffer(run_dir: Path) -> tuple[EpisodeBuffer, dict, object]:
     """The run's stored episodes, its config and its env spec (for the reward function)."""
     state = runio.load_checkpoint(run_dir)
     cfg = json.loads((run_dir / "config.json").read_text())
-    env, spec = make_env(cfg["env_id"], seed=0, max_episode_steps=cfg.get("max_episode_steps"))
+    env, spec = make_env(cfg["env_id"], seed=0, max_episode_steps=cfg.get("max_episode_steps"),
+                         env_module=cfg.get("env_module") or "", lean=bool(cfg.get("lean_env")))
     env.close()
+    given = parse_reward_range(cfg.get("reward_range", "auto"))  # the run's own range, as its trainer reads it
+    if given is not None:
+        spec = dataclasses.replace(spec, reward_range=given)
     shares = state["buffer"]
     if not isinstance(shares, dict) or "size" not in shares:
         raise ValueError(f"{run_dir}: the checkpoint holds no replay buffer this script reads")
@@ -66,9 +71,9 @@ def load_buffer(run_dir: Path) -> tuple[EpisodeBuffer, dict, object]:
 
 
 def measure(buffer: EpisodeBuffer, spec, strategy: str, resample: str | None, batches: int, batch_size: int,
-            seed: int = 0) -> dict[str, float]:
+            replay_k: float = 4.0, seed: int = 0) -> dict[str, float]:
     rng = np.random.default_rng(seed)
-    sampler = HindsightSampler(spec.reward_fn, strategy, 4.0)
+    sampler = HindsightSampler(spec.reward_fn, strategy, replay_k)
     hit = float(spec.reward_range[1])
     ctx = Context(agent=None, buffer=buffer, max_u=spec.max_u, random_eps=0.0, reward_fn=spec.reward_fn,
                   reward_hit=hit, resample=lambda k: sampler.sample(buffer, k, rng), rng=rng,
@@ -100,10 +105,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     lines = [f"Filtered-HER's readings on the buffer of {a.run_dir.name} (epoch {cfg['epoch']}, {buffer.size} "
              f"episodes of {spec.horizon} steps, correction {cfg.get('correction')}): {a.batches} batches of "
-             f"{a.batch_size} rows each, HER sampler k = 4 (`scripts/filtered_share.py`).", "",
+             f"{a.batch_size} rows each, HER sampler k = {cfg.get('replay_k', 4.0):g} (`scripts/filtered_share.py`).", "",
              "| reading | rejected (first round) | original goals | reached | moving |", "|---|---|---|---|---|"]
     for name, strategy, resample in READINGS:
-        m = measure(buffer, spec, strategy, resample, a.batches, a.batch_size)
+        m = measure(buffer, spec, strategy, resample, a.batches, a.batch_size, float(cfg.get("replay_k", 4.0)))
         rej = "-" if m["rejected"] != m["rejected"] else f"{m['rejected']:.3f}"
         lines.append(f"| {name} | {rej} | {m['original goals']:.3f} | {m['reached']:.3f} | {m['moving']:.3f} |")
     text = "\n".join(lines) + "\n"

@@ -56,10 +56,12 @@ keep_partial() {
   mkdir -p "$dir/partial"
   if [ -f "$dst" ]; then
     n_src=$(wc -l < "$src"); n_dst=$(wc -l < "$dst")
+    # compared without carriage returns: a log written with CRLF line ends (dher before 2026-12-21) and
+    # the same rows with LF ones are one run
     if [ "$n_src" -ge "$n_dst" ]; then
-      head -n "$n_dst" "$src" | cmp -s - "$dst" && same=1
+      cmp -s <(head -n "$n_dst" "$src" | tr -d '\r') <(tr -d '\r' < "$dst") && same=1
     elif [ "$n_src" -ge 2 ]; then  # shorter, with an epoch: a resume that rewrote its log
-      head -n "$n_src" "$dst" | cmp -s - "$src" && same=1
+      cmp -s <(head -n "$n_src" "$dst" | tr -d '\r') <(tr -d '\r' < "$src") && same=1
     fi
     if [ $same = 0 ]; then
       local lost k=1 stamp

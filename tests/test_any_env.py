@@ -211,9 +211,14 @@ def test_a_users_broken_module_or_env_is_one_line_naming_where(tmp_path, monkeyp
                 obs, info = super().reset(**kw)
                 return {"observation": obs["observation"], "desired_goal": obs["desired_goal"]}, info
 
+        CLOSED = []
+
         class StepFails(PointGoalEnv):
             def step(self, action):
                 raise ValueError("my env step failed")
+            def close(self):
+                CLOSED.append(True)
+                super().close()
 
         for name, cls in (("NoAchieved", NoAchieved), ("StepFails", StepFails)):
             if f"broken/{name}-v0" not in gym.registry:
@@ -237,5 +242,34 @@ def test_a_users_broken_module_or_env_is_one_line_naming_where(tmp_path, monkeyp
     assert "achieved_goal" in line
     line = error("broken_envs:broken/StepFails-v0")
     assert "ValueError: my env step failed (raised at " in line and "broken_envs.py:" in line
+    import broken_envs
+
+    assert broken_envs.CLOSED  # the env that failed is closed, not left open
     line = error("no_such_mod_zz:x/Y-v0")  # a module not found says where modules are looked up
     assert "No module named 'no_such_mod_zz' (modules are looked up in the current folder" in line
+    (tmp_path / "outer_mod_q.py").write_text("import missing_inner_q\n")  # found, but it imports what is not
+    line = error("outer_mod_q:x/Y-v0")
+    assert "No module named 'missing_inner_q'" in line and "looked up" not in line
+    assert line.endswith(f"(raised at {tmp_path / 'outer_mod_q.py'}:1)")
+
+
+def test_user_origin_names_the_users_files_only(tmp_path, monkeypatch):
+    """A file in an installed package's folder is not the user's (an error raised there is placed at
+    the user's call into it); a folder whose name merely starts like dher's is the user's."""
+    from dher.envs.goal import user_origin
+
+    for folder, name in ((tmp_path / "lib" / "site-packages", "thirdparty_q"), (tmp_path / "dher_envs", "mine_q")):
+        folder.mkdir(parents=True)
+        (folder / f"{name}.py").write_text("def fail():\n    raise ValueError('x')\n")
+        monkeypatch.syspath_prepend(str(folder))
+    import mine_q
+    import thirdparty_q
+
+    try:
+        thirdparty_q.fail()
+    except ValueError as exc:
+        assert "thirdparty_q" not in user_origin(exc) and "test_any_env.py" in user_origin(exc)
+    try:
+        mine_q.fail()
+    except ValueError as exc:
+        assert user_origin(exc) == f" (raised at {tmp_path / 'dher_envs' / 'mine_q.py'}:2)"

@@ -3,6 +3,7 @@
 import json
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -366,6 +367,9 @@ def test_unfinished_runs_and_stale_evaluations_are_never_final_scores(tmp_path):
     rows = runio.read_csv(h0 / "progress.csv")
     runio.write_csv(h0 / "progress.csv", rows)  # the same rows written again: the same log
     assert runio.log_digest(h0) == seen
+    text = (h0 / "progress.csv").read_text()  # in CRLF line ends, with other float spellings: the same rows
+    (h0 / "progress.csv").write_bytes(text.replace("\n", "\r\n").replace(",1.0,", ",1.00,").encode())
+    assert runio.log_digest(h0) == seen
     runio.write_csv(h0 / "progress.csv", [{**r, "test_success": 1.0 - r["test_success"]} for r in rows])
     with pytest.raises(ValueError, match="when its log read otherwise .* trained again since"):
         seeds_table(runs, tmp_path / "s.md", evals)
@@ -523,7 +527,50 @@ def test_variants_of_other_budgets_are_never_paired_and_table4_says_so(tmp_path)
         with pytest.raises(ValueError, match="the variants differ in n_cycles \\(DDPG \\+ HER: 1, DDPG \\+ DH: 5\\)"):
             measure()
     t4 = table4([her, dh], tmp_path / "t4.md")
-    assert "**Not one budget**: the runs differ in n_cycles 1, 5;" in t4
+    assert "**Not one budget** on FetchPush-v4: its variants differ in n_cycles 1, 5;" in t4
     same = run("d5", "decayed", n_cycles=1)
     assert "| DDPG + DH | 1 |" in paired([her, same], tmp_path / "p.md", key="test_success")
     assert "Not one budget" not in table4([her, same], tmp_path / "t4.md")
+
+
+def test_variant_budgets_are_judged_where_each_variant_is_read_in_any_order(tmp_path):
+    """Seeds of a variant may differ in epochs (cut to the shortest): HER at 6 and 4 epochs against DH
+    at 4 and 4 are both read at epoch 4, so they pair, in any order; HER at 4 and 4 against DH at 4 and
+    2 (DH read at 2) is refused, in any order.  table4's note is per task: two tasks, each of one
+    budget, are not flagged."""
+    from itertools import permutations
+
+    def run(name, corr, seed, epochs, env="FetchPush-v4"):
+        r = seeded_run(tmp_path / name, corr, seed, [0.1 * (k + 1) for k in range(epochs)])
+        raw = json.loads((r / "config.json").read_text())
+        (r / "config.json").write_text(json.dumps({**raw, "env_id": env, "epochs": epochs}))
+        return r
+
+    ok = [run("h0", "her", 0, 6), run("h1", "her", 1, 4), run("d0", "decayed", 0, 4), run("d1", "decayed", 1, 4)]
+    bad = [run("H0", "her", 0, 4), run("H1", "her", 1, 4), run("D0", "decayed", 0, 4), run("D1", "decayed", 1, 2)]
+    for order in permutations(range(4)):
+        assert "| DDPG + DH | 2 |" in paired([ok[i] for i in order], tmp_path / "p.md", key="test_success")
+        with pytest.raises(ValueError, match="differ in epochs \\(DDPG \\+ HER: 4, DDPG \\+ DH: 2\\)|"
+                                             "differ in epochs \\(DDPG \\+ DH: 2, DDPG \\+ HER: 4\\)"):
+            paired([bad[i] for i in order], tmp_path / "p.md", key="test_success")
+    two_tasks = [run("a", "her", 0, 4), run("b", "decayed", 0, 4), run("c", "her", 0, 2, env="FetchSlide-v4"),
+                 run("e", "decayed", 0, 2, env="FetchSlide-v4")]
+    assert "Not one budget" not in table4(two_tasks, tmp_path / "t4.md")
+    assert "**Not one budget** on FetchPush-v4: its variants differ in epochs (each variant's shortest seed) 2, 4" in \
+        table4(bad, tmp_path / "t4.md")
+
+
+def test_a_retired_field_still_tells_seeds_apart():
+    """An old BHER seed that ran the retired rule (``bher_clip``) and a new one share a label but not
+    what they ran: refused, though a resume reads both without the field."""
+    import tempfile
+
+    from dher.plots import labels_of
+
+    with tempfile.TemporaryDirectory() as d:
+        old = seeded_run(Path(d) / "old", "bher", 0, [0.1])
+        new = seeded_run(Path(d) / "new", "bher", 1, [0.1])
+        raw = json.loads((old / "config.json").read_text())
+        (old / "config.json").write_text(json.dumps({**raw, "bher_clip": 10.0}))
+        with pytest.raises(ValueError, match="differ in bher_clip"):
+            labels_of([old, new])

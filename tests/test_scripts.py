@@ -83,6 +83,10 @@ def test_keep_partial_follows_a_run_and_sets_aside_the_log_of_a_lost_one(tmp_pat
     log.write_text("epoch,s\n1,0.5\n2,0.1\n")  # another run again (one epoch in, other numbers)
     keep(out, runs, "r")
     assert len(list((out / "partial").glob("r.lost-*.csv"))) == 2 and kept.read_text() == log.read_text()
+    kept.write_bytes(b"epoch,s\r\n1,0.5\r\n")  # kept with CRLF line ends (dher before 2026-12-21): the same
+    log.write_bytes(b"epoch,s\n1,0.5\n2,0.1\n3,0.6\n")  # rows with LF ends are the same run, which grows
+    keep(out, runs, "r")
+    assert len(list((out / "partial").glob("r.lost-*.csv"))) == 2 and kept.read_bytes() == log.read_bytes()
 
 
 def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(tmp_path):

@@ -617,16 +617,18 @@ def read_csv(path: Path) -> list[dict]:
 
 
 def log_digest(run_dir: Path) -> str | None:
-    """A fingerprint of a run's logged rows (``progress.csv`` as :func:`read_csv` reads it, so a
-    rewrite of the same rows keeps it): an evaluation records it, and a table that finds the run's
-    log changed since (the folder trained again, with another setting or seed, over the same
-    epochs) knows the evaluation scored another policy.  None when there is no log."""
+    """A fingerprint of a run's logged rows: each cell's number under its column's name as written
+    (no renaming of :data:`RENAMED_METRICS`, so a later rename keeps it), so a rewrite of the same
+    rows, in any float format or line end, keeps it.  An evaluation records it, and a table that
+    finds the run's log changed since (the folder trained again, with another setting or seed, over
+    the same epochs) knows the evaluation scored another policy.  None when there is no log."""
     import hashlib
 
     path = Path(run_dir) / "progress.csv"
     if not path.is_file():
         return None
-    rows = [{k: repr(v) for k, v in sorted(row.items())} for row in read_csv(path)]
+    with open(path, newline="") as fh:
+        rows = [{k: repr(float(v)) if v != "" else "nan" for k, v in sorted(row.items())} for row in csv.DictReader(fh)]
     return hashlib.sha256(json.dumps(rows).encode()).hexdigest()
 
 

@@ -62,11 +62,18 @@ def user_origin(exc: BaseException) -> str:
         frames = [(exc.filename, exc.lineno)]
     else:
         frames = [(f.filename, f.lineno) for f in traceback.extract_tb(exc.__traceback__)]
-    ours = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    installed = tuple(os.path.abspath(p) for p in {sys.prefix, sys.base_prefix, sys.exec_prefix})
+    import site
+    import sysconfig
+
+    ours = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix, *sysconfig.get_paths().values()}
+    with contextlib.suppress(AttributeError):  # a virtualenv's old site module may lack these
+        roots |= {*site.getsitepackages(), site.getusersitepackages()}
+    installed = tuple(os.path.abspath(p) + os.sep for p in roots if p)
     for filename, line in reversed(frames):
         path = os.path.abspath(filename)
-        if filename.startswith("<") or path.startswith(ours) or path.startswith(installed):
+        if filename.startswith("<") or path.startswith(ours) or path.startswith(installed) or "site-packages" in path \
+                or "dist-packages" in path:
             continue
         return f" (raised at {filename}:{line})"
     return ""
@@ -276,7 +283,7 @@ def import_env_module(module: str) -> None:
     try:
         _import_quietly(module)
     except ModuleNotFoundError as exc:
-        if exc.name and module.split(".")[0] == exc.name.split(".")[0] and module.startswith(exc.name):
+        if exc.name and (exc.name == module or module.startswith(exc.name + ".")):  # the module (or its package)
             raise GoalEnvError(f"cannot import env module {module!r}: {exc} (modules are looked up in the current "
                                f"folder, {here}, and on PYTHONPATH)") from exc
         raise GoalEnvError(f"cannot import env module {module!r}: {exc}{user_origin(exc)}") from exc
@@ -441,7 +448,7 @@ def make_env(
         built = _build(env_id, horizon, lean)
     env = _checked_goal_env(built, env_id)
     reward_fn = hand_reward_fn(env.unwrapped) if env_id.startswith("HandManipulate") else _env_reward_fn(env.unwrapped)
-    with _env_calls(env_id, "resetting and stepping the env for a few random steps"):
+    with _env_calls(env_id, "resetting and stepping the env for a few random steps", env):
         goal_arr, infos = _probe(env, seed)
     _check_vectorised(env_id, reward_fn, goal_arr, np.random.default_rng(0))
     rrange, sparse = reward_range(env_id, reward_fn, goal_arr)
@@ -536,15 +543,19 @@ def _checked_goal_env(env: gym.Env, env_id: str) -> gym.Env:
 
 
 @contextlib.contextmanager
-def _env_calls(env_id: str, doing: str):
+def _env_calls(env_id: str, doing: str, env: gym.Env | None = None):
     """An env's own failure while dher makes or probes it (its constructor, ``reset`` or ``step``
     raising, or gymnasium's checks of what they return) as one :class:`GoalEnvError` naming the
-    env, what dher was doing and where the error was raised; dher's own errors pass unchanged."""
+    env, what dher was doing and where the error was raised (``env``, when given, is closed);
+    dher's own errors pass unchanged."""
     try:
         yield
-    except GoalEnvError:
-        raise
     except Exception as exc:
+        if env is not None:
+            with contextlib.suppress(Exception):
+                env.close()
+        if isinstance(exc, GoalEnvError):
+            raise
         raise GoalEnvError(f"{env_id}: {doing} failed: {type(exc).__name__}: {' '.join(str(exc).split())}"
                            f"{user_origin(exc)}") from exc
 

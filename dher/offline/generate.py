@@ -240,10 +240,10 @@ def _folder_held(out: Path):
                               "it to end or pick another --out-dir") from None
         yield
     finally:
-        os.close(fd)
-        with contextlib.suppress(OSError):
+        with contextlib.suppress(OSError):  # removed while still locked: no other generation can take it
             for folder in made:  # deepest first; stops at the first that is not empty
                 folder.rmdir()
+        os.close(fd)
 
 
 def generate(cfg: GenerateConfig, log=print, overwrite: bool = False) -> dict[str, Path]:
