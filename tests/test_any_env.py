@@ -3,6 +3,7 @@ success under another info key or none at all, the measured reward range and its
 
 import json
 import math
+import shutil
 import textwrap
 
 import numpy as np
@@ -220,7 +221,15 @@ def test_a_users_broken_module_or_env_is_one_line_naming_where(tmp_path, monkeyp
                 CLOSED.append(True)
                 super().close()
 
-        for name, cls in (("NoAchieved", NoAchieved), ("StepFails", StepFails)):
+        class FailsLater(PointGoalEnv):
+            steps = 0
+            def step(self, action):
+                FailsLater.steps += 1
+                if FailsLater.steps > 30:  # past dher's probe: in the run's first cycle
+                    raise ValueError("my env failed mid-run")
+                return super().step(action)
+
+        for name, cls in (("NoAchieved", NoAchieved), ("StepFails", StepFails), ("FailsLater", FailsLater)):
             if f"broken/{name}-v0" not in gym.registry:
                 gym.register(f"broken/{name}-v0", entry_point=cls, max_episode_steps=20)
     '''))
@@ -245,6 +254,13 @@ def test_a_users_broken_module_or_env_is_one_line_naming_where(tmp_path, monkeyp
     import broken_envs
 
     assert broken_envs.CLOSED  # the env that failed is closed, not left open
+    # failing mid-run, before the first checkpoint: the error names the user's line, and the run's start is
+    # undone, so the same command starts afresh once the env is fixed (no "already holds a run")
+    line = error("broken_envs:broken/FailsLater-v0")
+    assert "my env failed mid-run (raised at " in line and "broken_envs.py:" in line
+    assert main(["train", "--env-id", "dher/PointGoal-v0", "--epochs", "1", *TINY, "--run-dir", str(tmp_path / "r")]) == 0
+    assert (tmp_path / "r" / "checkpoint.pt").exists()
+    shutil.rmtree(tmp_path / "r")
     line = error("no_such_mod_zz:x/Y-v0")  # a module not found says where modules are looked up
     assert "No module named 'no_such_mod_zz' (modules are looked up in the current folder" in line
     (tmp_path / "outer_mod_q.py").write_text("import missing_inner_q\n")  # found, but it imports what is not

@@ -103,6 +103,7 @@ class RunLifecycle:
         """A new run's folder: refuse one that holds a run unless ``overwrite``, and remember what
         it holds, which :meth:`run` removes when the new run starts (never before it is built)."""
         self._replaces = tuple(runio.claim_run_dir(self.run_dir, overwrite, RUN_FILES, resume_hint))
+        self._fresh = True  # a new run: one that fails before its first checkpoint leaves nothing behind
 
     def run(self, meta: dict, train):
         """Start the run folder (``config.json``, ``run.json`` with ``meta``; the files of a run it
@@ -122,6 +123,20 @@ class RunLifecycle:
             return train()
         except guards.DivergedError as err:
             raise guards.stopped(err, self.run_dir, self.UNIT, self.last_saved(), self.kept_note()) from None
+        except Exception:
+            self._forget_unstarted()
+            raise
+
+    def _forget_unstarted(self) -> None:
+        """A new run that failed (an error, not an interrupt) before it checkpointed or logged
+        anything: remove what its start wrote (config, run.json, TensorBoard's first events), so that
+        the same command, once the cause is fixed, starts afresh instead of finding "a run" there.
+        A resumed run, or one with a checkpoint or a logged row, is left as it is."""
+        if not getattr(self, "_fresh", False):
+            return
+        if any((self.run_dir / f).exists() for f in (runio.CHECKPOINT, "progress.csv", "final.json", guards.MARKER)):
+            return
+        runio.remove_run_files(self.run_dir, [f for f in RUN_FILES if (self.run_dir / f).exists()])
 
     def last_saved(self) -> int:
         return 0
