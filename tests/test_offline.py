@@ -813,3 +813,29 @@ def test_a_reference_without_a_finite_expert_return_scores_nothing_and_the_repor
     assert "score_local_ref" not in final and final["references"]["local"] is None
     text = table7([str(tmp_path / "run")])
     assert "| point-noexpert | - | - |" in text  # the data and the run: no local score
+
+
+def test_a_run_evaluated_at_another_time_limit_than_its_references_gets_no_score(tmp_path, capsys):
+    """The point dataset's local references were measured at the env's 20 steps: a run evaluated
+    with --max-episode-steps 2 collects 2-step returns (a small penalty, no success) and would score
+    above the expert; it gets no normalised score, says why, and Table 7 shows '-'.  At 20 steps,
+    the same limit as the references', it is scored."""
+    from dher.offline.report import table7
+
+    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+
+    def run(name, limit):
+        tr = OfflineTrainer(OfflineConfig(dataset=str(data), algo="bc", steps=2, eval_every=2, eval_episodes=1,
+                                          final_episodes=2, pi_hidden=8, run_dir=str(tmp_path / name), progress=False,
+                                          tensorboard=False, torch_threads=1, max_episode_steps=limit))
+        tr.train(log=lambda *_: None)
+        tr.close()
+        return json.loads((tmp_path / name / "final.json").read_text())
+
+    short = run("point-mixed-bc-s0", 2)
+    assert "score_local_ref" not in short and "not the 20 steps the reference returns" in short["references"]["unscored"]
+    assert "--max-episode-steps 2 is not the 20 steps" in capsys.readouterr().err
+    local = table7([tmp_path / "point-mixed-bc-s0"]).split("locally measured")[1].split("###")[0]
+    assert [ln for ln in local.splitlines() if ln.startswith("| point")] == ["| point-- | - | - |"]  # no score
+    same = run("same", 20)
+    assert "score_local_ref" in same and "unscored" not in same["references"]

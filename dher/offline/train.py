@@ -19,9 +19,11 @@ a success when some state comes within ``goal_tol`` of its goal.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass
 from typing import Optional, Sequence
@@ -276,6 +278,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         kwargs = (spec or {}).get("kwargs") or {}
         steps = cfg.max_episode_steps or (spec or {}).get("max_episode_steps") or None
         self.env = make_offline_env(self.env_id, steps, kwargs)
+        self.unscored = self._unscored(cfg, spec)
         od = ds.trajectories[0].observations.shape[1]
         if self.env.observation_space.shape[0] != od:
             raise ValueError(f"{cfg.dataset}: observations have {od} dims but {self.env_id} gives "
@@ -326,10 +329,31 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         self._saved_bc_step = 0  # pretraining steps in the checkpoint on disk
 
     # ------------------------------------------------------------------ scores
+    def _unscored(self, cfg, spec: dict | None) -> str | None:
+        """Why no normalised score is comparable (None when it is): the reference returns were
+        measured at the env's own time limit (the dataset's recorded one, else the registered one),
+        and a run evaluated with another ``--max-episode-steps`` collects returns of another length
+        (a shorter limit gives a smaller penalty, a score above the expert's with no success)."""
+        if not cfg.max_episode_steps:
+            return None
+        ref_t = (spec or {}).get("max_episode_steps")
+        if not ref_t:
+            with contextlib.suppress(Exception):
+                ref_t = gym.spec(split_env_id(self.env_id)[1]).max_episode_steps
+        if not ref_t or int(ref_t) == int(cfg.max_episode_steps):
+            return None
+        note = (f"--max-episode-steps {cfg.max_episode_steps} is not the {ref_t} steps the reference returns were "
+                "measured at: no normalised score is reported (returns and success are)")
+        print(f"dher: warning: {note}", file=sys.stderr)
+        return note
+
     def references(self) -> dict:
         """D4RL's reference returns (when the env is a D4RL task), the locally measured ones
         from the dataset metadata (``local_random_return`` / ``local_expert_return``) and the
-        dataset's own (Minari's ``ref_min_score`` / ``ref_max_score``)."""
+        dataset's own (Minari's ``ref_min_score`` / ``ref_max_score``); none of them when the
+        run's episodes are of another length than the references' (:meth:`_unscored`)."""
+        if getattr(self, "unscored", None):
+            return {"d4rl": None, "local": None, "dataset": None, "unscored": self.unscored}
         fam = _family(self.env_id)
         out = {"d4rl": list(D4RL_REF[fam]) if fam else None}
         def pair(lo, hi):
