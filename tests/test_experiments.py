@@ -34,7 +34,9 @@ def test_compare_command_writes_table_and_reuses_runs(tmp_path, capsys):
     first = (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "progress.csv").read_text()
     assert main(args) == 0  # a second call finds the runs finished and trains nothing more
     assert (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "progress.csv").read_text() == first
-    assert json.loads((tmp_path / "out" / "runs.json").read_text())["runs"]
+    record = json.loads((tmp_path / "out" / "runs.json").read_text())
+    assert record["runs"] and record["command"]["variants"] == "her,dh"
+    assert "func" not in record["command"]  # the command's options, not the handler's repr
     # a log without its checkpoint (restored from a commit) cannot resume: it is kept and tabulated, never retrained
     (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "checkpoint.pt").unlink()
     assert main([*args[:8], "2", *args[9:]]) == 0  # --epochs 2: the other run resumes to 2, this one stays

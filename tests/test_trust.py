@@ -710,7 +710,7 @@ BAD_MORE = [
     (['compare', '--env-id', 'CartPole-v1', '--runs-root', '{root}/c'], 'CartPole-v1 is not a goal env: its observation must be a dic'),
     (['compare', '--env-id', 'dher/PointGoal-v0', '--epochs', '0', '--runs-root', '{root}/c'], '--epochs must be an integer >= 1, got 0'),
     (['compare', '--env-id', 'dher/PointGoal-v0', '--seeds', '-1', '--runs-root', '{root}/c'], '--seed must be an integer >= 0, got -1'),
-    (['compare', '--env-id', 'dher/PointGoal-v0', '--set', 'lr_actor=abc', '--runs-root', '{root}/c'], "--set lr_actor=abc: could not convert string to float: 'abc'"),
+    (['compare', '--env-id', 'dher/PointGoal-v0', '--set', 'lr_actor=abc', '--runs-root', '{root}/c'], "--set lr_actor=abc: lr_actor takes a number, not 'abc'"),
     (['compare', '--env-id', 'dher/PointGoal-v0', '--set', 'lr_actor=0', '--runs-root', '{root}/c'], '--lr-actor must be > 0, got 0.0'),
     (['compare', '--env-id', 'dher/PointGoal-v0', '--ray', 'auto', '--runs-root', '{root}/c'], "--ray needs Ray, which is not installed: pip install 'ray==2"),
     (['compare'], 'the following arguments are required: --env-id'),
@@ -719,7 +719,7 @@ BAD_MORE = [
     (['offline-compare', '--methods', 'foo'], "unknown methods ['foo']; choose from ['bc', 'bcq', 'bear', '"),
     (['offline-compare', '--jobs', '0'], 'generate it with scripts/generate_datasets.sh'),
     (['offline-compare', '--set', 'nofield=1'], "--set nofield=1: no config field 'nofield'"),
-    (['offline-compare', '--set', 'alpha=x'], "--set alpha=x: could not convert string to float: 'x'"),
+    (['offline-compare', '--set', 'alpha=x'], "--set alpha=x: alpha takes a number, not 'x'"),
     (['offline-compare', '--subsets', '../x'], "'../x' is not an env or subset name (a plain name, no path p"),
     (['offline-compare', '--seeds', '1', '1'], '--seeds names 1 twice'),
     (['offline-compare', '--envs', 'hopper', 'hopper'], "--envs names 'hopper' twice"),
@@ -774,6 +774,8 @@ BAD_MORE = [
       '--status', '--runs-root', '{root}/c'], "--set n_cycles: give FIELD=VALUE (e.g. --set n_cycles=10)"),
     (['train', '--resume', '{data}'], "point.hdf5 is a file, not a run folder"),
     (['compare', '--env-id', 'CartPole-v1', '--status', '--runs-root', '{root}/c'], 'CartPole-v1 is not a goal env'),
+    (['compare', '--env-id', 'dher/PointGoal-v0', '--variants', 'her', '--seeds', '0', '--set', 'n_cycles=one',
+      '--status', '--runs-root', '{root}/c'], "--set n_cycles=one: n_cycles takes an integer, not 'one'"),
 ]
 
 # the report tools: (tool, arguments, fragment); --out {root}/report.md is added where none is given
@@ -806,6 +808,10 @@ REPORTS = [
     ("report", ["table7", "{badname}"], "its name is not <env>-<subset>-<method>-s<seed>"),
     ("report", ["table7", "{garbage_cfg}"], "is not valid JSON"),
     ("report", ["datasets", "{corrupt}"], "corrupt"),
+    ("report", ["datasets", "{runs_root}"], "no dataset under it"),
+    ("report", ["table7", "{off_root}"], "is not a run folder; it holds run folders (off): pass them"),
+    ("report", ["table7", "{off}", "--out", "{root}/t.png"], "table7 writes a markdown table, so --out ends in .md"),
+    ("report", ["figure6", "{off}", "--out", "{root}/f.md"], "figure6 draws a figure, so --out ends in .png"),
 ]
 
 
@@ -821,7 +827,9 @@ def bad_root(tmp_path_factory):
                                       tensorboard=False, torch_threads=1))
     tr.train(log=lambda *_: None)
     tr.close()
-    paths = {"root": root, "good": good, "data": data, "off": off, "runs_root": root / "runs_root"}
+    paths = {"root": root, "good": good, "data": data, "off": off, "runs_root": root / "runs_root",
+             "off_root": root / "off_root"}
+    shutil.copytree(off, root / "off_root" / "off")  # a folder of offline run folders, given as one
     (root / "runs_root").mkdir()  # a folder of run folders (dher compare's --runs-root), given as one
     shutil.copytree(good, root / "runs_root" / "good")
     for name, cfg, csv_text in (("garbage_csv", None, "epoch,test_success\n1,abc\n"),

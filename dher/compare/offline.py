@@ -150,7 +150,7 @@ def main(args: argparse.Namespace) -> int:
             if not figure6(runs, env, args.out / f"figure6_{env}.png"):
                 print(f"no Figure 6 for {env}: it plots the medium, medium-replay and medium-expert subsets, "
                       "and none of them ran")
-    (args.out / "runs.json").write_text(dumps({"command": vars(args), "runs": [str(r) for r in runs],
+    (args.out / "runs.json").write_text(dumps({"command": {k: v for k, v in vars(args).items() if not callable(v)}, "runs": [str(r) for r in runs],
                                                "interrupted": missing}, indent=2))
     print(f"wrote {args.out}")
     return 0

@@ -134,7 +134,7 @@ def main(args: argparse.Namespace) -> int:
         (out / "table.md").write_text(note + text)
     print(text, end="")
     curves(runs, out / "curves.png")
-    (out / "runs.json").write_text(dumps({"command": vars(args), "runs": [str(r) for r in runs],
+    (out / "runs.json").write_text(dumps({"command": {k: v for k, v in vars(args).items() if not callable(v)}, "runs": [str(r) for r in runs],
                                           "interrupted": missing}, indent=2))
     print(f"wrote {out}/table.md, curves.png, runs.json")
     return 0

@@ -317,10 +317,13 @@ def parse_set(items: list[str], cls: type, reserved: dict[str, str] | None = Non
             raise ValueError(f"--set {item}: no config field {key!r}")
         if reserved and key in reserved:
             raise ValueError(f"--set {item}: {key} is set by {reserved[key]}, not by --set")
+        parse = field_parser(fields[key])
         try:
-            out[key] = field_parser(fields[key])(value)
+            out[key] = parse(value)
         except (ValueError, argparse.ArgumentTypeError) as exc:
-            raise ValueError(f"--set {item}: {exc}") from exc
+            kind = {"int": "an integer", "float": "a number"}.get(parse.__name__)
+            why = f"{key} takes {kind}, not {value!r}" if kind else str(exc)
+            raise ValueError(f"--set {item}: {why}") from exc
     return out
 
 

@@ -356,29 +356,60 @@ def figure6(runs, env: str, out: str | Path) -> bool:
     return True
 
 
+def _expand(runs: list[str]) -> list[str]:
+    """Run folders, with a ``dher offline-compare`` report folder (its ``runs.json`` lists its
+    runs) read as the runs it lists."""
+    out: list[str] = []
+    for r in runs:
+        p = Path(r)
+        if (p / "runs.json").is_file() and not (p / "config.json").exists():
+            out.extend(str(x) for x in json.loads((p / "runs.json").read_text())["runs"])
+        else:
+            out.append(r)
+    return out
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m dher.offline.report")
-    sub = p.add_subparsers(dest="what", required=True)
-    d = sub.add_parser("datasets")
-    d.add_argument("root")
-    d.add_argument("--out")
-    t = sub.add_parser("table7")
-    t.add_argument("runs", nargs="+")
-    t.add_argument("--out")
-    f = sub.add_parser("figure6")
-    f.add_argument("runs", nargs="+")
-    f.add_argument("--env", default="hopper")
-    f.add_argument("--out", required=True)
+    p = argparse.ArgumentParser(prog="python -m dher.offline.report",
+                                description="Reports of offline runs: the datasets, Table 7, Figure 6.")
+    sub = p.add_subparsers(dest="what", required=True, metavar="{datasets,table7,figure6}")
+    runs_help = "offline run folders, or a dher offline-compare report folder (its runs.json lists them)"
+    d = sub.add_parser("datasets", help="samples, episodes, returns and scores of the datasets under ROOT")
+    d.add_argument("root", help="a folder of <env>/<env>-<subset>.hdf5 files or Minari folders (dher generate's)")
+    d.add_argument("--out", help="also write the table to this .md file")
+    t = sub.add_parser("table7", help="the paper's Table 7: final normalised scores per task and method")
+    t.add_argument("runs", nargs="+", help=runs_help)
+    t.add_argument("--out", help="also write the table to this .md file")
+    f = sub.add_parser("figure6", help="the paper's Figure 6: goal-conditioned learning curves on an env's medium "
+                       "subsets")
+    f.add_argument("runs", nargs="+", help=runs_help)
+    f.add_argument("--env", default="hopper", help="the env whose medium, medium-replay and medium-expert runs are "
+                   "drawn (default hopper)")
+    f.add_argument("--out", required=True, help="the figure to write (.png, .pdf or .svg)")
     p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
     a = p.parse_args(argv)
     try:
+        if a.out and Path(a.out).suffix.lower() not in ((".png", ".pdf", ".svg") if a.what == "figure6" else (".md",)):
+            raise ValueError(f"--out {a.out}: {a.what} " + ("draws a figure, so --out ends in .png, .pdf or .svg"
+                             if a.what == "figure6" else "writes a markdown table, so --out ends in .md"))
+        if hasattr(a, "runs"):
+            a.runs = _expand(a.runs)
         for r in getattr(a, "runs", []):
             if not Path(r).is_dir():
                 raise ValueError(f"{r}: {'not a folder' if Path(r).exists() else 'no such folder'}")
+            inside = [q.name for q in sorted(Path(r).iterdir()) if (q / "config.json").is_file()] \
+                if not (Path(r) / "config.json").exists() else []
+            if inside:
+                raise ValueError(f"{r} is not a run folder; it holds run folders ({', '.join(inside[:3])}"
+                                 f"{', ...' if len(inside) > 3 else ''}): pass them ({r}/*) or a dher offline-compare "
+                                 "report folder")
             _parse(Path(r))  # refuses an online run or a folder it cannot read, before anything is written
         if a.what == "datasets":
             if not Path(a.root).is_dir():
                 raise ValueError(f"{a.root}: no such folder")
+            if not any(q.suffix == ".hdf5" or (q / "data" / "metadata.json").exists() for q in Path(a.root).glob("*/*")):
+                raise ValueError(f"{a.root}: no dataset under it (it reads <env>/<env>-<subset>.hdf5 files and Minari "
+                                 "folders, as dher generate writes them)")
             print(datasets_table(a.root, a.out), end="")
         elif a.what == "table7":
             print(table7(a.runs, a.out), end="")
