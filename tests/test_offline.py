@@ -839,3 +839,25 @@ def test_a_run_evaluated_at_another_time_limit_than_its_references_gets_no_score
     assert [ln for ln in local.splitlines() if ln.startswith("| point")] == ["| point-- | - | - |"]  # no score
     same = run("same", 20)
     assert "score_local_ref" in same and "unscored" not in same["references"]
+
+
+def test_a_dataset_given_by_a_relative_path_is_found_from_any_folder(tmp_path, monkeypatch):
+    """A run started with ``--dataset d/point.hdf5`` records the file's absolute path, so resuming or
+    evaluating it from another folder reads the same file (it failed with 'no such file'); a comparison
+    planned with the relative spelling is the same setting as the recorded one."""
+    import dher
+    from dher.compare.pool import config_mismatch
+
+    monkeypatch.chdir(tmp_path)
+    point_dataset(Path("d") / "point.hdf5", episodes=20, seed=0)
+    r = dher.learn_offline("d/point.hdf5", algo="bc", steps=2, eval_every=2, eval_episodes=1, final_episodes=1,
+                           pi_hidden=8, torch_threads=1, progress=False, run_dir="run")
+    stored = json.loads((tmp_path / "run" / "config.json").read_text())["dataset"]
+    assert stored == str(tmp_path / "d" / "point.hdf5")
+    assert config_mismatch({"dataset": "d/point.hdf5", "alpha": 1.0}, {"dataset": stored, "alpha": 1.0}, ()) is None
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert dher.evaluate(tmp_path / "run", episodes=1)["episodes"] == 1
+    assert dher.resume_offline(tmp_path / "run", steps=4, progress=False).history[-1]["step"] == 4
+    assert Path(r.run_dir) == Path("run")  # the run folder stays as it was named

@@ -237,10 +237,22 @@ def planned_mismatch(c: dict, load_config, keep: tuple[str, ...]) -> str | None:
     return config_mismatch(c, load_config(path), keep) if path.exists() else None
 
 
+def _same(key: str, a, b) -> bool:
+    """Two stored values of a config field are one setting: equal, or for ``dataset`` two spellings
+    (relative, absolute) of one file or folder."""
+    if a == b:
+        return True
+    if key == "dataset" and isinstance(a, str) and isinstance(b, str) and Path(a).exists() and Path(b).exists():
+        import os
+
+        return os.path.samefile(a, b)
+    return False
+
+
 def config_mismatch(c: dict, old: dict, keep: tuple[str, ...]) -> str | None:
     """How the config ``old`` differs from the planned ``c`` (fields in ``keep`` and the run folder
     aside), as :func:`planned_mismatch` shows it, or None."""
-    diff = [k for k in c if k not in keep and k != "run_dir" and old.get(k, c[k]) != c[k]]
+    diff = [k for k in c if k not in keep and k != "run_dir" and not _same(k, old.get(k, c[k]), c[k])]
     if not diff:
         return None
     more = f" and {len(diff) - 3} more" if len(diff) > 3 else ""

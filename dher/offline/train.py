@@ -248,6 +248,8 @@ class OfflineTrainer(lifecycle.RunLifecycle):
     def __init__(self, cfg: OfflineConfig, run_dir: Path | None = None, _resuming: bool = False,
                  overwrite: bool = False):
         cfg.validate()
+        if not _resuming and Path(cfg.dataset).exists():  # a path (not a Minari id): kept absolute, so that the run
+            cfg = dataclasses.replace(cfg, dataset=str(Path(cfg.dataset).resolve()))  # resumes from any folder
         self.cfg = cfg
         # the default folder has the time in its name (as online), so the same command twice makes two runs
         self.run_dir = Path(run_dir or cfg.run_dir or runio.timestamped_dir(
