@@ -328,6 +328,8 @@ def _one_line_warnings():
 
 
 def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror and exc.filename:
+        return f"{exc.filename}: {exc.strerror}"  # the system's words, not Python's "[Errno 2] ..."
     return " ".join(str(exc).split()) or type(exc).__name__
 
 

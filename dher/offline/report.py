@@ -244,7 +244,7 @@ def table7(runs, out: str | Path | None = None) -> str:
     metas = _run_metas(runs)
     note = provenance(metas) if metas else "Data: no finished run, so no dataset metadata to say what the data is."
     parts = [note, "Final (not best) normalised score, mean +- std (population, ddof 0) over seeds (number of seeds); 'dataset' is "
-             "the mean episode return of the data itself; "
+             "the data's own mean episode return, normalised the same way; "
              f"final evaluation of {finals[next(iter(finals))][0]['episodes'] if finals else '?'} seeded episodes."]
     def data_score(t, ref):
         f = next((fs[0] for (tt, _), fs in finals.items() if tt == t), None)
@@ -268,8 +268,9 @@ def table7(runs, out: str | Path | None = None) -> str:
         head = "| task | " + " | ".join(LABELS[m] for m in gm) + " |\n" + "|---" * (len(gm) + 1) + "|\n"
         body = "\n".join(f"| {t} | " + " | ".join(cell(t, m, "success") for m in gm) + " |"
                          for t in tasks)
-        parts.append("### goal success rate of the goal-conditioned runs (in [0, 1]: some state of the episode came "
-                     f"within goal_tol of the episode's goal)\n\n{head}{body}")
+        parts.append("### goal success rate of the goal-conditioned runs (in [0, 1]: on state goals, some state of "
+                     "the episode came within goal_tol of the episode's goal; on a goal env's own goals "
+                     f"(--goals dataset), the env's success flag)\n\n{head}{body}")
     m_rows = decay_stats(runs)
     if m_rows:
         parts.append("### offline DH's m(e) at the last evaluation (mean over seeds of: mean m over hindsight rows, "
