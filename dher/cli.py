@@ -158,17 +158,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_generate(args: argparse.Namespace) -> int:
     from .offline.generate import GenerateConfig, generate, point_dataset, rebuild
 
-    cfg = config_from_args(args, GenerateConfig)
-    if cfg.env == "point" and args.rebuild_from:
-        raise ValueError("--rebuild-from rebuilds a MuJoCo env's datasets from its policies; the point dataset "
-                         "is generated directly (leave --rebuild-from out)")
-    if cfg.env == "point":  # a Minari folder keeps the env's goal dicts whole (a D4RL file holds them flat)
-        from .offline.generate import point_goal_dataset
-
+    if getattr(args, "env", None) == "point":  # what does not apply to it, before the flags' own checks
+        if args.rebuild_from:
+            raise ValueError("--rebuild-from rebuilds a MuJoCo env's datasets from its policies; the point dataset "
+                             "is generated directly (leave --rebuild-from out)")
         unused = [k for k in _explicit(args, GenerateConfig) if k not in ("env", "out_dir", "seed", "format")]
         if unused:
             raise ValueError(f"--env point makes its one dataset directly (200 episodes, no SAC): "
                              f"{', '.join(map(flag, unused))} do{'es' if len(unused) == 1 else ''} not apply to it")
+    cfg = config_from_args(args, GenerateConfig)
+    if cfg.env == "point":  # a Minari folder keeps the env's goal dicts whole (a D4RL file holds them flat)
+        from .offline.generate import point_goal_dataset
 
         target = Path(f"{cfg.out_dir}/point/point-mixed" + ("" if cfg.format == "minari" else ".hdf5"))
         if target.exists() and not args.overwrite:

@@ -775,6 +775,8 @@ BAD_MORE = [
     (['train', '--resume', '{data}'], "point.hdf5 is a file, not a run folder"),
     (['compare', '--env-id', 'CartPole-v1', '--status', '--runs-root', '{root}/c'], 'CartPole-v1 is not a goal env'),
     (['generate', '--env', 'point', '--out-dir', '/proc/dher-x'], 'dher: error: /proc/dher-x: '),  # not [Errno 2]
+    (['generate', '--env', 'point', '--out-dir', '{root}/g3', '--total-steps', '50'],
+     "--env point makes its one dataset directly (200 episodes, no SAC): --total-steps does not apply"),
     (['compare', '--env-id', 'dher/PointGoal-v0', '--variants', 'her', '--seeds', '0', '--set', 'n_cycles=one',
       '--status', '--runs-root', '{root}/c'], "--set n_cycles=one: n_cycles takes an integer, not 'one'"),
 ]
