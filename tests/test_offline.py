@@ -861,3 +861,17 @@ def test_a_dataset_given_by_a_relative_path_is_found_from_any_folder(tmp_path, m
     assert dher.evaluate(tmp_path / "run", episodes=1)["episodes"] == 1
     assert dher.resume_offline(tmp_path / "run", steps=4, progress=False).history[-1]["step"] == 4
     assert Path(r.run_dir) == Path("run")  # the run folder stays as it was named
+
+
+def test_the_point_goal_minari_folder_carries_the_same_references_as_the_d4rl_file(tmp_path):
+    """Both layouts of the point dataset record the locally measured random and expert returns (the
+    Minari folder had none, so its runs had no normalised score): the same numbers, from the same
+    rollouts of the same env."""
+    from dher.offline.datasets import load
+    from dher.offline.generate import point_goal_dataset
+
+    flat = load(point_dataset(tmp_path / "p.hdf5", episodes=5, seed=3)).metadata
+    goals = load(point_goal_dataset(tmp_path / "p-goals", episodes=5, seed=3)).metadata
+    for key in ("local_random_return", "local_expert_return"):
+        assert math.isfinite(goals[key]) and goals[key] == pytest.approx(flat[key])
+    assert goals["local_random_return"] < goals["local_expert_return"]

@@ -418,6 +418,19 @@ def rollout_trajectories(env, policy, episodes: int, seed: int) -> list:
     return trajs
 
 
+def point_references(seed: int, env=None) -> dict[str, float]:
+    """The point env's locally measured reference returns, for normalised scores: the mean return
+    of 100 episodes of uniform random actions and of 100 of the goal-directed policy (seeds from
+    ``seed``), at the env's own 20 steps."""
+    from .train import make_offline_env
+
+    env = env or make_offline_env("dher/PointGoal-v0")
+    rand = rollout_trajectories(env, lambda o, rng: rng.uniform(-1.0, 1.0, 2), 100, seed + 10_000)
+    best = rollout_trajectories(env, lambda o, rng: np.clip(5.0 * (o[4:6] - o[0:2]), -1.0, 1.0), 100, seed + 20_000)
+    return {"local_random_return": float(np.mean([t.ret for t in rand])),
+            "local_expert_return": float(np.mean([t.ret for t in best]))}
+
+
 def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0.3, noise: float = 0.6,
                   seed: int = 0) -> Path:
     """A small D4RL-layout dataset of ``dher/PointGoal-v0`` (observation and goal flattened):
@@ -437,13 +450,10 @@ def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0
         return rng.uniform(-1.0, 1.0, 2)
 
     trajs = rollout_trajectories(env, behaviour, episodes, seed)
-    rand = rollout_trajectories(env, lambda o, rng: rng.uniform(-1.0, 1.0, 2), 100, seed + 10_000)
-    best = rollout_trajectories(env, expert, 100, seed + 20_000)
     meta = {"recipe": "built-in point env: random and noisy goal-directed actions", "env_id": "dher/PointGoal-v0",
             "episodes": episodes, "expert_share": expert_share, "noise": noise, "seed": seed,
-            "mean_episode_return": float(np.mean([t.ret for t in trajs])),
-            "local_random_return": float(np.mean([t.ret for t in rand])),
-            "local_expert_return": float(np.mean([t.ret for t in best])), "versions": versions()}
+            "mean_episode_return": float(np.mean([t.ret for t in trajs])), **point_references(seed, env),
+            "versions": versions()}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_d4rl(path, trajectories_to_d4rl(trajs), meta)
@@ -483,6 +493,8 @@ def point_goal_dataset(folder: str | Path, episodes: int = 200, expert_share: fl
     env.close()
     meta = {"recipe": "built-in point env with its goals: random and noisy goal-directed actions",
             "env_id": "dher/PointGoal-v0", "episodes": episodes, "expert_share": expert_share, "noise": noise,
-            "seed": seed, "behaviour_success": float(np.mean(successes)), "versions": versions()}
+            "seed": seed, "behaviour_success": float(np.mean(successes)),
+            "mean_episode_return": float(np.mean([t.ret for t in trajs])), **point_references(seed),
+            "versions": versions()}
     write_minari(Path(folder), trajs, meta, env_id="dher/PointGoal-v0")
     return Path(folder)
