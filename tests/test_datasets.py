@@ -189,6 +189,10 @@ def test_per_step_columns_of_shape_n_by_1_are_read_and_bad_flags_or_widths_refus
 def test_malformed_minari_folders(tmp_path):
     with pytest.raises(DatasetError, match="not a Minari dataset folder"):
         read_minari(tmp_path / "nothing")
+    (tmp_path / "empty").mkdir()  # an empty folder is said to be one, not sent to look for metadata.json in it
+    with pytest.raises(DatasetError, match="empty is an empty folder, not a dataset .a Minari folder holds "
+                                           "data/metadata.json"):
+        read_minari(tmp_path / "empty")
     write_minari(tmp_path / "m", trajs())
     (tmp_path / "m" / "data" / "metadata.json").unlink()
     with pytest.raises(DatasetError, match="metadata.json: missing"):

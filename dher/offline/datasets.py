@@ -370,7 +370,11 @@ def read_minari(folder: str | Path) -> Dataset:
     data_dir = _minari_data_dir(folder)
     meta_path, data_path = data_dir / "metadata.json", data_dir / "main_data.hdf5"
     if not meta_path.exists():
-        raise DatasetError(f"{meta_path}: missing (a Minari dataset needs metadata.json)")
+        if data_dir == folder and not any(folder.iterdir()):
+            raise DatasetError(f"{folder} is an empty folder, not a dataset (a Minari folder holds "
+                               "data/metadata.json and data/main_data.hdf5; a D4RL dataset is one .hdf5 file)")
+        raise DatasetError(f"{meta_path}: missing (a Minari dataset folder holds data/metadata.json and "
+                           "data/main_data.hdf5)")
     try:
         meta = json.loads(meta_path.read_text())
     except json.JSONDecodeError as exc:
