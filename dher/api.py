@@ -353,8 +353,7 @@ def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], N
     from .online.train import Trainer
 
     if _is_offline(run_dir):
-        raise ValueError(f"{run_dir} is an offline run: dher.resume_offline(run_dir, steps=...) continues it "
-                         f"(dher offline --resume {run_dir})")
+        raise ValueError(_continued_by(run_dir, "an offline", "dher offline --resume", "dher.resume_offline(run_dir, steps=...)"))
     _refuse_diverged(run_dir)
     _bind(run_dir, env)
     from .online.config import TrainConfig
@@ -377,6 +376,16 @@ def _refuse_diverged(run_dir: str | Path) -> None:
 
 def _names(env_module: str | Sequence[str]) -> tuple[str, ...]:
     return (env_module,) if isinstance(env_module, str) else tuple(env_module)
+
+
+def _continued_by(run_dir, kind: str, command: str, call: str) -> str:
+    """"RUN is an online run: X continues it", X the command-line form first on the command line and
+    the Python call first from Python."""
+    from .core.fields import CLI_CALLER
+
+    if CLI_CALLER.get():
+        return f"{run_dir} is {kind} run: {command} {run_dir} continues it"
+    return f"{run_dir} is {kind} run: {call} continues it ({command} {run_dir})"
 
 
 def _is_offline(run_dir: str | Path) -> bool:
@@ -539,8 +548,7 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
     from .offline.train import OfflineTrainer
 
     if not _is_offline(run_dir) and (Path(run_dir) / "config.json").exists():
-        raise ValueError(f"{run_dir} is an online run: dher.resume(run_dir, epochs=...) continues it "
-                         f"(dher train --resume {run_dir})")
+        raise ValueError(_continued_by(run_dir, "an online", "dher train --resume", "dher.resume(run_dir, epochs=...)"))
     _refuse_diverged(run_dir)
     from .offline.train import OfflineConfig
 

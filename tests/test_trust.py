@@ -774,6 +774,7 @@ BAD_MORE = [
       '--status', '--runs-root', '{root}/c'], "--set n_cycles: give FIELD=VALUE (e.g. --set n_cycles=10)"),
     (['train', '--resume', '{data}'], "point.hdf5 is a file, not a run folder"),
     (['compare', '--env-id', 'CartPole-v1', '--status', '--runs-root', '{root}/c'], 'CartPole-v1 is not a goal env'),
+    (['offline', '--resume', '{good}', '--steps', '5'], "is an online run: dher train --resume "),  # the CLI's form
     (['generate', '--env', 'point', '--out-dir', '/proc/dher-x'], 'dher: error: /proc/dher-x: '),  # not [Errno 2]
     (['generate', '--env', 'point', '--out-dir', '{root}/g3', '--total-steps', '50'],
      "--env point makes its one dataset directly (200 episodes, no SAC): --total-steps does not apply"),
