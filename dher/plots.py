@@ -32,7 +32,7 @@ import numpy as np
 
 from .core.guards import diverged
 from .core.runio import is_offline_config as is_offline  # an offline run's config names its dataset
-from .core.runio import log_digest, read_csv
+from .core.runio import check_report_out, listed, log_digest, read_csv, run_folders_in
 
 
 def _plt():
@@ -941,9 +941,9 @@ def check_runs(runs: list[Path], keys: tuple[str, ...] = ()) -> None:
         try:
             cfg = json.loads((run / "config.json").read_text())
         except FileNotFoundError:
-            inside = sorted(d.name for d in run.iterdir() if (d / "config.json").is_file())
-            hint = (f"; it holds run folders ({', '.join(inside[:3])}{', ...' if len(inside) > 3 else ''}): pass "
-                    f"them ({run}/*) or a dher compare report folder") if inside else ""
+            inside = run_folders_in(run)
+            hint = (f"; it holds run folders ({listed(inside)}): pass them ({run}/*) or a dher compare report "
+                    "folder") if inside else ""
             raise ValueError(f"{run} is not a dher run folder (no config.json){hint}") from None
         except ValueError as exc:
             raise ValueError(f"{run / 'config.json'} is not valid JSON ({exc})") from None
@@ -979,9 +979,8 @@ def parse_planned(items: list[str]) -> tuple[int, dict[str, int]]:
     return default, per_label
 
 
-#: The kinds that draw a figure, and the files they can write (the rest write markdown tables).
+#: The kinds that draw a figure (the rest write markdown tables).
 FIGURES = ("figure2", "curves")
-FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -1010,11 +1009,7 @@ def main(argv: list[str] | None = None) -> None:
     p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
     a = p.parse_args(argv)
     try:
-        figure = a.kind in FIGURES
-        if a.out.suffix.lower() not in (FIGURE_SUFFIXES if figure else (".md",)):
-            raise ValueError(f"--out {a.out}: {a.kind} draws a figure, so --out ends in "
-                             f"{', '.join(FIGURE_SUFFIXES)}" if figure else
-                             f"--out {a.out}: {a.kind} writes a markdown table, so --out ends in .md")
+        check_report_out(a.out, a.kind, a.kind in FIGURES)
         if a.out.parent.exists() and not a.out.parent.is_dir():
             raise ValueError(f"--out {a.out}: {a.out.parent} is a file, not a folder")
         if not a.out.parent.is_dir():

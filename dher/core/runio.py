@@ -616,6 +616,29 @@ def read_csv(path: Path) -> list[dict]:
                 for row in csv.DictReader(fh)]
 
 
+#: The files a report that draws a figure can write (a table's is ``.md``).
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def check_report_out(out: str | Path, kind: str, figure: bool) -> None:
+    """Refuse a report's ``--out`` whose suffix does not fit what ``kind`` writes: a figure
+    (:data:`FIGURE_SUFFIXES`) or a markdown table (``.md``)."""
+    if Path(out).suffix.lower() not in (FIGURE_SUFFIXES if figure else (".md",)):
+        raise ValueError(f"--out {out}: {kind} draws a figure, so --out ends in {', '.join(FIGURE_SUFFIXES)}" if figure
+                         else f"--out {out}: {kind} writes a markdown table, so --out ends in .md")
+
+
+def run_folders_in(folder: Path) -> list[str]:
+    """The names of the run folders (with a ``config.json``) directly inside ``folder``, sorted: a
+    folder of runs given where one run was meant."""
+    return sorted(d.name for d in Path(folder).iterdir() if (d / "config.json").is_file())
+
+
+def listed(names: list[str]) -> str:
+    """The first three names, and ', ...' when there are more."""
+    return ", ".join(names[:3]) + (", ..." if len(names) > 3 else "")
+
+
 def log_digest(run_dir: Path) -> str | None:
     """A fingerprint of a run's logged rows: each cell's number under its column's name as written
     (no renaming of :data:`RENAMED_METRICS`, so a later rename keeps it), so a rewrite of the same

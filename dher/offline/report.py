@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import runio
 from .datasets import dataset_name, load
 from .methods import GOAL_METHODS, LABELS, METHODS
 from .scores import D4RL_REF, normalized_score, summarize
@@ -390,20 +391,17 @@ def main(argv=None) -> int:
     p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
     a = p.parse_args(argv)
     try:
-        if a.out and Path(a.out).suffix.lower() not in ((".png", ".pdf", ".svg") if a.what == "figure6" else (".md",)):
-            raise ValueError(f"--out {a.out}: {a.what} " + ("draws a figure, so --out ends in .png, .pdf or .svg"
-                             if a.what == "figure6" else "writes a markdown table, so --out ends in .md"))
+        if a.out:
+            runio.check_report_out(a.out, a.what, a.what == "figure6")
         if hasattr(a, "runs"):
             a.runs = _expand(a.runs)
         for r in getattr(a, "runs", []):
             if not Path(r).is_dir():
                 raise ValueError(f"{r}: {'not a folder' if Path(r).exists() else 'no such folder'}")
-            inside = [q.name for q in sorted(Path(r).iterdir()) if (q / "config.json").is_file()] \
-                if not (Path(r) / "config.json").exists() else []
+            inside = runio.run_folders_in(Path(r)) if not (Path(r) / "config.json").exists() else []
             if inside:
-                raise ValueError(f"{r} is not a run folder; it holds run folders ({', '.join(inside[:3])}"
-                                 f"{', ...' if len(inside) > 3 else ''}): pass them ({r}/*) or a dher offline-compare "
-                                 "report folder")
+                raise ValueError(f"{r} is not a run folder; it holds run folders ({runio.listed(inside)}): pass them "
+                                 f"({r}/*) or a dher offline-compare report folder")
             _parse(Path(r))  # refuses an online run or a folder it cannot read, before anything is written
         if a.what == "datasets":
             if not Path(a.root).is_dir():
