@@ -76,6 +76,10 @@ def test_status_is_a_manifest_of_planned_runs(tmp_path, capsys):
     assert compare(["0"]) == 0
     capsys.readouterr()
     assert [s for _, s in states()] == ["done (1 epochs)", "done (1 epochs)", "not started", "not started"]
+    # an impossible pool is refused before the done runs are announced (no "done already" line above the error)
+    assert compare(["0"], "--jobs", "0") == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.strip() == "dher: error: --jobs must be an integer >= 1, got 0", (out, err)
     # a command with other settings than the runs were started with: the manifest says so (the run refuses it)
     other = {**TINY, "n_cycles": TINY["n_cycles"] + 1, "batch_size": TINY["batch_size"] + 1, "hidden": 7, "gamma": 0.5}
     assert main(["compare", "--env-id", "dher/PointGoal-v0", "--variants", "her", "--seeds", "0", "--epochs", "1",

@@ -717,7 +717,7 @@ BAD_MORE = [
     (['compare', '--env-id', 'dher/PointGoal-v0', '--variants', '', '--runs-root', '{root}/c'], "unknown variants ['']; choose from ['archer', 'archer_3', 'b"),
     (['offline-compare', '--datasets-dir', '{root}/none'], 'generate it with scripts/generate_datasets.sh'),
     (['offline-compare', '--methods', 'foo'], "unknown methods ['foo']; choose from ['bc', 'bcq', 'bear', '"),
-    (['offline-compare', '--jobs', '0'], 'generate it with scripts/generate_datasets.sh'),
+    (['offline-compare', '--jobs', '0'], '--jobs must be an integer >= 1, got 0'),
     (['offline-compare', '--set', 'nofield=1'], "--set nofield=1: no config field 'nofield'"),
     (['offline-compare', '--set', 'alpha=x'], "--set alpha=x: alpha takes a number, not 'x'"),
     (['offline-compare', '--subsets', '../x'], "'../x' is not an env or subset name (a plain name, no path p"),

@@ -116,7 +116,7 @@ def main(args: argparse.Namespace) -> int:
     from ..offline.report import figure6, table7
     from ..offline.train import OfflineConfig
 
-    from .pool import announce_done, check_lists, check_planned, check_presets
+    from .pool import announce_done, check_jobs, check_lists, check_planned, check_presets
     from ..offline.train import RESUMABLE
 
     reserved = {"dataset": "--datasets-dir, --envs and --subsets", "seed": "--seeds", "run_dir": "--runs-root"}
@@ -124,6 +124,7 @@ def main(args: argparse.Namespace) -> int:
     methods = args.methods.split(",")
     subsets = args.subsets.split(",")
     check_lists(methods=methods, seeds=args.seeds, envs=args.envs, subsets=subsets)
+    check_jobs(args.jobs)
     for name in args.envs + subsets:  # a name is one path part under --datasets-dir and --runs-root
         if not name or "/" in name or "\\" in name or name in (".", "..") or name.startswith("."):
             raise ValueError(f"{name!r} is not an env or subset name (a plain name, no path parts)")

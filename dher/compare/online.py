@@ -102,13 +102,14 @@ def main(args: argparse.Namespace) -> int:
     from ..plots import curves, table
     from ..core.runio import dumps
 
-    from .pool import announce_done, check_lists, check_planned, check_presets
+    from .pool import announce_done, check_jobs, check_lists, check_planned, check_presets
     from ..online.train import RESUMABLE, config_from_json
 
     reserved = {"epochs": "--epochs", "seed": "--seeds", "run_dir": "--runs-root", "env_id": "--env-id"}
     overrides = {"tensorboard": False, **parse_set(args.set, TrainConfig, reserved)}
     variants = args.variants.split(",")
     check_lists(variants=variants, seeds=args.seeds)
+    check_jobs(args.jobs)
     check_presets(overrides, VARIANTS, variants, "variant")
     cfgs = plan(args.env_id, variants, args.seeds, args.epochs, overrides, args.runs_root)
     from ..envs.goal import make_env

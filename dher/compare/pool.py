@@ -125,8 +125,7 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
     """Run ``fn(cfg) -> run_dir`` (a module-level function: it goes to other processes, e.g.
     :func:`dher.compare.online.run_one`) on every config, ``jobs`` local processes at a time or one
     Ray task each; returns the run directories."""
-    if jobs < 1:
-        raise ValueError(f"--jobs must be an integer >= 1, got {jobs}")
+    check_jobs(jobs)
     if ray_address:
         try:
             import ray
@@ -267,6 +266,12 @@ def check_presets(overrides: dict, presets: dict[str, dict], chosen: list[str], 
         if clash:
             raise ValueError(f"--set {clash[0]}={overrides[clash[0]]}: {kind} {name} sets {clash[0]}="
                              f"{presets[name][clash[0]]}")
+
+
+def check_jobs(jobs: int) -> None:
+    """Refuse a pool of no processes (before anything is planned or announced)."""
+    if jobs < 1:
+        raise ValueError(f"--jobs must be an integer >= 1, got {jobs}")
 
 
 def check_lists(**lists: list) -> None:
