@@ -875,3 +875,33 @@ def test_the_point_goal_minari_folder_carries_the_same_references_as_the_d4rl_fi
     for key in ("local_random_return", "local_expert_return"):
         assert math.isfinite(goals[key]) and goals[key] == pytest.approx(flat[key])
     assert goals["local_random_return"] < goals["local_expert_return"]
+
+
+def test_table7_says_when_the_methods_of_a_task_differ_in_budget(tmp_path):
+    """Methods side by side in one row of Table 7 at other budgets (steps, batch size, final
+    episodes): the table says so under the row's task, naming each method's value; at one budget,
+    nothing is said; a run without its config has no budget to compare."""
+    from dher.offline.report import table7
+
+    final = {"episodes": 2, "references": {"local": [0.0, 100.0], "d4rl": [-20.272305, 3234.3]},
+             "behaviour_return_mean": 50.0, "return_mean": 40.0, "score_local_ref": 40.0, "score_d4rl_ref": 1.85}
+
+    def run(name, **cfg):
+        r = tmp_path / "runs" / name
+        r.mkdir(parents=True)
+        (r / "final.json").write_text(json.dumps({**final, "step": cfg.get("steps", 100)}))
+        if cfg:
+            (r / "config.json").write_text(json.dumps({"dataset": "d/hopper-medium.hdf5", "seed": 0, "batch_size": 256,
+                                                       "final_episodes": 2, **cfg}))
+        return r
+
+    bcq = run("bcq", algo="bcq", steps=100)
+    brac = run("brac", algo="brac", steps=200)
+    assert ("**Not one budget** on hopper-medium: its methods differ in steps (BCQ: 100, BRAC-v: 200); the row "
+            "compares budgets as well as methods.") in table7([bcq, brac])
+    bear = run("bear", algo="bear", steps=100, batch_size=64)
+    assert "its methods differ in batch_size (BCQ: 256, BEAR: 64)" in table7([bcq, bear])
+    same = run("bear2", algo="bear", steps=100)
+    assert "Not one budget" not in table7([bcq, same])
+    bare = run("hopper-medium-bc-s0")
+    assert "Not one budget" not in table7([bcq, bare])

@@ -189,6 +189,24 @@ def _refuse_other_settings(a: tuple[Path, dict], b: tuple[Path, dict], cell: str
                          f"({cfg_a.get(diff[0])!r} and {cfg_b.get(diff[0])!r}): report them separately")
 
 
+#: The fields that set how much an offline run learns from and how it is scored: the methods of one
+#: task compared in one row of Table 7 should share them, or the row measures the budget as well.
+BUDGET_FIELDS = ("steps", "batch_size", "final_episodes")
+
+
+def budget_differences(with_paths: dict, task: str) -> dict[str, dict[str, object]]:
+    """Of :data:`BUDGET_FIELDS`, those in which the methods of ``task`` differ, as ``{field: {method:
+    value}}``; ``with_paths`` is :func:`_collect_finals`'s (the seeds of one method share their
+    settings already).  A run without its ``config.json`` has no budget to compare and is passed over."""
+    firsts = {}
+    for (t, method), finals in with_paths.items():
+        cfg_path = finals[0][0].parent / "config.json"
+        if t == task and cfg_path.exists():
+            firsts[method] = json.loads(cfg_path.read_text())
+    seen = {k: {m: cfg.get(k) for m, cfg in firsts.items()} for k in BUDGET_FIELDS}
+    return {k: v for k, v in seen.items() if len({str(x) for x in v.values()}) > 1}
+
+
 def collect_diverged(runs) -> dict:
     """``{(env-subset, method): number of diverged runs}``: these have no final score."""
     from ..core.guards import diverged
@@ -279,6 +297,13 @@ def table7(runs, out: str | Path | None = None) -> str:
                      "| task | method | mean m | m < 1e-3 | targets raised |\n|---|---|---|---|---|\n"
                      + "\n".join(f"| {t} | {LABELS[m]} | {v[0]:.3f} | {v[1]:.2f} | {v[2]} |"
                                   for (t, m), v in sorted(m_rows.items())))
+    for t in tasks:  # a row compares methods: at one budget?
+        diff = budget_differences(with_paths, t)
+        if diff:
+            what = "; ".join(f"{k} ({', '.join(f'{LABELS.get(m, m)}: {seen[m]}' for m in methods if m in seen)})"
+                             for k, seen in diff.items())
+            parts.append(f"**Not one budget** on {t}: its methods differ in {what}; the row compares budgets as well "
+                         "as methods.")
     paper = "\n".join(f"| {t} | " + " | ".join(f"{v:.1f}" for v in PAPER_TABLE7[t]) + " |" for t in tasks
                       if t in PAPER_TABLE7)
     if paper:  # none for tasks the paper did not run (a user's own dataset)
