@@ -762,6 +762,25 @@ def test_the_datasets_table_counts_minari_folders_too(tmp_path):
     assert "| point-medium | 400 | 20 |" in text and "| point-expert | 400 | 20 |" in text
 
 
+def test_the_datasets_table_names_the_point_datasets_behaviour(tmp_path):
+    """Both point datasets say what behaviour recorded them (the column was empty for them); a
+    dataset whose metadata names no policy shows '-'."""
+    import h5py
+
+    from dher.offline.generate import point_dataset, point_goal_dataset
+    from dher.offline.report import datasets_table
+
+    p = point_dataset(tmp_path / "d" / "point" / "point-medium.hdf5", episodes=20, expert_share=0.25, noise=0.5)
+    point_goal_dataset(tmp_path / "d" / "point" / "point-goals", episodes=20, expert_share=0.25, noise=0.5)
+    rows = {ln.split("|")[1].strip(): ln.split("|")[7].strip() for ln in datasets_table(tmp_path / "d").splitlines()
+            if ln.startswith("| point-")}
+    said = "uniform random; in 25% of episodes goal-directed (5 x the goal offset) + N(0, 0.5^2) noise"
+    assert rows == {"point-medium": said, "point-goals": said}
+    with h5py.File(p, "a") as f:
+        del f["metadata"].attrs["policy"]
+    assert "| - |" in next(ln for ln in datasets_table(tmp_path / "d").splitlines() if ln.startswith("| point-medium"))
+
+
 def test_a_dataset_off_the_envs_action_scale_is_refused_and_n_by_1_rewards_train(point_data, tmp_path):
     """Actions 10x outside the env's box are refused before training, naming the dimension and the
     box (the policy can only act inside it; a likelihood clamps them to its edge); rewards and

@@ -431,6 +431,12 @@ def point_references(seed: int, env=None) -> dict[str, float]:
             "local_expert_return": float(np.mean([t.ret for t in best]))}
 
 
+def _point_policy(expert_share: float, noise: float) -> str:
+    """The behaviour of the point datasets, in words (the datasets table's behaviour column)."""
+    return (f"uniform random; in {expert_share:.0%} of episodes goal-directed "
+            f"(5 x the goal offset) + N(0, {noise:g}^2) noise")
+
+
 def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0.3, noise: float = 0.6,
                   seed: int = 0) -> Path:
     """A small D4RL-layout dataset of ``dher/PointGoal-v0`` (observation and goal flattened):
@@ -451,7 +457,7 @@ def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0
 
     trajs = rollout_trajectories(env, behaviour, episodes, seed)
     meta = {"recipe": "built-in point env: random and noisy goal-directed actions", "env_id": "dher/PointGoal-v0",
-            "episodes": episodes, "expert_share": expert_share, "noise": noise, "seed": seed,
+            "policy": _point_policy(expert_share, noise), "episodes": episodes, "expert_share": expert_share, "noise": noise, "seed": seed,
             "mean_episode_return": float(np.mean([t.ret for t in trajs])), **point_references(seed, env),
             "versions": versions()}
     path = Path(path)
@@ -492,8 +498,8 @@ def point_goal_dataset(folder: str | Path, episodes: int = 200, expert_share: fl
                                 np.array(truncs, bool), np.array(ag, np.float32), 2))
     env.close()
     meta = {"recipe": "built-in point env with its goals: random and noisy goal-directed actions",
-            "env_id": "dher/PointGoal-v0", "episodes": episodes, "expert_share": expert_share, "noise": noise,
-            "seed": seed, "behaviour_success": float(np.mean(successes)),
+            "env_id": "dher/PointGoal-v0", "policy": _point_policy(expert_share, noise), "episodes": episodes,
+            "expert_share": expert_share, "noise": noise, "seed": seed, "behaviour_success": float(np.mean(successes)),
             "mean_episode_return": float(np.mean([t.ret for t in trajs])), **point_references(seed),
             "versions": versions()}
     write_minari(Path(folder), trajs, meta, env_id="dher/PointGoal-v0")

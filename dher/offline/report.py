@@ -95,7 +95,7 @@ def datasets_table(root: str | Path, out: str | Path | None = None) -> str:
             else "-"
         d4rl = f"{float(normalized_score(rets.mean(), env)):.1f}" if env in D4RL_REF else "-"
         rows.append(f"| {path.stem} | {ds.n_steps} | {len(ds.trajectories)} | {rets.mean():.1f} +- {rets.std():.1f} | "
-                    f"{local} | {d4rl} | {m.get('policy', '')} |")
+                    f"{local} | {d4rl} | {m.get('policy') or '-'} |")
     text = (f"{provenance(metas)}\n\n| dataset | samples | episodes | episode return | score (local refs) | "
             f"score (D4RL refs) | behaviour |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
     if out:
