@@ -49,13 +49,18 @@ def x_key(rows: list[dict]) -> str:
     return "epoch" if rows and "epoch" in rows[0] else "step"
 
 
+def _config(run: Path) -> dict:
+    """A run's ``config.json`` as written (:func:`_as_ran` reads it as a resume would)."""
+    return json.loads((run / "config.json").read_text())
+
+
 #: The column an offline run's report shows by default: its best-founded score first.
 OFFLINE_KEYS = ("score_dataset_ref", "score_local_ref", "score_d4rl_ref", "return_mean")
 
 
 def default_key(runs: list[Path]) -> str:
     """``test_success`` for online runs; for offline runs the first of :data:`OFFLINE_KEYS` they log."""
-    cfgs = [json.loads((r / "config.json").read_text()) for r in runs if r.suffix != ".json"]
+    cfgs = [_config(r) for r in runs if r.suffix != ".json"]
     if not cfgs or not all(is_offline(c) for c in cfgs):
         return "test_success"
     logged = set().union(*(set(rows[0]) for rows in (_rows(r) for r in runs if r.suffix != ".json") if rows))
@@ -63,7 +68,7 @@ def default_key(runs: list[Path]) -> str:
 
 
 def label_of(run: Path) -> str:
-    cfg = json.loads((run / "config.json").read_text())
+    cfg = _config(run)
     if is_offline(cfg):
         from .offline.methods import LABELS
         from .offline.report import _method_of
@@ -99,7 +104,7 @@ def labels_of(runs: list[Path]) -> dict[Path, str]:
     refused, naming the field, never averaged silently."""
     from .offline.datasets import dataset_name
 
-    cfgs = {r: json.loads((r / "config.json").read_text()) for r in runs if r.suffix != ".json"}
+    cfgs = {r: _config(r) for r in runs if r.suffix != ".json"}
 
     def task(c: dict) -> str:  # offline: the dataset (an env has several)
         return dataset_name(c["dataset"]) if is_offline(c) else str(c.get("env_id"))
@@ -265,7 +270,7 @@ def unfinished(run: Path, rows: list[dict]) -> str | None:
     if not rows or run.suffix == ".json":
         return None
     clock = x_key(rows)
-    cfg = json.loads((run / "config.json").read_text())
+    cfg = _config(run)
     budget = cfg.get("epochs" if clock == "epoch" else "steps")
     done = rows[-1].get(clock)
     if budget is None or done is None or int(done) >= int(budget):
@@ -321,7 +326,7 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
     out of the means, which say over how many seeds they are."""
     key = key or default_key(runs)
     clock = "epochs" if key in ("test_success",) or not all(
-        is_offline(json.loads((r / "config.json").read_text())) for r in runs) else "steps"
+        is_offline(_config(r)) for r in runs) else "steps"
     finals: dict[str, list[float]] = defaultdict(list)
     tails: dict[str, list[float]] = defaultdict(list)
     epochs: dict[str, list[int]] = defaultdict(list)
@@ -409,7 +414,7 @@ def summary_tails(path: Path, key: str, last: int) -> list[tuple[str, int, float
 
 
 def _seed(run: Path) -> int:
-    return int(json.loads((run / "config.json").read_text())["seed"])
+    return int(_config(run)["seed"])
 
 
 #: The fields that set how much a run learns from (its budget): runs compared seed by seed across
@@ -424,17 +429,18 @@ def budget_differences(runs: list[Path]) -> dict[str, list[str]]:
     for run in runs:
         if run.suffix == ".json":
             continue
-        ran = _as_ran(json.loads((run / "config.json").read_text()), run)
+        ran = _as_ran(_config(run), run)
         for k in BUDGET_FIELDS:
             seen[k].add(str(ran.get(k)))
     return {k: sorted(v, key=lambda x: (len(x), x)) for k, v in seen.items() if len(v) > 1}
 
 
-def refuse_other_budgets(runs: list[Path], labels: dict[Path, str]) -> None:
+def refuse_other_budgets(runs: list[Path], labels: dict[Path, str], ends: dict[str, int] | None = None) -> None:
     """Seed-paired measures compare variants at one budget: variants whose runs differ in a budget
     field (:data:`BUDGET_FIELDS`) are refused, naming the field.  Epochs are compared where each
     variant is read, its shortest finished seed's end (its longer seeds are cut there,
-    :func:`shortest_budgets`); the other fields are one per variant already (:func:`labels_of`)."""
+    :func:`shortest_budgets`, or ``ends`` where the caller has them); the other fields are one per
+    variant already (:func:`labels_of`)."""
     by_label: dict[str, list[Path]] = defaultdict(list)
     for run in runs:
         if run.suffix != ".json":
@@ -445,9 +451,9 @@ def refuse_other_budgets(runs: list[Path], labels: dict[Path, str]) -> None:
     diff = {k: v for k, v in budget_differences(list(firsts.values())).items() if k != "epochs"}
     if diff:
         k = next(iter(diff))
-        which = {label: _as_ran(json.loads((r / "config.json").read_text()), r).get(k) for label, r in firsts.items()}
+        which = {label: _as_ran(_config(r), r).get(k) for label, r in firsts.items()}
     else:
-        k, which = "epochs", shortest_budgets(runs, labels)  # the epoch each variant is read at
+        k, which = "epochs", ends if ends is not None else shortest_budgets(runs, labels)  # each variant's epoch
         if len(set(which.values())) < 2:
             return
     shown = ", ".join(f"{label}: {v}" for label, v in which.items())
@@ -460,8 +466,8 @@ def per_seed(runs: list[Path], measure, labels: dict[Path, str] | None = None) -
     were left out: diverged, empty or unfinished ones (an unfinished run's "never" is not yet
     known), and those whose ``measure`` is None (it cannot be measured on them)."""
     labels = labels or labels_of(runs)
-    refuse_other_budgets(runs, labels)
     ends = shortest_budgets(runs, labels)  # seeds of one label are measured at one budget
+    refuse_other_budgets(runs, labels, ends)
     got: dict[str, dict[int, object]] = defaultdict(dict)
     left_out: dict[str, int] = defaultdict(int)
     for run in runs:
@@ -614,12 +620,12 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
     n_cut: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))  # cut to a shorter seed's budget
     by_env: dict[str, list[Path]] = defaultdict(list)
     for run in runs:
-        by_env[json.loads((run / "config.json").read_text())["env_id"]].append(run)
+        by_env[_config(run)["env_id"]].append(run)
     ends: dict[str, dict[str, int]] = {}
     for env, group in by_env.items():  # the seeds of a variant on a task share their settings, or nothing is
         ends[env] = shortest_budgets(group, labels_of(group))  # averaged; and are read at one budget
     for run in runs:
-        env = json.loads((run / "config.json").read_text())["env_id"]
+        env = _config(run)["env_id"]
         label = label_of(run)
         if label not in variants:
             variants.append(label)
@@ -669,7 +675,7 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
                                                       for v in variants) + " |")
     lines.append("| average relative ratio | " + " | ".join(
         f"{_percent(np.mean(ratios[v]) if ratios[v] else float('nan'))}{note(len(ratios[v]))}" for v in variants) + " |")
-    cfgs = [json.loads((r / "config.json").read_text()) for r in runs]
+    cfgs = [_config(r) for r in runs]
     budget = {f: sorted({str(c.get(f, "?")) for c in cfgs}) for f in ("epochs", "n_workers")}
     lines += ["", f"These runs: {', '.join(budget['epochs'])} epochs, {', '.join(budget['n_workers'])} workers."]
     for env, group in by_env.items():  # ratios are within a task: each task's variants at one budget?
@@ -875,9 +881,9 @@ def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: in
     head = ["| variant | seed | epochs | final success (evaluation) | last 5 epochs | first epoch >= 0.5 | "
             "first epoch >= 0.9 | final mean Q | gap Q - return (last 5) |", "|---|---|---|---|---|---|---|---|---|"]
     lines, summary = list(head), defaultdict(lambda: defaultdict(list))
-    for run in sorted(runs, key=lambda r: (labels[r], json.loads((r / "config.json").read_text()).get("seed", 0))):
+    for run in sorted(runs, key=lambda r: (labels[r], _config(r).get("seed", 0))):
         label, rows = labels[run], _rows(run)
-        seed = json.loads((run / "config.json").read_text()).get("seed", "?")
+        seed = _config(run).get("seed", "?")
         div = diverged(run)
         if div or not rows:
             lines.append(f"| {label} | {seed} | - | {'diverged' if div else 'no epoch'} | - | - | - | - | - |")
@@ -939,7 +945,7 @@ def check_runs(runs: list[Path], keys: tuple[str, ...] = ()) -> None:
         if not run.is_dir():
             raise ValueError(f"{run}: {'not a folder' if run.exists() else 'no such folder'}")
         try:
-            cfg = json.loads((run / "config.json").read_text())
+            cfg = _config(run)
         except FileNotFoundError:
             inside = run_folders_in(run)
             hint = (f"; it holds run folders ({listed(inside)}): pass them ({run}/*) or a dher compare report "
@@ -1019,7 +1025,7 @@ def main(argv: list[str] | None = None) -> None:
         a.runs = expand_runs(a.runs)
         check_runs(a.runs, ("diag_q", "diag_return") if a.kind.startswith("figure2") else
                    () if a.kind == "seeds" or a.key is None else (a.key,))
-        offline = any(is_offline(json.loads((r / "config.json").read_text())) for r in a.runs if r.suffix != ".json")
+        offline = any(is_offline(_config(r)) for r in a.runs if r.suffix != ".json")
         if offline and a.kind not in ("curves", "table"):
             raise ValueError(f"{a.kind} reads online runs; offline runs: dher plots curves / table, or "
                              "python -m dher.offline.report table7 / figure6")
