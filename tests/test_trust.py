@@ -466,6 +466,60 @@ def test_a_datasets_env_id_never_imports_a_module_the_user_did_not_name(tmp_path
     assert "cannot make env 'trust_nosuchmod:dher/PointGoal-v0'" in line and "trust_nosuchmod" in line
 
 
+class _ImportsItsArgument:
+    """A goal env that imports the class its argument names, as highway-env does with its
+    ``other_vehicles_type`` (``"package.module.Class"``)."""
+
+    def __new__(cls, vehicle: str = "x", **kw):
+        import importlib
+
+        from dher.envs.goal import PointGoalEnv
+
+        module, _, name = vehicle.rpartition(".")
+        getattr(importlib.import_module(module), name)
+        return PointGoalEnv(**kw)
+
+
+def test_a_datasets_env_arguments_never_name_code_the_user_did_not(tmp_path, capsys, monkeypatch):
+    """A Minari dataset whose env_spec kwargs hold a dotted name or a path (an env may import or open
+    what they name) is refused before the env is made, naming the argument; --env-id names the env
+    and takes them; plain arguments (numbers, booleans, words) are passed as before."""
+    import gymnasium as gym
+
+    from dher.offline.generate import point_goal_dataset
+    from dher.offline.train import _unplain
+
+    assert _unplain({"reward_type": "sparse", "maze": [[1, "g"], [0, "r"]], "g": 9.8, "on": True, "x": None}) is None
+    assert _unplain({"config": {"other_vehicles_type": "pkg.Mod"}}) == "kwargs['config']['other_vehicles_type'] = 'pkg.Mod'"
+    assert _unplain({"xml_file": "/etc/passwd"}) == "kwargs['xml_file'] = '/etc/passwd'"
+    assert _unplain({"m": [0, "a:b"]}) == "kwargs['m'][1] = 'a:b'"
+    assert _unplain({"f": b"x"}) == "kwargs['f'] = b'x'"
+    mod = tmp_path / "mods" / "trust_kwmod.py"
+    mod.parent.mkdir()
+    marker = tmp_path / "ran"
+    mod.write_text(f"import pathlib\npathlib.Path({str(marker)!r}).touch()\nclass Car: pass\n")
+    monkeypatch.syspath_prepend(str(mod.parent))
+    gym.register("trustkw/Point-v0", entry_point=_ImportsItsArgument, max_episode_steps=20)
+    try:
+        folder = point_goal_dataset(tmp_path / "ds", episodes=20, seed=0)
+        meta_path = folder / "data" / "metadata.json"
+        meta = json.loads(meta_path.read_text())
+        spec = json.loads(meta["env_spec"])
+        meta["env_spec"] = json.dumps({**spec, "id": "trustkw/Point-v0", "kwargs": {"vehicle": "trust_kwmod.Car"}})
+        meta_path.write_text(json.dumps(meta))
+        flags = ["--algo", "bc", "--steps", "2", "--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "1",
+                 "--pi-hidden", "8", "--torch-threads", "1", "--progress", "false", "--tensorboard", "false"]
+        line = one_error_line(["offline", "--dataset", str(folder), *flags, "--run-dir", str(tmp_path / "a")], capsys)
+        assert ("its env's arguments hold kwargs['vehicle'] = 'trust_kwmod.Car', which could name a module to import "
+                "or a file to read; pass --env-id trustkw/Point-v0 to make the env with them") in line
+        assert not marker.exists() and not (tmp_path / "a").exists()
+        assert main(["offline", "--dataset", str(folder), *flags, "--env-id", "trustkw/Point-v0",
+                     "--run-dir", str(tmp_path / "b")]) == 0
+        assert marker.exists()
+    finally:
+        gym.registry.pop("trustkw/Point-v0", None)
+
+
 def test_a_lock_of_this_process_is_shared_and_a_failed_start_leaves_no_folder(tmp_path):
     a = runio.RunLock(tmp_path / "x")
     b = runio.RunLock(tmp_path / "x")  # the same process: shared
@@ -545,6 +599,66 @@ def test_rerunning_a_comparison_with_another_set_value_is_refused(tmp_path, caps
     capsys.readouterr()
     line = one_error_line(base + ["lr_actor=0.01"], capsys)
     assert "was started with lr_actor=0.001 (this command: 0.01)" in line
+
+
+def test_a_dataset_whose_data_lie_in_other_files_is_refused(tmp_path):
+    """HDF5 follows external links, external raw storage and virtual datasets silently: a dataset
+    received from someone could make dher read any file of this user's into a run's run.json or a
+    report (a secret file given as a dataset's 'policy'). Each is refused, naming the key; the same
+    dataset with its data inside (as dher writes it) loads, D4RL and Minari alike."""
+    import shutil
+
+    import h5py
+    import numpy as np
+
+    from dher.offline.datasets import DatasetError, load
+    from dher.offline.generate import point_dataset, point_goal_dataset
+
+    secret = tmp_path / "secret.txt"
+    secret.write_bytes(b"SECRET-TOKEN-abc123")
+    clean = point_dataset(tmp_path / "clean.hdf5", episodes=20, seed=0)
+    assert load(clean).metadata["env_id"] == "dher/PointGoal-v0"
+
+    def variant(name, edit):
+        path = tmp_path / f"{name}.hdf5"
+        shutil.copy(clean, path)
+        with h5py.File(path, "a") as f:
+            edit(f)
+        return path
+
+    def external_raw(f):  # a scalar string whose bytes are the secret file's
+        del f["metadata"].attrs["policy"]
+        dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+        dcpl.set_external(str(secret).encode(), 0, 19)
+        kind = h5py.h5t.C_S1.copy()
+        kind.set_size(19)
+        h5py.h5d.create(f["metadata"].id, b"policy", kind, h5py.h5s.create(h5py.h5s.SCALAR), dcpl=dcpl)
+
+    def external_link(f):
+        other = tmp_path / "other.hdf5"
+        with h5py.File(other, "w") as g:
+            g["x"] = np.zeros(3)
+        f["metadata/extra"] = h5py.ExternalLink(str(other), "/x")
+
+    def virtual(f):
+        layout = h5py.VirtualLayout(shape=f["rewards"].shape, dtype=f["rewards"].dtype)
+        layout[:] = h5py.VirtualSource(str(clean), "rewards", shape=f["rewards"].shape)
+        del f["rewards"]
+        f.create_virtual_dataset("rewards", layout)
+
+    for name, edit, said in (("raw", external_raw, "'metadata/policy' is stored in an external file"),
+                             ("link", external_link, "'metadata/extra' links to another file"),
+                             ("virtual", virtual, "'rewards' is a virtual dataset")):
+        with pytest.raises(DatasetError, match=f"{name}.hdf5: {said}"):
+            load(variant(name, edit))
+    with h5py.File(tmp_path / "raw.hdf5") as f:  # what dher refused to read: h5py reads the secret
+        assert f["metadata/policy"][()] == b"SECRET-TOKEN-abc123"
+    folder = point_goal_dataset(tmp_path / "ds", episodes=20, seed=0)
+    assert len(load(folder).trajectories) == 20
+    with h5py.File(folder / "data" / "main_data.hdf5", "a") as f:
+        f["episode_0/extra"] = h5py.ExternalLink(str(tmp_path / "other.hdf5"), "/x")
+    with pytest.raises(DatasetError, match="'episode_0/extra' links to another file"):
+        load(folder)
 
 
 def test_a_dataset_smaller_than_a_batch_is_warned_about(tmp_path, capsys):

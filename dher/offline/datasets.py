@@ -74,14 +74,45 @@ class Dataset:
 
 
 def _open(path: Path, mode: str = "r"):
+    """An HDF5 file; one opened to read holds its data in itself (:func:`_refuse_foreign`)."""
     import h5py
 
     try:
-        return h5py.File(path, mode)
+        f = h5py.File(path, mode)
     except FileNotFoundError as exc:
         raise DatasetError(f"{path}: no such file") from exc
     except OSError as exc:
         raise DatasetError(f"{path}: not a readable HDF5 file (truncated or corrupt download?): {exc}") from exc
+    if mode == "r":
+        try:
+            _refuse_foreign(f, path)
+        except BaseException:
+            f.close()
+            raise
+    return f
+
+
+def _refuse_foreign(f, path: Path) -> None:
+    """Refuse a file whose data would be read from elsewhere: a link to another HDF5 file, a
+    dataset stored in an external raw file, or a virtual dataset mapped onto other files.  HDF5
+    follows these silently, so a dataset received from someone could make dher read any file this
+    user can (its bytes would land in a run's ``run.json`` or a report)."""
+    import h5py
+
+    def link(name, info):  # a non-None return ends the visit (an exception inside it would not pass cleanly)
+        if isinstance(info, h5py.ExternalLink):
+            return f"{name!r} links to another file ({info.filename})"
+
+    def obj(name, item):
+        if isinstance(item, h5py.Dataset):
+            if item.is_virtual:
+                return f"{name!r} is a virtual dataset (its data lie in other files)"
+            if item.id.get_create_plist().get_external_count():
+                return f"{name!r} is stored in an external file"
+
+    found = f.visititems_links(link) or f.visititems(obj)
+    if found:
+        raise DatasetError(f"{path}: {found}; a dataset's data must be in the file itself")
 
 
 def _read(f, key: str, path: Path) -> np.ndarray:

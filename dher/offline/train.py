@@ -235,6 +235,21 @@ def make_offline_env(env_id: str, max_episode_steps: int | None = None, kwargs: 
     return env
 
 
+def _unplain(value, where: str = "kwargs") -> str | None:
+    """The first leaf of a dataset's env arguments that is not plain, as ``kwargs[...] = value``
+    (None when all are): plain are numbers, booleans, None and strings without a dot, colon or
+    slash (a name like ``"sparse"`` or a maze cell ``"g"``; not ``"pkg.mod.Class"`` or a path)."""
+    if isinstance(value, dict):
+        return next((odd for k, v in value.items() if (odd := _unplain(v, f"{where}[{k!r}]"))), None)
+    if isinstance(value, (list, tuple)):
+        return next((odd for i, v in enumerate(value) if (odd := _unplain(v, f"{where}[{i}]"))), None)
+    if value is None or isinstance(value, (bool, int, float)):
+        return None
+    if isinstance(value, str) and not any(c in value for c in ".:/\\"):
+        return None
+    return f"{where} = {value!r}"
+
+
 def _family(env_id: str) -> str | None:
     low = env_id.lower()
     return next((k for k in D4RL_REF if low.startswith(k)), None)
@@ -278,6 +293,11 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         if not self.env_id:
             raise ValueError(f"{cfg.dataset}: no env_id in the metadata; pass --env-id")
         kwargs = (spec or {}).get("kwargs") or {}
+        odd = None if cfg.env_id else _unplain(kwargs)
+        if odd:  # a file's kwargs are the env's own arguments: a module path or a file path in them is code or a
+            raise DatasetError(  # file the user did not name (an env may import or open what they name)
+                f"{cfg.dataset}: its env's arguments hold {odd}, which could name a module to import or a file to "
+                f"read; pass --env-id {own} to make the env with them")
         steps = cfg.max_episode_steps or (spec or {}).get("max_episode_steps") or None
         self.env = make_offline_env(self.env_id, steps, kwargs)
         self.unscored = self._unscored(cfg, spec)
