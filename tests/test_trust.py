@@ -85,6 +85,27 @@ def finished(tmp_path_factory):
     return run
 
 
+def test_a_linked_tb_folder_is_neither_swept_nor_written_through(tmp_path, finished, capsys):
+    """A received run folder whose tb/ is a link to a folder of one's own: --overwrite must not
+    remove the event files it finds there (and below), and a resume must not write events there."""
+    victim = tmp_path / "victim_tb"
+    (victim / "sub").mkdir(parents=True)
+    mine = [victim / "events.out.tfevents.1.myproject", victim / "sub" / "events.out.tfevents.2.other"]
+    for f in mine:
+        f.write_text("mine")
+    run = tmp_path / "run"
+    shutil.copytree(finished, run)
+    shutil.rmtree(run / "tb", ignore_errors=True)
+    (run / "tb").symlink_to(victim)
+    flags = [f"--{k.replace('_', '-')}={str(v).lower() if isinstance(v, bool) else v}" for k, v in TINY.items()
+             if k != "tensorboard"]
+    err = one_error_line(["train", *flags, "--epochs", "1", "--run-dir", str(run), "--overwrite"], capsys)
+    assert "tb is a link" in err and "remove the link" in err
+    err = one_error_line(["train", "--resume", str(run), "--epochs", "3", "--tensorboard", "true"], capsys)
+    assert "tb is a link" in err
+    assert sorted(victim.rglob("*")) == sorted([*mine, victim / "sub"]) and all(f.read_text() == "mine" for f in mine)
+
+
 def test_links_planted_in_a_received_run_folder_are_never_written_through(tmp_path, finished, capsys):
     """A folder one was sent may hold run.lock or a temporary file as a symbolic link to one's own
     files: evaluating or resuming it must not overwrite them.  A linked lock is refused with one

@@ -331,6 +331,8 @@ def claim_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resume
 
 def remove_run_files(run_dir: Path, held: tuple[str, ...] | list[str]) -> None:
     """Remove a replaced run's files (:func:`claim_run_dir`) and nothing else."""
+    if "tb" in held:
+        refuse_linked_tb(Path(run_dir))
     for f in held:
         p = Path(run_dir) / f
         if p.is_dir():  # tb/: only the event files a run writes, never a user's own files beside them
@@ -342,6 +344,16 @@ def remove_run_files(run_dir: Path, held: tuple[str, ...] | list[str]) -> None:
                     d.rmdir()  # only if empty
         elif p.exists():
             p.unlink()
+
+
+def refuse_linked_tb(run_dir: Path) -> None:
+    """Refuse a run folder whose ``tb`` is a link (a received folder's link could point at any
+    folder): dher would write TensorBoard's events there, and ``--overwrite`` would remove the
+    event files it finds there."""
+    tb = Path(run_dir) / "tb"
+    if tb.is_symlink():
+        raise RunDirError(f"{tb} is a link ({os.readlink(tb)}); dher writes and removes TensorBoard's events there, "
+                          "so it refuses to: remove the link")
 
 
 #: The files TensorBoard writes in a run's ``tb/`` folder (``--overwrite`` removes these alone).
@@ -741,6 +753,7 @@ class TensorBoard:
         if enabled:
             from torch.utils.tensorboard import SummaryWriter
 
+            refuse_linked_tb(run_dir)
             self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=start + 1 if start else None)
 
     def log(self, row: dict, step: int) -> None:
