@@ -32,7 +32,7 @@ import numpy as np
 
 from .core.guards import diverged
 from .core.runio import is_offline_config as is_offline  # an offline run's config names its dataset
-from .core.runio import check_report_out, listed, log_digest, read_csv, run_folders_in
+from .core.runio import check_report_out, listed, log_digest, read_csv, run_folders_in, save_figure, write_text
 
 
 def _plt():
@@ -195,7 +195,7 @@ def figure2(runs: list[Path], out: Path) -> None:
     axes[0][0].set_ylabel("discounted value")
     axes[0][0].legend()
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    save_figure(fig, out)
     plt.close(fig)
 
 
@@ -215,7 +215,7 @@ def figure2_table(runs: list[Path], out: Path) -> str:
         lines.append(f"| {label} | {len(q)}{div} | {int(ep[-1])} | {ms(q[:, -1])} | {ms(ret[:, -1])} | {ms(gap[:, -1])} | "
                      f"{ms(gap.mean(1))} |")
     text = "\n".join(lines) + "\n"
-    out.write_text(text)
+    write_text(out, text)
     return text
 
 
@@ -315,7 +315,7 @@ def curves(runs: list[Path], out: Path, key: str | None = None) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    save_figure(fig, out)
     plt.close(fig)
 
 
@@ -375,7 +375,7 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
             ep = "-"
         lines.append(f"| {label} | {seeds} | {ep} | {mean} | " + ", ".join(per_seed) + f" | {tail} |")
     text = "\n".join(lines) + "\n"
-    out.write_text(text)
+    write_text(out, text)
     return text
 
 
@@ -548,7 +548,7 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
                      f"{f'[{lo:+.3f}, {hi:+.3f}]' if len(d) > 1 else '(one pair: no interval)'} | "
                      f"{sum(x < 0 for x in d)} of {len(d)} | " + ", ".join(f"{x:+.2f}" for x in d) + " |")
     text = "\n".join(lines) + "\n"
-    out.write_text(text)
+    write_text(out, text)
     return text
 
 
@@ -695,7 +695,7 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
         lines += [f"| {env} | " + " | ".join(f"{PAPER_TABLE4[fam][n]:.3f}" for n in names) + " |"
                   for env, fam in paper]
     text = "\n".join(lines) + "\n"
-    out.write_text(text)
+    write_text(out, text)
     return text
 
 
@@ -758,7 +758,7 @@ def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 
             lines.append(f"| {lv:g} | {label} | {len(seeds)}{note} | {len(d)} | {diff} | {earlier} / {same} / {later} / "
                          f"{never} | {per} |")
     text = "\n".join(lines) + "\n"
-    out.write_text(text)
+    write_text(out, text)
     return text
 
 
@@ -863,7 +863,7 @@ def verdicts(runs: list[Path], out: Path, baselines: tuple[str, ...] = ("DDPG + 
                 row(f"fewer epochs to {lv:g}", len(pairs), f"{fd} ({len(both)} both reached; earlier / same / later / "
                     f"never {e} / {sm} / {la} / {nv})", *_speed_verdict(pairs))
     text = "\n".join(lines) + "\n"
-    out.write_text(text)
+    write_text(out, text)
     return text
 
 
@@ -927,7 +927,7 @@ def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: in
         lines.append(f"| {label} | {len(c['tail'])} | {mean('final')} | {mean('tail')} | {reached('at05')} | "
                      f"{reached('at09')} | {mean('q', '{:.2f}')} | {mean('gap', '{:+.2f}')} |")
     text = "\n".join(lines) + "\n"
-    out.write_text(text)
+    write_text(out, text)
     return text
 
 

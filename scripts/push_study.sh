@@ -32,10 +32,11 @@ source scripts/restore_runs.sh
 snapshot_code "$code" "$out"
 # restore the committed finished runs (their logs and configs) where the run directory is gone
 restore_runs "$out/runs" "$runs"
-grid() {  # the compare arguments for variants $1 and seeds $2
+grid() {  # the compare arguments for variants $1 and seeds $2 (its report: local, one folder a call; the
+  # committed tables are written below, over every finished run)
   # shellcheck disable=SC2086
   echo compare --env-id FetchPush-v4 --variants "$1" --seeds $2 --epochs "${EPOCHS:-30}" --jobs "${JOBS:-2}" \
-    --runs-root "$runs" --out "$out/compare" --set n_workers=2 torch_threads=1 diagnostic_pairs=20 \
+    --runs-root "$runs" --out "$runs/reports/${1//,/+}-s${2// /+}" --set n_workers=2 torch_threads=1 diagnostic_pairs=20 \
     diagnostic_horizon=-1 ${SET:-}
 }
 dher_() { PYTHONPATH=$code .venv/bin/dher "$@"; }
@@ -108,4 +109,5 @@ for key in $paired_keys; do
     --out "$out/paired_$key.md" > /dev/null || true
 done
 .venv/bin/python -m dher.plots curves "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
+.venv/bin/python -m dher.plots curves "${finished[@]}" --key test_success --out "$out/test_success.png" || true
 echo "wrote $out"

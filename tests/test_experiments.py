@@ -44,6 +44,24 @@ def test_compare_command_writes_table_and_reuses_runs(tmp_path, capsys):
     assert not (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "checkpoint.pt").exists()
     assert len(runio.read_csv(tmp_path / "runs" / "dher-PointGoal-v0-dh-s0" / "progress.csv")) == 2
     assert "| DDPG + HER | 1 | 1 |" in (tmp_path / "out" / "table.md").read_text()
+    # a comparison of fewer runs into the same --out would replace the report of both: refused before it
+    # trains, the report kept; another --out takes it; a folder holding a table no comparison wrote is refused
+    report = {f: (tmp_path / "out" / f).read_bytes() for f in ("table.md", "runs.json", "curves.png")}
+    fewer = ["compare", "--env-id", "dher/PointGoal-v0", "--variants", "her", "--seeds", "1", "--epochs", "1",
+             "--runs-root", str(tmp_path / "runs"), "--set", *[f"{k}={v}" for k, v in TINY.items()]]
+    capsys.readouterr()
+    assert main([*fewer, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert (f"--out {tmp_path / 'out'} holds the report of another comparison (its runs.json lists 2 runs this one "
+            "does not plan: dher-PointGoal-v0-her-s0, dher-PointGoal-v0-dh-s0)") in err, err
+    assert not (tmp_path / "runs" / "dher-PointGoal-v0-her-s1").exists()
+    assert {f: (tmp_path / "out" / f).read_bytes() for f in report} == report
+    assert main([*fewer, "--out", str(tmp_path / "out1")]) == 0
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "table.md").write_text("my own notes\n")
+    assert main([*fewer, "--out", str(tmp_path / "mine")]) == 2
+    assert "holds table.md but no runs.json" in capsys.readouterr().err
+    assert (tmp_path / "mine" / "table.md").read_text() == "my own notes\n"
 
 
 def test_bad_override_is_a_clear_error(tmp_path):

@@ -494,9 +494,11 @@ def test_a_one_epoch_run_is_drawn_as_dots(tmp_path, monkeypatch):
     import matplotlib.figure
 
     markers = []
+    save = matplotlib.figure.Figure.savefig
 
     def record(fig, *args, **kwargs):
         markers.extend(line.get_marker() for ax in fig.axes for line in ax.get_lines() if line.get_xdata().size)
+        return save(fig, *args, **kwargs)
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", record)
     one = fake_run(tmp_path / "one", "her", [0.5], diag=True)

@@ -1483,3 +1483,40 @@ def test_an_offline_run_stopped_before_its_first_checkpoint_resumes_from_step_0(
     (run / runio.CHECKPOINT).unlink()
     assert "logs 2 evaluations but its checkpoint.pt is gone" in one_error_line(["offline", "--resume", str(run)],
                                                                                capsys)
+
+
+def test_reports_and_figures_are_replaced_whole(tmp_path):
+    """Tables and figures go through a temporary file renamed over the old one: a figure whose
+    save fails leaves the old one and no temporary file; a planted link at the temporary name is
+    removed, never written through."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    precious = tmp_path / "notes.txt"
+    precious.write_text("precious notes\n")
+    out = tmp_path / "table.md"
+    out.write_text("old\n")
+    (tmp_path / "table.md.tmp").symlink_to(precious)
+    runio.write_text(out, "new\n")
+    assert out.read_text() == "new\n" and precious.read_text() == "precious notes\n"
+    png = tmp_path / "c.png"
+    png.write_bytes(b"old png")
+    fig = plt.figure()
+
+    class Broken(Exception):
+        pass
+
+    def fail(*a, **k):
+        raise Broken
+
+    fig.savefig = fail
+    with pytest.raises(Broken):
+        runio.save_figure(fig, png)
+    assert png.read_bytes() == b"old png" and sorted(p.name for p in tmp_path.iterdir()) == ["c.png", "notes.txt",
+                                                                                           "table.md"]
+    fig = plt.figure()
+    runio.save_figure(fig, tmp_path / "c.svg")
+    assert (tmp_path / "c.svg").read_text().lstrip().startswith("<?xml")
+    plt.close("all")

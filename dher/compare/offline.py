@@ -116,7 +116,8 @@ def main(args: argparse.Namespace) -> int:
     from ..offline.report import figure6, table7
     from ..offline.train import OfflineConfig
 
-    from .pool import announce_done, check_jobs, check_lists, check_planned, check_presets
+    from .pool import announce_done, check_jobs, check_lists, check_planned, check_presets, check_report_dir
+    from ..core.runio import write_text
     from ..offline.train import RESUMABLE
 
     reserved = {"dataset": "--datasets-dir, --envs and --subsets", "seed": "--seeds", "run_dir": "--runs-root"}
@@ -135,23 +136,23 @@ def main(args: argparse.Namespace) -> int:
         print(status(cfgs), end="")
         return 0
     check_planned(cfgs, lambda p: json.loads(p.read_text()), RESUMABLE)
+    args.out = args.out or args.runs_root / "report"
+    check_report_dir(args.out, cfgs, ("table7.md",))
     announce_done(cfgs, "steps", _steps_done)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     missing, note = interrupted(cfgs, runs)  # a partial report says so in its own files too
     if note:
         print(note.strip())
-    args.out = args.out or args.runs_root / "report"
-    args.out.mkdir(parents=True, exist_ok=True)
-    text = table7(runs, args.out / "table7.md")
-    if note:
-        (args.out / "table7.md").write_text(note + text)
+    args.out.mkdir(parents=True, exist_ok=True)  # runs.json first: it says whose report the folder holds
+    write_text(args.out / "runs.json", dumps({"command": {k: v for k, v in vars(args).items() if not callable(v)},
+                                              "runs": [str(r) for r in runs], "interrupted": missing}, indent=2))
+    text = table7(runs)
+    write_text(args.out / "table7.md", note + text)
     print(text, end="")
     if "gc" in methods and any(m in methods for m in GOAL_METHODS if m != "gc"):
         for env in args.envs:
             if not figure6(runs, env, args.out / f"figure6_{env}.png"):
                 print(f"no Figure 6 for {env}: it plots the medium, medium-replay and medium-expert subsets, "
                       "and none of them ran")
-    (args.out / "runs.json").write_text(dumps({"command": {k: v for k, v in vars(args).items() if not callable(v)}, "runs": [str(r) for r in runs],
-                                               "interrupted": missing}, indent=2))
     print(f"wrote {args.out}")
     return 0

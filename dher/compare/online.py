@@ -102,7 +102,8 @@ def main(args: argparse.Namespace) -> int:
     from ..plots import curves, table
     from ..core.runio import dumps
 
-    from .pool import announce_done, check_jobs, check_lists, check_planned, check_presets
+    from .pool import announce_done, check_jobs, check_lists, check_planned, check_presets, check_report_dir
+    from ..core.runio import write_text
     from ..online.train import RESUMABLE, config_from_json
 
     reserved = {"epochs": "--epochs", "seed": "--seeds", "run_dir": "--runs-root", "env_id": "--env-id"}
@@ -123,19 +124,20 @@ def main(args: argparse.Namespace) -> int:
                                                                RESUMABLE)), end="")
         return 0
     check_planned(cfgs, lambda p: dataclasses.asdict(config_from_json(p)), RESUMABLE)
+    out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"
+    check_report_dir(out, cfgs, ("table.md",))
     announce_done(cfgs, "epochs")
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     missing, note = interrupted(cfgs, runs)  # a partial report says so in its own files too
     if note:
         print(note.strip())
-    out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"
-    out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)  # runs.json first: it says whose report the folder holds
+    write_text(out / "runs.json", dumps({"command": {k: v for k, v in vars(args).items() if not callable(v)},
+                                         "runs": [str(r) for r in runs], "interrupted": missing}, indent=2))
     text = table(runs, out / "table.md")
     if note:
-        (out / "table.md").write_text(note + text)
+        write_text(out / "table.md", note + text)
     print(text, end="")
     curves(runs, out / "curves.png")
-    (out / "runs.json").write_text(dumps({"command": {k: v for k, v in vars(args).items() if not callable(v)}, "runs": [str(r) for r in runs],
-                                          "interrupted": missing}, indent=2))
     print(f"wrote {out}/table.md, curves.png, runs.json")
     return 0

@@ -268,6 +268,36 @@ def check_presets(overrides: dict, presets: dict[str, dict], chosen: list[str], 
                              f"{presets[name][clash[0]]}")
 
 
+def check_report_dir(out: Path, cfgs: list[dict], tables: tuple[str, ...]) -> None:
+    """Refuse an ``--out`` that holds another comparison's report, before anything trains: its
+    ``runs.json`` lists runs this comparison does not plan (the same command again, or one with
+    more runs, may replace its own report), or it holds a table (``tables``) that no comparison
+    wrote (no ``runs.json`` beside it).  Writing there would replace that report silently."""
+    import json
+    import os
+
+    listing = out / "runs.json"
+    if not listing.exists():
+        held = [t for t in tables if (out / t).exists()]
+        if held:
+            raise ValueError(f"--out {out} holds {held[0]} but no runs.json (not a report dher compare wrote): this "
+                             "report would replace it; pick another --out")
+        return
+    try:
+        old = json.loads(listing.read_text())["runs"]
+        old = [str(r) for r in old]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"--out {out}: its runs.json cannot be read ({exc}); remove it to write this report there, "
+                         "or pick another --out") from None
+    planned = {os.path.realpath(c["run_dir"]) for c in cfgs}
+    other = [r for r in old if os.path.realpath(r) not in planned]
+    if other:
+        names = ", ".join(Path(r).name for r in other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
+        raise ValueError(f"--out {out} holds the report of another comparison (its runs.json lists {len(other)} run"
+                         f"{'s' * (len(other) != 1)} this one does not plan: {names}); this report would replace it: "
+                         f"pick another --out, or remove {listing} to replace it")
+
+
 def check_jobs(jobs: int) -> None:
     """Refuse a pool of no processes (before anything is planned or announced)."""
     if jobs < 1:

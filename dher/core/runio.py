@@ -75,6 +75,26 @@ def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> No
             write(fh)
 
 
+def write_text(path: Path, text: str) -> None:
+    """A report's text, replacing ``path`` atomically: a kill while it is written leaves the old
+    report or the new one, never an empty or half one."""
+    atomic_write(Path(path), lambda fh: fh.write(text))
+
+
+def save_figure(fig, path: Path, dpi: int = 110) -> None:
+    """``fig`` saved to ``path`` (its format from the suffix) through a temporary file renamed over it."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp" + path.suffix)
+    _clear_tmp(tmp)
+    try:
+        fig.savefig(tmp, dpi=dpi)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
 def atomic_torch_save(obj: Any, path: Path) -> None:
     """Write ``obj`` to ``path`` atomically (:func:`atomic_write`).  On any failure (a full disk, a
     read-only folder) the temporary file is removed, the previous file is left as it was, and

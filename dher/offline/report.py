@@ -100,7 +100,7 @@ def datasets_table(root: str | Path, out: str | Path | None = None) -> str:
             f"score (D4RL refs) | behaviour |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(text)
+        runio.write_text(Path(out), text)
     return text
 
 
@@ -312,7 +312,7 @@ def table7(runs, out: str | Path | None = None) -> str:
     text = "\n\n".join(parts) + "\n"
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(text)
+        runio.write_text(Path(out), text)
     return text
 
 
@@ -378,7 +378,7 @@ def figure6(runs, env: str, out: str | Path) -> bool:
     fig.suptitle("goal-conditioned offline BRAC with and without decayed hindsight (local data, not D4RL)", fontsize=9)
     fig.tight_layout()
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    runio.save_figure(fig, out)
     plt.close(fig)
     return True
 
