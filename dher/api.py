@@ -481,7 +481,7 @@ def _evaluate_offline(view: Path, run_dir, episodes: int, seed: int, env_module:
     from .core import runio
     from .offline.train import OfflineTrainer
 
-    trainer = OfflineTrainer.resume(view, _names(env_module), progress=False, tensorboard=False)
+    trainer = OfflineTrainer.resume(view, _names(env_module), _evaluate_only=True, progress=False, tensorboard=False)
     try:
         if not trainer.history:
             raise ValueError(f"{run_dir} has no evaluated step to evaluate")
@@ -570,7 +570,7 @@ def _load_offline(run_dir: str | Path, env_module: str | Sequence[str] = ()):
             raise ValueError(f"{run_dir} has no trained step to load (only behaviour cloning, or nothing, ran)")
         return policy
     # a checkpoint from before the policy's inputs were kept: its dataset gives them
-    trainer = OfflineTrainer.resume(run_dir, _names(env_module), progress=False, tensorboard=False)
+    trainer = OfflineTrainer.resume(run_dir, _names(env_module), _evaluate_only=True, progress=False, tensorboard=False)
     try:
         if not trainer.step:
             raise ValueError(f"{run_dir} has no trained step to load (only behaviour cloning, or nothing, ran)")

@@ -1520,3 +1520,40 @@ def test_reports_and_figures_are_replaced_whole(tmp_path):
     runio.save_figure(fig, tmp_path / "c.svg")
     assert (tmp_path / "c.svg").read_text().lstrip().startswith("<?xml")
     plt.close("all")
+
+
+def test_evaluating_or_loading_a_run_leaves_its_files_as_they_are(tmp_path, finished, capsys):
+    """dher evaluate and dher.load only read a run: a log that differs from its checkpoint (a column
+    added by hand, a row more) and a missing curve.png are left as they are, online and offline
+    (the log repair was run on them as on a resume, rewriting progress.csv); a resume still repairs."""
+    import dher
+
+    run = tmp_path / "run"
+    shutil.copytree(finished, run)
+    log = run / "progress.csv"
+    text = log.read_text()
+    lines = text.splitlines()
+    edited = "\n".join([lines[0] + ",note", *(ln + ",7" for ln in lines[1:]), lines[-1].replace("2,", "3,", 1)
+                        + ",7"]) + "\n"
+    log.write_text(edited)
+    (run / "curve.png").unlink()
+    assert main(["evaluate", str(run), "--episodes", "1"]) == 0
+    dher.load(run)
+    assert log.read_text() == edited and not (run / "curve.png").exists()
+    assert "is cut" not in capsys.readouterr().err
+    off = tiny_offline_run(tmp_path)
+    olog = off / "progress.csv"
+    oedited = olog.read_text().rstrip("\n") + "\n"
+    oedited = oedited.replace("\n", ",x\n", 1)  # one more header column than the rows: not the checkpoint's log
+    olog.write_text(oedited)
+    (off / "curve.png").unlink(missing_ok=True)
+    assert main(["evaluate", str(off), "--episodes", "1"]) == 0
+    dher.load(off)
+    assert olog.read_text() == oedited and not (off / "curve.png").exists()
+    # such a log is fingerprinted by its bytes (it raised a TypeError): the same bytes, the same digest
+    digest = runio.log_digest(off)
+    assert digest == runio.log_digest(off) and len(digest) == 64
+    olog.write_text(oedited + "1,2\n")
+    assert runio.log_digest(off) != digest
+    dher.resume(run, epochs=2, progress=False, tensorboard=False)  # a resume repairs: the checkpoint's rows
+    assert log.read_text() != edited and (run / "curve.png").exists()

@@ -78,9 +78,10 @@ class RunLifecycle:
         if budget < done:
             raise ValueError(f"--{cls.BUDGET} {budget} is below the {done} {cls.UNIT}s {run_dir} has done")
 
-    def continued(self, state: dict, what: str):
+    def continued(self, state: dict, what: str, repair: bool = True):
         """Load a checkpoint's ``state`` into this freshly built trainer (closing it and naming
-        ``what`` the checkpoint was checked against, if they do not fit), then let the log catch
+        ``what`` the checkpoint was checked against, if they do not fit), then, unless ``repair``
+        is False (an evaluation or a load: they read a run and never write to it), let the log catch
         up with a kill between the checkpoint's replacement and the log's rewrite."""
         try:
             self.load_state_dict(state)
@@ -88,7 +89,8 @@ class RunLifecycle:
             self.close()
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise runio.RunDirError(f"{self.run_dir / runio.CHECKPOINT} does not match {what}: {first}") from exc
-        runio.repair_log(self.run_dir, self.history, self._plot)
+        if repair:
+            runio.repair_log(self.run_dir, self.history, self._plot)
         return self
 
     def save(self) -> None:

@@ -676,14 +676,20 @@ def log_digest(run_dir: Path) -> str | None:
     (no renaming of :data:`RENAMED_METRICS`, so a later rename keeps it), so a rewrite of the same
     rows, in any float format or line end, keeps it.  An evaluation records it, and a table that
     finds the run's log changed since (the folder trained again, with another setting or seed, over
-    the same epochs) knows the evaluation scored another policy.  None when there is no log."""
+    the same epochs) knows the evaluation scored another policy.  A log whose cells are not all
+    numbers under its header (edited by hand, damaged) is fingerprinted by its bytes; None when
+    there is no log."""
     import hashlib
 
     path = Path(run_dir) / "progress.csv"
     if not path.is_file():
         return None
     with open(path, newline="") as fh:
-        rows = [{k: repr(float(v)) if v != "" else "nan" for k, v in sorted(row.items())} for row in csv.DictReader(fh)]
+        try:
+            rows = [{k: repr(float(v)) if v != "" else "nan" for k, v in sorted(row.items())}
+                    for row in csv.DictReader(fh)]
+        except (ValueError, TypeError, csv.Error):  # a cell that is no number, a row longer or shorter than the header
+            return hashlib.sha256(b"bytes\0" + path.read_bytes()).hexdigest()
     return hashlib.sha256(json.dumps(rows).encode()).hexdigest()
 
 

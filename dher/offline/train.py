@@ -504,17 +504,20 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         return None
 
     @classmethod
-    def resume(cls, run_dir: str | Path, env_modules: Sequence[str] = (), **overrides) -> "OfflineTrainer":
+    def resume(cls, run_dir: str | Path, env_modules: Sequence[str] = (), _evaluate_only: bool = False,
+               **overrides) -> "OfflineTrainer":
         """:meth:`_resume` under the run's lock, taken before the checkpoint is read."""
         with runio.locked_if_there(run_dir):
-            return cls._resume(run_dir, env_modules, **overrides)
+            return cls._resume(run_dir, env_modules, _evaluate_only, **overrides)
 
     @classmethod
-    def _resume(cls, run_dir: str | Path, env_modules: Sequence[str] = (), **overrides) -> "OfflineTrainer":
+    def _resume(cls, run_dir: str | Path, env_modules: Sequence[str] = (), _evaluate_only: bool = False,
+                **overrides) -> "OfflineTrainer":
         """Continue a run from its checkpoint; only :data:`RESUMABLE` fields may change, and
         ``steps`` never below the steps done.  A ``MODULE:ID`` env id in the run's config is imported
         only when the caller names its module in ``env_modules`` (a folder one was sent must not run
-        code by being resumed, evaluated or loaded)."""
+        code by being resumed, evaluated or loaded).  ``_evaluate_only``: for an evaluation or a
+        load, which leave the run's files as they are (no log repair)."""
         run_dir = Path(run_dir)
         if not run_dir.is_dir():
             raise FileNotFoundError(f"{run_dir}: no such run folder")
@@ -553,7 +556,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
                 f"{cfg.dataset} is not the data {run_dir} was trained on ({was['episodes']} episodes, "
                 f"{was['transitions']} transitions, sha256 {was['sha256'][:12]} then; {now['episodes']}, "
                 f"{now['transitions']}, {now['sha256'][:12]} now): restore that file, or start a new run on this one")
-        trainer.continued(state, "its config")
+        trainer.continued(state, "its config", repair=not _evaluate_only)
         trainer.saved()  # the checkpoint it resumed from
         return trainer
 

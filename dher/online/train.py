@@ -513,7 +513,7 @@ class Trainer(lifecycle.RunLifecycle):
         cfg = dataclasses.replace(cfg, **overrides)
         cls.refuse_short_budget(cfg, int(state["epoch"]) if state else 0, run_dir)
         trainer = cls(cfg, run_dir, _resuming=True, _evaluate_only=_evaluate_only)
-        return trainer.continued(state, cfg_path) if state is not None else trainer
+        return trainer.continued(state, cfg_path, repair=not _evaluate_only) if state is not None else trainer
 
     def saved(self) -> None:
         self._saved_epoch = self.epoch
