@@ -170,11 +170,14 @@ def cmd_generate(args: argparse.Namespace) -> int:
     if cfg.env == "point":  # a Minari folder keeps the env's goal dicts whole (a D4RL file holds them flat)
         from .offline.generate import point_goal_dataset
 
+        from .offline.generate import _folder_held
+
         target = Path(f"{cfg.out_dir}/point/point-mixed" + ("" if cfg.format == "minari" else ".hdf5"))
-        if target.exists() and not args.overwrite:
-            raise ValueError(f"{target} exists: pass --overwrite to replace it, or another --out-dir")
-        path = (point_goal_dataset(target, seed=cfg.seed) if cfg.format == "minari"
-                else point_dataset(target, seed=cfg.seed))
+        with _folder_held(target.parent):  # a second generation into it is refused, as for the MuJoCo envs
+            if target.exists() and not args.overwrite:
+                raise ValueError(f"{target} exists: pass --overwrite to replace it, or another --out-dir")
+            path = (point_goal_dataset(target, seed=cfg.seed) if cfg.format == "minari"
+                    else point_dataset(target, seed=cfg.seed))
         print(json.dumps({"mixed": str(path)}))
         return 0
     if args.rebuild_from:

@@ -910,7 +910,7 @@ BAD_MORE = [
     (['train', '--resume', '{data}'], "point.hdf5 is a file, not a run folder"),
     (['compare', '--env-id', 'CartPole-v1', '--status', '--runs-root', '{root}/c'], 'CartPole-v1 is not a goal env'),
     (['offline', '--resume', '{good}', '--steps', '5'], "is an online run: dher train --resume "),  # the CLI's form
-    (['generate', '--env', 'point', '--out-dir', '/proc/dher-x'], 'dher: error: /proc/dher-x: '),  # not [Errno 2]
+    (['generate', '--env', 'point', '--out-dir', '/proc/dher-x'], 'dher: error: cannot create /proc/dher-x/point: No such file'),  # not [Errno 2]
     (['generate', '--env', 'point', '--out-dir', '{root}/g3', '--total-steps', '50'],
      "--env point makes its one dataset directly (200 episodes, no SAC): --total-steps does not apply"),
     (['compare', '--env-id', 'dher/PointGoal-v0', '--variants', 'her', '--seeds', '0', '--set', 'n_cycles=one',
@@ -1321,6 +1321,22 @@ def test_a_second_generate_into_a_folder_being_generated_is_refused_at_once(tmp_
         line = one_error_line(argv, capsys)
         assert f"{out / 'hopper'} is in use by another dher generate" in line and "--out-dir" in line
         assert list((out / "hopper").iterdir()) == []
+    finally:
+        holder.kill()
+        holder.wait()
+    (out / "point").mkdir()  # the point env's one dataset too (it had no lock: two seeds into one folder both wrote)
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import fcntl, os, sys, time
+        fd = os.open({str(out / 'point')!r}, os.O_RDONLY)
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        print("held", flush=True)
+        time.sleep(60)
+        """)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        line = one_error_line(["generate", "--env", "point", "--out-dir", str(out)], capsys)
+        assert f"{out / 'point'} is in use by another dher generate" in line
+        assert list((out / "point").iterdir()) == []
     finally:
         holder.kill()
         holder.wait()
