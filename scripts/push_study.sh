@@ -70,11 +70,14 @@ manifest() {
   { echo "# Manifest: $runs (code at commit $(cat "$code/COMMIT"))"; echo
     echo "Updated $(date -u +%Y-%m-%dT%H:%MZ). Command: \`$command\`."; echo
     if [ -f "$out/snapshot.patch" ]; then echo "The snapshot carries \`snapshot.patch\` (see README)."; echo; fi
-    dher_ $(grid "$all_variants" "$all_seeds") --status | mark_lost; } > "$out/MANIFEST.md"
-  # the finished runs' per-epoch logs and configs (small files; checkpoints stay under runs/)
+    dher_ $(grid "$all_variants" "$all_seeds") --status | mark_lost; } > "$out/MANIFEST.md.tmp.$$"
+  mv "$out/MANIFEST.md.tmp.$$" "$out/MANIFEST.md"  # written whole, then renamed: a kill leaves the old one
+  # the finished runs' per-epoch logs and configs (small files; checkpoints stay under runs/), each replaced whole
   finished_runs | while read -r name; do
-    cp "$runs/$name/progress.csv" "$out/runs/$name.csv"
-    [ -f "$runs/$name/config.json" ] && cp "$runs/$name/config.json" "$out/runs/$name.json"
+    cp "$runs/$name/progress.csv" "$out/runs/$name.csv.tmp.$$" && mv "$out/runs/$name.csv.tmp.$$" "$out/runs/$name.csv"
+    if [ -f "$runs/$name/config.json" ]; then
+      cp "$runs/$name/config.json" "$out/runs/$name.json.tmp.$$" && mv "$out/runs/$name.json.tmp.$$" "$out/runs/$name.json"
+    fi
   done
 }
 manifest

@@ -70,6 +70,7 @@ eval_stale() {  # whether evaluation $1 scored another epoch than log $2 ends at
 ev = json.load(open(sys.argv[1])); rows = list(csv.DictReader(open(sys.argv[2])))
 sys.exit(0 if rows and str(ev.get("epoch")) != rows[-1]["epoch"] else 1)' "$1" "$2"
 }
+copy_whole() { cp "$1" "$2.tmp.$$" && mv "$2.tmp.$$" "$2"; }  # a committed copy is replaced whole, never half-written
 command="bash scripts/$NAME"
 for v in EPOCHS JOBS; do [ -n "${!v:-}" ] && command="$v=\"${!v}\" $command"; done
 manifest() {
@@ -80,11 +81,12 @@ manifest() {
       echo; echo "Where each run started or resumed (\`machines.csv\`: when, run, from epoch, CPU, native bf16, precision, torch threads, runs at once; until 2026-12-18T12:26Z a row was written when a call queued the run, so a run queued again at the same epoch had not started):"; echo
       echo "| utc | run | from epoch | CPU | native bf16 | precision | threads | jobs |"; echo "|---|---|---|---|---|---|---|---|"
       tail -n +2 "$OUT/machines.csv" | sed 's/"//g; s/,/ | /g; s/^/| /; s/$/ |/'
-    fi; } > "$OUT/MANIFEST.md"
+    fi; } > "$OUT/MANIFEST.md.tmp.$$"  # written whole, then renamed: a kill mid-way leaves the old manifest
+  mv "$OUT/MANIFEST.md.tmp.$$" "$OUT/MANIFEST.md"
   finished_runs | while read -r name; do
-    cp "$RUNS/$name/progress.csv" "$OUT/runs/$name.csv"
-    [ -f "$RUNS/$name/config.json" ] && cp "$RUNS/$name/config.json" "$OUT/runs/$name.json"
-    [ -f "$RUNS/$name/run.json" ] && cp "$RUNS/$name/run.json" "$OUT/runs/$name.run.json"
+    copy_whole "$RUNS/$name/progress.csv" "$OUT/runs/$name.csv"
+    [ -f "$RUNS/$name/config.json" ] && copy_whole "$RUNS/$name/config.json" "$OUT/runs/$name.json"
+    [ -f "$RUNS/$name/run.json" ] && copy_whole "$RUNS/$name/run.json" "$OUT/runs/$name.run.json"
     # evaluated once, and again if the kept evaluation scored another epoch than the log's last
     if [ "${EVAL_EPISODES:-0}" -gt 0 ] && [ -f "$RUNS/$name/checkpoint.pt" ] \
        && { [ ! -f "$OUT/runs/$name.eval.json" ] || eval_stale "$OUT/runs/$name.eval.json" "$RUNS/$name/progress.csv"; }; then

@@ -105,6 +105,7 @@ def test_a_study_runs_from_its_snapshot_records_its_machine_and_writes_its_page(
     out = tmp_path / "out"
     manifest = (out / "MANIFEST.md").read_text()
     assert manifest.count("| done (1 epochs) |") == 2 and "(code at commit " in manifest
+    assert not list(out.rglob("*.tmp*"))  # the manifest and the copies are written beside, then renamed
     assert (tmp_path / "runs" / "code" / "dher" / "__init__.py").exists()  # the snapshot it ran from
     rows = (out / "machines.csv").read_text().splitlines()
     assert rows[0].startswith("utc,run,from_epoch,cpu") and len(rows) == 3 and ",fp32,1,2" in rows[1]
