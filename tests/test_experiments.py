@@ -43,6 +43,12 @@ def test_compare_command_writes_table_and_reuses_runs(tmp_path, capsys):
     assert (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "progress.csv").read_text() == first
     assert not (tmp_path / "runs" / "dher-PointGoal-v0-her-s0" / "checkpoint.pt").exists()
     assert len(runio.read_csv(tmp_path / "runs" / "dher-PointGoal-v0-dh-s0" / "progress.csv")) == 2
+    # the first command again (--epochs 1): the DH run, now past it, counts as done and is kept as it is (its resume
+    # to fewer epochs was refused after "nothing to train", and no table was written)
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "2 of 2 runs are done already" in capsys.readouterr().out  # (the kept run is named on the run's stderr)
+    assert len(runio.read_csv(tmp_path / "runs" / "dher-PointGoal-v0-dh-s0" / "progress.csv")) == 2
     assert "| DDPG + HER | 1 | 1 |" in (tmp_path / "out" / "table.md").read_text()
     # a comparison of fewer runs into the same --out would replace the report of both: refused before it
     # trains, the report kept; another --out takes it; a folder holding a table no comparison wrote is refused

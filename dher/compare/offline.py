@@ -28,7 +28,7 @@ def run_one(cfg_dict: dict) -> str:
     from ..offline.train import OfflineConfig, OfflineTrainer
 
     return run_or_resume(cfg_dict, OfflineTrainer, OfflineConfig, "steps",
-                         lambda t: t.step >= t.cfg.steps and t.final_is_current())
+                         lambda t: t.step >= t.cfg.steps and t.final_is_current(), _steps_done)
 
 
 def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[str], seeds: list[int],

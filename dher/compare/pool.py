@@ -14,14 +14,16 @@ from typing import Callable
 from ..core.fields import field_parser
 
 
-def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -> str:
+def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished, progress: Callable | None = None) -> str:
     """Train (or resume) one run of a comparison, online or offline; returns its directory.
 
     A run with a checkpoint is resumed with its budget field (``epochs`` / ``steps``) from
     ``cfg_dict``; one without (new, or killed before its first checkpoint: nothing learnt to keep)
     starts afresh, unless it holds a log (restored without its checkpoint), which is kept as it is and
     tabulated from; a diverged run is left as it is (resuming would diverge at the same place
-    again) and its ``diverged.json`` makes the tables print it as diverged."""
+    again) and its ``diverged.json`` makes the tables print it as diverged; a run that has gone past
+    the budget (resumed further by hand) is kept as it is, as the comparison's "done" count says
+    (``progress``: the run's logged budget, as :func:`announce_done` reads it)."""
     import contextlib
     import io
 
@@ -38,6 +40,13 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished) -
 
         print(f"dher: kept {run_dir} as it is: its log has no checkpoint to resume from (remove the folder to train "
               "it afresh)", file=sys.stderr, flush=True)
+        return str(run_dir)
+    done = (progress or _rows_done)(cfg_dict, budget)[0]
+    if (run_dir / CHECKPOINT).exists() and done > cfg_dict[budget]:  # resuming to fewer would be refused
+        import sys
+
+        print(f"dher: kept {run_dir} as it is: it has done {done} {budget}, more than this comparison's "
+              f"{cfg_dict[budget]}", file=sys.stderr, flush=True)
         return str(run_dir)
     if (run_dir / CHECKPOINT).exists():
         # an online run's env modules are the comparison's own (its command names them): trusted
