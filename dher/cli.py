@@ -284,6 +284,15 @@ def cmd_plots(args: argparse.Namespace) -> int:
     return 0
 
 
+#: What an interrupted command leaves, said after "interrupted".
+INTERRUPTED = {
+    "compare": "; the same command again resumes the unfinished runs from their last checkpoints",
+    "offline-compare": "; the same command again resumes the unfinished runs from their last checkpoints",
+    "generate": "; a generation does not resume: run the same command again to start it afresh",
+    "evaluate": "; nothing was recorded",
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["plots"]:  # its own parser, flags and --help (argparse cannot forward "--help")
@@ -296,6 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     except DivergedError as exc:
         print(f"dher: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
+    except KeyboardInterrupt:  # Ctrl-C: one line saying what is kept, not a traceback (train and offline say theirs)
+        print(f"\ndher: interrupted{INTERRUPTED.get(args.command, '')}", file=sys.stderr)
+        return 130
     except (GoalEnvError, ValueError, FileNotFoundError, FileExistsError) as exc:  # with where, when a user's
         print(f"dher: error: {_one_line(exc)}{user_origin(exc)}", file=sys.stderr)  # own code raised it
         return 2

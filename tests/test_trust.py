@@ -592,6 +592,43 @@ def test_a_killed_worker_is_reported_and_the_other_runs_finish():
     assert any(ln.startswith("interrupted: r1") for ln in lines)
 
 
+def _interrupted_on_seed_1(cfg):
+    """A run that a Ctrl-C to the process group interrupts (seed 1), beside runs that take a while;
+    each marks that it started and that it finished."""
+    run = Path(cfg["run_dir"])
+    (run.parent / f"started-{run.name}").touch()
+    if cfg["seed"] == 1:
+        raise KeyboardInterrupt
+    time.sleep(3.0)
+    (run.parent / f"finished-{run.name}").touch()
+    return cfg["run_dir"]
+
+
+def test_a_ctrl_c_stops_the_pool_and_starts_no_further_run(tmp_path):
+    """Ctrl-C in a comparison: the interrupt comes out of the pool (the CLI prints one line and exits
+    130), the runs still training are stopped rather than left training orphaned, and the runs not
+    yet started are never started (the pool went on starting them all before it gave up)."""
+    from dher.compare.pool import execute
+
+    cfgs = [{"seed": s, "run_dir": str(tmp_path / f"r{s}")} for s in range(6)]
+    with pytest.raises(KeyboardInterrupt):
+        execute(cfgs, _interrupted_on_seed_1, jobs=2, log=lambda *_: None)
+    time.sleep(4.0)  # longer than a run: one left training would have finished by now
+    assert not list(tmp_path.glob("finished-*"))
+    assert {p.name for p in tmp_path.glob("started-*")} <= {"started-r0", "started-r1", "started-r2"}
+
+
+def test_a_ctrl_c_is_one_line_saying_what_is_kept(monkeypatch, capsys):
+    import dher.api
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(dher.api, "evaluate", interrupted)
+    assert main(["evaluate", "some-run"]) == 130
+    assert capsys.readouterr().err.strip() == "dher: interrupted; nothing was recorded"
+
+
 @pytest.mark.parametrize("argv, fragment", [
     (["compare", "--env-id", "dher/PointGoal-v0", "--set", "epochs=3"], "epochs is set by --epochs"),
     (["compare", "--env-id", "dher/PointGoal-v0", "--set", "seed=3"], "seed is set by --seeds"),

@@ -169,15 +169,25 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
         # interrupted and the others go on (one shared process pool would break and stop them all)
         with ThreadPoolExecutor(max_workers=jobs) as slots:
             futures = {slots.submit(_in_own_process, fn, c): i for i, c in enumerate(cfgs)}
-            for fut in as_completed(futures):
-                i = futures[fut]
-                try:
-                    done[i] = fut.result()
-                except BrokenProcessPool:
-                    log(f"interrupted: {cfgs[i]['run_dir']} (its process was killed); run the same command again "
-                        "to resume it")
-                    continue
-                log(f"finished {len(done)}/{len(cfgs)}: {done[i]}")
+            try:
+                for fut in as_completed(futures):
+                    i = futures[fut]
+                    try:
+                        done[i] = fut.result()
+                    except BrokenProcessPool:
+                        log(f"interrupted: {cfgs[i]['run_dir']} (its process was killed); run the same command "
+                            "again to resume it")
+                        continue
+                    log(f"finished {len(done)}/{len(cfgs)}: {done[i]}")
+            except KeyboardInterrupt:  # Ctrl-C (to this process alone, or to its group): no run trains on
+                slots.shutdown(wait=False, cancel_futures=True)  # orphaned, and none starts after it
+                import time
+
+                deadline = time.monotonic() + 30
+                while not all(f.done() for f in futures) and time.monotonic() < deadline:
+                    _end_children()  # again: a slot may have started its next run as the first ones ended
+                    time.sleep(0.05)
+                raise
     finally:
         if before is not None:
             import signal
@@ -207,7 +217,6 @@ def _end_runs_on_sigterm():
     processes too, which would otherwise train on, orphaned, holding their run folders' locks (a
     kill at any moment loses nothing of a run: it resumes from its last checkpoint).  Returns the
     handler it replaced (None off the main thread, where no handler can be set)."""
-    import multiprocessing
     import signal
     import threading
 
@@ -215,11 +224,18 @@ def _end_runs_on_sigterm():
         return None
 
     def end(signum, frame):
-        for child in multiprocessing.active_children():
-            child.terminate()
+        _end_children()
         raise SystemExit(128 + signum)
 
     return signal.signal(signal.SIGTERM, end)
+
+
+def _end_children() -> None:
+    """Stop this process's runs (each in a process of its own); they resume from their last checkpoints."""
+    import multiprocessing
+
+    for child in multiprocessing.active_children():
+        child.terminate()
 
 
 def _in_own_process(fn, cfg: dict) -> str:
