@@ -334,6 +334,7 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
     labels = labels_of(runs)
     ends = shortest_budgets(runs, labels)
     cut: dict[str, bool] = defaultdict(bool)
+    scored: dict[str, list[bool]] = defaultdict(list)  # offline: whether each seed's final is its final.json's
     for run in runs:
         label = labels[run]
         div = diverged(run)
@@ -353,8 +354,11 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
             continue
         kept = cut_to(rows, ends.get(label))
         cut[label] |= len(kept) < len(rows)
+        final = _final_score(run, kept, key) if len(kept) == len(rows) else None
+        if is_offline(_config(run)):
+            scored[label].append(final is not None)
         rows = kept
-        finals[label].append(float(rows[-1][key]))
+        finals[label].append(float(rows[-1][key]) if final is None else final)
         tails[label].append(tail_mean(rows, key, last))
         epochs[label].append(int(rows[-1][x_key(rows)]))
         cells[label].append(f"{finals[label][-1]:.2f}")
@@ -374,9 +378,31 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
             mean = tail = "no finished run"
             ep = "-"
         lines.append(f"| {label} | {seeds} | {ep} | {mean} | " + ", ".join(per_seed) + f" | {tail} |")
+    if any(scored.values()):
+        n_final, n_all = sum(map(sum, scored.values())), sum(map(len, scored.values()))
+        lines += ["", f"Offline runs: 'final' is a run's final evaluation (`final.json`, its `final_episodes` episodes; "
+                      f"{n_final} of {n_all} seeds have one), as Table 7 reads it; the last {last} evaluations are those "
+                      "during training (`eval_episodes` each)" + ("; a seed without a final evaluation of its last step "
+                                                                  "gives its last one during training" if n_final < n_all
+                                                                  else "") + "."]
     text = "\n".join(lines) + "\n"
     write_text(out, text)
     return text
+
+
+def _final_score(run: Path, rows: list[dict], key: str) -> float | None:
+    """An offline run's final evaluation of ``key`` (``final.json``) when it scores the step the
+    log ends at; None otherwise (an online run, none written yet, one of an earlier step)."""
+    path = run / "final.json"
+    if not rows or "step" not in rows[-1] or not path.exists():
+        return None
+    try:
+        final = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(final, dict) or key not in final or final.get("step") != int(rows[-1]["step"]):
+        return None
+    return float(final[key])
 
 
 #: Two-sided 95 % quantiles of Student's t for 1..30 degrees of freedom (beyond: 2.0, a bit wide).

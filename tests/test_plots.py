@@ -37,6 +37,31 @@ def test_table_mean_and_std(tmp_path):
     assert "| DDPG + DH | 1 | 2 | 0.900 +- 0.000 | 0.90 | 0.600 +- 0.000 |" in text
 
 
+def test_an_offline_runs_final_is_its_final_evaluation(tmp_path):
+    """An offline run's 'final' is its final evaluation (final.json, as Table 7 reads it), not its
+    last evaluation during training (another number, of fewer episodes: the two tables disagreed);
+    a final.json of an earlier step is passed over, and the note says how many seeds had one."""
+    def offline_run(name, seed, final_step, final_score):
+        run = tmp_path / name
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps({"dataset": "/d/hopper-medium.hdf5", "algo": "bc", "seed": seed,
+                                                     "steps": 10}))
+        write_csv(run / "progress.csv", [{"step": 5, "score_local_ref": 10.0}, {"step": 10, "score_local_ref": 20.0}])
+        (run / "final.json").write_text(json.dumps({"step": final_step, "score_local_ref": final_score}))
+        return run
+
+    a = offline_run("a", 0, 10, 30.0)
+    text = table([a], tmp_path / "t.md", key="score_local_ref", last=2)
+    assert "| BC | 1 | 10 | 30.000 +- 0.000 | 30.00 | 15.000 +- 0.000 |" in text
+    assert "1 of 1 seeds have one" in text and "gives its last one during training" not in text
+    b = offline_run("b", 1, 5, 99.0)  # scores step 5, not the step 10 its log ends at
+    text = table([a, b], tmp_path / "t.md", key="score_local_ref", last=2)
+    assert "| BC | 2 | 10 | 25.000 +- 5.000 | 30.00, 20.00 | 15.000 +- 0.000 |" in text
+    assert "1 of 2 seeds have one" in text and "gives its last one during training" in text
+    online = table([fake_run(tmp_path / "c", "her", [0.1, 0.5])], tmp_path / "u.md")
+    assert "Offline runs" not in online
+
+
 def test_seeds_of_different_budgets_are_compared_at_the_shortest(tmp_path):
     """Seed 0 ran 2 epochs (0.1, 0.2), seed 1 ran 4 (0.3, 0.4, 0.8, 0.9): both are read at epoch 2,
     finals 0.2 and 0.4 (mean 0.3, std 0.1), and the table says the longer run was cut; paired
