@@ -28,12 +28,37 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"dher: error: {message} (see '{self.prog} --help')\n")
 
 
+def _values_joined(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:
+    """``--flag -1,0`` as ``--flag=-1,0`` for a flag of the subcommand that takes one value, when the
+    value starts with '-' and is no flag of its own: argparse reads such a value (a reward range
+    ``MISS,HIT`` with a negative miss) as an unknown option and asks for the flag's argument."""
+    sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+    own = sub.choices.get(argv[0]) if sub is not None and argv else None
+    if own is None:
+        return argv
+    takes_one = {o for a in own._actions if type(a) is argparse._StoreAction and a.nargs is None
+                 for o in a.option_strings}
+    known = {o for a in own._actions for o in a.option_strings}
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else None
+        if tok in takes_one and nxt and nxt.startswith("-") and nxt != "--" and nxt.split("=")[0] not in known:
+            out.append(f"{tok}={nxt}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
 def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace:
     """``parse_args``, with an unknown flag named against its own subcommand's flags: the closest
     one suggested and that subcommand's ``--help`` named."""
     import difflib
 
-    args, extra = parser.parse_known_args(argv)
+    args, extra = parser.parse_known_args(_values_joined(parser, argv))
     if not extra:
         return args
     sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)

@@ -54,3 +54,17 @@ def test_a_mistyped_or_abbreviated_flag_is_named_against_its_subcommand(tmp_path
         err = capsys.readouterr().err
         assert code == 2 and err.startswith("dher: error: ") and want in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "run").exists() and list(tmp_path.iterdir()) == []
+
+
+def test_a_value_that_starts_with_a_minus_is_the_flags_value():
+    """``--reward-range -1,0``, as the help's own example writes the range, is the flag's value (argparse
+    read it as an unknown option and asked for the argument); a flag after a value-taking flag stays a flag."""
+    from dher.cli import _values_joined, build_parser
+
+    parser = build_parser()
+    argv = ["train", "--reward-range", "-1,0", "--epochs", "2"]
+    assert _values_joined(parser, argv) == ["train", "--reward-range=-1,0", "--epochs", "2"]
+    assert parser.parse_args(_values_joined(parser, argv)).reward_range == "-1,0"
+    assert _values_joined(parser, ["train", "--reward-range", "--epochs", "2"]) == ["train", "--reward-range",
+                                                                                    "--epochs", "2"]
+    assert _values_joined(parser, ["train", "--set", "-x"]) == ["train", "--set", "-x"]  # not a train flag: as given

@@ -113,3 +113,26 @@ def test_upstream_pen_reward_is_not_vectorised():
     with pytest.raises(GoalEnvError, match="not correctly vectorised|differs"):
         _check_vectorised("pen", _env_reward_fn(env.unwrapped), goals, np.random.default_rng(0))
     _check_vectorised("pen", spec.reward_fn, goals, np.random.default_rng(0))
+
+
+def test_an_env_without_a_time_limit_is_asked_for_one_only_if_it_is_a_goal_env():
+    """No time limit: a goal env is asked for one; an env that is no goal env says that first (it was
+    asked for a time limit, and once given one, told it can never serve)."""
+    import gymnasium as gym
+    import pytest
+
+    from dher.envs.goal import GoalEnvError, make_env
+
+    gym.register("dhertest/PointNoLimit-v0", entry_point="dher.envs.goal:PointGoalEnv")
+    gym.register("dhertest/PendulumNoLimit-v0", entry_point="gymnasium.envs.classic_control:PendulumEnv")
+    try:
+        with pytest.raises(GoalEnvError, match="PointNoLimit-v0 has no time limit: pass --max-episode-steps T"):
+            make_env("dhertest/PointNoLimit-v0")
+        env, spec = make_env("dhertest/PointNoLimit-v0", max_episode_steps=7)
+        assert spec.horizon == 7
+        env.close()
+        with pytest.raises(GoalEnvError, match="PendulumNoLimit-v0 is not a goal env"):
+            make_env("dhertest/PendulumNoLimit-v0")
+    finally:
+        gym.registry.pop("dhertest/PointNoLimit-v0", None)
+        gym.registry.pop("dhertest/PendulumNoLimit-v0", None)

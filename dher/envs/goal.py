@@ -492,15 +492,20 @@ def _resolve_id(env_id: str, env_module: str) -> str:
 
 
 def _horizon(env_id: str, max_episode_steps: int | None) -> int:
-    """The episode length T: the one asked for, else the registered time limit, else dher's default."""
+    """The episode length T: the one asked for, else the registered time limit, else dher's default.
+    An env with none is made once without a limit first, so that one that is no goal env says so
+    (asking for a time limit first sent the user to give one, only to learn the env cannot serve)."""
     horizon = max_episode_steps or gym.spec(env_id).max_episode_steps or DEFAULT_HORIZON.get(env_id)
     if horizon is None:
+        with _env_calls(env_id, "making the env"):
+            built = _build(env_id, None, False)
+        _checked_goal_env(built, env_id).close()
         raise GoalEnvError(f"{env_id} has no time limit: pass --max-episode-steps T (in Python, "
                            "max_episode_steps=T)")
     return horizon
 
 
-def _build(env_id: str, horizon: int, lean: bool) -> gym.Env:
+def _build(env_id: str, horizon: int | None, lean: bool) -> gym.Env:
     """The env itself: Gymnasium's, or dher's lean step of a Fetch task (``lean``)."""
     if lean:
         from .lean_fetch import LEAN_IDS, make_lean
