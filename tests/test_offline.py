@@ -924,3 +924,19 @@ def test_table7_says_when_the_methods_of_a_task_differ_in_budget(tmp_path):
     assert "Not one budget" not in table7([bcq, same])
     bare = run("hopper-medium-bc-s0")
     assert "Not one budget" not in table7([bcq, bare])
+
+
+def test_a_missing_subset_or_a_folder_of_datasets_names_what_is_there(tmp_path):
+    """offline-compare on an env folder that holds other subsets names them and the --subsets that
+    takes them (it sent the user to a script that makes none of them); a folder of D4RL files given
+    as one dataset names its files (it asked for a Minari metadata.json)."""
+    from dher.compare.offline import plan
+    from dher.offline.datasets import DatasetError, load
+
+    point_dataset(tmp_path / "d" / "point" / "point-mixed.hdf5", episodes=20, seed=0)
+    with pytest.raises(FileNotFoundError, match="point holds the subsets mixed: pass --subsets mixed$"):
+        plan(tmp_path / "d", ["point"], ["medium"], ["bc"], [0], {}, tmp_path / "runs")
+    with pytest.raises(FileNotFoundError, match=r"generate it with dher generate --env hopper --out-dir .*/d \("):
+        plan(tmp_path / "d", ["hopper"], ["medium"], ["bc"], [0], {}, tmp_path / "runs")
+    with pytest.raises(DatasetError, match=r"point is a folder of datasets, not one: it holds point-mixed.hdf5; pass"):
+        load(tmp_path / "d" / "point")

@@ -47,8 +47,13 @@ def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[
             if not path.exists() and path.with_suffix("").is_dir():  # written with dher generate --format minari
                 path = path.with_suffix("")
             if not path.exists() and need_data:
-                raise FileNotFoundError(f"{path} is missing (nor a Minari folder {path.with_suffix('')}): generate it "
-                                        "with scripts/generate_datasets.sh")
+                there = sorted(p.name[len(env) + 1:].removesuffix(".hdf5") for p in (datasets_dir / env).glob(f"{env}-*")
+                               if p.suffix == ".hdf5" or p.is_dir()) if (datasets_dir / env).is_dir() else []
+                hint = (f"; {datasets_dir / env} holds the subsets {', '.join(there)}: pass --subsets "
+                        f"{','.join(there)}" if there else
+                        f": generate it with dher generate --env {env} --out-dir {datasets_dir}"
+                        + ("" if env == "point" else " (scripts/generate_datasets.sh generates every env's)"))
+                raise FileNotFoundError(f"{path} is missing (nor a Minari folder {path.with_suffix('')}){hint}")
             for m in methods:
                 for seed in seeds:
                     cfg = OfflineConfig(**{**overrides, **METHODS[m], "dataset": str(path), "seed": seed,

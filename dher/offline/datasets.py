@@ -404,6 +404,10 @@ def read_minari(folder: str | Path) -> Dataset:
         if data_dir == folder and not any(folder.iterdir()):
             raise DatasetError(f"{folder} is an empty folder, not a dataset (a Minari folder holds "
                                "data/metadata.json and data/main_data.hdf5; a D4RL dataset is one .hdf5 file)")
+        files = sorted(p.name for p in folder.glob("*.hdf5"))
+        if data_dir == folder and files:  # a folder of D4RL files (what dher generate writes for an env)
+            raise DatasetError(f"{folder} is a folder of datasets, not one: it holds {', '.join(files[:4])}"
+                               f"{', ...' if len(files) > 4 else ''}; pass one of them (e.g. {folder / files[0]})")
         raise DatasetError(f"{meta_path}: missing (a Minari dataset folder holds data/metadata.json and "
                            "data/main_data.hdf5)")
     try:
