@@ -247,3 +247,19 @@ def test_a_comparison_says_which_runs_are_done_already(capsys):
     assert capsys.readouterr().out == "3 of 3 runs are done already and kept as they are; nothing to train\n"
     announce_done(cfgs[1:], "epochs", lambda c, budget: (0, False))
     assert capsys.readouterr().out == ""
+
+
+def test_each_run_of_a_comparison_says_where_it_is(tmp_path, capsys):
+    """A comparison's run prints a line when it starts or resumes and one per epoch, named by its run
+    (the command was silent until a whole run had finished: hours at the paper's budget)."""
+    cfg = plan("dher/PointGoal-v0", ["her"], [0], 2, TINY, tmp_path)[0]
+    run_one(cfg)
+    name = "dher-PointGoal-v0-her-s0"
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == f"[{name}] starting (2 epochs)" and len(lines) == 3
+    assert lines[1].startswith(f"[{name}] epoch 1/2 test_success=") and lines[2].startswith(f"[{name}] epoch 2/2 ")
+    run_one({**cfg, "epochs": 3})
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == f"[{name}] resuming at epoch 2/3" and lines[1].startswith(f"[{name}] epoch 3/3 ")
+    run_one({**cfg, "epochs": 3})  # done: nothing to say
+    assert capsys.readouterr().out == ""

@@ -26,6 +26,7 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished, p
     (``progress``: the run's logged budget, as :func:`announce_done` reads it)."""
     import contextlib
     import io
+    import sys
 
     from ..core import guards
     from ..core.runio import CHECKPOINT
@@ -36,15 +37,11 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished, p
     if not (run_dir / CHECKPOINT).exists() and (run_dir / "progress.csv").exists():
         # a log without its checkpoint (a log restored from a commit; a run writes its checkpoint
         # before each row): it cannot resume, and training afresh would replace the log it keeps
-        import sys
-
         print(f"dher: kept {run_dir} as it is: its log has no checkpoint to resume from (remove the folder to train "
               "it afresh)", file=sys.stderr, flush=True)
         return str(run_dir)
     done = (progress or _rows_done)(cfg_dict, budget)[0]
     if (run_dir / CHECKPOINT).exists() and done > cfg_dict[budget]:  # resuming to fewer would be refused
-        import sys
-
         print(f"dher: kept {run_dir} as it is: it has done {done} {budget}, more than this comparison's "
               f"{cfg_dict[budget]}", file=sys.stderr, flush=True)
         return str(run_dir)
@@ -57,10 +54,23 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished, p
         trainer = trainer_cls.resume(run_dir, **{budget: cfg_dict[budget]}, progress=False, **named)
     else:
         trainer = trainer_cls(cfg_cls(**cfg_dict), run_dir, overwrite=True)
+    shown = sys.stdout  # the comparison's own output, not the trainer's (redirected below)
+
+    def say(msg: str) -> None:  # a line per epoch (evaluation), named by its run: two runs at once interleave
+        for line in str(msg).splitlines():
+            print(f"[{run_dir.name}] {line}", file=shown, flush=True)
+
     try:
         if not finished(trainer):
-            with contextlib.redirect_stdout(io.StringIO()):
-                trainer.train()
+            at = getattr(trainer, "epoch", None) if budget == "epochs" else getattr(trainer, "step", None)
+            say(f"resuming at {budget[:-1]} {at}/{cfg_dict[budget]}" if at else f"starting ({cfg_dict[budget]} {budget})")
+            with contextlib.redirect_stdout(io.StringIO()):  # the trainer's own prints; its progress comes by say
+                if budget == "epochs":
+                    trainer.train(on_epoch=lambda row: say(
+                        f"epoch {row['epoch']}/{cfg_dict[budget]} test_success={row['test_success']:.3f} "
+                        f"q_mean={row['q_mean']:.2f} epoch_s={row['epoch_s']:.1f}"))
+                else:
+                    trainer.train(log=say)
     except guards.DivergedError:
         pass
     finally:
