@@ -245,6 +245,9 @@ def cmd_offline(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="dher", description="Goal-conditioned RL with hindsight-bias corrections.")
+    from . import __version__
+
+    p.add_argument("--version", "-V", action="version", version=f"dher {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train an agent (flags override the preset and the paper defaults)")
     t.add_argument("--preset", choices=sorted(PRESETS),

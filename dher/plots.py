@@ -994,7 +994,9 @@ def check_runs(runs: list[Path], keys: tuple[str, ...] = ()) -> None:
                 logged.update(r)
     for key in keys:
         if logged and key not in logged:
-            raise ValueError(f"no run logs the column {key!r} (logged: {', '.join(sorted(logged))})")
+            why = ("; the value-bias diagnostic logs it: train with --diagnostic-pairs N (e.g. 20)"
+                   if key.startswith("diag_") else "")
+            raise ValueError(f"no run logs the column {key!r} (logged: {', '.join(sorted(logged))}){why}")
 
 
 def parse_planned(items: list[str]) -> tuple[int, dict[str, int]]:

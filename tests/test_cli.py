@@ -68,3 +68,21 @@ def test_a_value_that_starts_with_a_minus_is_the_flags_value():
     assert _values_joined(parser, ["train", "--reward-range", "--epochs", "2"]) == ["train", "--reward-range",
                                                                                     "--epochs", "2"]
     assert _values_joined(parser, ["train", "--set", "-x"]) == ["train", "--set", "-x"]  # not a train flag: as given
+
+
+def test_version_and_help_read_as_text(capsys):
+    """``dher --version`` prints the version (it asked for a command); the comparisons' --help show
+    their docstrings without reStructuredText's double backticks."""
+    import pytest
+
+    import dher
+    from dher.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"dher {dher.__version__}"
+    for command in ("compare", "offline-compare"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = capsys.readouterr().out
+        assert "--jobs" in text and "``" not in text

@@ -969,7 +969,7 @@ REPORTS = [
     ("plots", ["table", "{garbage_csv}"], "cannot be read"),
     ("plots", ["table", "{garbage_cfg}"], "is not valid JSON"),
     ("plots", ["table", "{list_cfg}"], "does not hold a config object"),
-    ("plots", ["figure2", "{good}", "--out", "{root}/f.png"], "no run logs the column 'diag_q'"),
+    ("plots", ["figure2", "{good}", "--out", "{root}/f.png"], "train with --diagnostic-pairs N (e.g. 20)"),
     ("plots", ["figure2-table", "{good}"], "no run logs the column 'diag_q'"),
     ("plots", ["table", "{loop}"], "no such folder"),
     ("plots", ["table", "{good}", "{off}"], "online and offline runs in one report"),

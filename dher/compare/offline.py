@@ -96,7 +96,7 @@ def status(cfgs: list[dict]) -> str:
 def add_args(p: argparse.ArgumentParser) -> None:
     from .pool import presets_text
 
-    p.description = __doc__
+    p.description = __doc__.replace("``", "")  # the docstring's markup, not shown in --help
     p.epilog = "methods (the config fields each sets):\n" + presets_text(METHODS, LABELS)
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.add_argument("--datasets-dir", type=Path, default=Path("datasets"),

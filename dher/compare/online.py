@@ -4,7 +4,7 @@
         --epochs 50 --out results/table4/FetchPush-v4                 # a row of Table 4, Figure 4a
     dher compare --env-id FetchSlide-v4 --variants cher,cher_dh,mep,mep_dh --seeds 0 1 2 ...  # Figure 5b
 
-Runs go through a local process pool (``--jobs``, default 2 for this machine's 2 cores) or,
+Runs go through a local process pool (``--jobs``, default 2; the idle cores are shared among them) or,
 with ``--ray ADDRESS`` (``auto`` for a running cluster, ``local`` for one on this machine),
 through Ray tasks, one per run, so that the same command scales out to a cluster.  Ray is an
 optional dependency (``pip install 'dher[cluster]'``, which pins the Ray version tested here).
@@ -88,7 +88,7 @@ def plan(env_id: str, variants: list[str], seeds: list[int], epochs: int, overri
 def add_args(p: argparse.ArgumentParser) -> None:
     from .pool import presets_text
 
-    p.description, p.epilog = __doc__, "variants (the config fields each sets):\n" + presets_text(VARIANTS)
+    p.description, p.epilog = __doc__.replace("``", ""), "variants (the config fields each sets):\n" + presets_text(VARIANTS)
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.add_argument("--env-id", required=True, help="a registered goal env id, or MODULE:ID (imports MODULE)")
     p.add_argument("--variants", default="her,dh", help="comma-separated, from the list below (default her,dh)")
