@@ -194,9 +194,13 @@ def _bind(run_dir: str | Path, env: Any) -> None:
         recorded = ""  # the trainer gives the error that names the file
     if env is None:
         if recorded.startswith(API_PREFIX) and recorded not in gym.registry:
+            from .core.fields import CLI_CALLER
+
+            how = ("the command line cannot give it: evaluate, load or resume the run from Python, "
+                   f"dher.evaluate({str(run_dir)!r}, env=<the same factory or env>)" if CLI_CALLER.get() else
+                   "pass it again, env=..., to load, evaluate or resume")
             raise ValueError(f"{run_dir} was trained on an env given to dher.learn as a factory or an instance "
-                             f"({recorded} exists only in the process that trained it): pass it again, "
-                             "env=..., to load, evaluate or resume")
+                             f"({recorded} exists only in the process that trained it): {how}")
         return
     if not recorded.startswith(API_PREFIX):
         same = env == recorded if isinstance(env, str) else (
@@ -211,6 +215,8 @@ def _bind(run_dir: str | Path, env: Any) -> None:
     except (OSError, ValueError):
         meta = {}
     horizon = meta.get("horizon")
+    if horizon is not None and limit is None:  # no limit of its own: the run's T, as dher.learn's
+        limit = horizon  # max_episode_steps gave it (the same factory given again was refused)
     if horizon is not None and limit != horizon:
         raise ValueError(f"the env given has a time limit of {limit} steps; {run_dir} was trained with T = {horizon}")
     _check_made_from(run_dir, made, meta)

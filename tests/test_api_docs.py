@@ -187,6 +187,11 @@ TINY = dict(epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=
             torch_threads=1, progress=False)
 if mode == "train":
     dher.learn(same, run_dir=run, **TINY)
+elif mode == "train-bare":  # a factory with no time limit of its own: dher.learn's max_episode_steps gives T
+    dher.learn(PointGoalEnv, run_dir=run, max_episode_steps=20, **TINY)
+elif mode == "reload-bare":  # the same factory given again: the run's T, not "a time limit of None steps"
+    print("evaluated:", dher.evaluate(run, episodes=2, env=PointGoalEnv)["episodes"])
+    print("resumed:", len(dher.resume(run, env=PointGoalEnv, epochs=2).history))
 else:
     dher.learn(other, run_dir=run + "-other", **TINY)
     try:
@@ -221,6 +226,15 @@ def test_a_run_trained_on_a_factory_is_rebuilt_in_a_new_process_only_from_the_en
     assert "pass it again, env=..., to load, evaluate or resume" in lines[0]
     assert lines[1] == f"refused: the env given has a time limit of 50 steps; {run} was trained with T = 20"
     assert lines[2:] == ["evaluated: 2", "loaded: (2,)", "resumed: 2"]
+    bare = str(tmp_path / "bare")
+    subprocess.run([sys.executable, str(script), "train-bare", bare], check=True, capture_output=True, cwd=tmp_path)
+    got = subprocess.run([sys.executable, str(script), "reload-bare", bare], capture_output=True, text=True,
+                         cwd=tmp_path)
+    assert got.stdout.splitlines() == ["evaluated: 2", "resumed: 2"], got.stderr
+    cli = subprocess.run([sys.executable, "-m", "dher", "evaluate", bare, "--episodes", "1"], capture_output=True,
+                         text=True, cwd=tmp_path)
+    assert cli.returncode == 2 and "the command line cannot give it: evaluate, load or resume the run from Python, " \
+        f"dher.evaluate('{bare}', env=<the same factory or env>)" in cli.stderr, cli.stderr
 
 
 def _rollouts(env_id: str, act, episodes: int, flat: bool, seed: int = 12345) -> None:
