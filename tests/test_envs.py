@@ -52,6 +52,19 @@ def test_unknown_env_id_suggests():
         make_env("parkin-v0")
 
 
+
+def test_an_id_of_an_unregistered_namespace_names_the_module_not_other_envs():
+    """An id in a namespace nothing registered here (a user's own, whose module was not imported) is
+    told to name that module, never offered other namespaces' ids (HandReach for mine/Reach1D)."""
+    from dher.envs.goal import GoalEnvError, make_env
+
+    with pytest.raises(GoalEnvError, match=r"^unknown env id 'mine/Reach1D-v0': no env of the namespace 'mine' is "
+                                           r"registered in this process \(name the module that registers it"):
+        make_env("mine/Reach1D-v0")
+    with pytest.raises(GoalEnvError, match="did you mean dher/PointGoal-v0"):
+        make_env("dher/PointGol-v0")
+
+
 def test_non_goal_env():
     with pytest.raises(GoalEnvError, match="not a goal env"):
         make_env("CartPole-v1")

@@ -484,6 +484,11 @@ def _resolve_id(env_id: str, env_module: str) -> str:
         # gymnasium-robotics registers are no goal envs: never suggested
         goalish = [e for e, spec in gym.registry.items() if not (isinstance(spec.entry_point, str) and spec.entry_point
                    .startswith(("gymnasium.envs.", "gymnasium_robotics.envs.mujoco.")))]
+        space, _, _ = name.rpartition("/")
+        if space and not any(e.startswith(space + "/") for e in gym.registry):  # a namespace of the user's own:
+            raise GoalEnvError(f"unknown env id {name!r}: no env of the namespace {space!r} is registered in this "
+                               "process (name the module that registers it: --env-module MODULE, or MODULE:ID; "
+                               "in Python, import it first)")  # other namespaces' ids are no near miss
         close = difflib.get_close_matches(name, goalish, n=3, cutoff=0.6)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise GoalEnvError(f"unknown env id {name!r}{hint} (a goal env of your own: --env-module MODULE "
