@@ -762,6 +762,22 @@ def test_the_datasets_table_counts_minari_folders_too(tmp_path):
     assert "| point-medium | 400 | 20 |" in text and "| point-expert | 400 | 20 |" in text
 
 
+def test_the_datasets_table_counts_complete_episodes_as_generate_does(tmp_path):
+    """A dataset whose last episode was cut off by the sample budget: the table counts the complete
+    episodes and their mean return (what dher generate prints and records), and says one was cut."""
+    from dher.offline.datasets import write_d4rl
+    from dher.offline.report import datasets_table
+
+    # two complete episodes (returns 3 and 5: a terminal, a timeout), then two steps cut off (return 100)
+    obs = np.zeros((7, 2), np.float32)
+    data = {"observations": obs, "next_observations": obs, "actions": np.zeros((7, 1), np.float32),
+            "rewards": np.array([1, 2, 5, 0, 0, 50, 50], np.float32),
+            "terminals": np.array([0, 1, 0, 0, 0, 0, 0], bool), "timeouts": np.array([0, 0, 0, 0, 1, 0, 0], bool)}
+    write_d4rl(tmp_path / "d" / "toy" / "toy-medium.hdf5", data, {"policy": "hand-made"})
+    row = next(ln for ln in datasets_table(tmp_path / "d").splitlines() if ln.startswith("| toy-medium |"))
+    assert [c.strip() for c in row.split("|")[2:5]] == ["7", "2 (+1 cut off)", "4.0 +- 1.0"]
+
+
 def test_the_datasets_table_names_the_point_datasets_behaviour(tmp_path):
     """Both point datasets say what behaviour recorded them (the column was empty for them); a
     dataset whose metadata names no policy shows '-'."""

@@ -30,7 +30,7 @@ PAPER_TABLE7 = {
     "hopper-medium": (56.7, 52.1, 31.1, 71.2), "hopper-medium-replay": (53.3, 33.7, 0.6, 63.5),
     "hopper-medium-expert": (81.8, 96.3, 0.8, 68.2),
 }
-NOT_D4RL = ("Data: generated locally by the D4RL recipe at this machine's budget (`scripts/generate_datasets.sh`), "
+NOT_D4RL = ("Data: generated locally by the D4RL recipe (`dher generate`; `scripts/generate_datasets.sh` for every env), "
             "NOT the D4RL files; scores on it are not D4RL scores.")
 #: the mark ``dher generate`` leaves in every dataset's ``recipe`` metadata
 LOCAL_MARK = "NOT the D4RL files"
@@ -77,6 +77,18 @@ def _run_metas(runs) -> list[dict]:
     return out
 
 
+def _last_cut_off(path: Path) -> bool:
+    """Whether a D4RL file's last episode ends with neither a terminal nor a timeout: the sample
+    budget cut it (the loader marks it truncated, so its trajectories cannot tell)."""
+    if path.suffix != ".hdf5":
+        return False
+    from .datasets import _open
+
+    with _open(path) as f:
+        n = len(f["rewards"])
+        return bool(n) and not (bool(f["terminals"][n - 1]) or bool(f["timeouts"][n - 1]))
+
+
 def datasets_table(root: str | Path, out: str | Path | None = None) -> str:
     """Samples, episodes and returns of every ``<env>/<env>-<subset>.hdf5`` (or Minari folder
     ``<env>/<env>-<subset>``) under ``root``."""
@@ -87,16 +99,19 @@ def datasets_table(root: str | Path, out: str | Path | None = None) -> str:
         m = ds.metadata
         metas.append(m)
         env = path.parent.name
-        rets = np.array([t.ret for t in ds.trajectories])
+        cut = int(_last_cut_off(path))  # the data's last episode, cut off by the sample budget (D4RL files)
+        whole = ds.trajectories[:len(ds.trajectories) - cut]
+        rets = np.array([t.ret for t in whole or ds.trajectories])  # complete episodes, as dher generate counts
         lo, hi = m.get("local_random_return"), m.get("local_expert_return")
         # both local references, finite and distinct, or no local score (a tiny dataset may measure none)
         has_local = lo is not None and hi is not None and np.isfinite([lo, hi]).all() and lo != hi
         local = f"{float(normalized_score(rets.mean(), random_return=lo, expert_return=hi)):.1f}" if has_local \
             else "-"
         d4rl = f"{float(normalized_score(rets.mean(), env)):.1f}" if env in D4RL_REF else "-"
-        rows.append(f"| {path.stem} | {ds.n_steps} | {len(ds.trajectories)} | {rets.mean():.1f} +- {rets.std():.1f} | "
+        count = f"{len(whole)}" + (f" (+{cut} cut off)" if cut and whole else "") if whole else f"{cut} (all cut off)"
+        rows.append(f"| {path.stem} | {ds.n_steps} | {count} | {rets.mean():.1f} +- {rets.std():.1f} | "
                     f"{local} | {d4rl} | {m.get('policy') or '-'} |")
-    text = (f"{provenance(metas)}\n\n| dataset | samples | episodes | episode return | score (local refs) | "
+    text = (f"{provenance(metas)}\n\n| dataset | samples | episodes | episode return (complete episodes) | score (local refs) | "
             f"score (D4RL refs) | behaviour |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
