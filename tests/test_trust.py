@@ -2,6 +2,7 @@
 log behind the checkpoint, ``--overwrite`` removes only what a run wrote, and a checkpoint is never
 resumed or evaluated under a config it was not trained with."""
 
+import contextlib
 import json
 import os
 import shutil
@@ -1338,45 +1339,41 @@ def test_generate_refuses_to_replace_a_generation_unless_told(tmp_path, capsys):
     assert sorted(p.name for p in (out / "hopper").iterdir()) == ["policies.pt"]
 
 
+@contextlib.contextmanager
+def _folder_held_elsewhere(folder):
+    """``folder``'s flock held by another process (as a running ``dher generate`` holds it)."""
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import fcntl, os, sys, time
+        fd = os.open({str(folder)!r}, os.O_RDONLY)
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        print("held", flush=True)
+        time.sleep(60)
+        """)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        yield
+    finally:
+        holder.kill()
+        holder.wait()
+
+
 def test_a_second_generate_into_a_folder_being_generated_is_refused_at_once(tmp_path, capsys):
     """Two ``dher generate`` into one folder both passed its checks, and the later one's datasets
     replaced the earlier one's: the folder is locked for the generation, so the second is refused
     with one line before anything is checked or written, and no lock file is left among the datasets."""
     out = tmp_path / "gen"
     (out / "hopper").mkdir(parents=True)
-    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
-        import fcntl, os, sys, time
-        fd = os.open({str(out / 'hopper')!r}, os.O_RDONLY)
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        print("held", flush=True)
-        time.sleep(60)
-        """)], stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with _folder_held_elsewhere(out / "hopper"):
         argv = ["generate", "--env", "hopper", "--out-dir", str(out), "--total-steps", "10", "--start-steps", "5",
                 "--eval-every", "5", "--eval-episodes", "1", "--dataset-steps", "20"]
         line = one_error_line(argv, capsys)
         assert f"{out / 'hopper'} is in use by another dher generate" in line and "--out-dir" in line
         assert list((out / "hopper").iterdir()) == []
-    finally:
-        holder.kill()
-        holder.wait()
     (out / "point").mkdir()  # the point env's one dataset too (it had no lock: two seeds into one folder both wrote)
-    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
-        import fcntl, os, sys, time
-        fd = os.open({str(out / 'point')!r}, os.O_RDONLY)
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        print("held", flush=True)
-        time.sleep(60)
-        """)], stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with _folder_held_elsewhere(out / "point"):
         line = one_error_line(["generate", "--env", "point", "--out-dir", str(out)], capsys)
         assert f"{out / 'point'} is in use by another dher generate" in line
         assert list((out / "point").iterdir()) == []
-    finally:
-        holder.kill()
-        holder.wait()
     from dher.offline.generate import _folder_held
 
     with _folder_held(tmp_path / "new" / "hopper"):  # the lock's own folders go again when nothing filled them
