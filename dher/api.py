@@ -493,7 +493,7 @@ def _evaluate_offline(view: Path, run_dir, episodes: int, seed: int, env_module:
             raise ValueError(f"{run_dir} has no evaluated step to evaluate")
         _refuse_nonfinite(trainer.agent, f"the checkpoint of {run_dir} (step {trainer.step})")
         trainer.cfg = dataclasses.replace(trainer.cfg, eval_seed=seed)
-        res = trainer.evaluate(episodes)
+        res = trainer.evaluate(episodes, progress=True)
     finally:
         trainer.close()
     # success_rate and mean_return as an online run's evaluation names them, beside the offline names
@@ -512,7 +512,7 @@ def _evaluate_online(view: Path, run_dir, episodes: int, seed: int, env_module: 
             raise ValueError(f"{run_dir} has no finished epoch to evaluate")
         _refuse_nonfinite(trainer.agent, f"the checkpoint of {run_dir} (epoch {trainer.epoch})")
         trainer.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
-        succ, ret = trainer.evaluate(episodes)
+        succ, ret = trainer.evaluate(episodes, progress=True)
     finally:
         trainer.close()
     return {"run_dir": str(run_dir), "epoch": trainer.epoch, "episodes": episodes, "success_rate": succ,

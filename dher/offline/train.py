@@ -428,9 +428,13 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         return {**metrics, **info}
 
     @torch.no_grad()
-    def evaluate(self, episodes: int) -> dict:
+    def evaluate(self, episodes: int, progress: bool = False) -> dict:
+        """``episodes`` seeded episodes of the policy; ``progress``: a bar on stderr, where stderr is a terminal."""
+        from tqdm import tqdm
+
         returns, successes = [], []
-        for k in range(episodes):
+        for k in tqdm(range(episodes), desc="evaluating", unit="episode", disable=None if progress else True,
+                      leave=False):
             obs, _ = self.env.reset(seed=self.cfg.eval_seed + k)
             goal = None
             if self.dataset_goals:  # the env's own goal, its own success flag

@@ -408,19 +408,25 @@ class Trainer(lifecycle.RunLifecycle):
                                 f"{tol:g} of their range for {n} epochs", f"epoch {self.epoch}",
                                 "--q-range-tolerance / --q-range-patience set this guard")
 
-    def evaluate(self, n_episodes: int) -> tuple[float, float]:
+    def evaluate(self, n_episodes: int, progress: bool = False) -> tuple[float, float]:
         """Deterministic episodes; returns (success rate, mean return).  An episode that met a
-        non-finite action or observation counts as a failure; their number is ``self.last_nonfinite``."""
+        non-finite action or observation counts as a failure; their number is ``self.last_nonfinite``.
+        ``progress``: a bar of the episodes on stderr, where stderr is a terminal."""
+        from tqdm import tqdm
+
         if n_episodes < 1:
             raise ValueError(f"the number of evaluation episodes must be >= 1, got {n_episodes}")
         succ, rets, bad = [], [], 0
-        while len(succ) < n_episodes:
-            n = min(len(self.envs), n_episodes - len(succ))
-            _, stats = run_episodes(self.envs, self.spec.horizon, self.agent.act, self.rng, self.dims,
-                                    success_key=self.spec.success_key, n=n)
-            succ += stats.success.tolist()
-            rets += stats.returns.tolist()
-            bad += int(stats.nonfinite.sum())
+        with tqdm(total=n_episodes, desc="evaluating", unit="episode", disable=None if progress else True,
+                  leave=False) as bar:
+            while len(succ) < n_episodes:
+                n = min(len(self.envs), n_episodes - len(succ))
+                _, stats = run_episodes(self.envs, self.spec.horizon, self.agent.act, self.rng, self.dims,
+                                        success_key=self.spec.success_key, n=n)
+                succ += stats.success.tolist()
+                rets += stats.returns.tolist()
+                bad += int(stats.nonfinite.sum())
+                bar.update(n)
         self.last_nonfinite = bad
         return float(np.mean(succ)), float(np.mean(rets))
 
