@@ -7,6 +7,7 @@ import argparse
 import contextlib
 import dataclasses
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -28,23 +29,28 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"dher: error: {message} (see '{self.prog} --help')\n")
 
 
+#: A value that starts with '-' and is a number or a list of numbers (``-1``, ``-1,0``, ``-1e-3``), never
+#: a word: ``--run-dir --overwite`` stays an error (a mistyped flag), not a folder named ``--overwite``.
+NEGATIVE = re.compile(r"-(\d|\.\d)[\d.eE+-]*(,-?[\d.][\d.eE+-]*)*")
+
+
 def _values_joined(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:
     """``--flag -1,0`` as ``--flag=-1,0`` for a flag of the subcommand that takes one value, when the
-    value starts with '-' and is no flag of its own: argparse reads such a value (a reward range
-    ``MISS,HIT`` with a negative miss) as an unknown option and asks for the flag's argument."""
+    value is a negative number or a list of numbers starting with one (:data:`NEGATIVE`): argparse
+    reads such a value (a reward range ``MISS,HIT`` with a negative miss) as an unknown option and
+    asks for the flag's argument."""
     sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
     own = sub.choices.get(argv[0]) if sub is not None and argv else None
     if own is None:
         return argv
     takes_one = {o for a in own._actions if type(a) is argparse._StoreAction and a.nargs is None
                  for o in a.option_strings}
-    known = {o for a in own._actions for o in a.option_strings}
     out: list[str] = []
     i = 0
     while i < len(argv):
         tok = argv[i]
         nxt = argv[i + 1] if i + 1 < len(argv) else None
-        if tok in takes_one and nxt and nxt.startswith("-") and nxt != "--" and nxt.split("=")[0] not in known:
+        if tok in takes_one and nxt and NEGATIVE.fullmatch(nxt):
             out.append(f"{tok}={nxt}")
             i += 2
             continue
@@ -316,7 +322,9 @@ def cmd_plots(args: argparse.Namespace) -> int:
 INTERRUPTED = {
     "compare": "; the same command again resumes the unfinished runs from their last checkpoints",
     "offline-compare": "; the same command again resumes the unfinished runs from their last checkpoints",
-    "generate": "; a generation does not resume: run the same command again to start it afresh",
+    "generate": ("; a generation does not resume: the same command again starts it afresh, unless its folder holds "
+                 "policies.pt already (hours of SAC, kept: roll its datasets with --rebuild-from FOLDER --out-dir "
+                 "ANOTHER)"),
     "evaluate": "; nothing was recorded",
 }
 

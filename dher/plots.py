@@ -402,7 +402,8 @@ def _final_score(run: Path, rows: list[dict], key: str) -> float | None:
         return None
     if not isinstance(final, dict) or key not in final or final.get("step") != int(rows[-1]["step"]):
         return None
-    return float(final[key])
+    value = final[key]  # null: a score that was not finite (runio.dumps writes NaN as null)
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else float("nan")
 
 
 #: Two-sided 95 % quantiles of Student's t for 1..30 degrees of freedom (beyond: 2.0, a bit wide).

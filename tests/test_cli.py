@@ -59,6 +59,8 @@ def test_a_mistyped_or_abbreviated_flag_is_named_against_its_subcommand(tmp_path
 def test_a_value_that_starts_with_a_minus_is_the_flags_value():
     """``--reward-range -1,0``, as the help's own example writes the range, is the flag's value (argparse
     read it as an unknown option and asked for the argument); a flag after a value-taking flag stays a flag."""
+    import pytest
+
     from dher.cli import _values_joined, build_parser
 
     parser = build_parser()
@@ -68,6 +70,13 @@ def test_a_value_that_starts_with_a_minus_is_the_flags_value():
     assert _values_joined(parser, ["train", "--reward-range", "--epochs", "2"]) == ["train", "--reward-range",
                                                                                     "--epochs", "2"]
     assert _values_joined(parser, ["train", "--set", "-x"]) == ["train", "--set", "-x"]  # not a train flag: as given
+    assert _values_joined(parser, ["train", "--gamma", "-0.5"]) == ["train", "--gamma=-0.5"]
+    # a mistyped flag after a value-taking one is no value: argparse still refuses it, not a run folder "--overwite"
+    typo = ["train", "--run-dir", "--overwite", "--epochs", "1"]
+    assert _values_joined(parser, typo) == typo
+    with pytest.raises(SystemExit):
+        parser.parse_args(_values_joined(parser, typo))
+    assert _values_joined(parser, ["train", "--run-dir", "-x"]) == ["train", "--run-dir", "-x"]
 
 
 def test_version_and_help_read_as_text(capsys):

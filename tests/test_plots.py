@@ -60,6 +60,9 @@ def test_an_offline_runs_final_is_its_final_evaluation(tmp_path):
     assert "1 of 2 seeds have one" in text and "gives its last one during training" in text
     online = table([fake_run(tmp_path / "c", "her", [0.1, 0.5])], tmp_path / "u.md")
     assert "Offline runs" not in online
+    # a score that was not finite is written as null: no finite final, not a traceback
+    text = table([offline_run("n", 2, 10, None)], tmp_path / "n.md", key="score_local_ref", last=2)
+    assert "| BC | 1 | 10 | nan +- nan | nan |" in text
 
 
 def test_seeds_of_different_budgets_are_compared_at_the_shortest(tmp_path):
