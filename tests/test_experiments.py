@@ -68,6 +68,43 @@ def test_compare_command_writes_table_and_reuses_runs(tmp_path, capsys):
     assert main([*fewer, "--out", str(tmp_path / "mine")]) == 2
     assert "holds table.md but no runs.json" in capsys.readouterr().err
     assert (tmp_path / "mine" / "table.md").read_text() == "my own notes\n"
+    (tmp_path / "figure").mkdir()  # a figure of its own (a study's committed curves.png) is not replaced either
+    (tmp_path / "figure" / "curves.png").write_bytes(b"my figure")
+    assert main([*fewer, "--out", str(tmp_path / "figure")]) == 2
+    assert "holds curves.png but no runs.json" in capsys.readouterr().err
+    assert (tmp_path / "figure" / "curves.png").read_bytes() == b"my figure"
+
+
+def test_a_report_written_meanwhile_by_another_comparison_is_not_replaced(tmp_path, capsys, monkeypatch):
+    """Two comparisons into one --out, side by side: both pass the check before they train; the one
+    that ends second finds the other's runs.json and refuses, its runs kept, the other's report whole."""
+    import dher.compare.online as online
+
+    out = tmp_path / "out"
+    trained = []
+
+    def beside(cfgs, *a, **k):  # while this comparison trains, another writes its report into --out
+        out.mkdir()
+        (out / "runs.json").write_text(json.dumps({"runs": [str(tmp_path / "runs" / "other-s0")]}))
+        (out / "table.md").write_text("the other comparison's table\n")
+        trained.extend(c["run_dir"] for c in cfgs)
+        return [c["run_dir"] for c in cfgs]
+
+    monkeypatch.setattr(online, "execute", beside)
+    args = ["compare", "--env-id", "dher/PointGoal-v0", "--variants", "her", "--seeds", "0", "--epochs", "1",
+            "--runs-root", str(tmp_path / "runs"), "--out", str(out), "--set", *[f"{k}={v}" for k, v in TINY.items()]]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "holds the report of another comparison" in err and "its runs are trained and kept" in err, err
+    assert trained and (out / "table.md").read_text() == "the other comparison's table\n"
+    assert json.loads((out / "runs.json").read_text())["runs"] == [str(tmp_path / "runs" / "other-s0")]
+    from dher.compare.pool import check_report_dir
+
+    (tmp_path / "off").mkdir()
+    (tmp_path / "off" / "figure6_hopper.png").write_bytes(b"x")
+    with pytest.raises(ValueError, match="holds figure6_hopper.png but no runs.json"):
+        check_report_dir(tmp_path / "off", [], ("table7.md", "figure6_*.png"))
+    check_report_dir(tmp_path / "none", [], ("table7.md", "figure6_*.png"))  # no folder yet: nothing to keep
 
 
 def test_bad_override_is_a_clear_error(tmp_path):

@@ -115,6 +115,10 @@ def add_args(p: argparse.ArgumentParser) -> None:
     add_pool_args(p, "runs/offline-compare", "table7.md and figure6_<env>.png", "<runs-root>/report")
 
 
+#: What a report writes in --out (glob patterns): another comparison's are never replaced.
+REPORT_FILES = ("table7.md", "figure6_*.png")
+
+
 def main(args: argparse.Namespace) -> int:
     from .pool import execute, interrupted, parse_set
     from ..core.runio import dumps
@@ -142,12 +146,13 @@ def main(args: argparse.Namespace) -> int:
         return 0
     check_planned(cfgs, lambda p: json.loads(p.read_text()), RESUMABLE)
     args.out = args.out or args.runs_root / "report"
-    check_report_dir(args.out, cfgs, ("table7.md",))
+    check_report_dir(args.out, cfgs, REPORT_FILES)
     announce_done(cfgs, "steps", _steps_done)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     missing, note = interrupted(cfgs, runs)  # a partial report says so in its own files too
     if note:
         print(note.strip())
+    check_report_dir(args.out, cfgs, REPORT_FILES, trained=True)  # a comparison beside this one may have written there
     args.out.mkdir(parents=True, exist_ok=True)  # runs.json first: it says whose report the folder holds
     write_text(args.out / "runs.json", dumps({"command": {k: v for k, v in vars(args).items() if not callable(v)},
                                               "runs": [str(r) for r in runs], "interrupted": missing}, indent=2))

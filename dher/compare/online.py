@@ -98,6 +98,10 @@ def add_args(p: argparse.ArgumentParser) -> None:
     add_pool_args(p, "runs/compare", "table.md and curves.png", "<runs-root>/<env>-report")
 
 
+#: What a report writes in --out (glob patterns): another comparison's are never replaced.
+REPORT_FILES = ("table.md", "curves.png")
+
+
 def main(args: argparse.Namespace) -> int:
     from ..plots import curves, table
     from ..core.runio import dumps
@@ -125,12 +129,13 @@ def main(args: argparse.Namespace) -> int:
         return 0
     check_planned(cfgs, lambda p: dataclasses.asdict(config_from_json(p)), RESUMABLE)
     out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"
-    check_report_dir(out, cfgs, ("table.md",))
+    check_report_dir(out, cfgs, REPORT_FILES)
     announce_done(cfgs, "epochs")
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     missing, note = interrupted(cfgs, runs)  # a partial report says so in its own files too
     if note:
         print(note.strip())
+    check_report_dir(out, cfgs, REPORT_FILES, trained=True)  # a comparison beside this one may have written there
     out.mkdir(parents=True, exist_ok=True)  # runs.json first: it says whose report the folder holds
     write_text(out / "runs.json", dumps({"command": {k: v for k, v in vars(args).items() if not callable(v)},
                                          "runs": [str(r) for r in runs], "interrupted": missing}, indent=2))

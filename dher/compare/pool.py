@@ -303,20 +303,24 @@ def check_presets(overrides: dict, presets: dict[str, dict], chosen: list[str], 
                              f"{presets[name][clash[0]]}")
 
 
-def check_report_dir(out: Path, cfgs: list[dict], tables: tuple[str, ...]) -> None:
-    """Refuse an ``--out`` that holds another comparison's report, before anything trains: its
+def check_report_dir(out: Path, cfgs: list[dict], files: tuple[str, ...], trained: bool = False) -> None:
+    """Refuse an ``--out`` that holds another comparison's report, before anything trains and again
+    after (``trained``: a comparison beside this one may have written there meanwhile): its
     ``runs.json`` lists runs this comparison does not plan (the same command again, or one with
-    more runs, may replace its own report), or it holds a table (``tables``) that no comparison
-    wrote (no ``runs.json`` beside it).  Writing there would replace that report silently."""
+    more runs, may replace its own report), or it holds a file this report writes (``files``, glob
+    patterns: its tables and figures) that no comparison wrote (no ``runs.json`` beside it).
+    Writing there would replace that report silently."""
     import json
     import os
 
+    kept = (" (its runs are trained and kept in their folders: the same command with another --out writes "
+            "their report without training)") if trained else ""
     listing = out / "runs.json"
     if not listing.exists():
-        held = [t for t in tables if (out / t).exists()]
+        held = sorted(p.name for pattern in files for p in out.glob(pattern)) if out.is_dir() else []
         if held:
             raise ValueError(f"--out {out} holds {held[0]} but no runs.json (not a report dher compare wrote): this "
-                             "report would replace it; pick another --out")
+                             f"report would replace it; pick another --out{kept}")
         return
     try:
         old = json.loads(listing.read_text())["runs"]
@@ -330,7 +334,7 @@ def check_report_dir(out: Path, cfgs: list[dict], tables: tuple[str, ...]) -> No
         names = ", ".join(Path(r).name for r in other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
         raise ValueError(f"--out {out} holds the report of another comparison (its runs.json lists {len(other)} run"
                          f"{'s' * (len(other) != 1)} this one does not plan: {names}); this report would replace it: "
-                         f"pick another --out, or remove {listing} to replace it")
+                         f"pick another --out, or remove {listing} to replace it{kept}")
 
 
 def check_jobs(jobs: int) -> None:
