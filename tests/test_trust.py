@@ -538,6 +538,21 @@ def test_a_datasets_env_arguments_never_name_code_the_user_did_not(tmp_path, cap
         assert main(["offline", "--dataset", str(folder), *flags, "--env-id", "trustkw/Point-v0",
                      "--run-dir", str(tmp_path / "b")]) == 0
         assert marker.exists()
+        # the run's folder names the env id, but a folder vouches for nothing: evaluating or resuming it takes the
+        # dataset's dotted argument only when the caller names its package
+        import dher
+
+        line = one_error_line(["evaluate", str(tmp_path / "b"), "--episodes", "1"], capsys)
+        assert ("its env's arguments hold kwargs['vehicle'] = 'trust_kwmod.Car', which could name a module to import "
+                f"or a file to read, and {tmp_path / 'b'}'s config does not vouch for them; name its package to import "
+                "it: --env-module trust_kwmod (Python: env_module='trust_kwmod')") in line, line
+        with pytest.raises(Exception, match="does not vouch"):
+            dher.resume_offline(tmp_path / "b", steps=4)
+        assert dher.evaluate(tmp_path / "b", episodes=1, env_module="trust_kwmod")["episodes"] == 1
+        assert main(["evaluate", str(tmp_path / "b"), "--episodes", "1", "--env-module", "trust_kwmod"]) == 0
+        from dher.offline.train import OfflineTrainer
+
+        OfflineTrainer.resume(tmp_path / "b", env_named=True, progress=False).close()  # a comparison names the id
     finally:
         gym.registry.pop("trustkw/Point-v0", None)
 

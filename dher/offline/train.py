@@ -235,19 +235,34 @@ def make_offline_env(env_id: str, max_episode_steps: int | None = None, kwargs: 
     return env
 
 
-def _unplain(value, where: str = "kwargs") -> str | None:
+def _unplain(value, where: str = "kwargs", named: Sequence[str] = ()) -> str | None:
     """The first leaf of a dataset's env arguments that is not plain, as ``kwargs[...] = value``
     (None when all are): plain are numbers, booleans, None and strings without a dot, colon or
-    slash (a name like ``"sparse"`` or a maze cell ``"g"``; not ``"pkg.mod.Class"`` or a path)."""
+    slash (a name like ``"sparse"`` or a maze cell ``"g"``; not ``"pkg.mod.Class"`` or a path), and
+    a dotted name in a package the caller named (``named``: its env modules)."""
+    odd = _first_unplain(value, where, {m.split(".")[0] for m in named})
+    return None if odd is None else f"{odd[0]} = {odd[1]!r}"
+
+
+def _first_unplain(value, where: str, packages: set[str]) -> tuple[str, object] | None:
+    """:func:`_unplain`'s leaf as ``(where, value)``."""
     if isinstance(value, dict):
-        return next((odd for k, v in value.items() if (odd := _unplain(v, f"{where}[{k!r}]"))), None)
+        return next((odd for k, v in value.items() if (odd := _first_unplain(v, f"{where}[{k!r}]", packages))), None)
     if isinstance(value, (list, tuple)):
-        return next((odd for i, v in enumerate(value) if (odd := _unplain(v, f"{where}[{i}]"))), None)
+        return next((odd for i, v in enumerate(value) if (odd := _first_unplain(v, f"{where}[{i}]", packages))), None)
     if value is None or isinstance(value, (bool, int, float)):
         return None
-    if isinstance(value, str) and not any(c in value for c in ".:/\\"):
+    if isinstance(value, str) and (not any(c in value for c in ".:/\\") or _package_of(value) in packages):
         return None
-    return f"{where} = {value!r}"
+    return where, value
+
+
+def _package_of(value: str) -> str | None:
+    """The top package a dotted or ``module:name`` string names (``"pkg"`` of ``"pkg.mod.Class"``);
+    None for a path."""
+    if any(c in value for c in "/\\"):
+        return None
+    return value.replace(":", ".").split(".")[0] or None
 
 
 def _family(env_id: str) -> str | None:
@@ -261,8 +276,11 @@ class OfflineTrainer(lifecycle.RunLifecycle):
     UNIT, BUDGET, RESUMABLE = "step", "steps", RESUMABLE
 
     def __init__(self, cfg: OfflineConfig, run_dir: Path | None = None, _resuming: bool = False,
-                 overwrite: bool = False):
+                 overwrite: bool = False, _env_modules: Sequence[str] = (), _env_named: bool = False):
         cfg.validate()
+        # a resume's: the env modules the caller named (trust_env_modules), and whether it names the run's env id
+        self._env_modules = (_env_modules,) if isinstance(_env_modules, str) else tuple(_env_modules)
+        self._env_named = _env_named
         if not _resuming and Path(cfg.dataset).exists():  # a path (not a Minari id): kept absolute, so that the run
             cfg = dataclasses.replace(cfg, dataset=str(Path(cfg.dataset).resolve()))  # resumes from any folder
         self.cfg = cfg
@@ -293,11 +311,24 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         if not self.env_id:
             raise ValueError(f"{cfg.dataset}: no env_id in the metadata; pass --env-id")
         kwargs = (spec or {}).get("kwargs") or {}
-        odd = None if cfg.env_id else _unplain(kwargs)
-        if odd:  # a file's kwargs are the env's own arguments: a module path or a file path in them is code or a
-            raise DatasetError(  # file the user did not name (an env may import or open what they name)
-                f"{cfg.dataset}: its env's arguments hold {odd}, which could name a module to import or a file to "
-                f"read; pass --env-id {own} to make the env with them")
+        # a file's kwargs are the env's own arguments: a module path or a file path in them is code or a file the
+        # user did not name (an env may import or open what they name).  A new run's --env-id names the env and
+        # takes them; a resume's, an evaluation's or a load's env id comes from the run's folder, which vouches
+        # for nothing (a folder one was sent): there a dotted name is taken when its package is a named env module
+        odd = None if cfg.env_id and (not _resuming or self._env_named) else _first_unplain(kwargs, "kwargs", {
+            m.split(".")[0] for m in self._env_modules})
+        if odd and not _resuming:
+            raise DatasetError(
+                f"{cfg.dataset}: its env's arguments hold {odd[0]} = {odd[1]!r}, which could name a module to import "
+                f"or a file to read; pass --env-id {own} to make the env with them")
+        if odd:
+            package = _package_of(str(odd[1]))
+            how = (f"name its package to import it: --env-module {package} (Python: env_module={package!r})" if package
+                   else "a run on such a dataset resumes, is evaluated or loaded only in a new run that names the env "
+                        "(--env-id)")
+            raise DatasetError(f"{cfg.dataset}: its env's arguments hold {odd[0]} = {odd[1]!r}, which could name a "
+                               f"module to import or a file to read, and {self.run_dir}'s config does not vouch for "
+                               f"them; {how}")
         steps = cfg.max_episode_steps or (spec or {}).get("max_episode_steps") or None
         self.env = make_offline_env(self.env_id, steps, kwargs)
         self.unscored = self._unscored(cfg, spec)
@@ -509,18 +540,20 @@ class OfflineTrainer(lifecycle.RunLifecycle):
 
     @classmethod
     def resume(cls, run_dir: str | Path, env_modules: Sequence[str] = (), _evaluate_only: bool = False,
-               **overrides) -> "OfflineTrainer":
+               env_named: bool = False, **overrides) -> "OfflineTrainer":
         """:meth:`_resume` under the run's lock, taken before the checkpoint is read."""
         with runio.locked_if_there(run_dir):
-            return cls._resume(run_dir, env_modules, _evaluate_only, **overrides)
+            return cls._resume(run_dir, env_modules, _evaluate_only, env_named, **overrides)
 
     @classmethod
     def _resume(cls, run_dir: str | Path, env_modules: Sequence[str] = (), _evaluate_only: bool = False,
-                **overrides) -> "OfflineTrainer":
+                env_named: bool = False, **overrides) -> "OfflineTrainer":
         """Continue a run from its checkpoint; only :data:`RESUMABLE` fields may change, and
         ``steps`` never below the steps done.  A ``MODULE:ID`` env id in the run's config is imported
         only when the caller names its module in ``env_modules`` (a folder one was sent must not run
-        code by being resumed, evaluated or loaded).  ``_evaluate_only``: for an evaluation or a
+        code by being resumed, evaluated or loaded), and a dataset's env arguments that name code or
+        files only when the caller names their package there or, ``env_named``, names the run's env
+        id itself (a comparison, whose command set it).  ``_evaluate_only``: for an evaluation or a
         load, which leave the run's files as they are (no log repair)."""
         run_dir = Path(run_dir)
         if not run_dir.is_dir():
@@ -528,7 +561,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         cls.refuse_changes(overrides)
         cfg_path = run_dir / "config.json"
         if not (run_dir / runio.CHECKPOINT).exists() and cfg_path.exists():
-            return cls._restart(run_dir, _config_json(cfg_path), overrides, env_modules)
+            return cls._restart(run_dir, _config_json(cfg_path), overrides, env_modules, env_named)
         state = runio.load_checkpoint(run_dir)
         known = {f.name for f in dataclasses.fields(OfflineConfig)}
         saved = state.get("config", {})
@@ -545,7 +578,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         trust_env_modules(None, cfg.env_id, run_dir / runio.CHECKPOINT, env_modules)
         cls.refuse_short_budget(cfg, int(state["step"]), run_dir)
         try:
-            trainer = cls(cfg, run_dir, _resuming=True)
+            trainer = cls(cfg, run_dir, _resuming=True, _env_modules=env_modules, _env_named=env_named)
         except DatasetError as exc:
             if Path(cfg.dataset).exists():  # there, but refused (damaged, a module to name): its own message
                 raise
@@ -565,7 +598,8 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         return trainer
 
     @classmethod
-    def _restart(cls, run_dir: Path, cfg: dict, overrides: dict, env_modules: Sequence[str] = ()) -> "OfflineTrainer":
+    def _restart(cls, run_dir: Path, cfg: dict, overrides: dict, env_modules: Sequence[str] = (),
+                 env_named: bool = False) -> "OfflineTrainer":
         """A run stopped before its first checkpoint (interrupted, or failed in its first steps)
         starts again from step 0 under its ``config.json``, as an online run does; one whose log
         holds evaluations has lost its checkpoint, and is refused."""
@@ -575,7 +609,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
                                     "resuming would restart it from step 0; start it afresh with --overwrite")
         cfg = OfflineConfig(**{**cfg, **overrides})
         trust_env_modules(None, cfg.env_id, run_dir / "config.json", env_modules)
-        return cls(cfg, run_dir, _resuming=True)
+        return cls(cfg, run_dir, _resuming=True, _env_modules=env_modules, _env_named=env_named)
 
     def close_parts(self) -> None:
         """Close the evaluation env (:meth:`close` also frees the lock)."""
