@@ -5,6 +5,7 @@
 # Writes results/dh_vs_her/<env><TAG>/{curves.png,table.md,<variant>-s<seed>.csv}; TAG (default
 # empty) keeps runs with other flags apart, e.g. TAG=-sigma5 ... --dh-sigma 5.0
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 env_id=$1 epochs=$2 seeds=$3
@@ -23,3 +24,6 @@ printf "%s\n" "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c '
 runs=(runs/dh_vs_her-"$name"-{her,decayed}-s*/)  # not the runs of a longer TAG
 .venv/bin/python -m dher.plots curves "${runs[@]}" --out "$out/curves.png"
 .venv/bin/python -m dher.plots table "${runs[@]}" --out "$out/table.md"
+}
+main "$@"
+exit

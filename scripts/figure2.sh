@@ -16,6 +16,7 @@
 # command's (scripts/same_settings.py: another frame, other pairs) is refused, not counted; one
 # with fewer epochs goes on from its checkpoint, where its folder has one.
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 epochs=${1:-20}; shift || true
@@ -72,3 +73,6 @@ if [ "${PLOT:-1}" = 1 ]; then
   .venv/bin/python -m dher.plots figure2 "${dirs[@]}" --out "$out/figure2.png"
   .venv/bin/python -m dher.plots figure2-table "${dirs[@]}" --out "$out/figure2.md"
 fi
+}
+main "$@"
+exit

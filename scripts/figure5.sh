@@ -5,6 +5,7 @@
 #   SEEDS="0 1 2" EPOCHS=20 SET="n_workers=2" JOBS=1 bash scripts/figure5.sh
 # Env vars as in scripts/table4.sh (ENVS, VARIANTS, SEEDS, EPOCHS, SET, JOBS, RAY, RUNS, OUT).
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 for env in ${ENVS:-FetchPickAndPlace-v4 FetchSlide-v4}; do
@@ -12,3 +13,6 @@ for env in ${ENVS:-FetchPickAndPlace-v4 FetchSlide-v4}; do
     --seeds ${SEEDS:-0 1 2} --epochs "${EPOCHS:-50}" --jobs "${JOBS:-2}" ${RAY:+--ray "$RAY"} \
     --runs-root "${RUNS:-runs/figure5}" --out "${OUT:-results/figure5}/$env" --set ${SET:-}
 done
+}
+main "$@"
+exit

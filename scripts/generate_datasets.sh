@@ -11,6 +11,7 @@
 # dher generate refuses them by default).  SHIPPED is written only by the documented budget (none of
 # SAC_STEPS, DATASET_STEPS, START_STEPS, EVAL_EVERY set) or with SHIP=1; SHIP=0 never writes it.
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 out=${OUT:-datasets} shipped=${SHIPPED:-results/datasets}
@@ -45,3 +46,6 @@ elif [ -f "$shipped/table5.md" ] && [ -n "$(comm -23 <(names "$shipped/table5.md
 else
   cp "$out/table5.md" "$shipped/table5.md"
 fi
+}
+main "$@"
+exit

@@ -2,6 +2,7 @@
 # Create .venv (if missing) and install dher with its pinned dependencies.
 # Usage: bash scripts/install.sh [--bench]   (--bench adds Stable-Baselines3 for the peer benchmark)
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
@@ -22,3 +23,6 @@ fi
 if [ "${1:-}" = "--bench" ]; then
   .venv/bin/python -m pip install -q -r requirements-bench.txt
 fi
+}
+main "$@"
+exit

@@ -17,6 +17,7 @@
 # Env vars: VARIANTS SEEDS (the study's runs) ONLY_VARIANTS ONLY_SEEDS (the part to run now) EPOCHS
 # JOBS RUNS OUT SET STATUS TABLES COMMIT.
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 bash scripts/install.sh > /dev/null
 runs=${RUNS:-runs/study-push-w2}
@@ -114,3 +115,6 @@ done
 .venv/bin/python -m dher.plots curves "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
 .venv/bin/python -m dher.plots curves "${finished[@]}" --key test_success --out "$out/test_success.png" || true
 echo "wrote $out"
+}
+main "$@"
+exit

@@ -10,6 +10,7 @@
 #   VENV=/path/to/venv bash scripts/ray_check.sh # an existing venv with ray installed
 # Prints what each step did; results/ray/check.txt is its output of 2026-12-20 (eighth session).
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 root=$PWD
 venv=${VENV:-/tmp/dher-ray-venv} out=${OUT:-/tmp/dher-ray-check}
@@ -68,3 +69,6 @@ kill "$web"
 compare --epochs 4 --ray 127.0.0.1:6398 | tail -2
 rows
 "$venv/bin/ray" stop >/dev/null 2>&1
+}
+main "$@"
+exit

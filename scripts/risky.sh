@@ -6,6 +6,7 @@
 #   VARIANTS=her,dh_once SEEDS="0 1 2 3 4 5" bash scripts/risky.sh
 # Env vars: VARIANTS SEEDS EPOCHS SET JOBS RUNS OUT (results/risky).
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 out=${OUT:-results/risky}
@@ -19,3 +20,6 @@ done
 .venv/bin/python -m dher.plots curves "$out/compare" --key diag_gap_exact --out "$out/gap_exact.png"
 .venv/bin/python -m dher.plots curves "$out/compare" --key diag_jump_share --out "$out/jump_share.png"
 echo "wrote $out"
+}
+main "$@"
+exit

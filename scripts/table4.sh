@@ -7,6 +7,7 @@
 # overrides for every run), JOBS (2), RAY (a Ray address: run on a cluster), RUNS, OUT.
 # Running it again resumes unfinished runs; finished ones are kept.
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 out=${OUT:-results/table4}
@@ -25,3 +26,6 @@ done
 dirs=()
 for env in $envs; do dirs+=("$out/$env"); done
 .venv/bin/python -m dher.plots table4 "${dirs[@]}" --out "$out/table4.md"
+}
+main "$@"
+exit

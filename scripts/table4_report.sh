@@ -8,6 +8,7 @@
 # It reads the run folders under RUNS that OUT/MANIFEST.md marks done (restored from OUT/runs/ when
 # their folders are gone); it trains nothing.
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 out=${1:?OUT} runs=${2:?RUNS}
 # shellcheck source=scripts/restore_runs.sh
@@ -58,3 +59,6 @@ python3 scripts/study_logs.py gap-by-success "$out" --out "$out/gap_by_success.m
 rm -f "$out/midrun.md"
 if compgen -G "$out/runs/partial/*.csv" > /dev/null; then python3 scripts/study_logs.py midrun "$out" --out "$out/midrun.md" > /dev/null; fi
 echo "wrote $out: table4.md seeds.md verdicts.md paired_*.md (paired_first_epoch.md and _w3.md too), midrun.md while a run is unfinished, gap_by_success.md, curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"
+}
+main "$@"
+exit

@@ -8,6 +8,7 @@
 # FIELD=VALUE overrides for every run (e.g. SET="pi_hidden=64 q_hidden=64").
 # Needs the datasets: bash scripts/generate_datasets.sh (or REBUILD=1 for the shipped policies).
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 .venv/bin/dher offline-compare --datasets-dir "${DATASETS:-datasets}" --envs ${ENVS:-hopper} \
@@ -15,3 +16,6 @@ bash scripts/install.sh
   --runs-root "${RUNS:-runs/table7}" --out "${OUT:-results/offline}" \
   --set steps="${STEPS:-5000}" bc_steps="${BC_STEPS:-2000}" warm_start="${WARM:-1000}" eval_every="${EVERY:-1000}" \
         eval_episodes="${EVAL:-5}" final_episodes="${FINAL:-20}" vae_hidden="${VAE:-256}" ${SET:-}
+}
+main "$@"
+exit

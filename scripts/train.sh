@@ -4,6 +4,7 @@
 # All arguments go to `dher train`, e.g.
 #   bash scripts/train.sh --preset paper --env-id FetchPush-v4
 set -euo pipefail
+main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
 bash scripts/install.sh
 case " $* " in
@@ -11,3 +12,6 @@ case " $* " in
   *) set -- --preset demo "$@" ;;
 esac
 exec .venv/bin/dher train "$@"
+}
+main "$@"
+exit

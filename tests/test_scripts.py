@@ -447,3 +447,18 @@ def test_filtered_share_measures_each_reading_on_a_runs_buffer(tmp_path):
     bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "filtered_share.py"), str(tmp_path)],
                          capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and bad.stderr.startswith("filtered_share: error: ")
+
+
+def test_every_script_is_read_whole_before_it_runs():
+    """bash reads a script as it runs it: an edit to a study script during its hours of runs (a commit, a
+    checkout) would change what the running one does next, or break it mid-line.  Each runnable script
+    is one function, called on its last lines, so bash has read all of it before the first command."""
+    import re
+
+    for script in sorted(ROOT.glob("scripts/*.sh")):
+        top = [line for line in script.read_text().splitlines() if line and not line.startswith(("#", " ", "\t"))]
+        if script.name == "restore_runs.sh":  # sourced by the others: function definitions only
+            assert all(re.match(r"^\w+\(\) \{", line) or line == "}" for line in top), script
+            continue
+        assert top[0] == "set -euo pipefail" and top[1].startswith("main() {"), script
+        assert top[-3:] == ["}", 'main "$@"', "exit"], script
