@@ -150,6 +150,31 @@ def test_status_is_a_manifest_of_planned_runs(tmp_path, capsys):
     assert f"n_cycles={TINY['n_cycles']} (this command: {TINY['n_cycles'] + 1})" in state
 
 
+def test_an_offline_run_kept_past_the_budget_without_its_final_is_left_out_of_the_report(tmp_path, capsys):
+    """A run resumed by hand to 8 steps and stopped at 6 (its final.json scores step 4) is kept as it
+    is by a comparison of 4 steps, and left out of its Table 7 with a note, not the report refused."""
+    import dher
+    from dher.offline.generate import point_dataset
+
+    data = point_dataset(tmp_path / "datasets" / "point" / "point-medium.hdf5", episodes=20, seed=0)
+    run = tmp_path / "runs" / "point-medium-bc-s0"
+    dher.learn_offline(data, algo="bc", steps=4, eval_every=2, eval_episodes=1, final_episodes=1, pi_hidden=8,
+                       torch_threads=1, progress=False, run_dir=run)
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "steps": 8}))
+    rows = runio.read_csv(run / "progress.csv")
+    runio.write_csv(run / "progress.csv", [*rows, {**rows[-1], "step": 6}])
+    assert main(["offline-compare", "--datasets-dir", str(tmp_path / "datasets"), "--envs", "point", "--subsets",
+                 "medium", "--methods", "bc", "--seeds", "0", "--runs-root", str(tmp_path / "runs"), "--out",
+                 str(tmp_path / "out"), "--set", "steps=4", "eval_every=2", "eval_episodes=1", "final_episodes=1",
+                 "pi_hidden=8", "torch_threads=1"]) == 0
+    table = (tmp_path / "out" / "table7.md").read_text()
+    assert table.startswith("Left out: 1 run resumed beyond this comparison's budget and stopped before their end "
+                            "(point-medium-bc-s0): their final.json scores an earlier step"), table
+    assert json.loads((tmp_path / "out" / "runs.json").read_text())["runs"] == [str(run)]
+    assert "Left out: 1 run" in capsys.readouterr().out
+
+
 def test_offline_status_is_a_manifest_and_help_lists_the_presets(tmp_path, capsys):
     """dher offline-compare --status says, for each planned run, done / at step k of n / not
     started, and trains nothing; both comparisons' --help list every preset with what it sets."""

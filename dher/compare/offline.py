@@ -122,7 +122,7 @@ REPORT_FILES = ("table7.md", "figure6_*.png")
 def main(args: argparse.Namespace) -> int:
     from .pool import execute, interrupted, parse_set
     from ..core.runio import dumps
-    from ..offline.report import figure6, table7
+    from ..offline.report import figure6, final_of_another_step, table7
     from ..offline.train import OfflineConfig
 
     from .pool import announce_done, check_jobs, check_lists, check_planned, check_presets, check_report_dir
@@ -150,18 +150,27 @@ def main(args: argparse.Namespace) -> int:
     announce_done(cfgs, "steps", _steps_done)
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]
     missing, note = interrupted(cfgs, runs)  # a partial report says so in its own files too
+    # a run kept past this comparison's budget (resumed further by hand and stopped before its end) has no
+    # final score of its own budget yet: left out of the table, said, rather than the whole report refused
+    unscored = [r for r in runs if final_of_another_step(r) is not None]
+    scored = [r for r in runs if r not in unscored]
+    if unscored:
+        note += (f"Left out: {len(unscored)} run{'s' * (len(unscored) != 1)} resumed beyond this comparison's budget "
+                 f"and stopped before their end ({', '.join(r.name for r in unscored)}): their final.json scores an "
+                 "earlier step than they are configured for; resume them (dher offline --resume RUN) to score "
+                 "them.\n\n")
     if note:
         print(note.strip())
     check_report_dir(args.out, cfgs, REPORT_FILES, trained=True)  # a comparison beside this one may have written there
     args.out.mkdir(parents=True, exist_ok=True)  # runs.json first: it says whose report the folder holds
     write_text(args.out / "runs.json", dumps({"command": {k: v for k, v in vars(args).items() if not callable(v)},
                                               "runs": [str(r) for r in runs], "interrupted": missing}, indent=2))
-    text = table7(runs)
+    text = table7(scored)
     write_text(args.out / "table7.md", note + text)
     print(text, end="")
     if "gc" in methods and any(m in methods for m in GOAL_METHODS if m != "gc"):
         for env in args.envs:
-            if not figure6(runs, env, args.out / f"figure6_{env}.png"):
+            if not figure6(scored, env, args.out / f"figure6_{env}.png"):
                 print(f"no Figure 6 for {env}: it plots the medium, medium-replay and medium-expert subsets, "
                       "and none of them ran")
     print(f"wrote {args.out}")

@@ -168,6 +168,19 @@ def collect_finals(runs) -> dict:
     return {k: [final for _, final in v] for k, v in _collect_finals(runs).items()}
 
 
+def final_of_another_step(run: Path) -> int | None:
+    """The step ``run``'s ``final.json`` scores when its ``config.json`` asks for another budget (a run
+    resumed to more steps and stopped before its end: its final scores an earlier policy); None
+    otherwise (none written, or one of the configured step)."""
+    f, cfg_path = Path(run) / "final.json", Path(run) / "config.json"
+    if not f.exists() or not cfg_path.exists():
+        return None
+    final, cfg = json.loads(f.read_text()), json.loads(cfg_path.read_text())
+    if "steps" in cfg and "step" in final and int(final["step"]) != int(cfg["steps"]):
+        return int(final["step"])
+    return None
+
+
 def _collect_finals(runs) -> dict:
     """:func:`collect_finals` with each ``final.json``'s path: ``{cell: [(path, final), ...]}``."""
     from ..core.guards import diverged
@@ -182,7 +195,7 @@ def _collect_finals(runs) -> dict:
         cfg_path = r / "config.json"
         if cfg_path.exists():
             cfg = json.loads(cfg_path.read_text())
-            if "steps" in cfg and "step" in final and int(final["step"]) != int(cfg["steps"]):
+            if final_of_another_step(r) is not None:
                 raise ValueError(f"{f} scores step {final['step']}, but {r} is configured for {cfg['steps']} steps: "
                                  f"it is no final score; resume the run (dher offline --resume {r})")
             key = (f"{env}-{sub}", method)
