@@ -634,6 +634,46 @@ def test_a_ctrl_c_stops_the_pool_and_starts_no_further_run(tmp_path):
     assert {p.name for p in tmp_path.glob("started-*")} <= {"started-r0", "started-r1", "started-r2"}
 
 
+def _slow_run(cfg):
+    """A run that takes a while; it marks that it started and that it finished."""
+    run = Path(cfg["run_dir"])
+    (run.parent / f"started-{run.name}").touch()
+    time.sleep(3.0)
+    (run.parent / f"finished-{run.name}").touch()
+    return cfg["run_dir"]
+
+
+def test_a_ctrl_c_to_the_comparison_alone_stops_its_runs(tmp_path):
+    """Ctrl-C to the comparison's process only (``kill -INT PID``, not its group): its runs' processes
+    never see it, yet they are stopped, not left training orphaned, and no further run starts."""
+    import os
+    import signal
+    import threading
+
+    from dher.compare.pool import execute
+
+    cfgs = [{"seed": s, "run_dir": str(tmp_path / f"r{s}")} for s in range(4)]
+    stop = threading.Event()
+
+    def ctrl_c_once_both_train():
+        deadline = time.monotonic() + 30
+        while not stop.is_set() and time.monotonic() < deadline:
+            if len(list(tmp_path.glob("started-*"))) == 2:
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+            time.sleep(0.05)
+
+    threading.Thread(target=ctrl_c_once_both_train, daemon=True).start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            execute(cfgs, _slow_run, jobs=2, log=lambda *_: None)
+    finally:
+        stop.set()
+    time.sleep(3.5)  # longer than a run: one left training would have finished by now
+    assert {p.name for p in tmp_path.glob("started-*")} == {"started-r0", "started-r1"}
+    assert not list(tmp_path.glob("finished-*"))
+
+
 def test_a_ctrl_c_is_one_line_saying_what_is_kept(monkeypatch, capsys):
     import dher.api
 

@@ -196,9 +196,12 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
                 import time
 
                 deadline = time.monotonic() + 30
-                while not all(f.done() for f in futures) and time.monotonic() < deadline:
-                    _end_children()  # again: a slot may have started its next run as the first ones ended
-                    time.sleep(0.05)
+                try:
+                    while not all(f.done() for f in futures) and time.monotonic() < deadline:
+                        _end_children()  # again: a slot may have started its next run as the first ones ended
+                        time.sleep(0.05)
+                except KeyboardInterrupt:  # a second Ctrl-C while they stop: stopped once more, then out
+                    _end_children()
                 raise
     finally:
         if before is not None:
