@@ -776,6 +776,11 @@ def test_the_datasets_table_counts_complete_episodes_as_generate_does(tmp_path):
     write_d4rl(tmp_path / "d" / "toy" / "toy-medium.hdf5", data, {"policy": "hand-made"})
     row = next(ln for ln in datasets_table(tmp_path / "d").splitlines() if ln.startswith("| toy-medium |"))
     assert [c.strip() for c in row.split("|")[2:5]] == ["7", "2 (+1 cut off)", "4.0 +- 1.0"]
+    # without next_observations a one-row tail is dropped by the loader: both complete episodes still count
+    short = {k: v[:6] for k, v in data.items() if k != "next_observations"}
+    write_d4rl(tmp_path / "e" / "toy" / "toy-medium.hdf5", short, {"policy": "hand-made"})
+    row = next(ln for ln in datasets_table(tmp_path / "e").splitlines() if ln.startswith("| toy-medium |"))
+    assert [c.strip() for c in row.split("|")[2:5]] == ["5", "2", "4.0 +- 1.0"], row  # 5 transitions: the last is unknown
 
 
 def test_the_datasets_table_names_the_point_datasets_behaviour(tmp_path):

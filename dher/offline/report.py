@@ -86,7 +86,13 @@ def _last_cut_off(path: Path) -> bool:
 
     with _open(path) as f:
         n = len(f["rewards"])
-        return bool(n) and not (bool(f["terminals"][n - 1]) or bool(f["timeouts"][n - 1]))
+        if not n:
+            return False
+        ends = np.flatnonzero(np.asarray(f["terminals"], bool) | np.asarray(f["timeouts"], bool))
+        tail = n - 1 - (int(ends[-1]) if len(ends) else -1)  # the rows after the last episode's end
+        # without next_observations a row's next observation is the next row's, so the loader drops a
+        # tail's last row: a one-row tail makes no trajectory to set aside
+        return tail >= (1 if "next_observations" in f else 2)
 
 
 def datasets_table(root: str | Path, out: str | Path | None = None) -> str:
