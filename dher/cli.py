@@ -207,8 +207,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
         with _folder_held(target.parent):  # a second generation into it is refused, as for the MuJoCo envs
             if target.exists() and not args.overwrite:
                 raise ValueError(f"{target} exists: pass --overwrite to replace it, or another --out-dir")
-            path = (point_goal_dataset(target, seed=cfg.seed) if cfg.format == "minari"
-                    else point_dataset(target, seed=cfg.seed))
+            path = (point_goal_dataset(target, seed=cfg.seed, overwrite=True) if cfg.format == "minari"
+                    else point_dataset(target, seed=cfg.seed, overwrite=True))
         print(json.dumps({"mixed": str(path)}))
         return 0
     if args.rebuild_from:

@@ -84,6 +84,26 @@ def test_point_dataset(tmp_path):
     assert m["local_random_return"] < m["mean_episode_return"] < m["local_expert_return"]
 
 
+def test_point_datasets_are_never_written_over_unasked(tmp_path):
+    """A point dataset written again over one runs were trained on would leave those runs on data
+    they cannot resume or evaluate on: refused unless overwrite=True; no episodes is one clear error."""
+    from dher.offline.datasets import load
+    from dher.offline.generate import point_dataset, point_goal_dataset
+
+    for make, path in ((point_dataset, tmp_path / "p.hdf5"), (point_goal_dataset, tmp_path / "goals")):
+        make(path, episodes=3)
+        before = load(path).n_steps
+        with pytest.raises(FileExistsError, match="pass overwrite=True to replace it"):
+            make(path, episodes=5)
+        assert load(path).n_steps == before
+        make(path, episodes=5, overwrite=True)
+        assert load(path).n_steps > before
+        for bad in (0, -1, 2.5):
+            with pytest.raises(ValueError, match="episodes must be an integer >= 1"):
+                make(tmp_path / f"none{bad}", episodes=bad)
+            assert not (tmp_path / f"none{bad}").exists()
+
+
 def test_rebuild_refuses_datasets_already_there_before_rolling(tiny, tmp_path):
     """A dataset in the target folder (rolled at another size, or put there by hand) is not
     replaced without overwrite; the refusal comes before any rollout (no log line)."""

@@ -144,7 +144,9 @@ def _offline_run(tmp_path, **kw):
     from dher.offline.generate import point_dataset
     from dher.offline.train import OfflineConfig, OfflineTrainer
 
-    data = point_dataset(tmp_path / "point.hdf5", episodes=20, seed=0)
+    data = tmp_path / "point.hdf5"
+    if not data.exists():  # made once for the runs of one test
+        point_dataset(data, episodes=20, seed=0)
     cfg = OfflineConfig(**{"dataset": str(data), "algo": "bc", "steps": 4, "eval_every": 2, "eval_episodes": 1,
                            "final_episodes": 1, "pi_hidden": 8, "progress": False, "tensorboard": False,
                            "torch_threads": 1, **kw})

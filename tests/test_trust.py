@@ -1245,12 +1245,12 @@ def test_an_offline_resume_on_other_data_is_refused(tmp_path, capsys):
     assert recorded == fingerprint(load(data)) and recorded["episodes"] == 20
     assert recorded["transitions"] == sum(len(t) for t in load(data).trajectories)
     before = (run / "progress.csv").read_bytes()
-    point_dataset(data, episodes=30, seed=7)  # same path, other data
+    point_dataset(data, episodes=30, seed=7, overwrite=True)  # same path, other data
     line = one_error_line(["offline", "--resume", str(run), "--steps", "4"], capsys)
     assert f"{data} is not the data {run} was trained on (20 episodes" in line and "30, " in line
     assert (run / "progress.csv").read_bytes() == before
     assert json.loads((run / "run.json").read_text())["dataset"] == recorded  # the record of the data stays
-    point_dataset(data, episodes=20, seed=0)  # the same data again, written anew
+    point_dataset(data, episodes=20, seed=0, overwrite=True)  # the same data again, written anew
     OfflineTrainer.resume(run, steps=4, progress=False).close()
 
 
@@ -1309,11 +1309,11 @@ def test_a_minari_dataset_rewritten_and_interrupted_half_way_stays_whole(tmp_pat
 
     monkeypatch.setattr(h5py.Group, "create_group", create_group)
     with pytest.raises(KeyboardInterrupt):
-        point_goal_dataset(tmp_path / "ds", episodes=120, seed=1)
+        point_goal_dataset(tmp_path / "ds", episodes=120, seed=1, overwrite=True)
     monkeypatch.undo()
     assert fingerprint(load(folder)) == before
     assert sorted(p.name for p in (folder / "data").iterdir()) == ["main_data.hdf5", "metadata.json"]
-    point_goal_dataset(tmp_path / "ds", episodes=120, seed=1)  # uninterrupted, it replaces the old one
+    point_goal_dataset(tmp_path / "ds", episodes=120, seed=1, overwrite=True)  # uninterrupted, it replaces the old one
     assert fingerprint(load(folder))["episodes"] == 120
 
 

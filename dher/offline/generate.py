@@ -437,13 +437,27 @@ def _point_policy(expert_share: float, noise: float) -> str:
             f"(5 x the goal offset) + N(0, {noise:g}^2) noise")
 
 
+def _new_dataset(path: Path, episodes: int, overwrite: bool) -> None:
+    """Refuse what a point dataset cannot be written as: no episodes, or over an existing dataset
+    (runs trained on it would no longer resume or evaluate: their data is fingerprinted) unless
+    ``overwrite``."""
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists (runs trained on it resume and evaluate only on the same data): pass "
+                              "overwrite=True to replace it, or another path")
+
+
 def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0.3, noise: float = 0.6,
-                  seed: int = 0) -> Path:
+                  seed: int = 0, overwrite: bool = False) -> Path:
     """A small D4RL-layout dataset of ``dher/PointGoal-v0`` (observation and goal flattened):
     uniform random actions, and in ``expert_share`` of the episodes a goal-directed policy with
-    Gaussian noise ``noise``.  Metadata carry the locally measured random and expert returns."""
+    Gaussian noise ``noise``.  Metadata carry the locally measured random and expert returns.  An
+    existing ``path`` is refused unless ``overwrite``."""
     from .datasets import trajectories_to_d4rl
     from .train import make_offline_env
+
+    _new_dataset(Path(path), episodes, overwrite)
 
     env = make_offline_env("dher/PointGoal-v0")
 
@@ -467,13 +481,16 @@ def point_dataset(path: str | Path, episodes: int = 200, expert_share: float = 0
 
 
 def point_goal_dataset(folder: str | Path, episodes: int = 200, expert_share: float = 0.3, noise: float = 0.6,
-                       seed: int = 0) -> Path:
+                       seed: int = 0, overwrite: bool = False) -> Path:
     """A small Minari folder of ``dher/PointGoal-v0`` with its goal-dict observations kept whole
     (observation, achieved_goal, desired_goal): the same behaviour as :func:`point_dataset`
     (uniform random actions, and in ``expert_share`` of the episodes a noisy goal-directed policy),
-    for goal-conditioned learning with the dataset's own goals."""
+    for goal-conditioned learning with the dataset's own goals.  An existing ``folder`` is refused
+    unless ``overwrite``."""
     from .datasets import Trajectory, write_minari
     from ..envs import goal as _envs  # noqa: F401  registers dher's own envs
+
+    _new_dataset(Path(folder), episodes, overwrite)
 
     env = gym.make("dher/PointGoal-v0")
     rng = np.random.default_rng(seed)
