@@ -105,6 +105,13 @@ def test_a_report_written_meanwhile_by_another_comparison_is_not_replaced(tmp_pa
     with pytest.raises(ValueError, match="holds figure6_hopper.png but no runs.json"):
         check_report_dir(tmp_path / "off", [], ("table7.md", "figure6_*.png"))
     check_report_dir(tmp_path / "none", [], ("table7.md", "figure6_*.png"))  # no folder yet: nothing to keep
+    (tmp_path / "afile").write_text("x")  # a file where the report's folder would go: refused before training
+    for out in (tmp_path / "afile", tmp_path / "afile" / "sub"):
+        with pytest.raises(ValueError, match=f"{tmp_path / 'afile'} is a file, not a folder"):
+            check_report_dir(out, [], ("table.md",))
+    assert main([*args[:-len(TINY) - 1], "--out", str(tmp_path / "afile" / "sub"), "--set",
+                 *[f"{k}={v}" for k, v in TINY.items()]]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
 
 
 def test_bad_override_is_a_clear_error(tmp_path):

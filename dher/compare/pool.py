@@ -320,6 +320,9 @@ def check_report_dir(out: Path, cfgs: list[dict], files: tuple[str, ...], traine
 
     kept = (" (its runs are trained and kept in their folders: the same command with another --out writes "
             "their report without training)") if trained else ""
+    blocked = next((p for p in (out, *out.parents) if p.exists() and not p.is_dir()), None)
+    if blocked is not None:  # found before hours of training, not when the report is written
+        raise ValueError(f"--out {out}: {blocked} is a file, not a folder; pick another --out{kept}")
     listing = out / "runs.json"
     if not listing.exists():
         held = sorted(p.name for pattern in files for p in out.glob(pattern)) if out.is_dir() else []
