@@ -566,6 +566,17 @@ def test_a_lock_of_this_process_is_shared_and_a_failed_start_leaves_no_folder(tm
     with pytest.raises(Exception):
         Trainer(TrainConfig(**{**TINY, "env_id": "NoSuchEnv-v9"}, epochs=1), tmp_path / "y")
     assert not (tmp_path / "y").exists()
+    # a folder of the user's: a refused start leaves it as it was, without a run.lock
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("mine")
+    with pytest.raises(Exception):
+        Trainer(TrainConfig(**{**TINY, "env_id": "NoSuchEnv-v9"}, epochs=1), tmp_path / "mine")
+    assert [p.name for p in (tmp_path / "mine").iterdir()] == ["notes.txt"]
+    # a run in the user's folder keeps its lock file (a run is there)
+    tr = Trainer(TrainConfig(**TINY, epochs=1), tmp_path / "mine")
+    tr.train()
+    tr.close()
+    assert (tmp_path / "mine" / runio.LOCK).exists() and (tmp_path / "mine" / "notes.txt").exists()
 
 
 def test_two_runs_started_in_the_same_second_get_two_default_folders(tmp_path, monkeypatch):

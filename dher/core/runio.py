@@ -408,6 +408,7 @@ class RunLock:
                 break
         # the folders this lock makes (the run's and any missing parents), removed again if left empty
         self.created = [p for p in (run_dir, *run_dir.parents) if not p.exists()]
+        self.before: set[str] | None = None
         try:
             run_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -420,6 +421,8 @@ class RunLock:
             atexit.register(self.release)
             return
         lock = run_dir / LOCK
+        # an existing folder without a lock: what it held, so that a start refused there leaves it as it was
+        self.before = None if self.created or os.path.lexists(lock) else set(os.listdir(run_dir))
         if lock.is_symlink() or (lock.exists() and not lock.is_file()):  # never written through: a received
             raise RunDirError(f"{lock} is not a plain file (a link, or a folder); dher writes its pid there, so "
                               "it refuses to: remove it")  # folder's link could point at any file
@@ -472,6 +475,8 @@ class RunLock:
                 (self.run_dir / LOCK).unlink()
                 for folder in self.created:  # deepest first; stops at the first that is not empty
                     folder.rmdir()
+            elif self.before is not None and set(os.listdir(self.run_dir)) - {LOCK} == self.before:
+                (self.run_dir / LOCK).unlink()  # nothing started here (a refused start): the folder as it was
         held[0].close()
 
 
