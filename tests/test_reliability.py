@@ -54,6 +54,8 @@ def runs(tmp_path_factory):
     (d / "config.json").write_text("{not json")
     out["badjson"] = d
     (root / "afile").write_text("x")
+    (root / "logonly").mkdir()  # a user's own log, no run to continue
+    (root / "logonly" / "progress.csv").write_text("epoch\n1\n")
     data = point_dataset(root / "point.hdf5", episodes=20, seed=0)
     out["data"] = data
     trajs = [Trajectory(np.zeros((6, 6), np.float32), np.zeros((5, 3), np.float32), np.zeros(5, np.float32),
@@ -113,6 +115,8 @@ BAD = [
     (["train", "--env-id", "CartPole-v1"], "is not a goal env"),
     (["train", "--preset", "point", "--buffer-size", "1000000000000", "--run-dir", "{root}/huge"], "needs"),
     (["train", "--preset", "point", "--run-dir", "{good}"], "already holds a run"),
+    (["train", "--preset", "point", "--run-dir", "{root}/logonly"], "holds files a run writes (progress.csv) but no "
+     "run to continue (no config.json or checkpoint.pt): pass --overwrite to replace them"),
     (["train", "--preset", "point", "--run-dir", "{root}/afile/sub"], "is a file"),
     (["train", "--preset", "point", "--run-dir", "{root}/afile"], "is a file"),
     (["train", "--preset", "point", "--run-dir", "/sys/dher-test-run"], "cannot create run directory"),

@@ -342,6 +342,10 @@ def claim_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resume
     :class:`RunLock`."""
     run_dir = Path(run_dir)  # a path that cannot be a folder was refused by the run's RunLock
     held = [f for f in files if (run_dir / f).exists()]
+    if held and not overwrite and not {"config.json", CHECKPOINT} & set(held):  # nothing a resume could continue
+        raise FileExistsError(f"{run_dir} holds files a run writes ({', '.join(held)}) but no run to continue (no "
+                              f"config.json or {CHECKPOINT}): pass --overwrite to replace them, or pick another "
+                              "--run-dir (Python: overwrite=True, another run_dir)")
     if held and not overwrite:
         raise FileExistsError(f"{run_dir} already holds a run ({', '.join(held)}); continue it with "
                               f"'{resume_hint} {run_dir}', pass --overwrite to replace it, or pick another --run-dir "
