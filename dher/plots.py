@@ -1045,12 +1045,13 @@ def main(argv: list[str] | None = None) -> None:
     a = p.parse_args(argv)
     try:
         check_report_out(a.out, a.kind, a.kind in FIGURES)
-        if a.out.parent.exists() and not a.out.parent.is_dir():
-            raise ValueError(f"--out {a.out}: {a.out.parent} is a file, not a folder")
-        if not a.out.parent.is_dir():
-            raise ValueError(f"--out {a.out}: the folder {a.out.parent} does not exist")
-        if not os.access(a.out.parent, os.W_OK):
-            raise ValueError(f"--out {a.out}: the folder {a.out.parent} cannot be written")
+        # the nearest folder there is: a missing one below it is made (as train and compare make theirs) once
+        # the runs have been read
+        there = next(p for p in (a.out.parent, *a.out.parent.parents) if p.exists() or p == Path(p.anchor or "."))
+        if not there.is_dir():
+            raise ValueError(f"--out {a.out}: {there} is a file, not a folder")
+        if not os.access(there, os.W_OK):
+            raise ValueError(f"--out {a.out}: the folder {there} cannot be written")
         a.runs = expand_runs(a.runs)
         check_runs(a.runs, ("diag_q", "diag_return") if a.kind.startswith("figure2") else
                    () if a.kind == "seeds" or a.key is None else (a.key,))
@@ -1059,6 +1060,7 @@ def main(argv: list[str] | None = None) -> None:
             raise ValueError(f"{a.kind} reads online runs; offline runs: dher plots curves / table, or "
                              "python -m dher.offline.report table7 / figure6")
         a.key = a.key or default_key(a.runs)
+        a.out.parent.mkdir(parents=True, exist_ok=True)
         if a.kind == "paired":
             print(paired(a.runs, a.out, key=a.key, baseline=a.baseline), end="")
         elif a.kind == "table":

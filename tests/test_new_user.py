@@ -138,6 +138,11 @@ def test_dher_plots_is_a_subcommand(tmp_path, capsys):
     assert main(["plots", "table", str(a), "--out", str(tmp_path / "t.md")]) == 0
     assert "DDPG + HER" in (tmp_path / "t.md").read_text()
     assert main(["plots", "table", str(tmp_path / "nope"), "--out", str(tmp_path / "t.md")]) == 2
+    # a folder for --out that is not there yet is made (as train and compare make theirs), once the runs are read
+    assert main(["plots", "curves", str(a), "--key", "q_mean", "--out", str(tmp_path / "figs" / "new" / "q.png")]) == 0
+    assert (tmp_path / "figs" / "new" / "q.png").exists()
+    assert main(["plots", "table", str(tmp_path / "nope"), "--out", str(tmp_path / "none" / "t.md")]) == 2
+    assert not (tmp_path / "none").exists()
 
 
 def _offline_run(tmp_path, **kw):

@@ -1032,7 +1032,7 @@ REPORTS = [
     ("plots", ["table", "{good}", "--out", "{root}/t.png"], "table writes a markdown table, so --out ends in .md"),
     ("plots", ["table", "{good}", "--out", "{data}/t.md"], "point.hdf5 is a file, not a folder"),
     ("plots", ["table", "{runs_root}"], "(no config.json); it holds run folders (good): pass them"),
-    ("plots", ["curves", "{good}", "--out", "{root}/nodir/x.png"], "the folder"),
+    ("plots", ["curves", "{good}", "--out", "/sys/dher-nodir/x.png"], "/sys/dher-nodir"),
     ("plots", ["table", "{garbage_csv}"], "cannot be read"),
     ("plots", ["table", "{garbage_cfg}"], "is not valid JSON"),
     ("plots", ["table", "{list_cfg}"], "does not hold a config object"),
