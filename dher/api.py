@@ -356,6 +356,7 @@ def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], N
     env modules to import first: the one the run's config names, if any and not imported yet (a
     folder's config can name code; dher imports only what you name), or the module that
     registers the run's env id, for a run whose env was registered by an import of yours."""
+    run_dir = _run_dir(run_dir, "resume")
     from .online.train import Trainer
 
     if _is_offline(run_dir):
@@ -420,6 +421,20 @@ def _train(trainer, on_epoch, on_start) -> RunResult:
     return RunResult(history, success, trainer.run_dir, policy, trainer.cfg)
 
 
+def _run_dir(run: Any, caller: str) -> Path:
+    """A run folder from what a user hands over: a path, or the result :func:`learn` (or
+    :func:`learn_offline`) gave back (its ``run_dir``); anything else is one clear error."""
+    import os
+
+    if isinstance(run, RunResult):
+        return Path(run.run_dir)
+    if isinstance(run, (str, os.PathLike)):
+        return Path(run)
+    what = type(run).__name__
+    hint = (": a loaded policy keeps no run folder; pass the folder it was loaded from" if "Policy" in what else "")
+    raise TypeError(f"dher.{caller} takes a run folder (a path, or the result dher.learn gave back), not {what}{hint}")
+
+
 def load(run_dir: str | Path, env: Any = None, env_module: str | Sequence[str] = ()):
     """The policy of a run's last checkpoint, without its replay buffer: a :class:`Policy` for an
     online run, an :class:`~dher.offline.policy.OfflinePolicy` for an offline one (from the
@@ -427,6 +442,7 @@ def load(run_dir: str | Path, env: Any = None, env_module: str | Sequence[str] =
     dataset again, for the normalisation it was trained under).  ``env``: the env again, for
     an online run trained on a factory or an instance in another process; ``env_module``: the env
     module its config names, as for :func:`resume`."""
+    run_dir = _run_dir(run_dir, "load")
     from .online.train import Trainer
 
     if _is_offline(run_dir):
@@ -465,6 +481,7 @@ def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: A
     :class:`~dher.core.guards.DivergedError` for a checkpoint with non-finite weights.  ``env``: the
     env again, for an online run trained on a factory or an instance in another process;
     ``env_module``: the env module its config names, as for :func:`resume`."""
+    run_dir = _run_dir(run_dir, "evaluate")
     from .core import guards
 
     if not 1 <= episodes <= MAX_EVAL_EPISODES:
@@ -551,6 +568,7 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
     (``changes``: only the fields that do not alter what is learnt, e.g. ``steps``).
     ``env_module``: the module of a ``MODULE:ID`` env id the run's config names (a folder's
     config can name code; dher imports only what you name)."""
+    run_dir = _run_dir(run_dir, "resume_offline")
     from .offline.train import OfflineTrainer
 
     if not _is_offline(run_dir) and (Path(run_dir) / "config.json").exists():

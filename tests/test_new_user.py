@@ -428,3 +428,19 @@ def test_boolean_flags_show_that_they_take_true_or_false(capsys):
     text = capsys.readouterr().out
     assert "--goal-conditioned {true,false}" in text and "--progress {true,false}" in text
     assert "--steps STEPS" in text  # other fields keep their name as the metavar
+
+
+def test_the_result_of_learn_is_a_run_as_its_folder_is(tmp_path):
+    """An SB3 user hands the object back: dher.evaluate / load / resume take what dher.learn gave, as
+    its folder; a loaded policy (which keeps no folder) or another object is one clear TypeError."""
+    import dher
+
+    result = dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", epochs=1, n_cycles=1, n_batches=2, batch_size=16,
+                        hidden=16, n_workers=1, n_test_rollouts=1, torch_threads=1, progress=False)
+    assert dher.evaluate(result, episodes=2)["episodes"] == 2
+    policy = dher.load(result)
+    assert len(dher.resume(result, epochs=2).history) == 2
+    with pytest.raises(TypeError, match="dher.evaluate takes a run folder .* not Policy: a loaded policy keeps no run"):
+        dher.evaluate(policy)
+    with pytest.raises(TypeError, match="dher.load takes a run folder .* not int"):
+        dher.load(3)
