@@ -955,6 +955,8 @@ BAD_MORE = [
     (['compare'], 'the following arguments are required: --env-id'),
     (['compare', '--env-id', 'dher/PointGoal-v0', '--variants', '', '--runs-root', '{root}/c'], "unknown variants ['']; choose from ['archer', 'archer_3', 'b"),
     (['offline-compare', '--datasets-dir', '{root}/none'], 'generate it with dher generate --env hopper --out-dir '),
+    (['offline-compare', '--datasets-dir', '{root}/none', '--envs', 'hoper'],
+     '--envs hoper is no env dher generates (hopper, halfcheetah, walker2d, point): did you mean hopper?'),
     (['offline-compare', '--methods', 'foo'], "unknown methods ['foo']; choose from ['bc', 'bcq', 'bear', '"),
     (['offline-compare', '--jobs', '0'], '--jobs must be an integer >= 1, got 0'),
     (['offline-compare', '--set', 'nofield=1'], "--set nofield=1: no config field 'nofield'"),

@@ -49,10 +49,21 @@ def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[
             if not path.exists() and need_data:
                 there = sorted(p.name[len(env) + 1:].removesuffix(".hdf5") for p in (datasets_dir / env).glob(f"{env}-*")
                                if p.suffix == ".hdf5" or p.is_dir()) if (datasets_dir / env).is_dir() else []
-                hint = (f"; {datasets_dir / env} holds the subsets {', '.join(there)}: pass --subsets "
-                        f"{','.join(there)}" if there else
-                        f": generate it with dher generate --env {env} --out-dir {datasets_dir}"
-                        + ("" if env == "point" else " (scripts/generate_datasets.sh generates every env's)"))
+                from ..offline.generate import ENV_IDS
+
+                known = (*ENV_IDS, "point")
+                if there:
+                    hint = f"; {datasets_dir / env} holds the subsets {', '.join(there)}: pass --subsets {','.join(there)}"
+                elif env in known:
+                    hint = (f": generate it with dher generate --env {env} --out-dir {datasets_dir}"
+                            + ("" if env == "point" else " (scripts/generate_datasets.sh generates every env's)"))
+                else:  # no folder of that name, and none dher generates: a typo, or data of the user's own
+                    import difflib
+
+                    near = difflib.get_close_matches(env, [*known, *(p.name for p in datasets_dir.glob("*")
+                                                                    if p.is_dir())], n=1)
+                    hint = (f"; --envs {env} is no env dher generates ({', '.join(known)})"
+                            + (f": did you mean {near[0]}?" if near else f", nor a folder under {datasets_dir}"))
                 raise FileNotFoundError(f"{path} is missing (nor a Minari folder {path.with_suffix('')}){hint}")
             for m in methods:
                 for seed in seeds:
