@@ -58,9 +58,10 @@ def test_an_id_of_an_unregistered_namespace_names_the_module_not_other_envs():
     told to name that module, never offered other namespaces' ids (HandReach for mine/Reach1D)."""
     from dher.envs.goal import GoalEnvError, make_env
 
-    with pytest.raises(GoalEnvError, match=r"^unknown env id 'mine/Reach1D-v0': no env of the namespace 'mine' is "
-                                           r"registered in this process \(name the module that registers it"):
-        make_env("mine/Reach1D-v0")
+    # a namespace no other test registers ('mine' is registered by tests that run in the same process)
+    with pytest.raises(GoalEnvError, match=r"^unknown env id 'nobodys/Reach1D-v0': no env of the namespace 'nobodys' "
+                                           r"is registered in this process \(name the module that registers it"):
+        make_env("nobodys/Reach1D-v0")
     with pytest.raises(GoalEnvError, match="did you mean dher/PointGoal-v0"):
         make_env("dher/PointGol-v0")
 

@@ -444,3 +444,22 @@ def test_the_result_of_learn_is_a_run_as_its_folder_is(tmp_path):
         dher.evaluate(policy)
     with pytest.raises(TypeError, match="dher.load takes a run folder .* not int"):
         dher.load(3)
+
+
+def _point_without_limit():
+    from dher.envs import PointGoalEnv
+
+    return PointGoalEnv()
+
+
+def test_an_env_given_to_learn_is_named_as_it_was_given(tmp_path):
+    """An error about a factory given to dher.learn names the factory, not the id dher registered it
+    under (dher-api/env0-58b4ff05-v0 meant nothing to the user)."""
+    import dher
+    from dher.envs.goal import GoalEnvError
+
+    with pytest.raises(GoalEnvError) as exc:
+        dher.learn(_point_without_limit, epochs=1, n_cycles=1, n_workers=1, progress=False, run_dir=tmp_path / "r")
+    assert str(exc.value).startswith(f"the env factory {__name__}._point_without_limit given to dher.learn has no "
+                                     "time limit"), str(exc.value)
+    assert "dher-api/" not in str(exc.value)

@@ -48,7 +48,28 @@ POINT_POSITIVE_ENV_ID = "dher/PointGoalPositive-v0"
 
 
 class GoalEnvError(ValueError):
-    """An env cannot be used for goal-conditioned learning; the message says why."""
+    """An env cannot be used for goal-conditioned learning; the message says why.  An env given to
+    ``dher.learn`` as a factory or an instance is named as the user gave it, not by the id dher
+    registered it under (:func:`shown_env`)."""
+
+    def __str__(self) -> str:
+        import re
+
+        return re.sub(re.escape(API_PREFIX) + r"env\d+-[0-9a-f]+-v0", lambda m: shown_env(m.group(0)),
+                      super().__str__())
+
+
+def shown_env(env_id: str) -> str:
+    """``env_id`` as a user knows it: an id dher registered for a factory or an instance given to
+    ``dher.learn`` (:data:`API_PREFIX`) as what it was made from; any other id as it is."""
+    made = ENV_ORIGINS.get(env_id)
+    if not str(env_id).startswith(API_PREFIX):
+        return env_id
+    if made and "factory" in made:
+        return f"the env factory {made['factory']} given to dher.learn"
+    if made and made.get("id"):
+        return f"the {made['id']} env given to dher.learn"
+    return "the env given to dher.learn"
 
 
 def user_origin(exc: BaseException) -> str:
