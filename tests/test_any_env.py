@@ -229,7 +229,13 @@ def test_a_users_broken_module_or_env_is_one_line_naming_where(tmp_path, monkeyp
                     raise ValueError("my env failed mid-run")
                 return super().step(action)
 
-        for name, cls in (("NoAchieved", NoAchieved), ("StepFails", StepFails), ("FailsLater", FailsLater)):
+        class WrongSize(PointGoalEnv):  # its observation has 3 numbers, its space declares 4
+            def reset(self, **kw):
+                obs, info = super().reset(**kw)
+                return {**obs, "observation": obs["observation"][:3]}, info
+
+        for name, cls in (("NoAchieved", NoAchieved), ("StepFails", StepFails), ("FailsLater", FailsLater),
+                          ("WrongSize", WrongSize)):
             if f"broken/{name}-v0" not in gym.registry:
                 gym.register(f"broken/{name}-v0", entry_point=cls, max_episode_steps=20)
     '''))
@@ -249,6 +255,9 @@ def test_a_users_broken_module_or_env_is_one_line_naming_where(tmp_path, monkeyp
     line = error("broken_envs:broken/NoAchieved-v0")
     assert "broken/NoAchieved-v0: resetting and stepping the env for a few random steps failed" in line
     assert "achieved_goal" in line
+    line = error("broken_envs:broken/WrongSize-v0")
+    assert ("broken/WrongSize-v0: reset gave 'observation' of shape (3,), but the env's observation_space declares "
+            "(4,) for it") in line, line
     line = error("broken_envs:broken/StepFails-v0")
     assert "ValueError: my env step failed (raised at " in line and "broken_envs.py:" in line
     import broken_envs

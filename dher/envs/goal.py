@@ -470,7 +470,7 @@ def make_env(
     env = _checked_goal_env(built, env_id)
     reward_fn = hand_reward_fn(env.unwrapped) if env_id.startswith("HandManipulate") else _env_reward_fn(env.unwrapped)
     with _env_calls(env_id, "resetting and stepping the env for a few random steps", env):
-        goal_arr, infos = _probe(env, seed)
+        goal_arr, infos = _probe(env, seed, env_id)
     _check_vectorised(env_id, reward_fn, goal_arr, np.random.default_rng(0))
     rrange, sparse = reward_range(env_id, reward_fn, goal_arr)
     key = _success_key(env_id, success_key, infos)
@@ -591,23 +591,35 @@ def _env_calls(env_id: str, doing: str, env: gym.Env | None = None):
                            f"{user_origin(exc)}") from exc
 
 
-def _probe(env: gym.Env, seed: int | None) -> tuple[np.ndarray, list[dict]]:
+def _probe(env: gym.Env, seed: int | None, env_id: str = "the env") -> tuple[np.ndarray, list[dict]]:
     """Goals and infos from a few random steps and resets (seeded from ``seed``), from which the
-    reward range, its vectorisation and the success key are measured."""
+    reward range, its vectorisation and the success key are measured; each observation is checked
+    against the sizes the env's observation space declares (a mismatch failed later, deep in a
+    rollout, as a bare numpy broadcast error)."""
+    def seen(obs, by: str):
+        for key in ("observation", "achieved_goal", "desired_goal"):
+            want, got = env.observation_space[key].shape, np.shape(obs[key])
+            if int(np.prod(got)) != int(np.prod(want)):
+                raise GoalEnvError(f"{env_id}: {by} gave {key!r} of shape {got}, but the env's observation_space "
+                                   f"declares {want} for it: make the space match what the env returns")
+        return obs
+
     obs, info = env.reset(seed=seed)
+    seen(obs, "reset")
     goals = [obs["achieved_goal"], obs["desired_goal"]]
     act_rng = np.random.default_rng(0 if seed is None else seed)
     low, high = env.action_space.low, env.action_space.high
     infos = [info]
     for _ in range(8):
         obs, _, term, trunc, info = env.step(act_rng.uniform(low, high).astype(env.action_space.dtype))
+        seen(obs, "step")
         goals.append(obs["achieved_goal"])
         infos.append(info)
         if term or trunc:
-            obs, _ = env.reset(seed=None if seed is None else seed + 1)
+            obs = seen(env.reset(seed=None if seed is None else seed + 1)[0], "reset")
             goals.append(obs["desired_goal"])
     for k in range(3):  # more desired goals, so that unreached pairs are many
-        obs, _ = env.reset(seed=None if seed is None else seed + 100 + k)
+        obs = seen(env.reset(seed=None if seed is None else seed + 100 + k)[0], "reset")
         goals.append(obs["desired_goal"])
     return np.array(goals, dtype=np.float64), infos
 
