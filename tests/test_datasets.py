@@ -128,6 +128,17 @@ def test_malformed_d4rl_files(tmp_path):
     with pytest.raises(DatasetError, match="'rewards' has 4 rows, 'observations' has 5"):
         read_d4rl(p)
     arrays = good_arrays()
+    arrays["rewards"] = np.array([b"x"] * 5)  # bytes, not numbers: named with its key, not numpy's float() error
+    write_raw(p, **arrays)
+    with pytest.raises(DatasetError, match=r"x\.hdf5: 'rewards' holds \|S1 values, not numbers"):
+        read_d4rl(p)
+    arrays = good_arrays()
+    arrays["terminals"][:] = False
+    arrays["timeouts"][:] = False
+    write_raw(p, **arrays)
+    with pytest.warns(UserWarning, match="no row ends an episode .* its 5 steps are read as one episode"):
+        read_d4rl(p)
+    arrays = good_arrays()
     arrays["observations"][3, 1] = np.nan
     write_raw(p, **arrays)
     with pytest.raises(DatasetError, match="'observations' holds NaN or inf \\(first at row 3\\)"):

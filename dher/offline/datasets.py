@@ -196,6 +196,8 @@ def read_d4rl(path: str | Path) -> dict[str, np.ndarray]:
         meta = _read_metadata(f["metadata"]) if "metadata" in f else {}
     n = len(data["observations"])
     for key, arr in data.items():
+        if arr.dtype.kind not in "biuf":  # strings, bytes, objects: not numbers (numpy's own error named neither)
+            raise DatasetError(f"{path}: {key!r} holds {arr.dtype} values, not numbers")
         if len(arr) != n:
             raise DatasetError(f"{path}: {key!r} has {len(arr)} rows, 'observations' has {n}")
         _check_finite(arr, key, path)
@@ -208,6 +210,12 @@ def read_d4rl(path: str | Path) -> dict[str, np.ndarray]:
     data["rewards"] = _per_step(data["rewards"], "rewards", path)
     data["terminals"] = _flags(data["terminals"], "terminals", path)
     data["timeouts"] = _flags(data["timeouts"], "timeouts", path)
+    if n > 1 and not (data["terminals"].any() or data["timeouts"].any()):
+        import warnings
+
+        warnings.warn(f"{path}: no row ends an episode (its terminals and timeouts are all false): its {n} steps are "
+                      "read as one episode; mark the episodes' last steps in 'timeouts' if it holds several",
+                      stacklevel=2)
     data["metadata"] = meta  # type: ignore[assignment]
     return data
 
