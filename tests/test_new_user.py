@@ -463,3 +463,14 @@ def test_an_env_given_to_learn_is_named_as_it_was_given(tmp_path):
     assert str(exc.value).startswith(f"the env factory {__name__}._point_without_limit given to dher.learn has no "
                                      "time limit"), str(exc.value)
     assert "dher-api/" not in str(exc.value)
+
+
+def test_the_progress_bar_says_when_an_epoch_tests_and_measures_its_value_bias(tmp_path, capsys):
+    """After an epoch's last cycle the bar stood at its end, silent, through the test episodes and the
+    value-bias diagnostic (28 s an epoch on parking-v0): it names each stage."""
+    import dher
+
+    dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", epochs=1, n_cycles=1, n_batches=2, batch_size=16,
+               hidden=16, n_workers=1, n_test_rollouts=1, torch_threads=1, diagnostic_pairs=2, progress=True)
+    err = capsys.readouterr().err
+    assert "1 test episodes" in err and "value-bias diagnostic, 2 pairs" in err, err

@@ -591,10 +591,13 @@ class Trainer(lifecycle.RunLifecycle):
                     t_upd += time.perf_counter() - tb_
                     bar.update(1)
                 self._where = f"epoch {self.epoch + 1}, test episodes"
+                bar.set_postfix_str(f"{c.n_test_rollouts} test episodes")  # the bar stands at the epoch's last cycle
                 test_succ, test_ret = self.evaluate(c.n_test_rollouts)
                 if self.last_nonfinite:
                     raise DivergedError(f"{self.last_nonfinite} of {c.n_test_rollouts} test episodes met a non-finite "
                                         "action or observation", self._where)
+                if c.diagnostic_pairs:  # Monte-Carlo returns of replayed pairs: seconds to minutes an epoch
+                    bar.set_postfix_str(f"value-bias diagnostic, {c.diagnostic_pairs} pairs")
                 diag = value_bias(self, c.diagnostic_pairs, self.diag_rng) if c.diagnostic_pairs else {}
                 self.epoch += 1
                 dt = time.perf_counter() - t0
