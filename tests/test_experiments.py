@@ -105,6 +105,10 @@ def test_a_report_written_meanwhile_by_another_comparison_is_not_replaced(tmp_pa
     with pytest.raises(ValueError, match="holds figure6_hopper.png but no runs.json"):
         check_report_dir(tmp_path / "off", [], ("table7.md", "figure6_*.png"))
     check_report_dir(tmp_path / "none", [], ("table7.md", "figure6_*.png"))  # no folder yet: nothing to keep
+    (tmp_path / "copied").mkdir()  # a report whose runs root was copied: the same names at other paths, said so
+    (tmp_path / "copied" / "runs.json").write_text(json.dumps({"runs": [str(tmp_path / "old" / "x-s0")]}))
+    with pytest.raises(ValueError, match="runs of these names at other paths .* a copied or moved --runs-root"):
+        check_report_dir(tmp_path / "copied", [{"run_dir": str(tmp_path / "new" / "x-s0")}], ("table.md",))
     (tmp_path / "afile").write_text("x")  # a file where the report's folder would go: refused before training
     for out in (tmp_path / "afile", tmp_path / "afile" / "sub"):
         with pytest.raises(ValueError, match=f"{tmp_path / 'afile'} is a file, not a folder"):

@@ -338,6 +338,11 @@ def check_report_dir(out: Path, cfgs: list[dict], files: tuple[str, ...], traine
                          "or pick another --out") from None
     planned = {os.path.realpath(c["run_dir"]) for c in cfgs}
     other = [r for r in old if os.path.realpath(r) not in planned]
+    moved = {Path(p).name: p for p in planned}
+    if other and all(Path(r).name in moved for r in other):  # the same runs, at other paths: a copied or moved root
+        raise ValueError(f"--out {out} holds a report of runs of these names at other paths ({other[0]}, not "
+                         f"{moved[Path(other[0]).name]}): a copied or moved --runs-root? Remove {listing} to write "
+                         f"this report there, or pick another --out{kept}")
     if other:
         names = ", ".join(Path(r).name for r in other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
         raise ValueError(f"--out {out} holds the report of another comparison (its runs.json lists {len(other)} run"
