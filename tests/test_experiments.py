@@ -19,6 +19,13 @@ def test_plan_variants_and_errors(tmp_path):
     assert {(c["selector"], c["correction"], c["seed"]) for c in cfgs} == {
         ("uniform", "her", 0), ("uniform", "her", 1), ("cher", "decayed", 0), ("cher", "decayed", 1)}
     assert cfgs[0]["run_dir"].endswith("dher-PointGoal-v0-her-s0")
+    # a MODULE:ID env id names no folder with a colon (TensorBoard's --logdir name:path, scp and rsync misread it)
+    named = plan("mypkg.envs:mine/Reach-v0", ["her"], [0], 1, TINY, tmp_path)
+    assert named[0]["run_dir"].endswith("mypkg.envs-mine-Reach-v0-her-s0") and ":" not in named[0]["run_dir"]
+    from dher.online.config import TrainConfig
+    from dher.online.train import default_run_dir
+
+    assert ":" not in str(default_run_dir(TrainConfig(env_id="mypkg.envs:mine/Reach-v0")))
     with pytest.raises(ValueError, match="unknown variants"):
         plan("dher/PointGoal-v0", ["dh2"], [0], 1, TINY, tmp_path)
 

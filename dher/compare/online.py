@@ -18,6 +18,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+from ..envs.goal import folder_name
 from ..online.config import TrainConfig
 from .pool import add_pool_args, execute, interrupted, parse_set, run_or_resume, status
 
@@ -77,7 +78,7 @@ def plan(env_id: str, variants: list[str], seeds: list[int], epochs: int, overri
     cfgs = []
     for seed in seeds:  # seed-major: an interrupted comparison has every variant's first seeds
         for v in variants:
-            run_dir = runs_root / f"{env_id.replace('/', '-')}-{v}-s{seed}"
+            run_dir = runs_root / f"{folder_name(env_id)}-{v}-s{seed}"
             cfg = TrainConfig(**{**overrides, **VARIANTS[v], "env_id": env_id, "seed": seed, "epochs": epochs,
                                  "run_dir": str(run_dir), "progress": False})
             cfg.validate()
@@ -128,7 +129,7 @@ def main(args: argparse.Namespace) -> int:
                                                                RESUMABLE)), end="")
         return 0
     check_planned(cfgs, lambda p: dataclasses.asdict(config_from_json(p)), RESUMABLE)
-    out = args.out or args.runs_root / f"{args.env_id.replace('/', '-')}-report"
+    out = args.out or args.runs_root / f"{folder_name(args.env_id)}-report"
     check_report_dir(out, cfgs, REPORT_FILES)
     announce_done(cfgs, "epochs")
     runs = [Path(r) for r in execute(cfgs, run_one, args.jobs, args.ray)]

@@ -331,6 +331,13 @@ def _register_optional_suites(env_id: str) -> None:
             return
 
 
+def folder_name(env_id: str) -> str:
+    """``env_id`` as a part of a run folder's name: ``/`` and ``:`` as ``-`` (``mypkg.envs:mine/Reach-v0``
+    as ``mypkg.envs-mine-Reach-v0``; a colon in a path is misread by TensorBoard's ``--logdir name:path``,
+    scp and rsync)."""
+    return str(env_id).replace("/", "-").replace(":", "-")
+
+
 def split_env_id(env_id: str) -> tuple[str | None, str]:
     """``'pkg.module:Env-v0'`` -> ``('pkg.module', 'Env-v0')``; a plain id has no module."""
     if ":" in env_id:

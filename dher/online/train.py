@@ -128,8 +128,9 @@ def _logged_epochs(run_dir: Path) -> int:
 
 
 def default_run_dir(cfg: TrainConfig) -> Path:
-    name = cfg.env_id.replace("/", "-")
-    return runio.timestamped_dir(Path("runs") / f"{name}-s{cfg.seed}")
+    from ..envs.goal import folder_name
+
+    return runio.timestamped_dir(Path("runs") / f"{folder_name(cfg.env_id)}-s{cfg.seed}")
 
 
 def trusted_modules(cfg: TrainConfig, cfg_path: Path, named: Sequence[str]) -> None:
