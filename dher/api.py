@@ -556,8 +556,11 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
     if LEARNERS[cfg.algo].clones_first and cfg.bc_steps > cfg.steps:  # what the CLI's plan line says
         import warnings
 
-        warnings.warn(f"learn_offline: {cfg.plan()}; the cloning (bc_steps) is longer than steps: pass "
-                      "bc_steps=... (dher offline --bc-steps) for a shorter run", UserWarning, stacklevel=2)
+        from .core.fields import CLI_CALLER
+
+        how = "--bc-steps N" if CLI_CALLER.get() else "bc_steps=N (dher offline --bc-steps)"
+        warnings.warn(f"{'' if CLI_CALLER.get() else 'learn_offline: '}{cfg.plan()}; the behaviour cloning (bc_steps) "
+                      f"is longer than the steps: pass {how} for a shorter run", UserWarning, stacklevel=2)
     return _train_offline(OfflineTrainer(cfg, overwrite=overwrite), log, on_start)
 
 

@@ -365,7 +365,7 @@ def test_learn_offline_warns_when_the_cloning_outlasts_the_steps(tmp_path):
     with warnings.catch_warnings():
         warnings.filterwarnings("error", message="learn_offline")
         with pytest.raises(UserWarning, match="learn_offline: 300,000 steps of behaviour cloning, then 100 steps of "
-                                              "brac .*: 300,100 gradient steps in all; the cloning"):
+                                              "brac .*: 300,100 gradient steps in all; the behaviour cloning"):
             dher.learn_offline(data, steps=100, warm_start=50, run_dir=tmp_path / "a", progress=False)
     assert not (tmp_path / "a").exists()
     with warnings.catch_warnings(record=True) as seen:

@@ -400,8 +400,9 @@ def test_a_quiet_offline_run_logs_its_progress_and_an_interrupt_names_what_was_k
     got = capsys.readouterr()
     out = got.out.splitlines()
     # the cloning outlasts the steps: one line naming the flag, not Python's warning with its source line
-    assert "dher: warning: learn_offline: 6 steps of behaviour cloning" in got.err
-    assert "(dher offline --bc-steps)" in got.err and "UserWarning" not in got.err
+    # in the command line's words: its flag, not learn_offline's keyword
+    assert "dher: warning: 6 steps of behaviour cloning" in got.err and "learn_offline" not in got.err
+    assert "pass --bc-steps N for a shorter run" in got.err and "UserWarning" not in got.err
     assert [ln for ln in out if ln.startswith("behaviour cloning")] == [
         f"behaviour cloning {k}/6 (checkpointed)" for k in (2, 4, 6)]
     steps = [ln for ln in out if ln.startswith("step ")]
