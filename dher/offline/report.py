@@ -225,11 +225,11 @@ def _refuse_other_settings(a: tuple[Path, dict], b: tuple[Path, dict], cell: str
 
 #: The fields that set how much an offline run learns from and how it is scored: the methods of one
 #: task compared in one row of Table 7 should share them, or the row measures the budget as well.
-BUDGET_FIELDS = ("steps", "batch_size", "final_episodes")
+METHOD_BUDGET_FIELDS = ("steps", "batch_size", "final_episodes")
 
 
-def budget_differences(with_paths: dict, task: str) -> dict[str, dict[str, object]]:
-    """Of :data:`BUDGET_FIELDS`, those in which the methods of ``task`` differ, as ``{field: {method:
+def method_budget_differences(with_paths: dict, task: str) -> dict[str, dict[str, object]]:
+    """Of :data:`METHOD_BUDGET_FIELDS`, those in which the methods of ``task`` differ, as ``{field: {method:
     value}}``; ``with_paths`` is :func:`_collect_finals`'s (the seeds of one method share their
     settings already).  A run without its ``config.json`` has no budget to compare and is passed over."""
     firsts = {}
@@ -237,7 +237,7 @@ def budget_differences(with_paths: dict, task: str) -> dict[str, dict[str, objec
         cfg_path = finals[0][0].parent / "config.json"
         if t == task and cfg_path.exists():
             firsts[method] = json.loads(cfg_path.read_text())
-    seen = {k: {m: cfg.get(k) for m, cfg in firsts.items()} for k in BUDGET_FIELDS}
+    seen = {k: {m: cfg.get(k) for m, cfg in firsts.items()} for k in METHOD_BUDGET_FIELDS}
     return {k: v for k, v in seen.items() if len({str(x) for x in v.values()}) > 1}
 
 
@@ -332,7 +332,7 @@ def table7(runs, out: str | Path | None = None) -> str:
                      + "\n".join(f"| {t} | {LABELS[m]} | {v[0]:.3f} | {v[1]:.2f} | {v[2]} |"
                                   for (t, m), v in sorted(m_rows.items())))
     for t in tasks:  # a row compares methods: at one budget?
-        diff = budget_differences(with_paths, t)
+        diff = method_budget_differences(with_paths, t)
         if diff:
             what = "; ".join(f"{k} ({', '.join(f'{LABELS.get(m, m)}: {seen[m]}' for m in methods if m in seen)})"
                              for k, seen in diff.items())
