@@ -674,12 +674,15 @@ def test_a_ctrl_c_to_the_comparison_alone_stops_its_runs(tmp_path):
                 return
             time.sleep(0.05)
 
+    # Python's own Ctrl-C handler, as in a terminal (a pytest-xdist worker ignores SIGINT)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
     threading.Thread(target=ctrl_c_once_both_train, daemon=True).start()
     try:
         with pytest.raises(KeyboardInterrupt):
             execute(cfgs, _slow_run, jobs=2, log=lambda *_: None)
     finally:
         stop.set()
+        signal.signal(signal.SIGINT, before)
     time.sleep(3.5)  # longer than a run: one left training would have finished by now
     assert {p.name for p in tmp_path.glob("started-*")} == {"started-r0", "started-r1"}
     assert not list(tmp_path.glob("finished-*"))
