@@ -552,7 +552,10 @@ def test_a_datasets_env_arguments_never_name_code_the_user_did_not(tmp_path, cap
         assert main(["evaluate", str(tmp_path / "b"), "--episodes", "1", "--env-module", "trust_kwmod"]) == 0
         from dher.offline.train import OfflineTrainer
 
-        OfflineTrainer.resume(tmp_path / "b", env_named=True, progress=False).close()  # a comparison names the id
+        # a comparison names the id and the dataset: they vouch only when they are the run's own
+        with pytest.raises(Exception, match="does not vouch"):
+            OfflineTrainer.resume(tmp_path / "b", env_named=("trustkw/Point-v0", str(tmp_path / "other")), progress=False)
+        OfflineTrainer.resume(tmp_path / "b", env_named=("trustkw/Point-v0", str(folder)), progress=False).close()
     finally:
         gym.registry.pop("trustkw/Point-v0", None)
 
@@ -577,6 +580,30 @@ def test_a_lock_of_this_process_is_shared_and_a_failed_start_leaves_no_folder(tm
     tr.train()
     tr.close()
     assert (tmp_path / "mine" / runio.LOCK).exists() and (tmp_path / "mine" / "notes.txt").exists()
+
+
+def test_a_lock_file_removed_while_it_is_taken_is_taken_anew(tmp_path, monkeypatch):
+    """A refused start removes the run.lock it made in a user's folder; a process that opened that file
+    just before and then locked it would hold the lock of a file no longer there, beside a third one
+    locking a new run.lock: the lock is taken again on the file that is there."""
+    import os
+
+    real = runio.RunLock._take
+    calls = []
+
+    def removed_meanwhile(lock, run_dir):
+        fh = real(lock, run_dir)
+        calls.append(1)
+        if len(calls) == 1:
+            os.unlink(lock)  # as the last holder removes it
+        return fh
+
+    monkeypatch.setattr(runio.RunLock, "_take", staticmethod(removed_meanwhile))
+    (tmp_path / "mine").mkdir()
+    lock = runio.RunLock(tmp_path / "mine")
+    held = runio._HELD[lock.key][0]
+    assert len(calls) == 2 and os.fstat(held.fileno()).st_ino == os.stat(tmp_path / "mine" / runio.LOCK).st_ino
+    lock.release()
 
 
 def test_two_runs_started_in_the_same_second_get_two_default_folders(tmp_path, monkeypatch):

@@ -51,8 +51,8 @@ def run_or_resume(cfg_dict: dict, trainer_cls, cfg_cls, budget: str, finished, p
 
         # an offline config has no env_module field: the module of its MODULE:ID env id is named the same way
         named = {"env_modules": env_modules(cfg_dict.get("env_module"), cfg_dict.get("env_id") or "")}
-        if "dataset" in cfg_dict:  # offline: an env id the comparison's command set names the env, as a new run's
-            named["env_named"] = bool(cfg_dict.get("env_id"))
+        if "dataset" in cfg_dict and cfg_dict.get("env_id"):  # offline: the env id and dataset the comparison's
+            named["env_named"] = (cfg_dict["env_id"], cfg_dict["dataset"])  # command set, as a new run's --env-id
         trainer = trainer_cls.resume(run_dir, **{budget: cfg_dict[budget]}, progress=False, **named)
     else:
         trainer = trainer_cls(cfg_cls(**cfg_dict), run_dir, overwrite=True)

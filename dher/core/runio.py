@@ -399,8 +399,6 @@ class RunLock:
     that resumes a run it has not closed is one user, not two)."""
 
     def __init__(self, run_dir: Path):
-        import fcntl
-
         self.run_dir = run_dir = Path(run_dir)
         self.released = False
         if run_dir.exists() and not run_dir.is_dir():
@@ -430,6 +428,32 @@ class RunLock:
         if lock.is_symlink() or (lock.exists() and not lock.is_file()):  # never written through: a received
             raise RunDirError(f"{lock} is not a plain file (a link, or a folder); dher writes its pid there, so "
                               "it refuses to: remove it")  # folder's link could point at any file
+        for _ in range(5):  # a lock file its last holder removed as this process opened it: taken again, anew
+            fh = self._take(lock, run_dir)
+            try:
+                same = os.stat(lock).st_ino == os.fstat(fh.fileno()).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            fh.close()
+        else:
+            raise RunDirError(f"{lock} kept being replaced while dher took it; try again")
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        _HELD[self.key] = [fh, 1]
+        import atexit
+
+        atexit.register(self.release)  # a trainer never closed: its lock (and an empty folder) go at exit
+
+    @staticmethod
+    def _take(lock: Path, run_dir: Path):
+        """``lock`` opened (never through a link, never a file with other names) and locked
+        exclusively, or :class:`RunDirError` naming the process that holds it."""
+        import fcntl
+
         try:
             fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
         except OSError as exc:
@@ -452,14 +476,7 @@ class RunLock:
             fh.close()
             raise RunDirError(f"{run_dir} is in use by another dher process (pid {holder}, which holds "
                               f"{run_dir / LOCK}); wait for it to end or pick another --run-dir") from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"{os.getpid()}\n")
-        fh.flush()
-        _HELD[self.key] = [fh, 1]
-        import atexit
-
-        atexit.register(self.release)  # a trainer never closed: its lock (and an empty folder) go at exit
+        return fh
 
     def release(self) -> None:
         """Free this holder's share of the lock; the last one frees the file lock, and removes a

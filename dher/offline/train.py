@@ -257,6 +257,13 @@ def _first_unplain(value, where: str, packages: set[str]) -> tuple[str, object] 
     return where, value
 
 
+def _same_file(a: str, b: str) -> bool:
+    """Whether two dataset names are one dataset: the same path (resolved) or the same Minari id."""
+    import os
+
+    return os.path.realpath(a) == os.path.realpath(b) if Path(a).exists() or Path(b).exists() else a == b
+
+
 def _package_of(value: str) -> str | None:
     """The top package a dotted or ``module:name`` string names (``"pkg"`` of ``"pkg.mod.Class"``);
     None for a path."""
@@ -276,11 +283,14 @@ class OfflineTrainer(lifecycle.RunLifecycle):
     UNIT, BUDGET, RESUMABLE = "step", "steps", RESUMABLE
 
     def __init__(self, cfg: OfflineConfig, run_dir: Path | None = None, _resuming: bool = False,
-                 overwrite: bool = False, _env_modules: Sequence[str] = (), _env_named: bool = False):
+                 overwrite: bool = False, _env_modules: Sequence[str] = (),
+                 _env_named: tuple[str, str] | None = None):
         cfg.validate()
-        # a resume's: the env modules the caller named (trust_env_modules), and whether it names the run's env id
+        # a resume's: the env modules the caller named (trust_env_modules), and the env id and dataset it names
+        # itself (a comparison's plan): they vouch for the dataset's env arguments only if they are the run's own
         self._env_modules = (_env_modules,) if isinstance(_env_modules, str) else tuple(_env_modules)
-        self._env_named = _env_named
+        self._env_named = _env_named is not None and cfg.env_id == _env_named[0] and _same_file(cfg.dataset,
+                                                                                                  _env_named[1])
         if not _resuming and Path(cfg.dataset).exists():  # a path (not a Minari id): kept absolute, so that the run
             cfg = dataclasses.replace(cfg, dataset=str(Path(cfg.dataset).resolve()))  # resumes from any folder
         self.cfg = cfg
@@ -540,20 +550,21 @@ class OfflineTrainer(lifecycle.RunLifecycle):
 
     @classmethod
     def resume(cls, run_dir: str | Path, env_modules: Sequence[str] = (), _evaluate_only: bool = False,
-               env_named: bool = False, **overrides) -> "OfflineTrainer":
+               env_named: tuple[str, str] | None = None, **overrides) -> "OfflineTrainer":
         """:meth:`_resume` under the run's lock, taken before the checkpoint is read."""
         with runio.locked_if_there(run_dir):
             return cls._resume(run_dir, env_modules, _evaluate_only, env_named, **overrides)
 
     @classmethod
     def _resume(cls, run_dir: str | Path, env_modules: Sequence[str] = (), _evaluate_only: bool = False,
-                env_named: bool = False, **overrides) -> "OfflineTrainer":
+                env_named: tuple[str, str] | None = None, **overrides) -> "OfflineTrainer":
         """Continue a run from its checkpoint; only :data:`RESUMABLE` fields may change, and
         ``steps`` never below the steps done.  A ``MODULE:ID`` env id in the run's config is imported
         only when the caller names its module in ``env_modules`` (a folder one was sent must not run
         code by being resumed, evaluated or loaded), and a dataset's env arguments that name code or
         files only when the caller names their package there or, ``env_named``, names the run's env
-        id itself (a comparison, whose command set it).  ``_evaluate_only``: for an evaluation or a
+        id and dataset itself (``(env_id, dataset)``: a comparison's plan; a folder whose checkpoint
+        names others gets no such trust).  ``_evaluate_only``: for an evaluation or a
         load, which leave the run's files as they are (no log repair)."""
         run_dir = Path(run_dir)
         if not run_dir.is_dir():
@@ -599,7 +610,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
 
     @classmethod
     def _restart(cls, run_dir: Path, cfg: dict, overrides: dict, env_modules: Sequence[str] = (),
-                 env_named: bool = False) -> "OfflineTrainer":
+                 env_named: tuple[str, str] | None = None) -> "OfflineTrainer":
         """A run stopped before its first checkpoint (interrupted, or failed in its first steps)
         starts again from step 0 under its ``config.json``, as an online run does; one whose log
         holds evaluations has lost its checkpoint, and is refused."""
