@@ -25,5 +25,4 @@ runs=(runs/dh_vs_her-"$name"-{her,decayed}-s*/)  # not the runs of a longer TAG
 .venv/bin/python -m dher.plots curves "${runs[@]}" --out "$out/curves.png"
 .venv/bin/python -m dher.plots table "${runs[@]}" --out "$out/table.md"
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

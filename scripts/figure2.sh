@@ -74,5 +74,4 @@ if [ "${PLOT:-1}" = 1 ]; then
   .venv/bin/python -m dher.plots figure2-table "${dirs[@]}" --out "$out/figure2.md"
 fi
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

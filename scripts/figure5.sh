@@ -14,5 +14,4 @@ for env in ${ENVS:-FetchPickAndPlace-v4 FetchSlide-v4}; do
     --runs-root "${RUNS:-runs/figure5}" --out "${OUT:-results/figure5}/$env" --set ${SET:-}
 done
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

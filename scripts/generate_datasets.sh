@@ -47,5 +47,4 @@ else
   cp "$out/table5.md" "$shipped/table5.md"
 fi
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

@@ -24,5 +24,4 @@ if [ "${1:-}" = "--bench" ]; then
   .venv/bin/python -m pip install -q -r requirements-bench.txt
 fi
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

@@ -37,5 +37,4 @@ bash "$here/study.sh"
 # the claims: DH above HER (5 pairs), ARCHER above both HER and DH (3 pairs), Filtered-HER (3)
 PLANNED=$'3\nDDPG + DH=5' ALSO_BASELINE="DDPG + DH" bash "$here/table4_report.sh" "$OUT" "$RUNS"
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

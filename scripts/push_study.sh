@@ -116,5 +116,4 @@ done
 .venv/bin/python -m dher.plots curves "${finished[@]}" --key test_success --out "$out/test_success.png" || true
 echo "wrote $out"
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

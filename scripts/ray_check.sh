@@ -70,5 +70,4 @@ compare --epochs 4 --ray 127.0.0.1:6398 | tail -2
 rows
 "$venv/bin/ray" stop >/dev/null 2>&1
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

@@ -15,5 +15,4 @@ name=${env_id//\//-}
   --epochs "${EPOCHS:-20}" --jobs "${JOBS:-2}" --runs-root "${RUNS:-runs/readings-$name}" \
   --out "${OUT:-results/readings/$name}" --set n_workers=1 n_cycles=10 hidden=64 ${SET:-}
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

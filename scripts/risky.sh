@@ -21,5 +21,4 @@ done
 .venv/bin/python -m dher.plots curves "$out/compare" --key diag_jump_share --out "$out/jump_share.png"
 echo "wrote $out"
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

@@ -157,5 +157,4 @@ if [ -z "${TABLES:-}" ]; then
   if [ -n "$ticker" ]; then stop_ticker; fi
 fi
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

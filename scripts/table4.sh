@@ -27,5 +27,4 @@ dirs=()
 for env in $envs; do dirs+=("$out/$env"); done
 .venv/bin/python -m dher.plots table4 "${dirs[@]}" --out "$out/table4.md"
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

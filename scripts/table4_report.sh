@@ -60,5 +60,4 @@ rm -f "$out/midrun.md"
 if compgen -G "$out/runs/partial/*.csv" > /dev/null; then python3 scripts/study_logs.py midrun "$out" --out "$out/midrun.md" > /dev/null; fi
 echo "wrote $out: table4.md seeds.md verdicts.md paired_*.md (paired_first_epoch.md and _w3.md too), midrun.md while a run is unfinished, gap_by_success.md, curves.png diag_gap.png and DH's m plots if a DH run finished (${#finished[@]} finished runs)"
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

@@ -17,5 +17,4 @@ bash scripts/install.sh
   --set steps="${STEPS:-5000}" bc_steps="${BC_STEPS:-2000}" warm_start="${WARM:-1000}" eval_every="${EVERY:-1000}" \
         eval_episodes="${EVAL:-5}" final_episodes="${FINAL:-20}" vae_hidden="${VAE:-256}" ${SET:-}
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

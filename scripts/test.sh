@@ -7,5 +7,4 @@ cd "$(dirname "$0")/.."
 bash scripts/install.sh
 exec .venv/bin/python -m pytest -q -n 2 "$@"
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

@@ -13,5 +13,4 @@ case " $* " in
 esac
 exec .venv/bin/dher train "$@"
 }
-main "$@"
-exit
+main "$@"; exit  # on one line: bash has read it before main runs

@@ -452,7 +452,8 @@ def test_filtered_share_measures_each_reading_on_a_runs_buffer(tmp_path):
 def test_every_script_is_read_whole_before_it_runs():
     """bash reads a script as it runs it: an edit to a study script during its hours of runs (a commit, a
     checkout) would change what the running one does next, or break it mid-line.  Each runnable script
-    is one function, called on its last lines, so bash has read all of it before the first command."""
+    is one function, called with its exit on the last line, so bash has read all of it before the first
+    command."""
     import re
 
     for script in sorted(ROOT.glob("scripts/*.sh")):
@@ -461,4 +462,6 @@ def test_every_script_is_read_whole_before_it_runs():
             assert all(re.match(r"^\w+\(\) \{", line) or line == "}" for line in top), script
             continue
         assert top[0] == "set -euo pipefail" and top[1].startswith("main() {"), script
-        assert top[-3:] == ["}", 'main "$@"', "exit"], script
+        # the call and the exit on one line: bash reads a line whole before it runs it, so nothing after main's
+        # call is read from the file once main has begun
+        assert top[-2:] == ["}", 'main "$@"; exit  # on one line: bash has read it before main runs'], script
