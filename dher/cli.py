@@ -29,9 +29,9 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"dher: error: {message} (see '{self.prog} --help')\n")
 
 
-#: A value that starts with '-' and is a number or a list of numbers (``-1``, ``-1,0``, ``-1e-3``), never
+#: A value that starts with '-' and is a number or a list of numbers (``-1``, ``-1,0``, ``-1e-3``, ``-inf,0``), never
 #: a word: ``--run-dir --overwite`` stays an error (a mistyped flag), not a folder named ``--overwite``.
-NEGATIVE = re.compile(r"-(\d|\.\d)[\d.eE+-]*(,-?[\d.][\d.eE+-]*)*")
+NEGATIVE = re.compile(r"-(inf|\d|\.\d)[\d.eE+-]*(,-?(inf|[\d.][\d.eE+-]*))*")
 
 
 def _values_joined(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:

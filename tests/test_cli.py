@@ -71,6 +71,7 @@ def test_a_value_that_starts_with_a_minus_is_the_flags_value():
                                                                                     "--epochs", "2"]
     assert _values_joined(parser, ["train", "--set", "-x"]) == ["train", "--set", "-x"]  # not a train flag: as given
     assert _values_joined(parser, ["train", "--gamma", "-0.5"]) == ["train", "--gamma=-0.5"]
+    assert _values_joined(parser, ["train", "--reward-range", "-inf,0"]) == ["train", "--reward-range=-inf,0"]
     # a mistyped flag after a value-taking one is no value: argparse still refuses it, not a run folder "--overwite"
     typo = ["train", "--run-dir", "--overwite", "--epochs", "1"]
     assert _values_joined(parser, typo) == typo

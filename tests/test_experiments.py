@@ -191,6 +191,17 @@ def test_an_offline_run_kept_past_the_budget_without_its_final_is_left_out_of_th
                             "(point-medium-bc-s0): their final.json scores an earlier step"), table
     assert json.loads((tmp_path / "out" / "runs.json").read_text())["runs"] == [str(run)]
     assert "Left out: 1 run" in capsys.readouterr().out
+    from dher.offline.report import final_of_another_step
+
+    assert final_of_another_step(run) == 4
+    (run / "final.json").write_text(json.dumps({"step": None}))  # unreadable: no step to compare, no traceback
+    assert final_of_another_step(run) is None
+    # a folder of the --envs name without its datasets is said so, not suggested as its own correction
+    (tmp_path / "datasets" / "myenv").mkdir()
+    assert main(["offline-compare", "--datasets-dir", str(tmp_path / "datasets"), "--envs", "myenv", "--subsets",
+                 "medium", "--methods", "bc", "--seeds", "0", "--runs-root", str(tmp_path / "runs2")]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'datasets' / 'myenv'} holds no myenv-<subset> dataset" in err and "did you mean myenv" not in err
 
 
 def test_offline_status_is_a_manifest_and_help_lists_the_presets(tmp_path, capsys):

@@ -61,9 +61,12 @@ def plan(datasets_dir: Path, envs: list[str], subsets: list[str], methods: list[
                     import difflib
 
                     near = difflib.get_close_matches(env, [*known, *(p.name for p in datasets_dir.glob("*")
-                                                                    if p.is_dir())], n=1)
+                                                                    if p.is_dir() and p.name != env)], n=1)
                     hint = (f"; --envs {env} is no env dher generates ({', '.join(known)})"
-                            + (f": did you mean {near[0]}?" if near else f", nor a folder under {datasets_dir}"))
+                            + (f", and {datasets_dir / env} holds no {env}-<subset> dataset"
+                               if (datasets_dir / env).is_dir() else "")
+                            + (f": did you mean {near[0]}?" if near else
+                               "" if (datasets_dir / env).is_dir() else f", nor a folder under {datasets_dir}"))
                 raise FileNotFoundError(f"{path} is missing (nor a Minari folder {path.with_suffix('')}){hint}")
             for m in methods:
                 for seed in seeds:

@@ -178,13 +178,17 @@ def final_of_another_step(run: Path) -> int | None:
     """The step ``run``'s ``final.json`` scores when its ``config.json`` asks for another budget (a run
     resumed to more steps and stopped before its end: its final scores an earlier policy); None
     otherwise (none written, or one of the configured step)."""
+    from ..core.guards import diverged
+
     f, cfg_path = Path(run) / "final.json", Path(run) / "config.json"
-    if not f.exists() or not cfg_path.exists():
+    if not f.exists() or not cfg_path.exists() or diverged(run):  # a diverged run has no score at all
         return None
-    final, cfg = json.loads(f.read_text()), json.loads(cfg_path.read_text())
-    if "steps" in cfg and "step" in final and int(final["step"]) != int(cfg["steps"]):
-        return int(final["step"])
-    return None
+    try:
+        final, cfg = json.loads(f.read_text()), json.loads(cfg_path.read_text())
+        step, steps = int(final["step"]), int(cfg["steps"])
+    except (OSError, ValueError, TypeError, KeyError):  # unreadable: left to the table, which says so
+        return None
+    return step if step != steps else None
 
 
 def _collect_finals(runs) -> dict:
