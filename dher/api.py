@@ -13,7 +13,8 @@ and ``predict`` out.
 
 The env is a registered id (``"FetchPush-v4"``, ``"mypkg.envs:mine/Reach-v0"``), a factory (a
 function of no arguments that returns a new goal env; dher makes one per rollout) or an instance
-made by ``gymnasium.make`` (dher makes new ones from its spec, as it needs several).  Every keyword
+made by ``gymnasium.make`` (dher makes new ones from its spec, as it needs several) or without it
+(``MyGoalEnv()``: dher deep-copies it as given, and never steps the instance itself).  Every keyword
 is a field of :class:`~dher.online.config.TrainConfig` (``dher train --help`` lists them); the defaults
 are the paper's.  ``learn_offline`` does the same for an offline learner on a dataset.
 """
@@ -29,7 +30,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 # the prefix of the ids registered for an env given as a factory or an instance (:func:`_bind`)
-from .envs.goal import API_PREFIX
+from .envs.goal import API_PREFIX, DEFAULT_HORIZON
 
 __all__ = ["RunResult", "Policy", "learn", "resume", "learn_offline", "resume_offline", "load", "evaluate"]
 
@@ -45,12 +46,10 @@ def _env_id(env: Any) -> str:
         return env
     if isinstance(env, gym.Env):
         spec = env.spec
-        if spec is None or spec.id is None:
-            raise ValueError("dher needs several copies of the env (one per rollout): pass an env made by "
-                             "gymnasium.make, a registered id, or a factory (a function that returns a new env)")
-        if _as_registered(spec):
+        if spec is not None and spec.id is not None and _as_registered(spec):
             return spec.id
-    # a factory, or an instance made with kwargs, another max_episode_steps or wrappers (its own spec makes the copies)
+    # a factory, an instance made with kwargs, another max_episode_steps or wrappers (its own spec makes
+    # the copies), or an instance made without gymnasium.make (copies of it as it was given)
     factory, limit, made = _factory_of(env)
     return _register(factory, limit, made=made)
 
@@ -126,10 +125,10 @@ def _factory_of(env: Any) -> tuple[Callable, int | None, dict]:
 
     if isinstance(env, str):
         factory = lambda: gym.make(env)  # noqa: E731
+    elif isinstance(env, gym.Env) and (env.spec is None or env.spec.id is None):
+        factory = _copies_of(env)
     elif isinstance(env, gym.Env):
         spec = env.spec
-        if spec is None or spec.id is None:
-            raise ValueError("pass an env made by gymnasium.make, a registered id, or a factory")
         # the whole spec: its kwargs and the time limit it was made with (max_episode_steps=...)
         factory = lambda: gym.make(spec)  # noqa: E731
     elif callable(env):
@@ -154,11 +153,30 @@ def _factory_of(env: Any) -> tuple[Callable, int | None, dict]:
         probe.close()
     if callable(env) and not isinstance(env, gym.Env):
         made: dict = {"factory": f"{getattr(env, '__module__', '?')}.{getattr(env, '__qualname__', type(env).__name__)}"}
+    elif env.spec is None or env.spec.id is None:
+        inner = env.unwrapped
+        made = {"instance": f"{type(inner).__module__}.{type(inner).__qualname__}", "max_episode_steps": limit}
     else:
         spec = gym.spec(env) if isinstance(env, str) else env.spec
         kwargs = {k: v for k, v in (spec.kwargs or {}).items() if k != "render_mode"}  # rendering changes no result
         made = {"id": spec.id, "kwargs": json.loads(json.dumps(kwargs, default=repr)), "max_episode_steps": limit}
     return factory, limit, {**made, "dims": dims}
+
+
+def _copies_of(env: Any) -> Callable:
+    """A factory of copies of an instance made without ``gymnasium.make`` (``MyGoalEnv()``, perhaps
+    wrapped): deep copies of the env as it was given, taken now, so that what the caller does
+    with it afterwards changes no copy.  dher never steps the instance itself."""
+    import copy
+
+    try:
+        pristine = copy.deepcopy(env)
+    except Exception as exc:  # noqa: BLE001 - whatever the env holds that cannot be copied
+        name = type(env.unwrapped).__name__
+        raise ValueError(f"dher needs several copies of the env (one per rollout) and cannot copy this {name} "
+                         f"instance ({type(exc).__name__}: {exc}): pass a factory instead, a function that returns "
+                         "a new env (e.g. the class itself), or register it and pass its id") from exc
+    return lambda: copy.deepcopy(pristine)
 
 
 def _check_made_from(run_dir: str | Path, made: dict, recorded: dict) -> None:
@@ -170,6 +188,9 @@ def _check_made_from(run_dir: str | Path, made: dict, recorded: dict) -> None:
     if made.get("dims") is not None and None not in dims and made["dims"] != dims:
         raise ValueError(f"the env given has observation, goal and action sizes {made['dims']}; {run_dir} was trained "
                          f"on an env with {dims}: pass the env it was trained on")
+    if "instance" in was and "instance" in made and was["instance"] != made["instance"]:
+        raise ValueError(f"the env given is a {made['instance']} instance; {run_dir} was trained on a "
+                         f"{was['instance']} instance: pass that env")
     if "id" in was and "id" in made:
         keys = ("id", "kwargs", "max_episode_steps")
         if any(was.get(k) != made.get(k) for k in keys):
@@ -303,7 +324,7 @@ class RunResult:
         return self.policy.predict(observation, state, episode_start, deterministic, goal=goal)
 
 
-def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = False, progress: bool = True,
+def learn(env: Any, *budget: Any, run_dir: str | Path | None = None, overwrite: bool = False, progress: bool = True,
           on_epoch: Callable[[dict], None] | None = None, on_start: Callable[..., None] | None = None,
           **config: Any) -> RunResult:
     """Train an online agent on ``env`` (an id, an instance or a factory) with the config fields
@@ -316,6 +337,8 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
 
     if "env_id" in config:
         raise TypeError("learn takes the env as its first argument (an id, a factory or a gymnasium env), not env_id=")
+    if budget or "total_timesteps" in config:
+        _refuse_timesteps(budget[0] if budget else config["total_timesteps"], config, env)
     env_id = _env_id(env)
     _refuse_unknown(config, TrainConfig, "dher train")
     # a factory's (or a changed instance's) copies carry their own time limit, which a longer T cannot undo
@@ -330,6 +353,34 @@ def learn(env: Any, *, run_dir: str | Path | None = None, overwrite: bool = Fals
     with _keywords(TrainConfig):
         cfg.validate()
     return _train(Trainer(cfg, overwrite=overwrite), on_epoch, on_start)
+
+
+def _refuse_timesteps(steps: Any, config: dict, env: Any) -> None:
+    """``learn(env, 100_000)`` or ``total_timesteps=`` (a Stable-Baselines3 habit): dher counts a run in
+    epochs, as the paper does; the message says how many env steps an epoch is and which
+    ``epochs`` comes closest (T, the episode length, is the env's: 50 for the Fetch tasks)."""
+    from .online.config import TrainConfig
+
+    defaults = TrainConfig()
+    per = {k: config.get(k, getattr(defaults, k)) for k in ("n_cycles", "n_workers", "rollouts_per_worker")}
+    episodes = per["n_cycles"] * per["n_workers"] * per["rollouts_per_worker"]
+    shown = "learn(env, N)" if not isinstance(steps, (int, float)) else f"{steps:,} env steps"
+    hint = ""
+    T = config.get("max_episode_steps")
+    if T is None and isinstance(env, str):
+        try:
+            from .envs.goal import _register_optional_suites
+
+            _register_optional_suites(env)
+            T = _limit_of(env) or DEFAULT_HORIZON.get(env)
+        except Exception:  # noqa: BLE001 - an id to import or a bad one: learn's own check names it
+            T = None
+    if isinstance(steps, (int, float)) and not isinstance(steps, bool) and isinstance(T, int) and T > 0:
+        hint = f": {steps:,} steps at T = {T} is epochs={max(1, round(steps / (episodes * T)))}"
+    raise TypeError(f"dher.learn counts a run in epochs, not env steps ({shown} was given); an epoch is "
+                    f"n_cycles x n_workers x rollouts_per_worker = {per['n_cycles']} x {per['n_workers']} x "
+                    f"{per['rollouts_per_worker']} = {episodes} episodes of T steps each (T: the env's time limit, "
+                    f"50 for the Fetch tasks){hint}; pass epochs=N (and n_cycles=... for shorter epochs)")
 
 
 @contextlib.contextmanager

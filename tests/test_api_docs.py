@@ -72,12 +72,14 @@ def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
     import pytest
 
     import dher
-    from dher.envs.goal import PointGoalEnv
+    from dher.envs.goal import GoalEnvError, PointGoalEnv
 
     with pytest.raises(TypeError, match="unknown config fields \\['epoch'\\] .*; did you mean epochs\\?"):
         dher.learn("dher/PointGoal-v0", epoch=3)
-    with pytest.raises(TypeError, match="unknown config fields \\['total_timesteps'\\] \\(dher train --help lists them\\)$"):
+    with pytest.raises(TypeError, match="^dher.learn counts a run in epochs, not env steps \\(3 env steps was given\\)"):
         dher.learn("dher/PointGoal-v0", total_timesteps=3)
+    with pytest.raises(TypeError, match="unknown config fields \\['total_steps'\\] \\(dher train --help lists them\\)$"):
+        dher.learn("dher/PointGoal-v0", total_steps=3)
     # a value of the wrong type is refused before it reaches config.json (where the run's own resume would refuse it)
     with pytest.raises(TypeError, match="epochs is 1.0, not an int \\(a config field of dher train\\)"):
         dher.learn("dher/PointGoal-v0", epochs=1.0)
@@ -94,8 +96,8 @@ def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
         dher.learn_offline("no-such.hdf5", steps=0)
     with pytest.raises(TypeError, match="learn takes the env as its first argument .* not env_id="):
         dher.learn("dher/PointGoal-v0", env_id="FetchPush-v4")
-    with pytest.raises(ValueError, match="pass an env made by gymnasium.make"):
-        dher.learn(PointGoalEnv())
+    with pytest.raises(GoalEnvError, match="^the dher.envs.goal.PointGoalEnv instance given to dher.learn has no time limit"):
+        dher.learn(PointGoalEnv())  # made without gymnasium.make and without a TimeLimit: copies, but no T
     with pytest.raises(TypeError, match="env must be"):
         dher.learn(3)
     assert gym  # noqa

@@ -9,11 +9,12 @@ import subprocess
 import sys
 import textwrap
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 from dher.online.config import PRESETS, TrainConfig
-from dher.envs.goal import GoalEnvError, make_env
+from dher.envs.goal import GoalEnvError, PointGoalEnv, make_env
 from dher.online.train import Trainer
 
 ASYM = textwrap.dedent("""
@@ -475,3 +476,56 @@ def test_the_progress_bar_says_when_an_epoch_tests_and_measures_its_value_bias(t
                hidden=16, n_workers=1, n_test_rollouts=1, torch_threads=1, diagnostic_pairs=2, progress=True)
     err = capsys.readouterr().err
     assert "1 test episodes" in err and "value-bias diagnostic, 2 pairs" in err, err
+
+
+class _Uncopyable(gym.Wrapper):
+    def __deepcopy__(self, memo):
+        raise TypeError("holds a live handle")
+
+
+class _Other(PointGoalEnv):  # a goal env of the same sizes and another class
+    pass
+
+
+def test_an_instance_made_without_gymnasium_make_trains_from_copies_taken_when_it_was_given(tmp_path):
+    """``dher.learn(MyGoalEnv())``, as a Stable-Baselines3 user writes it, was refused ("pass an env made
+    by gymnasium.make"): it trains now on deep copies of the instance as given.  dher never steps the
+    instance itself, a change made to it afterwards reaches no copy, the run records the class, and
+    the env given again must be of that class."""
+    import json
+
+    import dher
+
+    env = gym.wrappers.TimeLimit(PointGoalEnv(step_size=0.05), max_episode_steps=9)
+    tiny = dict(epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1, n_test_rollouts=1,
+                n_workers=1, torch_threads=1, progress=False)
+    r = dher.learn(env, run_dir=tmp_path / "r", **tiny)
+    env.unwrapped.step_size = 0.9  # after learn took its copies: reaches none of them
+    meta = json.loads((r.run_dir / "run.json").read_text())
+    assert meta["horizon"] == 9 and meta["env_made_from"]["instance"] == "dher.envs.goal.PointGoalEnv"
+    assert env.unwrapped._pos.tolist() == [0.0, 0.0]  # the instance itself was never reset nor stepped
+    copy = gym.make(json.loads((r.run_dir / "config.json").read_text())["env_id"])
+    assert copy.unwrapped.step_size == 0.05 and copy.unwrapped is not env.unwrapped
+    assert copy.spec.max_episode_steps == 9
+    copy.close()
+    with pytest.raises(ValueError, match=f"the env given is a {__name__}._Other instance; .* was trained on a "
+                                         "dher.envs.goal.PointGoalEnv instance: pass that env"):
+        dher.evaluate(r.run_dir, episodes=1, env=gym.wrappers.TimeLimit(_Other(), max_episode_steps=9))
+    assert dher.evaluate(r.run_dir, episodes=2, env=gym.wrappers.TimeLimit(PointGoalEnv(), 9))["episodes"] == 2
+    with pytest.raises(ValueError, match="cannot copy this PointGoalEnv instance .*TypeError: holds a live handle.*"
+                                         "pass a factory instead"):
+        dher.learn(_Uncopyable(gym.wrappers.TimeLimit(PointGoalEnv(), 9)), run_dir=tmp_path / "u", **tiny)
+
+def test_learn_given_env_steps_says_that_dher_counts_epochs_and_how_many_come_closest():
+    """``dher.learn(env, 100_000)`` (Stable-Baselines3's total_timesteps) said only "takes 1 positional
+    argument": the budget is epochs, and the message works out the epochs for the steps asked."""
+    import dher
+
+    for call in (lambda: dher.learn("dher/PointGoal-v0", 100_000),
+                 lambda: dher.learn("dher/PointGoal-v0", total_timesteps=100_000)):
+        with pytest.raises(TypeError, match=r"counts a run in epochs, not env steps \(100,000 env steps was given\); "
+                                            r"an epoch is .* = 50 x 5 x 2 = 500 episodes .*: 100,000 steps at T = 20 "
+                                            r"is epochs=10; pass epochs=N"):
+            call()
+    with pytest.raises(TypeError, match=r"= 10 x 1 x 2 = 20 episodes .* at T = 7 is epochs=36;"):
+        dher.learn("dher/PointGoal-v0", 5000, n_cycles=10, n_workers=1, max_episode_steps=7)

@@ -67,6 +67,8 @@ def shown_env(env_id: str) -> str:
         return env_id
     if made and "factory" in made:
         return f"the env factory {made['factory']} given to dher.learn"
+    if made and "instance" in made:
+        return f"the {made['instance']} instance given to dher.learn"
     if made and made.get("id"):
         return f"the {made['id']} env given to dher.learn"
     return "the env given to dher.learn"
