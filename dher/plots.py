@@ -32,7 +32,7 @@ import numpy as np
 
 from .core.guards import diverged
 from .core.runio import is_offline_config as is_offline  # an offline run's config names its dataset
-from .core.runio import check_report_out, listed, log_digest, read_csv, run_folders_in, save_figure, write_text
+from .core.runio import check_report_out, listed, log_digest, read_csv, run_folders_in, save_figure, write_report
 
 
 def _plt():
@@ -215,7 +215,7 @@ def figure2_table(runs: list[Path], out: Path) -> str:
         lines.append(f"| {label} | {len(q)}{div} | {int(ep[-1])} | {ms(q[:, -1])} | {ms(ret[:, -1])} | {ms(gap[:, -1])} | "
                      f"{ms(gap.mean(1))} |")
     text = "\n".join(lines) + "\n"
-    write_text(out, text)
+    write_report(out, text)
     return text
 
 
@@ -298,6 +298,10 @@ def curves(runs: list[Path], out: Path, key: str | None = None) -> None:
             xk = x_key(rows)
             groups[labels[run]].append([r[key] for r in rows])
             clocks.setdefault(labels[run], [r[xk] for r in rows])
+    if not any(groups.values()) and not n_div:  # an empty figure, said to be written, helped no one
+        empty = [str(r) for r in runs if not _rows(r)]
+        raise ValueError(f"nothing to draw: no run has logged {key} yet" + (
+            f" ({listed(empty)} {'has' if len(empty) == 1 else 'have'} no logged epoch)" if empty else ""))
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, series in groups.items():
         note = f", {n_div[label]} diverged" if n_div[label] else ""
@@ -386,7 +390,7 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
                                                                   "gives its last one during training" if n_final < n_all
                                                                   else "") + "."]
     text = "\n".join(lines) + "\n"
-    write_text(out, text)
+    write_report(out, text)
     return text
 
 
@@ -575,7 +579,7 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
                      f"{f'[{lo:+.3f}, {hi:+.3f}]' if len(d) > 1 else '(one pair: no interval)'} | "
                      f"{sum(x < 0 for x in d)} of {len(d)} | " + ", ".join(f"{x:+.2f}" for x in d) + " |")
     text = "\n".join(lines) + "\n"
-    write_text(out, text)
+    write_report(out, text)
     return text
 
 
@@ -722,7 +726,7 @@ def table4(runs: list[Path], out: Path, key: str = "test_success", evals: Path |
         lines += [f"| {env} | " + " | ".join(f"{PAPER_TABLE4[fam][n]:.3f}" for n in names) + " |"
                   for env, fam in paper]
     text = "\n".join(lines) + "\n"
-    write_text(out, text)
+    write_report(out, text)
     return text
 
 
@@ -785,7 +789,7 @@ def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 
             lines.append(f"| {lv:g} | {label} | {len(seeds)}{note} | {len(d)} | {diff} | {earlier} / {same} / {later} / "
                          f"{never} | {per} |")
     text = "\n".join(lines) + "\n"
-    write_text(out, text)
+    write_report(out, text)
     return text
 
 
@@ -890,7 +894,7 @@ def verdicts(runs: list[Path], out: Path, baselines: tuple[str, ...] = ("DDPG + 
                 row(f"fewer epochs to {lv:g}", len(pairs), f"{fd} ({len(both)} both reached; earlier / same / later / "
                     f"never {e} / {sm} / {la} / {nv})", *_speed_verdict(pairs))
     text = "\n".join(lines) + "\n"
-    write_text(out, text)
+    write_report(out, text)
     return text
 
 
@@ -954,7 +958,7 @@ def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: in
         lines.append(f"| {label} | {len(c['tail'])} | {mean('final')} | {mean('tail')} | {reached('at05')} | "
                      f"{reached('at09')} | {mean('q', '{:.2f}')} | {mean('gap', '{:+.2f}')} |")
     text = "\n".join(lines) + "\n"
-    write_text(out, text)
+    write_report(out, text)
     return text
 
 
@@ -1028,6 +1032,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("runs", nargs="+", type=Path, help="run folders or dher compare output folders")
     p.add_argument("--out", type=Path, required=True, help="the file to write: a .md table, or for figure2 and "
                    "curves a .png, .pdf or .svg figure")
+    p.add_argument("--overwrite", action="store_true", help="write over an --out that exists and is not a report dher "
+                   "wrote (without it such a file is refused; dher's own reports are written over)")
     p.add_argument("--key", help="progress.csv column of curves / table (e.g. q_mean; default test_success, offline "
                    "runs: their score)")
     p.add_argument("--baseline", default="DDPG + HER", help="paired, paired-first, verdicts: the label every other is set "
@@ -1044,7 +1050,7 @@ def main(argv: list[str] | None = None) -> None:
     p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
     a = p.parse_args(argv)
     try:
-        check_report_out(a.out, a.kind, a.kind in FIGURES)
+        check_report_out(a.out, a.kind, a.kind in FIGURES, a.overwrite)
         # the nearest folder there is: a missing one below it is made (as train and compare make theirs) once
         # the runs have been read
         there = next(p for p in (a.out.parent, *a.out.parent.parents) if p.exists() or p == Path(p.anchor or "."))

@@ -22,7 +22,7 @@ printf "%s\n" "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c '
     --torch-threads 1 --run-dir $run --progress false '"$*"' > $run.log 2>&1 || { echo "failed: $run"; exit 1; }
   cp $run/progress.csv '"$out"'/$corr-s$seed.csv'
 runs=(runs/dh_vs_her-"$name"-{her,decayed}-s*/)  # not the runs of a longer TAG
-.venv/bin/python -m dher.plots curves "${runs[@]}" --out "$out/curves.png"
-.venv/bin/python -m dher.plots table "${runs[@]}" --out "$out/table.md"
+.venv/bin/python -m dher.plots curves --overwrite "${runs[@]}" --out "$out/curves.png"
+.venv/bin/python -m dher.plots table --overwrite "${runs[@]}" --out "$out/table.md"
 }
 main "$@"; exit  # on one line: bash has read it before main runs

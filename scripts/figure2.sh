@@ -70,8 +70,8 @@ if [ "${PLOT:-1}" = 1 ]; then
     run="$runs/$(basename "$csv" .csv)"
     [ -f "$run/config.json" ] && dirs+=("$run")
   done
-  .venv/bin/python -m dher.plots figure2 "${dirs[@]}" --out "$out/figure2.png"
-  .venv/bin/python -m dher.plots figure2-table "${dirs[@]}" --out "$out/figure2.md"
+  .venv/bin/python -m dher.plots figure2 --overwrite "${dirs[@]}" --out "$out/figure2.png"
+  .venv/bin/python -m dher.plots figure2-table --overwrite "${dirs[@]}" --out "$out/figure2.md"
 fi
 }
 main "$@"; exit  # on one line: bash has read it before main runs

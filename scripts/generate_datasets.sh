@@ -36,7 +36,7 @@ for env in ${ENVS:-hopper halfcheetah walker2d}; do
 done
 # the table of every dataset in OUT; it replaces the committed one only if it lists every dataset that
 # one does (generating one env into a fresh OUT must not drop the others' rows): else it goes to OUT
-.venv/bin/python -m dher.offline.report datasets "$out" --out "$out/table5.md"
+.venv/bin/python -m dher.offline.report datasets --overwrite "$out" --out "$out/table5.md"
 names() { { grep -o '^| [A-Za-z0-9_-]* | [0-9]' "$1" || true; } | cut -d' ' -f2 | sort -u; }
 if [ "$ship" != 1 ]; then
   echo "generate_datasets.sh: a budget of its own (or SHIP=0): the table is in $out/table5.md, $shipped is left as it is"

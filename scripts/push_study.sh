@@ -106,14 +106,14 @@ if [ ${#finished[@]} -eq 0 ]; then echo "no finished run: no tables"; exit 0; fi
 paired_keys="test_success diag_gap diag_gap_hindsight diag_gap_original q_mean epoch_s"
 own_keys="dh_m_mean dh_m_below_1e-3 dh_m_at_clip bher_w_mean bher_w_at_clip bher_w_below_1e-3"  # HER logs none
 for key in $paired_keys $own_keys; do
-  .venv/bin/python -m dher.plots table "${finished[@]}" --key "$key" --out "$out/$key.md" > /dev/null || true
+  .venv/bin/python -m dher.plots table --overwrite "${finished[@]}" --key "$key" --out "$out/$key.md" > /dev/null || true
 done
 for key in $paired_keys; do
-  .venv/bin/python -m dher.plots paired "${summaries[@]}" "${finished[@]}" --key "$key" \
+  .venv/bin/python -m dher.plots paired --overwrite "${summaries[@]}" "${finished[@]}" --key "$key" \
     --out "$out/paired_$key.md" > /dev/null || true
 done
-.venv/bin/python -m dher.plots curves "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
-.venv/bin/python -m dher.plots curves "${finished[@]}" --key test_success --out "$out/test_success.png" || true
+.venv/bin/python -m dher.plots curves --overwrite "${finished[@]}" --key diag_gap --out "$out/diag_gap.png" || true
+.venv/bin/python -m dher.plots curves --overwrite "${finished[@]}" --key test_success --out "$out/test_success.png" || true
 echo "wrote $out"
 }
 main "$@"; exit  # on one line: bash has read it before main runs

@@ -15,10 +15,10 @@ out=${OUT:-results/risky}
   --seeds ${SEEDS:-0 1 2 3 4} --epochs "${EPOCHS:-20}" --jobs "${JOBS:-2}" --runs-root "${RUNS:-runs/risky}" \
   --out "$out/compare" --set n_workers=1 n_cycles=10 hidden=64 diagnostic_pairs=50 diagnostic_horizon=-1 ${SET:-}
 for key in diag_gap diag_gap_exact diag_gap_exact_hindsight diag_jump_share diag_policy_q diag_policy_q_exact; do
-  .venv/bin/python -m dher.plots table "$out/compare" --key "$key" --out "$out/$key.md" > /dev/null
+  .venv/bin/python -m dher.plots table --overwrite "$out/compare" --key "$key" --out "$out/$key.md" > /dev/null
 done
-.venv/bin/python -m dher.plots curves "$out/compare" --key diag_gap_exact --out "$out/gap_exact.png"
-.venv/bin/python -m dher.plots curves "$out/compare" --key diag_jump_share --out "$out/jump_share.png"
+.venv/bin/python -m dher.plots curves --overwrite "$out/compare" --key diag_gap_exact --out "$out/gap_exact.png"
+.venv/bin/python -m dher.plots curves --overwrite "$out/compare" --key diag_jump_share --out "$out/jump_share.png"
 echo "wrote $out"
 }
 main "$@"; exit  # on one line: bash has read it before main runs

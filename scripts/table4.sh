@@ -25,6 +25,6 @@ for env in $envs; do
 done
 dirs=()
 for env in $envs; do dirs+=("$out/$env"); done
-.venv/bin/python -m dher.plots table4 "${dirs[@]}" --out "$out/table4.md"
+.venv/bin/python -m dher.plots table4 --overwrite "${dirs[@]}" --out "$out/table4.md"
 }
 main "$@"; exit  # on one line: bash has read it before main runs

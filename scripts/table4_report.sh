@@ -19,7 +19,7 @@ while read -r name; do
   [ -f "$runs/$name/progress.csv" ] && finished+=("$runs/$name")
 done < <({ grep -o '^| [^ ]* | [0-9]* | done' "$out/MANIFEST.md" || true; } | cut -d' ' -f2)
 if [ ${#finished[@]} -eq 0 ]; then echo "no finished run yet: no results page"; exit 0; fi
-plots() { .venv/bin/python -m dher.plots "$@" > /dev/null; }
+plots() { .venv/bin/python -m dher.plots "$@" --overwrite > /dev/null; }  # --overwrite: pages written before reports carried dher's mark
 plots table4 "${finished[@]}" --evals "$out/runs" --out "$out/table4.md"
 plots seeds "${finished[@]}" --evals "$out/runs" --out "$out/seeds.md"
 plots curves "${finished[@]}" --out "$out/curves.png"

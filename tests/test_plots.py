@@ -604,3 +604,74 @@ def test_a_retired_field_still_tells_seeds_apart():
         (old / "config.json").write_text(json.dumps({**raw, "bher_clip": 10.0}))
         with pytest.raises(ValueError, match="differ in bher_clip"):
             labels_of([old, new])
+
+
+def test_a_reports_out_that_is_a_file_of_the_users_own_is_refused_unless_overwrite(tmp_path, capsys):
+    """``dher plots table RUN --out README.md`` wrote the table over the user's README. A table or
+    figure dher writes now carries dher's mark (a comment at a table's end, the creator in a figure's
+    metadata); an --out that exists without it is refused, left as it was, unless --overwrite. dher's
+    own reports are written over as before, and a link or a folder is refused."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dher.offline.report import main as report_main
+    from dher.plots import main
+
+    a = fake_run(tmp_path / "a", "her", [0.1, 0.5, 0.6])
+    readme = tmp_path / "README.md"
+    readme.write_text("# my notes\n")
+    with pytest.raises(SystemExit) as exc:
+        main(["table", str(a), "--out", str(readme)])
+    assert exc.value.code == 2 and readme.read_text() == "# my notes\n"
+    assert "is not a report dher wrote (it carries no dher mark): pass --overwrite" in capsys.readouterr().err
+    main(["table", str(a), "--out", str(readme), "--overwrite"])
+    text = readme.read_text()
+    assert text.startswith("| variant |") and text.endswith(f"\n<!-- {runio.REPORT_MARK} -->\n")
+    assert "my notes" not in text
+    main(["table", str(a), "--out", str(readme)])  # dher's own table now: written over without a word
+    assert readme.read_text() == text and capsys.readouterr().err == ""
+    for suffix in (".png", ".pdf", ".svg"):  # a figure dher drew carries the mark; one drawn elsewhere does not
+        ours, theirs = tmp_path / f"ours{suffix}", tmp_path / f"theirs{suffix}"
+        main(["curves", str(a), "--out", str(ours)])
+        fig = plt.figure()
+        fig.savefig(theirs)
+        plt.close(fig)
+        assert runio.is_report(ours) and not runio.is_report(theirs), suffix
+        main(["curves", str(a), "--out", str(ours)])
+        with pytest.raises(SystemExit):
+            main(["curves", str(a), "--out", str(theirs)])
+    capsys.readouterr()
+    link = tmp_path / "link.md"
+    link.symlink_to(readme)
+    with pytest.raises(SystemExit):
+        main(["table", str(a), "--out", str(link), "--overwrite"])
+    assert "is a symbolic link" in capsys.readouterr().err and readme.read_text() == text
+    (tmp_path / "dir.md").mkdir()
+    with pytest.raises(SystemExit):
+        main(["table", str(a), "--out", str(tmp_path / "dir.md"), "--overwrite"])
+    assert "is not a plain file" in capsys.readouterr().err
+    notes = tmp_path / "notes.md"  # the offline reports take the same rule
+    notes.write_text("mine\n")
+    with pytest.raises(SystemExit):
+        report_main(["datasets", str(tmp_path), "--out", str(notes)])
+    assert notes.read_text() == "mine\n" and "pass --overwrite" in capsys.readouterr().err
+
+
+def test_curves_of_runs_without_a_logged_epoch_are_refused_not_drawn_empty(tmp_path, capsys):
+    """``dher plots curves`` on a run that has logged no epoch yet wrote an empty figure and said
+    "wrote"; it says there is nothing to draw now, and writes nothing."""
+    from dher.plots import main
+
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"algo": "ddpg", "correction": "her", "epochs": 5}))
+    (run / "progress.csv").write_text("epoch,test_success\n")
+    with pytest.raises(SystemExit) as exc:
+        main(["curves", str(run), "--out", str(tmp_path / "c.png")])
+    assert exc.value.code == 2 and not (tmp_path / "c.png").exists()
+    assert f"nothing to draw: no run has logged test_success yet ({run} has no logged epoch)" in capsys.readouterr().err
+    done = fake_run(tmp_path / "a", "her", [0.1, 0.2])  # beside a run with epochs, the empty one is no error
+    main(["curves", str(run), str(done), "--out", str(tmp_path / "c.png")])
+    assert runio.is_report(tmp_path / "c.png")

@@ -140,7 +140,7 @@ def main(args: argparse.Namespace) -> int:
     from ..offline.train import OfflineConfig
 
     from .pool import announce_done, check_jobs, check_lists, check_planned, check_presets, check_report_dir
-    from ..core.runio import write_text
+    from ..core.runio import write_report, write_text
     from ..offline.train import RESUMABLE
 
     reserved = {"dataset": "--datasets-dir, --envs and --subsets", "seed": "--seeds", "run_dir": "--runs-root"}
@@ -180,7 +180,7 @@ def main(args: argparse.Namespace) -> int:
     write_text(args.out / "runs.json", dumps({"command": {k: v for k, v in vars(args).items() if not callable(v)},
                                               "runs": [str(r) for r in runs], "interrupted": missing}, indent=2))
     text = table7(scored)
-    write_text(args.out / "table7.md", note + text)
+    write_report(args.out / "table7.md", note + text)
     print(text, end="")
     if "gc" in methods and any(m in methods for m in GOAL_METHODS if m != "gc"):
         for env in args.envs:

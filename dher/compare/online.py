@@ -108,7 +108,7 @@ def main(args: argparse.Namespace) -> int:
     from ..core.runio import dumps
 
     from .pool import announce_done, check_jobs, check_lists, check_planned, check_presets, check_report_dir
-    from ..core.runio import write_text
+    from ..core.runio import write_report, write_text
     from ..online.train import RESUMABLE, config_from_json
 
     reserved = {"epochs": "--epochs", "seed": "--seeds", "run_dir": "--runs-root", "env_id": "--env-id"}
@@ -142,7 +142,7 @@ def main(args: argparse.Namespace) -> int:
                                          "runs": [str(r) for r in runs], "interrupted": missing}, indent=2))
     text = table(runs, out / "table.md")
     if note:
-        write_text(out / "table.md", note + text)
+        write_report(out / "table.md", note + text)
     print(text, end="")
     curves(runs, out / "curves.png")
     print(f"wrote {out}/table.md, curves.png, runs.json")

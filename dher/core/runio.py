@@ -81,13 +81,37 @@ def write_text(path: Path, text: str) -> None:
     atomic_write(Path(path), lambda fh: fh.write(text))
 
 
+#: What every table and figure dher writes carries (a markdown comment at a table's end, the
+#: creator in a figure's metadata): a report's ``--out`` that exists without it is a file of the
+#: user's own, which a report writes over only with ``--overwrite`` (:func:`check_report_out`).
+REPORT_MARK = "written by dher: a report that dher writes over"  # no parenthesis, which a PDF escapes
+
+
+def write_report(path: Path, text: str) -> None:
+    """A markdown report (:func:`write_text`) ending in :data:`REPORT_MARK`, as a comment a
+    markdown viewer does not show."""
+    write_text(path, text + ("" if text.endswith("\n") else "\n") + f"\n<!-- {REPORT_MARK} -->\n")
+
+
+def is_report(path: Path) -> bool:
+    """Whether the file at ``path`` is a table or figure dher wrote (it carries :data:`REPORT_MARK`)."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(64 << 20)
+    except OSError:
+        return False
+    return REPORT_MARK.encode() in data
+
+
 def save_figure(fig, path: Path, dpi: int = 110) -> None:
-    """``fig`` saved to ``path`` (its format from the suffix) through a temporary file renamed over it."""
+    """``fig`` saved to ``path`` (its format from the suffix) through a temporary file renamed over
+    it, with :data:`REPORT_MARK` as its creator (a PNG's Software, a PDF's or an SVG's Creator)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp" + path.suffix)
     _clear_tmp(tmp)
+    key = "Software" if path.suffix.lower() == ".png" else "Creator"
     try:
-        fig.savefig(tmp, dpi=dpi)
+        fig.savefig(tmp, dpi=dpi, metadata={key: REPORT_MARK})
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -678,12 +702,21 @@ def read_csv(path: Path) -> list[dict]:
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 
 
-def check_report_out(out: str | Path, kind: str, figure: bool) -> None:
-    """Refuse a report's ``--out`` whose suffix does not fit what ``kind`` writes: a figure
-    (:data:`FIGURE_SUFFIXES`) or a markdown table (``.md``)."""
+def check_report_out(out: str | Path, kind: str, figure: bool, overwrite: bool = False) -> None:
+    """Refuse a report's ``--out`` whose suffix does not fit what ``kind`` writes (a figure,
+    :data:`FIGURE_SUFFIXES`, or a markdown table, ``.md``), that is no plain file, or that exists
+    and is not a report dher wrote (:func:`is_report`: a README of the user's own) unless
+    ``overwrite``."""
     if Path(out).suffix.lower() not in (FIGURE_SUFFIXES if figure else (".md",)):
         raise ValueError(f"--out {out}: {kind} draws a figure, so --out ends in {', '.join(FIGURE_SUFFIXES)}" if figure
                          else f"--out {out}: {kind} writes a markdown table, so --out ends in .md")
+    path = Path(out)
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise ValueError(f"--out {out} is {'a symbolic link' if path.is_symlink() else 'not a plain file'}: "
+                         "give the path of the file to write")
+    if path.exists() and not overwrite and not is_report(path):
+        raise ValueError(f"--out {out} exists and is not a report dher wrote (it carries no dher mark): pass "
+                         "--overwrite to write over it, or give another file")
 
 
 def run_folders_in(folder: Path) -> list[str]:

@@ -121,7 +121,7 @@ def datasets_table(root: str | Path, out: str | Path | None = None) -> str:
             f"score (D4RL refs) | behaviour |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        runio.write_text(Path(out), text)
+        runio.write_report(Path(out), text)
     return text
 
 
@@ -350,7 +350,7 @@ def table7(runs, out: str | Path | None = None) -> str:
     text = "\n\n".join(parts) + "\n"
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        runio.write_text(Path(out), text)
+        runio.write_report(Path(out), text)
     return text
 
 
@@ -451,11 +451,14 @@ def main(argv=None) -> int:
     f.add_argument("--env", default="hopper", help="the env whose medium, medium-replay and medium-expert runs are "
                    "drawn (default hopper)")
     f.add_argument("--out", required=True, help="the figure to write (.png, .pdf or .svg)")
+    for each in (d, t, f):
+        each.add_argument("--overwrite", action="store_true", help="write over an --out that exists and is not a "
+                          "report dher wrote (without it such a file is refused; dher's own reports are written over)")
     p.error = lambda message: p.exit(2, f"dher: error: {message}\n")  # type: ignore[method-assign]
     a = p.parse_args(argv)
     try:
         if a.out:
-            runio.check_report_out(a.out, a.what, a.what == "figure6")
+            runio.check_report_out(a.out, a.what, a.what == "figure6", a.overwrite)
         if hasattr(a, "runs"):
             a.runs = _expand(a.runs)
         for r in getattr(a, "runs", []):
