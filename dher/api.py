@@ -73,8 +73,28 @@ def _limit_of(env_id: str) -> int | None:
     return spec.max_episode_steps if spec is not None else None
 
 
+#: Stable-Baselines3's keywords (``model = DDPG(...)``, ``model.learn(...)``) and what does their
+#: work in dher, said when one is given.
+SB3_KEYWORDS = {
+    "callback": "on_epoch= (a function of each epoch's log row; returning False stops the run)",
+    "verbose": "progress= (the progress bar; on_epoch= sees every epoch's row)",
+    "device": "nothing: dher trains on the CPU (precision='bf16' on a CPU with native bfloat16)",
+    "learning_rate": "lr_actor= and lr_critic=",
+    "policy_kwargs": "hidden= and layers= (the actor's and the critics' sizes)",
+    "policy": "nothing: the actor and critic are dher's (hidden=, layers=)",
+    "replay_buffer_class": "correction= (her, archer, filtered, bher, decayed) and selector=",
+    "replay_buffer_kwargs": "replay_strategy=, replay_k= (n_sampled_goal) and buffer_size=",
+    "n_sampled_goal": "replay_k=", "goal_selection_strategy": "replay_strategy=",
+    "tensorboard_log": "tensorboard=True (events go to the run folder's tb/) and run_dir=",
+    "tau": "polyak= (the reference HER's 0.95 keeps 95 % of the target: SB3's tau = 1 - polyak)",
+    "gradient_steps": "n_batches= (updates per cycle)", "train_freq": "n_cycles= and rollouts_per_worker=",
+    "action_noise": "noise_eps= and random_eps=", "learning_starts": "nothing: updates start with the first cycle",
+}
+
+
 def _refuse_unknown(config: dict, cls: type, command: str) -> None:
-    """Keywords that are not fields of the config ``cls`` (``command --help`` lists them)."""
+    """Keywords that are not fields of the config ``cls`` (``command --help`` lists them); a
+    Stable-Baselines3 keyword is answered with dher's way (:data:`SB3_KEYWORDS`)."""
     import difflib
 
     fields = [f.name for f in dataclasses.fields(cls)]
@@ -82,6 +102,9 @@ def _refuse_unknown(config: dict, cls: type, command: str) -> None:
     if unknown:
         close = [m for u in unknown for m in difflib.get_close_matches(u, fields, n=1, cutoff=0.75)]
         hint = f"; did you mean {', '.join(close)}?" if close else ""
+        sb3 = [f"{u}: {SB3_KEYWORDS[u]}" for u in unknown if SB3_KEYWORDS.get(u)]
+        if sb3:
+            hint += f"; Stable-Baselines3's keywords in dher: {'; '.join(sb3)}"
         raise TypeError(f"unknown config fields {unknown} ({command} --help lists them){hint}")
     # a value of the wrong type would be written into config.json, where the run's own resume and
     # evaluation then refuse it (epochs=1.0): refused here; numpy scalars count as the Python ones
@@ -213,6 +236,8 @@ def _bind(run_dir: str | Path, env: Any) -> None:
         recorded = str(cfg.get("env_id", "")) if isinstance(cfg, dict) else ""
     except (OSError, ValueError):
         recorded = ""  # the trainer gives the error that names the file
+    if not recorded:  # no folder, no config.json, or one without an env id: that error, not one about env=
+        return
     if env is None:
         if recorded.startswith(API_PREFIX) and recorded not in gym.registry:
             from .core.fields import CLI_CALLER
@@ -323,6 +348,19 @@ class RunResult:
             return self.policy.predict(observation, state, episode_start, deterministic)
         return self.policy.predict(observation, state, episode_start, deterministic, goal=goal)
 
+    def save(self, path: str | Path) -> Path:
+        """A copy of the run's folder at ``path`` (Stable-Baselines3's ``model.save``): the run is
+        saved already, in :attr:`run_dir`, and :func:`load`, :func:`evaluate` and :func:`resume`
+        take either folder.  An existing ``path`` is refused; the copy leaves out the run's lock."""
+        import shutil
+
+        target = Path(path)
+        if target.exists() or target.is_symlink():
+            raise FileExistsError(f"{target} exists: give a new path (the run itself is saved in {self.run_dir})")
+        shutil.copytree(self.run_dir, target, symlinks=True,
+                        ignore=shutil.ignore_patterns("run.lock", "*.tmp", "*.tmp.*"))
+        return target
+
 
 def learn(env: Any, *budget: Any, run_dir: str | Path | None = None, overwrite: bool = False, progress: bool = True,
           on_epoch: Callable[[dict], None] | None = None, on_start: Callable[..., None] | None = None,
@@ -338,7 +376,8 @@ def learn(env: Any, *budget: Any, run_dir: str | Path | None = None, overwrite: 
     if "env_id" in config:
         raise TypeError("learn takes the env as its first argument (an id, a factory or a gymnasium env), not env_id=")
     if budget or "total_timesteps" in config:
-        _refuse_timesteps(budget[0] if budget else config["total_timesteps"], config, env)
+        _refuse_timesteps(budget[0] if budget else config["total_timesteps"], config, env, bool(budget))
+    _callbacks(on_epoch=on_epoch, on_start=on_start)
     env_id = _env_id(env)
     _refuse_unknown(config, TrainConfig, "dher train")
     # a factory's (or a changed instance's) copies carry their own time limit, which a longer T cannot undo
@@ -355,17 +394,28 @@ def learn(env: Any, *budget: Any, run_dir: str | Path | None = None, overwrite: 
     return _train(Trainer(cfg, overwrite=overwrite), on_epoch, on_start)
 
 
-def _refuse_timesteps(steps: Any, config: dict, env: Any) -> None:
+def _refuse_timesteps(steps: Any, config: dict, env: Any, positional: bool = True) -> None:
     """``learn(env, 100_000)`` or ``total_timesteps=`` (a Stable-Baselines3 habit): dher counts a run in
-    epochs, as the paper does; the message says how many env steps an epoch is and which
-    ``epochs`` comes closest (T, the episode length, is the env's: 50 for the Fetch tasks)."""
+    epochs, as the paper does; the message says how many env steps an epoch is and, where the
+    episode length T is known (``max_episode_steps``, an id's or an instance's time limit), which
+    ``epochs`` comes closest.  Another second positional argument (SB3's ``learn("MultiInputPolicy",
+    env)``, a run folder) is named as such."""
+    import gymnasium as gym
+
     from .online.config import TrainConfig
 
+    number = isinstance(steps, (int, float, np.integer, np.floating)) and not isinstance(steps, (bool, np.bool_))
+    if not number and not positional:
+        raise TypeError(f"dher.learn counts a run in epochs (total_timesteps={steps!r} was given): pass epochs=N")
+    if not number:
+        what = ("an env" if isinstance(steps, gym.Env) or callable(steps) else f"{type(steps).__name__} {steps!r}")
+        raise TypeError(f"dher.learn takes the env alone as its positional argument ({what} came second): pass "
+                        "the rest as keywords, dher.learn(env, epochs=N, run_dir=...); there is no policy argument "
+                        "(the actor and critic are dher's, sized by hidden= and layers=)")
     defaults = TrainConfig()
     per = {k: config.get(k, getattr(defaults, k)) for k in ("n_cycles", "n_workers", "rollouts_per_worker")}
     episodes = per["n_cycles"] * per["n_workers"] * per["rollouts_per_worker"]
-    shown = "learn(env, N)" if not isinstance(steps, (int, float)) else f"{steps:,} env steps"
-    hint = ""
+    shown = f"{int(steps):,}" if float(steps).is_integer() else f"{float(steps):,}"
     T = config.get("max_episode_steps")
     if T is None and isinstance(env, str):
         try:
@@ -375,12 +425,15 @@ def _refuse_timesteps(steps: Any, config: dict, env: Any) -> None:
             T = _limit_of(env) or DEFAULT_HORIZON.get(env)
         except Exception:  # noqa: BLE001 - an id to import or a bad one: learn's own check names it
             T = None
-    if isinstance(steps, (int, float)) and not isinstance(steps, bool) and isinstance(T, int) and T > 0:
-        hint = f": {steps:,} steps at T = {T} is epochs={max(1, round(steps / (episodes * T)))}"
-    raise TypeError(f"dher.learn counts a run in epochs, not env steps ({shown} was given); an epoch is "
+    elif T is None and isinstance(env, gym.Env):
+        T = (env.spec.max_episode_steps if env.spec is not None else None) or getattr(env, "_max_episode_steps", None)
+    hint = ""
+    if isinstance(T, int) and T > 0:
+        hint = f": {shown} steps at T = {T} is epochs={max(1, round(float(steps) / (episodes * T)))}"
+    raise TypeError(f"dher.learn counts a run in epochs, not env steps ({shown} env steps was given); an epoch is "
                     f"n_cycles x n_workers x rollouts_per_worker = {per['n_cycles']} x {per['n_workers']} x "
                     f"{per['rollouts_per_worker']} = {episodes} episodes of T steps each (T: the env's time limit, "
-                    f"50 for the Fetch tasks){hint}; pass epochs=N (and n_cycles=... for shorter epochs)")
+                    f"or max_episode_steps=){hint}; pass epochs=N (and n_cycles=... for shorter epochs)")
 
 
 @contextlib.contextmanager
@@ -412,10 +465,12 @@ def resume(run_dir: str | Path, *, env: Any = None, on_epoch: Callable[[dict], N
 
     if _is_offline(run_dir):
         raise ValueError(_continued_by(run_dir, "an offline", "dher offline --resume", "dher.resume_offline(run_dir, steps=...)"))
-    _refuse_diverged(run_dir)
-    _bind(run_dir, env)
     from .online.config import TrainConfig
 
+    _refuse_unknown(changes, TrainConfig, "dher train")  # and a value of the wrong type, before config.json
+    _callbacks(on_epoch=on_epoch, on_start=on_start)
+    _refuse_diverged(run_dir)
+    _bind(run_dir, env)
     with _keywords(TrainConfig):
         trainer = Trainer.resume(run_dir, env_modules=_names(env_module), **changes)
     return _train(trainer, on_epoch, on_start)
@@ -459,6 +514,24 @@ def _is_offline(run_dir: str | Path) -> bool:
         return False
 
 
+def _callbacks(**given: Any) -> None:
+    """Refuse a callback that cannot be called before a run starts (it was called only after the
+    first epoch, minutes or hours in)."""
+    for name, fn in given.items():
+        if fn is not None and not callable(fn):
+            raise TypeError(f"{name} must be a function (called with each epoch's log row), got {type(fn).__name__}")
+
+
+def _interrupted(exc: KeyboardInterrupt, trainer, call: str) -> None:
+    """A note on a Ctrl-C in Python: where the run is kept and the call that continues it (the
+    command line prints its own line)."""
+    from .envs.goal import API_PREFIX as prefix
+
+    env = ", env=<the same env>" if str(getattr(trainer.cfg, "env_id", "")).startswith(prefix) else ""
+    exc.add_note(f"dher: interrupted; the run is kept in {trainer.run_dir} up to its last checkpoint: "
+                 f"dher.{call}({str(trainer.run_dir)!r}{env}) continues it")
+
+
 def _train(trainer, on_epoch, on_start) -> RunResult:
     """Train a built trainer to its last epoch and close it; its :class:`RunResult`."""
     try:
@@ -466,6 +539,9 @@ def _train(trainer, on_epoch, on_start) -> RunResult:
             on_start(trainer.run_dir, trainer.cfg, trainer.epoch)
         history = trainer.train(on_epoch=on_epoch)
         policy = _policy_of(trainer)
+    except KeyboardInterrupt as exc:
+        _interrupted(exc, trainer, "resume")
+        raise
     finally:
         trainer.close()
     success = float(history[-1]["test_success"]) if history else float("nan")
@@ -535,10 +611,19 @@ def evaluate(run_dir: str | Path, episodes: int = 100, seed: int = 12345, env: A
     run_dir = _run_dir(run_dir, "evaluate")
     from .core import guards
 
+    from .core.fields import CLI_CALLER
+
+    def named(name: str) -> str:
+        return f"--{name}" if CLI_CALLER.get() else name
+
+    episodes, seed = (v.item() if isinstance(v, np.integer) else v for v in (episodes, seed))
+    for name, value in (("episodes", episodes), ("seed", seed)):
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise TypeError(f"{named(name)} must be an integer, got {value!r}")
     if not 1 <= episodes <= MAX_EVAL_EPISODES:
-        raise ValueError(f"--episodes must be an integer in [1, {MAX_EVAL_EPISODES}], got {episodes}")
+        raise ValueError(f"{named('episodes')} must be an integer in [1, {MAX_EVAL_EPISODES}], got {episodes}")
     if seed < 0:
-        raise ValueError(f"--seed must be an integer >= 0, got {seed}")
+        raise ValueError(f"{named('seed')} must be an integer >= 0, got {seed}")
     from .core import runio
 
     offline = _is_offline(run_dir)
@@ -600,6 +685,7 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
     from .offline.train import OfflineConfig, OfflineTrainer
 
     _refuse_unknown(config, OfflineConfig, "dher offline")
+    _callbacks(log=log, on_start=on_start)
     cfg = OfflineConfig(**{"tensorboard": False, **config, "dataset": str(dataset), "algo": algo,
                            "progress": progress, **({"run_dir": str(run_dir)} if run_dir else {})})
     with _keywords(OfflineConfig):
@@ -627,9 +713,11 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
 
     if not _is_offline(run_dir) and (Path(run_dir) / "config.json").exists():
         raise ValueError(_continued_by(run_dir, "an online", "dher train --resume", "dher.resume(run_dir, epochs=...)"))
-    _refuse_diverged(run_dir)
     from .offline.train import OfflineConfig
 
+    _refuse_unknown(changes, OfflineConfig, "dher offline")  # and a value of the wrong type, before config.json
+    _callbacks(log=log, on_start=on_start)
+    _refuse_diverged(run_dir)
     with _keywords(OfflineConfig):
         trainer = OfflineTrainer.resume(run_dir, _names(env_module), **changes)
     return _train_offline(trainer, log, on_start)
@@ -665,6 +753,9 @@ def _train_offline(trainer, log, on_start) -> RunResult:
             on_start(trainer.run_dir, trainer.cfg, trainer.step)
         history = trainer.train(log=log if log is not None else (lambda *_: None))
         policy = OfflinePolicy.of(trainer)
+    except KeyboardInterrupt as exc:
+        _interrupted(exc, trainer, "resume_offline")
+        raise
     finally:
         trainer.close()
     success = float(history[-1].get("success", float("nan"))) if history else float("nan")

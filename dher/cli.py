@@ -215,9 +215,26 @@ def cmd_generate(args: argparse.Namespace) -> int:
         paths = rebuild(cfg.env, args.rebuild_from, cfg.out_dir, cfg.dataset_steps, cfg.seed, fmt=cfg.format,
                         overwrite=args.overwrite)
     else:
-        paths = generate(cfg, overwrite=args.overwrite)
+        try:
+            paths = generate(cfg, overwrite=args.overwrite)
+        except KeyboardInterrupt:
+            print(f"\ndher: interrupted; {_generation_kept(Path(cfg.out_dir) / cfg.env)}", file=sys.stderr)
+            return 130
     print(json.dumps({k: str(v) for k, v in paths.items()}))
     return 0
+
+
+def _generation_kept(out: Path) -> str:
+    """What an interrupted ``dher generate`` left in ``out`` and how to go on from it."""
+    from .offline.generate import CHECKPOINT
+
+    if (out / "policies.pt").exists():
+        return (f"the SAC run is done ({out / 'policies.pt'}): roll its datasets with --rebuild-from {out} "
+                "--out-dir ANOTHER (or --overwrite to generate afresh)")
+    if (out / CHECKPOINT).exists():
+        return (f"the same command again resumes the SAC run from its last checkpoint ({out / CHECKPOINT}); "
+                "--overwrite starts afresh")
+    return "no checkpoint was written yet (one every --checkpoint-every steps): the same command again starts afresh"
 
 
 def cmd_offline(args: argparse.Namespace) -> int:
@@ -322,9 +339,7 @@ def cmd_plots(args: argparse.Namespace) -> int:
 INTERRUPTED = {
     "compare": "; the same command again resumes the unfinished runs from their last checkpoints",
     "offline-compare": "; the same command again resumes the unfinished runs from their last checkpoints",
-    "generate": ("; a generation does not resume: the same command again starts it afresh, unless its folder holds "
-                 "policies.pt already (hours of SAC, kept: roll its datasets with --rebuild-from FOLDER --out-dir "
-                 "ANOTHER)"),
+    "generate": "; nothing was kept: the same command again starts afresh",  # a SAC run says its own (cmd_generate)
     "evaluate": "; nothing was recorded",
 }
 

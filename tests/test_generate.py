@@ -120,3 +120,87 @@ def test_rebuild_refuses_datasets_already_there_before_rolling(tiny, tmp_path):
     assert lines == [] and target.read_bytes() == b"a user's file"
     again = rebuild("hopper", out / "hopper", tmp_path, dataset_steps=20, seed=0, log=lines.append, overwrite=True)
     assert read_d4rl(again["expert"])["rewards"].shape == (20,)
+
+
+def test_an_interrupted_generation_resumes_to_the_same_datasets(tiny, tmp_path):
+    """A generation stopped mid-way (Ctrl-C, a lost machine) lost its SAC run: the same command
+    started it afresh.  It checkpoints now at episode ends (every ``checkpoint_every`` steps) and
+    the same call again goes on from the last one, to the datasets and policies an unstopped
+    generation writes.  Stopped at the first evaluation (step 200), it resumes from before it: the
+    medium policy (step 200), medium-replay (the first 200 steps), the expert and every evaluation
+    come from the resumed part.  Other settings are refused, with the field (the datasets' size is
+    free: SAC never sees it); ``overwrite`` starts afresh; the checkpoint goes once policies.pt is
+    written."""
+    import torch
+
+    from dher.core.runio import safe_load
+    from dher.offline.generate import CHECKPOINT
+
+    out, paths = tiny
+    cfg = GenerateConfig(env="hopper", total_steps=400, start_steps=200, eval_every=200, eval_episodes=1,
+                         medium_return=-1e9, dataset_steps=150, seed=np.int64(0), out_dir=str(tmp_path),
+                         checkpoint_every=60)  # a NumPy seed, as Python callers give one: stored as its number
+
+    def stop_at_the_first_eval(line):
+        if "step 200/400" in line:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        generate(cfg, log=stop_at_the_first_eval)
+    ckpt = tmp_path / "hopper" / CHECKPOINT
+    saved = safe_load(ckpt)  # plain values and arrays only (a NumPy scalar would be refused)
+    assert 60 < saved["next"] < 200 and not saved["snapshots"] and not (tmp_path / "hopper" / "policies.pt").exists()
+    assert saved["replay"]["terminals"][saved["next"] - 1] or saved["replay"]["timeouts"][saved["next"] - 1]
+    assert len(saved["replay"]["actions"]) == saved["next"]
+    other = GenerateConfig(**{**cfg.__dict__, "total_steps": 600})
+    with pytest.raises(ValueError, match=r"holds an unfinished generation \(at SAC step \d+\) with other settings: "
+                                         r"total_steps \(400 there, 600 here\)"):
+        generate(other, log=lambda *_: None)
+    lines = []
+    again = generate(cfg, log=lines.append)
+    assert lines[0].startswith(f"hopper: resuming the SAC run at step {saved['next']}/400")
+    assert not ckpt.exists()
+    for name, path in paths.items():
+        a, b = read_d4rl(path), read_d4rl(again[name])
+        for key in ("observations", "actions", "rewards", "terminals", "timeouts", "infos/qpos"):
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name} {key}")
+    ours, theirs = torch.load(out / "hopper" / "policies.pt"), torch.load(tmp_path / "hopper" / "policies.pt")
+    for who in ("medium", "expert"):
+        assert all(torch.equal(ours[who][k], theirs[who][k]) for k in ours[who])
+    assert json.loads((tmp_path / "hopper" / "generation.json").read_text())["evals"] == json.loads(
+        (out / "hopper" / "generation.json").read_text())["evals"]  # both evaluations: after the checkpoint
+    # --overwrite over an unfinished one starts afresh (its checkpoint is not taken); a resume may change
+    # the datasets' size; a small budget
+    small = GenerateConfig(env="hopper", total_steps=80, start_steps=40, eval_every=40, eval_episodes=1,
+                           medium_return=-1e9, dataset_steps=20, seed=0, out_dir=str(tmp_path / "b"), checkpoint_every=20)
+
+    def stop_at_80(line):
+        if "step 80/80" in line:
+            raise KeyboardInterrupt
+
+    for resume_with, overwrite in ((dict(dataset_steps=30), False), ({}, True)):
+        with pytest.raises(KeyboardInterrupt):
+            generate(small, log=stop_at_80, overwrite=True)
+        assert (tmp_path / "b" / "hopper" / CHECKPOINT).exists()
+        lines.clear()
+        made = generate(GenerateConfig(**{**small.__dict__, **resume_with}), log=lines.append, overwrite=overwrite)
+        assert any("resuming" in line for line in lines) != overwrite
+        assert not (tmp_path / "b" / "hopper" / CHECKPOINT).exists()
+        assert len(read_d4rl(made["medium"])["rewards"]) == (30 if resume_with else 20)
+
+
+def test_an_interrupted_generation_says_what_it_kept(tmp_path):
+    """The Ctrl-C line of ``dher generate`` said "a generation does not resume" for every kind of
+    stop; it says now what the folder holds: nothing yet, a checkpoint to resume from, or a done SAC
+    run whose datasets --rebuild-from rolls."""
+    from dher.cli import _generation_kept
+    from dher.offline.generate import CHECKPOINT
+
+    out = tmp_path / "hopper"
+    out.mkdir()
+    assert _generation_kept(out).startswith("no checkpoint was written yet (one every --checkpoint-every steps)")
+    (out / CHECKPOINT).write_bytes(b"x")
+    assert _generation_kept(out).startswith("the same command again resumes the SAC run from its last checkpoint")
+    (out / "policies.pt").write_bytes(b"x")
+    assert _generation_kept(out).startswith(f"the SAC run is done ({out / 'policies.pt'}): roll its datasets with "
+                                            f"--rebuild-from {out}")

@@ -529,3 +529,111 @@ def test_learn_given_env_steps_says_that_dher_counts_epochs_and_how_many_come_cl
             call()
     with pytest.raises(TypeError, match=r"= 10 x 1 x 2 = 20 episodes .* at T = 7 is epochs=36;"):
         dher.learn("dher/PointGoal-v0", 5000, n_cycles=10, n_workers=1, max_episode_steps=7)
+
+
+_TINY_API = dict(epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1, n_test_rollouts=1,
+                 n_workers=1, torch_threads=1, progress=False)
+
+
+def test_resume_refuses_a_value_of_the_wrong_type_before_config_json_is_written(tmp_path):
+    """``dher.resume(run, epochs=4.0)`` trained and wrote ``epochs: 4.0`` into config.json, which
+    every later load, evaluation and resume refused: the run could never be read again.  A value of
+    the wrong type is refused now, before anything is written; a NumPy integer counts as its number
+    (it had made the checkpoint unloadable); a missing folder with env= says it is missing."""
+    import json
+
+    import dher
+
+    run = dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", **_TINY_API).run_dir
+    before = (run / "config.json").read_text()
+    for bad, shown in ((dict(epochs=4.0), "epochs is 4.0, not an int"), (dict(epochs=True), "epochs is True, not an int"),
+                       (dict(progress="no"), "progress is 'no', not a bool"), (dict(env_procs=2.0), "env_procs is 2.0")):
+        with pytest.raises(TypeError, match=f"^{shown}.*a config field of dher train"):
+            dher.resume(run, **bad)
+        assert (run / "config.json").read_text() == before
+    with pytest.raises(ValueError, match="cannot change on resume"):  # the lower layer says it too
+        from dher.online.train import Trainer
+
+        Trainer.resume(run, epochs=2.0, seed=1)
+    with pytest.raises(ValueError, match="^epochs is 2.0, not an int$"):
+        Trainer.resume(run, epochs=2.0)
+    assert len(dher.resume(run, epochs=np.int64(2)).history) == 2
+    assert json.loads((run / "config.json").read_text())["epochs"] == 2 and dher.load(run) is not None
+    for call in (dher.load, dher.evaluate, dher.resume):
+        with pytest.raises(FileNotFoundError, match="nope does not exist"):  # was: "trained on '' ... leave env out"
+            call(tmp_path / "nope", env=PointGoalEnv)
+
+
+def test_callbacks_an_sb3_user_writes_stop_are_checked_and_a_ctrl_c_names_the_resume(tmp_path):
+    """``on_epoch`` returning False stops the run after that epoch (as a Stable-Baselines3 callback
+    does; it was ignored); a callback that is no function is refused before training (it failed
+    after the first epoch); a Ctrl-C in Python carries a note with the call that continues the run."""
+    import dher
+
+    seen = []
+    r = dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", **{**_TINY_API, "epochs": 3},
+                   on_epoch=lambda row: seen.append(row["epoch"]) or row["epoch"] < 2)
+    assert seen == [1, 2] and len(r.history) == 2
+    assert len(dher.resume(r).history) == 3  # checkpointed where it stopped
+    with pytest.raises(TypeError, match="^on_epoch must be a function .*got int$"):
+        dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "n", on_epoch=5, **_TINY_API)
+    assert not (tmp_path / "n").exists()
+
+    def ctrl_c(row):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt) as exc:
+        dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "k", on_epoch=ctrl_c, **{**_TINY_API, "epochs": 2})
+    assert exc.value.__notes__ == [f"dher: interrupted; the run is kept in {tmp_path / 'k'} up to its last "
+                                   f"checkpoint: dher.resume({str(tmp_path / 'k')!r}) continues it"]
+    assert len(dher.resume(tmp_path / "k").history) == 2
+    with pytest.raises(KeyboardInterrupt) as exc:
+        dher.learn(lambda: gym.wrappers.TimeLimit(PointGoalEnv(), 20), run_dir=tmp_path / "f", on_epoch=ctrl_c,
+                   **_TINY_API)
+    assert exc.value.__notes__[0].endswith(f"dher.resume({str(tmp_path / 'f')!r}, env=<the same env>) continues it")
+
+
+def test_sb3_habits_get_dher_s_way(tmp_path):
+    """Stable-Baselines3's keywords say what does their work in dher; ``result.save(path)`` copies
+    the run folder, which load, evaluate and resume take; evaluate checks its arguments' types; a
+    second positional argument that is no step count is named as such."""
+    import dher
+
+    with pytest.raises(TypeError, match=r"unknown config fields \['callback', 'learning_rate'\] .*Stable-Baselines3's "
+                                        r"keywords in dher: callback: on_epoch= .*; learning_rate: lr_actor= and lr_critic="):
+        dher.learn("dher/PointGoal-v0", callback=print, learning_rate=1e-3)
+    with pytest.raises(TypeError, match=r"takes the env alone as its positional argument \(an env came second\)"):
+        dher.learn("MultiInputPolicy", PointGoalEnv())
+    with pytest.raises(TypeError, match=r"\(str 'runs/x' came second\)"):
+        dher.learn("dher/PointGoal-v0", "runs/x")
+    with pytest.raises(TypeError, match=r"\(100,000 env steps was given\).*at T = 25 is epochs=20;"):  # 1e5 / (50 x 2 x 2 x 25)
+        dher.learn(gym.wrappers.TimeLimit(PointGoalEnv(), 25), 1e5, n_workers=2)
+    r = dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", **_TINY_API)
+    copy = r.save(tmp_path / "saved")
+    assert (r.run_dir / "run.lock").exists() and not (copy / "run.lock").exists()  # the lock is the folder's own
+    obs = {"observation": np.full(4, 0.1), "desired_goal": np.full(2, -0.3)}
+    assert np.array_equal(dher.load(copy).predict(obs)[0], r.predict(obs)[0])
+    assert dher.evaluate(copy, episodes=2)["episodes"] == 2
+    with pytest.raises(FileExistsError, match="saved exists: give a new path"):
+        r.save(tmp_path / "saved")
+    with pytest.raises(TypeError, match="^episodes must be an integer, got 2.5$"):
+        dher.evaluate(copy, episodes=2.5)
+    assert dher.evaluate(copy, episodes=np.int64(1))["episodes"] == 1
+
+
+class _Square(PointGoalEnv):  # a (2, 2) observation: the buffer and networks take flat vectors
+    def __init__(self):
+        super().__init__()
+        spaces = dict(self.observation_space.spaces)
+        spaces["observation"] = gym.spaces.Box(-2.0, 2.0, (2, 2), np.float64)
+        self.observation_space = gym.spaces.Dict(spaces)
+
+
+def test_a_goal_observation_that_is_not_flat_is_refused_with_its_shape(tmp_path):
+    """A (2, 2) observation passed the size check and failed in the first rollout with NumPy's
+    "could not broadcast input array from shape (2,2) into shape (4,)", 14 frames deep."""
+    import dher
+
+    with pytest.raises(GoalEnvError, match=r"dher takes flat goal observations \(each a 1-D Box\); its 'observation' "
+                                           r"is Box\(-2.0, 2.0, \(2, 2\), float64\): flatten it"):
+        dher.learn(_Square, max_episode_steps=10, run_dir=tmp_path / "r", **_TINY_API)

@@ -625,13 +625,21 @@ def test_a_reports_out_that_is_a_file_of_the_users_own_is_refused_unless_overwri
     with pytest.raises(SystemExit) as exc:
         main(["table", str(a), "--out", str(readme)])
     assert exc.value.code == 2 and readme.read_text() == "# my notes\n"
-    assert "is not a report dher wrote (it carries no dher mark): pass --overwrite" in capsys.readouterr().err
+    assert "is not a report dher wrote as it stands (no dher mark, or changed since, or written by a dher before " \
+           "reports carried one): pass --overwrite" in capsys.readouterr().err
     main(["table", str(a), "--out", str(readme), "--overwrite"])
     text = readme.read_text()
-    assert text.startswith("| variant |") and text.endswith(f"\n<!-- {runio.REPORT_MARK} -->\n")
-    assert "my notes" not in text
+    assert text.startswith("| variant |") and "my notes" not in text
+    assert text.splitlines()[-1].startswith(f"<!-- {runio.REPORT_MARK}; sha256 ")
     main(["table", str(a), "--out", str(readme)])  # dher's own table now: written over without a word
     assert readme.read_text() == text and capsys.readouterr().err == ""
+    readme.write_text("# my notes\n\n" + text)  # a dher table pasted whole, its mark too, into a file of one's own
+    with pytest.raises(SystemExit):
+        main(["table", str(a), "--out", str(readme)])
+    assert readme.read_text().startswith("# my notes") and "pass --overwrite" in capsys.readouterr().err
+    readme.write_text(text.replace("| DDPG + HER |", "| HER, by hand |"))  # a report edited since: the user's now
+    assert not runio.is_report(readme)
+    readme.write_text(text)
     for suffix in (".png", ".pdf", ".svg"):  # a figure dher drew carries the mark; one drawn elsewhere does not
         ours, theirs = tmp_path / f"ours{suffix}", tmp_path / f"theirs{suffix}"
         main(["curves", str(a), "--out", str(ours)])
@@ -640,8 +648,11 @@ def test_a_reports_out_that_is_a_file_of_the_users_own_is_refused_unless_overwri
         plt.close(fig)
         assert runio.is_report(ours) and not runio.is_report(theirs), suffix
         main(["curves", str(a), "--out", str(ours)])
+        before = theirs.read_bytes()
+        capsys.readouterr()
         with pytest.raises(SystemExit):
             main(["curves", str(a), "--out", str(theirs)])
+        assert "is not a report dher wrote" in capsys.readouterr().err and theirs.read_bytes() == before
     capsys.readouterr()
     link = tmp_path / "link.md"
     link.symlink_to(readme)

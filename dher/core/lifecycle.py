@@ -63,14 +63,24 @@ class RunLifecycle:
     _replaces: tuple[str, ...] = ()  # the files of the run a new one replaces (claim), removed by run
 
     @classmethod
-    def refuse_changes(cls, overrides: dict) -> None:
-        """A resumed run keeps its config: only :attr:`RESUMABLE` fields may change."""
-        from .fields import flag
+    def refuse_changes(cls, overrides: dict, config_cls: type | None = None) -> None:
+        """A resumed run keeps its config: only :attr:`RESUMABLE` fields may change, each with a value
+        of its field's type in ``config_cls`` (a NumPy scalar is taken as its number, in place).  A
+        value of another type (``epochs=4.0``) would be written into ``config.json``, which every
+        later load, evaluation and resume then refuses: the run could no longer be read."""
+        import numpy as np
+
+        from .fields import check_types, flag
 
         bad = sorted(set(overrides) - set(cls.RESUMABLE))
         if bad:
             raise ValueError(f"a resumed run keeps its config; {', '.join(map(flag, bad))} cannot change on resume "
                              f"(allowed: {', '.join(map(flag, cls.RESUMABLE))})")
+        if config_cls is not None:
+            for k, v in overrides.items():
+                if isinstance(v, np.generic):
+                    overrides[k] = v.item()
+            check_types(overrides, config_cls, "")
 
     @classmethod
     def refuse_short_budget(cls, cfg, done: int, run_dir: Path) -> None:

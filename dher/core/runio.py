@@ -87,20 +87,36 @@ def write_text(path: Path, text: str) -> None:
 REPORT_MARK = "written by dher: a report that dher writes over"  # no parenthesis, which a PDF escapes
 
 
+def _report_line(body: str) -> str:
+    """The last line of a markdown report: :data:`REPORT_MARK` and a fingerprint of the text above
+    it, so that a table pasted into a file of the user's own (mark and all) does not make that
+    file a report."""
+    import hashlib
+
+    return f"<!-- {REPORT_MARK}; sha256 {hashlib.sha256(body.encode()).hexdigest()[:16]} -->\n"
+
+
 def write_report(path: Path, text: str) -> None:
-    """A markdown report (:func:`write_text`) ending in :data:`REPORT_MARK`, as a comment a
-    markdown viewer does not show."""
-    write_text(path, text + ("" if text.endswith("\n") else "\n") + f"\n<!-- {REPORT_MARK} -->\n")
+    """A markdown report (:func:`write_text`) ending in :func:`_report_line`, a comment a markdown
+    viewer does not show."""
+    body = text + ("" if text.endswith("\n") else "\n") + "\n"
+    write_text(path, body + _report_line(body))
 
 
 def is_report(path: Path) -> bool:
-    """Whether the file at ``path`` is a table or figure dher wrote (it carries :data:`REPORT_MARK`)."""
+    """Whether the file at ``path`` is a table or figure dher wrote: a markdown report whose last
+    line is the mark with the fingerprint of everything above it (the file as dher wrote it), or
+    a figure whose metadata carries :data:`REPORT_MARK`."""
     try:
         with open(path, "rb") as fh:
             data = fh.read(64 << 20)
     except OSError:
         return False
-    return REPORT_MARK.encode() in data
+    if Path(path).suffix.lower() != ".md":
+        return REPORT_MARK.encode() in data
+    text = data.decode("utf-8", "replace")
+    body, sep, last = text.rstrip("\n").rpartition("\n")
+    return bool(sep) and last + "\n" == _report_line(body + "\n")
 
 
 def save_figure(fig, path: Path, dpi: int = 110) -> None:
@@ -715,8 +731,9 @@ def check_report_out(out: str | Path, kind: str, figure: bool, overwrite: bool =
         raise ValueError(f"--out {out} is {'a symbolic link' if path.is_symlink() else 'not a plain file'}: "
                          "give the path of the file to write")
     if path.exists() and not overwrite and not is_report(path):
-        raise ValueError(f"--out {out} exists and is not a report dher wrote (it carries no dher mark): pass "
-                         "--overwrite to write over it, or give another file")
+        raise ValueError(f"--out {out} exists and is not a report dher wrote as it stands (no dher mark, or changed "
+                         "since, or written by a dher before reports carried one): pass --overwrite to write over it, "
+                         "or give another file")
 
 
 def run_folders_in(folder: Path) -> list[str]:
@@ -781,11 +798,8 @@ def plot_curve(path: Path, rows: list[dict], title: str, x: str = "epoch", panel
             ax.legend()
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = Path(str(path) + ".tmp.png")
-    _clear_tmp(tmp)
-    fig.savefig(tmp, dpi=110)
+    save_figure(fig, Path(path))
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 _CODE: list[str] = []

@@ -566,6 +566,11 @@ def _checked_goal_env(env: gym.Env, env_id: str) -> gym.Env:
     keys = {"observation", "achieved_goal", "desired_goal"}
     if not isinstance(space, gym.spaces.Dict) or not keys <= set(space.spaces):
         refuse(f"{env_id} is not a goal env: its observation must be a dict with keys {sorted(keys)}, got {space}")
+    for key in sorted(keys):  # the buffer and the networks take flat vectors (a (2, 2) broadcast into (4,) failed)
+        shape = getattr(space.spaces[key], "shape", None)
+        if not isinstance(space.spaces[key], gym.spaces.Box) or shape is None or len(shape) != 1:
+            refuse(f"{env_id}: dher takes flat goal observations (each a 1-D Box); its {key!r} is "
+                   f"{space.spaces[key]}: flatten it in the env (e.g. with gymnasium.wrappers.TransformObservation)")
     if not isinstance(env.action_space, gym.spaces.Box):
         refuse(f"{env_id}: dher needs a continuous (Box) action space")
     box = env.action_space

@@ -73,6 +73,9 @@ class GenerateRunConfig:
     total_steps: int = doc("SAC steps to the expert policy (D4RL: 1e6)", 1_000_000)
     start_steps: int = doc("uniform random actions before SAC acts and learns", 10_000)
     eval_every: int = doc("steps between deterministic evaluations", 5_000)
+    checkpoint_every: int = doc("SAC steps between checkpoints of an unfinished generation (OUT_DIR/<env>/"
+                                "generation.ckpt, taken at the first episode end after each multiple): the "
+                                "same command again resumes from the last, as if never stopped", 25_000)
     eval_episodes: int = doc("episodes per evaluation", 5)
     medium_return: Optional[float] = doc("return that makes the medium policy; auto: a third of the expert's", None)
     dataset_steps: int = doc("samples in each of medium, expert and random (D4RL: 1e6); medium-expert is medium "
@@ -88,7 +91,7 @@ class GenerateRunConfig:
         choice(self, "format", FORMATS)
         if self.env not in (*ENV_IDS, "point"):
             raise ValueError(f"--env must be one of {', '.join((*ENV_IDS, 'point'))}, got {self.env!r}")
-        for name in ("total_steps", "eval_every", "eval_episodes", "dataset_steps"):
+        for name in ("total_steps", "eval_every", "eval_episodes", "dataset_steps", "checkpoint_every"):
             require(self, name, getattr(self, name) >= 1, "an integer >= 1")
         for name in ("start_steps", "seed"):
             require(self, name, getattr(self, name) >= 0, "an integer >= 0")
@@ -113,12 +116,12 @@ def _flat(steps: int, obs_dim: int, act_dim: int, nq: int, nv: int) -> dict[str,
             "infos/qpos": np.zeros((steps, nq), np.float32), "infos/qvel": np.zeros((steps, nv), np.float32)}
 
 
-def collect(env, policy, steps: int, seed: int, data: dict | None = None, start: int = 0, on_step=None):
+def collect(env, policy, steps: int, seed: int | None, data: dict | None = None, start: int = 0, on_step=None):
     """Run ``policy(obs) -> action`` for ``steps`` env steps into flat D4RL arrays."""
     u = env.unwrapped
     data = data if data is not None else _flat(steps, env.observation_space.shape[0], env.action_space.shape[0],
                                                u.model.nq, u.model.nv)
-    obs, _ = env.reset(seed=seed)
+    obs, _ = env.reset(seed=seed)  # seed None: the env's own generator goes on (a resumed generation's)
     returns, ep_ret = [], 0.0
     for i in range(start, start + steps):
         data["infos/qpos"][i], data["infos/qvel"][i] = u.data.qpos, u.data.qvel
@@ -256,7 +259,41 @@ def generate(cfg: GenerateConfig, log=print, overwrite: bool = False) -> dict[st
         return _generate(cfg, log, overwrite)
 
 
+#: An unfinished generation's checkpoint, in its folder; removed when the generation ends.
+CHECKPOINT = "generation.ckpt"
+#: Fields a resumed generation may change: the out folder and the cadence change nothing it
+#: computes; the datasets' sizes, format and medium return are used only once SAC has ended.
+RESUME_FREE = ("out_dir", "checkpoint_every", "dataset_steps", "format", "medium_return")
+#: What a generation checkpoint holds (:func:`_generate`'s ``checkpoint``).
+CHECKPOINT_KEYS = ("config", "next", "sac", "rng", "torch_rng", "env_rng", "replay", "snapshots", "elapsed")
+
+
+def _plain_config(cfg: GenerateConfig) -> dict:
+    """``cfg``'s fields as plain Python values (a NumPy scalar given from Python as its number): a
+    checkpoint holds nothing ``safe_load`` refuses."""
+    return {k: v.item() if isinstance(v, np.generic) else v for k, v in asdict(cfg).items()}
+
+
+def _saved_generation(path: Path, cfg: GenerateConfig) -> dict:
+    """An unfinished generation's checkpoint, refused unless it was made with ``cfg``'s settings
+    (but :data:`RESUME_FREE`): resuming it under others would give datasets of no one setting."""
+    saved = safe_load(path, "generation checkpoint")
+    missing = [k for k in CHECKPOINT_KEYS if k not in saved] if isinstance(saved, dict) else list(CHECKPOINT_KEYS)
+    if missing or not isinstance(saved.get("config"), dict):
+        raise RunDirError(f"{path} is not a whole generation checkpoint (no {', '.join(missing) or 'config'}): remove "
+                          "it, or pass --overwrite to start the generation afresh")
+    here = _plain_config(cfg)
+    differ = [f"{k} ({saved['config'].get(k)!r} there, {here[k]!r} here)" for k in here
+              if k not in RESUME_FREE and saved["config"].get(k) != here[k]]
+    if differ:
+        raise ValueError(f"{path.parent} holds an unfinished generation (at SAC step {saved['next']}) with other "
+                         f"settings: {', '.join(differ)}; the same command as it was resumes it, --overwrite starts "
+                         "afresh with these, or pick another --out-dir")
+    return saved
+
+
 def _generate(cfg: GenerateConfig, log, overwrite: bool) -> dict[str, Path]:
+    cfg = GenerateConfig(**_plain_config(cfg))  # a NumPy seed from Python: gymnasium takes only an int
     out = Path(cfg.out_dir) / cfg.env
     if (out / "policies.pt").exists() and not overwrite:
         raise FileExistsError(f"{out} already holds a generation ({out / 'policies.pt'}); rebuild its datasets with "
@@ -265,6 +302,10 @@ def _generate(cfg: GenerateConfig, log, overwrite: bool) -> dict[str, Path]:
     if not overwrite:
         refuse_existing_datasets(cfg.env, cfg.out_dir, cfg.format)
     out.mkdir(parents=True, exist_ok=True)
+    ckpt = out / CHECKPOINT
+    if overwrite and (ckpt.exists() or ckpt.is_symlink()):
+        ckpt.unlink()
+    saved = _saved_generation(ckpt, cfg) if ckpt.exists() else None
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     env, eval_env = gym.make(ENV_IDS[cfg.env]), gym.make(ENV_IDS[cfg.env])
@@ -273,8 +314,33 @@ def _generate(cfg: GenerateConfig, log, overwrite: bool) -> dict[str, Path]:
     max_u = float(env.action_space.high[0])
     sac = SAC(od, ad, max_u, pick(cfg, SACConfig))
     replay = _flat(cfg.total_steps, od, ad, env.unwrapped.model.nq, env.unwrapped.model.nv)
-    state = {"step": 0, "snapshots": []}
+    state = {"step": 0, "snapshots": [], "next_checkpoint": cfg.checkpoint_every}
     t0 = time.time()
+    if saved is not None:  # every state the run goes on from, as it was after the step before ``next``
+        start = int(saved["next"])
+        for k, v in saved["replay"].items():
+            replay[k][:start] = np.asarray(v)
+        sac.load_state_dict(saved["sac"])
+        rng.bit_generator.state = saved["rng"]
+        torch.set_rng_state(saved["torch_rng"])
+        env_rng = np.random.Generator(np.random.PCG64())
+        env_rng.bit_generator.state = saved["env_rng"]
+        env.unwrapped.np_random = env_rng  # the next reset (an episode's end) draws as it would have
+        state.update(step=start, snapshots=[tuple(x) for x in saved["snapshots"]],
+                     next_checkpoint=(start // cfg.checkpoint_every + 1) * cfg.checkpoint_every)
+        t0 -= float(saved["elapsed"])
+        log(f"{cfg.env}: resuming the SAC run at step {start}/{cfg.total_steps} from {ckpt}")
+    else:
+        start = 0
+
+    def checkpoint(i):
+        """The run after step ``i``, which ended an episode (its reset is still to come)."""
+        saved = {"config": _plain_config(cfg), "next": i + 1, "sac": sac.state_dict(), "rng": rng.bit_generator.state,
+                 "torch_rng": torch.get_rng_state(), "env_rng": env.unwrapped.np_random.bit_generator.state,
+                 "replay": {k: v[:i + 1] for k, v in replay.items()}, "snapshots": state["snapshots"],
+                 "elapsed": time.time() - t0}
+        atomic_torch_save(saved, ckpt)
+        state["next_checkpoint"] = ((i + 1) // cfg.checkpoint_every + 1) * cfg.checkpoint_every
 
     def policy(obs):
         if state["step"] < cfg.start_steps:
@@ -291,8 +357,12 @@ def _generate(cfg: GenerateConfig, log, overwrite: bool) -> dict[str, Path]:
             ret = evaluate(eval_env, sac, cfg.eval_episodes, cfg.seed + 10_000)
             state["snapshots"].append((i + 1, ret, {k: v.clone() for k, v in sac.actor.state_dict().items()}))
             log(f"{cfg.env}: step {i + 1}/{cfg.total_steps} eval return {ret:.1f} ({time.time() - t0:.0f} s)")
+        if i + 1 >= state["next_checkpoint"] and i + 1 < cfg.total_steps and (replay["terminals"][i] or
+                                                                                replay["timeouts"][i]):
+            checkpoint(i)
 
-    collect(env, policy, cfg.total_steps, cfg.seed, data=replay, on_step=on_step)
+    collect(env, policy, cfg.total_steps - start, None if saved is not None else cfg.seed, data=replay, start=start,
+            on_step=on_step)
     if not state["snapshots"]:
         raise ValueError(f"eval_every {cfg.eval_every} > total_steps {cfg.total_steps}: no policy was evaluated")
     evals = [(s, r) for s, r, _ in state["snapshots"]]
@@ -312,6 +382,8 @@ def _generate(cfg: GenerateConfig, log, overwrite: bool) -> dict[str, Path]:
     atomic_torch_save(policies, out / "policies.pt")
     atomic_write(out / "replay_actions.npz", lambda fh: np.savez_compressed(
         fh, actions=replay["actions"][:medium_step], seed=cfg.seed), mode="wb")
+    with contextlib.suppress(FileNotFoundError):
+        ckpt.unlink()  # the policies and the recorded actions stand for the SAC run now (--rebuild-from rolls them)
     base_meta = {"recipe": "D4RL (Fu et al. 2020) regenerated locally; NOT the D4RL files", "env_id": ENV_IDS[cfg.env],
                  "seed": cfg.seed, "versions": versions(), "config": asdict(cfg), "medium_return_threshold": threshold}
     paths = write_datasets(cfg.env, policies, replay["actions"][:medium_step], cfg.seed, cfg.dataset_steps, cfg.seed,

@@ -501,7 +501,7 @@ class Trainer(lifecycle.RunLifecycle):
             raise FileNotFoundError(f"{run_dir} does not exist" if not run_dir.exists() else
                                     f"{run_dir} is a file, not a run folder" if not run_dir.is_dir() else
                                     f"{run_dir} is not a dher run directory (no config.json)")
-        cls.refuse_changes(overrides)
+        cls.refuse_changes(overrides, TrainConfig)
         cfg = config_from_json(cfg_path)
         ckpt = run_dir / runio.CHECKPOINT
         state = runio.load_checkpoint(run_dir) if ckpt.exists() else None
@@ -553,7 +553,8 @@ class Trainer(lifecycle.RunLifecycle):
     def train(self, on_epoch=None) -> list[dict]:
         """Train from the current epoch to ``cfg.epochs``; returns the history.  ``on_epoch(row)`` is
         called with each epoch's log row (the CLI prints a line with it when the bar is off;
-        ``progress=False`` alone is silent).
+        ``progress=False`` alone is silent); when it returns ``False`` the run stops after that
+        epoch (checkpointed, so a resume continues it).
 
         Raises :class:`~dher.core.guards.DivergedError` (after writing ``diverged.json``) when a number
         stops being finite; the checkpoint of the last finished epoch is left as it was."""
@@ -630,8 +631,8 @@ class Trainer(lifecycle.RunLifecycle):
                 log.record(self.history, row, self.save)
                 self.check_q_range()
                 bar.set_postfix(test_success=f"{test_succ:.2f}", q=f"{row['q_mean']:.1f}")
-                if on_epoch is not None:
-                    on_epoch(row)
+                if on_epoch is not None and on_epoch(row) is False:  # as a Stable-Baselines3 callback stops
+                    break  # the epoch is checkpointed: a resume goes on from here
         finally:
             bar.close()
             log.close()
