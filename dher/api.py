@@ -391,6 +391,13 @@ def learn(env: Any, *budget: Any, run_dir: str | Path | None = None, overwrite: 
     cfg = TrainConfig(**{"tensorboard": False, **config, "env_id": env_id, "progress": progress, **where})
     with _keywords(TrainConfig):
         cfg.validate()
+    from .core.fields import CLI_CALLER
+
+    if not CLI_CALLER.get():  # the command line says its own, of the flags given (it passes every field)
+        import warnings
+
+        for line in cfg.idle_fields(config):
+            warnings.warn(f"learn: {line}", UserWarning, stacklevel=2)
     return _train(Trainer(cfg, overwrite=overwrite), on_epoch, on_start)
 
 

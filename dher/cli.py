@@ -164,6 +164,11 @@ def cmd_train(args: argparse.Namespace) -> int:
                                 env_module=named or (), **_resume_changes(args, TrainConfig, RESUMABLE))
         else:
             cfg = config_from_args(args, TrainConfig)
+            import warnings
+
+            for line in cfg.idle_fields(_explicit(args, TrainConfig)):  # said with the flags
+                name, rest = line.split(" ", 1)
+                warnings.warn(f"{flag(name)} {rest.replace('(this run: ', '(this run: --')}", UserWarning)
             config = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("env_id", "run_dir", "progress")}
             result = api.learn(cfg.env_id, run_dir=cfg.run_dir, overwrite=args.overwrite, progress=cfg.progress,
                                on_epoch=console.on_epoch, on_start=console.on_start, **config)

@@ -637,3 +637,58 @@ def test_a_goal_observation_that_is_not_flat_is_refused_with_its_shape(tmp_path)
     with pytest.raises(GoalEnvError, match=r"dher takes flat goal observations \(each a 1-D Box\); its 'observation' "
                                            r"is Box\(-2.0, 2.0, \(2, 2\), float64\): flatten it"):
         dher.learn(_Square, max_episode_steps=10, run_dir=tmp_path / "r", **_TINY_API)
+
+
+def test_a_parameter_of_a_part_the_run_does_not_use_is_said_to_do_nothing(tmp_path):
+    """``learn(..., correction="her", dh_sigma=0.5)`` ran without a word, as if dh_sigma mattered: a
+    field that only another correction, selector or learner reads is named now, with the part that
+    reads it, in Python (the keyword) and on the command line (the flag).  A field the run reads is
+    not named; ``dh_precision`` is read by BHER too."""
+    import dher
+
+    cfg = TrainConfig(correction="her")
+    assert cfg.idle_fields(["dh_sigma", "epochs", "lr_actor"]) == [
+        "dh_sigma does nothing in this run: it is read by correction decayed only (this run: correction her)"]
+    assert TrainConfig(correction="bher", selector="cher", algo="td3").idle_fields(
+        ["dh_precision", "bher_r_bias", "cher_keep", "policy_delay", "mep_temperature", "archer_lambda_real"]) == [
+        "mep_temperature does nothing in this run: it is read by selector mep only (this run: selector cher)",
+        "archer_lambda_real does nothing in this run: it is read by correction archer only (this run: correction bher)"]
+    assert TrainConfig().idle_fields(["policy_noise"]) == [
+        "policy_noise does nothing in this run: it is read by algo td3 only (this run: algo ddpg)"]
+    with pytest.warns(UserWarning, match=r"^learn: dh_sigma does nothing in this run: it is read by correction "
+                                         r"decayed only \(this run: correction her\)$"):
+        dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", dh_sigma=0.5, **_TINY_API)
+    out = subprocess.run([sys.executable, "-m", "dher", "train", "--env-id", "dher/PointGoal-v0", "--epochs", "1",
+                          "--n-cycles", "1", "--n-workers", "1", "--n-batches", "1", "--hidden", "8", "--layers", "1",
+                          "--policy-delay", "3", "--progress", "false", "--tensorboard", "false",
+                          "--run-dir", str(tmp_path / "c")], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert ("dher: warning: --policy-delay does nothing in this run: it is read by algo td3 only (this run: "
+            "--algo ddpg)") in out.stderr
+
+
+class _OwnGenerator(PointGoalEnv):  # draws its goal from a generator of its own, which reset's seed never reaches
+    def __init__(self):
+        super().__init__()
+        self.own = np.random.default_rng()
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._goal = self.own.uniform(-1.0, 1.0, size=2)
+        return self._obs(), {self._success_key: 0.0}
+
+
+def test_an_env_whose_reset_ignores_its_seed_is_said_to_make_runs_unrepeatable(tmp_path):
+    """Two runs of such an env with one seed differ (q_mean -0.0607 and -0.0423 in the audit) without
+    a word, and a resumed run is not the run it continues: dher's probe resets it twice with one
+    seed and says so; an env that draws from ``np_random`` says nothing."""
+    import warnings
+
+    import dher
+
+    with pytest.warns(UserWarning, match=rf"^the env factory {__name__}._OwnGenerator given to dher.learn: two resets "
+                                         r"with the same seed gave different observations"):
+        dher.learn(_OwnGenerator, max_episode_steps=10, run_dir=tmp_path / "own", **_TINY_API)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        make_env("dher/PointGoal-v0", seed=0)

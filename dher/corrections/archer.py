@@ -15,6 +15,8 @@ def archer_rewards(reward: np.ndarray, relabelled: np.ndarray, lambda_real: floa
 
 
 class ARCHER(Correction):
+    fields = ("archer_",)
+
     @classmethod
     def label(cls, cfg: dict) -> str:
         lams = (cfg.get("archer_lambda_real", 2.0), cfg.get("archer_lambda_hindsight", 1.0))

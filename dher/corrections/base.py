@@ -52,6 +52,10 @@ class Correction:
     #: the correction runs the actor over segments (in ``--dh-precision``)
     uses_segment_pass = False
 
+    #: the config fields only this correction reads (a name ending in ``_``: every field it begins), so
+    #: that one given to a run of another correction is said to do nothing (:func:`dher.online.config.idle_fields`)
+    fields: tuple[str, ...] = ()
+
     def __init__(self, cfg: CorrectionConfig):
         self.cfg = cfg
         if cfg.dh_precision == "bf16" and self.uses_segment_pass:

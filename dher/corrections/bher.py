@@ -49,6 +49,8 @@ def bher_rewards(reward: np.ndarray, w: np.ndarray, relabelled: np.ndarray, mode
 
 
 class BHER(Correction):
+    fields = ("bher_", "dh_precision")
+
     @classmethod
     def label(cls, cfg: dict) -> str:
         mode = cfg.get("bher_mode", "projection")

@@ -97,6 +97,7 @@ class DecayedHER(Correction):
     """
 
     uses_segment_pass = True
+    fields = ("dh_",)
 
     def __init__(self, cfg: CorrectionConfig):
         super().__init__(cfg)

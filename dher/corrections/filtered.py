@@ -24,6 +24,8 @@ def filtered_rejects(batch: Batch, reward_fn, hit: float = 0.0) -> np.ndarray:
 
 
 class Filtered(Correction):
+    fields = ("filtered_",)
+
     @classmethod
     def label(cls, cfg: dict) -> str:
         return "FILTERED" if cfg.get("filtered_resample", "row") == "row" else "FILTERED (goal resample)"

@@ -635,6 +635,15 @@ def _probe(env: gym.Env, seed: int | None, env_id: str = "the env") -> tuple[np.
     for k in range(3):  # more desired goals, so that unreached pairs are many
         obs = seen(env.reset(seed=None if seed is None else seed + 100 + k)[0], "reset")
         goals.append(obs["desired_goal"])
+    if seed is not None:  # the same seed twice: an env that ignores it makes no run repeatable
+        again = env.reset(seed=seed + 102)[0]
+        if any(not np.array_equal(np.asarray(obs[k]), np.asarray(again[k])) for k in ("observation", "desired_goal")):
+            import warnings
+
+            warnings.warn(f"{shown_env(env_id)}: two resets with the same seed gave different observations, so dher's seeds do "
+                          "not make its runs repeatable (nor a resumed run the one it continues): draw the env's "
+                          "randomness from self.np_random, which reset(seed=...) seeds (super().reset(seed=seed))",
+                          UserWarning, stacklevel=2)
     return np.array(goals, dtype=np.float64), infos
 
 

@@ -149,6 +149,32 @@ class TrainConfig(LoggingConfig, SelectorConfig, CorrectionConfig, TD3Config, Re
     def correction_config(self) -> CorrectionConfig:
         return pick(self, CorrectionConfig)
 
+    def idle_fields(self, given) -> list[str]:
+        """The fields among ``given`` (those the user set) that this run never reads: a parameter of
+        a correction, a goal selector or a learner other than the run's own (``dh_sigma`` with
+        ``correction her``), each as a sentence.  Each correction and selector names the fields
+        it alone reads (``fields``); a learner's are those of its config beyond the others'."""
+        from ..agents import REGISTRY as LEARNERS
+        from ..corrections import REGISTRY as CORRECTIONS
+        from ..replay.selectors import REGISTRY as SELECTORS
+
+        def owns(cls, name: str) -> bool:
+            return any(name == f or (f.endswith("_") and name.startswith(f)) for f in getattr(cls, "fields", ()))
+
+        learner_fields = {k: {f.name for f in dataclasses.fields(c)} for k, (_, c) in LEARNERS.items()}
+        shared = set.intersection(*learner_fields.values())
+        parts = (("correction", self.correction, {k: (lambda n, c=c: owns(c, n)) for k, c in CORRECTIONS.items()}),
+                 ("selector", self.selector, {k: (lambda n, c=c: owns(c, n)) for k, c in SELECTORS.items()}),
+                 ("algo", self.algo, {k: (lambda n, f=f: n in f - shared) for k, f in learner_fields.items()}))
+        idle = []
+        for name in given:
+            for part, chosen, readers in parts:
+                owners = [k for k, reads in readers.items() if reads(name)]
+                if owners and chosen not in owners:
+                    idle.append(f"{name} does nothing in this run: it is read by {part} {' or '.join(owners)} only "
+                                f"(this run: {part} {chosen})")
+        return idle
+
 
 #: Named settings; ``paper`` is the dataclass default, ``demo`` learns FetchReach in minutes,
 #: ``dh-text`` is Decayed-HER exactly as the paper's text prints it (Algorithm 1: r~ computed when

@@ -139,6 +139,9 @@ class Selector:
     """A goal selector: ``sample`` draws a batch through the hindsight sampler; ``on_epoch`` is
     called before every epoch; ``state_dict`` is what a checkpoint keeps of it."""
 
+    #: the config fields only this selector reads (as :attr:`dher.corrections.Correction.fields`)
+    fields: tuple[str, ...] = ()
+
     @classmethod
     def from_config(cls, cfg) -> "Selector":
         raise NotImplementedError
@@ -160,6 +163,8 @@ class Selector:
 
 
 class CHERSelector(Selector):
+    fields = ("cher_",)
+
     @classmethod
     def from_config(cls, cfg) -> "CHERSelector":
         return cls(cfg.cher_candidates, cfg.cher_keep, cfg.cher_lambda0, graph=cfg.cher_graph)
@@ -209,6 +214,8 @@ def rank_probabilities(neg_log_p: np.ndarray, temperature: float) -> np.ndarray:
 
 
 class MEPSelector(Selector):
+    fields = ("mep_",)
+
     @classmethod
     def from_config(cls, cfg) -> "MEPSelector":
         return cls(cfg.mep_temperature, seed=cfg.seed, score_stored=cfg.mep_score_stored)
