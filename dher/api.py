@@ -115,8 +115,9 @@ def _refuse_unknown(config: dict, cls: type, command: str) -> None:
             config[k] = v.item()
     try:
         check_types(config, cls, "")
-    except ValueError as exc:
-        raise TypeError(f"{exc} (a config field of {command})") from None
+    except ValueError as exc:  # said in Python's words: None, not JSON's null
+        text = str(exc).replace(" is null, ", " is None, ").replace(" or null (auto)", " or None (auto)")
+        raise TypeError(f"{text} (a config field of {command})") from None
 
 
 def _register(factory: Callable, limit: int | None, env_id: str | None = None, made: dict | None = None) -> str:
@@ -364,12 +365,14 @@ class RunResult:
 
 def learn(env: Any, *budget: Any, run_dir: str | Path | None = None, overwrite: bool = False, progress: bool = True,
           on_epoch: Callable[[dict], None] | None = None, on_start: Callable[..., None] | None = None,
-          **config: Any) -> RunResult:
+          preset: str | None = None, **config: Any) -> RunResult:
     """Train an online agent on ``env`` (an id, an instance or a factory) with the config fields
     given as keywords (``correction``, ``selector``, ``algo``, ``epochs``, ...); returns a
     :class:`RunResult`.  ``on_epoch(row)`` is called after every epoch with its logged row;
-    ``on_start(run_dir, config, epoch)`` once, before the first epoch.  An interrupted run continues
-    with :func:`resume` (``dher train --resume RUN_DIR``)."""
+    ``on_start(run_dir, config, epoch)`` once, before the first epoch.  ``preset``: named settings
+    under the keywords given (``dher train --preset``: ``paper``, ``dh-text``, ...; its env, if it
+    names one, is not taken: ``env`` is).  ``reward_range`` may be a pair, ``(-1, 0)``.  An
+    interrupted run continues with :func:`resume` (``dher train --resume RUN_DIR``)."""
     from .online.config import TrainConfig
     from .online.train import Trainer
 
@@ -378,6 +381,14 @@ def learn(env: Any, *budget: Any, run_dir: str | Path | None = None, overwrite: 
     if budget or "total_timesteps" in config:
         _refuse_timesteps(budget[0] if budget else config["total_timesteps"], config, env, bool(budget))
     _callbacks(on_epoch=on_epoch, on_start=on_start)
+    if preset is not None:
+        from .online.config import PRESETS
+
+        if preset not in PRESETS:
+            raise ValueError(f"preset must be one of {', '.join(sorted(PRESETS))}, got {preset!r}")
+        config = {**{k: v for k, v in PRESETS[preset].items() if k != "env_id"}, **config}
+    if isinstance(config.get("reward_range"), (tuple, list)) and len(config["reward_range"]) == 2:
+        config["reward_range"] = ",".join(repr(float(x)) for x in config["reward_range"])  # the CLI's MISS,HIT
     env_id = _env_id(env)
     _refuse_unknown(config, TrainConfig, "dher train")
     # a factory's (or a changed instance's) copies carry their own time limit, which a longer T cannot undo
@@ -398,7 +409,9 @@ def learn(env: Any, *budget: Any, run_dir: str | Path | None = None, overwrite: 
 
         for line in cfg.idle_fields(config):
             warnings.warn(f"learn: {line}", UserWarning, stacklevel=2)
-    return _train(Trainer(cfg, overwrite=overwrite), on_epoch, on_start)
+    with _keywords(TrainConfig):  # the run's own checks (a buffer below one episode) name the keywords too
+        trainer = Trainer(cfg, overwrite=overwrite)
+    return _train(trainer, on_epoch, on_start)
 
 
 def _refuse_timesteps(steps: Any, config: dict, env: Any, positional: bool = True) -> None:
@@ -705,7 +718,9 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
         how = "--bc-steps N" if CLI_CALLER.get() else "bc_steps=N (dher offline --bc-steps)"
         warnings.warn(f"{'' if CLI_CALLER.get() else 'learn_offline: '}{cfg.plan()}; the behaviour cloning (bc_steps) "
                       f"is longer than the steps: pass {how} for a shorter run", UserWarning, stacklevel=2)
-    return _train_offline(OfflineTrainer(cfg, overwrite=overwrite), log, on_start)
+    with _keywords(OfflineConfig):
+        trainer = OfflineTrainer(cfg, overwrite=overwrite)
+    return _train_offline(trainer, log, on_start)
 
 
 def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = None,

@@ -66,8 +66,17 @@ def test_an_asymmetric_action_box_is_rescaled_and_learnt(asym_module, tmp_path):
 
 
 def test_an_env_without_a_time_limit_names_the_flag(asym_module):
-    with pytest.raises(GoalEnvError, match="pass --max-episode-steps T"):
+    """The flag on the command line, the keyword in Python (which it names first)."""
+    from dher.core.fields import CLI_CALLER
+
+    with pytest.raises(GoalEnvError, match=r"pass max_episode_steps=T \(dher train: --max-episode-steps T\)$"):
         make_env("asym/NoLimit-v0", env_module="asym_envs")
+    token = CLI_CALLER.set(True)
+    try:
+        with pytest.raises(GoalEnvError, match="has no time limit: pass --max-episode-steps T$"):
+            make_env("asym/NoLimit-v0", env_module="asym_envs")
+    finally:
+        CLI_CALLER.reset(token)
 
 
 def test_the_console_script_finds_an_env_module_in_the_current_folder(tmp_path):
@@ -692,3 +701,29 @@ def test_an_env_whose_reset_ignores_its_seed_is_said_to_make_runs_unrepeatable(t
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         make_env("dher/PointGoal-v0", seed=0)
+
+
+def test_python_callers_get_presets_pairs_and_their_own_words(tmp_path):
+    """``preset=`` was unknown in Python (the paper-text reading, ``dh-text``, had no Python way in);
+    ``reward_range=(-1, 0)`` was refused as "not a str"; a None was called JSON's "null"; a run's
+    own check (a buffer below one episode) named CLI flags; the point env's render_mode failed
+    with "unexpected keyword"."""
+    import json
+
+    import gymnasium as gym
+
+    import dher
+
+    r = dher.learn("dher/PointGoal-v0", preset="dh-text", run_dir=tmp_path / "t", reward_range=(-1, 0),
+                   **{**_TINY_API, "dh_c": 0.9})
+    cfg = json.loads((r.run_dir / "config.json").read_text())
+    assert (cfg["correction"], cfg["dh_timing"], cfg["dh_frame"], cfg["dh_c"]) == ("decayed", "store", "literal", 0.9)
+    assert cfg["reward_range"] == "-1.0,0.0" and cfg["env_id"] == "dher/PointGoal-v0"
+    with pytest.raises(ValueError, match="^preset must be one of demo, dh-text, paper, point, got 'papper'$"):
+        dher.learn("dher/PointGoal-v0", preset="papper")
+    with pytest.raises(TypeError, match=r"^seed is None, not an int \(a config field of dher train\)$"):
+        dher.learn("dher/PointGoal-v0", seed=None)
+    with pytest.raises(ValueError, match=r"^buffer_size 10 holds 0 episodes"):
+        dher.learn("dher/PointGoal-v0", buffer_size=10, run_dir=tmp_path / "b", **_TINY_API)
+    with pytest.raises(ValueError, match="PointGoalEnv draws nothing: render_mode must be None, got 'rgb_array'"):
+        gym.make("dher/PointGoal-v0", render_mode="rgb_array")

@@ -150,7 +150,11 @@ class PointGoalEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, step_size: float = 0.2, distance_threshold: float = 0.15, positive: bool = False):
+    def __init__(self, step_size: float = 0.2, distance_threshold: float = 0.15, positive: bool = False,
+                 render_mode: str | None = None):
+        if render_mode is not None:  # gymnasium.make(..., render_mode=...) had failed with "unexpected keyword"
+            raise ValueError(f"PointGoalEnv draws nothing: render_mode must be None, got {render_mode!r}")
+        self.render_mode = None
         self.step_size = step_size
         self.distance_threshold = distance_threshold
         self.positive = positive
@@ -535,8 +539,10 @@ def _horizon(env_id: str, max_episode_steps: int | None) -> int:
         with _env_calls(env_id, "making the env"):
             built = _build(env_id, None, False)
         _checked_goal_env(built, env_id).close()
-        raise GoalEnvError(f"{env_id} has no time limit: pass --max-episode-steps T (in Python, "
-                           "max_episode_steps=T)")
+        from ..core.fields import CLI_CALLER
+
+        raise GoalEnvError(f"{env_id} has no time limit: pass " + ("--max-episode-steps T" if CLI_CALLER.get() else
+                                                                   "max_episode_steps=T (dher train: --max-episode-steps T)"))
     return horizon
 
 
