@@ -24,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import itertools
+import math
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -91,10 +92,27 @@ SB3_KEYWORDS = {
     "action_noise": "noise_eps= and random_eps=", "learning_starts": "nothing: updates start with the first cycle",
 }
 
+#: The same for :func:`learn_offline` (Stable-Baselines3's and d3rlpy's keywords; the online
+#: answers name fields the offline config does not have).
+OFFLINE_KEYWORDS = {
+    "callback": "log= (a function of each line the trainer writes, evaluations among them)",
+    "verbose": "progress= and log=",
+    "device": "nothing: dher trains on the CPU",
+    "learning_rate": "lr_q= (critics, BCQ's VAE), lr_pi= (the policy) and lr_bc= (behaviour cloning)",
+    "actor_learning_rate": "lr_pi=", "critic_learning_rate": "lr_q=",
+    "policy_kwargs": "q_hidden=, pi_hidden= and vae_hidden=", "policy": "algo= (bc, brac, bcq, bear)",
+    "total_timesteps": "steps= (gradient steps; offline there are no env steps)", "n_steps": "steps=",
+    "n_steps_per_epoch": "eval_every=", "env": "env_id= (the env evaluations run in; the dataset's own by default)",
+    "tensorboard_log": "tensorboard=True (events go to the run folder's tb/) and run_dir=",
+    "lr_actor": "lr_pi=", "lr_critic": "lr_q=", "hidden": "q_hidden= and pi_hidden=", "layers": "nothing: two hidden layers",
+}
 
-def _refuse_unknown(config: dict, cls: type, command: str) -> None:
+
+def _refuse_unknown(config: dict, cls: type, command: str, hints: dict | None = None) -> None:
     """Keywords that are not fields of the config ``cls`` (``command --help`` lists them); a
-    Stable-Baselines3 keyword is answered with dher's way (:data:`SB3_KEYWORDS`)."""
+    Stable-Baselines3 keyword is answered with dher's way (``hints``: :data:`SB3_KEYWORDS`, or
+    :data:`OFFLINE_KEYWORDS` for the offline config)."""
+    hints = SB3_KEYWORDS if hints is None else hints
     import difflib
 
     fields = [f.name for f in dataclasses.fields(cls)]
@@ -102,9 +120,10 @@ def _refuse_unknown(config: dict, cls: type, command: str) -> None:
     if unknown:
         close = [m for u in unknown for m in difflib.get_close_matches(u, fields, n=1, cutoff=0.75)]
         hint = f"; did you mean {', '.join(close)}?" if close else ""
-        sb3 = [f"{u}: {SB3_KEYWORDS[u]}" for u in unknown if SB3_KEYWORDS.get(u)]
+        sb3 = [f"{u}: {hints[u]}" for u in unknown if hints.get(u)]
         if sb3:
-            hint += f"; Stable-Baselines3's keywords in dher: {'; '.join(sb3)}"
+            hint += f"; {'Stable-Baselines3 and d3rlpy' if hints is OFFLINE_KEYWORDS else 'Stable-Baselines3'}'s " \
+                    f"keywords in dher: {'; '.join(sb3)}"
         raise TypeError(f"unknown config fields {unknown} ({command} --help lists them){hint}")
     # a value of the wrong type would be written into config.json, where the run's own resume and
     # evaluation then refuse it (epochs=1.0): refused here; numpy scalars count as the Python ones
@@ -173,6 +192,8 @@ def _factory_of(env: Any) -> tuple[Callable, int | None, dict]:
         keys = ("observation", "desired_goal")
         dims = ([int(np.prod(space[k].shape)) for k in keys] + [int(np.prod(probe.action_space.shape))]
                 if isinstance(space, gym.spaces.Dict) and all(k in space.spaces for k in keys) else None)
+        inner = type(probe.unwrapped)
+        made_class = f"{inner.__module__}.{inner.__qualname__}"  # what the env is, however it was given
     finally:
         probe.close()
     if callable(env) and not isinstance(env, gym.Env):
@@ -184,7 +205,7 @@ def _factory_of(env: Any) -> tuple[Callable, int | None, dict]:
         spec = gym.spec(env) if isinstance(env, str) else env.spec
         kwargs = {k: v for k, v in (spec.kwargs or {}).items() if k != "render_mode"}  # rendering changes no result
         made = {"id": spec.id, "kwargs": json.loads(json.dumps(kwargs, default=repr)), "max_episode_steps": limit}
-    return factory, limit, {**made, "dims": dims}
+    return factory, limit, {**made, "dims": dims, "class": made_class}
 
 
 def _copies_of(env: Any) -> Callable:
@@ -212,9 +233,11 @@ def _check_made_from(run_dir: str | Path, made: dict, recorded: dict) -> None:
     if made.get("dims") is not None and None not in dims and made["dims"] != dims:
         raise ValueError(f"the env given has observation, goal and action sizes {made['dims']}; {run_dir} was trained "
                          f"on an env with {dims}: pass the env it was trained on")
-    if "instance" in was and "instance" in made and was["instance"] != made["instance"]:
-        raise ValueError(f"the env given is a {made['instance']} instance; {run_dir} was trained on a "
-                         f"{was['instance']} instance: pass that env")
+    # the env's own class, as an instance or a factory's env (a run of before 2026-12-24 recorded an
+    # instance's alone): compared whichever way the env is given again
+    trained, given = was.get("class") or was.get("instance"), made.get("class") or made.get("instance")
+    if trained and given and trained != given:
+        raise ValueError(f"the env given is a {given} env; {run_dir} was trained on a {trained} env: pass that env")
     if "id" in was and "id" in made:
         keys = ("id", "kwargs", "max_episode_steps")
         if any(was.get(k) != made.get(k) for k in keys):
@@ -378,15 +401,16 @@ def learn(env: Any, *budget: Any, run_dir: str | Path | None = None, overwrite: 
 
     if "env_id" in config:
         raise TypeError("learn takes the env as its first argument (an id, a factory or a gymnasium env), not env_id=")
-    if budget or "total_timesteps" in config:
-        _refuse_timesteps(budget[0] if budget else config["total_timesteps"], config, env, bool(budget))
-    _callbacks(on_epoch=on_epoch, on_start=on_start)
+    given = dict(config)  # the caller's own keywords (the idle-field warning speaks of these alone)
     if preset is not None:
         from .online.config import PRESETS
 
         if preset not in PRESETS:
             raise ValueError(f"preset must be one of {', '.join(sorted(PRESETS))}, got {preset!r}")
         config = {**{k: v for k, v in PRESETS[preset].items() if k != "env_id"}, **config}
+    if budget or "total_timesteps" in config:  # after the preset: its epoch size is the one to count in
+        _refuse_timesteps(budget[0] if budget else config["total_timesteps"], config, env, bool(budget))
+    _callbacks(on_epoch=on_epoch, on_start=on_start)
     if isinstance(config.get("reward_range"), (tuple, list)) and len(config["reward_range"]) == 2:
         config["reward_range"] = ",".join(repr(float(x)) for x in config["reward_range"])  # the CLI's MISS,HIT
     env_id = _env_id(env)
@@ -407,7 +431,7 @@ def learn(env: Any, *budget: Any, run_dir: str | Path | None = None, overwrite: 
     if not CLI_CALLER.get():  # the command line says its own, of the flags given (it passes every field)
         import warnings
 
-        for line in cfg.idle_fields(config):
+        for line in cfg.idle_fields(given):
             warnings.warn(f"learn: {line}", UserWarning, stacklevel=2)
     with _keywords(TrainConfig):  # the run's own checks (a buffer below one episode) name the keywords too
         trainer = Trainer(cfg, overwrite=overwrite)
@@ -425,6 +449,8 @@ def _refuse_timesteps(steps: Any, config: dict, env: Any, positional: bool = Tru
     from .online.config import TrainConfig
 
     number = isinstance(steps, (int, float, np.integer, np.floating)) and not isinstance(steps, (bool, np.bool_))
+    if number and not math.isfinite(float(steps)):
+        raise TypeError(f"dher.learn counts a run in epochs, not env steps ({steps!r} was given): pass epochs=N")
     if not number and not positional:
         raise TypeError(f"dher.learn counts a run in epochs (total_timesteps={steps!r} was given): pass epochs=N")
     if not number:
@@ -548,8 +574,12 @@ def _interrupted(exc: KeyboardInterrupt, trainer, call: str) -> None:
     from .envs.goal import API_PREFIX as prefix
 
     env = ", env=<the same env>" if str(getattr(trainer.cfg, "env_id", "")).startswith(prefix) else ""
-    exc.add_note(f"dher: interrupted; the run is kept in {trainer.run_dir} up to its last checkpoint: "
-                 f"dher.{call}({str(trainer.run_dir)!r}{env}) continues it")
+    note = (f"dher: interrupted; the run is kept in {trainer.run_dir} up to its last checkpoint: "
+            f"dher.{call}({str(trainer.run_dir)!r}{env}) continues it")
+    if hasattr(exc, "add_note"):
+        exc.add_note(note)
+    else:  # Python 3.10 (no add_note): the notes a 3.11 traceback prints, for callers that read them
+        exc.__notes__ = [*getattr(exc, "__notes__", []), note]
 
 
 def _train(trainer, on_epoch, on_start) -> RunResult:
@@ -704,7 +734,7 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
     from .offline.agents import REGISTRY as LEARNERS
     from .offline.train import OfflineConfig, OfflineTrainer
 
-    _refuse_unknown(config, OfflineConfig, "dher offline")
+    _refuse_unknown(config, OfflineConfig, "dher offline", OFFLINE_KEYWORDS)
     _callbacks(log=log, on_start=on_start)
     cfg = OfflineConfig(**{"tensorboard": False, **config, "dataset": str(dataset), "algo": algo,
                            "progress": progress, **({"run_dir": str(run_dir)} if run_dir else {})})
@@ -737,7 +767,7 @@ def resume_offline(run_dir: str | Path, *, log: Callable[[str], None] | None = N
         raise ValueError(_continued_by(run_dir, "an online", "dher train --resume", "dher.resume(run_dir, epochs=...)"))
     from .offline.train import OfflineConfig
 
-    _refuse_unknown(changes, OfflineConfig, "dher offline")  # and a value of the wrong type, before config.json
+    _refuse_unknown(changes, OfflineConfig, "dher offline", OFFLINE_KEYWORDS)  # and a value of the wrong type, before config.json
     _callbacks(log=log, on_start=on_start)
     _refuse_diverged(run_dir)
     with _keywords(OfflineConfig):

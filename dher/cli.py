@@ -9,6 +9,7 @@ import dataclasses
 import json
 import re
 import sys
+import time
 from pathlib import Path
 
 from .online.config import PRESETS, TrainConfig, add_config_args, config_from_args, flag
@@ -217,28 +218,49 @@ def cmd_generate(args: argparse.Namespace) -> int:
         print(json.dumps({"mixed": str(path)}))
         return 0
     if args.rebuild_from:
-        paths = rebuild(cfg.env, args.rebuild_from, cfg.out_dir, cfg.dataset_steps, cfg.seed, fmt=cfg.format,
-                        overwrite=args.overwrite)
+        try:
+            paths = rebuild(cfg.env, args.rebuild_from, cfg.out_dir, cfg.dataset_steps, cfg.seed, fmt=cfg.format,
+                            overwrite=args.overwrite)
+        except KeyboardInterrupt:  # the datasets rolled so far stay, and the same command refuses them
+            print(f"\ndher: interrupted; {_rebuild_kept(cfg.env, cfg.out_dir, cfg.format)}", file=sys.stderr)
+            return 130
     else:
+        started = time.time()
         try:
             paths = generate(cfg, overwrite=args.overwrite)
         except KeyboardInterrupt:
-            print(f"\ndher: interrupted; {_generation_kept(Path(cfg.out_dir) / cfg.env)}", file=sys.stderr)
+            kept = _generation_kept(Path(cfg.out_dir) / cfg.env, args.overwrite, started)
+            print(f"\ndher: interrupted; {kept}", file=sys.stderr)
             return 130
     print(json.dumps({k: str(v) for k, v in paths.items()}))
     return 0
 
 
-def _generation_kept(out: Path) -> str:
-    """What an interrupted ``dher generate`` left in ``out`` and how to go on from it."""
+def _rebuild_kept(env: str, out_dir: str, fmt: str) -> str:
+    """What an interrupted ``dher generate --rebuild-from`` left: the datasets it had written whole."""
+    from .offline.generate import dataset_targets
+
+    there = [p for p in dataset_targets(env, out_dir, fmt) if p.exists()]
+    if not there:
+        return "no dataset was written: the same command again rolls them"
+    return (f"{len(there)} of the 5 datasets are in {there[0].parent} ({', '.join(p.name for p in there)}): the same "
+            "command with --overwrite rolls all five again (without it, datasets already there are refused)")
+
+
+def _generation_kept(out: Path, overwrite: bool = False, started: float | None = None) -> str:
+    """What an interrupted ``dher generate`` (begun at ``started``) left in ``out`` and how to go on
+    from it.  The checkpoint is read first: a generation started with ``--overwrite`` has the earlier
+    generation's ``policies.pt`` beside it until its own SAC run ends."""
     from .offline.generate import CHECKPOINT
 
-    if (out / "policies.pt").exists():
+    if (out / CHECKPOINT).exists():
+        same = "the same command without --overwrite" if overwrite else "the same command again"
+        return (f"{same} resumes the SAC run from its last checkpoint ({out / CHECKPOINT}); "
+                "--overwrite starts afresh")
+    policies = out / "policies.pt"
+    if policies.exists() and (not overwrite or started is None or policies.stat().st_mtime >= started):
         return (f"the SAC run is done ({out / 'policies.pt'}): roll its datasets with --rebuild-from {out} "
                 "--out-dir ANOTHER (or --overwrite to generate afresh)")
-    if (out / CHECKPOINT).exists():
-        return (f"the same command again resumes the SAC run from its last checkpoint ({out / CHECKPOINT}); "
-                "--overwrite starts afresh")
     return "no checkpoint was written yet (one every --checkpoint-every steps): the same command again starts afresh"
 
 

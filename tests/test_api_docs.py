@@ -96,7 +96,8 @@ def test_learn_refuses_unknown_fields_and_envs_it_cannot_copy():
         dher.learn_offline("no-such.hdf5", steps=0)
     with pytest.raises(TypeError, match="learn takes the env as its first argument .* not env_id="):
         dher.learn("dher/PointGoal-v0", env_id="FetchPush-v4")
-    with pytest.raises(GoalEnvError, match="^the dher.envs.goal.PointGoalEnv instance given to dher.learn has no time limit"):
+    with pytest.raises(GoalEnvError, match="^the dher.envs.goal.PointGoalEnv instance given to dher.learn has no time limit: "
+                                           "pass max_episode_steps=T$"):  # the whole message (a flag was garbled)
         dher.learn(PointGoalEnv())  # made without gymnasium.make and without a TimeLimit: copies, but no T
     with pytest.raises(TypeError, match="env must be"):
         dher.learn(3)
@@ -467,7 +468,7 @@ def test_the_env_given_again_must_be_the_one_the_run_was_trained_on(tmp_path):
     dher.learn(gym.make("dher/PointGoal-v0", step_size=0.1), run_dir=run, **tiny)
     made = json.loads((run / "run.json").read_text())["env_made_from"]
     assert made == {"id": "dher/PointGoal-v0", "kwargs": {"step_size": 0.1}, "max_episode_steps": 20,
-                    "dims": [4, 2, 2]}
+                    "dims": [4, 2, 2], "class": "dher.envs.goal.PointGoalEnv"}
     with pytest.raises(ValueError, match=r"the env given is dher/PointGoal-v0 with kwargs \{'step_size': 0.3\} and "
                                          r"T = 20; .* was trained on dher/PointGoal-v0 with kwargs \{'step_size': 0.1\}"):
         dher.evaluate(run, episodes=1, env=gym.make("dher/PointGoal-v0", step_size=0.3))

@@ -156,3 +156,17 @@ def test_python_names_writes_a_fields_flag_as_its_keyword_and_leaves_the_rest():
     # not a field (a flag of the command alone), inside a word, or a range: unchanged
     assert python_names("--overwrite and --resume; a--epochs; 1--2", TrainConfig) == \
         "--overwrite and --resume; a--epochs; 1--2"
+
+
+def test_an_int_flag_takes_the_notation_help_writes_budgets_in():
+    """``--steps 1e3`` was "invalid int value" while ``--help`` writes budgets as 5e5; a whole number
+    in that notation is taken now, and one that is not whole (or a decimal such as 3.0) is not."""
+    from dher.offline.train import OfflineConfig
+
+    p = argparse.ArgumentParser()
+    add_config_args(p, OfflineConfig)
+    assert p.parse_args(["--steps", "1e3"]).steps == 1000 and p.parse_args(["--steps", "5E5"]).steps == 500_000
+    assert p.parse_args(["--steps", "1_000"]).steps == 1000
+    for bad in ("1.5e0", "1e-3", "3.0", "1e400", "many"):
+        with pytest.raises(SystemExit):
+            p.parse_args(["--steps", bad])

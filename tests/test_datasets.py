@@ -1,6 +1,7 @@
 """Dataset files: round trips of both layouts, every malformed-file error, the episode split."""
 
 import json
+import warnings
 
 import h5py
 import numpy as np
@@ -91,15 +92,47 @@ def test_split_on_terminals_or_timeouts_without_next_observations():
     obs = np.arange(7, dtype=np.float32)[:, None]
     data = {"observations": obs, "actions": np.zeros((7, 1), np.float32), "rewards": np.arange(7, dtype=np.float32),
             "terminals": np.array([0, 1, 0, 0, 0, 0, 0], bool), "timeouts": np.array([0, 0, 0, 0, 1, 0, 0], bool)}
-    a, b, c = d4rl_to_trajectories(data)
-    np.testing.assert_array_equal(a.observations[:, 0], [0, 1, 2])  # next obs of the last step: next row
+    with pytest.warns(UserWarning, match=r"no 'next_observations': the last step of 2 episode\(s\) ended by a time "
+                                         r"limit or the data's end was dropped .* and 1 terminal step\(s\) kept"):
+        a, b, c = d4rl_to_trajectories(data)
+    # The next row after an episode's end is another episode's first state, and was taken as this one's
+    # next state (B bootstrapped from C's first state, 5). A terminal's next state is never bootstrapped
+    # from: A keeps its last step, its own observation standing in; B, cut by its time limit, drops its
+    # last step (its next state is unknown), as D4RL's qlearning_dataset skips it.
+    np.testing.assert_array_equal(a.observations[:, 0], [0, 1, 1])
     assert a.terminations.tolist() == [False, True] and not a.truncations.any()
-    np.testing.assert_array_equal(b.observations[:, 0], [2, 3, 4, 5])
-    assert b.truncations.tolist() == [False, False, True] and not b.terminations.any()
+    np.testing.assert_array_equal(b.observations[:, 0], [2, 3, 4])
+    assert b.truncations.tolist() == [False, True] and not b.terminations.any()
     # C: its last row has no successor, so that transition is dropped and the episode is truncated
     np.testing.assert_array_equal(c.observations[:, 0], [5, 6])
     assert len(c) == 1 and c.truncations.tolist() == [True]
-    assert a.ret == 1.0 and b.ret == 2 + 3 + 4
+    assert a.ret == 1.0 and b.ret == 2 + 3
+    # with next_observations every step stays, and no warning is given
+    nxt = dict(data, next_observations=obs + 0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        a, b, c = d4rl_to_trajectories(nxt)
+    np.testing.assert_array_equal(b.observations[:, 0], [2, 3, 4, 4.5])
+    assert len(c) == 2
+
+
+def test_a_d4rl_file_with_no_rows_no_timeouts_or_an_empty_minari_episode_says_so(tmp_path):
+    """An empty file and a Minari episode of 0 steps raised an IndexError and a memoryview error; a
+    file without 'timeouts' said only "missing key": it says what the key is for."""
+    base = {"observations": np.zeros((0, 2), np.float32), "actions": np.zeros((0, 1), np.float32),
+            "rewards": np.zeros(0, np.float32), "terminals": np.zeros(0, bool), "timeouts": np.zeros(0, bool)}
+    write_raw(tmp_path / "empty.hdf5", **base)
+    with pytest.raises(DatasetError, match=r"empty.hdf5: holds no rows \('observations' is empty\)$"):
+        load(tmp_path / "empty.hdf5")
+    write_raw(tmp_path / "nt.hdf5", **{k: np.zeros((3,) + v.shape[1:], v.dtype) for k, v in base.items()
+                                       if k != "timeouts"})
+    with pytest.raises(DatasetError, match=r"nt.hdf5: missing key 'timeouts': without it an episode cut by its time "
+                                           r"limit runs on into the next one"):
+        load(tmp_path / "nt.hdf5")
+    with h5py.File(tmp_path / "ok.hdf5", "w"):
+        pass
+    with pytest.raises(DatasetError, match="missing key 'observations'"):  # another key missing: said as before
+        load(tmp_path / "ok.hdf5")
 
 
 def write_raw(path, **arrays):
@@ -151,10 +184,15 @@ def test_malformed_d4rl_files(tmp_path):
     p.write_text("not hdf5 at all")
     with pytest.raises(DatasetError, match="not a readable HDF5 file"):
         read_d4rl(p)
-    for n in (0, 1):  # no row, or one row whose next observation is unknown: not one transition
-        write_raw(p, **good_arrays(n))
-        with pytest.raises(DatasetError, match=rf"x\.hdf5: no complete transition \({n} rows"):
-            load(p)
+    write_raw(p, **good_arrays(0))  # no row (with next_observations too, which raised an IndexError)
+    with pytest.raises(DatasetError, match=r"x\.hdf5: holds no rows"):
+        load(p)
+    write_raw(p, **good_arrays(0), next_observations=np.zeros((0, 2), np.float32))
+    with pytest.raises(DatasetError, match=r"x\.hdf5: holds no rows"):
+        load(p)
+    write_raw(p, **good_arrays(1))  # one row whose next observation is unknown: not one transition
+    with pytest.raises(DatasetError, match=r"x\.hdf5: no complete transition \(1 rows"):
+        load(p)
     write_raw(p, **good_arrays(2))  # two rows: one transition
     assert [len(t) for t in load(p).trajectories] == [1]
 
@@ -218,6 +256,14 @@ def test_malformed_minari_folders(tmp_path):
     with h5py.File(tmp_path / "m" / "data" / "main_data.hdf5", "a") as f:
         del f["episode_2/rewards"]
     with pytest.raises(DatasetError, match="episode_2: missing key 'rewards'"):
+        read_minari(tmp_path / "m")
+    write_minari(tmp_path / "m", trajs())
+    with h5py.File(tmp_path / "m" / "data" / "main_data.hdf5", "a") as f:  # an episode of 0 steps
+        for k, rows in (("observations", 1), ("actions", 0), ("rewards", 0), ("terminations", 0), ("truncations", 0)):
+            arr = f[f"episode_1/{k}"][()][:rows]
+            del f[f"episode_1/{k}"]
+            f["episode_1"].create_dataset(k, data=arr)
+    with pytest.raises(DatasetError, match=r"episode_1: an episode of 0 steps \(1 observation, no action\); remove it"):
         read_minari(tmp_path / "m")
     write_minari(tmp_path / "m", trajs())
     meta = json.loads((tmp_path / "m" / "data" / "metadata.json").read_text())

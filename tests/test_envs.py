@@ -140,7 +140,7 @@ def test_an_env_without_a_time_limit_is_asked_for_one_only_if_it_is_a_goal_env()
     gym.register("dhertest/PointNoLimit-v0", entry_point="dher.envs.goal:PointGoalEnv")
     gym.register("dhertest/PendulumNoLimit-v0", entry_point="gymnasium.envs.classic_control:PendulumEnv")
     try:
-        with pytest.raises(GoalEnvError, match="PointNoLimit-v0 has no time limit: pass max_episode_steps=T \\(dher train: --max-episode-steps T\\)"):
+        with pytest.raises(GoalEnvError, match="PointNoLimit-v0 has no time limit: pass max_episode_steps=T$"):
             make_env("dhertest/PointNoLimit-v0")
         env, spec = make_env("dhertest/PointNoLimit-v0", max_episode_steps=7)
         assert spec.horizon == 7

@@ -2,6 +2,7 @@
 the shipped form (policies + recorded actions) rebuilds the same files."""
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from dher.offline.generate import GenerateConfig, generate, point_dataset, rebui
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     out = tmp_path_factory.mktemp("gen")
-    cfg = GenerateConfig(env="hopper", total_steps=400, start_steps=200, eval_every=200, eval_episodes=1,
+    cfg = GenerateConfig(env="hopper", total_steps=400, start_steps=100, eval_every=200, eval_episodes=1,
                          medium_return=-1e9, dataset_steps=150, seed=0, out_dir=str(out))
     return out, generate(cfg, log=lambda *_: None)
 
@@ -126,9 +127,12 @@ def test_an_interrupted_generation_resumes_to_the_same_datasets(tiny, tmp_path):
     """A generation stopped mid-way (Ctrl-C, a lost machine) lost its SAC run: the same command
     started it afresh.  It checkpoints now at episode ends (every ``checkpoint_every`` steps) and
     the same call again goes on from the last one, to the datasets and policies an unstopped
-    generation writes.  Stopped at the first evaluation (step 200), it resumes from before it: the
-    medium policy (step 200), medium-replay (the first 200 steps), the expert and every evaluation
-    come from the resumed part.  Other settings are refused, with the field (the datasets' size is
+    generation writes.  Stopped at the second evaluation (step 400), it resumes from between the two,
+    with SAC updated since step 100 and one evaluation's snapshot taken: SAC's weights and optimiser,
+    the torch generator its actions draw from, the replay and the snapshots must all come back whole
+    for the expert policy, the evaluations and every dataset to match.  (Stopped before SAC's first
+    update, as this test once was, a resume that restored no SAC state would pass.)  Other settings
+    are refused, with the field (the datasets' size is
     free: SAC never sees it); ``overwrite`` starts afresh; the checkpoint goes once policies.pt is
     written."""
     import torch
@@ -137,19 +141,20 @@ def test_an_interrupted_generation_resumes_to_the_same_datasets(tiny, tmp_path):
     from dher.offline.generate import CHECKPOINT
 
     out, paths = tiny
-    cfg = GenerateConfig(env="hopper", total_steps=400, start_steps=200, eval_every=200, eval_episodes=1,
+    cfg = GenerateConfig(env="hopper", total_steps=400, start_steps=100, eval_every=200, eval_episodes=1,
                          medium_return=-1e9, dataset_steps=150, seed=np.int64(0), out_dir=str(tmp_path),
                          checkpoint_every=60)  # a NumPy seed, as Python callers give one: stored as its number
 
-    def stop_at_the_first_eval(line):
-        if "step 200/400" in line:
+    def stop_at_the_second_eval(line):
+        if "step 400/400" in line:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        generate(cfg, log=stop_at_the_first_eval)
+        generate(cfg, log=stop_at_the_second_eval)
     ckpt = tmp_path / "hopper" / CHECKPOINT
     saved = safe_load(ckpt)  # plain values and arrays only (a NumPy scalar would be refused)
-    assert 60 < saved["next"] < 200 and not saved["snapshots"] and not (tmp_path / "hopper" / "policies.pt").exists()
+    assert 240 <= saved["next"] < 400 and [s[0] for s in saved["snapshots"]] == [200]
+    assert saved["sac"] and not (tmp_path / "hopper" / "policies.pt").exists()
     assert saved["replay"]["terminals"][saved["next"] - 1] or saved["replay"]["timeouts"][saved["next"] - 1]
     assert len(saved["replay"]["actions"]) == saved["next"]
     other = GenerateConfig(**{**cfg.__dict__, "total_steps": 600})
@@ -168,7 +173,7 @@ def test_an_interrupted_generation_resumes_to_the_same_datasets(tiny, tmp_path):
     for who in ("medium", "expert"):
         assert all(torch.equal(ours[who][k], theirs[who][k]) for k in ours[who])
     assert json.loads((tmp_path / "hopper" / "generation.json").read_text())["evals"] == json.loads(
-        (out / "hopper" / "generation.json").read_text())["evals"]  # both evaluations: after the checkpoint
+        (out / "hopper" / "generation.json").read_text())["evals"]  # the first from the checkpoint, the second after it
     # --overwrite over an unfinished one starts afresh (its checkpoint is not taken); a resume may change
     # the datasets' size; a small budget
     small = GenerateConfig(env="hopper", total_steps=80, start_steps=40, eval_every=40, eval_episodes=1,
@@ -187,6 +192,20 @@ def test_an_interrupted_generation_resumes_to_the_same_datasets(tiny, tmp_path):
         assert any("resuming" in line for line in lines) != overwrite
         assert not (tmp_path / "b" / "hopper" / CHECKPOINT).exists()
         assert len(read_d4rl(made["medium"])["rewards"]) == (30 if resume_with else 20)
+    # An --overwrite generation over a finished one, stopped, was left for good: the same command
+    # without --overwrite was refused (the earlier policies.pt), with it the checkpoint was dropped.
+    # The checkpoint says now that its generation replaces the earlier one, and a resume does so.
+    other_seed = GenerateConfig(**{**small.__dict__, "seed": 1})
+    with pytest.raises(KeyboardInterrupt):
+        generate(other_seed, log=stop_at_80, overwrite=True)
+    assert safe_load(tmp_path / "b" / "hopper" / CHECKPOINT)["overwrite"] is True
+    assert json.loads((tmp_path / "b" / "hopper" / "generation.json").read_text())["seed"] == 0  # kept until the end
+    lines.clear()
+    generate(other_seed, log=lines.append)
+    assert any("resuming" in line for line in lines)
+    assert json.loads((tmp_path / "b" / "hopper" / "generation.json").read_text())["seed"] == 1
+    with pytest.raises(FileExistsError, match="already holds a generation"):  # a plain one still is refused
+        generate(other_seed, log=lambda *_: None)
 
 
 def test_an_interrupted_generation_says_what_it_kept(tmp_path):
@@ -202,5 +221,20 @@ def test_an_interrupted_generation_says_what_it_kept(tmp_path):
     (out / CHECKPOINT).write_bytes(b"x")
     assert _generation_kept(out).startswith("the same command again resumes the SAC run from its last checkpoint")
     (out / "policies.pt").write_bytes(b"x")
+    assert _generation_kept(out).startswith("the same command again resumes the SAC run")  # the checkpoint first
+    assert _generation_kept(out, overwrite=True).startswith("the same command without --overwrite resumes the SAC run")
+    (out / CHECKPOINT).unlink()
     assert _generation_kept(out).startswith(f"the SAC run is done ({out / 'policies.pt'}): roll its datasets with "
                                             f"--rebuild-from {out}")
+    # under --overwrite, an earlier generation's policies.pt is not this one's; one written since it began is
+    assert _generation_kept(out, True, time.time() + 60).startswith("no checkpoint was written yet")
+    assert _generation_kept(out, True, time.time() - 60).startswith("the SAC run is done")
+    # an interrupted --rebuild-from said "nothing was kept: the same command again starts afresh", which then
+    # refused the datasets it had kept
+    from dher.cli import _rebuild_kept
+
+    assert _rebuild_kept("hopper", str(tmp_path), "d4rl") == "no dataset was written: the same command again rolls them"
+    (out / "hopper-medium.hdf5").write_bytes(b"x")
+    assert _rebuild_kept("hopper", str(tmp_path), "d4rl") == (
+        f"1 of the 5 datasets are in {out} (hopper-medium.hdf5): the same command with --overwrite rolls all five "
+        "again (without it, datasets already there are refused)")

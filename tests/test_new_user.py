@@ -66,10 +66,11 @@ def test_an_asymmetric_action_box_is_rescaled_and_learnt(asym_module, tmp_path):
 
 
 def test_an_env_without_a_time_limit_names_the_flag(asym_module):
-    """The flag on the command line, the keyword in Python (which it names first)."""
+    """The flag on the command line, the keyword in Python (each alone: a flag quoted in the Python
+    message was rewritten into a keyword by the message's own keyword naming)."""
     from dher.core.fields import CLI_CALLER
 
-    with pytest.raises(GoalEnvError, match=r"pass max_episode_steps=T \(dher train: --max-episode-steps T\)$"):
+    with pytest.raises(GoalEnvError, match=r"has no time limit: pass max_episode_steps=T$"):
         make_env("asym/NoLimit-v0", env_module="asym_envs")
     token = CLI_CALLER.set(True)
     try:
@@ -517,9 +518,12 @@ def test_an_instance_made_without_gymnasium_make_trains_from_copies_taken_when_i
     assert copy.unwrapped.step_size == 0.05 and copy.unwrapped is not env.unwrapped
     assert copy.spec.max_episode_steps == 9
     copy.close()
-    with pytest.raises(ValueError, match=f"the env given is a {__name__}._Other instance; .* was trained on a "
-                                         "dher.envs.goal.PointGoalEnv instance: pass that env"):
+    other = f"the env given is a {__name__}._Other env; .* was trained on a dher.envs.goal.PointGoalEnv env: pass that env"
+    with pytest.raises(ValueError, match=other):
         dher.evaluate(r.run_dir, episodes=1, env=gym.wrappers.TimeLimit(_Other(), max_episode_steps=9))
+    with pytest.raises(ValueError, match=other):  # given as a factory, its env's class is compared too (it was not)
+        dher.evaluate(r.run_dir, episodes=1, env=lambda: gym.wrappers.TimeLimit(_Other(), max_episode_steps=9))
+    assert meta["env_made_from"]["class"] == "dher.envs.goal.PointGoalEnv"
     assert dher.evaluate(r.run_dir, episodes=2, env=gym.wrappers.TimeLimit(PointGoalEnv(), 9))["episodes"] == 2
     with pytest.raises(ValueError, match="cannot copy this PointGoalEnv instance .*TypeError: holds a live handle.*"
                                          "pass a factory instead"):
@@ -538,6 +542,12 @@ def test_learn_given_env_steps_says_that_dher_counts_epochs_and_how_many_come_cl
             call()
     with pytest.raises(TypeError, match=r"= 10 x 1 x 2 = 20 episodes .* at T = 7 is epochs=36;"):
         dher.learn("dher/PointGoal-v0", 5000, n_cycles=10, n_workers=1, max_episode_steps=7)
+    # a preset's epoch is the one counted (demo: 10 x 1 x 2 = 20 episodes; it was counted as 500)
+    with pytest.raises(TypeError, match=r"= 10 x 1 x 2 = 20 episodes .* at T = 20 is epochs=250;"):
+        dher.learn("dher/PointGoal-v0", 100_000, preset="demo")
+    for endless in (float("inf"), float("nan")):  # an OverflowError and a ValueError from round() before
+        with pytest.raises(TypeError, match=r"^dher.learn counts a run in epochs, not env steps \((inf|nan) was given\)"):
+            dher.learn("dher/PointGoal-v0", endless)
 
 
 _TINY_API = dict(epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1, n_test_rollouts=1,
@@ -584,6 +594,10 @@ def test_callbacks_an_sb3_user_writes_stop_are_checked_and_a_ctrl_c_names_the_re
                    on_epoch=lambda row: seen.append(row["epoch"]) or row["epoch"] < 2)
     assert seen == [1, 2] and len(r.history) == 2
     assert len(dher.resume(r).history) == 3  # checkpointed where it stopped
+    # a NumPy False stops too (``lambda r: np.isfinite(r["q_mean"])`` went on: ``np.False_ is False`` is false)
+    r = dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "np", **{**_TINY_API, "epochs": 3},
+                   on_epoch=lambda row: np.bool_(row["epoch"] < 1))
+    assert len(r.history) == 1
     with pytest.raises(TypeError, match="^on_epoch must be a function .*got int$"):
         dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "n", on_epoch=5, **_TINY_API)
     assert not (tmp_path / "n").exists()
@@ -600,6 +614,18 @@ def test_callbacks_an_sb3_user_writes_stop_are_checked_and_a_ctrl_c_names_the_re
         dher.learn(lambda: gym.wrappers.TimeLimit(PointGoalEnv(), 20), run_dir=tmp_path / "f", on_epoch=ctrl_c,
                    **_TINY_API)
     assert exc.value.__notes__[0].endswith(f"dher.resume({str(tmp_path / 'f')!r}, env=<the same env>) continues it")
+    # Python 3.10 has no add_note (the note was an AttributeError raised over the Ctrl-C): notes set by hand
+    from types import SimpleNamespace
+
+    from dher.api import _interrupted
+
+    class OldInterrupt:  # an exception as 3.10 makes one: no add_note
+        pass
+
+    old = OldInterrupt()
+    _interrupted(old, SimpleNamespace(run_dir=tmp_path / "o", cfg=SimpleNamespace(env_id="FetchPush-v4")), "resume")
+    assert old.__notes__ == [f"dher: interrupted; the run is kept in {tmp_path / 'o'} up to its last "
+                             f"checkpoint: dher.resume({str(tmp_path / 'o')!r}) continues it"]
 
 
 def test_sb3_habits_get_dher_s_way(tmp_path):
@@ -611,6 +637,20 @@ def test_sb3_habits_get_dher_s_way(tmp_path):
     with pytest.raises(TypeError, match=r"unknown config fields \['callback', 'learning_rate'\] .*Stable-Baselines3's "
                                         r"keywords in dher: callback: on_epoch= .*; learning_rate: lr_actor= and lr_critic="):
         dher.learn("dher/PointGoal-v0", callback=print, learning_rate=1e-3)
+    # offline, the answers name the offline fields (lr_actor= and on_epoch= were named, which it refuses)
+    with pytest.raises(TypeError, match=r"unknown config fields \['callback', 'learning_rate', 'total_timesteps'\] "
+                                        r".*Stable-Baselines3 and d3rlpy's keywords in dher: callback: log= .*; "
+                                        r"learning_rate: lr_q= .*lr_pi= .*lr_bc= .*; total_timesteps: steps= "):
+        dher.learn_offline("no-such.hdf5", callback=print, learning_rate=1e-3, total_timesteps=10)
+    import re
+    from dataclasses import fields
+
+    from dher.api import OFFLINE_KEYWORDS
+    from dher.offline.train import OfflineConfig
+
+    names = {f.name for f in fields(OfflineConfig)} | {"log", "progress", "run_dir"}
+    for answer in OFFLINE_KEYWORDS.values():  # every field an answer names is one learn_offline takes
+        assert all(k in names for k in re.findall(r"(\w+)=", answer)), answer
     with pytest.raises(TypeError, match=r"takes the env alone as its positional argument \(an env came second\)"):
         dher.learn("MultiInputPolicy", PointGoalEnv())
     with pytest.raises(TypeError, match=r"\(str 'runs/x' came second\)"):
@@ -667,6 +707,13 @@ def test_a_parameter_of_a_part_the_run_does_not_use_is_said_to_do_nothing(tmp_pa
     with pytest.warns(UserWarning, match=r"^learn: dh_sigma does nothing in this run: it is read by correction "
                                          r"decayed only \(this run: correction her\)$"):
         dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", dh_sigma=0.5, **_TINY_API)
+    # a preset's own fields are not the caller's: dh-text under correction her warned of its seven dh_ fields
+    # in Python (the CLI, rightly, of none)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*does nothing in this run")
+        dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "p", preset="dh-text", correction="her", **_TINY_API)
     out = subprocess.run([sys.executable, "-m", "dher", "train", "--env-id", "dher/PointGoal-v0", "--epochs", "1",
                           "--n-cycles", "1", "--n-workers", "1", "--n-batches", "1", "--hidden", "8", "--layers", "1",
                           "--policy-delay", "3", "--progress", "false", "--tensorboard", "false",

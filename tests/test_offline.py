@@ -776,11 +776,13 @@ def test_the_datasets_table_counts_complete_episodes_as_generate_does(tmp_path):
     write_d4rl(tmp_path / "d" / "toy" / "toy-medium.hdf5", data, {"policy": "hand-made"})
     row = next(ln for ln in datasets_table(tmp_path / "d").splitlines() if ln.startswith("| toy-medium |"))
     assert [c.strip() for c in row.split("|")[2:5]] == ["7", "2 (+1 cut off)", "4.0 +- 1.0"]
-    # without next_observations a one-row tail is dropped by the loader: both complete episodes still count
+    # without next_observations a one-row tail is dropped by the loader, and so is the last step of the
+    # episode its time limit ended (its next state is unknown; reward 0): both complete episodes still count
     short = {k: v[:6] for k, v in data.items() if k != "next_observations"}
     write_d4rl(tmp_path / "e" / "toy" / "toy-medium.hdf5", short, {"policy": "hand-made"})
-    row = next(ln for ln in datasets_table(tmp_path / "e").splitlines() if ln.startswith("| toy-medium |"))
-    assert [c.strip() for c in row.split("|")[2:5]] == ["5", "2", "4.0 +- 1.0"], row  # 5 transitions: the last is unknown
+    with pytest.warns(UserWarning, match="the last step of 2 episode"):
+        row = next(ln for ln in datasets_table(tmp_path / "e").splitlines() if ln.startswith("| toy-medium |"))
+    assert [c.strip() for c in row.split("|")[2:5]] == ["4", "2", "4.0 +- 1.0"], row  # rows 0, 1 and 2, 3
 
 
 def test_the_datasets_table_names_the_point_datasets_behaviour(tmp_path):
@@ -961,3 +963,64 @@ def test_a_missing_subset_or_a_folder_of_datasets_names_what_is_there(tmp_path):
         plan(tmp_path / "d", ["hopper"], ["medium"], ["bc"], [0], {}, tmp_path / "runs")
     with pytest.raises(DatasetError, match=r"point is a folder of datasets, not one: it holds point-mixed.hdf5; pass"):
         load(tmp_path / "d" / "point")
+
+
+def test_an_action_space_the_offline_learners_cannot_act_in_is_refused():
+    """The offline learners act in [-h, h] on every dimension: a box [0, 1] x [-3, 3] trained without a
+    word (its second action stuck below 1), and a discrete space raised an IndexError."""
+    import gymnasium as gym
+
+    from dher.offline.train import refuse_unsupported_actions
+
+    refuse_unsupported_actions(gym.spaces.Box(-2.0, 2.0, (3,)), "ok-v0")  # one h for all: taken
+    with pytest.raises(ValueError, match=r"^asym-v0's action box is \[0, -3\] to \[1, 3\]; dher's offline learners "
+                                         r"act in \[-h, h\] on every dimension .*RescaleAction\(env, -1, 1\)"):
+        refuse_unsupported_actions(gym.spaces.Box(np.array([0.0, -3.0]), np.array([1.0, 3.0])), "asym-v0")
+    with pytest.raises(ValueError, match=r"box is \[-1, -2\] to \[1, 2\]"):  # symmetric, two scales
+        refuse_unsupported_actions(gym.spaces.Box(np.array([-1.0, -2.0]), np.array([1.0, 2.0])), "two-v0")
+    with pytest.raises(ValueError, match=r"^cart-v0 has Discrete actions; dher's offline learners take a flat "
+                                         r"continuous \(Box\) action space only$"):
+        refuse_unsupported_actions(gym.spaces.Discrete(2), "cart-v0")
+
+
+def test_observations_at_a_huge_scale_are_normalised_not_zeroed():
+    """Observations near 1e30 made the float32 std inf, so every normalised input was 0 and a run
+    trained on nothing without a word; their moments are summed in float64 now, and ordinary data
+    keep the float32 moments they always had."""
+    from dher.offline.replay import _moments
+
+    x = np.array([[1.0, 2.0], [3.0, 6.0]], np.float32)
+    mean, std = _moments(x, "observations")
+    np.testing.assert_array_equal(mean, [2.0, 4.0])
+    np.testing.assert_array_equal(std, np.float32([1.0, 2.0]) + np.float32(1e-3))  # hand-computed: |x - mean|
+    mean, std = _moments(x * np.float32(1e30), "observations")
+    np.testing.assert_allclose(mean, [2e30, 4e30], rtol=1e-6)
+    np.testing.assert_allclose(std, [1e30, 2e30], rtol=1e-6)
+    assert np.all(np.isfinite((x * np.float32(1e30) - mean) / std))
+
+
+def test_an_evaluation_repeats_itself_and_takes_nothing_from_training(tmp_path):
+    """BCQ and BEAR sample candidate actions when they act, from torch's generator: one policy
+    evaluated twice gave two results (a hopper BEAR policy scored 104 at its last evaluation and 1015
+    in final.json), and each evaluation's draws moved training's generator, so how often a run
+    evaluated changed what it learnt.  An evaluation seeds its own fork of the generator now."""
+    from dher.offline.train import OfflineConfig, OfflineTrainer
+
+    data = point_dataset(tmp_path / "p.hdf5", episodes=30, seed=0)
+
+    def run(name, eval_every):
+        t = OfflineTrainer(OfflineConfig(dataset=str(data), algo="bear", steps=20, bc_steps=10, warm_start=5,
+                                         eval_every=eval_every, eval_episodes=1, final_episodes=2, vae_hidden=32,
+                                         torch_threads=1, progress=False, tensorboard=False,
+                                         run_dir=str(tmp_path / name)))
+        t.train(log=lambda *_: None)
+        return t
+
+    a, b = run("a", 10), run("b", 20)  # a evaluates at step 10 too, b only at its end
+    weights = [[p.detach().clone() for p in t.agent.policy.parameters()] for t in (a, b)]
+    assert all(torch.equal(x, y) for x, y in zip(*weights))
+    torch.manual_seed(123)
+    first = a.evaluate(3)
+    after = torch.rand(1)
+    torch.manual_seed(123)
+    assert a.evaluate(3) == first and torch.equal(torch.rand(1), after)  # the same, and the generator untouched

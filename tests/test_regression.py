@@ -61,8 +61,12 @@ RECORDED = {
     # acting; BEAR's raw-action MMD, target actor and mean-over-samples Q), recorded on an AMD EPYC; before,
     # off-bcq [-445.9103313691073, -20.0, -1.0737791061401367],
     # off-bear [-425.96774772972935, -20.0, -0.9847806692123413]
-    'off-bcq': [-446.08461696317215, -20.0, -1.073785424232483],
-    'off-bear': [-423.05565812333646, -20.0, -0.9807190299034119],
+    # 2026-12-24: an evaluation seeds its own fork of torch's generator (it drew from training's, so the
+    # step-10 evaluation moved what BCQ and BEAR learnt after it); recorded on an AMD EPYC, before,
+    # off-bcq [-446.08461696317215, -20.0, -1.073785424232483],
+    # off-bear [-423.05565812333646, -20.0, -0.9807190299034119]; BC, BRAC and offline DH: the same to the last bit
+    'off-bcq': [-445.9752046987653, -20.0, -1.0737833976745605],
+    'off-bear': [-422.42826983239564, -20.0, -0.9809039831161499],
     # paths without a fingerprint until issue 27, recorded before its refactor on an AVX2 CPU
     'ddpg-dh-once': [-6.386185097129783, 4.529731297283433, -0.18095126934349537, 0.6104144354661306, 0.0],
     'ddpg-dh-once-shifted': [-6.423573159438092, 4.5333156763226725, -0.19101379004617533, 37.16996240615845, 0.0],

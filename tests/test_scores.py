@@ -45,3 +45,18 @@ def test_local_references_and_errors():
 def test_summarize_final_scores():
     mean, std = summarize([40.0, 50.0, 60.0])
     assert mean == 50.0 and std == pytest.approx(np.sqrt(200 / 3))
+
+
+def test_env_ids_and_dataset_names_name_their_d4rl_task():
+    """``normalized_score(r, "Hopper-v5")`` and ``"hopper-medium-v2"`` were refused ("no D4RL reference
+    returns") though they name the hopper task; another task's message says which tasks dher holds."""
+    from dher.offline.scores import reference_task
+
+    for name in ("Hopper-v5", "hopper-medium-v2", "hopper-medium-replay-v2", "d4rl/hopper-expert-v2"):
+        assert reference_task(name) == "hopper"
+        assert normalized_score(3234.3, name) == pytest.approx(100.0)
+    assert reference_task("HalfCheetah-v4") == "halfcheetah" and reference_task("Walker2d-v5") == "walker2d"
+    assert reference_task("antmaze-umaze-v2") is None and reference_task(None) is None
+    with pytest.raises(ValueError, match=r"no D4RL reference returns for 'antmaze-umaze-v2': dher holds D4RL's v2 "
+                                         r"locomotion ones, halfcheetah, hopper, walker2d .*random_return="):
+        normalized_score(1.0, "antmaze-umaze-v2")

@@ -118,12 +118,31 @@ def check_types(data: dict, cls: type, where: str) -> None:
                              f"{name}" + (" or null (auto)" if optional else ""))
 
 
+def _parse_int(s: str) -> int:
+    """An integer flag, also in the notation ``--help`` writes budgets in (``5e5``, ``1_000``): a
+    value that is no whole number (``1.5``, ``1e-3``) is refused as before."""
+    try:
+        return int(s)
+    except ValueError:
+        pass
+    try:
+        x = float(s)
+    except ValueError:
+        raise ValueError(f"invalid int value: {s!r}") from None
+    if not x.is_integer() or "e" not in s.lower():  # 3.0 is still refused: an int flag takes no decimals
+        raise ValueError(f"invalid int value: {s!r}")
+    return int(x)
+
+
+_parse_int.__name__ = "int"  # argparse names the type in its errors
+
+
 def field_parser(f: dataclasses.Field):
     """The string-to-value parser of a config field (bool, int, float or str); an ``Optional``
     field also takes ``auto``, its ``None``.  Annotations may be strings (``from __future__
     import annotations``) or typing objects (``Optional[int]``, ``int | None``)."""
     name, optional = field_type(f)
-    base = {"bool": _parse_bool, "int": int, "float": float, "str": str}[name]
+    base = {"bool": _parse_bool, "int": _parse_int, "float": float, "str": str}[name]
     if not optional:
         return base
 

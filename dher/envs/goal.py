@@ -541,8 +541,9 @@ def _horizon(env_id: str, max_episode_steps: int | None) -> int:
         _checked_goal_env(built, env_id).close()
         from ..core.fields import CLI_CALLER
 
-        raise GoalEnvError(f"{env_id} has no time limit: pass " + ("--max-episode-steps T" if CLI_CALLER.get() else
-                                                                   "max_episode_steps=T (dher train: --max-episode-steps T)"))
+        # each caller's own spelling alone (a flag quoted in a Python message was rewritten as a keyword)
+        raise GoalEnvError(f"{env_id} has no time limit: pass "
+                           + ("--max-episode-steps T" if CLI_CALLER.get() else "max_episode_steps=T"))
     return horizon
 
 

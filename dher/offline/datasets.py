@@ -189,12 +189,18 @@ def read_d4rl(path: str | Path) -> dict[str, np.ndarray]:
     """Read and validate a D4RL-layout file; returns its arrays and ``metadata`` (a dict)."""
     path = Path(path)
     with _open(path) as f:
+        if "timeouts" not in f and all(k in f for k in D4RL_REQUIRED if k != "timeouts"):
+            raise DatasetError(f"{path}: missing key 'timeouts': without it an episode cut by its time limit runs on "
+                               "into the next one (its next state would be the next episode's first); add a "
+                               "'timeouts' array, 1 at each episode's last step that no terminal ends")
         data = {k: _read(f, k, path) for k in D4RL_REQUIRED}
         for opt in ("next_observations", "infos/qpos", "infos/qvel"):
             if opt in f:
                 data[opt] = _read(f, opt, path)
         meta = _read_metadata(f["metadata"]) if "metadata" in f else {}
     n = len(data["observations"])
+    if n == 0:
+        raise DatasetError(f"{path}: holds no rows ('observations' is empty)")
     for key, arr in data.items():
         if arr.dtype.kind not in "biuf":  # strings, bytes, objects: not numbers (numpy's own error named neither)
             raise DatasetError(f"{path}: {key!r} holds {arr.dtype} values, not numbers")
@@ -223,9 +229,14 @@ def read_d4rl(path: str | Path) -> dict[str, np.ndarray]:
 def d4rl_to_trajectories(data: dict[str, np.ndarray]) -> list[Trajectory]:
     """Split flat D4RL arrays into episodes at ``terminals | timeouts``.
 
-    The observation after the last step of an episode is ``next_observations`` when present,
-    else the next row's observation (D4RL's own convention); for the final row without a
-    successor, an episode whose next observation is unknown drops that last step.
+    The observation after each step is ``next_observations`` when the file has it.  Without it,
+    a step's next observation is the next row's within an episode; at an episode's end the next
+    row is another episode's first state, so it is not taken (it was, and a time-limit end then
+    bootstrapped from a state of another episode, which in goal mode also became a hindsight goal):
+    an episode cut by its time limit (or by the end of the data) drops its last step, whose next
+    state is unknown, as D4RL's ``qlearning_dataset`` skips it; one ended by a terminal keeps it
+    (its reward ends the episode, and nothing bootstraps from it), with its own observation standing
+    for the unknown one (read only as an achieved goal).  A warning says how many ends this touched.
     """
     obs, act, rew = data["observations"], data["actions"], data["rewards"]
     term, tout = data["terminals"], data["timeouts"]
@@ -234,24 +245,34 @@ def d4rl_to_trajectories(data: dict[str, np.ndarray]) -> list[Trajectory]:
     n = len(obs)
     if len(ends) == 0 or ends[-1] != n - 1:
         ends = np.append(ends, n - 1)
-    trajs, start = [], 0
+    trajs, start, dropped, kept = [], 0, 0, 0
     for end in ends:
         stop = end + 1
         if nxt is not None:
             o = np.concatenate([obs[start:stop], nxt[end][None]])
-        elif stop < n:
-            o = np.concatenate([obs[start:stop], obs[stop][None]])
-        else:  # last row, no successor observation: drop the unknown transition
+        elif term[end]:  # nothing bootstraps from a terminal's next state: its own stands in
+            o = np.concatenate([obs[start:stop], obs[end][None]])
+            kept += 1
+        else:  # a time limit's (or the data's) end: the next state is unknown, the step is dropped
             stop -= 1
             o = obs[start : stop + 1]
+            dropped += 1
         if stop > start:
             truncs = tout[start:stop].copy()
             if not (term[stop - 1] or tout[stop - 1]):
-                truncs[-1] = True  # cut by the end of the data
+                truncs[-1] = True  # cut by a time limit or by the end of the data
             trajs.append(Trajectory(o.astype(np.float32), act[start:stop].astype(np.float32),
                                     rew[start:stop].astype(np.float32), term[start:stop].copy(), truncs))
         start = end + 1
+    if nxt is None and (kept or dropped > 1):  # one drop (the data's last row) is the common case
+        import warnings
+
+        warnings.warn(f"no 'next_observations': the last step of {dropped} episode(s) ended by a time limit or the "
+                      f"data's end was dropped (its next state is unknown), and {kept} terminal step(s) kept with "
+                      "their own observation as the next one (never bootstrapped from); a file with "
+                      "'next_observations' keeps every step", stacklevel=2)
     return trajs
+
 
 
 def trajectories_to_d4rl(trajs: list[Trajectory]) -> dict[str, np.ndarray]:
@@ -457,6 +478,8 @@ def read_minari(folder: str | Path) -> Dataset:
                     raise DatasetError(f"{where}: {k!r} have {arrs[k].shape[1]} dims, {names[0]}'s have "
                                        f"{getattr(trajs[0], k).shape[1]}")
             t_len = len(arrs["actions"])
+            if t_len == 0:  # no transition (a zero-step episode broke the fingerprint with a memoryview error)
+                raise DatasetError(f"{where}: an episode of 0 steps (1 observation, no action); remove it")
             if len(arrs["observations"]) != t_len + 1:
                 raise DatasetError(f"{where}: {len(arrs['observations'])} observations for {t_len} actions "
                                    "(expected T+1)")

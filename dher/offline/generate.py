@@ -264,7 +264,8 @@ CHECKPOINT = "generation.ckpt"
 #: Fields a resumed generation may change: the out folder and the cadence change nothing it
 #: computes; the datasets' sizes, format and medium return are used only once SAC has ended.
 RESUME_FREE = ("out_dir", "checkpoint_every", "dataset_steps", "format", "medium_return")
-#: What a generation checkpoint holds (:func:`_generate`'s ``checkpoint``).
+#: What a generation checkpoint holds (:func:`_generate`'s ``checkpoint``), and its ``overwrite``: the
+#: generation was started with ``--overwrite`` and replaces the folder's earlier one when it ends.
 CHECKPOINT_KEYS = ("config", "next", "sac", "rng", "torch_rng", "env_rng", "replay", "snapshots", "elapsed")
 
 
@@ -295,17 +296,20 @@ def _saved_generation(path: Path, cfg: GenerateConfig) -> dict:
 def _generate(cfg: GenerateConfig, log, overwrite: bool) -> dict[str, Path]:
     cfg = GenerateConfig(**_plain_config(cfg))  # a NumPy seed from Python: gymnasium takes only an int
     out = Path(cfg.out_dir) / cfg.env
-    if (out / "policies.pt").exists() and not overwrite:
-        raise FileExistsError(f"{out} already holds a generation ({out / 'policies.pt'}); rebuild its datasets with "
-                              f"--rebuild-from {out} --out-dir ANOTHER, pass --overwrite to replace it, or pick "
-                              "another --out-dir")
-    if not overwrite:
-        refuse_existing_datasets(cfg.env, cfg.out_dir, cfg.format)
-    out.mkdir(parents=True, exist_ok=True)
     ckpt = out / CHECKPOINT
     if overwrite and (ckpt.exists() or ckpt.is_symlink()):
         ckpt.unlink()
     saved = _saved_generation(ckpt, cfg) if ckpt.exists() else None
+    # A generation started with --overwrite replaces the folder's earlier one when it ends; resumed
+    # (the same command without --overwrite: with it, it starts afresh) it still does.
+    replacing = overwrite or bool(saved is not None and saved.get("overwrite"))
+    if (out / "policies.pt").exists() and not replacing:
+        raise FileExistsError(f"{out} already holds a generation ({out / 'policies.pt'}); rebuild its datasets with "
+                              f"--rebuild-from {out} --out-dir ANOTHER, pass --overwrite to replace it, or pick "
+                              "another --out-dir")
+    if not replacing:
+        refuse_existing_datasets(cfg.env, cfg.out_dir, cfg.format)
+    out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     env, eval_env = gym.make(ENV_IDS[cfg.env]), gym.make(ENV_IDS[cfg.env])
@@ -335,7 +339,8 @@ def _generate(cfg: GenerateConfig, log, overwrite: bool) -> dict[str, Path]:
 
     def checkpoint(i):
         """The run after step ``i``, which ended an episode (its reset is still to come)."""
-        saved = {"config": _plain_config(cfg), "next": i + 1, "sac": sac.state_dict(), "rng": rng.bit_generator.state,
+        saved = {"config": _plain_config(cfg), "overwrite": replacing, "next": i + 1, "sac": sac.state_dict(),
+                 "rng": rng.bit_generator.state,
                  "torch_rng": torch.get_rng_state(), "env_rng": env.unwrapped.np_random.bit_generator.state,
                  "replay": {k: v[:i + 1] for k, v in replay.items()}, "snapshots": state["snapshots"],
                  "elapsed": time.time() - t0}

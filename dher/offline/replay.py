@@ -33,6 +33,25 @@ from ..core.decay import decay_from_log_ratio, segment_sum
 from .datasets import Trajectory
 
 
+def _moments(x: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """The normaliser's mean and std (+ 1e-3) of ``x``'s rows (float32).  Where float32 overflows
+    (the squares of values near 1e20: the std became inf and every normalised input 0, a run that
+    trained on nothing without a word) they are summed in float64; moments beyond float32 even
+    so are refused.  Other data get the float32 moments they always had (runs stay as they were)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        mean, std = x.mean(0), x.std(0) + np.float32(1e-3)
+    if np.all(np.isfinite(mean)) and np.all(np.isfinite(std)):
+        return mean, std
+    x64 = np.asarray(x, np.float64)
+    mean, std = x64.mean(0), x64.std(0) + 1e-3
+    with np.errstate(over="ignore"):
+        mean, std = mean.astype(np.float32), std.astype(np.float32)
+    if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std))):
+        raise ValueError(f"the dataset's {what} reach {np.abs(x64).max():.3g}: their mean or spread is beyond "
+                         "float32, so they cannot be normalised (rescale them)")
+    return mean, std
+
+
 @dataclass
 class OfflineBatch:
     """A sampled offline batch, in the online batch's words (:class:`dher.replay.her.Batch`): ``actions``,
@@ -91,8 +110,7 @@ class OfflineReplay:
         self.goal_tol, self.goal_reward_weight = goal_tol, goal_reward_weight
         lengths = np.array([len(t) for t in trajs])
         all_obs = np.concatenate([t.observations for t in trajs]).astype(np.float32)
-        self.mean = all_obs.mean(0)
-        self.std = all_obs.std(0) + 1e-3
+        self.mean, self.std = _moments(all_obs, "observations")
         self.all_obs = self.normalize(all_obs)  # T_i + 1 states per trajectory, back to back
         self.obs_start = np.concatenate([[0], np.cumsum(lengths + 1)[:-1]])
         self.traj_id = np.repeat(np.arange(len(trajs)), lengths)
@@ -176,7 +194,7 @@ class DatasetGoalReplay(OfflineReplay):
         self.goal_conditioned, self.reward_fn = True, reward_fn
         ag = np.concatenate([t.achieved_goals for t in trajs]).astype(np.float32)
         dg = np.concatenate([t.observations[:, -gd:] for t in trajs]).astype(np.float32)
-        self.g_mean, self.g_std = ag.mean(0), ag.std(0) + 1e-3
+        self.g_mean, self.g_std = _moments(ag, "achieved goals")
         self.raw_ag, self.raw_dg = ag, dg  # T_i + 1 rows per episode, as all_obs
         self.all_ag, self.all_dg = self.normalize_goal(ag), self.normalize_goal(dg)
         self.goal_dim = gd

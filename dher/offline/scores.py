@@ -16,6 +16,15 @@ D4RL_REF = {
 }
 
 
+def reference_task(env: str | None) -> str | None:
+    """The D4RL task whose reference returns score ``env``: a task name (``hopper``), a Gymnasium
+    env id (``Hopper-v5``) or a D4RL dataset name (``hopper-medium-replay-v2``); None for another."""
+    if not isinstance(env, str):
+        return None
+    task = env.lower().rsplit("/", 1)[-1].split("-", 1)[0]
+    return task if task in D4RL_REF else None
+
+
 def normalized_score(returns, env: str | None = None, random_return: float | None = None,
                      expert_return: float | None = None) -> np.ndarray:
     """Scores of ``returns``; reference returns from ``env`` (D4RL's) unless both local ones are
@@ -26,9 +35,13 @@ def normalized_score(returns, env: str | None = None, random_return: float | Non
         raise ValueError(f"{given} given without {missing}: local references go in pairs"
                          + (f" (D4RL's for {env!r} are used only when neither is given)" if env is not None else ""))
     if random_return is None:
-        if env not in D4RL_REF:
-            raise ValueError(f"no D4RL reference returns for {env!r}; known: {sorted(D4RL_REF)}")
-        random_return, expert_return = D4RL_REF[env]
+        task = reference_task(env)
+        if task is None:
+            raise ValueError(f"no D4RL reference returns for {env!r}: dher holds D4RL's v2 locomotion ones, "
+                             f"{', '.join(sorted(D4RL_REF))} (an env id such as Hopper-v5 or a dataset name such "
+                             "as hopper-medium-v2 names its task); give random_return= and expert_return= for "
+                             "another task")
+        random_return, expert_return = D4RL_REF[task]
     if expert_return == random_return:
         raise ValueError("expert and random returns are equal: the score is undefined")
     return 100.0 * (np.asarray(returns, np.float64) - random_return) / (expert_return - random_return)

@@ -130,6 +130,24 @@ class OfflineConfig(OfflineAgentConfig, OfflineRunConfig):
         return " ".join(parts) + (f": {total:,} gradient steps in all" if total != self.steps else "")
 
 
+def refuse_unsupported_actions(space, env_id: str) -> None:
+    """The offline learners act in ``[-h, h]`` on every dimension (``h`` the box's high): a
+    discrete space (an IndexError before) and a box of another shape (``[0, 1] x [-3, 3]``, whose
+    actions were clipped to ``[-1, 1]`` without a word) are refused, with the way round."""
+    low, high = getattr(space, "low", None), getattr(space, "high", None)
+    shape = getattr(space, "shape", None)
+    if low is None or high is None or not shape or len(shape) != 1:
+        what = f"{type(space).__name__} actions" + (f" of shape {shape}" if shape else "")
+        raise ValueError(f"{env_id} has {what}; dher's offline learners take a flat continuous (Box) action "
+                         "space only")
+    lo, hi = np.asarray(low, np.float64), np.asarray(high, np.float64)
+    if not (np.all(np.isfinite(hi)) and np.all(hi > 0) and np.allclose(lo, -hi) and np.allclose(hi, hi[0])):
+        raise ValueError(f"{env_id}'s action box is [{', '.join(f'{a:.3g}' for a in lo)}] to "
+                         f"[{', '.join(f'{b:.3g}' for b in hi)}]; dher's offline learners act in [-h, h] on every "
+                         "dimension (one h for all): wrap the env with gymnasium.wrappers.RescaleAction(env, -1, 1) "
+                         "and rescale the dataset's actions the same way")
+
+
 def refuse_actions_outside(trajs, space, name: str, env_id: str, slack: float = 0.01) -> None:
     """Refuse a dataset whose actions leave the env's action box by more than ``slack`` of its
     width: recorded at another action scale, they would be clamped to the box's edge wherever a
@@ -347,6 +365,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
             raise ValueError(f"{cfg.dataset}: observations have {od} dims but {self.env_id} gives "
                              f"{self.env.observation_space.shape[0]}")
         ad_data = ds.trajectories[0].actions.shape[1]
+        refuse_unsupported_actions(self.env.action_space, self.env_id)
         if self.env.action_space.shape[0] != ad_data:
             raise ValueError(f"{cfg.dataset}: actions have {ad_data} dims but {self.env_id} takes "
                              f"{self.env.action_space.shape[0]}")
@@ -470,13 +489,23 @@ class OfflineTrainer(lifecycle.RunLifecycle):
 
     @torch.no_grad()
     def evaluate(self, episodes: int, progress: bool = False) -> dict:
-        """``episodes`` seeded episodes of the policy; ``progress``: a bar on stderr, where stderr is a terminal."""
+        """``episodes`` seeded episodes of the policy; ``progress``: a bar on stderr, where stderr is a terminal.
+        Episode ``k`` seeds the env and the torch generator (BCQ's and BEAR's candidate actions are
+        sampled) with ``eval_seed + k``, on a fork of torch's generator: one policy evaluated twice
+        gives one result (a BEAR policy scored 104 at its last evaluation and 1015 in final.json),
+        and an evaluation takes no draw from the training's generator (how often a run evaluated
+        changed what BCQ and BEAR learnt)."""
+        with torch.random.fork_rng(devices=[]):
+            return self._evaluate(episodes, progress)
+
+    def _evaluate(self, episodes: int, progress: bool) -> dict:
         from tqdm import tqdm
 
         returns, successes = [], []
         for k in tqdm(range(episodes), desc="evaluating", unit="episode", disable=None if progress else True,
                       leave=False):
             obs, _ = self.env.reset(seed=self.cfg.eval_seed + k)
+            torch.manual_seed(self.cfg.eval_seed + k)
             goal = None
             if self.dataset_goals:  # the env's own goal, its own success flag
                 ret, success = self._evaluate_goal_env(obs)

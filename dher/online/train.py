@@ -631,8 +631,9 @@ class Trainer(lifecycle.RunLifecycle):
                 log.record(self.history, row, self.save)
                 self.check_q_range()
                 bar.set_postfix(test_success=f"{test_succ:.2f}", q=f"{row['q_mean']:.1f}")
-                if on_epoch is not None and on_epoch(row) is False:  # as a Stable-Baselines3 callback stops
-                    break  # the epoch is checkpointed: a resume goes on from here
+                said = on_epoch(row) if on_epoch is not None else None
+                if said is False or (isinstance(said, np.bool_) and not said):  # as an SB3 callback stops
+                    break  # the epoch is checkpointed: a resume goes on from here (None goes on)
         finally:
             bar.close()
             log.close()
