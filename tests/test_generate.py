@@ -44,9 +44,27 @@ def test_generate_tiny_hopper(tiny):
     assert gen["medium_step"] == 200 and [s for s, _ in gen["evals"]] == [200, 400]
 
 
+def test_the_datasets_table_counts_the_episodes_generate_counted(tiny):
+    """generate marks the episode its sample budget cuts as a timeout (medium-expert, two datasets
+    end to end, needs the mark), and the datasets table counted it as complete; the cut rows are
+    recorded now, and each dataset's complete episodes in the table are those generate counted."""
+    from dher.offline.report import datasets_table
+
+    out, paths = tiny
+    table = datasets_table(out)
+    for name, path in paths.items():
+        meta = read_d4rl(path)["metadata"]
+        row = next(ln for ln in table.splitlines() if ln.startswith(f"| hopper-{name} |"))
+        shown = row.split("|")[3].strip()
+        assert int(shown.split()[0]) == meta["episodes"] or shown == f"{len(json.loads(meta['budget_cut_rows']))} (all cut off)", (name, row)
+    rows = {name: json.loads(read_d4rl(p)["metadata"]["budget_cut_rows"]) for name, p in paths.items()}
+    assert rows["medium-expert"] == rows["medium"] + [150 + r for r in rows["expert"]]
+    assert rows["random"] == [149]  # random hopper episodes are short: the budget cuts the last one
+
+
 def test_medium_replay_is_the_sac_run_resimulated(tiny):
-    """The first 200 SAC steps are uniform random actions with seed 0: the recorded actions,
-    re-simulated, must give the run's own observations."""
+    """The SAC run's first 200 steps (uniform random actions with seed 0 for 100, then SAC's): the
+    recorded actions, re-simulated, must give the run's own observations."""
     out, paths = tiny
     mr = read_d4rl(paths["medium-replay"])
     actions = np.load(out / "hopper" / "replay_actions.npz")["actions"]

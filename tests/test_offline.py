@@ -785,6 +785,31 @@ def test_the_datasets_table_counts_complete_episodes_as_generate_does(tmp_path):
     assert [c.strip() for c in row.split("|")[2:5]] == ["4", "2", "4.0 +- 1.0"], row  # rows 0, 1 and 2, 3
 
 
+def test_episodes_the_sample_budget_cut_are_told_apart_from_time_limit_ends(tmp_path):
+    """dher generate marks a budget's cut as a timeout (medium-expert, two datasets end to end, needs
+    the mark), so the datasets table counted a cut episode as complete: 1 episode and its return where
+    generate said 0 and nan, and medium's cut episode inside medium-expert too.  The rows it cut are
+    recorded (``budget_cut_rows``) and the table sets those episodes aside."""
+    from dher.offline.datasets import write_d4rl
+    from dher.offline.generate import budget_cuts
+    from dher.offline.report import datasets_table
+
+    # A: rows 0-1 (terminal, return 3); B: rows 2-4, cut by the budget at 4 (return 5); C: rows 5-6, its time
+    # limit at 6 (return 100)
+    obs = np.zeros((7, 2), np.float32)
+    data = {"observations": obs, "next_observations": obs, "actions": np.zeros((7, 1), np.float32),
+            "rewards": np.array([1, 2, 5, 0, 0, 50, 50], np.float32),
+            "terminals": np.array([0, 1, 0, 0, 0, 0, 0], bool), "timeouts": np.array([0, 0, 0, 0, 1, 0, 1], bool)}
+    write_d4rl(tmp_path / "d" / "toy" / "toy-medium-expert.hdf5", data, {"policy": "hand-made", "budget_cut_rows": [4]})
+    row = next(ln for ln in datasets_table(tmp_path / "d").splitlines() if ln.startswith("| toy-medium-expert |"))
+    assert [c.strip() for c in row.split("|")[2:5]] == ["7", "2 (+1 cut off)", "51.5 +- 48.5"], row  # A and C
+    # collect's data: the env ended 1 episode (a terminal), its budget cut the second at the last row
+    assert budget_cuts({"rewards": np.zeros(5), "terminals": np.array([0, 1, 0, 0, 0], bool),
+                        "timeouts": np.array([0, 0, 0, 0, 1], bool)}, [3.0]) == [4]
+    assert budget_cuts({"rewards": np.zeros(5), "terminals": np.array([0, 1, 0, 0, 0], bool),
+                        "timeouts": np.array([0, 0, 0, 0, 1], bool)}, [3.0, 1.0]) == []  # the env's own end
+
+
 def test_the_datasets_table_names_the_point_datasets_behaviour(tmp_path):
     """Both point datasets say what behaviour recorded them (the column was empty for them); a
     dataset whose metadata names no policy shows '-'."""

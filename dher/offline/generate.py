@@ -156,6 +156,13 @@ def evaluate(env, sac: SAC, episodes: int, seed: int) -> float:
     return float(np.mean(rets))
 
 
+def budget_cuts(data: dict, returns: list) -> list[int]:
+    """The rows of :func:`collect`'s data where its step budget cut an episode (marked as a
+    timeout there): its last row, when the episodes the env ended are one fewer than the ends."""
+    ends = int(np.count_nonzero(np.asarray(data["terminals"]) | np.asarray(data["timeouts"])))
+    return [len(data["rewards"]) - 1] if ends == len(returns) + 1 else []
+
+
 def replay_actions(env, actions: np.ndarray, seed: int) -> dict:
     """Re-simulate a recorded run from its actions: ``reset(seed)`` once, then the actions, with
     an unseeded ``reset()`` at every episode end, exactly as :func:`collect` ran it.  MuJoCo is
@@ -207,10 +214,16 @@ def write_datasets(env_name: str, policies: dict, replay_act: np.ndarray, replay
                    "random": "uniform random actions",
                    "medium-replay": f"SAC replay buffer up to the medium policy (step {policies['medium_step']})",
                    "medium-expert": "medium then expert datasets, concatenated"}
+    cuts = {name: budget_cuts(*rolled[name]) for name in ("medium", "expert", "random", "medium-replay")}
+    n_medium = len(rolled["medium"][0]["rewards"])
+    cuts["medium-expert"] = cuts["medium"] + [n_medium + r for r in cuts["expert"]]
     paths: dict[str, Path] = {}
     for name in DATASETS:
         data, rets = rolled[name]
+        # the rows where the sample budget cut an episode, marked as timeouts (the concatenation needs
+        # the mark): the datasets table counts their episodes as cut off, as the returns here do
         meta = {**base_meta, **local, "dataset": f"{env_name}-{name}", "policy": policy_text[name],
+                "budget_cut_rows": cuts[name],
                 "samples": int(len(data["rewards"])), "episodes": len(rets),
                 "mean_episode_return": float(np.mean(rets)) if rets else float("nan"),
                 "medium_step": policies["medium_step"], "expert_step": policies["expert_step"]}

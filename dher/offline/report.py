@@ -77,6 +77,32 @@ def _run_metas(runs) -> list[dict]:
     return out
 
 
+def _cut_episodes(path: Path, meta: dict, trajectories: list) -> list[int]:
+    """The episodes (indices) the sample budget cut: those ending at the rows ``dher generate``
+    recorded (``budget_cut_rows``: it marks a cut as a timeout, which the concatenated
+    medium-expert needs, so the flags alone cannot tell), else a D4RL file's last episode when it
+    ends with neither flag (the loader marks it truncated)."""
+    rows = meta.get("budget_cut_rows")
+    if isinstance(rows, str):
+        import json
+
+        try:
+            rows = json.loads(rows)
+        except ValueError:
+            rows = None
+    every_row = path.suffix != ".hdf5"  # a Minari folder holds every step; a D4RL file with next_observations too
+    if not every_row:
+        from .datasets import _open
+
+        with _open(path) as f:
+            every_row = "next_observations" in f
+    if isinstance(rows, list) and every_row:  # episode k ends at row (its steps and those before it) - 1
+        ends = np.cumsum([len(t) for t in trajectories]) - 1
+        cut_rows = {int(r) for r in rows}
+        return [k for k, end in enumerate(ends) if int(end) in cut_rows]
+    return [len(trajectories) - 1] if trajectories and _last_cut_off(path) else []
+
+
 def _last_cut_off(path: Path) -> bool:
     """Whether a D4RL file's last episode ends with neither a terminal nor a timeout: the sample
     budget cut it (the loader marks it truncated, so its trajectories cannot tell)."""
@@ -105,8 +131,9 @@ def datasets_table(root: str | Path, out: str | Path | None = None) -> str:
         m = ds.metadata
         metas.append(m)
         env = path.parent.name
-        cut = int(_last_cut_off(path))  # the data's last episode, cut off by the sample budget (D4RL files)
-        whole = ds.trajectories[:len(ds.trajectories) - cut]
+        cuts = set(_cut_episodes(path, m, ds.trajectories))  # episodes the sample budget cut off
+        cut = len(cuts)
+        whole = [t for k, t in enumerate(ds.trajectories) if k not in cuts]
         rets = np.array([t.ret for t in whole or ds.trajectories])  # complete episodes, as dher generate counts
         lo, hi = m.get("local_random_return"), m.get("local_expert_return")
         # both local references, finite and distinct, or no local score (a tiny dataset may measure none)
