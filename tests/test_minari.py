@@ -92,6 +92,25 @@ def test_dher_folder_opens_in_minari(minari_root, tmp_path):
     assert dataset_name(minari_root / "dher" / "point-v0") == "dher-point-v0"
 
 
+def test_a_folder_named_without_a_version_gets_a_minari_id_with_one(minari_root, tmp_path):
+    """dher generate --format minari wrote ``dataset_id: point-mixed`` (the folder's name): Minari's
+    id parser takes the version as an int, and a dataset's ``spec`` raised a TypeError.  The id gets
+    ``-v0``; the short name of runs and tables stays the folder's.  (``minari list local`` reads the
+    folders' names, which dher does not rename: a folder copied into Minari's root is listed under a
+    name with a version.)"""
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    trajs = load(point_dataset(tmp_path / "p.hdf5", episodes=3, seed=0)).trajectories
+    write_minari(minari_root / "point-mixed", trajs, env_id="dher/PointGoal-v0")
+    meta = load(minari_root / "point-mixed").metadata
+    assert meta["dataset_id"] == "point-mixed-v0" and parse_dataset_id(meta["dataset_id"]) == (None, "point-mixed", 0)
+    assert dataset_name(minari_root / "point-mixed") == "point-mixed"
+    spec = minari.MinariDataset(minari_root / "point-mixed" / "data").spec  # it raised a TypeError
+    assert spec.dataset_id == "point-mixed-v0" and spec.total_episodes == 3
+    write_minari(minari_root / "named-v3", trajs, env_id="dher/PointGoal-v0")  # a version of its own is kept
+    assert load(minari_root / "named-v3").metadata["dataset_id"] == "named-v3"
+
+
 def test_unknown_dataset_id_is_a_clear_error(minari_root):
     with pytest.raises(DatasetError, match="no Minari dataset 'nobody/nothing-v0' under"):
         load("nobody/nothing-v0")

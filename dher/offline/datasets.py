@@ -27,6 +27,7 @@ non-HDF5 file) raises :class:`DatasetError` naming the file and the problem.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -378,7 +379,9 @@ def write_minari(folder: str | Path, trajs: list[Trajectory], metadata: dict | N
             meta.setdefault("observation_space", _space_json(gym.spaces.Box(-np.inf, np.inf, (od,), np.float32)))
             meta.setdefault("action_space", _space_json(gym.spaces.Box(-1.0, 1.0, (ad,), np.float32)))
         meta[WRITE_ID] = write_id
-        meta.setdefault("dataset_id", folder.name)
+        # Minari's ids end in a version (``name-v0``): one without it broke ``minari list local`` for every
+        # dataset beside it (its parser takes the version as an int)
+        meta.setdefault("dataset_id", folder.name if re.search(r"-v\d+$", folder.name) else f"{folder.name}-v0")
         meta.setdefault("algorithm_name", "dher")
         meta["dataset_size"] = round(main_tmp.stat().st_size / 1e6, 1)
         text = json.dumps(meta, indent=2, default=str)
@@ -505,6 +508,8 @@ def dataset_name(path: str | Path) -> str:
         try:
             meta = json.loads((_minari_data_dir(p) / "metadata.json").read_text())
             if meta.get("dataset_id"):
+                if str(meta["dataset_id"]) == f"{p.name}-v0":  # the version added to a folder named without one
+                    return p.name
                 return str(meta["dataset_id"]).replace("/", "-")
         except (OSError, ValueError):
             pass
