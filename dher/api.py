@@ -236,7 +236,10 @@ def _check_made_from(run_dir: str | Path, made: dict, recorded: dict) -> None:
     # the env's own class, as an instance or a factory's env (a run of before 2026-12-24 recorded an
     # instance's alone): compared whichever way the env is given again
     trained, given = was.get("class") or was.get("instance"), made.get("class") or made.get("instance")
-    if trained and given and trained != given:
+    same = trained == given
+    if trained and given and "__main__." in (trained[:9], given[:9]):  # a script's class, imported elsewhere
+        same = trained.rsplit(".", 1)[-1] == given.rsplit(".", 1)[-1]  # (or the other way round): by its name
+    if trained and given and not same:
         raise ValueError(f"the env given is a {given} env; {run_dir} was trained on a {trained} env: pass that env")
     if "id" in was and "id" in made:
         keys = ("id", "kwargs", "max_episode_steps")
@@ -740,6 +743,13 @@ def learn_offline(dataset: str | Path, algo: str = "brac", *, run_dir: str | Pat
                            "progress": progress, **({"run_dir": str(run_dir)} if run_dir else {})})
     with _keywords(OfflineConfig):
         cfg.validate()
+    from .core.fields import CLI_CALLER
+
+    if not CLI_CALLER.get():  # the command line says its own, of the flags given (it passes every field)
+        import warnings
+
+        for line in cfg.idle_fields(config):
+            warnings.warn(f"learn_offline: {line}", UserWarning, stacklevel=2)
     if LEARNERS[cfg.algo].clones_first and cfg.bc_steps > cfg.steps:  # what the CLI's plan line says
         import warnings
 

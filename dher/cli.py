@@ -167,9 +167,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             cfg = config_from_args(args, TrainConfig)
             import warnings
 
-            for line in cfg.idle_fields(_explicit(args, TrainConfig)):  # said with the flags
-                name, rest = line.split(" ", 1)
-                warnings.warn(f"{flag(name)} {rest.replace('(this run: ', '(this run: --')}", UserWarning)
+            for line in cfg.idle_fields(_explicit(args, TrainConfig)):
+                warnings.warn(_with_flags(line), UserWarning)
             config = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("env_id", "run_dir", "progress")}
             result = api.learn(cfg.env_id, run_dir=cfg.run_dir, overwrite=args.overwrite, progress=cfg.progress,
                                on_epoch=console.on_epoch, on_start=console.on_start, **config)
@@ -236,6 +235,13 @@ def cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _with_flags(line: str) -> str:
+    """An idle-field sentence (``dh_sigma does nothing ... (this run: correction her)``) said with
+    the command line's flags (``--dh-sigma ... (this run: --correction her)``)."""
+    name, rest = line.split(" ", 1)
+    return f"{flag(name)} " + re.sub(r"\(this run: (\w+) ", lambda m: f"(this run: {flag(m.group(1))} ", rest)
+
+
 def _rebuild_kept(env: str, out_dir: str, fmt: str) -> str:
     """What an interrupted ``dher generate --rebuild-from`` left: the datasets it had written whole."""
     from .offline.generate import dataset_targets
@@ -284,6 +290,10 @@ def cmd_offline(args: argparse.Namespace) -> int:
 
                 locate(args.dataset)
             cfg = config_from_args(args, OfflineConfig)
+            import warnings
+
+            for line in cfg.idle_fields(_explicit(args, OfflineConfig)):
+                warnings.warn(_with_flags(line), UserWarning)
             config = {k: v for k, v in dataclasses.asdict(cfg).items()
                       if k not in ("dataset", "algo", "run_dir", "progress")}
             api.learn_offline(cfg.dataset, cfg.algo, run_dir=cfg.run_dir, overwrite=args.overwrite,

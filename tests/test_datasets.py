@@ -87,7 +87,7 @@ def test_minari_round_trip(tmp_path):
     assert_same(load(tmp_path / "m").trajectories, t)
 
 
-def test_split_on_terminals_or_timeouts_without_next_observations():
+def test_split_on_terminals_or_timeouts_without_next_observations(tmp_path):
     # 7 rows: episode A = rows 0-1 (terminal at 1), B = rows 2-4 (timeout at 4), C = rows 5-6 (no end flag)
     obs = np.arange(7, dtype=np.float32)[:, None]
     data = {"observations": obs, "actions": np.zeros((7, 1), np.float32), "rewards": np.arange(7, dtype=np.float32),
@@ -106,7 +106,19 @@ def test_split_on_terminals_or_timeouts_without_next_observations():
     # C: its last row has no successor, so that transition is dropped and the episode is truncated
     np.testing.assert_array_equal(c.observations[:, 0], [5, 6])
     assert len(c) == 1 and c.truncations.tolist() == [True]
-    assert a.ret == 1.0 and b.ret == 2 + 3
+    assert a.ret == 1.0 and b.ret == 2 + 3 + 4  # the dropped step's reward stays in its episode's return
+    assert b.dropped_reward == 4 and a.last_known is False and b.last_known and c.last_known  # A's stands in
+    # the reading before 2026-12-24 (legacy: the next row at every end) is kept only to recognise a run's file
+    a0, b0, c0 = d4rl_to_trajectories(data, legacy=True)
+    np.testing.assert_array_equal(a0.observations[:, 0], [0, 1, 2])
+    np.testing.assert_array_equal(b0.observations[:, 0], [2, 3, 4, 5])
+    assert b0.ret == 2 + 3 + 4 and a0.last_known
+    from dher.offline.datasets import Dataset, fingerprint, legacy_fingerprint
+
+    write_raw(tmp_path / "nn.hdf5", **data)
+    assert legacy_fingerprint(tmp_path / "nn.hdf5") == fingerprint(Dataset([a0, b0, c0]))
+    write_raw(tmp_path / "wn.hdf5", **data, next_observations=obs + 0.5)
+    assert legacy_fingerprint(tmp_path / "wn.hdf5") is None  # with next_observations: read as before
     # with next_observations every step stays, and no warning is given
     nxt = dict(data, next_observations=obs + 0.5)
     with warnings.catch_warnings():

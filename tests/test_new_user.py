@@ -524,6 +524,13 @@ def test_an_instance_made_without_gymnasium_make_trains_from_copies_taken_when_i
     with pytest.raises(ValueError, match=other):  # given as a factory, its env's class is compared too (it was not)
         dher.evaluate(r.run_dir, episodes=1, env=lambda: gym.wrappers.TimeLimit(_Other(), max_episode_steps=9))
     assert meta["env_made_from"]["class"] == "dher.envs.goal.PointGoalEnv"
+    # a class defined in the training script (__main__) and imported from its module later is the same class
+    from dher.api import _check_made_from
+
+    _check_made_from("run", {"class": "myenvs.MyEnv"}, {"env_made_from": {"class": "__main__.MyEnv"}})
+    _check_made_from("run", {"class": "__main__.MyEnv"}, {"env_made_from": {"instance": "myenvs.MyEnv"}})
+    with pytest.raises(ValueError, match="the env given is a myenvs.Other env; run was trained on a __main__.MyEnv env"):
+        _check_made_from("run", {"class": "myenvs.Other"}, {"env_made_from": {"class": "__main__.MyEnv"}})
     assert dher.evaluate(r.run_dir, episodes=2, env=gym.wrappers.TimeLimit(PointGoalEnv(), 9))["episodes"] == 2
     with pytest.raises(ValueError, match="cannot copy this PointGoalEnv instance .*TypeError: holds a live handle.*"
                                          "pass a factory instead"):

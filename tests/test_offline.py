@@ -771,18 +771,18 @@ def test_the_datasets_table_counts_complete_episodes_as_generate_does(tmp_path):
     # two complete episodes (returns 3 and 5: a terminal, a timeout), then two steps cut off (return 100)
     obs = np.zeros((7, 2), np.float32)
     data = {"observations": obs, "next_observations": obs, "actions": np.zeros((7, 1), np.float32),
-            "rewards": np.array([1, 2, 5, 0, 0, 50, 50], np.float32),
+            "rewards": np.array([1, 2, 5, 0, 1, 50, 50], np.float32),
             "terminals": np.array([0, 1, 0, 0, 0, 0, 0], bool), "timeouts": np.array([0, 0, 0, 0, 1, 0, 0], bool)}
     write_d4rl(tmp_path / "d" / "toy" / "toy-medium.hdf5", data, {"policy": "hand-made"})
     row = next(ln for ln in datasets_table(tmp_path / "d").splitlines() if ln.startswith("| toy-medium |"))
-    assert [c.strip() for c in row.split("|")[2:5]] == ["7", "2 (+1 cut off)", "4.0 +- 1.0"]
+    assert [c.strip() for c in row.split("|")[2:5]] == ["7", "2 (+1 cut off)", "4.5 +- 1.5"]  # returns 3 and 6
     # without next_observations a one-row tail is dropped by the loader, and so is the last step of the
-    # episode its time limit ended (its next state is unknown; reward 0): both complete episodes still count
+    # episode its time limit ended (its next state is unknown), whose reward (1) stays in its return
     short = {k: v[:6] for k, v in data.items() if k != "next_observations"}
     write_d4rl(tmp_path / "e" / "toy" / "toy-medium.hdf5", short, {"policy": "hand-made"})
     with pytest.warns(UserWarning, match="the last step of 2 episode"):
         row = next(ln for ln in datasets_table(tmp_path / "e").splitlines() if ln.startswith("| toy-medium |"))
-    assert [c.strip() for c in row.split("|")[2:5]] == ["4", "2", "4.0 +- 1.0"], row  # rows 0, 1 and 2, 3
+    assert [c.strip() for c in row.split("|")[2:5]] == ["4", "2", "4.5 +- 1.5"], row  # rows 0, 1 and 2, 3
 
 
 def test_episodes_the_sample_budget_cut_are_told_apart_from_time_limit_ends(tmp_path):
@@ -1049,3 +1049,93 @@ def test_an_evaluation_repeats_itself_and_takes_nothing_from_training(tmp_path):
     after = torch.rand(1)
     torch.manual_seed(123)
     assert a.evaluate(3) == first and torch.equal(torch.rand(1), after)  # the same, and the generator untouched
+
+
+def test_each_offline_learner_names_the_fields_it_reads_and_others_are_said_to_do_nothing(tmp_path):
+    """``learn_offline(algo="bc", alpha=5.0)``, ``bcq_phi`` with BRAC and ``dh_c`` with plain hindsight ran
+    without a word (the online side warns).  Each learner names the learner fields it reads (``reads``,
+    checked here against its code, BRAC's behaviour clone included), and a field the run never
+    reads is said to do nothing, from Python and from the command line."""
+    import dataclasses
+    import inspect
+    import re
+    import subprocess
+    import sys
+    import warnings
+
+    import dher
+    from dher.offline import agents
+    from dher.offline.agents import REGISTRY, OfflineAgentConfig
+    from dher.offline.train import OfflineConfig
+
+    fields = {f.name for f in dataclasses.fields(OfflineAgentConfig)}
+    for name, cls in REGISTRY.items():
+        code = "".join(inspect.getsource(c) for c in cls.__mro__ if c.__module__ == agents.__name__)
+        if cls.clones_first:
+            code += inspect.getsource(agents.BehaviourClone)
+        read = set(re.findall(r"cfg\.(\w+)", code)) & fields
+        assert read - {"dh_value_penalty"} == set(cls.reads), (name, sorted(read ^ set(cls.reads)))
+    cfg = OfflineConfig(dataset="x.hdf5", algo="bc")
+    assert cfg.idle_fields(["alpha", "lr_bc", "steps", "relabel_p", "dh_c"]) == [
+        "alpha does nothing in this run: it is read by algo brac only (this run: algo bc)",
+        "relabel_p does nothing in this run: it is read by goal-conditioned runs only (this run: goal_conditioned false)",
+        "dh_c does nothing in this run: it is read by correction decayed only (this run: correction her)"]
+    assert OfflineConfig(dataset="x", algo="brac").idle_fields(["bcq_phi", "n_q"]) == [
+        "bcq_phi does nothing in this run: it is read by algo bcq only (this run: algo brac)"]
+    data = point_dataset(tmp_path / "p.hdf5", episodes=10, seed=0)
+    tiny = dict(steps=4, eval_every=4, eval_episodes=1, final_episodes=1, bc_steps=2, warm_start=1, torch_threads=1,
+                log=None)
+    with pytest.warns(UserWarning, match=r"^learn_offline: bcq_phi does nothing in this run: it is read by algo bcq "
+                                         r"only \(this run: algo brac\)$"):
+        dher.learn_offline(str(data), "brac", run_dir=tmp_path / "r", bcq_phi=0.1, **tiny)
+    with warnings.catch_warnings():  # the fields the run reads: no word
+        warnings.filterwarnings("error", message=".*does nothing")
+        dher.learn_offline(str(data), "brac", run_dir=tmp_path / "q", alpha=0.2, **tiny)
+    out = subprocess.run([sys.executable, "-m", "dher", "offline", "--dataset", str(data), "--algo", "bc", "--steps",
+                          "4", "--eval-every", "4", "--eval-episodes", "1", "--final-episodes", "1", "--alpha", "2",
+                          "--progress", "false", "--run-dir", str(tmp_path / "c")], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "dher: warning: --alpha does nothing in this run: it is read by algo brac only (this run: --algo bc)" in out.stderr
+
+
+def test_a_stand_in_last_state_is_never_a_goal():
+    """A terminal step of a D4RL file without next_observations keeps its own state as the next one:
+    as a hindsight goal (the only one its last step can take) it was a success by construction.  Its
+    last step is no hindsight row now, and the goal pool leaves that state out."""
+    from dher.offline.replay import OfflineReplay
+
+    obs = np.arange(8, dtype=np.float32).reshape(4, 2)  # 3 steps, the last state a stand-in
+    stand_in = Trajectory(np.concatenate([obs[:3], obs[2:3]]), np.zeros((3, 1), np.float32), np.ones(3, np.float32),
+                          np.array([0, 0, 1], bool), np.zeros(3, bool), last_known=False)
+    known = Trajectory(obs + 10, np.zeros((3, 1), np.float32), np.zeros(3, np.float32), np.zeros(3, bool),
+                       np.array([0, 0, 1], bool))
+    replay = OfflineReplay([stand_in, known], goal_conditioned=True, relabel_p=1.0, window=3, goal_top_frac=1.0)
+    assert len(replay.goal_pool) == 3 + 4  # the stand-in's 3 real states and the other's 4
+    hind, seg = replay._hindsight(np.array([2, 2, 2, 5, 5, 0]), np.random.default_rng(0))
+    assert hind.tolist() == [False, False, False, True, True, True]  # step 2 of the stand-in: no goal to take
+    assert seg.tolist()[:3] == [0, 0, 0] and all(1 <= x <= 2 for x in seg.tolist()[5:])  # step 0: L in 1..2
+
+
+def test_a_run_trained_on_the_earlier_reading_of_a_file_is_told_so(tmp_path):
+    """A D4RL file without next_observations is read otherwise since 2026-12-24 (no next state from
+    another episode), so a run trained before has another fingerprint of the same file: it was told
+    "restore that file", though the file is unchanged.  It is told what changed."""
+    import h5py
+
+    import dher
+    from dher.core import runio
+    from dher.offline.datasets import legacy_fingerprint
+
+    src = point_dataset(tmp_path / "p.hdf5", episodes=6, seed=0)
+    with h5py.File(src, "a") as f:
+        del f["next_observations"]
+    run = dher.learn_offline(str(src), "bc", run_dir=tmp_path / "r", steps=4, eval_every=4, eval_episodes=1,
+                             final_episodes=1, torch_threads=1, log=None).run_dir
+    ckpt = run / runio.CHECKPOINT
+    state = torch.load(ckpt, weights_only=False)
+    state["dataset"] = legacy_fingerprint(src)  # as a run trained before the change recorded it
+    torch.save(state, ckpt)
+    with pytest.raises(runio.RunDirError, match=r"is the file .* was trained on, but dher reads it otherwise since "
+                                                r"2026-12-24: it has no 'next_observations'"):
+        dher.evaluate(run, episodes=1)

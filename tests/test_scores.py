@@ -57,6 +57,9 @@ def test_env_ids_and_dataset_names_name_their_d4rl_task():
         assert normalized_score(3234.3, name) == pytest.approx(100.0)
     assert reference_task("HalfCheetah-v4") == "halfcheetah" and reference_task("Walker2d-v5") == "walker2d"
     assert reference_task("antmaze-umaze-v2") is None and reference_task(None) is None
+    assert reference_task("D4RL/hopper/medium-v2") == "hopper" and reference_task("mujoco/walker2d/expert-v0") == "walker2d"
+    for other in ("hopper-sparse-v0", "hopperish-v1", "D4RL/hopper/sparse-v2", "hopper/medium/extra"):
+        assert reference_task(other) is None, other
     with pytest.raises(ValueError, match=r"no D4RL reference returns for 'antmaze-umaze-v2': dher holds D4RL's v2 "
                                          r"locomotion ones, halfcheetah, hopper, walker2d .*random_return="):
         normalized_score(1.0, "antmaze-umaze-v2")

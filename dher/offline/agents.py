@@ -185,6 +185,8 @@ class BehaviourClone(_Base):
     the ``bc`` baseline when trained on ``x``."""
 
     _parts = ("policy", "opt")
+    #: The learner section's fields this learner reads (the idle-field warning; a test reads the code)
+    reads = ("lr_bc", "pi_hidden")
 
     @classmethod
     def build(cls, x_dim, obs_dim, act_dim, max_u, cfg):
@@ -212,6 +214,8 @@ class BRAC(_Base):
     ``decay`` (m(e), set by the trainer)."""
 
     _parts = ("policy", "q", "q_t", "pi_opt", "q_opt")
+    reads = ("lr_bc", "pi_hidden", "alpha", "bc_steps", "brac_variant", "gamma", "kl_samples", "lr_pi", "lr_q", "n_q",
+             "q_hidden", "tau", "warm_start")  # and its clone's; dh_value_penalty: offline DH's (correction decayed)
     clones_first = warm_started = takes_decay = True
 
     @classmethod
@@ -304,6 +308,7 @@ class BRAC(_Base):
 
 class BCQ(_Base):
     _parts = ("vae", "actor", "actor_t", "q", "q_t", "vae_opt", "actor_opt", "q_opt")
+    reads = ("bcq_act_samples", "bcq_phi", "gamma", "lam", "lr_q", "n_action_samples", "q_hidden", "tau", "vae_hidden")
 
     def __init__(self, x_dim: int, act_dim: int, max_u: float, cfg: OfflineAgentConfig):
         self.cfg, self.max_u = cfg, float(max_u)
@@ -394,6 +399,8 @@ def raw_and_squashed(dist, shape: tuple[int, ...] = ()) -> tuple[torch.Tensor, t
 
 class BEAR(_Base):
     _parts = ("vae", "policy", "policy_t", "q", "q_t", "vae_opt", "pi_opt", "q_opt", "lag_opt")
+    reads = ("bear_mmd_space", "gamma", "lam", "lr_pi", "lr_q", "mmd_epsilon", "mmd_samples", "mmd_sigma",
+             "n_action_samples", "n_q", "pi_hidden", "q_hidden", "tau", "vae_hidden", "warm_start")
 
     warm_started = True
 

@@ -55,13 +55,19 @@ class Trajectory:
     truncations: np.ndarray
     achieved_goals: np.ndarray | None = None
     goal_dim: int = 0
+    #: False where the last observation stands in for an unknown next state (a terminal step of a
+    #: D4RL file without ``next_observations``): never a hindsight goal nor a goal of the pool.
+    last_known: bool = True
+    #: Rewards of steps the loader dropped (a time limit's last step, whose next state is unknown):
+    #: still the episode's, in its return.
+    dropped_reward: float = 0.0
 
     def __len__(self) -> int:
         return len(self.actions)
 
     @property
     def ret(self) -> float:
-        return float(self.rewards.sum())
+        return float(self.rewards.sum()) + self.dropped_reward
 
 
 @dataclass
@@ -227,7 +233,7 @@ def read_d4rl(path: str | Path) -> dict[str, np.ndarray]:
     return data
 
 
-def d4rl_to_trajectories(data: dict[str, np.ndarray]) -> list[Trajectory]:
+def d4rl_to_trajectories(data: dict[str, np.ndarray], legacy: bool = False) -> list[Trajectory]:
     """Split flat D4RL arrays into episodes at ``terminals | timeouts``.
 
     The observation after each step is ``next_observations`` when the file has it.  Without it,
@@ -237,7 +243,10 @@ def d4rl_to_trajectories(data: dict[str, np.ndarray]) -> list[Trajectory]:
     an episode cut by its time limit (or by the end of the data) drops its last step, whose next
     state is unknown, as D4RL's ``qlearning_dataset`` skips it; one ended by a terminal keeps it
     (its reward ends the episode, and nothing bootstraps from it), with its own observation standing
-    for the unknown one (read only as an achieved goal).  A warning says how many ends this touched.
+    for the unknown one (``last_known`` false: no hindsight goal nor goal of the pool is taken from
+    it).  A dropped step's reward stays in its episode's return.  A warning says how many ends this
+    touched.  ``legacy``: the reading before 2026-12-24 (the next row at every end), only to tell a
+    run trained on it that its file is unchanged.
     """
     obs, act, rew = data["observations"], data["actions"], data["rewards"]
     term, tout = data["terminals"], data["timeouts"]
@@ -248,24 +257,29 @@ def d4rl_to_trajectories(data: dict[str, np.ndarray]) -> list[Trajectory]:
         ends = np.append(ends, n - 1)
     trajs, start, dropped, kept = [], 0, 0, 0
     for end in ends:
-        stop = end + 1
+        stop, known, lost = end + 1, True, 0.0
         if nxt is not None:
             o = np.concatenate([obs[start:stop], nxt[end][None]])
-        elif term[end]:  # nothing bootstraps from a terminal's next state: its own stands in
+        elif legacy and stop < n:
+            o = np.concatenate([obs[start:stop], obs[stop][None]])
+        elif term[end] and not legacy:  # nothing bootstraps from a terminal's next state: its own stands in
             o = np.concatenate([obs[start:stop], obs[end][None]])
+            known = False
             kept += 1
         else:  # a time limit's (or the data's) end: the next state is unknown, the step is dropped
             stop -= 1
             o = obs[start : stop + 1]
+            lost = float(rew[end]) if not legacy else 0.0
             dropped += 1
         if stop > start:
             truncs = tout[start:stop].copy()
             if not (term[stop - 1] or tout[stop - 1]):
                 truncs[-1] = True  # cut by a time limit or by the end of the data
             trajs.append(Trajectory(o.astype(np.float32), act[start:stop].astype(np.float32),
-                                    rew[start:stop].astype(np.float32), term[start:stop].copy(), truncs))
+                                    rew[start:stop].astype(np.float32), term[start:stop].copy(), truncs,
+                                    last_known=known, dropped_reward=lost))
         start = end + 1
-    if nxt is None and (kept or dropped > 1):  # one drop (the data's last row) is the common case
+    if nxt is None and not legacy and (kept or dropped > 1):  # one drop (the data's last row) is the common case
         import warnings
 
         warnings.warn(f"no 'next_observations': the last step of {dropped} episode(s) ended by a time limit or the "
@@ -534,6 +548,24 @@ def fingerprint(ds: Dataset) -> dict:
             h.update(f"{arr.dtype.str}{arr.shape}".encode())
             h.update(memoryview(arr).cast("B"))
     return {"episodes": len(ds.trajectories), "transitions": int(ds.n_steps), "sha256": h.hexdigest()}
+
+
+def legacy_fingerprint(path: str | Path) -> dict | None:
+    """The fingerprint a run trained before 2026-12-24 recorded of a D4RL file without
+    ``next_observations`` (then read with the next row as every episode end's next state); None
+    for a file that has them or a Minari folder (read as before)."""
+    path = Path(path)
+    if path.is_dir() or not path.exists():
+        return None
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        data = read_d4rl(path)
+    if "next_observations" in data:
+        return None
+    data.pop("metadata", None)
+    return fingerprint(Dataset(d4rl_to_trajectories(data, legacy=True)))
 
 
 def locate(path: str | Path) -> Path:

@@ -116,6 +116,8 @@ class OfflineReplay:
         self.traj_id = np.repeat(np.arange(len(trajs)), lengths)
         self.pos = np.concatenate([np.arange(n) for n in lengths])
         self.lengths = lengths
+        # 1 where an episode's last observation is the env's, 0 where it stands in for an unknown one
+        self.last_known = np.array([bool(getattr(t, "last_known", True)) for t in trajs], np.int64)
         self.obs_index = self.obs_start[self.traj_id] + self.pos  # row of s_t in all_obs
         self.act = np.concatenate([t.actions for t in trajs]).astype(np.float32)
         self.rew = np.concatenate([t.rewards for t in trajs]).astype(np.float32)
@@ -123,8 +125,8 @@ class OfflineReplay:
         returns = np.array([t.ret for t in trajs])
         n_top = max(1, int(np.ceil(goal_top_frac * len(trajs))))
         self.goal_trajs = np.argsort(-returns, kind="stable")[:n_top]
-        self.goal_pool = np.concatenate([self.all_obs[self.obs_start[i]: self.obs_start[i] + lengths[i] + 1]
-                                         for i in self.goal_trajs])
+        self.goal_pool = np.concatenate([self.all_obs[self.obs_start[i]: self.obs_start[i] + lengths[i]
+                                                      + self.last_known[i]] for i in self.goal_trajs])
         self.obs_dim = all_obs.shape[1]
         self.goal_dim = self.obs_dim if goal_conditioned else 0
 
@@ -153,9 +155,13 @@ class OfflineReplay:
 
     def _hindsight(self, idx: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Which rows are hindsight ones (``relabel_p``) and their segment lengths ``L``, uniform in
-        ``1..min(window, T_i - t)`` (0 for the others)."""
+        ``1..min(window, T_i - t)`` (0 for the others).  An episode whose last observation stands in
+        for an unknown one (``last_known`` 0) gives no goal from it: its last step is no hindsight row
+        (its goal would be its own state, a success by construction)."""
         hind = rng.random(len(idx)) < self.relabel_p
-        max_l = np.minimum(self.window, self.lengths[self.traj_id[idx]] - self.pos[idx])
+        ep = self.traj_id[idx]
+        max_l = np.minimum(self.window, self.lengths[ep] - self.pos[idx] - (1 - self.last_known[ep]))
+        hind &= max_l >= 1
         return hind, np.where(hind, 1 + (rng.random(len(idx)) * max_l).astype(np.int64), 0)
 
     def _goal_batch(self, idx, g, g_o, g_h, hind, seg_len, rew, common: dict) -> OfflineBatch:

@@ -16,13 +16,27 @@ D4RL_REF = {
 }
 
 
+#: D4RL's dataset subsets of the locomotion tasks.
+SUBSETS = ("random", "medium", "expert", "medium-replay", "medium-expert", "full-replay")
+
+
 def reference_task(env: str | None) -> str | None:
     """The D4RL task whose reference returns score ``env``: a task name (``hopper``), a Gymnasium
-    env id (``Hopper-v5``) or a D4RL dataset name (``hopper-medium-replay-v2``); None for another."""
+    env id (``Hopper-v5``), a D4RL dataset name (``hopper-medium-replay-v2``) or a Minari id
+    (``D4RL/hopper/medium-v2``); None for another (``hopper-sparse-v0`` too: no D4RL subset)."""
     if not isinstance(env, str):
         return None
-    task = env.lower().rsplit("/", 1)[-1].split("-", 1)[0]
-    return task if task in D4RL_REF else None
+    import re
+
+    tasks, subsets = "|".join(D4RL_REF), "|".join(SUBSETS)
+    parts = env.lower().split("/")
+    for i, part in enumerate(parts):  # a segment that is the task, with a subset and a version or neither
+        m = re.fullmatch(rf"({tasks})(?:-({subsets}))?(?:-v\d+)?", part)
+        rest = parts[i + 1:]  # a Minari id's subset segment (D4RL/hopper/medium-v2), or nothing
+        if m and (not rest or (len(rest) == 1 and m.group(2) is None
+                               and re.fullmatch(rf"(?:{subsets})(?:-v\d+)?", rest[0]))):
+            return m.group(1)
+    return None
 
 
 def normalized_score(returns, env: str | None = None, random_return: float | None = None,

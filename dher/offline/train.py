@@ -117,6 +117,30 @@ class OfflineConfig(OfflineAgentConfig, OfflineRunConfig):
             raise ValueError(f"--warm-start {self.warm_start} leaves no step of --steps {self.steps} in which the Q term "
                              f"enters {self.algo}'s policy loss: give --warm-start below --steps")
 
+    #: Fields only a goal-conditioned run reads, and only offline Decayed-HER.
+    GOAL_FIELDS = ("goals", "correction", "relabel_p", "window", "goal_top_frac", "goal_tol", "goal_reward_weight")
+    DECAY_FIELDS = ("dh_c", "dh_min", "dh_value_penalty")
+
+    def idle_fields(self, given) -> list[str]:
+        """The fields among ``given`` (those the user set) this run never reads, each as a sentence:
+        a learner's parameter under another learner (``bcq_phi`` with BRAC; each learner names the
+        fields it reads, ``reads``), a goal-conditioned run's without ``goal_conditioned``, offline
+        DH's without ``correction decayed``."""
+        learner_fields = set().union(*(cls.reads for cls in LEARNERS.values()))
+        idle = []
+        for name in given:
+            if name in learner_fields and name not in LEARNERS[self.algo].reads:
+                owners = [k for k, cls in LEARNERS.items() if name in cls.reads]
+                idle.append(f"{name} does nothing in this run: it is read by algo {' or '.join(owners)} only "
+                            f"(this run: algo {self.algo})")
+            elif name in self.GOAL_FIELDS and not self.goal_conditioned:
+                idle.append(f"{name} does nothing in this run: it is read by goal-conditioned runs only (this run: "
+                            "goal_conditioned false)")
+            elif name in self.DECAY_FIELDS and not DECAYS.get(self.correction):
+                idle.append(f"{name} does nothing in this run: it is read by correction decayed only (this run: "
+                            f"correction {self.correction})")
+        return idle
+
     def plan(self) -> str:
         """What a run of this config does in all, said before it starts (BRAC's cloning comes on top
         of ``--steps``)."""
@@ -144,8 +168,9 @@ def refuse_unsupported_actions(space, env_id: str) -> None:
     if not (np.all(np.isfinite(hi)) and np.all(hi > 0) and np.allclose(lo, -hi) and np.allclose(hi, hi[0])):
         raise ValueError(f"{env_id}'s action box is [{', '.join(f'{a:.3g}' for a in lo)}] to "
                          f"[{', '.join(f'{b:.3g}' for b in hi)}]; dher's offline learners act in [-h, h] on every "
-                         "dimension (one h for all): wrap the env with gymnasium.wrappers.RescaleAction(env, -1, 1) "
-                         "and rescale the dataset's actions the same way")
+                         "dimension (one h for all): register the env wrapped in gymnasium.wrappers.RescaleAction(env, "
+                         "-1, 1) under an id of your own (--env-id MODULE:ID), and rescale the dataset's actions the "
+                         "same way")
 
 
 def refuse_actions_outside(trajs, space, name: str, env_id: str, slack: float = 0.01) -> None:
@@ -505,7 +530,7 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         for k in tqdm(range(episodes), desc="evaluating", unit="episode", disable=None if progress else True,
                       leave=False):
             obs, _ = self.env.reset(seed=self.cfg.eval_seed + k)
-            torch.manual_seed(self.cfg.eval_seed + k)
+            torch.default_generator.manual_seed(self.cfg.eval_seed + k)  # the CPU's, the one fork_rng restores
             goal = None
             if self.dataset_goals:  # the env's own goal, its own success flag
                 ret, success = self._evaluate_goal_env(obs)
@@ -629,6 +654,15 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         if was is not None and was != trainer.data_fingerprint:
             now = trainer.data_fingerprint
             trainer.close()
+            from .datasets import legacy_fingerprint
+
+            if was == legacy_fingerprint(cfg.dataset):  # the same file, read otherwise since
+                raise runio.RunDirError(
+                    f"{cfg.dataset} is the file {run_dir} was trained on, but dher reads it otherwise since "
+                    "2026-12-24: it has no 'next_observations', and the row after an episode's end (another "
+                    "episode's first state) was taken as that end's next state; the run learnt from those "
+                    "transitions, so it does not resume or evaluate on the corrected reading (dher.load still gives "
+                    "its policy): start a new run")
             raise runio.RunDirError(
                 f"{cfg.dataset} is not the data {run_dir} was trained on ({was['episodes']} episodes, "
                 f"{was['transitions']} transitions, sha256 {was['sha256'][:12]} then; {now['episodes']}, "
