@@ -704,7 +704,8 @@ def _evaluate_offline(view: Path, run_dir, episodes: int, seed: int, env_module:
         trainer.close()
     # success_rate and mean_return as an online run's evaluation names them, beside the offline names
     same = {"success_rate": res.get("success", float("nan")), "mean_return": res.get("return_mean", float("nan"))}
-    return {"run_dir": str(run_dir), "offline": True, "step": trainer.step, "episodes": episodes, **res, **same,
+    return {"run_dir": str(run_dir), "offline": True, "step": trainer.step, "planned_steps": trainer.cfg.steps,
+            "finished": trainer.step >= trainer.cfg.steps, "episodes": episodes, **res, **same,
             "log_sha256": runio.log_digest(view)}
 
 
@@ -721,7 +722,9 @@ def _evaluate_online(view: Path, run_dir, episodes: int, seed: int, env_module: 
         succ, ret = trainer.evaluate(episodes, progress=True)
     finally:
         trainer.close()
-    return {"run_dir": str(run_dir), "epoch": trainer.epoch, "episodes": episodes, "success_rate": succ,
+    # an unfinished run says so (its JSON alone read as a finished run's score)
+    return {"run_dir": str(run_dir), "epoch": trainer.epoch, "planned_epochs": trainer.cfg.epochs,
+            "finished": trainer.epoch >= trainer.cfg.epochs, "episodes": episodes, "success_rate": succ,
             "mean_return": ret, "nonfinite_episodes": trainer.last_nonfinite, "log_sha256": runio.log_digest(view)}
 
 

@@ -106,8 +106,12 @@ class _Console:
 
     def on_start(self, run_dir, cfg, at) -> None:
         self.run_dir, self.cfg = run_dir, cfg
-        if at:
-            total = cfg.epochs if self.unit == "epoch" else cfg.steps
+        total = cfg.epochs if self.unit == "epoch" else cfg.steps
+        if at and at >= total:  # nothing to do: said so, not "resuming"
+            more = "--epochs N" if self.unit == "epoch" else "--steps N"
+            print(f"{run_dir} is already finished ({at}/{total} {self.unit}s): pass {more} (above {total}) to train "
+                  "it on", flush=True)
+        elif at:
             print(f"resuming {run_dir} at {self.unit} {at}/{total}", flush=True)
         else:
             print(f"run directory: {run_dir}", flush=True)
@@ -143,6 +147,14 @@ def _offline_checkpoint_note(run_dir: Path) -> str:
     return f"the last checkpoint is at step {step}"
 
 
+def _lines_for_logs(args: argparse.Namespace) -> None:
+    """Output to a file (``dher train ... > log 2>&1``, a cluster's job log): a line per epoch on
+    stdout instead of the progress bar, whose redraws wrote one 6 kB line of carriage returns and
+    no epoch's result.  ``--progress true`` keeps the bar."""
+    if getattr(args, "progress", None) is None and not (sys.stderr.isatty() and sys.stdout.isatty()):
+        args.progress = False
+
+
 def _resume_changes(args: argparse.Namespace, cls: type, resumable: tuple[str, ...]) -> dict:
     if args.overwrite:
         raise ValueError("--resume and --overwrite exclude each other")
@@ -154,6 +166,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from . import api
     from .online.train import RESUMABLE
 
+    _lines_for_logs(args)
     console = _Console("epoch", args.resume)
     try:
         if args.resume:
@@ -278,6 +291,7 @@ def cmd_offline(args: argparse.Namespace) -> int:
     if args.resume_env_module and not args.resume:
         raise ValueError("--env-module goes with --resume; a new offline run names its env's module in "
                          "--env-id MODULE:ID")
+    _lines_for_logs(args)
     console = _Console("step", args.resume)
     try:
         if args.resume:

@@ -1059,6 +1059,14 @@ def main(argv: list[str] | None = None) -> None:
         if not os.access(there, os.W_OK):
             raise ValueError(f"--out {a.out}: the folder {there} cannot be written")
         a.runs = expand_runs(a.runs)
+        if a.evals is not None:  # a mistyped folder left every evaluation out without a word
+            if a.kind not in ("seeds", "table4", "verdicts"):
+                raise ValueError(f"--evals is read by seeds, table4 and verdicts, not {a.kind}")
+            if not a.evals.is_dir():
+                raise ValueError(f"--evals {a.evals}: no such folder (the folder of <run name>.eval.json files)")
+            if a.runs and not any((a.evals / f"{Path(r).name}.eval.json").exists() for r in a.runs):
+                print(f"dher plots: warning: --evals {a.evals} holds no <run name>.eval.json of these runs (e.g. "
+                      f"{Path(a.runs[0]).name}.eval.json): the table reads their logs alone", file=sys.stderr)
         check_runs(a.runs, ("diag_q", "diag_return") if a.kind.startswith("figure2") else
                    () if a.kind == "seeds" or a.key is None else (a.key,))
         offline = any(is_offline(_config(r)) for r in a.runs if r.suffix != ".json")

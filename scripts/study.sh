@@ -47,7 +47,19 @@ status_all() {  # the manifest's table rows, every part
     # shellcheck disable=SC2046
     dher_ $(grid "$v" "$s") --status | if [ $first = 1 ]; then cat; else tail -n +3; fi
     first=0
-  done < <(parts)
+  done < <(parts) | lost_folders
+}
+lost_folders() {  # a run "not started" whose folder is gone but whose log was kept: how far it had come
+  # (a checkout without the run folders, or a session that lost them, said "not started" of a run at 24/50)
+  local line name n
+  while IFS= read -r line; do
+    name=$(printf '%s\n' "$line" | sed -n 's/^| \([^ |]*\) | [0-9]* | not started |.*/\1/p')
+    if [ -n "$name" ] && [ -f "$OUT/runs/partial/$name.csv" ]; then
+      n=$(($(wc -l < "$OUT/runs/partial/$name.csv") - 1))
+      line=${line/| not started |/| no folder here: its kept log (runs/partial/$name.csv) reached epoch $n of a run whose folder is gone; it restarts from scratch |}
+    fi
+    printf '%s\n' "$line"
+  done
 }
 cpu() { lscpu | sed -n 's/^Model name: *//p' | head -1; }
 native_bf16() { if grep -qE 'amx_bf16|avx512_bf16' /proc/cpuinfo; then echo yes; else echo no; fi; }

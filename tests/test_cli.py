@@ -35,6 +35,9 @@ def test_train_then_evaluate(tmp_path):
     assert ev.returncode == 0, ev.stderr
     res = json.loads(ev.stdout.strip().splitlines()[-1])
     assert res["episodes"] == 5 and 0.0 <= res["success_rate"] <= 1.0 and res["epoch"] == 1
+    assert res["finished"] is True and res["planned_epochs"] == 1  # an unfinished run's JSON says so
+    again = dher("train", "--resume", str(run))  # a finished run: said so, not "resuming ... at epoch 1/1"
+    assert again.returncode == 0 and f"{run} is already finished (1/1 epochs): pass --epochs N" in again.stdout
 
 
 def test_a_mistyped_or_abbreviated_flag_is_named_against_its_subcommand(tmp_path, capsys):
@@ -96,3 +99,17 @@ def test_version_and_help_read_as_text(capsys):
             main([command, "--help"])
         text = capsys.readouterr().out
         assert "--jobs" in text and "``" not in text
+
+
+def test_output_to_a_file_gets_a_line_per_epoch_not_the_bar(tmp_path):
+    """``dher train ... > log 2>&1`` wrote one line of carriage-return redraws and no epoch's result
+    (the bar is for a terminal): output that is no terminal gets a line per epoch; ``--progress
+    true`` keeps the bar."""
+    base = ("train", "--preset", "point", "--epochs", "2", "--n-cycles", "1", "--hidden", "16", "--torch-threads", "1")
+    out = dher(*base, "--run-dir", str(tmp_path / "a"))
+    assert out.returncode == 0, out.stderr
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("epoch ")]
+    assert [ln.split()[1] for ln in lines] == ["1/2", "2/2"] and "cycle/s" not in out.stderr
+    out = dher(*base, "--run-dir", str(tmp_path / "b"), "--progress", "true")
+    assert out.returncode == 0 and not [ln for ln in out.stdout.splitlines() if ln.startswith("epoch ")]
+    assert "2/2 [" in out.stderr and "cycle/s" in out.stderr  # the bar, as asked

@@ -665,6 +665,9 @@ def test_sb3_habits_get_dher_s_way(tmp_path):
     with pytest.raises(TypeError, match=r"\(100,000 env steps was given\).*at T = 25 is epochs=20;"):  # 1e5 / (50 x 2 x 2 x 25)
         dher.learn(gym.wrappers.TimeLimit(PointGoalEnv(), 25), 1e5, n_workers=2)
     r = dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", **_TINY_API)
+    with pytest.raises(FileExistsError, match=r"already holds a run .*; continue it with dher\.resume\('.*r'\), pass "
+                                              r"overwrite=True to replace it, or another run_dir$"):
+        dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", **_TINY_API)  # Python's words, not --overwrite
     copy = r.save(tmp_path / "saved")
     assert (r.run_dir / "run.lock").exists() and not (copy / "run.lock").exists()  # the lock is the folder's own
     obs = {"observation": np.full(4, 0.1), "desired_goal": np.full(2, -0.3)}

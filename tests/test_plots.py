@@ -507,6 +507,10 @@ def test_verdicts_table_by_hand(tmp_path):
         verdicts(runs, tmp_path / "v.md", baselines=("DDPG + TD3",))
     with pytest.raises(SystemExit):
         main(["verdicts", *map(str, runs), "--planned", "DDPG + DH=0", "--out", str(tmp_path / "w.md")])
+    for bad in (["verdicts", "--evals", str(tmp_path / "evalz")], ["table", "--evals", str(evals)]):
+        with pytest.raises(SystemExit):  # a mistyped folder left the evaluations out without a word
+            main([bad[0], *map(str, runs), *bad[1:], "--out", str(tmp_path / "x.md")])
+    assert not (tmp_path / "x.md").exists()
     main(["verdicts", *map(str, runs), "--planned", "4", "--planned", "DDPG + DH=2", "--evals", str(evals),
           "--out", str(tmp_path / "w.md")])
     got = (tmp_path / "w.md").read_text()

@@ -382,14 +382,20 @@ def claim_run_dir(run_dir: Path, overwrite: bool, files: tuple[str, ...], resume
     :class:`RunLock`."""
     run_dir = Path(run_dir)  # a path that cannot be a folder was refused by the run's RunLock
     held = [f for f in files if (run_dir / f).exists()]
+    from .fields import CLI_CALLER
+
+    cli = CLI_CALLER.get()  # each caller's own words (a Python caller was sent to --overwrite first)
     if held and not overwrite and not {"config.json", CHECKPOINT} & set(held):  # nothing a resume could continue
+        how = "pass --overwrite to replace them, or pick another --run-dir" if cli else \
+            "pass overwrite=True to replace them, or another run_dir"
         raise FileExistsError(f"{run_dir} holds files a run writes ({', '.join(held)}) but no run to continue (no "
-                              f"config.json or {CHECKPOINT}): pass --overwrite to replace them, or pick another "
-                              "--run-dir (Python: overwrite=True, another run_dir)")
+                              f"config.json or {CHECKPOINT}): {how}")
     if held and not overwrite:
-        raise FileExistsError(f"{run_dir} already holds a run ({', '.join(held)}); continue it with "
-                              f"'{resume_hint} {run_dir}', pass --overwrite to replace it, or pick another --run-dir "
-                              "(Python: dher.resume / dher.resume_offline, overwrite=True, another run_dir)")
+        call = "dher.resume_offline" if "offline" in resume_hint else "dher.resume"
+        how = (f"continue it with '{resume_hint} {run_dir}', pass --overwrite to replace it, or pick another "
+               "--run-dir") if cli else (f"continue it with {call}({str(run_dir)!r}), pass overwrite=True to "
+                                         "replace it, or another run_dir")
+        raise FileExistsError(f"{run_dir} already holds a run ({', '.join(held)}); {how}")
     return held
 
 
