@@ -310,9 +310,9 @@ class Policy:
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
         """``(action, None)``, as Stable-Baselines3's ``predict`` returns ``(action, state)``: the
         policies here keep no recurrent state (``state`` and ``episode_start`` are accepted and
-        unused)."""
-        if not deterministic:
-            raise ValueError("dher's policies are deterministic (DDPG / TD3): exploration noise is for training")
+        unused).  ``deterministic=False`` gives the same action, as Stable-Baselines3's DDPG and
+        TD3 do (their exploration noise is for collecting, not for ``predict``); evaluation loops
+        written for them run unchanged (the keyword was refused)."""
         obs, goal = _goal_inputs(observation, self.agent.obs_dim, self.agent.goal_dim)
         single = obs.ndim == 1
         a = np.asarray(self.agent.act(obs[None] if single else obs, goal[None] if single else goal))

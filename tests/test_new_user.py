@@ -784,3 +784,13 @@ def test_python_callers_get_presets_pairs_and_their_own_words(tmp_path):
         dher.learn("dher/PointGoal-v0", buffer_size=10, run_dir=tmp_path / "b", **_TINY_API)
     with pytest.raises(ValueError, match="PointGoalEnv draws nothing: render_mode must be None, got 'rgb_array'"):
         gym.make("dher/PointGoal-v0", render_mode="rgb_array")
+
+
+def test_predict_with_deterministic_false_gives_the_action_as_sb3_ddpg_does(tmp_path):
+    """SB3's ``predict`` defaults to ``deterministic=False`` and its DDPG / TD3 return the actor's action
+    either way, so evaluation loops written for them crashed on dher's refusal; the same action now."""
+    import dher
+
+    r = dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", **_TINY_API)
+    obs = {"observation": np.full(4, 0.1), "desired_goal": np.full(2, -0.3)}
+    assert np.array_equal(r.predict(obs, deterministic=False)[0], r.predict(obs)[0])
