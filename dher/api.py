@@ -90,6 +90,7 @@ SB3_KEYWORDS = {
     "tau": "polyak= (the reference HER's 0.95 keeps 95 % of the target: SB3's tau = 1 - polyak)",
     "gradient_steps": "n_batches= (updates per cycle)", "train_freq": "n_cycles= and rollouts_per_worker=",
     "action_noise": "noise_eps= and random_eps=", "learning_starts": "nothing: updates start with the first cycle",
+    "total_timesteps": "epochs= (a run counts epochs of n_cycles x n_workers x rollouts_per_worker episodes)",
 }
 
 #: The same for :func:`learn_offline` (Stable-Baselines3's and d3rlpy's keywords; the online

@@ -72,9 +72,28 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespa
     own = sub.choices.get(args.command) if sub is not None else None
     own = own or parser
     flags = [o for a in own._actions for o in a.option_strings if o.startswith("--")]
-    close = [m for x in extra if x.startswith("--") for m in difflib.get_close_matches(x.split("=")[0], flags, n=1)]
+    # a Stable-Baselines3 (or d3rlpy) keyword as a flag gets dher's way, as in Python (--device was
+    # answered "did you mean --dh-reduce?")
+    from .api import OFFLINE_KEYWORDS, SB3_KEYWORDS
+
+    hints = OFFLINE_KEYWORDS if args.command in ("offline", "offline-compare") else SB3_KEYWORDS
+    names = [x.split("=")[0][2:].replace("-", "_") for x in extra if x.startswith("--")]
+    sb3 = [f"{flag(n)}: {_with_flag_words(hints[n])}" for n in dict.fromkeys(names) if n in hints]
+    close = [m for x in extra if x.startswith("--") and x.split("=")[0][2:].replace("-", "_") not in hints
+             for m in difflib.get_close_matches(x.split("=")[0], flags, n=1)]
     hint = f"; did you mean {', '.join(dict.fromkeys(close))}?" if close else ""
+    if sb3:
+        hint += f"; Stable-Baselines3's keywords in dher: {'; '.join(sb3)}"
     own.exit(2, f"dher: error: unrecognized arguments: {' '.join(extra)}{hint} (see '{own.prog} --help')\n")
+
+
+def _with_flag_words(answer: str) -> str:
+    """A keyword answer (``lr_actor= and lr_critic=``) in the command line's words (``--lr-actor
+    and --lr-critic``)."""
+    def said(m):
+        return flag(m.group(1)) + (f" {m.group(3)}" if m.group(3) else "")
+
+    return re.sub(r"\b([a-z][a-z0-9_]*)=('?)([\w.]*)\2", said, answer)
 
 
 def _explicit(args: argparse.Namespace, cls: type) -> list[str]:

@@ -113,3 +113,17 @@ def test_output_to_a_file_gets_a_line_per_epoch_not_the_bar(tmp_path):
     out = dher(*base, "--run-dir", str(tmp_path / "b"), "--progress", "true")
     assert out.returncode == 0 and not [ln for ln in out.stdout.splitlines() if ln.startswith("epoch ")]
     assert "2/2 [" in out.stderr and "cycle/s" in out.stderr  # the bar, as asked
+
+
+def test_a_stable_baselines3_flag_gets_dher_s_way_as_in_python():
+    """``dher train --device cuda`` was answered "did you mean --dh-reduce?"; the command line answers
+    Stable-Baselines3's (and, offline, d3rlpy's) keywords as the Python API does, in flags."""
+    out = dher("train", "--device", "cuda")
+    assert out.returncode == 2 and "did you mean" not in out.stderr
+    assert ("Stable-Baselines3's keywords in dher: --device: nothing: dher trains on the CPU (--precision bf16 on a CPU "
+            "with native bfloat16)") in out.stderr
+    out = dher("train", "--learning-rate", "1e-3", "--epochz", "3")
+    assert "did you mean --epochs?; Stable-Baselines3's keywords in dher: --learning-rate: --lr-actor and --lr-critic" \
+        in out.stderr
+    out = dher("offline", "--learning-rate", "1")
+    assert "--learning-rate: --lr-q (critics, BCQ's VAE), --lr-pi (the policy) and --lr-bc" in out.stderr
