@@ -549,6 +549,18 @@ def sign_count(pairs: list[tuple[int | None, int | None]]) -> tuple[int, int, in
     return earlier, same, later, never
 
 
+
+def labelled(name: str, labels, finished: str = "") -> str:
+    """The label ``name`` means among ``labels``: itself, or the one whose variant it names
+    (``her`` for ``DDPG + HER``, as ``dher compare --variants`` names it; ``--baseline her`` was
+    refused among labels it plainly meant)."""
+    if name in labels:
+        return name
+    tail = [lab for lab in labels if lab.lower().split(" + ", 1)[-1] == name.lower().replace("_", " ")]
+    if len(tail) == 1:
+        return tail[0]
+    raise ValueError(f"no {finished}run labelled {name!r} among {sorted(labels) or 'none'}")
+
 def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", last: int = 5) -> str:
     """Markdown table of each label against ``baseline``, seed by seed: the difference (label minus
     baseline) of each seed's mean ``key`` over its last ``last`` epochs, its mean over the seeds
@@ -558,8 +570,7 @@ def paired(runs: list[Path], out: Path, key: str, baseline: str = "DDPG + HER", 
     runs, and unfinished ones (:func:`unfinished`), are left out and counted.  A ``.json`` path among ``runs`` is a run-summary file
     (:func:`summary_tails`): its seeds' tail means are used as they are."""
     tails, left_out = seed_tails(runs, key, last)
-    if baseline not in tails:
-        raise ValueError(f"no run labelled {baseline!r} among {sorted(tails)}")
+    baseline = labelled(baseline, tails)
     base = tails[baseline]
     lines = [f"Each seed's mean {key} over its last {last} epochs, minus {baseline}'s of the same seed.\n",
              f"| variant | seeds | {baseline} | variant | difference (mean, 95 % t interval) | seeds below | per seed |",
@@ -754,8 +765,7 @@ def paired_first(runs: list[Path], out: Path, levels: tuple[float, ...] = (0.5, 
     or only the baseline did), neither reached it, or the same epoch.  Diverged, empty or
     unfinished runs are left out, and counted."""
     firsts, left_out = seed_firsts(runs, key, levels, window)
-    if baseline not in firsts:
-        raise ValueError(f"no run labelled {baseline!r} among {sorted(firsts)}")
+    baseline = labelled(baseline, firsts)
     base = firsts[baseline]
     what = key if window == 1 else f"mean {key} over {window} epochs (the epoch ending them)"
     lines = [f"The first epoch each run's {what} reached a level, minus {baseline}'s on the same seed "
@@ -862,9 +872,8 @@ def verdicts(runs: list[Path], out: Path, baselines: tuple[str, ...] = ("DDPG + 
              "A variant with fewer pairs than planned is pending.\n",
              "| variant | against | claim | pairs | difference (mean, 95 % t interval) | verdict | why |",
              "|---|---|---|---|---|---|---|"]
+    baselines = tuple(labelled(b, tails, "finished ") for b in baselines)
     for base in baselines:
-        if base not in tails:
-            raise ValueError(f"no finished run labelled {base!r} among {sorted(tails) or 'none'}")
         for label in tails:
             if label in (base, baselines[0]):  # the first baseline is judged against no other
                 continue

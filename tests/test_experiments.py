@@ -28,6 +28,9 @@ def test_plan_variants_and_errors(tmp_path):
     assert ":" not in str(default_run_dir(TrainConfig(env_id="mypkg.envs:mine/Reach-v0")))
     with pytest.raises(ValueError, match="unknown variants"):
         plan("dher/PointGoal-v0", ["dh2"], [0], 1, TINY, tmp_path)
+    # --correction's value (decayed) names the variant that sets it alone (dh): a new user's first try
+    with pytest.raises(ValueError, match=r"unknown variants \['decayed'\] \(the variant of decayed alone is dh\); "):
+        plan("dher/PointGoal-v0", ["her", "decayed"], [0], 1, TINY, tmp_path)
 
 
 def test_compare_command_writes_table_and_reuses_runs(tmp_path, capsys):

@@ -505,6 +505,10 @@ def test_verdicts_table_by_hand(tmp_path):
     assert "pending (2 of 3 pairs)" in text
     with pytest.raises(ValueError, match="no finished run labelled 'DDPG \\+ TD3'"):
         verdicts(runs, tmp_path / "v.md", baselines=("DDPG + TD3",))
+    # a variant's name (as dher compare --variants names it) for its label: --baseline her was refused
+    assert verdicts(runs, tmp_path / "h.md", baselines=("her",)) == verdicts(runs, tmp_path / "g.md")
+    with pytest.raises(ValueError, match="no finished run labelled 'td3'"):
+        verdicts(runs, tmp_path / "v.md", baselines=("td3",))
     with pytest.raises(SystemExit):
         main(["verdicts", *map(str, runs), "--planned", "DDPG + DH=0", "--out", str(tmp_path / "w.md")])
     for bad in (["verdicts", "--evals", str(tmp_path / "evalz")], ["table", "--evals", str(evals)]):

@@ -74,7 +74,12 @@ def run_one(cfg_dict: dict) -> str:
 def plan(env_id: str, variants: list[str], seeds: list[int], epochs: int, overrides: dict, runs_root: Path):
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
-        raise ValueError(f"unknown variants {unknown}; choose from {sorted(VARIANTS)}")
+        # a --correction or --selector value (decayed) names the variant that sets it alone (dh)
+        alone = {vals.get("correction", vals.get("selector")): name for name, vals in VARIANTS.items()
+                 if len(vals) == 1 and set(vals) <= {"correction", "selector"}}
+        meant = [f"the variant of {u} alone is {alone[u]}" for u in unknown if u in alone and alone[u] != u]
+        hint = f" ({'; '.join(meant)})" if meant else ""
+        raise ValueError(f"unknown variants {unknown}{hint}; choose from {sorted(VARIANTS)}")
     cfgs = []
     for seed in seeds:  # seed-major: an interrupted comparison has every variant's first seeds
         for v in variants:
