@@ -77,10 +77,9 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespa
     from .api import OFFLINE_KEYWORDS, SB3_KEYWORDS
 
     hints = OFFLINE_KEYWORDS if args.command in ("offline", "offline-compare") else SB3_KEYWORDS
-    names = [x.split("=")[0][2:].replace("-", "_") for x in extra if x.startswith("--")]
-    sb3 = [f"{flag(n)}: {_with_flag_words(hints[n])}" for n in dict.fromkeys(names) if n in hints]
-    close = [m for x in extra if x.startswith("--") and x.split("=")[0][2:].replace("-", "_") not in hints
-             for m in difflib.get_close_matches(x.split("=")[0], flags, n=1)]
+    given = {x.split("=")[0]: x.split("=")[0][2:].replace("-", "_") for x in extra if x.startswith("--")}
+    sb3 = [f"{flag(n)}: {_with_flag_words(hints[n])}" for n in dict.fromkeys(given.values()) if n in hints]
+    close = [m for f, n in given.items() if n not in hints for m in difflib.get_close_matches(f, flags, n=1)]
     hint = f"; did you mean {', '.join(dict.fromkeys(close))}?" if close else ""
     if sb3:
         hint += f"; Stable-Baselines3's keywords in dher: {'; '.join(sb3)}"
