@@ -375,12 +375,34 @@ def test_tensorboard_keeps_every_epoch_on_resume(tmp_path):
     t = Trainer(cfg, run)
     t.train()
     t.close()
+    # The resume's file must sort after the first one, however close in time: stamp the first one a
+    # second ahead of now (as when both land in one second and the name's counter sorts 10 before 9).
+    import time
+
+    (first,) = (run / "tb").glob("events.out.tfevents.*")
+    parts = first.name.split(".")
+    parts[3] = str(int(time.time()) + 1)
+    first.rename(first.with_name(".".join(parts)))
     t = Trainer.resume(run, epochs=4)
     t.train()
     t.close()
+    assert len(list((run / "tb").glob("events.out.tfevents.*"))) == 2
     acc = EventAccumulator(str(run / "tb"))
     acc.Reload()
     assert [e.step for e in acc.Scalars("charts/test_success")] == [1, 2, 3, 4]
+
+
+def test_events_far_ahead_of_the_clock_are_warned_not_waited_for(tmp_path):
+    import time
+
+    from dher.core.runio import wait_past_newest_events
+
+    (tmp_path / f"events.out.tfevents.{int(time.time()) + 3600}.host.1.0").write_bytes(b"")
+    t0 = time.monotonic()
+    with pytest.warns(UserWarning, match="ahead of this machine's clock"):
+        wait_past_newest_events(tmp_path)
+    assert time.monotonic() - t0 < 1
+    wait_past_newest_events(tmp_path / "none")  # no folder, no files: nothing to wait for
 
 
 def test_buffer_memory_estimate():

@@ -17,6 +17,7 @@ import os
 import platform
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import IO, Any, Callable
 
@@ -847,6 +848,31 @@ def start_run_dir(run_dir: Path, config: dict, meta: dict) -> None:
                                       "sessions": [*sessions, now]})
 
 
+def _events_second(name: str) -> int | None:
+    """The whole second in an event file's name (``events.out.tfevents.<second>.<host>.<pid>.<n>``)."""
+    parts = name.split(".")
+    return int(parts[3]) if len(parts) > 3 and parts[3].isdigit() else None
+
+
+def wait_past_newest_events(tb_dir: Path, max_wait: float = 3.0) -> None:
+    """Wait until the clock's second is past the newest event file's, so the file a resumed run
+    writes sorts after the earlier ones.  TensorBoard reads a folder's files in name order and
+    applies a resume's ``purge_step`` to what it read before; the name is the second, the host,
+    the pid and a per-process counter that is not zero-padded, so two files of one second could
+    sort counter 10 before 9 and the resumed segment be read first (its purge then removes
+    nothing and the steps come out of order).  A newest file more than ``max_wait`` seconds ahead
+    of this clock (another machine's) is warned about, not waited for."""
+    seconds = [s for q in Path(tb_dir).glob(TB_EVENTS) if (s := _events_second(q.name)) is not None]
+    if not seconds:
+        return
+    ahead = max(seconds) + 1 - time.time()
+    if ahead > max_wait:
+        warnings.warn(f"{tb_dir} holds TensorBoard events stamped {ahead:.0f} s ahead of this machine's clock; "
+                      "TensorBoard may read this run's new events before them", stacklevel=3)
+    elif ahead > 0:
+        time.sleep(ahead)
+
+
 class TensorBoard:
     """Thin wrapper that, on resume, purges the events logged after the checkpoint; a no-op when
     disabled.  ``start`` is the last step already logged and checkpointed: events with a step above
@@ -859,6 +885,7 @@ class TensorBoard:
             from torch.utils.tensorboard import SummaryWriter
 
             refuse_linked_tb(run_dir)
+            wait_past_newest_events(run_dir / "tb")
             self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=start + 1 if start else None)
 
     def log(self, row: dict, step: int) -> None:
