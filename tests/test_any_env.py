@@ -298,3 +298,29 @@ def test_user_origin_names_the_users_files_only(tmp_path, monkeypatch):
         mine_q.fail()
     except ValueError as exc:
         assert user_origin(exc) == f" (raised at {tmp_path / 'dher_envs' / 'mine_q.py'}:2)"
+
+
+def test_a_step_reward_that_compute_reward_does_not_give_is_warned():
+    """dher learns from compute_reward alone: an env whose step() reward disagrees with it (here the
+    step reward is compute_reward - 1: -1 for a miss where compute_reward gives 0 with positive=True)
+    is warned at make time, with the counts and a pair of values; an env whose two agree is not."""
+    import warnings
+
+    from dher.envs.goal import PointGoalEnv
+
+    class Off(PointGoalEnv):
+        def step(self, action):
+            obs, r, term, trunc, info = super().step(action)
+            return obs, r - 1.0, term, trunc, info
+
+    import gymnasium as gym
+
+    for name, cls in (("StepOff", Off), ("StepOn", PointGoalEnv)):
+        if f"test/{name}-v0" not in gym.registry:
+            gym.register(f"test/{name}-v0", entry_point=cls, max_episode_steps=20, kwargs={"positive": True})
+    with pytest.warns(UserWarning, match=r"step\(\) returned differs from compute_reward.* on 8 of 8 probed steps "
+                                         r"\(e\.g\. step 1: step\(\) -1, compute_reward 0\)"):
+        make_env("test/StepOff-v0", seed=0)[0].close()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        make_env("test/StepOn-v0", seed=0)[0].close()

@@ -483,8 +483,9 @@ def make_env(
     env = _checked_goal_env(built, env_id)
     reward_fn = hand_reward_fn(env.unwrapped) if env_id.startswith("HandManipulate") else _env_reward_fn(env.unwrapped)
     with _env_calls(env_id, "resetting and stepping the env for a few random steps", env):
-        goal_arr, infos = _probe(env, seed, env_id)
+        goal_arr, infos, stepped = _probe(env, seed, env_id)
     _check_vectorised(env_id, reward_fn, goal_arr, np.random.default_rng(0))
+    _check_step_rewards(env_id, reward_fn, stepped)
     rrange, sparse = reward_range(env_id, reward_fn, goal_arr)
     key = _success_key(env_id, success_key, infos)
     env.reset(seed=seed)
@@ -612,9 +613,10 @@ def _env_calls(env_id: str, doing: str, env: gym.Env | None = None):
                            f"{user_origin(exc)}") from exc
 
 
-def _probe(env: gym.Env, seed: int | None, env_id: str = "the env") -> tuple[np.ndarray, list[dict]]:
+def _probe(env: gym.Env, seed: int | None, env_id: str = "the env") -> tuple[np.ndarray, list[dict], list[tuple]]:
     """Goals and infos from a few random steps and resets (seeded from ``seed``), from which the
-    reward range, its vectorisation and the success key are measured; each observation is checked
+    reward range, its vectorisation and the success key are measured, and each step's
+    ``(achieved_goal, desired_goal, reward)`` (:func:`_check_step_rewards`); each observation is checked
     against the sizes the env's observation space declares (a mismatch failed later, deep in a
     rollout, as a bare numpy broadcast error)."""
     def seen(obs, by: str):
@@ -631,10 +633,13 @@ def _probe(env: gym.Env, seed: int | None, env_id: str = "the env") -> tuple[np.
     act_rng = np.random.default_rng(0 if seed is None else seed)
     low, high = env.action_space.low, env.action_space.high
     infos = [info]
+    stepped = []
     for _ in range(8):
-        obs, _, term, trunc, info = env.step(act_rng.uniform(low, high).astype(env.action_space.dtype))
+        obs, reward, term, trunc, info = env.step(act_rng.uniform(low, high).astype(env.action_space.dtype))
         seen(obs, "step")
         goals.append(obs["achieved_goal"])
+        stepped.append((np.asarray(obs["achieved_goal"], np.float64).copy(),
+                        np.asarray(obs["desired_goal"], np.float64).copy(), reward))
         infos.append(info)
         if term or trunc:
             obs = seen(env.reset(seed=None if seed is None else seed + 1)[0], "reset")
@@ -651,7 +656,35 @@ def _probe(env: gym.Env, seed: int | None, env_id: str = "the env") -> tuple[np.
                           "not make its runs repeatable (nor a resumed run the one it continues): draw the env's "
                           "randomness from self.np_random, which reset(seed=...) seeds (super().reset(seed=seed))",
                           UserWarning, stacklevel=2)
-    return np.array(goals, dtype=np.float64), infos
+    return np.array(goals, dtype=np.float64), infos, stepped
+
+
+def _check_step_rewards(env_id: str, reward_fn: RewardFn, stepped: list[tuple]) -> None:
+    """Warn when the reward ``step`` returned differs from ``compute_reward`` of the same step's
+    achieved and desired goals.  dher learns from ``compute_reward`` alone (every relabelled
+    transition needs it), so an env whose two rewards disagree (a sign flipped in one, a penalty
+    only ``step`` adds) trains on a reward other than the one it reports, without a word."""
+    if not stepped:
+        return
+    ag = np.stack([s[0] for s in stepped])
+    g = np.stack([s[1] for s in stepped])
+    try:
+        got = np.asarray([float(np.asarray(s[2]).reshape(-1)[0]) for s in stepped])
+    except (TypeError, ValueError, IndexError):
+        return  # a reward that is not one number is the env checker's concern
+    want = np.asarray(reward_fn(ag, g, None), np.float64).reshape(-1)
+    if want.shape != got.shape:
+        return
+    off = np.flatnonzero(~np.isclose(got, want, rtol=1e-5, atol=1e-5))
+    if len(off):
+        import warnings
+
+        i = int(off[0])
+        warnings.warn(f"{shown_env(env_id)}: the reward step() returned differs from compute_reward(achieved_goal, "
+                      f"desired_goal) on {len(off)} of {len(got)} probed steps (e.g. step {i + 1}: step() "
+                      f"{got[i]:g}, compute_reward {want[i]:g}); dher learns from compute_reward alone (hindsight "
+                      "relabelling needs it), so make step() return compute_reward's value, or fold any extra "
+                      "term into compute_reward", UserWarning, stacklevel=3)
 
 
 def _success_key(env_id: str, success_key: str, infos: list[dict]) -> str | None:
