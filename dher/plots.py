@@ -918,8 +918,8 @@ def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: in
     their row, and their evaluation, which scored the later policy, is left out."""
     labels = labels_of(runs)
     ends = shortest_budgets(runs, labels)  # the seeds of one label are read at one budget
-    head = ["| variant | seed | epochs | final success (evaluation) | last 5 epochs | first epoch >= 0.5 | "
-            "first epoch >= 0.9 | final mean Q | gap Q - return (last 5) |", "|---|---|---|---|---|---|---|---|---|"]
+    head = [f"| variant | seed | epochs | final success (evaluation) | last {last} epochs | first epoch >= 0.5 | "
+            f"first epoch >= 0.9 | final mean Q | gap Q - return (last {last}) |", "|---|---|---|---|---|---|---|---|---|"]
     lines, summary = list(head), defaultdict(lambda: defaultdict(list))
     for run in sorted(runs, key=lambda r: (labels[r], _config(r).get("seed", 0))):
         label, rows = labels[run], _rows(run)
@@ -947,14 +947,16 @@ def seeds_table(runs: list[Path], out: Path, evals: Path | None = None, last: in
         def num(v, fmt="{:.3f}"):
             return "-" if v is None or v != v else fmt.format(v)
 
+        few = f" (all {len(rows)})" if len(rows) < last else ""  # a run shorter than the window: its every epoch
+
         lines.append(f"| {label} | {seed} | {int(rows[-1]['epoch'])}{cut} | "
                      + (f"{cells['final']:.3f} ({cells['episodes']} episodes)" if final else "-")
-                     + f" | {num(cells['tail'])} | {num(cells['at05'], '{}')} | {num(cells['at09'], '{}')} | "
+                     + f" | {num(cells['tail'])}{few} | {num(cells['at05'], '{}')} | {num(cells['at09'], '{}')} | "
                      f"{num(cells['q'], '{:.2f}')} | {num(cells['gap'], '{:+.2f}')} |")
     lines += ["", "Means over each variant's seeds (a first epoch is averaged over the seeds that reached the level; "
               "'k of n' says how many did):", "",
-              "| variant | seeds | final success (evaluation) | last 5 epochs | first epoch >= 0.5 | first epoch >= 0.9 | "
-              "final mean Q | gap Q - return (last 5) |", "|---|---|---|---|---|---|---|---|"]
+              f"| variant | seeds | final success (evaluation) | last {last} epochs | first epoch >= 0.5 | first epoch >= 0.9 | "
+              f"final mean Q | gap Q - return (last {last}) |", "|---|---|---|---|---|---|---|---|"]
     for label, c in summary.items():
         def mean(k, fmt="{:.3f}"):
             vals = [v for v in c[k] if v is not None and v == v]

@@ -94,8 +94,8 @@ def test_seeds_of_different_budgets_are_compared_at_the_shortest(tmp_path):
 
     s = seeds_table([a, b], tmp_path / "s.md", evals=ev)
     # b at epoch 2: last-2 mean (0.3 + 0.4) / 2 = 0.35 (the table's window is 5: both epochs), first 0.5: never
-    assert "| DDPG + HER | 1 | 2 (cut from 4) | - | 0.350 | - | - |" in s
-    assert "| DDPG + HER | 0 | 2 | - | 0.150 | - | - |" in s
+    assert "| DDPG + HER | 1 | 2 (cut from 4) | - | 0.350 (all 2) | - | - |" in s
+    assert "| DDPG + HER | 0 | 2 | - | 0.150 (all 2) | - | - |" in s
 
 
 def test_a_run_that_never_measured_success_is_left_out_of_first_epochs(tmp_path):
@@ -335,6 +335,10 @@ def test_seeds_table_by_hand(tmp_path):
     assert "| DDPG + HER | 1 | 5 | - | 0.200 | - | - | -5.00 | +4.00 |" in text
     # means: final over the one evaluated seed; first epochs over the seeds that reached them
     assert "| DDPG + HER | 2 | 0.970 | 0.410 | 2.0 (1 of 2) | 4.0 (1 of 2) | -4.00 | +3.00 |" in text
+    # a window longer than the runs: its mean is over every epoch, and the cell says so
+    text = seeds_table([a, b], tmp_path / "s7.md", evals, last=7)
+    assert "last 7 epochs" in text and "gap Q - return (last 7)" in text and "last 5" not in text
+    assert "| DDPG + HER | 0 | 5 | 0.970 (100 episodes) | 0.620 (all 5) | 2 | 4 | -3.00 | +2.00 |" in text
 
 
 def test_unfinished_runs_and_stale_evaluations_are_never_final_scores(tmp_path):
