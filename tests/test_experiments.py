@@ -134,10 +134,26 @@ def test_bad_override_is_a_clear_error(tmp_path):
 
 @pytest.mark.slow
 def test_ray_local(tmp_path):
-    pytest.importorskip("ray")
-    cfgs = plan("dher/PointGoal-v0", ["her"], [0, 1], 1, TINY, tmp_path)
-    runs = execute(cfgs, run_one, ray_address="local", log=lambda *_: None)
-    assert len(runs) == 2 and all((tmp_path / r.split("/")[-1] / "checkpoint.pt").exists() for r in runs)
+    """Runs go to Ray tasks, and each run's epoch lines reach the driver: the command's output has
+    one per run (Ray folds lines that differ in numbers alone, the seed of a run's name, unless
+    RAY_DEDUP_LOGS is off, which dher sets before it imports Ray)."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("ray") is None:  # not imported here: the command's own import is the one tested
+        pytest.skip("ray is not installed")
+    env = {k: v for k, v in __import__("os").environ.items() if k != "RAY_DEDUP_LOGS"}
+    out = subprocess.run([sys.executable, "-m", "dher", "compare", "--env-id", "dher/PointGoal-v0", "--variants", "her",
+                          "--seeds", "0", "1", "--epochs", "1", "--ray", "local", "--runs-root", str(tmp_path / "runs"),
+                          "--out", str(tmp_path / "out"), "--set", *[f"{k}={v}" for k, v in TINY.items()]],
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert all((tmp_path / "runs" / f"dher-PointGoal-v0-her-s{s}" / "checkpoint.pt").exists() for s in (0, 1))
+    seen = out.stdout + out.stderr
+    assert all(f"[dher-PointGoal-v0-her-s{s}] epoch 1/1 test_success=" in seen for s in (0, 1)), seen[-2000:]
+    assert "repeated" not in seen
+
 
 
 def test_status_is_a_manifest_of_planned_runs(tmp_path, capsys):

@@ -125,7 +125,9 @@ def _ray_init(ray, address: str, timeout: float = 10.0, probe: Callable[[str], N
                              "running (`ray start --head` prints its address)?") from None
         (probe or _probe_head)(address)
     try:
-        ray.init(address=None if address == "local" else address, ignore_reinit_error=True, log_to_driver=False)
+        # the runs' lines (``[run] epoch k/n ...``, :func:`run_or_resume`) are forwarded to this driver,
+        # prefixed by Ray with the task and node
+        ray.init(address=None if address == "local" else address, ignore_reinit_error=True, log_to_driver=True)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         if address == "auto":
@@ -148,6 +150,11 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
     Ray task each; returns the run directories."""
     check_jobs(jobs)
     if ray_address:
+        import os
+
+        # Ray folds lines that differ in their numbers alone into "[repeated Nx]": each run's epoch line
+        # would be dropped for the first run's (a user's own setting is kept)
+        os.environ.setdefault("RAY_DEDUP_LOGS", "0")
         try:
             import ray
         except ImportError as exc:
