@@ -152,7 +152,7 @@ def test_ray_local(tmp_path):
     assert all((tmp_path / "runs" / f"dher-PointGoal-v0-her-s{s}" / "checkpoint.pt").exists() for s in (0, 1))
     seen = out.stdout + out.stderr
     assert all(f"[dher-PointGoal-v0-her-s{s}] epoch 1/1 test_success=" in seen for s in (0, 1)), seen[-2000:]
-    assert "repeated" not in seen
+    assert "repeated" not in seen and "\x1b[" not in seen  # not a terminal: no colour codes
 
 
 
@@ -373,3 +373,40 @@ def test_each_run_of_a_comparison_says_where_it_is(tmp_path, capsys):
     assert lines[0] == f"[{name}] resuming at epoch 2/3" and lines[1].startswith(f"[{name}] epoch 3/3 ")
     run_one({**cfg, "epochs": 3})  # done: nothing to say
     assert capsys.readouterr().out == ""
+
+
+def test_ray_tasks_get_absolute_folders_and_folders_this_machine_lacks_are_an_error(tmp_path, monkeypatch):
+    """Each Ray task gets its run folder as an absolute path (a task on another node starts in another
+    folder) and the driver returns the planned paths; runs whose folders the driver cannot see (a
+    runs root that is not shared) are one error naming --runs-root, not a table of nothing."""
+    import sys
+    import types
+
+    from dher.compare import pool
+    from dher.compare.pool import execute
+
+    sent = []
+
+    class Task:
+        def __init__(self, fn):
+            self.fn = fn
+
+        def remote(self, cfg):
+            sent.append(cfg)
+            return len(sent) - 1  # a ref
+
+    fake = types.SimpleNamespace(init=lambda **_: None, remote=lambda **_: Task,
+                                 wait=lambda refs, num_returns: (refs[:1], refs[1:]), get=lambda refs: refs)
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    monkeypatch.setattr(pool, "_ray_init", lambda ray, address: None)
+    monkeypatch.chdir(tmp_path)
+    cfgs = [{"run_dir": "runs/a"}, {"run_dir": "runs/b"}]
+    with pytest.raises(ValueError, match=r"--ray: 2 of 2 runs ended but their folders are not on this machine "
+                                         r"\(runs/a, \.\.\.\): put the runs root \(--runs-root\) on a filesystem"):
+        execute(cfgs, None, ray_address="local", log=lambda *_: None)
+    assert [c["run_dir"] for c in sent] == [str(tmp_path / "runs/a"), str(tmp_path / "runs/b")]
+    assert all(c["torch_threads"] == 1 for c in sent)
+    for name in ("a", "b"):
+        (tmp_path / "runs" / name).mkdir(parents=True)
+        (tmp_path / "runs" / name / "config.json").write_text("{}")
+    assert execute(cfgs, None, ray_address="local", log=lambda *_: None) == ["runs/a", "runs/b"]

@@ -126,7 +126,8 @@ def _ray_init(ray, address: str, timeout: float = 10.0, probe: Callable[[str], N
         (probe or _probe_head)(address)
     try:
         # the runs' lines (``[run] epoch k/n ...``, :func:`run_or_resume`) are forwarded to this driver,
-        # prefixed by Ray with the task and node
+        # prefixed by Ray with the task and its pid, from a thread of Ray's (a run's last line can come
+        # after its ``finished`` line)
         ray.init(address=None if address == "local" else address, ignore_reinit_error=True, log_to_driver=True)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -155,6 +156,10 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
         # Ray folds lines that differ in their numbers alone into "[repeated Nx]": each run's epoch line
         # would be dropped for the first run's (a user's own setting is kept)
         os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+        import sys
+
+        if not sys.stdout.isatty():  # a log file: the forwarded lines' prefix without colour codes
+            os.environ.setdefault("RAY_COLOR_PREFIX", "0")
         try:
             import ray
         except ImportError as exc:
@@ -163,14 +168,23 @@ def execute(cfgs: list[dict], fn, jobs: int = 2, ray_address: str | None = None,
 
         _ray_init(ray, ray_address)
         task = ray.remote(num_cpus=1)(fn)
-        # one CPU per task: a run that left its threads to dher gets one
-        refs = [task.remote({**c, "torch_threads": c.get("torch_threads") or 1}) for c in cfgs]
-        done = []
+        # one CPU per task: a run that left its threads to dher gets one; its folder as an absolute path
+        # (a task on another node starts in another folder; the runs root must be at one path on all)
+        refs = {task.remote({**c, "run_dir": str(Path(c["run_dir"]).absolute()),
+                             "torch_threads": c.get("torch_threads") or 1}): c["run_dir"] for c in cfgs}
+        done, missing = [], []
         pending = list(refs)
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
-            done += ray.get(ready)
+            ray.get(ready)  # a task's error is raised here
+            done.append(refs[ready[0]])
             log(f"finished {len(done)}/{len(cfgs)}: {done[-1]}")
+            if not (Path(done[-1]) / "config.json").exists():  # every run writes it first
+                missing.append(done[-1])
+        if missing:  # trained on a node whose runs root this machine does not see: no table could read them
+            raise ValueError(f"--ray: {len(missing)} of {len(cfgs)} runs ended but their folders are not on this "
+                             f"machine ({missing[0]}{', ...' if len(missing) > 1 else ''}): put the runs root "
+                             "(--runs-root) on a filesystem every node shares, at the same path")
         return sorted(done)
     import os
 
