@@ -7,7 +7,7 @@ from dher.core import runio
 import pytest
 
 from dher.cli import main
-from dher.compare.online import execute, plan, run_one
+from dher.compare.online import plan, run_one
 
 TINY = {"n_workers": 1, "n_cycles": 1, "n_batches": 2, "batch_size": 16, "hidden": 16, "layers": 1,
         "n_test_rollouts": 1, "torch_threads": 1, "tensorboard": False}
