@@ -8,7 +8,7 @@
 # (`ray start --head`) joined by address.
 #   bash scripts/ray_check.sh                    # VENV=/tmp/dher-ray-venv (made if missing), OUT=/tmp/dher-ray-check
 #   VENV=/path/to/venv bash scripts/ray_check.sh # an existing venv with ray installed
-# Prints what each step did; results/ray/check.txt is its output of 2026-12-20 (eighth session).
+# Prints what each step did; results/ray/check.txt is its output of 2026-12-24 (seventeenth session).
 set -euo pipefail
 main() {  # read whole before it runs: an edit while it runs cannot change what it does next
 cd "$(dirname "$0")/.."
