@@ -375,18 +375,46 @@ def test_tensorboard_keeps_every_epoch_on_resume(tmp_path):
     t = Trainer(cfg, run)
     t.train()
     t.close()
-    # The resume's file must sort after the first one, however close in time: stamp the first one a
-    # second ahead of now (as when both land in one second and the name's counter sorts 10 before 9).
+    # The resume's file must sort after the first one, however close in time: stamp the first one two
+    # seconds ahead of now (as when both land in one second and the name's counter sorts 10 before 9;
+    # one second ahead, a slow resume reached that second and sorted after it by its pid and counter)
     import time
 
     (first,) = (run / "tb").glob("events.out.tfevents.*")
     parts = first.name.split(".")
-    parts[3] = str(int(time.time()) + 1)
+    parts[3] = str(int(time.time()) + 2)
     first.rename(first.with_name(".".join(parts)))
     t = Trainer.resume(run, epochs=4)
     t.train()
     t.close()
     assert len(list((run / "tb").glob("events.out.tfevents.*"))) == 2
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    assert [e.step for e in acc.Scalars("charts/test_success")] == [1, 2, 3, 4]
+
+
+def test_an_epoch_stopped_after_its_checkpoint_is_in_tensorboard(tmp_path):
+    """A Ctrl-C mostly lands in the slow redraw of curve.png, after the epoch's checkpoint: that
+    epoch must be in TensorBoard already (the resume goes on after it and never logs it again)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run = tmp_path / "tb"
+    t = Trainer(TrainConfig(**{**TINY, "tensorboard": True}, epochs=4), run)
+    drawn = t._plot
+
+    def plot(rows):
+        if len(rows) == 2:
+            raise KeyboardInterrupt  # the user's Ctrl-C, inside epoch 2's plot
+        drawn(rows)
+
+    t._plot = plot
+    with pytest.raises(KeyboardInterrupt):
+        t.train()
+    t.close()
+    t = Trainer.resume(run, epochs=4)
+    assert t.epoch == 2  # epoch 2 was checkpointed before its plot
+    t.train()
+    t.close()
     acc = EventAccumulator(str(run / "tb"))
     acc.Reload()
     assert [e.step for e in acc.Scalars("charts/test_success")] == [1, 2, 3, 4]

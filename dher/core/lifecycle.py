@@ -20,9 +20,12 @@ from . import guards, runio
 
 class RunLog:
     """What both trainers do with each evaluation row, in this order: append it to the history,
-    checkpoint (``save``), rewrite ``progress.csv``, redraw
-    ``curve.png`` and log it to TensorBoard (purging, on resume, events after the checkpoint at
-    step ``start``).  A context manager: TensorBoard is closed however the loop ends."""
+    log it to TensorBoard, checkpoint (``save``), rewrite ``progress.csv`` and redraw ``curve.png``.
+    TensorBoard comes before the checkpoint: a run stopped between the two has the row's events and
+    not its checkpoint, and the resume purges events after the checkpoint's step ``start``; logged
+    after it (and after the slow plot, where a Ctrl-C mostly lands), a stopped run's last
+    checkpointed row was never logged and no resume logged it again.  A context manager:
+    TensorBoard is closed however the loop ends."""
 
     def __init__(self, run_dir: Path, tensorboard: bool, start: int, step_key: str, plot):
         self.run_dir, self.step_key, self.plot = run_dir, step_key, plot
@@ -30,10 +33,10 @@ class RunLog:
 
     def record(self, history: list[dict], row: dict, save) -> None:
         history.append(row)
+        self.tb.log(row, row[self.step_key])
         save()
         runio.write_csv(self.run_dir / "progress.csv", history)
         self.plot(history)
-        self.tb.log(row, row[self.step_key])
 
     def close(self) -> None:
         self.tb.close()
