@@ -615,14 +615,38 @@ PAPER_TABLE4 = {
 
 
 def expand_runs(paths: list[Path]) -> list[Path]:
-    """Run directories from run directories or ``dher compare`` folders (their ``runs.json``)."""
-    out = []
+    """Run directories from run directories or ``dher compare`` folders (their ``runs.json``), each
+    folder once: a shell glob over a comparison's runs root names its runs and its report folder,
+    which lists them again, and a run counted twice was two seeds in every mean."""
+    import os
+
+    out, seen = [], set()
     for p in paths:
         if (p / "runs.json").exists() and not (p / "progress.csv").exists():
-            out.extend(Path(r) for r in json.loads((p / "runs.json").read_text())["runs"])
+            more = [Path(r) for r in json.loads((p / "runs.json").read_text())["runs"]]
         else:
-            out.append(p)
+            more = [p]
+        for r in more:
+            key = os.path.realpath(r)
+            if key not in seen:
+                seen.add(key)
+                out.append(r)
     return out
+
+
+def refuse_repeated_seeds(runs: list[Path]) -> None:
+    """Refuse two run folders of one label and seed (a copy of a run, a run trained again under
+    another name): every table would count them as two seeds."""
+    labels = labels_of([r for r in runs if r.suffix != ".json"])
+    first: dict[tuple, Path] = {}
+    for run, label in labels.items():
+        key = (label, _config(run).get("seed"))
+        if key[1] is None:  # a config without its seed: nothing to tell seeds apart by
+            continue
+        if key in first:
+            raise ValueError(f"{first[key]} and {run} are both {label} seed {key[1]}: a seed counts once (give one "
+                             "of them; a copy of a run is the same seed)")
+        first[key] = run
 
 
 def evaluation_of(evals: Path | None, run: Path, rows: list[dict]) -> dict | None:
@@ -1080,6 +1104,7 @@ def main(argv: list[str] | None = None) -> None:
                       f"{Path(a.runs[0]).name}.eval.json): the table reads their logs alone", file=sys.stderr)
         check_runs(a.runs, ("diag_q", "diag_return") if a.kind.startswith("figure2") else
                    () if a.kind == "seeds" or a.key is None else (a.key,))
+        refuse_repeated_seeds(a.runs)
         offline = any(is_offline(_config(r)) for r in a.runs if r.suffix != ".json")
         if offline and a.kind not in ("curves", "table"):
             raise ValueError(f"{a.kind} reads online runs; offline runs: dher plots curves / table, or "

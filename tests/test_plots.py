@@ -698,3 +698,25 @@ def test_curves_of_runs_without_a_logged_epoch_are_refused_not_drawn_empty(tmp_p
     done = fake_run(tmp_path / "a", "her", [0.1, 0.2])  # beside a run with epochs, the empty one is no error
     main(["curves", str(run), str(done), "--out", str(tmp_path / "c.png")])
     assert runio.is_report(tmp_path / "c.png")
+
+
+def test_a_run_given_twice_counts_once_and_a_copy_of_a_run_is_refused(tmp_path, capsys):
+    """A shell glob over a comparison's runs root names the runs and the report folder that lists
+    them again: each run counts once.  Two folders of one label and seed (a copy) are refused: the
+    table counted them as two seeds."""
+    import shutil
+
+    from dher.cli import main
+
+    a = seeded_run(tmp_path / "runs" / "h0", "her", 0, [0.2, 0.4])
+    b = seeded_run(tmp_path / "runs" / "h1", "her", 1, [0.6, 0.8])
+    report = tmp_path / "runs" / "report"
+    report.mkdir()
+    (report / "runs.json").write_text(json.dumps({"runs": [str(a), str(b)]}))
+    assert expand_runs([a, b, report, Path(str(a) + "/")]) == [a, b]
+    assert main(["plots", "table", str(a), str(b), str(report), "--out", str(tmp_path / "t.md")]) == 0
+    # 2 seeds: final 0.4 and 0.8, mean 0.6 (std 0.2); counted twice it read "4 | ... 0.40, 0.80, 0.40, 0.80"
+    assert "| DDPG + HER | 2 | 2 | 0.600 +- 0.200 | 0.40, 0.80 |" in capsys.readouterr().out
+    shutil.copytree(a, tmp_path / "copy-of-h0")
+    assert main(["plots", "table", str(a), str(b), str(tmp_path / "copy-of-h0"), "--out", str(tmp_path / "u.md")]) == 2
+    assert "are both DDPG + HER seed 0: a seed counts once" in capsys.readouterr().err
