@@ -324,3 +324,41 @@ def test_a_step_reward_that_compute_reward_does_not_give_is_warned():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         make_env("test/StepOn-v0", seed=0)[0].close()
+        make_env("test/StepOff-v0", seed=1)[0].close()  # warned once per env id: a run makes its env often
+
+
+def test_the_step_reward_is_compared_for_the_goal_the_step_was_taken_for():
+    """dher stores r(ag_{t+1}, g_t), the goal before the step.  With a goal that moves every step, an
+    env whose step() returns r(ag_{t+1}, g_t) agrees with it (no warning) and one returning
+    r(ag_{t+1}, g_{t+1}) does not (warned); pairing with the goal after the step had it backwards."""
+    import warnings
+
+    import gymnasium as gym
+    import numpy as np
+
+    from dher.envs.goal import PointGoalEnv
+
+    class Moving(PointGoalEnv):
+        new = False
+
+        def compute_reward(self, achieved_goal, desired_goal, info=None):  # dense: every step tells
+            return -np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1).astype(np.float32)
+
+        def step(self, action):
+            obs, r, term, trunc, info = super().step(action)  # r = r(ag', g_t)
+            self._goal = np.clip(self._goal + 0.1, -1.0, 1.0)
+            obs = self._obs()
+            return obs, float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"])) if self.new else r, \
+                term, trunc, info
+
+    class MovingNew(Moving):
+        new = True
+
+    for name, cls in (("MovingOld", Moving), ("MovingNew", MovingNew)):
+        if f"test/{name}-v0" not in gym.registry:
+            gym.register(f"test/{name}-v0", entry_point=cls, max_episode_steps=20)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        make_env("test/MovingOld-v0", seed=0)[0].close()
+    with pytest.warns(UserWarning, match=r"step\(\) returned differs from compute_reward"):
+        make_env("test/MovingNew-v0", seed=0)[0].close()

@@ -635,11 +635,11 @@ def _probe(env: gym.Env, seed: int | None, env_id: str = "the env") -> tuple[np.
     infos = [info]
     stepped = []
     for _ in range(8):
+        acted_on = np.asarray(obs["desired_goal"], np.float64).copy()  # the goal the step was taken for
         obs, reward, term, trunc, info = env.step(act_rng.uniform(low, high).astype(env.action_space.dtype))
         seen(obs, "step")
         goals.append(obs["achieved_goal"])
-        stepped.append((np.asarray(obs["achieved_goal"], np.float64).copy(),
-                        np.asarray(obs["desired_goal"], np.float64).copy(), reward))
+        stepped.append((np.asarray(obs["achieved_goal"], np.float64).copy(), acted_on, reward))
         infos.append(info)
         if term or trunc:
             obs = seen(env.reset(seed=None if seed is None else seed + 1)[0], "reset")
@@ -659,24 +659,31 @@ def _probe(env: gym.Env, seed: int | None, env_id: str = "the env") -> tuple[np.
     return np.array(goals, dtype=np.float64), infos, stepped
 
 
+#: The env ids :func:`_check_step_rewards` has warned about in this process.
+_WARNED_STEP_REWARD: set[str] = set()
+
+
 def _check_step_rewards(env_id: str, reward_fn: RewardFn, stepped: list[tuple]) -> None:
-    """Warn when the reward ``step`` returned differs from ``compute_reward`` of the same step's
-    achieved and desired goals.  dher learns from ``compute_reward`` alone (every relabelled
-    transition needs it), so an env whose two rewards disagree (a sign flipped in one, a penalty
-    only ``step`` adds) trains on a reward other than the one it reports, without a word."""
-    if not stepped:
-        return
+    """Warn when the reward ``step`` returned differs from ``compute_reward`` of the goal the step
+    achieved and the goal it was taken for (the one before the step, as dher stores a transition:
+    ``r(ag_{t+1}, g_t)``).  dher learns from ``compute_reward`` alone (every relabelled transition
+    needs it), so an env whose two rewards disagree (a sign flipped in one, a penalty only ``step``
+    adds) trains on a reward other than the one it reports, without a word.  Eight random steps
+    seldom reach a goal, so a disagreement on reached goals alone mostly goes unseen."""
+    if not stepped or any(np.size(s[2]) != 1 for s in stepped):
+        return  # a reward that is not one number is the env checker's concern
     ag = np.stack([s[0] for s in stepped])
     g = np.stack([s[1] for s in stepped])
     try:
         got = np.asarray([float(np.asarray(s[2]).reshape(-1)[0]) for s in stepped])
-    except (TypeError, ValueError, IndexError):
-        return  # a reward that is not one number is the env checker's concern
+    except (TypeError, ValueError):
+        return
     want = np.asarray(reward_fn(ag, g, None), np.float64).reshape(-1)
     if want.shape != got.shape:
         return
     off = np.flatnonzero(~np.isclose(got, want, rtol=1e-5, atol=1e-5))
-    if len(off):
+    if len(off) and env_id not in _WARNED_STEP_REWARD:  # once per env id: a run makes its env several times
+        _WARNED_STEP_REWARD.add(env_id)
         import warnings
 
         i = int(off[0])
