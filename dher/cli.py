@@ -102,9 +102,19 @@ def _explicit(args: argparse.Namespace, cls: type) -> list[str]:
 
 
 def _refuse_on_resume(args: argparse.Namespace, cls: type, allowed: tuple[str, ...], what: str) -> dict:
-    """Flags given with ``--resume``: the allowed ones as overrides; any other is an error (a
-    resumed run keeps its config, so such a flag would be silently ignored)."""
+    """Flags given with ``--resume``: the allowed ones as overrides; one with the value the run has
+    (its config.json) changes nothing and is dropped, so the command that started a run resumes it
+    with ``--resume`` added; any other is an error (a resumed run keeps its config, so such a flag
+    would be silently ignored)."""
+    from .core.lifecycle import same_value
+
     given = _explicit(args, cls)
+    try:
+        saved = json.loads((Path(args.resume) / "config.json").read_text())
+    except (OSError, ValueError, TypeError):
+        saved = None  # no readable config: the resume itself says what is wrong
+    if isinstance(saved, dict):
+        given = [k for k in given if k in allowed or not (k in saved and same_value(getattr(args, k), saved[k]))]
     bad = [k for k in given if k not in allowed]
     if getattr(args, "preset", None):
         bad.insert(0, "preset")

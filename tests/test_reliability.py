@@ -184,6 +184,29 @@ def test_a_python_resume_names_keywords_where_the_cli_names_flags(runs):
         dher.resume_offline(runs["off"], steps=1)
 
 
+def test_a_resume_given_the_runs_own_values_resumes(runs, tmp_path):
+    """The command that started a run, with --resume added, resumes it: a field given the value the
+    run has changes nothing (it was refused as a change); another value, or one of another type
+    (2.0 for an int), is still refused."""
+    import dher
+    from dher.cli import main
+
+    run = tmp_path / "good"
+    shutil.copytree(runs["good"], run)
+    cfg = json.loads((run / "config.json").read_text())
+    assert main(["train", "--resume", str(run), "--epochs", "3", "--n-batches", str(cfg["n_batches"]),
+                 "--batch-size", str(cfg["batch_size"]), "--progress", "false"]) == 0
+    assert len(runio.read_csv(run / "progress.csv")) == 3
+    with pytest.raises(ValueError, match="n_batches cannot change on resume"):
+        dher.resume(run, epochs=3, n_batches=cfg["n_batches"] + 1)
+    with pytest.raises(TypeError, match=r"n_batches is \d\.0, not an int"):
+        dher.resume(run, epochs=3, n_batches=float(cfg["n_batches"]))
+    off = tmp_path / "off"
+    shutil.copytree(runs["off"], off)
+    ocfg = json.loads((off / "config.json").read_text())
+    dher.resume_offline(off, steps=ocfg["steps"], batch_size=ocfg["batch_size"])
+
+
 def test_ray_missing_is_a_clear_error(runs, capsys):
     pytest.importorskip("numpy")
     try:

@@ -18,6 +18,19 @@ from pathlib import Path
 from . import guards, runio
 
 
+def same_value(given, saved) -> bool:
+    """Whether a value given for a config field on resume is the value the run has (``saved``, as
+    its config.json stores it): equal and of one type (2.0 for an int field is not the run's 2),
+    a list and a tuple by their items, a NumPy scalar as its number."""
+    import numpy as np
+
+    if isinstance(given, np.generic):
+        given = given.item()
+    if isinstance(given, (list, tuple)) and isinstance(saved, (list, tuple)):
+        return list(given) == list(saved)
+    return type(given) is type(saved) and given == saved
+
+
 class RunLog:
     """What both trainers do with each evaluation row, in this order: append it to the history,
     log it to TensorBoard, checkpoint (``save``), rewrite ``progress.csv`` and redraw ``curve.png``.
@@ -66,15 +79,21 @@ class RunLifecycle:
     _replaces: tuple[str, ...] = ()  # the files of the run a new one replaces (claim), removed by run
 
     @classmethod
-    def refuse_changes(cls, overrides: dict, config_cls: type | None = None) -> None:
+    def refuse_changes(cls, overrides: dict, config_cls: type | None = None, saved: dict | None = None) -> None:
         """A resumed run keeps its config: only :attr:`RESUMABLE` fields may change, each with a value
         of its field's type in ``config_cls`` (a NumPy scalar is taken as its number, in place).  A
         value of another type (``epochs=4.0``) would be written into ``config.json``, which every
-        later load, evaluation and resume then refuses: the run could no longer be read."""
+        later load, evaluation and resume then refuses: the run could no longer be read.  A field
+        given the value the run has (``saved``, its config) changes nothing and is dropped, in place:
+        the command that started a run, with ``--resume`` added, resumes it."""
         import numpy as np
 
         from .fields import check_types, flag
 
+        if saved is not None:
+            for k in [k for k in overrides if k not in cls.RESUMABLE and k in saved and
+                      same_value(overrides[k], saved[k])]:
+                del overrides[k]
         bad = sorted(set(overrides) - set(cls.RESUMABLE))
         if bad:
             raise ValueError(f"a resumed run keeps its config; {', '.join(map(flag, bad))} cannot change on resume "

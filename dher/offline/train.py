@@ -623,8 +623,8 @@ class OfflineTrainer(lifecycle.RunLifecycle):
         run_dir = Path(run_dir)
         if not run_dir.is_dir():
             raise FileNotFoundError(f"{run_dir}: no such run folder")
-        cls.refuse_changes(overrides, OfflineConfig)
         cfg_path = run_dir / "config.json"
+        cls.refuse_changes(overrides, OfflineConfig, _config_json(cfg_path) if cfg_path.exists() else None)
         if not (run_dir / runio.CHECKPOINT).exists() and cfg_path.exists():
             return cls._restart(run_dir, _config_json(cfg_path), overrides, env_modules, env_named)
         state = runio.load_checkpoint(run_dir)

@@ -501,8 +501,8 @@ class Trainer(lifecycle.RunLifecycle):
             raise FileNotFoundError(f"{run_dir} does not exist" if not run_dir.exists() else
                                     f"{run_dir} is a file, not a run folder" if not run_dir.is_dir() else
                                     f"{run_dir} is not a dher run directory (no config.json)")
-        cls.refuse_changes(overrides, TrainConfig)
         cfg = config_from_json(cfg_path)
+        cls.refuse_changes(overrides, TrainConfig, dataclasses.asdict(cfg))
         ckpt = run_dir / runio.CHECKPOINT
         state = runio.load_checkpoint(run_dir) if ckpt.exists() else None
         if state is None:
