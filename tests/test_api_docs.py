@@ -480,3 +480,23 @@ def test_the_env_given_again_must_be_the_one_the_run_was_trained_on(tmp_path):
     # an instance's own time limit bounds T, as a factory's does (it used to run longer episodes)
     with pytest.raises(ValueError, match="ends its episodes at 20 steps .* max_episode_steps=50 cannot hold"):
         dher.learn(gym.make("dher/PointGoal-v0"), run_dir=tmp_path / "long", max_episode_steps=50, **tiny)
+
+
+def test_an_instance_with_another_reward_is_refused_on_resume_and_warned_on_evaluate(tmp_path):
+    """An instance given again with another distance threshold probes the same goals (same seed)
+    but rewards them otherwise: a resume would train on another reward, refused; an evaluation
+    warns (it scores another task); the env it was trained on resumes.  Its class and sizes are
+    the run's, so nothing else told them apart."""
+    import dher
+    from dher.envs.goal import PointGoalEnv
+
+    run = tmp_path / "r"
+    tiny = dict(epochs=1, n_cycles=1, n_batches=2, batch_size=16, hidden=16, layers=1, n_test_rollouts=1,
+                n_workers=1, torch_threads=1, progress=False)
+    dher.learn(PointGoalEnv(distance_threshold=0.15), run_dir=run, max_episode_steps=20, **tiny)
+    with pytest.raises(ValueError, match=r"compute_reward gives other rewards than when .* on the same \d+ pairs of "
+                                         r"probed goals: its reward changed .*resuming would train on another reward"):
+        dher.resume(run, env=PointGoalEnv(distance_threshold=0.6), epochs=2)
+    with pytest.warns(UserWarning, match="this scores the policy on that other task"):
+        dher.evaluate(run, episodes=1, env=PointGoalEnv(distance_threshold=0.6))
+    assert len(dher.resume(run, env=PointGoalEnv(distance_threshold=0.15), epochs=2).history) == 2

@@ -120,6 +120,9 @@ class GoalEnvSpec:
             when it is, measured from ``compute_reward`` (a sparse reward takes exactly these two
             values); for a dense reward ``miss`` is -inf unless given (see :func:`reward_range`).
         sparse: whether ``compute_reward`` took exactly two values on the measured goal pairs.
+        reward_probe: fingerprints of the goals the env was probed with (from its seed) and of
+            ``compute_reward`` on every pair of them (:func:`reward_probe`): a run records it, and an
+            env given again whose goals match but whose rewards do not has another reward.
     """
 
     env_id: str
@@ -132,6 +135,7 @@ class GoalEnvSpec:
     success_key: str | None = "is_success"
     reward_range: tuple[float, float] = (-1.0, 0.0)
     sparse: bool = True
+    reward_probe: dict | None = None
 
 
 # --------------------------------------------------------------------------- point env
@@ -487,6 +491,7 @@ def make_env(
     _check_vectorised(env_id, reward_fn, goal_arr, np.random.default_rng(0))
     _check_step_rewards(env_id, reward_fn, stepped)
     rrange, sparse = reward_range(env_id, reward_fn, goal_arr)
+    probe = reward_probe(reward_fn, goal_arr) if seed is not None else None  # unseeded: other goals each time
     key = _success_key(env_id, success_key, infos)
     env.reset(seed=seed)
     space = env.observation_space
@@ -501,8 +506,24 @@ def make_env(
         success_key=key,
         reward_range=rrange,
         sparse=sparse,
+        reward_probe=probe,
     )
     return env, spec
+
+
+def reward_probe(reward_fn: RewardFn, goals: np.ndarray) -> dict:
+    """``{"goals": ..., "rewards": ...}``: SHA-256 prefixes of the probed goals (float64, as
+    measured) and of ``compute_reward`` (float32) on every ordered pair of them, hits included.
+    The same env with the same seed probes the same goals; a different pair of fingerprints
+    over the same goals is a different reward function (another threshold, reward type or code).
+    Goals that differ (an env that ignores its seed, another CPU's last bits) tell nothing."""
+    import hashlib
+
+    g = np.ascontiguousarray(goals, np.float64)
+    i, j = np.meshgrid(np.arange(len(g)), np.arange(len(g)), indexing="ij")
+    r = np.ascontiguousarray(np.asarray(reward_fn(g[i.ravel()], g[j.ravel()], None), np.float32))
+    return {"goals": hashlib.sha256(g.tobytes()).hexdigest()[:16],
+            "rewards": hashlib.sha256(r.tobytes()).hexdigest()[:16], "pairs": int(r.size)}
 
 
 def _resolve_id(env_id: str, env_module: str) -> str:

@@ -520,7 +520,33 @@ class Trainer(lifecycle.RunLifecycle):
         cfg = dataclasses.replace(cfg, **overrides)
         cls.refuse_short_budget(cfg, int(state["epoch"]) if state else 0, run_dir)
         trainer = cls(cfg, run_dir, _resuming=True, _evaluate_only=_evaluate_only)
+        trainer.refuse_other_reward(_evaluate_only)
         return trainer.continued(state, cfg_path, repair=not _evaluate_only) if state is not None else trainer
+
+    def refuse_other_reward(self, evaluate_only: bool) -> None:
+        """The env built again probes the goals the run's env probed (same id, seed and code) but
+        its ``compute_reward`` gives other rewards on them (``run.json``'s ``reward_probe``): an
+        instance given again with another threshold, a reward type changed, the env's code edited.
+        A resume would train on another reward than the run's: refused; an evaluation or a load,
+        which train nothing, warn (success is the env's own, so it scores another task)."""
+        try:
+            was = json.loads((self.run_dir / "run.json").read_text()).get("reward_probe")
+        except (OSError, ValueError, AttributeError):
+            return
+        now = self.spec.reward_probe
+        if not (isinstance(was, dict) and now) or was.get("goals") != now["goals"] or was.get("rewards") == now["rewards"]:
+            return
+        what = (f"the env's compute_reward gives other rewards than when {self.run_dir} was trained, on the same "
+                f"{now['pairs']} pairs of probed goals: its reward changed (another distance threshold or reward "
+                "type given to the env, or its code edited)")
+        if evaluate_only:
+            import warnings
+
+            warnings.warn(f"{what}; this scores the policy on that other task", UserWarning, stacklevel=4)
+            return
+        self.close()
+        raise runio.RunDirError(f"{what}; resuming would train on another reward than the run's: pass the env it was "
+                                "trained on, or start a new run")
 
     def saved(self) -> None:
         self._saved_epoch = self.epoch
@@ -544,6 +570,7 @@ class Trainer(lifecycle.RunLifecycle):
         meta = {"gamma": self.gamma, "horizon": sp.horizon,
                 "obs_dim": sp.obs_dim, "goal_dim": sp.goal_dim, "act_dim": sp.act_dim,
                 "success_key": sp.success_key, "reward_range": list(sp.reward_range), "sparse_reward": sp.sparse,
+                "reward_probe": sp.reward_probe,
                 "target_clip": list(self.agent.clip) if self.agent.clip else None,
                 "torch_threads": self.threads, "torch_threads_why": self.threads_why}
         if self.cfg.env_id in ENV_ORIGINS:  # an env dher.learn was given as an instance or a factory
