@@ -339,6 +339,7 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
     ends = shortest_budgets(runs, labels)
     cut: dict[str, bool] = defaultdict(bool)
     scored: dict[str, list[bool]] = defaultdict(list)  # offline: whether each seed's final is its final.json's
+    counts: dict[str, list[int]] = defaultdict(list)  # each seed's rows (epochs or evaluations) read
     for run in runs:
         label = labels[run]
         div = diverged(run)
@@ -364,6 +365,7 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
         rows = kept
         finals[label].append(float(rows[-1][key]) if final is None else final)
         tails[label].append(tail_mean(rows, key, last))
+        counts[label].append(len(rows))
         epochs[label].append(int(rows[-1][x_key(rows)]))
         cells[label].append(f"{finals[label][-1]:.2f}")
     lines = [f"| variant | seeds | {clock} | final {key} (mean +- std) | per seed | last {last} {'epochs' if clock == 'epochs' else 'evaluations'} (mean +- std) |",
@@ -378,6 +380,8 @@ def table(runs: list[Path], out: Path, key: str | None = None, last: int = 5) ->
             mean = f"{np.mean(vals):.3f} +- {np.std(vals):.3f}" + (f" over {len(vals)}" if n_bad else "")
             tail = f"{np.mean(t):.3f} +- {np.std(t):.3f}"
             ep = str(min(epochs[label])) + (" (longer runs cut here)" if cut[label] else "")
+            if min(counts[label]) < last:  # fewer rows than the window: the mean is over all of them
+                tail += f" (all {min(counts[label])})"
         else:
             mean = tail = "no finished run"
             ep = "-"

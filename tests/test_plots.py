@@ -160,7 +160,7 @@ def test_cli_draws_curves_of_any_column(tmp_path):
     main(["table", str(a), "--key", "diag_return", "--out", str(tmp_path / "t.md")])
     assert (tmp_path / "q.png").stat().st_size > 1000
     # diag_return of the last epoch: -2.0 * 2; the last (at most 5) epochs' mean: -2.0
-    assert "| DDPG + HER | 1 | 3 | -4.000 +- 0.000 | -4.00 | -2.000 +- 0.000 |" in (tmp_path / "t.md").read_text()
+    assert "| DDPG + HER | 1 | 3 | -4.000 +- 0.000 | -4.00 | -2.000 +- 0.000 (all 3) |" in (tmp_path / "t.md").read_text()
 
 
 def test_figure2_groups_seeds_and_tabulates_the_gap(tmp_path):
