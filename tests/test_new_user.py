@@ -794,3 +794,28 @@ def test_predict_with_deterministic_false_gives_the_action_as_sb3_ddpg_does(tmp_
     r = dher.learn("dher/PointGoal-v0", run_dir=tmp_path / "r", **_TINY_API)
     obs = {"observation": np.full(4, 0.1), "desired_goal": np.full(2, -0.3)}
     assert np.array_equal(r.predict(obs, deterministic=False)[0], r.predict(obs)[0])
+
+
+def test_a_goal_datasets_rewards_are_compared_with_compute_reward(point_goals):
+    """With the dataset's own goals dher learns from compute_reward alone: a dataset whose reward
+    column agrees with it (the point dataset's) is not warned; one whose rewards are shifted (+1 on
+    every step, hand-made) is warned with the counts and a pair of values."""
+    import dataclasses
+    import warnings
+
+    from dher.envs.goal import make_env
+    from dher.offline.datasets import load
+    from dher.offline.replay import DatasetGoalReplay
+
+    ds = load(point_goals)
+    _, spec = make_env("dher/PointGoal-v0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rp = DatasetGoalReplay(ds.trajectories, spec.reward_fn, relabel_p=0.5, window=5)
+    n = sum(len(t) for t in ds.trajectories)
+    assert rp.reward_mismatch == (0, n)
+    shifted = [dataclasses.replace(t, rewards=t.rewards + 1.0) for t in ds.trajectories]
+    with pytest.warns(UserWarning, match=rf"differ from the env's compute_reward.* on {n} of {n} transitions "
+                                         r"\(e\.g\. (0|1) against (-1|0)\)"):
+        rp = DatasetGoalReplay(shifted, spec.reward_fn, relabel_p=0.5, window=5)
+    assert rp.reward_mismatch == (n, n)

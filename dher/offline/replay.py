@@ -205,6 +205,31 @@ class DatasetGoalReplay(OfflineReplay):
         self.all_ag, self.all_dg = self.normalize_goal(ag), self.normalize_goal(dg)
         self.goal_dim = gd
         self.goal_pool = self.all_dg  # (unused for evaluation: the env gives its goal)
+        self.reward_mismatch = self._compare_rewards()
+
+    def _compare_rewards(self) -> tuple[int, int]:
+        """Compare the dataset's reward column with ``compute_reward(achieved_goal_{t+1}, g_t)`` on
+        every transition whose next state is the env's (a last step standing in for an unknown one
+        is left out), and warn when they differ: this replay learns from ``compute_reward`` alone,
+        so a dataset whose rewards are another function (a shaped or rescaled reward, a penalty the
+        env's step adds) trains on a reward other than the column says.  Returns ``(differ, compared)``."""
+        end = self.pos == self.lengths[self.traj_id] - 1
+        keep = ~(end & (self.last_known[self.traj_id] == 0))
+        oi = self.obs_index[keep]
+        want = np.asarray(self.reward_fn(self.raw_ag[oi + 1], self.raw_dg[oi]), np.float64).reshape(-1)
+        got = self.rew[keep].astype(np.float64)
+        if want.shape != got.shape:
+            return 0, 0
+        off = np.flatnonzero(~np.isclose(got, want, rtol=1e-5, atol=1e-5))
+        if len(off):
+            import warnings
+
+            i = int(off[0])
+            warnings.warn(f"the dataset's rewards differ from the env's compute_reward(achieved_goal, desired_goal) on "
+                          f"{len(off)} of {len(got)} transitions (e.g. {got[i]:g} against {want[i]:g}): with its own "
+                          "goals dher learns from compute_reward alone (hindsight relabelling needs it), not from "
+                          "the dataset's reward column", UserWarning, stacklevel=3)
+        return int(len(off)), int(len(got))
 
     def normalize_goal(self, g: np.ndarray) -> np.ndarray:
         return ((np.asarray(g, np.float32) - self.g_mean) / self.g_std).astype(np.float32)
