@@ -114,10 +114,16 @@ def _refuse_on_resume(args: argparse.Namespace, cls: type, allowed: tuple[str, .
     except (OSError, ValueError, TypeError):
         saved = None  # no readable config: the resume itself says what is wrong
     if isinstance(saved, dict):
-        given = [k for k in given if k in allowed or not (k in saved and same_value(getattr(args, k), saved[k]))]
+        given = [k for k in given if k in allowed or not (k in saved and same_value(getattr(args, k), saved[k], k))]
     bad = [k for k in given if k not in allowed]
-    if getattr(args, "preset", None):
-        bad.insert(0, "preset")
+    preset = getattr(args, "preset", None)
+    if preset:  # the run's own preset: every field the preset makes (its own over the defaults) not given as a
+        explicit = set(_explicit(args, cls))  # flag is the run's value, the run folder aside
+        made = {f.name: f.default for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING}
+        made.update(PRESETS.get(preset, {}))
+        if not (isinstance(saved, dict) and all(k in allowed or k in explicit or k == "run_dir" or
+                                                (k in saved and same_value(v, saved[k], k)) for k, v in made.items())):
+            bad.insert(0, "preset")
     if bad:
         raise ValueError(f"--resume continues {what} with its own config; {', '.join(map(flag, bad))} cannot be "
                          f"changed (allowed with --resume: {', '.join(map(flag, allowed))})")

@@ -201,10 +201,37 @@ def test_a_resume_given_the_runs_own_values_resumes(runs, tmp_path):
         dher.resume(run, epochs=3, n_batches=cfg["n_batches"] + 1)
     with pytest.raises(TypeError, match=r"n_batches is \d\.0, not an int"):
         dher.resume(run, epochs=3, n_batches=float(cfg["n_batches"]))
+    # a preset: accepted when every field it makes is the run's (the command that started it), so
+    # the paper's defaults are refused on this small run; the folder may be spelt absolute
+    assert main(["train", "--preset", "paper", "--resume", str(run), "--epochs", "3", "--progress", "false"]) == 2
+    small = ["--n-cycles", "1", "--n-batches", "2", "--batch-size", "16", "--hidden", "16", "--layers", "1",
+             "--n-test-rollouts", "1", "--progress", "false"]
+    pt = tmp_path / "pt"
+    assert main(["train", "--preset", "point", "--epochs", "1", "--run-dir", str(pt), *small]) == 0
+    assert main(["train", "--preset", "point", "--epochs", "2", "--run-dir", str(pt.resolve()), "--resume", str(pt),
+                 *small]) == 0
+    assert main(["train", "--preset", "demo", "--epochs", "3", "--resume", str(pt), "--progress", "false"]) == 2
     off = tmp_path / "off"
     shutil.copytree(runs["off"], off)
     ocfg = json.loads((off / "config.json").read_text())
-    dher.resume_offline(off, steps=ocfg["steps"], batch_size=ocfg["batch_size"])
+    rel = os.path.relpath(ocfg["dataset"])  # the run stores its dataset absolute; the user's command spelt it relative
+    dher.resume_offline(off, steps=ocfg["steps"], batch_size=ocfg["batch_size"], dataset=rel)
+
+
+def test_same_value_by_hand():
+    """What a resume takes for the run's own value: numbers by value (a float field keeps an int it
+    was given), never a bool for a number, lists and tuples by items, NumPy scalars as numbers,
+    path fields by the file they name; else equal and of one type."""
+    from dher.core.lifecycle import same_value
+
+    assert same_value(4, 4.0) and same_value(4.0, 4) and same_value(np.int64(2), 2) and same_value(np.float64(0.5), 0.5)
+    assert not same_value(True, 1) and not same_value(1, True) and not same_value(np.bool_(False), 0)
+    assert same_value(np.bool_(True), True) and not same_value(0.1 + 0.2, 0.3)
+    assert same_value((1, 2), [1, 2]) and not same_value((1, 2), [2, 1])
+    assert same_value("auto", "auto") and not same_value("auto", None) and same_value(None, None)
+    here = os.getcwd()
+    assert same_value("x/y", os.path.join(here, "x/y"), "dataset") and same_value("r", os.path.join(here, "r"), "run_dir")
+    assert not same_value("x/y", os.path.join(here, "x/y"), "env_id") and not same_value("x/y", "x/z", "dataset")
 
 
 def test_ray_missing_is_a_clear_error(runs, capsys):
@@ -441,6 +468,30 @@ def test_an_epoch_stopped_after_its_checkpoint_is_in_tensorboard(tmp_path):
     acc = EventAccumulator(str(run / "tb"))
     acc.Reload()
     assert [e.step for e in acc.Scalars("charts/test_success")] == [1, 2, 3, 4]
+
+
+def test_a_first_epoch_stopped_inside_its_checkpoint_is_logged_once(tmp_path):
+    """TensorBoard is logged before the checkpoint: a run stopped inside its first checkpoint has
+    epoch 1's events and resumes at epoch 0, whose purge must drop them (none was set at 0)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run = tmp_path / "tb"
+    t = Trainer(TrainConfig(**{**TINY, "tensorboard": True}, epochs=3), run)
+
+    def stopped():
+        raise KeyboardInterrupt  # the user's Ctrl-C inside the first checkpoint's write
+
+    t.save = stopped
+    with pytest.raises(KeyboardInterrupt):
+        t.train()
+    t.close()
+    t = Trainer.resume(run, epochs=3)
+    assert t.epoch == 0
+    t.train()
+    t.close()
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    assert [e.step for e in acc.Scalars("charts/test_success")] == [1, 2, 3]
 
 
 def test_events_far_ahead_of_the_clock_are_warned_not_waited_for(tmp_path):

@@ -18,16 +18,30 @@ from pathlib import Path
 from . import guards, runio
 
 
-def same_value(given, saved) -> bool:
+#: Config fields that hold a path: one file or folder however it is spelt (relative, absolute).
+PATH_FIELDS = ("dataset", "run_dir")
+
+
+def same_value(given, saved, key: str = "") -> bool:
     """Whether a value given for a config field on resume is the value the run has (``saved``, as
-    its config.json stores it): equal and of one type (2.0 for an int field is not the run's 2),
-    a list and a tuple by their items, a NumPy scalar as its number."""
+    its config.json stores it): a number of the same value (4 and 4.0: a float field stores an int
+    it was given as it came; a bool is never a number here), a list and a tuple by their items, a
+    NumPy scalar as its number, a path field (:data:`PATH_FIELDS`) naming the same file or folder;
+    anything else equal and of one type."""
+    import os
+
     import numpy as np
 
     if isinstance(given, np.generic):
         given = given.item()
+    if isinstance(given, bool) or isinstance(saved, bool):
+        return type(given) is type(saved) and given == saved
+    if isinstance(given, (int, float)) and isinstance(saved, (int, float)):
+        return given == saved
     if isinstance(given, (list, tuple)) and isinstance(saved, (list, tuple)):
         return list(given) == list(saved)
+    if key in PATH_FIELDS and isinstance(given, str) and isinstance(saved, str):
+        return given == saved or os.path.realpath(given) == os.path.realpath(saved)
     return type(given) is type(saved) and given == saved
 
 
@@ -92,7 +106,7 @@ class RunLifecycle:
 
         if saved is not None:
             for k in [k for k in overrides if k not in cls.RESUMABLE and k in saved and
-                      same_value(overrides[k], saved[k])]:
+                      same_value(overrides[k], saved[k], k)]:
                 del overrides[k]
         bad = sorted(set(overrides) - set(cls.RESUMABLE))
         if bad:

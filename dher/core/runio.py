@@ -886,7 +886,9 @@ class TensorBoard:
 
             refuse_linked_tb(run_dir)
             wait_past_newest_events(run_dir / "tb")
-            self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=start + 1 if start else None)
+            # always a purge step, 1 for a run at epoch 0: one stopped inside its first checkpoint has
+            # logged epoch 1 (TensorBoard is logged before the checkpoint) and would log it twice
+            self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=start + 1)
 
     def log(self, row: dict, step: int) -> None:
         if self.writer is None:
