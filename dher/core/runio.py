@@ -868,7 +868,8 @@ def wait_past_newest_events(tb_dir: Path, max_wait: float = 3.0) -> None:
     ahead = max(seconds) + 1 - time.time()
     if ahead > max_wait:
         warnings.warn(f"{tb_dir} holds TensorBoard events stamped {ahead:.0f} s ahead of this machine's clock; "
-                      "TensorBoard may read this run's new events before them", stacklevel=3)
+                      "TensorBoard may read this run's new events before them (set this machine's clock right, or "
+                      "move the earlier event files aside)", stacklevel=3)
     elif ahead > 0:
         time.sleep(ahead)
 
