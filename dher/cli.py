@@ -108,7 +108,7 @@ def _refuse_on_resume(args: argparse.Namespace, cls: type, allowed: tuple[str, .
     would be silently ignored)."""
     from .core.lifecycle import same_value
 
-    given = _explicit(args, cls)
+    given = explicit = _explicit(args, cls)
     try:
         saved = json.loads((Path(args.resume) / "config.json").read_text())
     except (OSError, ValueError, TypeError):
@@ -118,7 +118,7 @@ def _refuse_on_resume(args: argparse.Namespace, cls: type, allowed: tuple[str, .
     bad = [k for k in given if k not in allowed]
     preset = getattr(args, "preset", None)
     if preset:  # the run's own preset: every field the preset makes (its own over the defaults) not given as a
-        explicit = set(_explicit(args, cls))  # flag is the run's value, the run folder aside
+        # flag is the run's value, the run folder aside
         made = {f.name: f.default for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING}
         made.update(PRESETS.get(preset, {}))
         if not (isinstance(saved, dict) and all(k in allowed or k in explicit or k == "run_dir" or
